@@ -1,0 +1,50 @@
+"""Setuptools script of the ament_python package tsp_mds_planner (colcon and pip)."""
+
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = 'tsp_mds_planner'
+SHARE = f'share/{PACKAGE}'
+
+# Console scripts, one 'name = module:function' per entry; add new tools here.
+CONSOLE_SCRIPTS = [
+    'tsp_mds_plan = tsp_mds_planner.cli:main',
+]
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=[PACKAGE],
+    # Paths are relative to this file: colcon and pip both run it from the package folder.
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (SHARE, ['package.xml']),
+        (f'{SHARE}/config', glob('config/*.yaml')),
+        (f'{SHARE}/config/maps', glob('config/maps/*.yaml')),
+        (f'{SHARE}/config/maps/ctu',
+         glob('config/maps/ctu/*.yaml') + ['config/maps/ctu/SOURCES.md']),
+        (f'{SHARE}/config/maps/ctu/original', glob('config/maps/ctu/original/*.txt')),
+    ],
+    install_requires=['numpy', 'scipy', 'shapely>=2.0', 'triangle', 'pyyaml', 'numba'],
+    extras_require={
+        'ros': [
+            'ros-rclpy[fastrtps]==7.1.6',
+            'ros-geometry-msgs==5.3.6',
+            'ros-nav-msgs==5.3.6',
+            'ros-std-msgs==5.3.6',
+            'ros-diagnostic-msgs==5.3.6',
+        ],
+        'plot': ['matplotlib'],
+        'test': ['pytest', 'extremitypathfinder', 'matplotlib', 'colcon-common-extensions'],
+        'bench': ['elkai', 'ortools', 'matplotlib'],
+    },
+    python_requires='>=3.11',
+    zip_safe=True,
+    maintainer='tsp_mds_planner maintainers',
+    maintainer_email='maintainers@example.com',
+    description='Multi-goal path planning in polygonal maps: SOM TSP on an MDS embedding of '
+                'geodesic distances (ROS 2 node and CLI).',
+    license='Apache-2.0',
+    entry_points={'console_scripts': CONSOLE_SCRIPTS},
+)

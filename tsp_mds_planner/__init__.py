@@ -1,0 +1,22 @@
+"""tsp_mds_planner: multi-goal tours in polygonal maps (SOM on an MDS embedding of geodesics).
+
+The core is ROS-free; the ROS 2 node lives in :mod:`tsp_mds_planner.node` and is not imported
+here.
+"""
+
+from .embedding import Embedding, smacof
+from .errors import (InvalidGoalsError, InvalidMapError, InvalidParameterError, PlannerError,
+                     PlannerInputError, PrecomputeCancelled, UnreachableGoalError)
+from .geodesic import GeodesicMetric, PointSet
+from .map_io import MapFile, load_goals, load_map
+from .params import MapParams, SolverParams
+from .planner import Tour, TourPlanner
+from .polygon_map import PolygonMap
+from .triangulation import Triangulation
+
+__all__ = [
+    'Embedding', 'GeodesicMetric', 'InvalidGoalsError', 'InvalidMapError',
+    'InvalidParameterError', 'MapFile', 'MapParams', 'PlannerError', 'PlannerInputError',
+    'PointSet', 'PolygonMap', 'PrecomputeCancelled', 'SolverParams', 'Tour', 'TourPlanner',
+    'Triangulation', 'UnreachableGoalError', 'load_goals', 'load_map', 'smacof',
+]

@@ -1,0 +1,33 @@
+"""Error types of the planner core.
+
+Every error that bad *input* can cause derives from :class:`PlannerInputError`; the CLI maps it
+to exit code 2 and the node to a log line plus a diagnostics entry. Anything else is a bug.
+"""
+
+
+class PlannerError(Exception):
+    """Base class of all errors raised by :mod:`tsp_mds_planner`."""
+
+
+class PlannerInputError(PlannerError, ValueError):
+    """The input (map, goals, parameters or file) is invalid; the message says why."""
+
+
+class InvalidMapError(PlannerInputError):
+    """The polygon map (or map file) cannot be used."""
+
+
+class InvalidGoalsError(PlannerInputError):
+    """The goal set (or goals file) cannot be used."""
+
+
+class UnreachableGoalError(InvalidGoalsError):
+    """Some goals lie in different connected components of the free space."""
+
+
+class InvalidParameterError(PlannerInputError):
+    """A planner parameter is out of range or of the wrong kind."""
+
+
+class PrecomputeCancelled(PlannerError):
+    """A map precompute was cancelled because a newer map superseded it."""

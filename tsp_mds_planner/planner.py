@@ -1,0 +1,234 @@
+"""The planner facade: per-map precompute and per-request tour planning.
+
+:meth:`TourPlanner.precompute` does the expensive part once per map (geodesic metric, vertex
+distance matrix, SMACOF embedding per free-space component, CDT); :meth:`TourPlanner.plan`
+answers a request: lift the goals, order them with the ring SOM, refine, and evaluate the closed
+tour with exact geodesics.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .embedding import Embedding, smacof
+from .errors import PrecomputeCancelled
+from .geodesic import GeodesicMetric, PointSet
+from .local_search import euclidean_source, geodesic_source, improve_tour, source_length
+from .params import MapParams, SolverParams
+from .polygon_map import PolygonMap
+from .som import som_order
+from .triangulation import Triangulation
+
+_LOG = logging.getLogger(__name__)
+
+#: Precompute stages in order, as reported to ``progress`` callbacks.
+STAGES = ('visibility graph', 'shortest paths', 'CDT', 'vertex distances', 'MDS')
+
+
+@dataclass(frozen=True, eq=False)
+class Tour:
+    """A planned closed tour.
+
+    Attributes
+    ----------
+    order:
+        Indices into the request's goals in visiting order, starting with 0, each once.
+    goals:
+        (n, 2) goal positions as used (snapped where ``snap_tolerance`` moved them).
+    length:
+        Exact geodesic length of the closed tour.
+    path:
+        (k, 2) collision-free closed polyline: goal, intermediate vertices, goal, ..., goal 0.
+    timings:
+        Seconds per planning step (``lifting``, ``som``, ``refinement``, ``evaluation``).
+    """
+
+    order: np.ndarray
+    goals: np.ndarray
+    length: float
+    path: np.ndarray
+    timings: dict = field(default_factory=dict)
+    som_epochs: int = 0
+
+    @property
+    def plan_seconds(self) -> float:
+        """Total planning time of the request."""
+        return float(sum(self.timings.values()))
+
+
+@dataclass(eq=False)
+class TourPlanner:
+    """A map's precomputed geodesic metric, embedding and triangulation.
+
+    Build with :meth:`precompute`; then call :meth:`plan` for each goal set.
+    """
+
+    map: PolygonMap
+    params: MapParams
+    metric: GeodesicMetric
+    triangulation: Triangulation
+    vertex_coords: np.ndarray
+    embeddings: tuple[Embedding, ...]
+    timings: dict
+
+    @classmethod
+    def precompute(cls, pmap: PolygonMap, params: MapParams = MapParams(), *,
+                   progress: Callable[[str, float, dict], None] | None = None,
+                   cancelled: Callable[[], bool] | None = None) -> 'TourPlanner':
+        """Run the per-map precompute.
+
+        ``progress(stage, seconds, info)`` is called after each stage of :data:`STAGES`;
+        ``cancelled()`` is polled between stages and raises :class:`PrecomputeCancelled`.
+        """
+        timings: dict[str, float] = {}
+
+        def done(stage, t0, **info):
+            timings[stage] = time.perf_counter() - t0
+            _LOG.debug('%s: %.3f s %s', stage, timings[stage], info)
+            if progress is not None:
+                progress(stage, timings[stage], info)
+            if cancelled is not None and cancelled():
+                raise PrecomputeCancelled(f'precompute cancelled after {stage}')
+
+        t0 = time.perf_counter()
+        metric = GeodesicMetric.build(pmap)
+        timings.update(metric.timings)
+        for stage in STAGES[:2]:
+            if progress is not None:
+                progress(stage, metric.timings[stage.replace(' ', '_')],
+                         {'reflex_vertices': len(metric.reflex),
+                          'graph_edges': metric.num_graph_edges})
+        del t0
+        t0 = time.perf_counter()
+        tri = Triangulation.build(pmap, max_area=params.cdt_max_area,
+                                  min_angle=params.cdt_min_angle)
+        done('CDT', t0, triangles=len(tri.triangles), steiner_points=len(tri.steiner_points))
+
+        t0 = time.perf_counter()
+        vps = metric.point_set(tri.vertices)
+        dist = metric.distance_matrix(vps)
+        done('vertex distances', t0, vertices=len(tri.vertices))
+
+        t0 = time.perf_counter()
+        comp = pmap.component_of_vertex
+        if len(tri.steiner_points):
+            comp = np.concatenate([comp, pmap.component_of(tri.steiner_points)])
+        coords = np.zeros((len(tri.vertices), params.embedding_dim))
+        embeddings = []
+        for c in range(len(pmap.components)):
+            idx = np.flatnonzero(comp == c)
+            emb = smacof(dist[np.ix_(idx, idx)], params.embedding_dim,
+                         weight_exponent=params.mds_weight_exponent,
+                         max_iter=params.mds_max_iter, tolerance=params.mds_tolerance)
+            coords[idx] = emb.coords
+            embeddings.append(emb)
+        done('MDS', t0, stress=_mean_stress(embeddings, pmap),
+             iterations=max(e.iterations for e in embeddings))
+        timings['vertex_distances'] = timings.pop('vertex distances')
+        return cls(map=pmap, params=params, metric=metric, triangulation=tri,
+                   vertex_coords=coords, embeddings=tuple(embeddings), timings=timings)
+
+    @property
+    def stress(self) -> float:
+        """Normalized stress of the embedding (area-weighted over components)."""
+        return _mean_stress(self.embeddings, self.map)
+
+    @property
+    def precompute_seconds(self) -> float:
+        """Total precompute time."""
+        return float(sum(self.timings.values()))
+
+    # --------------------------------------------------------------------- requests
+    def lift(self, goals: np.ndarray) -> np.ndarray:
+        """Positions of free points in R^m (barycentric in their CDT triangle)."""
+        return self.triangulation.lift(goals, self.vertex_coords)
+
+    def plan(self, goals, params: SolverParams = SolverParams()) -> Tour:
+        """Order the goals into a short closed tour starting at goal 0.
+
+        Raises :class:`~.errors.InvalidGoalsError` (or its subclass
+        :class:`~.errors.UnreachableGoalError`) for goals that cannot be used.
+        """
+        t0 = time.perf_counter()
+        pts, _ = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
+                                         max_goals=params.max_goals)
+        n = len(pts)
+        lifted = self.lift(pts)
+        timings = {'lifting': time.perf_counter() - t0}
+
+        t0 = time.perf_counter()
+        order, epochs = som_order(lifted, seed=params.seed,
+                                  neurons_per_goal=params.som_neurons_per_goal,
+                                  learning_rate=params.som_learning_rate,
+                                  gain_decay=params.som_gain_decay,
+                                  max_epochs=params.som_max_epochs)
+        timings['som'] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        ps = self.metric.point_set(pts)
+        timings['goal_visibility'] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        cache = None
+        if params.refine != 'none' and n > 3:
+            k = min(params.geodesic_neighbours, n - 1)
+            order = improve_tour(order, _knn(lifted, k), euclidean_source(lifted),
+                                 seed=params.seed)
+            if params.refine == 'geodesic':
+                cache = np.full((n, n), -1.0)
+                np.fill_diagonal(cache, 0.0)
+                dd = geodesic_source(ps, self.metric.index.geom, cache)
+                neigh = _geodesic_knn(lifted, k, dd, ps, self.metric)
+                kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
+                order = improve_tour(order, neigh, dd, kicks=kicks, seed=params.seed)
+        timings['refinement'] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        length = source_length(order, geodesic_source(ps, self.metric.index.geom, cache))
+        path = self.metric.tour_path(ps, order.tolist())
+        timings['evaluation'] = time.perf_counter() - t0
+        return Tour(order=np.asarray(order, dtype=np.int64), goals=pts, length=length,
+                    path=path, timings=timings, som_epochs=epochs)
+
+
+def _auto_kicks(n: int) -> int:
+    return int(min(20000, max(200, 30 * n)))
+
+
+def _knn(coords: np.ndarray, k: int) -> np.ndarray:
+    """k nearest other points of every point, by increasing distance."""
+    _, idx = cKDTree(coords).query(coords, k=k + 1)
+    return _drop_self(np.asarray(idx).reshape(len(coords), -1))
+
+
+def _drop_self(idx: np.ndarray) -> np.ndarray:
+    n, kk = idx.shape
+    out = np.empty((n, kk - 1), dtype=np.int64)
+    for i in range(n):
+        row = idx[i][idx[i] != i]
+        out[i] = row[:kk - 1]
+    return out
+
+
+def _geodesic_knn(lifted, k, dd, ps: PointSet, metric: GeodesicMetric) -> np.ndarray:
+    """k candidates per goal: 2k embedding neighbours re-ranked by exact geodesic distance."""
+    n = len(lifted)
+    cand = _knn(lifted, min(2 * k, n - 1))
+    ii = np.repeat(np.arange(n), cand.shape[1])
+    d = metric.distances(ps, ii, cand.ravel()).reshape(cand.shape)
+    cache = dd[2]
+    cache[ii, cand.ravel()] = d.ravel()
+    cache[cand.ravel(), ii] = d.ravel()
+    rank = np.argsort(d, axis=1, kind='stable')[:, :k]
+    return np.take_along_axis(cand, rank, axis=1)
+
+
+def _mean_stress(embeddings, pmap: PolygonMap) -> float:
+    areas = np.array([c.area for c in pmap.components])
+    return float(np.dot(areas, [e.stress for e in embeddings]) / areas.sum())

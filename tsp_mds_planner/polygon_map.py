@@ -1,0 +1,255 @@
+"""The polygonal workspace: validation, repair and the free-space vertex structure.
+
+A :class:`PolygonMap` is built from an outer boundary ring and obstacle rings. Free space is the
+boundary polygon minus the union of the obstacles (overlapping or touching obstacles merge,
+obstacles crossing the boundary are clipped), optionally shrunk by a robot radius. It may fall
+apart into several connected components. Every ring of the free space is stored with the free
+space on its left (outer rings counter-clockwise, holes clockwise), which is what the visibility
+and tangency predicates rely on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import shapely
+from shapely.geometry import LinearRing, MultiPolygon, Polygon
+from shapely.geometry.polygon import orient
+
+from .errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
+
+# Relative tolerance of the turn test that classifies vertices as reflex.
+_TURN_EPS = 1e-12
+
+
+def _ring_array(points, name: str) -> np.ndarray:
+    """Validate one input ring and return it as an unclosed (k, 2) array."""
+    try:
+        arr = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidMapError(f'{name}: points must be [x, y] pairs of numbers') from None
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise InvalidMapError(f'{name}: points must be [x, y] pairs, got shape {arr.shape}')
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
+        raise InvalidMapError(f'{name}: point {bad} is not finite ({arr[bad].tolist()})')
+    if len(arr) > 1 and np.array_equal(arr[0], arr[-1]):
+        arr = arr[:-1]
+    if len(arr):
+        # Drop consecutive duplicates (including the wrap-around pair).
+        keep = np.any(arr != np.roll(arr, 1, axis=0), axis=1) if len(arr) > 1 else [True]
+        arr = arr[np.asarray(keep)]
+    if len(np.unique(arr, axis=0)) < 3:
+        raise InvalidMapError(f'{name}: fewer than 3 distinct points')
+    ring = LinearRing(arr)
+    if not ring.is_simple:
+        raise InvalidMapError(f'{name}: ring is self-intersecting')
+    if Polygon(ring).area <= 0.0:
+        raise InvalidMapError(f'{name}: ring has zero area')
+    return arr
+
+
+def _polygons_of(geom) -> list[Polygon]:
+    """Polygonal parts of a shapely geometry (dropping points and lines)."""
+    if geom.is_empty:
+        return []
+    if isinstance(geom, Polygon):
+        return [geom]
+    if isinstance(geom, MultiPolygon):
+        return list(geom.geoms)
+    return [g for part in getattr(geom, 'geoms', []) for g in _polygons_of(part)]
+
+
+@dataclass(frozen=True, eq=False)
+class PolygonMap:
+    """A validated polygonal domain with its free-space vertex structure.
+
+    Attributes
+    ----------
+    components:
+        Connected components of the free space, each a shapely Polygon oriented with the free
+        space on the left of every ring.
+    vertices:
+        (V, 2) all free-space ring vertices, ring after ring.
+    prev, next:
+        (V,) index of the previous / next vertex on the same ring (free space on the left of
+        ``vertices[i] -> vertices[next[i]]``).
+    ring_of, component_of_vertex:
+        (V,) ring index and component index of every vertex.
+    is_reflex:
+        (V,) True where the free-space interior angle exceeds 180 degrees; only these vertices
+        can be interior points of shortest paths.
+    rings:
+        The free-space rings as (k, 2) arrays (unclosed, oriented as above).
+    frame_id:
+        Coordinate frame of the map.
+    input_boundary, input_obstacles:
+        The validated input rings (before union, clipping and inflation).
+    """
+
+    components: tuple[Polygon, ...]
+    vertices: np.ndarray
+    prev: np.ndarray
+    next: np.ndarray
+    ring_of: np.ndarray
+    component_of_vertex: np.ndarray
+    is_reflex: np.ndarray
+    rings: tuple[np.ndarray, ...]
+    frame_id: str
+    input_boundary: np.ndarray
+    input_obstacles: tuple[np.ndarray, ...]
+    robot_radius: float
+
+    @classmethod
+    def from_rings(cls, boundary: Sequence, obstacles: Sequence = (), *,
+                   robot_radius: float = 0.0, max_map_vertices: int = 5000,
+                   frame_id: str = 'map') -> 'PolygonMap':
+        """Validate the rings and build the free space.
+
+        Raises
+        ------
+        InvalidMapError
+            With a message naming the ring and the problem: fewer than 3 distinct points,
+            NaN/inf, self-intersection, empty free space, too many vertices.
+        """
+        if not np.isfinite(robot_radius) or robot_radius < 0:
+            raise InvalidMapError(f'robot_radius must be a finite number >= 0, got {robot_radius}')
+        outer = _ring_array(boundary, 'boundary')
+        holes = tuple(_ring_array(ring, f'obstacle {i}') for i, ring in enumerate(obstacles))
+        region = Polygon(outer)
+        blocked = shapely.union_all([Polygon(h) for h in holes]) if holes else Polygon()
+        if robot_radius > 0:
+            region = region.buffer(-robot_radius, join_style='mitre')
+            if not blocked.is_empty:
+                blocked = blocked.buffer(robot_radius, join_style='mitre')
+        free = region.difference(blocked) if not blocked.is_empty else region
+        # Drop slivers that the boolean operations can leave behind.
+        scale = max(np.ptp(outer, axis=0).max(), 1e-9)
+        parts = [orient(p, 1.0) for p in _polygons_of(free) if p.area > 1e-12 * scale**2]
+        if not parts:
+            why = ' after inflating by robot_radius' if robot_radius > 0 else ''
+            raise InvalidMapError(f'free space is empty{why}')
+        parts.sort(key=lambda p: -p.area)
+
+        rings, ring_comp = [], []
+        for ci, poly in enumerate(parts):
+            for ring in (poly.exterior, *poly.interiors):
+                coords = np.asarray(ring.coords)[:-1]
+                rings.append(coords)
+                ring_comp.append(ci)
+        total = sum(len(r) for r in rings)
+        if total > max_map_vertices:
+            raise InvalidMapError(
+                f'map has {total} free-space vertices, more than max_map_vertices='
+                f'{max_map_vertices}')
+
+        vertices = np.concatenate(rings)
+        sizes = np.array([len(r) for r in rings])
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        ring_of = np.repeat(np.arange(len(rings)), sizes)
+        local = np.arange(total) - starts[ring_of]
+        nxt = starts[ring_of] + (local + 1) % sizes[ring_of]
+        prv = starts[ring_of] + (local - 1) % sizes[ring_of]
+        a = vertices - vertices[prv]
+        b = vertices[nxt] - vertices
+        turn = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        norms = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+        is_reflex = turn < -_TURN_EPS * norms
+        return cls(components=tuple(parts), vertices=vertices, prev=prv, next=nxt,
+                   ring_of=ring_of, component_of_vertex=np.asarray(ring_comp)[ring_of],
+                   is_reflex=is_reflex, rings=tuple(rings), frame_id=frame_id,
+                   input_boundary=outer, input_obstacles=holes, robot_radius=float(robot_radius))
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def num_vertices(self) -> int:
+        """Number of free-space vertices."""
+        return len(self.vertices)
+
+    @property
+    def num_obstacles(self) -> int:
+        """Number of holes in the free space (after merging and clipping)."""
+        return sum(len(p.interiors) for p in self.components)
+
+    @property
+    def free_space(self) -> Polygon | MultiPolygon:
+        """The free space as one shapely geometry."""
+        if len(self.components) == 1:
+            return self.components[0]
+        return MultiPolygon(list(self.components))
+
+    @property
+    def scale(self) -> float:
+        """Size of the map's bounding box (for relative tolerances)."""
+        return float(max(np.ptp(self.vertices, axis=0).max(), 1e-9))
+
+    # ----------------------------------------------------------------- goals
+    def component_of(self, points: np.ndarray) -> np.ndarray:
+        """Index of the free-space component covering each point, -1 where none does."""
+        pts = shapely.points(np.asarray(points, dtype=float).reshape(-1, 2))
+        out = np.full(len(pts), -1, dtype=np.int64)
+        for ci, poly in enumerate(self.components):
+            shapely.prepare(poly)
+            hit = shapely.covers(poly, pts) & (out < 0)
+            out[hit] = ci
+        return out
+
+    def validate_goals(self, goals, *, snap_tolerance: float = 0.0,
+                       max_goals: int | None = None) -> tuple[np.ndarray, int]:
+        """Check goals against the free space and return ``(goals, component)``.
+
+        Goals outside the free space but within ``snap_tolerance`` are moved onto it (just
+        inside). Raises :class:`InvalidGoalsError` naming the offending goal indices, or
+        :class:`UnreachableGoalError` if the goals lie in different components.
+        """
+        try:
+            pts = np.array(goals, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidGoalsError('goals must be [x, y] pairs of numbers') from None
+        if pts.size == 0:
+            raise InvalidGoalsError('no goals given')
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise InvalidGoalsError(f'goals must be [x, y] pairs, got shape {pts.shape}')
+        bad = np.flatnonzero(~np.all(np.isfinite(pts), axis=1))
+        if len(bad):
+            raise InvalidGoalsError(f'goals {_index_list(bad)} are not finite')
+        if max_goals is not None and len(pts) > max_goals:
+            raise InvalidGoalsError(f'{len(pts)} goals, more than max_goals={max_goals}')
+        comp = self.component_of(pts)
+        outside = np.flatnonzero(comp < 0)
+        if len(outside) and snap_tolerance > 0:
+            free = self.free_space
+            geoms = shapely.points(pts[outside])
+            dist = shapely.distance(free, geoms)
+            near = dist <= snap_tolerance
+            if np.any(near):
+                idx = outside[near]
+                line = shapely.shortest_line(geoms[near], free)
+                target = shapely.get_coordinates(line).reshape(-1, 2, 2)[:, 1]
+                # Step a hair past the boundary so the snapped goal is strictly free.
+                step = target - pts[idx]
+                step /= np.maximum(np.linalg.norm(step, axis=1, keepdims=True), 1e-300)
+                pts[idx] = target + step * 1e-9 * self.scale
+                comp[idx] = self.component_of(pts[idx])
+                outside = np.flatnonzero(comp < 0)
+        if len(outside):
+            how = f' (beyond snap_tolerance={snap_tolerance})' if snap_tolerance > 0 else ''
+            raise InvalidGoalsError(
+                f'goals {_index_list(outside)} are outside the free space{how}')
+        if np.any(comp != comp[0]):
+            others = np.flatnonzero(comp != comp[0])
+            raise UnreachableGoalError(
+                f'goals {_index_list(others)} are not reachable from goal 0 (they lie in a '
+                f'different connected part of the free space)')
+        return pts, int(comp[0])
+
+
+def _index_list(indices, limit: int = 10) -> str:
+    """Format goal indices for an error message, e.g. ``[3, 7, 9, ... (12 in all)]``."""
+    idx = [int(i) for i in indices]
+    text = ', '.join(map(str, idx[:limit]))
+    if len(idx) > limit:
+        text += f', ... ({len(idx)} in all)'
+    return f'[{text}]'

@@ -1,0 +1,99 @@
+"""Ring self-organizing map for the TSP in R^m.
+
+This is Faigl's adaptation of the elastic-ring SOM (J. Faigl, M. Kulich, V. Vonasek, L. Preucil,
+*An application of the self-organizing map in the non-Euclidean Traveling Salesman Problem*,
+Neurocomputing 74(5), 2011) with winner inhibition: a ring of ``M = beta * n`` neurons; in every
+epoch the goals are presented in a random order, each picks the nearest neuron that has not won
+yet in this epoch, and the winner and its ring neighbours move towards the goal with strength
+``mu * exp(-d^2 / G^2)`` for ring distance ``d < 0.2 M``. The gain ``G`` starts at
+``10 + 0.06 n`` and decays by ``(1 - alpha)`` per epoch. Training stops when every goal is within
+``delta`` of its winner (in units of the goals' extent) or after ``max_epochs``. Winner inhibition
+makes the winners of the last epoch distinct, so the goal order is read off the ring directly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True)
+def _train(goals, neurons, perms, mu, alpha, gain, delta):
+    n, m = goals.shape
+    big_m = neurons.shape[0]
+    winner = np.empty(n, dtype=np.int64)
+    inhibited = np.zeros(big_m, dtype=np.bool_)
+    epochs = 0
+    for ep in range(perms.shape[0]):
+        epochs = ep + 1
+        inhibited[:] = False
+        worst = 0.0
+        reach = min(int(0.2 * big_m), int(4.0 * gain) + 1)
+        g2 = gain * gain
+        for k in range(n):
+            g = perms[ep, k]
+            best = np.inf
+            bi = -1
+            for j in range(big_m):
+                if inhibited[j]:
+                    continue
+                d2 = 0.0
+                for c in range(m):
+                    t = neurons[j, c] - goals[g, c]
+                    d2 += t * t
+                if d2 < best:
+                    best = d2
+                    bi = j
+            inhibited[bi] = True
+            winner[g] = bi
+            worst = max(worst, best)
+            for dd in range(-reach, reach + 1):
+                j = (bi + dd) % big_m
+                f = mu * math.exp(-dd * dd / g2)
+                for c in range(m):
+                    neurons[j, c] += f * (goals[g, c] - neurons[j, c])
+        gain *= 1.0 - alpha
+        if gain < 1e-3:
+            gain = 1e-3
+        if math.sqrt(worst) < delta:
+            break
+    return winner, epochs
+
+
+def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.5,
+              learning_rate: float = 0.6, gain_decay: float = 0.1, max_epochs: int = 200,
+              delta: float = 1e-3) -> tuple[np.ndarray, int]:
+    """Order points (n, m) by a ring SOM; returns ``(order, epochs)``, order starting at 0.
+
+    Parameters
+    ----------
+    points:
+        Goals in R^m (lifted goals).
+    seed:
+        Seeds the goal presentation order of every epoch.
+    neurons_per_goal, learning_rate, gain_decay, max_epochs, delta:
+        beta, mu, alpha, the epoch limit and the stopping distance (relative to the extent of
+        the goals) of the SOM described in the module docstring.
+    """
+    pts = np.asarray(points, dtype=float)
+    n = len(pts)
+    if n <= 3:
+        return np.arange(n), 0
+    center = pts.mean(axis=0)
+    extent = float(np.ptp(pts, axis=0).max()) or 1.0
+    goals = np.ascontiguousarray((pts - center) / extent)
+    big_m = max(int(math.ceil(neurons_per_goal * n)), n)
+    # Initial ring: a small circle in the plane of the two main axes of the goals.
+    _, _, vt = np.linalg.svd(goals, full_matrices=False)
+    plane = vt[:2] if len(vt) >= 2 else np.eye(2, goals.shape[1])
+    ang = 2.0 * np.pi * np.arange(big_m) / big_m
+    neurons = 0.05 * (np.cos(ang)[:, None] * plane[0] + np.sin(ang)[:, None] * plane[1])
+    rng = np.random.default_rng(seed)
+    perms = np.stack([rng.permutation(n) for _ in range(max_epochs)])
+    winner, epochs = _train(goals, np.ascontiguousarray(neurons), perms, learning_rate,
+                            gain_decay, 10.0 + 0.06 * n, delta)
+    order = np.argsort(winner, kind='stable')
+    start = int(np.flatnonzero(order == 0)[0])
+    return np.roll(order, -start), epochs
