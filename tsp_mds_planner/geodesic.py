@@ -217,8 +217,10 @@ class GeodesicMetric:
         chain = [int(last[0])]
         while chain[-1] != first:
             chain.append(int(self.reflex_pred[first, chain[-1]]))
-        verts = self.map.vertices[self.reflex[chain[::-1]]]
-        return np.vstack([a, verts, b])
+        pts = np.vstack([a, self.map.vertices[self.reflex[chain[::-1]]], b])
+        # A point sitting on a reflex vertex would repeat it.
+        keep = np.concatenate([[True], np.any(pts[1:] != pts[:-1], axis=1)])
+        return pts[keep]
 
     def tour_path(self, ps: PointSet, order) -> np.ndarray:
         """Closed polyline visiting the points in ``order`` and returning to the first."""

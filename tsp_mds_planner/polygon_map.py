@@ -43,11 +43,10 @@ def _ring_array(points, name: str) -> np.ndarray:
         arr = arr[np.asarray(keep)]
     if len(np.unique(arr, axis=0)) < 3:
         raise InvalidMapError(f'{name}: fewer than 3 distinct points')
-    ring = LinearRing(arr)
-    if not ring.is_simple:
+    if np.linalg.matrix_rank(arr - arr.mean(axis=0), tol=1e-12 * np.ptp(arr).max()) < 2:
+        raise InvalidMapError(f'{name}: ring has zero area (all points collinear)')
+    if not LinearRing(arr).is_simple:
         raise InvalidMapError(f'{name}: ring is self-intersecting')
-    if Polygon(ring).area <= 0.0:
-        raise InvalidMapError(f'{name}: ring has zero area')
     return arr
 
 

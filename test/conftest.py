@@ -1,0 +1,84 @@
+"""Shared fixtures: small named maps and a generator of random maps with holes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Polygon
+
+from tsp_mds_planner import PolygonMap
+
+SQUARE = [[0, 0], [10, 0], [10, 10], [0, 10]]
+# L-shaped corridor: the shortest path between the arms bends at the inner corner (4, 4).
+L_CORRIDOR = [[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]]
+# Two rooms joined by a door in the wall x = 5 (door between y = 4 and y = 6).
+TWO_ROOMS_BOUNDARY = [[0, 0], [10, 0], [10, 10], [0, 10]]
+TWO_ROOMS_WALLS = [[[4.9, 0], [5.1, 0], [5.1, 4], [4.9, 4]],
+                   [[4.9, 6], [5.1, 6], [5.1, 10], [4.9, 10]]]
+
+
+@pytest.fixture
+def square_map() -> PolygonMap:
+    """A 10 m square without obstacles."""
+    return PolygonMap.from_rings(SQUARE)
+
+
+@pytest.fixture
+def l_corridor() -> PolygonMap:
+    """An L-shaped corridor (concave boundary, one reflex corner)."""
+    return PolygonMap.from_rings(L_CORRIDOR)
+
+
+@pytest.fixture
+def two_rooms() -> PolygonMap:
+    """Two rooms with a door (walls touch the boundary: they are clipped and merged)."""
+    return PolygonMap.from_rings(TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS)
+
+
+def random_map(seed: int, *, holes: int = 6, concave: bool = True):
+    """A random concave boundary with disjoint random holes; returns (boundary, obstacles)."""
+    rng = np.random.default_rng(seed)
+    if concave:
+        k = 12
+        ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+        rad = rng.uniform(6, 10, k)
+        boundary = np.column_stack([10 + rad * np.cos(ang), 10 + rad * np.sin(ang)])
+    else:
+        boundary = np.array(SQUARE, float) * 2
+    region = Polygon(boundary)
+    if not region.is_valid:
+        region = shapely.make_valid(region)
+    obstacles, taken = [], []
+    tries = 0
+    while len(obstacles) < holes and tries < 500:
+        tries += 1
+        c = rng.uniform(boundary.min(0), boundary.max(0))
+        r = rng.uniform(0.5, 1.8)
+        m = int(rng.integers(3, 8))
+        a = np.sort(rng.uniform(0, 2 * np.pi, m))
+        rr = r * rng.uniform(0.4, 1.0, m)
+        ring = np.column_stack([c[0] + rr * np.cos(a), c[1] + rr * np.sin(a)])
+        poly = Polygon(ring)
+        if not poly.is_valid or poly.area < 0.05:
+            continue
+        if not region.buffer(-0.3).contains(poly):
+            continue
+        if any(poly.distance(t) < 0.3 for t in taken):
+            continue
+        taken.append(poly)
+        obstacles.append(ring)
+    return boundary, obstacles
+
+
+def random_free_points(pmap: PolygonMap, n: int, seed: int) -> np.ndarray:
+    """n uniform random points in the largest free-space component."""
+    rng = np.random.default_rng(seed)
+    comp = pmap.components[0]
+    lo, hi = np.asarray(comp.bounds[:2]), np.asarray(comp.bounds[2:])
+    out = []
+    while len(out) < n:
+        p = rng.uniform(lo, hi, (4 * n, 2))
+        inside = shapely.contains_xy(comp, p[:, 0], p[:, 1])
+        out.extend(p[inside])
+    return np.asarray(out[:n])

@@ -1,0 +1,109 @@
+"""TourPlanner: valid tours, near-optimal on small cases, exact lengths, determinism."""
+
+import itertools
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import LineString
+
+from tsp_mds_planner import (InvalidGoalsError, MapParams, PolygonMap, SolverParams,
+                             TourPlanner)
+
+from conftest import SQUARE, random_free_points, random_map
+
+
+@pytest.fixture(scope='module')
+def planner():
+    boundary, obstacles = random_map(11, holes=8)
+    return TourPlanner.precompute(PolygonMap.from_rings(boundary, obstacles),
+                                  MapParams(embedding_dim=8))
+
+
+def _brute_force(dist: np.ndarray) -> float:
+    n = len(dist)
+    perms = np.array(list(itertools.permutations(range(1, n))))
+    tours = np.hstack([np.zeros((len(perms), 1), int), perms])
+    return float(dist[tours, np.roll(tours, -1, axis=1)].sum(axis=1).min())
+
+
+def _true_length(planner, goals, order):
+    ps = planner.metric.point_set(goals)
+    d = planner.metric.distance_matrix(ps)
+    return float(d[order, np.roll(order, -1)].sum())
+
+
+@pytest.mark.parametrize('seed', range(8))
+def test_default_mode_near_brute_force_optimum(planner, seed):
+    """On n <= 9 the default mode is within 2 % of the brute-force optimal tour."""
+    n = 6 + seed % 4
+    goals = random_free_points(planner.map, n, 100 + seed)
+    tour = planner.plan(goals)
+    d = planner.metric.distance_matrix(planner.metric.point_set(goals))
+    assert tour.length <= 1.02 * _brute_force(d) + 1e-9
+
+
+@pytest.mark.parametrize('refine', ['none', 'embedding', 'geodesic'])
+def test_tours_are_valid_and_lengths_exact(planner, refine):
+    """Every mode returns a permutation starting at 0 whose length is its true geodesic."""
+    goals = random_free_points(planner.map, 60, 5)
+    tour = planner.plan(goals, SolverParams(refine=refine, seed=3))
+    assert tour.order[0] == 0
+    assert sorted(tour.order.tolist()) == list(range(60))
+    assert tour.length == pytest.approx(_true_length(planner, goals, tour.order), rel=1e-9)
+    seg = np.linalg.norm(np.diff(tour.path, axis=0), axis=1).sum()
+    assert seg == pytest.approx(tour.length, rel=1e-9)
+    assert np.allclose(tour.path[0], goals[0]) and np.allclose(tour.path[-1], goals[0])
+    free = planner.map.free_space.buffer(1e-6)
+    assert shapely.covers(free, LineString(tour.path))
+
+
+def test_refinement_improves_on_the_papers_method(planner):
+    """Over several seeds geodesic <= embedding-refined and <= plain SOM tours on average."""
+    goals = random_free_points(planner.map, 80, 6)
+    mean = {r: np.mean([planner.plan(goals, SolverParams(refine=r, seed=s)).length
+                        for s in range(4)]) for r in ('none', 'embedding', 'geodesic')}
+    assert mean['geodesic'] <= mean['embedding'] + 1e-9
+    assert mean['geodesic'] < mean['none']
+
+
+def test_same_seed_same_tour(planner):
+    """A fixed seed reproduces the tour exactly; another seed may differ but is valid."""
+    goals = random_free_points(planner.map, 40, 7)
+    a = planner.plan(goals, SolverParams(seed=5))
+    b = planner.plan(goals, SolverParams(seed=5))
+    assert np.array_equal(a.order, b.order) and a.length == b.length
+    c = planner.plan(goals, SolverParams(seed=6))
+    assert sorted(c.order.tolist()) == list(range(40))
+
+
+@pytest.mark.parametrize('goals, expected', [
+    ([[1, 1]], 0.0),
+    ([[1, 1], [4, 5]], 10.0),
+    ([[1, 1], [1, 1], [4, 5]], 10.0),
+])
+def test_tiny_and_duplicate_requests(goals, expected):
+    """One goal, two goals and duplicate goals are valid requests."""
+    planner = TourPlanner.precompute(PolygonMap.from_rings(SQUARE))
+    tour = planner.plan(goals)
+    assert tour.length == pytest.approx(expected)
+    assert sorted(tour.order.tolist()) == list(range(len(goals)))
+
+
+def test_precompute_reports_stages_and_can_be_cancelled(l_corridor):
+    """Progress is reported per stage; a cancelled precompute raises PrecomputeCancelled."""
+    from tsp_mds_planner import PrecomputeCancelled
+    from tsp_mds_planner.planner import STAGES
+    seen = []
+    TourPlanner.precompute(l_corridor, progress=lambda stage, s, info: seen.append(stage))
+    assert seen == list(STAGES)
+    with pytest.raises(PrecomputeCancelled):
+        TourPlanner.precompute(l_corridor, cancelled=lambda: True)
+
+
+def test_outside_goal_rejected(planner):
+    """A goal outside the free space is rejected naming its index."""
+    goals = random_free_points(planner.map, 5, 8)
+    goals[3] = [-50, -50]
+    with pytest.raises(InvalidGoalsError, match=r'goals \[3\] are outside the free space'):
+        planner.plan(goals)

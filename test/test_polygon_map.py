@@ -1,0 +1,106 @@
+"""PolygonMap: validation messages, repair (merge, clip, inflate), components, goal checks."""
+
+import numpy as np
+import pytest
+
+from tsp_mds_planner import InvalidGoalsError, InvalidMapError, PolygonMap, UnreachableGoalError
+
+from conftest import SQUARE
+
+
+@pytest.mark.parametrize('boundary, obstacles, message', [
+    ([[0, 0], [1, 0]], [], r'^boundary: fewer than 3 distinct points$'),
+    ([[0, 0], [1, 0], [1, 0], [0, 0]], [], r'^boundary: fewer than 3 distinct points$'),
+    ([[0, 0], [1, float('nan')], [1, 1]], [], r'^boundary: point 1 is not finite'),
+    ([[0, 0], [float('inf'), 0], [1, 1]], [], r'^boundary: point 1 is not finite'),
+    ([[0, 0], [2, 2], [2, 0], [0, 2]], [], r'^boundary: ring is self-intersecting$'),
+    (SQUARE, [[[1, 1], [2, 1]]], r'^obstacle 0: fewer than 3 distinct points$'),
+    (SQUARE, [[[1, 1], [2, 1], [2, 2]], [[3, 3], [5, 5], [5, 3], [3, 5]]],
+     r'^obstacle 1: ring is self-intersecting$'),
+    (SQUARE, [[[-1, -1], [11, -1], [11, 11], [-1, 11]]], r'^free space is empty$'),
+    ([[0, 0], [1, 0], [2, 0]], [], r'^boundary: ring has zero area \(all points collinear\)$'),
+    ([[0, 0], [1], [1, 1]], [], r'^boundary: points must be'),
+])
+def test_rejections(boundary, obstacles, message):
+    """Each invalid map is rejected with a message naming the ring and the problem."""
+    with pytest.raises(InvalidMapError, match=message):
+        PolygonMap.from_rings(boundary, obstacles)
+
+
+def test_too_many_vertices():
+    """A map with more free-space vertices than max_map_vertices is rejected."""
+    with pytest.raises(InvalidMapError, match=r'map has 4 free-space vertices, more than '
+                                              r'max_map_vertices=3'):
+        PolygonMap.from_rings(SQUARE, max_map_vertices=3)
+
+
+def test_empty_after_inflation():
+    """Inflating by a radius that closes the free space says so."""
+    with pytest.raises(InvalidMapError, match='free space is empty after inflating'):
+        PolygonMap.from_rings(SQUARE, robot_radius=6.0)
+
+
+def test_overlapping_obstacles_merge_and_crossing_is_clipped():
+    """Overlapping obstacles become one hole; an obstacle crossing the boundary is clipped."""
+    m = PolygonMap.from_rings(SQUARE, [[[2, 2], [4, 2], [4, 4], [2, 4]],
+                                       [[3, 3], [5, 3], [5, 5], [3, 5]],
+                                       [[8, 4], [12, 4], [12, 6], [8, 6]]])
+    assert m.num_obstacles == 1
+    assert len(m.components) == 1
+    assert m.free_space.area == pytest.approx(100 - 7 - 4)
+    assert m.free_space.exterior.coords[0] is not None
+    # The clipped obstacle notches the boundary: 4 + 4 extra boundary vertices.
+    assert len(m.rings[0]) == 8
+
+
+def test_orientation_and_reflex_vertices(l_corridor):
+    """Rings keep free space on the left; the L-corridor has exactly one reflex corner."""
+    assert l_corridor.is_reflex.sum() == 1
+    assert l_corridor.vertices[l_corridor.is_reflex][0].tolist() == [4.0, 4.0]
+    m = PolygonMap.from_rings(list(reversed(SQUARE)), [[[4, 4], [6, 4], [6, 6], [4, 6]]])
+    assert m.is_reflex.sum() == 4  # the hole's corners, whatever the input orientation
+    assert set(map(tuple, m.vertices[m.is_reflex])) == {(4, 4), (6, 4), (6, 6), (4, 6)}
+
+
+def test_robot_radius_inflates_with_mitre_joins():
+    """Inflation keeps a square obstacle a square (mitre joins, no vertex blow-up)."""
+    m = PolygonMap.from_rings(SQUARE, [[[4, 4], [6, 4], [6, 6], [4, 6]]], robot_radius=0.5)
+    assert m.num_vertices == 8
+    assert m.free_space.area == pytest.approx(9 * 9 - 3 * 3)
+
+
+def test_components_and_unreachable_goals():
+    """A wall across the map makes two components; goals on both sides are rejected."""
+    m = PolygonMap.from_rings(SQUARE, [[[-1, 4], [11, 4], [11, 6], [-1, 6]]])
+    assert len(m.components) == 2
+    m.validate_goals([[1, 1], [9, 2]])
+    with pytest.raises(UnreachableGoalError, match=r'goals \[1\] are not reachable from goal 0'):
+        m.validate_goals([[1, 1], [1, 9], [2, 2]])
+
+
+def test_goal_rejections(two_rooms):
+    """Outside, NaN, empty and too many goals are rejected naming the goal indices."""
+    with pytest.raises(InvalidGoalsError, match=r'goals \[1, 3\] are outside the free space'):
+        two_rooms.validate_goals([[1, 1], [5, 1], [2, 2], [20, 20]])
+    with pytest.raises(InvalidGoalsError, match=r'goals \[0\] are not finite'):
+        two_rooms.validate_goals([[np.nan, 1]])
+    with pytest.raises(InvalidGoalsError, match='no goals given'):
+        two_rooms.validate_goals([])
+    with pytest.raises(InvalidGoalsError, match='3 goals, more than max_goals=2'):
+        two_rooms.validate_goals([[1, 1]] * 3, max_goals=2)
+
+
+def test_snap_tolerance(square_map):
+    """Goals just outside are snapped inside within snap_tolerance, rejected beyond it."""
+    pts, _ = square_map.validate_goals([[5, 5], [10.05, 5]], snap_tolerance=0.1)
+    assert 9.99 < pts[1, 0] < 10.0 and pts[1, 1] == 5
+    assert square_map.component_of(pts).tolist() == [0, 0]
+    with pytest.raises(InvalidGoalsError, match=r'goals \[1\] are outside the free space '
+                                                r'\(beyond snap_tolerance=0.01\)'):
+        square_map.validate_goals([[5, 5], [10.05, 5]], snap_tolerance=0.01)
+
+
+def test_goals_on_boundary_are_free(square_map):
+    """Goals on the boundary and on vertices are in the (closed) free space."""
+    pts, comp = square_map.validate_goals([[0, 0], [5, 0], [10, 10]])
+    assert comp == 0 and len(pts) == 3

@@ -1,0 +1,116 @@
+"""Command line planner ``tsp_mds_plan``: plan a tour on a map file, print it or its JSON.
+
+Exit codes: 0 success, 2 bad input (one ``error: ...`` line on stderr), 1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Sequence
+
+from .errors import PlannerInputError
+from .map_io import load_goals, load_map
+from .params import REFINE_MODES, MapParams, SolverParams
+from .planner import TourPlanner
+from .polygon_map import PolygonMap
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the package's one-line error convention (exit code 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f'error: {message}\n')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``tsp_mds_plan`` argument parser."""
+    p = _Parser(prog='tsp_mds_plan',
+                description='Plan a short collision-free closed tour through goals in a '
+                            'polygonal map (SOM on an MDS embedding of geodesic distances).')
+    p.add_argument('--map', required=True, metavar='MAP',
+                   help='map file: our YAML, or a CTU text format')
+    p.add_argument('--goals', metavar='GOALS',
+                   help="goals file (YAML 'goals:' list or 'x y' lines); default: the map's goals")
+    p.add_argument('--refine', choices=REFINE_MODES, default=SolverParams.refine,
+                   help='tour refinement (default: %(default)s)')
+    p.add_argument('--embedding-dim', type=int, default=MapParams.embedding_dim, metavar='M',
+                   help='dimension of the MDS embedding (default: %(default)s)')
+    p.add_argument('--robot-radius', type=float, default=0.0, metavar='R',
+                   help='inflate obstacles / shrink the boundary by R metres (default: 0)')
+    p.add_argument('--seed', type=int, default=0, metavar='S',
+                   help='seed of all random choices (default: 0)')
+    p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
+    p.add_argument('--plot', metavar='OUT.png', help='write a PNG of map, goals and tour')
+    return p
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Plan for parsed arguments; return the JSON-ready result."""
+    map_file = load_map(args.map)
+    goals = load_goals(args.goals) if args.goals else map_file.goals
+    if goals is None:
+        raise PlannerInputError(f'{args.map}: the map has no goals; give --goals')
+    map_params = MapParams(embedding_dim=args.embedding_dim, robot_radius=args.robot_radius)
+    solver = SolverParams(refine=args.refine, seed=args.seed)
+    t0 = time.perf_counter()
+    pmap = PolygonMap.from_rings(map_file.boundary, map_file.obstacles,
+                                 robot_radius=map_params.robot_radius,
+                                 max_map_vertices=map_params.max_map_vertices,
+                                 frame_id=map_file.frame_id)
+    planner = TourPlanner.precompute(pmap, map_params)
+    precompute_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tour = planner.plan(goals, solver)
+    plan_s = time.perf_counter() - t0
+    if args.plot:
+        from .plotting import plot_tour
+        plot_tour(args.plot, pmap, tour.goals, tour.path, tour.order,
+                  title=f'{args.map}: {len(tour.order)} goals, length {tour.length:.2f} m '
+                        f'(refine={args.refine})')
+    return {
+        'order': tour.order.tolist(),
+        'length': tour.length,
+        'path': tour.path.tolist(),
+        'precompute_s': precompute_s,
+        'plan_s': plan_s,
+        'map': {'vertices': pmap.num_vertices, 'obstacles': pmap.num_obstacles},
+        'embedding': {'dim': map_params.embedding_dim, 'stress': planner.stress},
+    }
+
+
+def _summary(result: dict, args: argparse.Namespace) -> str:
+    order = result['order']
+    shown = ' '.join(map(str, order[:40])) + (' ...' if len(order) > 40 else '')
+    return '\n'.join([
+        f'map {args.map}: {result["map"]["vertices"]} vertices, '
+        f'{result["map"]["obstacles"]} obstacles',
+        f'embedding: dim {result["embedding"]["dim"]}, stress {result["embedding"]["stress"]:.4f}',
+        f'tour ({len(order)} goals, refine={args.refine}): {shown}',
+        f'length {result["length"]:.3f} m (exact geodesic, closed)',
+        f'precompute {result["precompute_s"]:.3f} s, plan {result["plan_s"]:.3f} s',
+    ])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``tsp_mds_plan``."""
+    args = build_parser().parse_args(argv)
+    try:
+        result = run(args)
+    except PlannerInputError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2
+    except ImportError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(_summary(result, args))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""PNG pictures of a map, its goals and a tour (matplotlib, an optional dependency)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .polygon_map import PolygonMap
+
+
+def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
+              tour_path: np.ndarray | None = None, order: np.ndarray | None = None, *,
+              title: str = '') -> None:
+    """Write a PNG of the free space (obstacles grey), the goals and the tour polyline.
+
+    Raises ImportError with an install hint when matplotlib is missing.
+    """
+    try:
+        import matplotlib
+        matplotlib.use('Agg')
+        import matplotlib.pyplot as plt
+        from matplotlib.patches import PathPatch
+        from matplotlib.path import Path as MplPath
+    except ImportError as err:  # pragma: no cover - depends on the install
+        raise ImportError('plotting needs matplotlib: pip install "tsp_mds_planner[plot]"') from err
+
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+    bx0, by0 = pmap.input_boundary.min(axis=0)
+    bx1, by1 = pmap.input_boundary.max(axis=0)
+    ax.add_patch(plt.Rectangle((bx0, by0), bx1 - bx0, by1 - by0, color='0.55', zorder=0))
+    for poly in pmap.components:
+        verts, codes = [], []
+        for ring in (poly.exterior, *poly.interiors):
+            pts = np.asarray(ring.coords)
+            verts.extend(pts)
+            codes.extend([MplPath.MOVETO] + [MplPath.LINETO] * (len(pts) - 2)
+                         + [MplPath.CLOSEPOLY])
+        ax.add_patch(PathPatch(MplPath(verts, codes), facecolor='white', edgecolor='black',
+                               lw=0.6, zorder=1))
+    if tour_path is not None and len(tour_path) > 1:
+        ax.plot(tour_path[:, 0], tour_path[:, 1], '-', color='tab:blue', lw=1.2, zorder=2)
+    goals = np.asarray(goals).reshape(-1, 2)
+    ax.plot(goals[:, 0], goals[:, 1], 'o', color='tab:red', ms=3.5, zorder=3)
+    ax.plot(goals[:1, 0], goals[:1, 1], 's', color='tab:green', ms=7, zorder=4)
+    if order is not None and len(goals) <= 60:
+        for rank, g in enumerate(order):
+            ax.annotate(str(rank), goals[g], fontsize=6, xytext=(2, 2),
+                        textcoords='offset points', zorder=5)
+    ax.set_aspect('equal')
+    ax.set_xlim(bx0, bx1)
+    ax.set_ylim(by0, by1)
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(os.fspath(path))
+    plt.close(fig)

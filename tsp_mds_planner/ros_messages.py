@@ -1,0 +1,178 @@
+"""Conversions between ROS 2 messages and the planner core's numpy arrays.
+
+The polygon-map encoding (topic ``polygon_map``, ``geometry_msgs/msg/PolygonStamped``) is a
+contract shared by the node, the demo, tests and any other publisher: the points are closed rings
+one after another; a ring ends where a point repeats that ring's first point exactly; ring 0 is
+the outer boundary, every further ring an obstacle; an unclosed last ring is closed implicitly
+(so a plain one-ring PolygonStamped is a map without obstacles). Coordinates travel as float32
+(``geometry_msgs/msg/Point32``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point32, Pose, PoseArray, PoseStamped, PolygonStamped, Quaternion
+from nav_msgs.msg import Path
+import numpy as np
+from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension
+
+__all__ = [
+    'decode_polygon_map',
+    'encode_polygon_map',
+    'make_header',
+    'order_to_msg',
+    'path_to_xy',
+    'polyline_to_path',
+    'pose_array_to_xy',
+    'poses_to_path',
+    'quaternion_to_yaw',
+    'xy_to_pose_array',
+    'yaw_to_quaternion',
+]
+
+
+def _unclosed_ring(ring) -> np.ndarray:
+    """Return a ring as a (k, 2) float array without a repeated closing point."""
+    arr = np.asarray(ring, dtype=float).reshape(-1, 2)
+    if len(arr) > 1 and np.array_equal(arr[0], arr[-1]):
+        arr = arr[:-1]
+    return arr
+
+
+def encode_polygon_map(boundary, obstacles: Iterable = (), frame_id: str = '',
+                       stamp: Time | None = None) -> PolygonStamped:
+    """Encode a polygon map as a ``PolygonStamped`` of closed rings (boundary first).
+
+    Parameters
+    ----------
+    boundary:
+        (k, 2) outer ring; a repeated closing point is optional.
+    obstacles:
+        Obstacle rings, same rules as the boundary.
+    frame_id:
+        The map frame (empty: the receiving node's ``frame_id`` parameter).
+    stamp:
+        Header stamp (default: zero).
+    """
+    msg = PolygonStamped()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    points = []
+    for ring in (boundary, *obstacles):
+        arr = _unclosed_ring(ring)
+        if len(arr) == 0:
+            continue
+        # Each ring is written closed so the decoder can find where it ends.
+        for x, y in np.vstack([arr, arr[:1]]):
+            points.append(Point32(x=float(x), y=float(y), z=0.0))
+    msg.polygon.points = points
+    return msg
+
+
+def decode_polygon_map(msg: PolygonStamped) -> tuple[np.ndarray, list[np.ndarray], str]:
+    """Decode a ``PolygonStamped`` map into ``(boundary, obstacles, frame_id)``.
+
+    Rings are returned as unclosed (k, 2) float arrays; geometric validity is not checked here
+    (that is :meth:`~tsp_mds_planner.polygon_map.PolygonMap.from_rings`'s job). An empty message
+    gives an empty boundary.
+    """
+    rings: list[np.ndarray] = []
+    current: list[tuple[float, float]] = []
+    for p in msg.polygon.points:
+        xy = (float(p.x), float(p.y))
+        if current and xy == current[0]:
+            # The ring's first point repeats exactly: the ring is closed.
+            rings.append(np.asarray(current, dtype=float).reshape(-1, 2))
+            current = []
+        else:
+            current.append(xy)
+    if current:
+        rings.append(np.asarray(current, dtype=float).reshape(-1, 2))  # implicitly closed
+    boundary = rings[0] if rings else np.zeros((0, 2))
+    return boundary, rings[1:], msg.header.frame_id
+
+
+def yaw_to_quaternion(yaw: float) -> Quaternion:
+    """Return the quaternion of a rotation by ``yaw`` about z."""
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def quaternion_to_yaw(q: Quaternion) -> float:
+    """Return the rotation about z of a quaternion (its yaw)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def make_header(frame_id: str, stamp: Time | None = None) -> Header:
+    """Return a header with the given frame and stamp (zero stamp if None)."""
+    header = Header(frame_id=frame_id)
+    if stamp is not None:
+        header.stamp = stamp
+    return header
+
+
+def pose_array_to_xy(msg: PoseArray) -> np.ndarray:
+    """Return the (n, 2) x, y positions of a ``PoseArray``."""
+    return np.array([[p.position.x, p.position.y] for p in msg.poses],
+                    dtype=float).reshape(-1, 2)
+
+
+def xy_to_pose_array(xy, frame_id: str = '', stamp: Time | None = None,
+                     yaws: Sequence[float] | None = None) -> PoseArray:
+    """Return a ``PoseArray`` with one pose per (x, y) row (yaw 0 unless given)."""
+    msg = PoseArray(header=make_header(frame_id, stamp))
+    for i, (x, y) in enumerate(np.asarray(xy, dtype=float).reshape(-1, 2)):
+        pose = Pose()
+        pose.position.x, pose.position.y = float(x), float(y)
+        pose.orientation = yaw_to_quaternion(yaws[i] if yaws is not None else 0.0)
+        msg.poses.append(pose)
+    return msg
+
+
+def poses_to_path(poses: Sequence[Pose], header: Header) -> Path:
+    """Return a ``Path`` of the given poses, every pose stamped with ``header``."""
+    return Path(header=header, poses=[PoseStamped(header=header, pose=p) for p in poses])
+
+
+def polyline_to_path(xy, header: Header) -> Path:
+    """Return a ``Path`` along a polyline, each pose oriented along the direction of travel.
+
+    A pose takes the direction of the segment leaving it; the last pose (and any pose whose
+    outgoing segment has zero length) keeps the previous direction.
+    """
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    yaws = np.zeros(len(pts))
+    yaw = 0.0
+    # The first non-degenerate segment also orients the poses before it.
+    steps = np.diff(pts, axis=0)
+    moving = np.flatnonzero(np.any(steps != 0.0, axis=1))
+    if len(moving):
+        yaw = math.atan2(steps[moving[0], 1], steps[moving[0], 0])
+    for i in range(len(pts)):
+        if i < len(steps) and np.any(steps[i] != 0.0):
+            yaw = math.atan2(steps[i, 1], steps[i, 0])
+        yaws[i] = yaw
+    poses = []
+    for (x, y), a in zip(pts, yaws):
+        pose = Pose()
+        pose.position.x, pose.position.y = float(x), float(y)
+        pose.orientation = yaw_to_quaternion(float(a))
+        poses.append(pose)
+    return poses_to_path(poses, header)
+
+
+def path_to_xy(msg: Path) -> np.ndarray:
+    """Return the (k, 2) x, y positions of a ``Path``."""
+    return np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses],
+                    dtype=float).reshape(-1, 2)
+
+
+def order_to_msg(order: Sequence[int]) -> Int32MultiArray:
+    """Return a visiting order as a one-dimensional ``Int32MultiArray`` (label ``order``)."""
+    data = [int(i) for i in order]
+    msg = Int32MultiArray(data=data)
+    msg.layout.dim = [MultiArrayDimension(label='order', size=len(data), stride=len(data))]
+    return msg
