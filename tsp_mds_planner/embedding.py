@@ -9,15 +9,11 @@ minimizes the weighted raw stress ``sum_ij w_ij (|x_i - x_j| - d_ij)^2`` with we
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
 from scipy.linalg import eigh
-
-# numba's default threading layer must not be entered from two threads at once.
-_PARALLEL_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,13 +56,15 @@ def classical_mds(dist: np.ndarray, dim: int) -> np.ndarray:
     return x
 
 
-@nb.njit(cache=True, parallel=True, fastmath=True)
+# Single-threaded on purpose: under load (a robot's other processes, or a request being planned
+# while a map precomputes) a 2-thread prange ran 2-3x slower than one thread here.
+@nb.njit(cache=True, fastmath=True)
 def _guttman_step(x, dist, w, weighted):
     """One pass over all pairs: B(X) X and the raw stress of X (w ignored unless weighted)."""
     n, m = x.shape
     bx = np.zeros((n, m))
     stress = np.zeros(n)
-    for i in nb.prange(n):
+    for i in range(n):
         acc = np.zeros(m)
         diag = 0.0
         st = 0.0
@@ -135,19 +133,17 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
         return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
     dist = np.ascontiguousarray(dist)
     x = np.ascontiguousarray(x)
-    stress = np.inf
     it = 0
-    with _PARALLEL_LOCK:
-        # Each step returns B(X)X and the stress of the X it was given.
-        bx, stress = _guttman_step(x, dist, w, weighted)
-        for it in range(1, max_iter + 1):
-            x_new = bx / n if not weighted else v_pinv @ bx
-            bx, new = _guttman_step(x_new, dist, w, weighted)
-            if new > stress:
-                break
-            x = x_new
-            done = stress - new < tolerance * stress
-            stress = new
-            if done:
-                break
+    # Each step returns B(X)X and the stress of the X it was given.
+    bx, stress = _guttman_step(x, dist, w, weighted)
+    for it in range(1, max_iter + 1):
+        x_new = bx / n if not weighted else v_pinv @ bx
+        bx, new = _guttman_step(x_new, dist, w, weighted)
+        if new > stress:
+            break
+        x = x_new
+        done = stress - new < tolerance * stress
+        stress = new
+        if done:
+            break
     return Embedding(coords=x, stress=float(np.sqrt(stress / norm)), iterations=it)

@@ -198,7 +198,7 @@ class TourPlanner:
 
 
 def _auto_kicks(n: int) -> int:
-    return int(min(20000, max(200, 30 * n)))
+    return int(min(20000, max(100, 4 * n)))
 
 
 def _knn(coords: np.ndarray, k: int) -> np.ndarray:
