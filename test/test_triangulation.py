@@ -71,11 +71,17 @@ def test_steiner_refinement_gets_embedded():
     """With cdt_min_angle the Steiner points are embedded and lifting stays exact there."""
     boundary, obstacles = random_map(8, holes=4)
     pmap = PolygonMap.from_rings(boundary, obstacles)
-    planner = TourPlanner.precompute(pmap, MapParams(cdt_min_angle=25, embedding_dim=5))
+    planner = TourPlanner.precompute(pmap, MapParams(cdt_min_angle=30, embedding_dim=5))
     tri = planner.triangulation
     assert len(tri.steiner_points) > 0
     assert planner.vertex_coords.shape == (len(tri.vertices), 5)
     np.testing.assert_allclose(planner.lift(tri.steiner_points),
                                planner.vertex_coords[pmap.num_vertices:], atol=1e-9)
+    # Steiner points (also those splitting boundary edges) are embedded like map vertices.
+    assert np.all(tri.vertex_component == 0)
+    dist = planner.metric.distance_matrix(planner.metric.point_set(tri.vertices))
+    emb = np.linalg.norm(planner.vertex_coords[:, None] - planner.vertex_coords[None], axis=2)
+    iu = np.triu_indices(len(dist), 1)
+    assert np.mean(np.abs(emb[iu] - dist[iu]) / dist[iu]) < 0.1
     goals = random_free_points(pmap, 12, 0)
     assert sorted(planner.plan(goals).order.tolist()) == list(range(12))

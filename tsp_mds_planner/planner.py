@@ -116,9 +116,7 @@ class TourPlanner:
         done('vertex distances', t0, vertices=len(tri.vertices))
 
         t0 = time.perf_counter()
-        comp = pmap.component_of_vertex
-        if len(tri.steiner_points):
-            comp = np.concatenate([comp, pmap.component_of(tri.steiner_points)])
+        comp = tri.vertex_component
         coords = np.zeros((len(tri.vertices), params.embedding_dim))
         embeddings = []
         for c in range(len(pmap.components)):

@@ -100,11 +100,14 @@ class Triangulation:
         points of the refinement.
     triangles:
         (T, 3) vertex indices of each triangle.
+    vertex_component:
+        (N,) free-space component of each vertex.
     """
 
     vertices: np.ndarray
     triangles: np.ndarray
     num_map_vertices: int
+    vertex_component: np.ndarray
     _grid: tuple
 
     @classmethod
@@ -132,8 +135,12 @@ class Triangulation:
         # Drop triangles that are not in the free space (outside the boundary of a component
         # whose boundary triangle treats as a hole's exterior, e.g. between components).
         cen = verts[tris].mean(axis=1)
-        inside = pmap.component_of(cen) >= 0
-        tris = tris[inside]
+        tri_comp = pmap.component_of(cen)
+        tris = tris[tri_comp >= 0]
+        # Components of the vertices from their triangles: Steiner points on a boundary edge may
+        # test as a hair outside the free space themselves.
+        vertex_comp = np.full(len(verts), -1, dtype=np.int64)
+        vertex_comp[tris.ravel()] = np.repeat(tri_comp[tri_comp >= 0], 3)
         tri_pts = np.ascontiguousarray(verts[tris])
         lo = verts.min(axis=0)
         span = np.maximum(np.ptp(verts, axis=0), 1e-9)
@@ -142,7 +149,7 @@ class Triangulation:
         ny = int(span[1] / h) + 1
         start, items = _grid_triangles(tri_pts, float(lo[0]), float(lo[1]), h, nx, ny)
         return cls(vertices=verts, triangles=tris, num_map_vertices=pmap.num_vertices,
-                   _grid=(tri_pts, start, items, float(lo[0]), float(lo[1]), h, nx, ny))
+                   vertex_component=vertex_comp, _grid=(tri_pts, start, items, float(lo[0]), float(lo[1]), h, nx, ny))
 
     @property
     def steiner_points(self) -> np.ndarray:
