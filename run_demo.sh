@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Plans on the default map with the command-line tool in .venv (see .ci/venv.sh).
-# Extra arguments go to tsp_mds_plan, e.g. ./run_demo.sh --help
+# The README's main command: runs the ROS 2 node on the default map over real topics (see
+# tsp_mds_planner/demo.py) in .venv (see .ci/venv.sh): it publishes the map and its goals, prints
+# the tour and writes tour.png. Extra arguments go to tsp_mds_demo, e.g. ./run_demo.sh --help
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
 source .ci/venv.sh
-exec .venv/bin/tsp_mds_plan --map config/maps/default.yaml "$@"
+exec .venv/bin/tsp_mds_demo "$@"

@@ -10,6 +10,9 @@ SHARE = f'share/{PACKAGE}'
 # Console scripts, one 'name = module:function' per entry; add new tools here.
 CONSOLE_SCRIPTS = [
     'tsp_mds_plan = tsp_mds_planner.cli:main',
+    'tsp_mds_planner_node = tsp_mds_planner.node:main',
+    'tsp_mds_demo = tsp_mds_planner.demo:main',
+    'tsp_mds_benchmark = tsp_mds_planner.benchmark:main',
 ]
 
 setup(

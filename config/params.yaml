@@ -1,3 +1,35 @@
-# ROS 2 parameters of the tsp_mds_planner node (`--params-file`); filled in with the node.
-/tsp_mds_planner:
+# ROS 2 parameters of the tsp_mds_planner node, loaded with
+#   tsp_mds_planner_node --ros-args --params-file config/params.yaml
+# (installed to share/tsp_mds_planner/config/). The values are the defaults.
+# "Map-dependent" parameters re-run the precompute on the current map when changed at run time;
+# the others take effect with the next request. Invalid values are rejected with a reason.
+# '/**/tsp_mds_planner' matches the node in any namespace (one node per robot namespace).
+/**/tsp_mds_planner:
   ros__parameters:
+    # --- map and frames -------------------------------------------------------------------
+    frame_id: map              # map frame when a map's header.frame_id is empty (map-dependent)
+    robot_radius: 0.0          # m, >= 0: obstacles inflated, boundary shrunk (map-dependent)
+    max_map_vertices: 5000     # maps with more free-space vertices are rejected (map-dependent)
+    # --- embedding (SMACOF multidimensional scaling of geodesic distances) -----------------
+    embedding_dim: 10          # dimension m of the embedding, 2..32 (map-dependent)
+    mds_max_iter: 300          # maximum SMACOF iterations (map-dependent)
+    mds_tolerance: 1.0e-05     # stop at this relative stress decrease, in (0, 1) (map-dependent)
+    mds_weight_exponent: 0.0   # weights d^-e: 0 plain stress, 1 Sammon-like, 0..4 (map-dependent)
+    # --- constrained Delaunay triangulation used to lift goals into the embedding ----------
+    cdt_max_area: 0.0          # m^2; > 0 refines the CDT to triangles no larger (map-dependent)
+    cdt_min_angle: 0.0         # degrees, 0..34; > 0 quality refinement (map-dependent)
+    # --- per-request solver ------------------------------------------------------------------
+    refine: geodesic           # none (SOM order only) | embedding (2-opt/Or-opt in R^m) | geodesic
+    seed: 0                    # seed of every random choice, 0..2^31-1
+    snap_tolerance: 0.0        # m: goals this close outside the free space are snapped onto it
+    max_goals: 5000            # requests with more goals are rejected
+    som_neurons_per_goal: 2.5  # SOM ring size as a multiple of the number of goals, 1..10
+    som_learning_rate: 0.6     # SOM learning rate mu, (0, 1]
+    som_gain_decay: 0.1        # SOM neighbourhood gain decay alpha per epoch, (0, 1)
+    som_max_epochs: 200        # upper bound on SOM epochs
+    geodesic_neighbours: 10    # candidate neighbours per goal of the geodesic local search, 2..50
+    refine_kicks: -1           # geodesic iterated local search rounds; -1 automatic, 0 none
+    # --- node behaviour ----------------------------------------------------------------------
+    return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
+    max_pending_requests: 16   # requests waiting for a map; overflow drops the oldest
+    replan_on_map_change: true # re-plan the last answered request when a new map is ready

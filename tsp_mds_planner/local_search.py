@@ -135,9 +135,9 @@ def _move_segment(tour, pos, i, seg_len, u, reverse):
 
 
 @nb.njit(cache=True)
-def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht):
+def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len):
     n = tour.shape[0]
-    for seg_len in range(1, 4):
+    for seg_len in range(1, max_len + 1):
         if n < seg_len + 3:
             break
         i = pos[a]
@@ -182,7 +182,7 @@ def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht):
 
 
 @nb.njit(cache=True)
-def _local_search(tour, pos, neigh, dd, queue, inq, ht):
+def _local_search(tour, pos, neigh, dd, queue, inq, ht, max_len):
     """Run 2-opt + Or-opt from the queued cities until no move improves; return the gain."""
     n = tour.shape[0]
     gain = 0.0
@@ -192,7 +192,7 @@ def _local_search(tour, pos, neigh, dd, queue, inq, ht):
         inq[a] = False
         g = _try_2opt(a, tour, pos, neigh, dd, queue, inq, ht)
         if g == 0.0:
-            g = _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht)
+            g = _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len)
         if g > 0.0:
             gain += g
             _push(queue, inq, ht, a)
@@ -200,7 +200,7 @@ def _local_search(tour, pos, neigh, dd, queue, inq, ht):
 
 
 @nb.njit(cache=True)
-def _improve(tour, neigh, dd, kicks, max_seg, rand):
+def _improve(tour, neigh, dd, kicks, max_seg, rand, kick_len):
     n = tour.shape[0]
     pos = np.empty(n, dtype=np.int64)
     for i in range(n):
@@ -210,7 +210,7 @@ def _improve(tour, neigh, dd, kicks, max_seg, rand):
     ht = np.zeros(2, dtype=np.int64)
     for i in range(n):
         _push(queue, inq, ht, tour[i])
-    _local_search(tour, pos, neigh, dd, queue, inq, ht)
+    _local_search(tour, pos, neigh, dd, queue, inq, ht, 3)
     if n < 8:
         return tour
     length = tour_length(tour, dd)
@@ -233,7 +233,7 @@ def _improve(tour, neigh, dd, kicks, max_seg, rand):
         _move_segment(tour, pos, (i + 1) % n, lb, c1, False)
         for y in (p, b0, b1, c0, c1, q):
             _push(queue, inq, ht, y)
-        new_length = length + delta - _local_search(tour, pos, neigh, dd, queue, inq, ht)
+        new_length = length + delta - _local_search(tour, pos, neigh, dd, queue, inq, ht, kick_len)
         if new_length < length - _EPS:
             length = new_length
             best[:] = tour
@@ -245,7 +245,7 @@ def _improve(tour, neigh, dd, kicks, max_seg, rand):
 
 
 def improve_tour(order: np.ndarray, neighbours: np.ndarray, dd: tuple, *, kicks: int = 0,
-                 seed: int = 0) -> np.ndarray:
+                 seed: int = 0, max_segment: int = 50, kick_len: int = 3) -> np.ndarray:
     """Improve a closed tour by 2-opt + Or-opt, then ``kicks`` rounds of iterated local search.
 
     ``neighbours`` is an (n, K) array of candidate cities per city sorted by increasing
@@ -258,9 +258,9 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dd: tuple, *, kicks:
         return tour
     rng = np.random.default_rng(seed)
     rand = rng.integers(0, 2**31 - 1, size=(max(kicks, 0), 3), dtype=np.int64)
-    max_seg = max(1, min(50, n // 8))
+    max_seg = max(1, min(max_segment, n // 8))
     out = _improve(tour, np.ascontiguousarray(neighbours, dtype=np.int64), dd, int(kicks),
-                   max_seg, rand)
+                   max_seg, rand, kick_len)
     start = int(np.flatnonzero(out == order[0])[0])
     return np.roll(out, -start)
 

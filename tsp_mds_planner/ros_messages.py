@@ -14,7 +14,7 @@ import math
 from typing import Iterable, Sequence
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point32, Pose, PoseArray, PoseStamped, PolygonStamped, Quaternion
+from geometry_msgs.msg import Point32, PolygonStamped, Pose, PoseArray, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 import numpy as np
 from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension

@@ -28,7 +28,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 import shapely
-from shapely.geometry import Polygon, box
+from shapely.geometry import box, Polygon
 from shapely.geometry.polygon import orient
 
 __all__ = [
@@ -75,7 +75,7 @@ def _make(name: str, boundary: np.ndarray, obstacles: Sequence[np.ndarray],
 # ------------------------------------------------------------------------------- families
 def rooms_doors(rows: int = 3, cols: int = 4, room: float = 10.0, wall: float = 0.3,
                 door: float = 1.6, furniture: int = 2, seed: int = 0) -> SyntheticMap:
-    """A ``rows`` x ``cols`` grid of square rooms; every inner wall has one door.
+    """Build a ``rows`` x ``cols`` grid of square rooms; every inner wall has one door.
 
     Walls are obstacles touching the boundary (the free space's outer ring gets notches);
     ``furniture`` random boxes are placed in every room, clear of walls and door openings.
@@ -144,7 +144,7 @@ def convex_clutter(count: int = 40, size: float = 50.0, min_radius: float = 1.0,
 
 
 def dense_grid(k: int = 10, cell: float = 4.0, fill: float = 0.55, seed: int = 0) -> SyntheticMap:
-    """A ``k`` x ``k`` grid of squares, each randomly rotated and jittered in its cell.
+    """Build a ``k`` x ``k`` grid of squares, each randomly rotated and jittered in its cell.
 
     The free space has ``4 k^2 + 4`` vertices, which makes this the family of the
     precompute-scaling curve.
@@ -195,7 +195,7 @@ def warehouse(blocks_x: int = 4, blocks_y: int = 2, shelves: int = 4, shelf_leng
 
 def concave_boundary(spikes: int = 24, radius: float = 25.0, depth: float = 0.6,
                      obstacles: int = 6, seed: int = 0) -> SyntheticMap:
-    """A star-shaped boundary whose ``spikes`` arms alternate with deep notches."""
+    """Build a star-shaped boundary whose ``spikes`` arms alternate with deep notches."""
     rng = np.random.default_rng(seed)
     pts = []
     for i in range(2 * spikes):
@@ -226,8 +226,11 @@ def concave_boundary(spikes: int = 24, radius: float = 25.0, depth: float = 0.6,
 
 def corridors(lanes: int = 6, length: float = 40.0, lane_width: float = 3.0, wall: float = 0.4,
               branches: int = 3, seed: int = 0) -> SyntheticMap:
-    """A serpentine corridor: walls alternately attached to the left and right boundary, each
-    lane with ``branches`` short stubs that make dead-end bays."""
+    """Build a serpentine corridor of ``lanes`` lanes with dead-end side bays.
+
+    Walls are attached alternately to the left and right boundary; every lane gets ``branches``
+    short stubs.
+    """
     rng = np.random.default_rng(seed)
     height = lanes * lane_width + (lanes - 1) * wall
     obstacles = []

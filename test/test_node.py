@@ -1,0 +1,583 @@
+"""Integration tests of the tsp_mds_planner node over real rclpy and DDS (no launch, no mocks).
+
+In-process tests run the node and a probe node in one executor of a private Context (spinning in
+a background thread, like a real process); every test has its own namespace and the module its
+own ROS_DOMAIN_ID, so tests cannot cross-talk. The out-of-process test starts the real
+executable with --params-file and stops it with SIGINT. All waits are bounded.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PolygonStamped, PoseArray
+from nav_msgs.msg import Path as PathMsg
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.time import Time
+from shapely.geometry import LineString
+from std_msgs.msg import Int32MultiArray
+
+from tsp_mds_planner import PolygonMap
+from tsp_mds_planner.node import (DIAGNOSTICS_QOS, MAP_QOS, NODE_NAME, TOUR_QOS,
+                                  TspMdsPlannerNode)
+from tsp_mds_planner.ros_messages import encode_polygon_map, path_to_xy, quaternion_to_yaw
+from tsp_mds_planner.ros_messages import xy_to_pose_array
+
+REPO = Path(__file__).resolve().parents[1]
+# One domain for this module (other processes on the host may use the default one).
+DOMAIN_ID = random.Random(os.getpid()).randint(120, 220)
+# The first precompute of a process may JIT-compile the numba kernels.
+FIRST_DEADLINE = 120.0
+DEADLINE = 30.0
+
+SQUARE = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]
+OBSTACLES = [[[2.0, 2.0], [4.0, 2.0], [4.0, 4.0], [2.0, 4.0]],
+             [[6.0, 6.0], [8.0, 6.0], [8.0, 8.0], [6.0, 8.0]]]
+GOALS = [[1.0, 1.0], [9.0, 1.0], [5.0, 5.0], [1.0, 9.0], [9.0, 9.0], [3.0, 5.0]]
+# A wall through the whole square: two rooms with no door (two free-space components).
+WALL = [[4.5, -1.0], [5.5, -1.0], [5.5, 11.0], [4.5, 11.0]]
+
+
+@pytest.fixture(autouse=True)
+def _local_discovery(monkeypatch):
+    """Keep DDS discovery on this host (read when a context is initialised)."""
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+class Probe:
+    """A node playing the robot stack: publishes maps and requests, records every answer."""
+
+    def __init__(self, context: Context, namespace: str) -> None:
+        self.node = Node('probe', namespace=namespace, context=context)
+        self.fqn = f'{namespace}/{NODE_NAME}'
+        self.tours: list[PathMsg] = []
+        self.paths: list[PathMsg] = []
+        self.orders: list[list[int]] = []
+        self.statuses: list[dict[str, str]] = []
+        self.map_pub = self.node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
+        # Deep writer history: a burst must not overwrite unsent requests on our side.
+        self.goals_pub = self.node.create_publisher(PoseArray, 'goals', 100)
+        self.node.create_subscription(PathMsg, 'tour', self.tours.append, TOUR_QOS)
+        self.node.create_subscription(PathMsg, 'tour_path', self.paths.append, TOUR_QOS)
+        self.node.create_subscription(Int32MultiArray, 'tour_order',
+                                      lambda m: self.orders.append(list(m.data)), TOUR_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+                                      DIAGNOSTICS_QOS)
+        self._stamp_ns = time.time_ns()
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.hardware_id == self.fqn:
+                values = {kv.key: kv.value for kv in status.values}
+                values['message'] = status.message
+                values['level'] = int.from_bytes(status.level, 'little') \
+                    if isinstance(status.level, bytes) else int(status.level)
+                self.statuses.append(values)
+
+    @property
+    def status(self) -> dict[str, str]:
+        """The latest diagnostics of the node under test (empty before the first)."""
+        return self.statuses[-1] if self.statuses else {}
+
+    def publish_map(self, boundary, obstacles=(), frame_id='map') -> None:
+        """Publish a map (latched) in the package's encoding."""
+        self.map_pub.publish(encode_polygon_map(boundary, obstacles, frame_id))
+
+    def request(self, goals, frame_id='map', yaws=None):
+        """Publish one request with a fresh unique stamp and return the stamp."""
+        self._stamp_ns += 1_000_000
+        stamp = Time(nanoseconds=self._stamp_ns).to_msg()
+        self.goals_pub.publish(xy_to_pose_array(goals, frame_id, stamp, yaws))
+        return stamp
+
+    def answers(self, stamp) -> list[tuple[PathMsg, PathMsg, list[int]]]:
+        """Every (tour, tour_path, tour_order) answer received for a request stamp."""
+        out = []
+        for k, tour in enumerate(self.tours):
+            if tour.header.stamp == stamp and k < len(self.paths) and k < len(self.orders):
+                out.append((tour, self.paths[k], self.orders[k]))
+        return out
+
+
+class Ros:
+    """A private Context, an executor spinning in a background thread, and helpers."""
+
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        self.namespace = f'/t{uuid.uuid4().hex[:10]}'
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes: list[Node] = []
+        self._thread: threading.Thread | None = None
+
+    def add(self, node: Node) -> Node:
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._spin, daemon=True)
+            self._thread.start()
+        return node
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: B902 - the context was shut down under us
+            pass
+
+    def probe(self) -> Probe:
+        probe = Probe(self.context, self.namespace)
+        self.add(probe.node)
+        return probe
+
+    def planner(self, **params) -> TspMdsPlannerNode:
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        return self.add(TspMdsPlannerNode(context=self.context, namespace=self.namespace,
+                                          parameter_overrides=overrides))
+
+    def close(self) -> None:
+        for node in self.nodes:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown(timeout_sec=5.0)
+        rclpy.try_shutdown(context=self.context)
+        if self._thread is not None:
+            self._thread.join(10.0)
+
+
+def wait_for(condition, timeout: float, what: str):
+    """Poll ``condition`` until it returns a truthy value; fail with ``what`` at the deadline."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.01)
+    value = condition()
+    assert value, f'timed out after {timeout:g} s waiting for {what}'
+    return value
+
+
+@pytest.fixture
+def ros():
+    """A private ROS context for one test (torn down afterwards)."""
+    harness = Ros()
+    yield harness
+    harness.close()
+
+
+def wait_ready(probe: Probe, timeout: float = FIRST_DEADLINE, vertices: int | None = None):
+    """Wait until the node reports a ready map (with ``vertices`` vertices if given)."""
+    def ready():
+        s = probe.status
+        return s.get('map state') == 'ready' and (
+            vertices is None or s.get('map vertices') == str(vertices))
+    wait_for(ready, timeout, f'a ready map (last status: {probe.status})')
+
+
+def wait_matched(probe: Probe) -> None:
+    """Wait until the node's goals subscription sees the probe (goals are volatile)."""
+    wait_for(lambda: probe.goals_pub.get_subscription_count() > 0, DEADLINE,
+             'the node to subscribe to goals')
+
+
+def wait_answer(probe: Probe, stamp, count: int = 1, timeout: float = DEADLINE):
+    """Wait for ``count`` answers to the request with ``stamp``; return the last."""
+    answers = wait_for(lambda: len(probe.answers(stamp)) >= count and probe.answers(stamp),
+                       timeout, f'{count} answer(s) to request {stamp}')
+    return answers[-1]
+
+
+def wait_rejected(probe: Probe, text: str, count: int) -> dict:
+    """Wait until diagnostics show ``count`` rejections, the last mentioning ``text``."""
+    return wait_for(
+        lambda: next((s for s in reversed(probe.statuses)
+                      if s.get('rejected requests') == str(count)), None),
+        DEADLINE, f'rejection {count} ({text}); last status: {probe.status}')
+
+
+def covered(pmap: PolygonMap, xy) -> bool:
+    """True if the polyline stays in the map's free space (up to a float32 hair)."""
+    return pmap.free_space.buffer(1e-5).covers(LineString(xy)) if len(xy) > 1 else True
+
+
+def test_latched_map_before_node_gives_valid_tour(ros):
+    """A map latched before the node starts is used; the tour is a valid closed permutation."""
+    probe = ros.probe()
+    probe.publish_map(SQUARE, OBSTACLES)
+    ros.planner()
+    wait_ready(probe)
+    yaws = [0.1 * i for i in range(len(GOALS))]
+    stamp = probe.request(GOALS, yaws=yaws)
+    tour, path, order = wait_answer(probe, stamp)
+
+    n = len(GOALS)
+    assert sorted(order) == list(range(n)) and order[0] == 0
+    assert tour.header.frame_id == 'map' and path.header.frame_id == 'map'
+    assert tour.header.stamp == stamp and path.header.stamp == stamp
+    visit = path_to_xy(tour)
+    assert len(visit) == n + 1, 'return_to_start: the tour ends with pose 0 again'
+    np.testing.assert_array_equal(visit[:n], np.asarray(GOALS)[order])
+    np.testing.assert_array_equal(visit[-1], GOALS[0])
+    assert [quaternion_to_yaw(p.pose.orientation) for p in tour.poses[:n]] == \
+        pytest.approx([yaws[i] for i in order]), 'orientations as given'
+
+    xy = path_to_xy(path)
+    np.testing.assert_array_equal(xy[0], GOALS[0])
+    np.testing.assert_array_equal(xy[-1], GOALS[0])
+    pmap = PolygonMap.from_rings(SQUARE, OBSTACLES)
+    assert covered(pmap, xy), 'tour_path leaves the free space'
+    for g in GOALS:
+        assert np.any(np.all(np.isclose(xy, g), axis=1)), f'goal {g} not on tour_path'
+    # Orientations along the direction of travel.
+    for k in range(len(xy) - 1):
+        step = xy[k + 1] - xy[k]
+        if np.hypot(*step) > 1e-9:
+            assert quaternion_to_yaw(path.poses[k].pose.orientation) == pytest.approx(
+                math.atan2(step[1], step[0]), abs=1e-6)
+    status = wait_for(lambda: probe.status.get('answered requests') == '1' and probe.status,
+                      DEADLINE, 'diagnostics of the answer')
+    assert status['last request'] == 'ok' and status['goals'] == str(n)
+    assert float(status['tour length']) == pytest.approx(
+        np.linalg.norm(np.diff(xy, axis=0), axis=1).sum(), rel=1e-5)
+    assert status['map vertices'] == str(pmap.num_vertices)
+    assert status['map obstacles'] == '2' and status['embedding dim'] == '10'
+
+
+def test_requests_before_map_are_queued_then_answered_in_order(ros):
+    """Requests that arrive before any map are answered in arrival order once it is ready."""
+    probe = ros.probe()
+    ros.planner()
+    wait_matched(probe)
+    first = probe.request(GOALS[:3])
+    second = probe.request(GOALS)
+    wait_for(lambda: probe.status.get('pending requests') == '2', DEADLINE, '2 queued requests')
+    assert probe.tours == [] and probe.status['map state'] == 'none'
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_answer(probe, second, timeout=FIRST_DEADLINE)
+    assert [t.header.stamp for t in probe.tours] == [first, second]
+    assert [len(o) for o in probe.orders] == [3, len(GOALS)]
+
+
+def test_queue_overflow_drops_the_oldest_request(ros):
+    """Beyond max_pending_requests waiting requests, the oldest is dropped and counted."""
+    probe = ros.probe()
+    ros.planner(max_pending_requests=2)
+    wait_matched(probe)
+    stamps = [probe.request(GOALS[:k]) for k in (2, 3, 4)]
+    wait_for(lambda: probe.status.get('dropped requests') == '1', DEADLINE, 'one dropped')
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_answer(probe, stamps[2], timeout=FIRST_DEADLINE)
+    time.sleep(0.3)  # a stray answer to the dropped request would arrive by now
+    assert [t.header.stamp for t in probe.tours] == stamps[1:]
+
+
+INVALID_MAPS = [
+    # (boundary, obstacles, text of the core's reason)
+    ([[0, 0], [10, 10], [10, 0], [0, 10]], [], 'boundary: ring is self-intersecting'),
+    ([[0, 0], [10, 0]], [], 'boundary: fewer than 3 distinct points'),
+    ([[0, 0], [10, 0], [10, float('nan')], [0, 10]], [], 'boundary: point 2 is not finite'),
+    (SQUARE, [[[-1, -1], [11, -1], [11, 11], [-1, 11]]], 'free space is empty'),
+    ([[5 + 5 * math.cos(a), 5 + 5 * math.sin(a)] for a in np.linspace(0, 6.28, 60)], [],
+     'more than max_map_vertices=40'),
+    ([], [], 'boundary: fewer than 3 distinct points'),
+]
+
+
+def test_invalid_maps_keep_the_last_good_map_in_service(ros):
+    """Every invalid map is reported as 'invalid: <reason>' and requests use the old map."""
+    probe = ros.probe()
+    node = ros.planner(max_map_vertices=40)
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    good = PolygonMap.from_rings(SQUARE, OBSTACLES)
+    for boundary, obstacles, reason in INVALID_MAPS:
+        probe.publish_map(boundary, obstacles)
+        wait_for(lambda: probe.status.get('map state', '').startswith('invalid: ')
+                 and reason in probe.status['map state'], DEADLINE,
+                 f'invalid: {reason} (last status: {probe.status})')
+        assert probe.status['level'] == 1, 'an invalid map is a warning'
+        stamp = probe.request(GOALS)
+        _, path, _ = wait_answer(probe, stamp)
+        assert covered(good, path_to_xy(path)), 'answered on the old map'
+        assert probe.status['map vertices'] == str(good.num_vertices)
+    assert node.context.ok()
+
+
+def test_new_map_replans_last_request_and_serves_new_goals(ros):
+    """A new map re-plans the last request (same stamp) and serves goals valid only there."""
+    probe = ros.probe()
+    ros.planner()
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    old = probe.request(GOALS[:2] + GOALS[3:5])
+    _, old_path, _ = wait_answer(probe, old)
+    # The new map moves the obstacles: one across the old tour, none where the old ones were.
+    new_obstacles = [[[4.0, 0.5], [6.0, 0.5], [6.0, 1.5], [4.0, 1.5]]]
+    new_map = PolygonMap.from_rings(SQUARE, new_obstacles)
+    assert not covered(new_map, path_to_xy(old_path)), 'test setup: old tour crosses the map'
+    probe.publish_map(SQUARE, new_obstacles)
+    _, replanned, _ = wait_answer(probe, old, count=2)
+    assert covered(new_map, path_to_xy(replanned))
+    inside_old_obstacle = [[1.0, 1.0], [3.0, 3.0], [7.0, 7.0]]
+    stamp = probe.request(inside_old_obstacle)
+    _, path, order = wait_answer(probe, stamp)
+    assert sorted(order) == [0, 1, 2] and covered(new_map, path_to_xy(path))
+
+
+def test_replan_reports_goals_invalid_on_the_new_map(ros):
+    """If the last request's goals are invalid on a new map, diagnostics say so (no tour)."""
+    probe = ros.probe()
+    ros.planner()
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    stamp = probe.request([[1.0, 1.0], [9.0, 1.0], [5.0, 9.0]])
+    wait_answer(probe, stamp)
+    probe.publish_map(SQUARE, [[[8.0, 0.0], [10.0, 0.0], [10.0, 2.0], [8.0, 2.0]]])
+    status = wait_rejected(probe, 'goals [1] are outside', 1)
+    assert status['last request'] == 'rejected: goals [1] are outside the free space'
+    time.sleep(0.3)
+    assert len(probe.answers(stamp)) == 1
+
+
+REJECTIONS = [
+    # (goals, frame, reason)
+    ([], 'map', 'no goals given'),
+    ([[1.0, 1.0], [float('nan'), 2.0]], 'map', 'goals [1] are not finite'),
+    ([[1.0, 1.0], [1.0, 2.0], [1.0, 3.0], [1.0, 4.0], [2.0, 1.0]], 'map',
+     '5 goals, more than max_goals=4'),
+    ([[1.0, 1.0], [2.0, 7.0]], 'map', 'goals [1] are outside the free space'),
+    ([[1.0, 1.0], [20.0, 20.0], [3.0, 1.0], [-1.0, 5.0]], 'map',
+     'goals [1, 3] are outside the free space'),
+    ([[1.0, 1.0], [8.0, 5.0], [3.0, 1.0], [9.0, 9.0]], 'map',
+     'goals [1, 3] are not reachable from goal 0'),
+    ([[1.0, 1.0], [3.0, 1.0]], 'odom', 'poses 0..1 are in frame "odom", not in the map frame'),
+]
+
+
+def test_every_rejection_rule_is_logged_and_diagnosed(ros, capfd):
+    """Each bad request gets a log line and a 'rejected: <reason>' entry, and no tour."""
+    probe = ros.probe()
+    ros.planner(max_goals=4)
+    probe.publish_map(SQUARE, [WALL, [[1.0, 6.0], [3.0, 6.0], [3.0, 8.0], [1.0, 8.0]]])
+    wait_ready(probe)
+    for count, (goals, frame, reason) in enumerate(REJECTIONS, start=1):
+        probe.request(goals, frame_id=frame)
+        status = wait_rejected(probe, reason, count)
+        assert status['last request'].startswith(f'rejected: {reason}'), status
+        assert status['level'] == 1
+    stamp = probe.request([[1.0, 1.0], [3.0, 1.0], [2.0, 4.0]])
+    wait_answer(probe, stamp)
+    assert len(probe.tours) == 1, 'a tour was published for a rejected request'
+    log = capfd.readouterr().err
+    for _, _, reason in REJECTIONS:
+        assert any('rejected' in line and reason in line for line in log.splitlines()), \
+            f'no log line for: {reason}'
+
+
+def test_small_and_duplicate_requests_are_valid(ros):
+    """Requests with 1 or 2 goals, or duplicate goals, are answered."""
+    probe = ros.probe()
+    ros.planner()
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    for goals in ([[1.0, 1.0]], [[1.0, 1.0], [9.0, 9.0]], [[1.0, 1.0], [5.0, 5.0], [1.0, 1.0]]):
+        stamp = probe.request(goals)
+        tour, path, order = wait_answer(probe, stamp)
+        assert sorted(order) == list(range(len(goals)))
+        assert len(tour.poses) == len(goals) + 1
+        np.testing.assert_array_equal(path_to_xy(path)[0], goals[0])
+
+
+def test_snapped_goals_are_published_where_snapped(ros):
+    """With snap_tolerance, a goal just inside an obstacle is moved out and published there."""
+    probe = ros.probe()
+    ros.planner(snap_tolerance=0.5)
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    goals = [[1.0, 1.0], [3.0, 2.2], [9.0, 9.0]]  # goal 1 is 0.2 m inside obstacle 0
+    stamp = probe.request(goals)
+    tour, _, order = wait_answer(probe, stamp)
+    snapped = path_to_xy(tour)[order.index(1)]
+    assert np.hypot(*(snapped - goals[1])) <= 0.5 and snapped[1] < 2.0
+    probe.request([[1.0, 1.0], [3.0, 3.0]])  # 1 m deep: beyond the tolerance
+    status = wait_rejected(probe, 'beyond snap_tolerance', 1)
+    assert status['last request'] == ('rejected: goals [1] are outside the free space '
+                                      '(beyond snap_tolerance=0.5)')
+
+
+def test_burst_of_50_requests_gets_50_answers_in_order(ros):
+    """A burst of 50 requests is answered completely and in arrival order."""
+    probe = ros.probe()
+    ros.planner()
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    wait_matched(probe)
+    rng = np.random.default_rng(3)
+    stamps = []
+    for _ in range(50):
+        goals = [[1.0, 1.0]] + rng.uniform([4.5, 0.5], [9.5, 5.5], (4, 2)).tolist()
+        stamps.append(probe.request(goals))
+        time.sleep(0.002)  # a burst, but not faster than one DDS reader queue (depth 10)
+    wait_for(lambda: len(probe.tours) >= 50, 2 * DEADLINE, '50 tours')
+    assert [t.header.stamp for t in probe.tours] == stamps
+    assert probe.status.get('rejected requests') == '0'
+
+
+def _circle(n: int, cx=10.0, cy=10.0, r=5.0):
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)]).tolist()
+
+
+def test_superseded_precompute_never_leaks(ros, capfd):
+    """A map arriving during a precompute supersedes it: its result is never used."""
+    probe = ros.probe()
+    ros.planner()
+    # Warm up with a tiny map so the slow map's stages are not JIT time.
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    big = [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]
+    slow = PolygonMap.from_rings(big, [_circle(500)])
+    fast_obstacles = [[[16.0, 16.0], [18.0, 16.0], [18.0, 18.0], [16.0, 18.0]]]
+    fast = PolygonMap.from_rings(big, fast_obstacles)
+    probe.publish_map(big, [_circle(500)])
+    wait_for(lambda: probe.status.get('map state') == 'precomputing MDS', DEADLINE,
+             f'the slow map in its MDS stage (last status: {probe.status})')
+    first_seen = len(probe.statuses)
+    probe.publish_map(big, fast_obstacles)
+    # Goal 1 lies inside the slow map's obstacle: only the new map can serve it.
+    stamp = probe.request([[1.0, 1.0], [10.0, 10.0], [19.0, 1.0]])
+    _, path, _ = wait_answer(probe, stamp, timeout=FIRST_DEADLINE)
+    assert covered(fast, path_to_xy(path))
+    time.sleep(0.3)
+    later = probe.statuses[first_seen:]
+    assert not any(s['map state'] == 'ready' and s['map vertices'] == str(slow.num_vertices)
+                   for s in later), 'the superseded map was put in service'
+    assert probe.status['map vertices'] == str(fast.num_vertices)
+    assert probe.status['rejected requests'] == '0'
+    log = capfd.readouterr().err
+    assert 'superseded map' in log
+
+
+def test_parameters_are_validated_and_applied(ros):
+    """Invalid values are rejected with a reason; map parameters re-run the precompute."""
+    probe = ros.probe()
+    ros.planner()
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    client = AsyncParameterClient(probe.node, probe.fqn)
+    assert client.wait_for_services(timeout_sec=DEADLINE)
+
+    def set_params(**values):
+        future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        wait_for(future.done, DEADLINE, f'set_parameters {values}')
+        return future.result().results
+
+    for name, value, reason in [('embedding_dim', 1, 'embedding_dim'),
+                                ('mds_tolerance', 0.0, 'mds_tolerance must be in (0, 1)'),
+                                ('refine', 'fast', 'refine must be one of none, embedding'),
+                                ('max_pending_requests', 0, 'max_pending_requests'),
+                                ('return_to_start', 3, 'Wrong parameter type')]:
+        (result,) = set_params(**{name: value})
+        assert not result.successful, f'{name}={value!r} was accepted'
+        assert reason in result.reason, result.reason
+    stamp = probe.request(GOALS)
+    wait_answer(probe, stamp)
+
+    # A solver parameter affects the next request: an open tour ending at the last goal.
+    (result,) = set_params(return_to_start=False)
+    assert result.successful, result.reason
+    stamp = probe.request(GOALS)
+    tour, path, order = wait_answer(probe, stamp)
+    assert len(tour.poses) == len(GOALS)
+    np.testing.assert_array_equal(path_to_xy(path)[-1], GOALS[order[-1]])
+
+    # A map parameter re-runs the precompute on the current map (and re-plans the request).
+    (result,) = set_params(embedding_dim=3)
+    assert result.successful, result.reason
+    wait_for(lambda: probe.status.get('map state') == 'ready'
+             and probe.status.get('embedding dim') == '3', DEADLINE, 'a re-run precompute')
+    wait_answer(probe, stamp, count=2)
+
+
+def _node_command() -> list[str]:
+    """Return the node executable: $TSP_MDS_NODE_EXECUTABLE, the console script, or -m."""
+    override = os.environ.get('TSP_MDS_NODE_EXECUTABLE')  # e.g. a colcon install/ executable
+    if override:
+        return [override]
+    beside = Path(sys.executable).parent / 'tsp_mds_planner_node'
+    if beside.is_file():
+        return [str(beside)]
+    found = shutil.which('tsp_mds_planner_node')
+    return [found] if found else [sys.executable, '-m', 'tsp_mds_planner.node']
+
+
+def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
+    """The real executable with --params-file answers a latched map and exits 0 on SIGINT."""
+    probe = ros.probe()
+    probe.publish_map(SQUARE, OBSTACLES)  # latched before the node exists
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    command = _node_command()
+    if command[0] == sys.executable:  # not installed: run the source tree's module
+        env['PYTHONPATH'] = os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])
+    command += ['--ros-args', '--params-file', str(REPO / 'config/params.yaml'),
+                '-r', f'__ns:={ros.namespace}']
+    log_path = tmp_path / 'node.log'
+    with open(log_path, 'w') as log:
+        process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL)
+        try:
+            wait_matched(probe)
+            stamp = probe.request(GOALS)
+            tour, path, order = wait_answer(probe, stamp, timeout=FIRST_DEADLINE)
+            assert sorted(order) == list(range(len(GOALS)))
+            assert path_to_xy(tour)[-1].tolist() == GOALS[0]
+            process.send_signal(signal.SIGINT)
+            code = process.wait(timeout=30)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    output = log_path.read_text()
+    assert code == 0, f'exit code {code}; output:\n{output}'
+    assert 'map ready' in output and 'precompute MDS' in output
+    assert 'Traceback' not in output, output
+
+
+def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
+    """The README's demo gets a tour from the node over DDS, prints it and writes the PNG."""
+    from tsp_mds_planner import demo, load_map
+
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
+    monkeypatch.chdir(REPO)
+    if _node_command()[0] == sys.executable:
+        path = os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])
+        monkeypatch.setenv('PYTHONPATH', path)
+    output = tmp_path / 'tour.png'
+    namespace = f'demo{uuid.uuid4().hex[:8]}'
+    code = demo.main(['--output', str(output), '--namespace', namespace, '--timeout', '120'])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    default = demo.find_config(demo.DEFAULT_MAP) or demo.find_config(demo.FALLBACK_MAP)
+    n = len(load_map(default).goals)
+    order_line = next(line for line in printed.splitlines() if line.startswith('order'))
+    assert sorted(int(i) for i in order_line.split(':')[1].split()) == list(range(n))
+    assert 'tour length:' in printed and 'precompute:' in printed and 'plan:' in printed
+    assert output.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
