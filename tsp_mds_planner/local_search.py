@@ -1,11 +1,11 @@
 """Tour improvement: 2-opt and Or-opt with neighbour lists, and an iterated local search.
 
-Two distance sources share one kernel: Euclidean distances between points in R^m (``mode 0``,
-the lifted goals) and exact geodesic distances evaluated lazily, pair by pair, only where a move
-asks for them (``mode 1``, memoized in a matrix that starts at -1). The iterated local search
-perturbs the tour by swapping two short adjacent segments (a double bridge, which 2-opt and
-Or-opt cannot undo in one step), re-optimizes around the changed edges and keeps the result only
-if the tour got shorter.
+The kernels read distances from a dense matrix (distances in R^m between lifted goals, or exact
+geodesics). A dense matrix is deliberate: with distances computed lazily inside the kernel, the
+cold path alone made every lookup several times slower, which cost more than the exact goal
+matrix itself (e.g. 48 ms for 568 goals on h2). The iterated local search perturbs the tour by
+swapping two short adjacent segments (a double bridge, which 2-opt and Or-opt cannot undo in
+one step), re-optimizes around the changed edges and keeps the result only if it is shorter.
 """
 
 from __future__ import annotations
@@ -15,42 +15,25 @@ import math
 import numba as nb
 import numpy as np
 
-from .geodesic import pair_distance
-
 _EPS = 1e-10
 
 
-@nb.njit(cache=True)
-def _dist(a, b, dd):
-    mode, coords, cache, pts, cones, dpt, vp, vi, vl, geom = dd
-    if a == b:
-        return 0.0
-    if mode == 0:
-        s = 0.0
-        for k in range(coords.shape[1]):
-            t = coords[a, k] - coords[b, k]
-            s += t * t
-        return math.sqrt(s)
-    v = cache[a, b]
-    if v >= 0.0:
-        return v
-    d, _ = pair_distance(a, b, pts, cones, dpt, pts, cones, vp, vi, vl, geom)
-    cache[a, b] = d
-    cache[b, a] = d
-    return d
+@nb.njit(cache=True, inline='always')
+def _dist(a, b, dist):
+    return dist[a, b]
 
 
 @nb.njit(cache=True)
-def tour_length(tour, dd):
+def tour_length(tour, dist):
     """Length of the closed tour."""
     n = tour.shape[0]
     s = 0.0
     for i in range(n):
-        s += _dist(tour[i], tour[(i + 1) % n], dd)
+        s += _dist(tour[i], tour[(i + 1) % n], dist)
     return s
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline='always')
 def _reverse(tour, pos, i, j):
     """Reverse the cyclic run of positions i..j (inclusive), or its complement if shorter."""
     n = tour.shape[0]
@@ -69,7 +52,7 @@ def _reverse(tour, pos, i, j):
         j = (j - 1) % n
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline='always')
 def _push(queue, inq, head_tail, c):
     if not inq[c]:
         inq[c] = True
@@ -78,18 +61,18 @@ def _push(queue, inq, head_tail, c):
         head_tail[1] += 1
 
 
-@nb.njit(cache=True)
-def _try_2opt(a, tour, pos, neigh, dd, queue, inq, ht):
+@nb.njit(cache=True, inline='always')
+def _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht):
     n = tour.shape[0]
     for direction in range(2):
         pa = pos[a]
         b = tour[(pa + 1) % n] if direction == 0 else tour[(pa - 1) % n]
-        dab = _dist(a, b, dd)
+        dab = _dist(a, b, dist)
         for k in range(neigh.shape[1]):
             c = neigh[a, k]
             if c < 0:
                 break
-            dac = _dist(a, c, dd)
+            dac = _dist(a, c, dist)
             g1 = dab - dac
             if g1 <= _EPS:
                 break
@@ -97,7 +80,7 @@ def _try_2opt(a, tour, pos, neigh, dd, queue, inq, ht):
             d = tour[(pc + 1) % n] if direction == 0 else tour[(pc - 1) % n]
             if c == b or d == a:
                 continue
-            delta = g1 + _dist(c, d, dd) - _dist(b, d, dd)
+            delta = g1 + _dist(c, d, dist) - _dist(b, d, dist)
             if delta > _EPS:
                 if direction == 0:
                     _reverse(tour, pos, (pa + 1) % n, pc)
@@ -134,10 +117,10 @@ def _move_segment(tour, pos, i, seg_len, u, reverse):
         pos[out[k]] = k
 
 
-@nb.njit(cache=True)
-def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len):
+@nb.njit(cache=True, inline='always')
+def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
     n = tour.shape[0]
-    for seg_len in range(1, max_len + 1):
+    for seg_len in range(1, 4):
         if n < seg_len + 3:
             break
         i = pos[a]
@@ -145,7 +128,7 @@ def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len):
         s2 = tour[(i + seg_len - 1) % n]
         p = tour[(i - 1) % n]
         nx = tour[(i + seg_len) % n]
-        removal = _dist(p, s1, dd) + _dist(s2, nx, dd) - _dist(p, nx, dd)
+        removal = _dist(p, s1, dist) + _dist(s2, nx, dist) - _dist(p, nx, dist)
         if removal <= _EPS:
             continue
         for end in range(2):
@@ -154,7 +137,7 @@ def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len):
                 c = neigh[x, k]
                 if c < 0:
                     break
-                if _dist(x, c, dd) >= removal:
+                if _dist(x, c, dist) >= removal:
                     break
                 # c must lie outside the segment
                 off = (pos[c] - i) % n
@@ -169,9 +152,9 @@ def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len):
                         u = tour[(pos[c] - 1) % n]
                     if ((pos[u] - i) % n) < seg_len or ((pos[w] - i) % n) < seg_len:
                         continue
-                    duw = _dist(u, w, dd)
-                    fwd = _dist(u, s1, dd) + _dist(s2, w, dd) - duw
-                    rev = _dist(u, s2, dd) + _dist(s1, w, dd) - duw
+                    duw = _dist(u, w, dist)
+                    fwd = _dist(u, s1, dist) + _dist(s2, w, dist) - duw
+                    rev = _dist(u, s2, dist) + _dist(s1, w, dist) - duw
                     add = min(fwd, rev)
                     if removal - add > _EPS:
                         _move_segment(tour, pos, i, seg_len, u, rev < fwd)
@@ -182,7 +165,7 @@ def _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len):
 
 
 @nb.njit(cache=True)
-def _local_search(tour, pos, neigh, dd, queue, inq, ht, max_len):
+def _local_search(tour, pos, neigh, dist, queue, inq, ht):
     """Run 2-opt + Or-opt from the queued cities until no move improves; return the gain."""
     n = tour.shape[0]
     gain = 0.0
@@ -190,9 +173,9 @@ def _local_search(tour, pos, neigh, dd, queue, inq, ht, max_len):
         a = queue[ht[0] % n]
         ht[0] += 1
         inq[a] = False
-        g = _try_2opt(a, tour, pos, neigh, dd, queue, inq, ht)
+        g = _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht)
         if g == 0.0:
-            g = _try_oropt(a, tour, pos, neigh, dd, queue, inq, ht, max_len)
+            g = _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht)
         if g > 0.0:
             gain += g
             _push(queue, inq, ht, a)
@@ -200,7 +183,7 @@ def _local_search(tour, pos, neigh, dd, queue, inq, ht, max_len):
 
 
 @nb.njit(cache=True)
-def _improve(tour, neigh, dd, kicks, max_seg, rand, kick_len):
+def _improve(tour, neigh, dist, kicks, max_seg, rand):
     n = tour.shape[0]
     pos = np.empty(n, dtype=np.int64)
     for i in range(n):
@@ -210,10 +193,10 @@ def _improve(tour, neigh, dd, kicks, max_seg, rand, kick_len):
     ht = np.zeros(2, dtype=np.int64)
     for i in range(n):
         _push(queue, inq, ht, tour[i])
-    _local_search(tour, pos, neigh, dd, queue, inq, ht, 3)
+    _local_search(tour, pos, neigh, dist, queue, inq, ht)
     if n < 8:
         return tour
-    length = tour_length(tour, dd)
+    length = tour_length(tour, dist)
     best = tour.copy()
     for k in range(kicks):
         # Double bridge on a short stretch: ... p | B | C | q ... -> ... p | C | B | q ...
@@ -228,12 +211,13 @@ def _improve(tour, neigh, dd, kicks, max_seg, rand, kick_len):
         c0 = tour[(i + lb + 1) % n]
         c1 = tour[(i + lb + lc) % n]
         q = tour[(i + lb + lc + 1) % n]
-        delta = (_dist(p, c0, dd) + _dist(c1, b0, dd) + _dist(b1, q, dd)
-                 - _dist(p, b0, dd) - _dist(b1, c0, dd) - _dist(c1, q, dd))
+        delta = (_dist(p, c0, dist) + _dist(c1, b0, dist) + _dist(b1, q, dist)
+                 - _dist(p, b0, dist) - _dist(b1, c0, dist) - _dist(c1, q, dist))
         _move_segment(tour, pos, (i + 1) % n, lb, c1, False)
         for y in (p, b0, b1, c0, c1, q):
             _push(queue, inq, ht, y)
-        new_length = length + delta - _local_search(tour, pos, neigh, dd, queue, inq, ht, kick_len)
+        gain = _local_search(tour, pos, neigh, dist, queue, inq, ht)
+        new_length = length + delta - gain
         if new_length < length - _EPS:
             length = new_length
             best[:] = tour
@@ -244,13 +228,13 @@ def _improve(tour, neigh, dd, kicks, max_seg, rand, kick_len):
     return best
 
 
-def improve_tour(order: np.ndarray, neighbours: np.ndarray, dd: tuple, *, kicks: int = 0,
-                 seed: int = 0, max_segment: int = 50, kick_len: int = 3) -> np.ndarray:
+def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
+                 kicks: int = 0, seed: int = 0) -> np.ndarray:
     """Improve a closed tour by 2-opt + Or-opt, then ``kicks`` rounds of iterated local search.
 
     ``neighbours`` is an (n, K) array of candidate cities per city sorted by increasing
-    distance (-1 padded); ``dd`` is the distance source (see :func:`euclidean_source`,
-    :func:`geodesic_source`). The result is rotated to start where ``order`` starts.
+    distance (-1 padded); ``dist`` the (n, n) symmetric distance matrix. The result starts
+    where ``order`` starts.
     """
     tour = np.ascontiguousarray(order, dtype=np.int64).copy()
     n = len(tour)
@@ -258,35 +242,20 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dd: tuple, *, kicks:
         return tour
     rng = np.random.default_rng(seed)
     rand = rng.integers(0, 2**31 - 1, size=(max(kicks, 0), 3), dtype=np.int64)
-    max_seg = max(1, min(max_segment, n // 8))
-    out = _improve(tour, np.ascontiguousarray(neighbours, dtype=np.int64), dd, int(kicks),
-                   max_seg, rand, kick_len)
+    max_seg = max(1, min(50, n // 8))
+    out = _improve(tour, np.ascontiguousarray(neighbours, dtype=np.int64),
+                   np.ascontiguousarray(dist, dtype=float), int(kicks), max_seg, rand)
     start = int(np.flatnonzero(out == order[0])[0])
     return np.roll(out, -start)
 
 
-_NO_GEOM = None
-
-
-def euclidean_source(coords: np.ndarray) -> tuple:
-    """Distance source over points in R^m."""
-    z2 = np.zeros((1, 1))
-    zi = np.zeros(1, dtype=np.int64)
-    geom = (np.zeros(1), np.zeros(1), zi, zi, zi, zi, 0.0, 0.0, 1.0, 1, 1)
-    return (0, np.ascontiguousarray(coords, dtype=float), z2, z2, np.zeros((1, 5)), z2, zi, zi,
-            np.zeros(1), geom)
-
-
-def geodesic_source(ps, geom, cache: np.ndarray | None = None) -> tuple:
-    """Lazy exact geodesic distance source over a :class:`~.geodesic.PointSet`."""
-    n = len(ps)
-    if cache is None:
-        cache = np.full((n, n), -1.0)
-        np.fill_diagonal(cache, 0.0)
-    return (1, np.zeros((1, 1)), cache, ps.points, ps.cones, ps.dist_to_reflex, ps.vis_ptr,
-            ps.vis_idx, ps.vis_len, geom)
-
-
-def source_length(order: np.ndarray, dd: tuple) -> float:
-    """Closed-tour length of ``order`` under a distance source."""
-    return float(tour_length(np.ascontiguousarray(order, dtype=np.int64), dd))
+def nearest_neighbours(dist: np.ndarray, k: int) -> np.ndarray:
+    """(n, k) indices of the k nearest other cities of each city, by increasing distance."""
+    n = len(dist)
+    k = min(k, n - 1)
+    d = np.array(dist, dtype=float)
+    np.fill_diagonal(d, np.inf)
+    part = np.argpartition(d, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(d, axis=1)[:, :k]
+    rows = np.arange(n)[:, None]
+    order = np.argsort(d[rows, part], axis=1, kind='stable')
+    return part[rows, order]

@@ -73,8 +73,8 @@ MAX_QUEUED_REQUESTS = 10000
 #: Seconds ``destroy_node`` waits for the worker (a precompute stops at its next stage).
 WORKER_JOIN_SECONDS = 10.0
 
-# Numba's parallel kernels (SMACOF) are shared by all nodes of a process: one precompute at a
-# time keeps them safe and keeps the CPU for the newest map.
+# One precompute at a time per process (several nodes may share one, as in the tests): it keeps
+# the CPU for the newest map.
 _PRECOMPUTE_LOCK = threading.Lock()
 
 

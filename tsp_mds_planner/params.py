@@ -109,7 +109,7 @@ class SolverParams:
         Candidate neighbours per goal for the geodesic local search.
     refine_kicks:
         Perturbation rounds of the iterated local search in ``geodesic`` mode; -1 = automatic
-        (4 per goal, at most 20000), 0 = plain local search.
+        (10 per goal, at most 50000), 0 = plain local search.
     """
 
     refine: str = 'geodesic'

@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from .embedding import Embedding, smacof
 from .errors import PrecomputeCancelled
 from .geodesic import GeodesicMetric, PointSet
-from .local_search import euclidean_source, geodesic_source, improve_tour, source_length
+from .local_search import improve_tour, nearest_neighbours
 from .params import MapParams, SolverParams
 from .polygon_map import PolygonMap
 from .som import som_order
@@ -88,23 +88,21 @@ class TourPlanner:
         """
         timings: dict[str, float] = {}
 
-        def done(stage, t0, **info):
-            timings[stage] = time.perf_counter() - t0
-            _LOG.debug('%s: %.3f s %s', stage, timings[stage], info)
+        def report(stage, seconds, info):
+            timings[stage.replace(' ', '_')] = seconds
+            _LOG.debug('%s: %.3f s %s', stage, seconds, info)
             if progress is not None:
-                progress(stage, timings[stage], info)
+                progress(stage, seconds, info)
             if cancelled is not None and cancelled():
                 raise PrecomputeCancelled(f'precompute cancelled after {stage}')
 
-        t0 = time.perf_counter()
+        def done(stage, t0, **info):
+            report(stage, time.perf_counter() - t0, info)
+
         metric = GeodesicMetric.build(pmap)
-        timings.update(metric.timings)
+        graph = {'reflex_vertices': len(metric.reflex), 'graph_edges': metric.num_graph_edges}
         for stage in STAGES[:2]:
-            if progress is not None:
-                progress(stage, metric.timings[stage.replace(' ', '_')],
-                         {'reflex_vertices': len(metric.reflex),
-                          'graph_edges': metric.num_graph_edges})
-        del t0
+            report(stage, metric.timings[stage.replace(' ', '_')], graph)
         t0 = time.perf_counter()
         tri = Triangulation.build(pmap, max_area=params.cdt_max_area,
                                   min_angle=params.cdt_min_angle)
@@ -128,7 +126,6 @@ class TourPlanner:
             embeddings.append(emb)
         done('MDS', t0, stress=_mean_stress(embeddings, pmap),
              iterations=max(e.iterations for e in embeddings))
-        timings['vertex_distances'] = timings.pop('vertex distances')
         return cls(map=pmap, params=params, metric=metric, triangulation=tri,
                    vertex_coords=coords, embeddings=tuple(embeddings), timings=timings)
 
@@ -173,22 +170,26 @@ class TourPlanner:
         timings['goal_visibility'] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        cache = None
+        goal_dist = None
         if params.refine != 'none' and n > 3:
-            k = min(params.geodesic_neighbours, n - 1)
-            order = improve_tour(order, _knn(lifted, k), euclidean_source(lifted),
+            k = params.geodesic_neighbours
+            emb_dist = cdist(lifted, lifted)
+            order = improve_tour(order, nearest_neighbours(emb_dist, k), emb_dist,
                                  seed=params.seed)
             if params.refine == 'geodesic':
-                cache = np.full((n, n), -1.0)
-                np.fill_diagonal(cache, 0.0)
-                dd = geodesic_source(ps, self.metric.index.geom, cache)
-                neigh = _geodesic_knn(lifted, k, dd, ps, self.metric)
+                # The exact goal matrix is cheaper than evaluating pairs lazily in the search
+                # (see local_search); it also gives exact candidate neighbours.
+                goal_dist = self.metric.distance_matrix(ps)
                 kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
-                order = improve_tour(order, neigh, dd, kicks=kicks, seed=params.seed)
+                order = improve_tour(order, nearest_neighbours(goal_dist, k), goal_dist,
+                                     kicks=kicks, seed=params.seed)
         timings['refinement'] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        length = source_length(order, geodesic_source(ps, self.metric.index.geom, cache))
+        nxt = np.roll(order, -1)
+        legs = (goal_dist[order, nxt] if goal_dist is not None
+                else self.metric.distances(ps, order, nxt))
+        length = float(legs.sum())
         path = self.metric.tour_path(ps, order.tolist())
         timings['evaluation'] = time.perf_counter() - t0
         return Tour(order=np.asarray(order, dtype=np.int64), goals=pts, length=length,
@@ -196,35 +197,7 @@ class TourPlanner:
 
 
 def _auto_kicks(n: int) -> int:
-    return int(min(20000, max(100, 4 * n)))
-
-
-def _knn(coords: np.ndarray, k: int) -> np.ndarray:
-    """k nearest other points of every point, by increasing distance."""
-    _, idx = cKDTree(coords).query(coords, k=k + 1)
-    return _drop_self(np.asarray(idx).reshape(len(coords), -1))
-
-
-def _drop_self(idx: np.ndarray) -> np.ndarray:
-    n, kk = idx.shape
-    out = np.empty((n, kk - 1), dtype=np.int64)
-    for i in range(n):
-        row = idx[i][idx[i] != i]
-        out[i] = row[:kk - 1]
-    return out
-
-
-def _geodesic_knn(lifted, k, dd, ps: PointSet, metric: GeodesicMetric) -> np.ndarray:
-    """k candidates per goal: 2k embedding neighbours re-ranked by exact geodesic distance."""
-    n = len(lifted)
-    cand = _knn(lifted, min(2 * k, n - 1))
-    ii = np.repeat(np.arange(n), cand.shape[1])
-    d = metric.distances(ps, ii, cand.ravel()).reshape(cand.shape)
-    cache = dd[2]
-    cache[ii, cand.ravel()] = d.ravel()
-    cache[cand.ravel(), ii] = d.ravel()
-    rank = np.argsort(d, axis=1, kind='stable')[:, :k]
-    return np.take_along_axis(cand, rank, axis=1)
+    return int(min(50000, max(100, 10 * n)))
 
 
 def _mean_stress(embeddings, pmap: PolygonMap) -> float:

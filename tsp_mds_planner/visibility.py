@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+import shapely
 
 from .polygon_map import PolygonMap
 
@@ -252,6 +253,7 @@ class VisibilityIndex:
     geom: tuple
     vertices: np.ndarray
     vertex_cones: np.ndarray
+    boundary: object
 
     @classmethod
     def build(cls, pmap: PolygonMap) -> 'VisibilityIndex':
@@ -270,7 +272,9 @@ class VisibilityIndex:
         geom = (x, y, pmap.prev.astype(np.int64), pmap.next.astype(np.int64), start, items,
                 float(lo[0]), float(lo[1]), h, nx, ny)
         cones = np.column_stack([np.ones(len(v)), v[pmap.prev] - v, v[pmap.next] - v])
-        return cls(geom=geom, vertices=v, vertex_cones=cones)
+        boundary = shapely.boundary(pmap.free_space)
+        shapely.prepare(boundary)
+        return cls(geom=geom, vertices=v, vertex_cones=cones, boundary=boundary)
 
     def point_cones(self, points: np.ndarray, pmap: PolygonMap) -> np.ndarray:
         """Blocked cones of query points: a vertex's cone, an edge's half-plane, or none."""
@@ -284,24 +288,18 @@ class VisibilityIndex:
         b = v[pmap.next]
         ab = b - a
         ab2 = np.maximum(np.einsum('ij,ij->i', ab, ab), 1e-300)
-        # Chunked to bound memory: points x edges.
-        for s in range(0, len(points), 256):
-            p = points[s:s + 256]
-            ap = p[:, None, :] - a[None, :, :]
-            t = np.clip(np.einsum('pej,ej->pe', ap, ab) / ab2, 0.0, 1.0)
-            foot = a[None] + t[..., None] * ab[None]
-            dist = np.linalg.norm(p[:, None, :] - foot, axis=2)
-            e = np.argmin(dist, axis=1)
-            close = dist[np.arange(len(p)), e] <= tol
-            for k in np.flatnonzero(close):
-                i = s + k
-                vd = np.linalg.norm(v - points[i], axis=1)
-                w = int(np.argmin(vd))
-                if vd[w] <= tol:
-                    cones[i] = [1.0, *(v[pmap.prev[w]] - points[i]), *(v[pmap.next[w]] - points[i])]
-                else:
-                    ed = int(e[k])
-                    cones[i] = [1.0, *(a[ed] - points[i]), *(b[ed] - points[i])]
+        near = shapely.dwithin(self.boundary, shapely.points(points), tol)
+        for i in np.flatnonzero(near):
+            p = points[i]
+            t = np.clip(np.einsum('ej,ej->e', p - a, ab) / ab2, 0.0, 1.0)
+            dist = np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+            e = int(np.argmin(dist))
+            vd = np.linalg.norm(v - p, axis=1)
+            w = int(np.argmin(vd))
+            if vd[w] <= tol:
+                cones[i] = [1.0, *(v[pmap.prev[w]] - p), *(v[pmap.next[w]] - p)]
+            elif dist[e] <= tol:
+                cones[i] = [1.0, *(a[e] - p), *(b[e] - p)]
         return cones
 
     def visible(self, points, cones, target_ids, *, tangent_at_target: bool) -> np.ndarray:
