@@ -19,12 +19,14 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True)
-def _train(goals, neurons, perms, mu, alpha, gain, delta):
+@nb.njit(cache=True, fastmath=True)
+def _train(goals, neurons_t, perms, mu, alpha, gain, delta):
+    """Train the ring; ``neurons_t`` is (m, M) so the winner search runs over contiguous rows."""
     n, m = goals.shape
-    big_m = neurons.shape[0]
+    big_m = neurons_t.shape[1]
     winner = np.empty(n, dtype=np.int64)
     inhibited = np.zeros(big_m, dtype=np.bool_)
+    d2 = np.empty(big_m)
     epochs = 0
     for ep in range(perms.shape[0]):
         epochs = ep + 1
@@ -32,28 +34,32 @@ def _train(goals, neurons, perms, mu, alpha, gain, delta):
         worst = 0.0
         reach = min(int(0.2 * big_m), int(4.0 * gain) + 1)
         g2 = gain * gain
+        strength = np.empty(2 * reach + 1)
+        for dd in range(-reach, reach + 1):
+            strength[dd + reach] = mu * math.exp(-dd * dd / g2)
         for k in range(n):
             g = perms[ep, k]
+            d2[:] = 0.0
+            for c in range(m):
+                gc = goals[g, c]
+                row = neurons_t[c]
+                for j in range(big_m):
+                    t = row[j] - gc
+                    d2[j] += t * t
             best = np.inf
             bi = -1
             for j in range(big_m):
-                if inhibited[j]:
-                    continue
-                d2 = 0.0
-                for c in range(m):
-                    t = neurons[j, c] - goals[g, c]
-                    d2 += t * t
-                if d2 < best:
-                    best = d2
+                if d2[j] < best and not inhibited[j]:
+                    best = d2[j]
                     bi = j
             inhibited[bi] = True
             winner[g] = bi
             worst = max(worst, best)
             for dd in range(-reach, reach + 1):
                 j = (bi + dd) % big_m
-                f = mu * math.exp(-dd * dd / g2)
+                f = strength[dd + reach]
                 for c in range(m):
-                    neurons[j, c] += f * (goals[g, c] - neurons[j, c])
+                    neurons_t[c, j] += f * (goals[g, c] - neurons_t[c, j])
         gain *= 1.0 - alpha
         if gain < 1e-3:
             gain = 1e-3
@@ -92,7 +98,7 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
     neurons = 0.05 * (np.cos(ang)[:, None] * plane[0] + np.sin(ang)[:, None] * plane[1])
     rng = np.random.default_rng(seed)
     perms = np.stack([rng.permutation(n) for _ in range(max_epochs)])
-    winner, epochs = _train(goals, np.ascontiguousarray(neurons), perms, learning_rate,
+    winner, epochs = _train(goals, np.ascontiguousarray(neurons.T), perms, learning_rate,
                             gain_decay, 10.0 + 0.06 * n, delta)
     order = np.argsort(winner, kind='stable')
     start = int(np.flatnonzero(order == 0)[0])
