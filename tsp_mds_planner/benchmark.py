@@ -39,6 +39,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .cli import CliArgumentParser
 from .map_io import load_map
 from .params import MapParams, SolverParams
 from .planner import TourPlanner
@@ -47,7 +48,7 @@ from .synthetic_maps import dense_grid, sample_goals
 
 MODES = ('none', 'embedding', 'geodesic')
 PRECOMPUTE_STAGES = ('visibility_graph', 'shortest_paths', 'CDT', 'vertex_distances', 'MDS')
-PLAN_STAGES = ('lifting', 'som', 'goal_visibility', 'refinement', 'evaluation')
+PLAN_STAGES = ('lifting', 'som', 'goal_distances', 'refinement', 'evaluation')
 GOAL_CLEARANCE = 0.05
 LKH_SCALE = 1.0e5   # the largest goal distance becomes this integer for LKH / OR-Tools
 
@@ -594,7 +595,7 @@ def markdown(report: dict[str, Any]) -> str:
         lines.append('| ' + ' | '.join(cells) + ' |')
     lines += ['', '## Table 3: precompute split (s) and geodesic-mode plan split (s)', '',
               '| Problem | V | reflex | CDT vertices | vis. graph | shortest paths | CDT | vertex '
-              'dist. | MDS | precompute | stress | lifting | SOM | goal vis. | refinement | '
+              'dist. | MDS | precompute | stress | lifting | SOM | goal matrix | refinement | '
               'evaluation |', '|---|' + '---:|' * 15]
     for r in res:
         p, s = r['precompute'], r['modes']['geodesic']['stage_seconds']
@@ -817,9 +818,62 @@ def run(instances: list[Instance], opts: Options, maps_dir: Path, out: Path,
     return report
 
 
+#: Map-parameter variants of ``--ablation`` (the embedding options the issue asked to measure).
+ABLATION_VARIANTS: dict[str, dict[str, Any]] = {
+    'default (m=10)': {},
+    'm=5': {'embedding_dim': 5},
+    'weights d^-1': {'mds_weight_exponent': 1.0},
+    'Steiner 25 deg': {'cdt_min_angle': 25.0},
+    'weights + Steiner': {'mds_weight_exponent': 1.0, 'cdt_min_angle': 25.0},
+}
+
+
+def run_ablation(instances: list[Instance], opts: Options, maps_dir: Path) -> dict[str, Any]:
+    """PDM of refine=none and refine=geodesic and precompute time per embedding variant."""
+    rows = []
+    for i, inst in enumerate(instances, start=1):
+        pmap, _ = _pmap(maps_dir / inst.map_file)
+        base = TourPlanner.precompute(pmap)
+        dist = base.metric.distance_matrix(base.metric.point_set(inst.goals))
+        ref = tour_length(dist, solve_lkh(dist, opts.ref_runs))
+        row: dict[str, Any] = {'name': inst.name, 'n': len(inst.goals), 'ref': ref,
+                               'variants': {}}
+        for label, overrides in ABLATION_VARIANTS.items():
+            planner = TourPlanner.precompute(pmap, MapParams(**overrides))
+            out = {'precompute_seconds': planner.precompute_seconds, 'stress': planner.stress}
+            for mode in ('none', 'geodesic'):
+                lengths = [planner.plan(inst.goals, SolverParams(refine=mode, seed=s)).length
+                           for s in range(opts.seeds)]
+                out[mode] = _stats(lengths, ref)[0]
+            row['variants'][label] = out
+        rows.append(row)
+        _progress(f'[ablation {i}/{len(instances)}] {inst.name}: ' + ', '.join(
+            f'{k} none {v["none"]:.2f} % geo {v["geodesic"]:.2f} %'
+            for k, v in row['variants'].items()))
+    means = {label: {key: float(np.mean([r['variants'][label][key] for r in rows]))
+                     for key in ('none', 'geodesic', 'precompute_seconds')}
+             for label in ABLATION_VARIANTS}
+    return {'seeds': opts.seeds, 'rows': rows, 'means': means}
+
+
+def ablation_markdown(ablation: dict[str, Any]) -> str:
+    """Markdown table of :func:`run_ablation`."""
+    labels = list(ablation['means'])
+    lines = ['## Embedding options (ablation)', '',
+             f'PDM (%) of refine=none / refine=geodesic over {ablation["seeds"]} seeds, against '
+             'LKH-3; precompute in seconds.', '',
+             '| Problem | n | ' + ' | '.join(labels) + ' |',
+             '|---|---:|' + '---|' * len(labels)]
+    for r in ablation['rows'] + [{'name': '**mean**', 'n': '', 'variants': ablation['means']}]:
+        lines.append(f'| {r["name"]} | {r["n"]} | ' + ' | '.join(
+            f'{v["none"]:.2f} / {v["geodesic"]:.2f} ({v["precompute_seconds"]:.2f} s)'
+            for v in (r['variants'][k] for k in labels)) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Command-line interface of ``tsp_mds_benchmark``."""
-    p = argparse.ArgumentParser(
+    p = CliArgumentParser(
         prog='tsp_mds_benchmark',
         description='Benchmark the planner (refine=none/embedding/geodesic) against LKH-3 '
                     '(elkai) and OR-Tools on the CTU maps and synthetic families.')
@@ -843,6 +897,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--no-peers', action='store_true', help='skip peers (a) and (b)')
     p.add_argument('--no-plots', action='store_true', help='write no PNG files')
     p.add_argument('--no-scaling', action='store_true', help='skip the scaling curves')
+    p.add_argument('--ablation', action='store_true',
+                   help='instead of the suite, compare the embedding options (dimension, '
+                        'SMACOF weights, CDT Steiner points) on the (quick) instances')
     p.add_argument('--render', metavar='JSON', default=None,
                    help='only re-write results.md (into --out) from an existing results.json')
     return p
@@ -876,6 +933,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if opts.seeds < 1:
         raise SystemExit('--seeds must be >= 1')
     instances = build_suite(names, maps_dir, quick=args.quick)
+    if args.ablation:
+        warm_up()
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        ablation = run_ablation(instances, opts, maps_dir)
+        (out / 'ablation.json').write_text(json.dumps(ablation, indent=1) + '\n',
+                                           encoding='utf-8')
+        (out / 'ablation.md').write_text(ablation_markdown(ablation), encoding='utf-8')
+        _progress(f'wrote {out / "ablation.md"}')
+        return 0
     command = 'tsp_mds_benchmark ' + ' '.join(sys.argv[1:] if argv is None else argv)
     run(instances, opts, maps_dir, Path(args.out), command=command.strip())
     return 0

@@ -18,7 +18,7 @@ from .planner import TourPlanner
 from .polygon_map import PolygonMap
 
 
-class _Parser(argparse.ArgumentParser):
+class CliArgumentParser(argparse.ArgumentParser):
     """argparse with the package's one-line error convention (exit code 2)."""
 
     def error(self, message: str):
@@ -27,7 +27,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``tsp_mds_plan`` argument parser."""
-    p = _Parser(prog='tsp_mds_plan',
+    p = CliArgumentParser(prog='tsp_mds_plan',
                 description='Plan a short collision-free closed tour through goals in a '
                             'polygonal map (SOM on an MDS embedding of geodesic distances).')
     p.add_argument('--map', required=True, metavar='MAP',

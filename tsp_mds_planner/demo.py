@@ -23,6 +23,7 @@ import sys
 import time
 from typing import Callable, Sequence
 
+from .cli import CliArgumentParser
 from .errors import PlannerInputError
 from .map_io import load_goals, load_map
 
@@ -69,7 +70,7 @@ def node_command() -> list[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the ``tsp_mds_demo`` argument parser."""
-    p = argparse.ArgumentParser(
+    p = CliArgumentParser(
         prog='tsp_mds_demo',
         description='Run the tsp_mds_planner node on a map over real ROS 2 topics: publish the '
                     'map and goals, print the tour and write a PNG.')

@@ -222,6 +222,35 @@ class GeodesicMetric:
         keep = np.concatenate([[True], np.any(pts[1:] != pts[:-1], axis=1)])
         return pts[keep]
 
+    def closed_tour(self, points: np.ndarray, order) -> tuple[np.ndarray, np.ndarray]:
+        """Exact leg lengths and the full path of the closed tour ``order`` through ``points``.
+
+        Cheaper than a full :meth:`point_set` when only the tour is needed: legs whose straight
+        segment is free cost one segment test; only the endpoints of the others are prepared.
+        """
+        pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
+        order = np.asarray(order, dtype=np.int64)
+        nxt = np.roll(order, -1)
+        cones = self.index.point_cones(pts, self.map)
+        direct = self.index.segments_free(pts[order], pts[nxt], cones[order], cones[nxt])
+        legs = np.linalg.norm(pts[order] - pts[nxt], axis=1)
+        need = np.unique(np.concatenate([order[~direct], nxt[~direct]]))
+        local = np.full(len(pts), -1, dtype=np.int64)
+        local[need] = np.arange(len(need))
+        sub = self.point_set(pts[need]) if len(need) else None
+        if sub is not None:
+            bent = np.flatnonzero(~direct)
+            legs[bent] = self.distances(sub, local[order[bent]], local[nxt[bent]])
+        parts = [pts[order[:1]]]
+        for k, (a, b) in enumerate(zip(order, nxt)):
+            if len(order) == 1:
+                break
+            if direct[k]:
+                parts.append(pts[[b]])
+            else:
+                parts.append(self.path(sub, int(local[a]), int(local[b]))[1:])
+        return legs, np.vstack(parts)
+
     def tour_path(self, ps: PointSet, order) -> np.ndarray:
         """Closed polyline visiting the points in ``order`` and returning to the first."""
         order = list(order)

@@ -4,8 +4,8 @@ The kernels read distances from a dense matrix (distances in R^m between lifted 
 geodesics). A dense matrix is deliberate: with distances computed lazily inside the kernel, the
 cold path alone made every lookup several times slower, which cost more than the exact goal
 matrix itself (e.g. 48 ms for 568 goals on h2). The iterated local search perturbs the tour by
-swapping two short adjacent segments (a double bridge, which 2-opt and Or-opt cannot undo in
-one step), re-optimizes around the changed edges and keeps the result only if it is shorter.
+swapping two adjacent segments (a double bridge, which 2-opt and Or-opt cannot undo in one step),
+re-optimizes around the changed edges and keeps the result unless it got longer.
 """
 
 from __future__ import annotations
@@ -199,7 +199,7 @@ def _improve(tour, neigh, dist, kicks, max_seg, rand):
     length = tour_length(tour, dist)
     best = tour.copy()
     for k in range(kicks):
-        # Double bridge on a short stretch: ... p | B | C | q ... -> ... p | C | B | q ...
+        # Double bridge: swap adjacent segments, ... p | B | C | q ... -> ... p | C | B | q ...
         i = rand[k, 0] % n
         lb = 1 + rand[k, 1] % max_seg
         lc = 1 + rand[k, 2] % max_seg
@@ -218,7 +218,8 @@ def _improve(tour, neigh, dist, kicks, max_seg, rand):
             _push(queue, inq, ht, y)
         gain = _local_search(tour, pos, neigh, dist, queue, inq, ht)
         new_length = length + delta - gain
-        if new_length < length - _EPS:
+        # Equal-length results are kept too: moving along plateaus helps the next kicks.
+        if new_length <= length + _EPS:
             length = new_length
             best[:] = tour
         else:
@@ -242,7 +243,8 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
         return tour
     rng = np.random.default_rng(seed)
     rand = rng.integers(0, 2**31 - 1, size=(max(kicks, 0), 3), dtype=np.int64)
-    max_seg = max(1, min(50, n // 8))
+    # Segments up to half the tour (at most 200): measured better than short local kicks.
+    max_seg = max(1, min(200, n // 2))
     out = _improve(tour, np.ascontiguousarray(neighbours, dtype=np.int64),
                    np.ascontiguousarray(dist, dtype=float), int(kicks), max_seg, rand)
     start = int(np.flatnonzero(out == order[0])[0])

@@ -46,7 +46,8 @@ class Tour:
     path:
         (k, 2) collision-free closed polyline: goal, intermediate vertices, goal, ..., goal 0.
     timings:
-        Seconds per planning step (``lifting``, ``som``, ``refinement``, ``evaluation``).
+        Seconds per planning step: ``lifting``, ``som``, ``goal_distances`` (the exact goal
+        matrix, geodesic mode only), ``refinement`` and ``evaluation`` (exact length and path).
     """
 
     order: np.ndarray
@@ -166,10 +167,6 @@ class TourPlanner:
         timings['som'] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        ps = self.metric.point_set(pts)
-        timings['goal_visibility'] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
         goal_dist = None
         if params.refine != 'none' and n > 3:
             k = params.geodesic_neighbours
@@ -179,18 +176,22 @@ class TourPlanner:
             if params.refine == 'geodesic':
                 # The exact goal matrix is cheaper than evaluating pairs lazily in the search
                 # (see local_search); it also gives exact candidate neighbours.
+                t1 = time.perf_counter()
+                ps = self.metric.point_set(pts)
                 goal_dist = self.metric.distance_matrix(ps)
+                timings['goal_distances'] = time.perf_counter() - t1
                 kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
                 order = improve_tour(order, nearest_neighbours(goal_dist, k), goal_dist,
                                      kicks=kicks, seed=params.seed)
-        timings['refinement'] = time.perf_counter() - t0
+        timings['refinement'] = time.perf_counter() - t0 - timings.get('goal_distances', 0.0)
 
         t0 = time.perf_counter()
-        nxt = np.roll(order, -1)
-        legs = (goal_dist[order, nxt] if goal_dist is not None
-                else self.metric.distances(ps, order, nxt))
-        length = float(legs.sum())
-        path = self.metric.tour_path(ps, order.tolist())
+        if goal_dist is not None:
+            length = float(goal_dist[order, np.roll(order, -1)].sum())
+            path = self.metric.tour_path(ps, order.tolist())
+        else:
+            legs, path = self.metric.closed_tour(pts, order)
+            length = float(legs.sum())
         timings['evaluation'] = time.perf_counter() - t0
         return Tour(order=np.asarray(order, dtype=np.int64), goals=pts, length=length,
                     path=path, timings=timings, som_epochs=epochs)
