@@ -13,6 +13,8 @@ CONSOLE_SCRIPTS = [
     'tsp_mds_planner_node = tsp_mds_planner.node:main',
     'tsp_mds_demo = tsp_mds_planner.demo:main',
     'tsp_mds_benchmark = tsp_mds_planner.benchmark:main',
+    'polygon_map_publisher = tsp_mds_planner.map_publisher:map_publisher_main',
+    'goals_publisher = tsp_mds_planner.map_publisher:goals_publisher_main',
 ]
 
 setup(
@@ -23,7 +25,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (SHARE, ['package.xml']),
-        (f'{SHARE}/config', glob('config/*.yaml')),
+        (f'{SHARE}/config', glob('config/*.yaml') + glob('config/*.rviz')),
         (f'{SHARE}/config/maps', glob('config/maps/*.yaml')),
         (f'{SHARE}/config/maps/ctu',
          glob('config/maps/ctu/*.yaml') + ['config/maps/ctu/SOURCES.md']),
@@ -37,6 +39,7 @@ setup(
             'ros-nav-msgs==5.3.6',
             'ros-std-msgs==5.3.6',
             'ros-diagnostic-msgs==5.3.6',
+            'ros-visualization-msgs==5.3.6',
         ],
         'plot': ['matplotlib'],
         'test': ['pytest', 'extremitypathfinder', 'matplotlib', 'colcon-common-extensions'],

@@ -33,3 +33,10 @@
     return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
     max_pending_requests: 16   # requests waiting for a map; overflow drops the oldest
     replan_on_map_change: true # re-plan the last answered request when a new map is ready
+    # --- robot-stack integration (see README "Using it with Nav2/map_server") ----------------
+    map_topic_type: polygon    # polygon (PolygonStamped on polygon_map) | occupancy_grid
+                               # (OccupancyGrid on map, as map_server publishes it); read-only
+    free_threshold: 25         # occupancy grids: cells 0..free_threshold are free (map-dependent)
+    min_obstacle_area: 0.0     # occupancy grids: drop obstacles below this area, m^2 (map-dep.)
+    # cache_dir: ~/.cache/tsp_mds_planner   # persistent precompute cache; '' disables it. Left
+    #                            # unset here so $TSP_MDS_PLANNER_CACHE_DIR can override it.

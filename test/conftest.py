@@ -36,6 +36,12 @@ def two_rooms() -> PolygonMap:
     return PolygonMap.from_rings(TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS)
 
 
+@pytest.fixture(autouse=True)
+def _private_precompute_cache(tmp_path_factory, monkeypatch):
+    """Point the node's default cache_dir at a fresh tmp dir (never the user's cache)."""
+    monkeypatch.setenv('TSP_MDS_PLANNER_CACHE_DIR', str(tmp_path_factory.mktemp('cache')))
+
+
 def random_map(seed: int, *, holes: int = 6, concave: bool = True):
     """A random concave boundary with disjoint random holes; returns (boundary, obstacles)."""
     rng = np.random.default_rng(seed)

@@ -581,3 +581,148 @@ def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
     assert sorted(int(i) for i in order_line.split(':')[1].split()) == list(range(n))
     assert 'tour length:' in printed and 'precompute:' in printed and 'plan:' in printed
     assert output.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+# --------------------------------------------------------------------------------------------
+# Robot-stack integration: OccupancyGrid input, RViz markers, persistent precompute cache.
+
+
+def _grid_msg(boundary, obstacles, resolution: float, frame_id: str = 'map'):
+    """An OccupancyGrid rendering of a polygon map (cell centres in free space are free)."""
+    from nav_msgs.msg import OccupancyGrid
+
+    from tsp_mds_planner.occupancy_grid import rasterize
+
+    grid, (x0, y0, _) = rasterize(PolygonMap.from_rings(boundary, obstacles).free_space,
+                                  resolution)
+    msg = OccupancyGrid()
+    msg.header.frame_id = frame_id
+    msg.info.resolution = resolution
+    msg.info.height, msg.info.width = grid.shape
+    msg.info.origin.position.x, msg.info.origin.position.y = x0, y0
+    msg.info.origin.orientation.w = 1.0
+    msg.data = grid.ravel().tolist()
+    return msg
+
+
+def test_occupancy_grid_map_is_converted_and_served(ros, capfd):
+    """With map_topic_type occupancy_grid, a latched grid on map gives tours; bad grids warn."""
+    from nav_msgs.msg import OccupancyGrid
+
+    probe = ros.probe()
+    grid_pub = probe.node.create_publisher(OccupancyGrid, 'map', MAP_QOS)
+    grid_pub.publish(_grid_msg(SQUARE, OBSTACLES, 0.1))  # latched before the node exists
+    ros.planner(map_topic_type='occupancy_grid', robot_radius=0.05)
+    wait_ready(probe)
+    assert probe.status['map source'] == 'occupancy_grid'
+    assert probe.status['map obstacles'] == '2'
+    stamp = probe.request(GOALS)
+    _, path, order = wait_answer(probe, stamp)
+    assert sorted(order) == list(range(len(GOALS)))
+    assert covered(PolygonMap.from_rings(SQUARE, OBSTACLES, robot_radius=0.04),
+                   path_to_xy(path)), 'the tour keeps clear of the rendered obstacles'
+    log = capfd.readouterr().err
+    assert 'occupancy grid 102x102 at 0.1 m converted' in log
+    assert 'vertices after simplification' in log
+
+    blocked = _grid_msg(SQUARE, OBSTACLES, 0.1)
+    blocked.data = [100] * len(blocked.data)
+    grid_pub.publish(blocked)
+    wait_for(lambda: 'no free cells' in probe.status.get('map state', ''), DEADLINE,
+             f'the blocked grid rejected (last status: {probe.status})')
+    broken = _grid_msg(SQUARE, OBSTACLES, 0.1)
+    broken.info.width += 1  # data no longer matches the size
+    grid_pub.publish(broken)
+    wait_for(lambda: 'cells in data' in probe.status.get('map state', ''), DEADLINE,
+             f'the inconsistent grid rejected (last status: {probe.status})')
+    stamp = probe.request(GOALS)
+    wait_answer(probe, stamp)  # the converted grid stays in service
+
+
+def test_map_topic_type_is_validated_at_start_up(ros):
+    """An unknown map_topic_type is refused when the node is created."""
+    from tsp_mds_planner.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match='map_topic_type must be one of'):
+        ros.planner(map_topic_type='pointcloud')
+
+
+def test_markers_show_the_map_goals_and_visit_order(ros):
+    """~/markers (latched) carries the outline, a sphere and visit index per goal, the tour."""
+    from visualization_msgs.msg import MarkerArray
+
+    from tsp_mds_planner.node import MARKERS_QOS
+
+    probe = ros.probe()
+    ros.planner()
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    stamp = probe.request(GOALS)
+    _, _, order = wait_answer(probe, stamp)
+    received: list[MarkerArray] = []
+    # Subscribed after the answer: transient_local delivers the current picture.
+    probe.node.create_subscription(MarkerArray, f'{probe.fqn}/markers', received.append,
+                                   MARKERS_QOS)
+    wait_for(lambda: received and any(m.ns == 'goals' for m in received[-1].markers),
+             DEADLINE, 'latched markers with goals')
+    markers = received[-1].markers
+    assert markers[0].action == markers[0].DELETEALL
+    by_ns = {}
+    for m in markers[1:]:
+        by_ns.setdefault(m.ns, []).append(m)
+    assert len(by_ns['boundary']) == 1 and len(by_ns['obstacles']) == 2
+    assert len(by_ns['goals']) == len(GOALS)
+    assert [m.text for m in by_ns['goal_index']] == [str(order.index(i))
+                                                     for i in range(len(GOALS))]
+    assert all(m.header.frame_id == 'map' for m in markers)
+    assert len(by_ns['tour']) == 1
+
+
+def _retire(ros, node) -> None:
+    """Stop one node of the harness (a process restart)."""
+    ros.executor.remove_node(node)
+    ros.nodes.remove(node)
+    node.destroy_node()
+
+
+def test_restart_with_the_same_map_is_ready_from_the_cache(ros, tmp_path, capfd):
+    """A restarted node loads the precompute from cache_dir; a corrupt entry is rebuilt."""
+    cache_dir = tmp_path / 'cache'
+    probe = ros.probe()
+    probe.publish_map(SQUARE, OBSTACLES)
+    first = ros.planner(cache_dir=str(cache_dir))
+    wait_ready(probe)
+    assert probe.status['precompute cache'].startswith('saved ')
+    (entry,) = cache_dir.glob('*.npz')
+    _retire(ros, first)
+
+    probe.statuses.clear()
+    ros.planner(cache_dir=str(cache_dir))
+    wait_ready(probe)
+    assert probe.status['precompute cache'] == f'loaded {entry.name}'
+    stamp = probe.request(GOALS)
+    _, path, order = wait_answer(probe, stamp)
+    assert sorted(order) == list(range(len(GOALS)))
+    assert covered(PolygonMap.from_rings(SQUARE, OBSTACLES), path_to_xy(path))
+    assert 'precompute loaded from the cache' in capfd.readouterr().err
+    _retire(ros, ros.nodes[-1])
+
+    entry.write_bytes(b'garbage')
+    probe.statuses.clear()
+    ros.planner(cache_dir=str(cache_dir))
+    wait_ready(probe)
+    assert probe.status['precompute cache'].startswith('saved ')
+    log = capfd.readouterr().err
+    assert 'ignoring precompute cache file' in log and 'precompute MDS' in log
+    assert entry.read_bytes()[:2] == b'PK', 'the corrupt entry was rewritten'
+
+
+def test_empty_cache_dir_disables_the_cache(ros, tmp_path, monkeypatch):
+    """cache_dir '' never touches the disk."""
+    monkeypatch.chdir(tmp_path)
+    probe = ros.probe()
+    ros.planner(cache_dir='')
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    assert probe.status['precompute cache'] == 'disabled'
+    assert list(tmp_path.iterdir()) == []

@@ -14,6 +14,15 @@ A thin adapter over :class:`~tsp_mds_planner.planner.TourPlanner`:
   ``tour_order`` (``std_msgs/msg/Int32MultiArray``): the answer, stamped with the request's
   stamp, in the map frame.
 - ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``): on every state change and at 1 Hz.
+- ``map`` (``nav_msgs/msg/OccupancyGrid``, reliable + transient_local) instead of
+  ``polygon_map`` when ``map_topic_type`` is ``occupancy_grid`` (as map_server and slam_toolbox
+  publish it): the worker turns the free cells into a polygonal domain
+  (:mod:`~tsp_mds_planner.occupancy_grid`) and continues as with a polygon map.
+- ``~/markers`` (``visualization_msgs/msg/MarkerArray``, reliable + transient_local): the free
+  space outline, the last answered goals with their visit index, and the tour.
+
+Precomputes are cached in ``cache_dir`` (:mod:`~tsp_mds_planner.precompute_cache`): a restart
+with the same map and map parameters is ready without recomputing.
 
 Threads: the executor thread runs subscriptions, parameters and diagnostics; one worker thread
 per node runs precomputes and plans. Shared state is guarded by one lock; the worker wakes the
@@ -26,12 +35,13 @@ import collections
 from dataclasses import dataclass, fields
 import sys
 import threading
+import time
 import traceback
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PolygonStamped, Pose, PoseArray
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -42,14 +52,18 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int32MultiArray
+from visualization_msgs.msg import MarkerArray
 
 from .errors import InvalidGoalsError, InvalidParameterError, PlannerInputError
-from .errors import PrecomputeCancelled
+from .errors import InvalidMapError, PrecomputeCancelled
+from .markers import build_markers
+from .occupancy_grid import DEFAULT_FREE_THRESHOLD, grid_to_polygons
 from .params import MapParams, REFINE_MODES, SolverParams
 from .planner import STAGES, Tour, TourPlanner
 from .polygon_map import PolygonMap
+from .precompute_cache import default_cache_dir, PrecomputeCache
 from .ros_messages import (decode_polygon_map, make_header, order_to_msg, polyline_to_path,
-                           pose_array_to_xy, poses_to_path)
+                           pose_array_to_xy, poses_to_path, quaternion_to_yaw)
 
 NODE_NAME = 'tsp_mds_planner'
 
@@ -64,12 +78,18 @@ GOALS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 TOUR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Latched: a late RViz gets the current picture (every message is complete).
+MARKERS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 
 #: Safety bound on requests queued while a map is ready (the worker drains them in order).
 MAX_QUEUED_REQUESTS = 10000
+#: Values of the ``map_topic_type`` parameter.
+MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
 #: Seconds ``destroy_node`` waits for the worker (a precompute stops at its next stage).
 WORKER_JOIN_SECONDS = 10.0
 
@@ -102,6 +122,9 @@ class ParameterSpec:
                     from_value=float(self.low), to_value=float(self.high), step=0.0)]
         if self.name == 'refine':
             desc.additional_constraints = f'one of {", ".join(REFINE_MODES)}'
+        if self.name == 'map_topic_type':
+            desc.additional_constraints = f'one of {", ".join(MAP_TOPIC_TYPES)}'
+            desc.read_only = True
         return desc
 
 
@@ -156,10 +179,33 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   1, MAX_QUEUED_REQUESTS),
     ParameterSpec('replan_on_map_change', True, 'When a new map becomes ready, re-plan the '
                   'last answered request on it and publish the new tour.'),
+    ParameterSpec('map_topic_type', 'polygon', 'Map input: polygon (geometry_msgs/'
+                  'PolygonStamped on polygon_map) or occupancy_grid (nav_msgs/OccupancyGrid on '
+                  'map, as map_server publishes it). Read-only (set at start-up).'),
+    ParameterSpec('free_threshold', DEFAULT_FREE_THRESHOLD, 'Occupancy grid cells with a value '
+                  'in 0..free_threshold are free; others and unknown (-1) are obstacles. '
+                  'Map-dependent (occupancy grids).', 0, 100),
+    ParameterSpec('min_obstacle_area', 0.0, 'Obstacles of an occupancy grid smaller than this '
+                  '(m^2) are dropped as noise. Map-dependent (occupancy grids).', 0.0, 1e12),
+    ParameterSpec('cache_dir', '~/.cache/tsp_mds_planner', 'Directory of the persistent '
+                  'precompute cache (~ expanded; default $TSP_MDS_PLANNER_CACHE_DIR if set); '
+                  'empty disables the cache.'),
 )
 
 #: Parameters whose change re-runs the precompute on the current map.
 MAP_DEPENDENT = frozenset([f.name for f in fields(MapParams)] + ['frame_id'])
+#: Parameters of the occupancy-grid conversion: a change re-converts the current grid.
+GRID_DEPENDENT = frozenset(['free_threshold', 'min_obstacle_area'])
+
+
+@dataclass(frozen=True, eq=False)
+class GridMap:
+    """A received occupancy grid: (height, width) cells, cell size, origin (x, y, yaw), frame."""
+
+    cells: np.ndarray
+    resolution: float
+    origin: tuple[float, float, float]
+    frame_id: str
 
 
 @dataclass(frozen=True)
@@ -172,6 +218,10 @@ class Settings:
     return_to_start: bool
     max_pending_requests: int
     replan_on_map_change: bool
+    map_topic_type: str = 'polygon'
+    free_threshold: int = DEFAULT_FREE_THRESHOLD
+    min_obstacle_area: float = 0.0
+    cache_dir: str = ''
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> 'Settings':
@@ -180,12 +230,24 @@ class Settings:
         if not 1 <= pending <= MAX_QUEUED_REQUESTS:
             raise InvalidParameterError(
                 f'max_pending_requests must be in [1, {MAX_QUEUED_REQUESTS}], got {pending}')
+        topic_type = str(values['map_topic_type'])
+        if topic_type not in MAP_TOPIC_TYPES:
+            raise InvalidParameterError(f'map_topic_type must be one of '
+                                        f'{", ".join(MAP_TOPIC_TYPES)}, got {topic_type!r}')
+        threshold = values['free_threshold']
+        if not 0 <= threshold <= 100:
+            raise InvalidParameterError(f'free_threshold must be in [0, 100], got {threshold}')
+        min_area = float(values['min_obstacle_area'])
+        if not (np.isfinite(min_area) and min_area >= 0):
+            raise InvalidParameterError(f'min_obstacle_area must be >= 0, got {min_area}')
         return cls(map_params=MapParams.from_mapping(values),
                    solver_params=SolverParams.from_mapping(values),
                    frame_id=str(values['frame_id']),
                    return_to_start=bool(values['return_to_start']),
                    max_pending_requests=int(pending),
-                   replan_on_map_change=bool(values['replan_on_map_change']))
+                   replan_on_map_change=bool(values['replan_on_map_change']),
+                   map_topic_type=topic_type, free_threshold=int(threshold),
+                   min_obstacle_area=min_area, cache_dir=str(values['cache_dir']))
 
 
 def _stamp_text(msg: PoseArray) -> str:
@@ -214,7 +276,10 @@ class TspMdsPlannerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides...)."""
         super().__init__(NODE_NAME, **kwargs)
-        self.declare_parameters('', [(p.name, p.default, p.descriptor()) for p in PARAMETERS])
+        # cache_dir's default honours $TSP_MDS_PLANNER_CACHE_DIR at construction time.
+        self.declare_parameters('', [
+            (p.name, default_cache_dir() if p.name == 'cache_dir' else p.default,
+             p.descriptor()) for p in PARAMETERS])
         # Raises InvalidParameterError for invalid start-up values (main reports it).
         self._settings = Settings.from_values(self._parameter_values())
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -223,9 +288,11 @@ class TspMdsPlannerNode(Node):
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)  # the worker waits on it
         self._stop = False
-        self._raw_map: tuple[np.ndarray, list, str] | None = None  # last received map
+        # The last received map: rings (boundary, obstacles, frame) or an occupancy grid.
+        self._raw_map: tuple[np.ndarray, list, str] | GridMap | None = None
         self._planner: TourPlanner | None = None  # the map in service
-        self._map_job: tuple[int, PolygonMap, MapParams] | None = None
+        # (generation, map or a function building it from a grid, map parameters).
+        self._map_job: tuple[int, Any, MapParams] | None = None
         self._map_generation = 0  # of the newest submitted map; older precomputes are stale
         self._precomputing = False
         self._requests: collections.deque[PoseArray] = collections.deque()
@@ -237,6 +304,7 @@ class TspMdsPlannerNode(Node):
             'last request': 'none', 'goals': 0, 'tour length': float('nan'),
             'plan seconds': float('nan'), 'plan timings': '', 'pending requests': 0,
             'answered requests': 0, 'rejected requests': 0, 'dropped requests': 0,
+            'map source': self._settings.map_topic_type, 'precompute cache': 'none',
         }
 
         self._tour_pub = self.create_publisher(Path, 'tour', TOUR_QOS)
@@ -245,14 +313,20 @@ class TspMdsPlannerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self._diag_trigger = self.create_guard_condition(self._publish_diagnostics)
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics)
-        self.create_subscription(PolygonStamped, 'polygon_map', self._on_map, MAP_QOS)
+        self._markers_pub = self.create_publisher(MarkerArray, '~/markers', MARKERS_QOS)
+        if self._settings.map_topic_type == 'occupancy_grid':
+            map_topic = 'map'
+            self.create_subscription(OccupancyGrid, map_topic, self._on_grid, MAP_QOS)
+        else:
+            map_topic = 'polygon_map'
+            self.create_subscription(PolygonStamped, map_topic, self._on_map, MAP_QOS)
         self.create_subscription(PoseArray, 'goals', self._on_goals, GOALS_QOS)
 
         self._worker = threading.Thread(target=self._work, name=f'{NODE_NAME}_worker',
                                         daemon=True)
         self._worker.start()
         self.get_logger().info(
-            f'ready: waiting for a map on {self.resolve_topic_name("polygon_map")} and '
+            f'ready: waiting for a map on {self.resolve_topic_name(map_topic)} and '
             f'requests on {self.resolve_topic_name("goals")}')
         self._publish_diagnostics()
 
@@ -277,7 +351,8 @@ class TspMdsPlannerNode(Node):
             raw = self._raw_map
             self._wake.notify_all()
         self.get_logger().info(f'parameters set: {", ".join(names)}')
-        if raw is not None and MAP_DEPENDENT.intersection(names):
+        grid_change = isinstance(raw, GridMap) and GRID_DEPENDENT.intersection(names)
+        if raw is not None and (MAP_DEPENDENT.intersection(names) or grid_change):
             # The embedding depends on these: recompute on the current map.
             self._submit_map('current map with the new map parameters')
         self._diag_trigger.trigger()
@@ -289,11 +364,79 @@ class TspMdsPlannerNode(Node):
             self._raw_map = (boundary, obstacles, frame)
         self._submit_map('new map')
 
+    def _on_grid(self, msg: OccupancyGrid) -> None:
+        info = msg.info
+        frame = msg.header.frame_id
+        try:
+            cells = np.asarray(msg.data, dtype=np.int8)
+            if info.width * info.height != cells.size or cells.size == 0:
+                raise InvalidMapError(
+                    f'occupancy grid: {cells.size} cells in data, but info says '
+                    f'{info.width}x{info.height}')
+            origin = info.origin
+            grid = GridMap(cells=cells.reshape(info.height, info.width),
+                           resolution=float(info.resolution),
+                           origin=(float(origin.position.x), float(origin.position.y),
+                                   quaternion_to_yaw(origin.orientation)),
+                           frame_id=frame)
+        except Exception as err:  # noqa: B902 - bad input must never kill the node
+            reason = str(err) if isinstance(err, PlannerInputError) else f'internal error: {err!r}'
+            self._reject_map('new occupancy grid', reason)
+            return
+        with self._lock:
+            self._raw_map = grid
+        self._submit_map('new occupancy grid')
+
+    def _reject_map(self, what: str, reason: str) -> None:
+        with self._lock:
+            self._status['map state'] = f'invalid: {reason}'
+            in_service = self._planner is not None
+        keep = 'the previous map stays in service' if in_service else 'no map in service'
+        self.get_logger().error(f'{what} rejected: {reason} ({keep})')
+        self._diag_trigger.trigger()
+
+    def _grid_job(self, grid: GridMap, settings: Settings):
+        """Return a function that converts the grid into a PolygonMap (run by the worker)."""
+        frame = grid.frame_id or settings.frame_id
+
+        def build() -> PolygonMap:
+            t0 = time.perf_counter()
+            polygons = grid_to_polygons(grid.cells, grid.resolution, grid.origin,
+                                        free_threshold=settings.free_threshold,
+                                        min_obstacle_area=settings.min_obstacle_area)
+            pmap = PolygonMap.from_rings(polygons.boundary, polygons.obstacles,
+                                         robot_radius=settings.map_params.robot_radius,
+                                         max_map_vertices=settings.map_params.max_map_vertices,
+                                         frame_id=frame)
+            height, width = grid.cells.shape
+            self.get_logger().info(
+                f'occupancy grid {width}x{height} at {grid.resolution:g} m converted in '
+                f'{time.perf_counter() - t0:.3f} s: {polygons.summary()}; free space '
+                f'{pmap.num_vertices} vertices, {pmap.num_obstacles} obstacles, frame '
+                f'"{frame}": precomputing')
+            return pmap
+        return build
+
     def _submit_map(self, what: str) -> None:
         """Validate the current map and hand it to the worker (superseding older ones)."""
         with self._lock:
-            boundary, obstacles, frame = self._raw_map
+            raw = self._raw_map
             settings = self._settings
+        if isinstance(raw, GridMap):
+            # Converting a large grid takes a while: the worker does it, not the executor.
+            with self._lock:
+                self._map_generation += 1
+                self._map_job = (self._map_generation, self._grid_job(raw, settings),
+                                 settings.map_params)
+                self._precomputing = True
+                self._status['map state'] = 'precomputing occupancy grid'
+                self._wake.notify_all()
+            height, width = raw.cells.shape
+            self.get_logger().info(f'{what}: {width}x{height} cells at {raw.resolution:g} m, '
+                                   f'converting to polygons')
+            self._diag_trigger.trigger()
+            return
+        boundary, obstacles, frame = raw
         frame = frame or settings.frame_id
         try:
             pmap = PolygonMap.from_rings(boundary, obstacles,
@@ -302,12 +445,7 @@ class TspMdsPlannerNode(Node):
                                          frame_id=frame)
         except Exception as err:  # noqa: B902 - bad input must never kill the node
             reason = str(err) if isinstance(err, PlannerInputError) else f'internal error: {err!r}'
-            with self._lock:
-                self._status['map state'] = f'invalid: {reason}'
-                in_service = self._planner is not None
-            keep = 'the previous map stays in service' if in_service else 'no map in service'
-            self.get_logger().error(f'{what} rejected: {reason} ({keep})')
-            self._diag_trigger.trigger()
+            self._reject_map(what, reason)
             return
         with self._lock:
             self._map_generation += 1
@@ -372,8 +510,16 @@ class TspMdsPlannerNode(Node):
     def _is_stale(self, generation: int) -> bool:
         return self._stop or generation != self._map_generation
 
-    def _precompute(self, generation: int, pmap: PolygonMap, map_params: MapParams) -> None:
+    def _precompute(self, generation: int, pmap: Any, map_params: MapParams) -> None:
+        """Precompute a map (loading it from the cache if there) and put it in service.
+
+        ``pmap`` is a :class:`PolygonMap`, or a function building one (an occupancy grid).
+        """
         log = self.get_logger()
+        with self._lock:
+            cache_dir = self._settings.cache_dir
+        cache = PrecomputeCache(cache_dir, warn=log.warning) if cache_dir else None
+        cache_state = 'disabled'
 
         def progress(stage: str, seconds: float, info: dict) -> None:
             details = ', '.join(f'{k}={v:.4g}' if isinstance(v, float) else f'{k}={v}'
@@ -390,8 +536,23 @@ class TspMdsPlannerNode(Node):
             with _PRECOMPUTE_LOCK:
                 if self._is_stale(generation):
                     raise PrecomputeCancelled('superseded before it started')
-                planner = TourPlanner.precompute(pmap, map_params, progress=progress,
-                                                 cancelled=lambda: self._is_stale(generation))
+                if callable(pmap):
+                    pmap = pmap()
+                    if self._is_stale(generation):
+                        raise PrecomputeCancelled('superseded after the grid conversion')
+                planner = cache.load(pmap, map_params) if cache is not None else None
+                if planner is not None:
+                    cache_state = f'loaded {cache.path(pmap, map_params).name}'
+                    log.info(f'precompute loaded from the cache '
+                             f'{cache.path(pmap, map_params)} in '
+                             f'{planner.precompute_seconds:.3f} s')
+                else:
+                    planner = TourPlanner.precompute(
+                        pmap, map_params, progress=progress,
+                        cancelled=lambda: self._is_stale(generation))
+                    if cache is not None:
+                        saved = cache.save(planner)
+                        cache_state = f'saved {saved.name}' if saved else 'write failed'
         except PrecomputeCancelled as err:
             log.info(f'precompute of a superseded map abandoned ({err})')
             return
@@ -415,6 +576,7 @@ class TspMdsPlannerNode(Node):
                         'map state': 'ready', 'map frame': pmap.frame_id,
                         'map vertices': pmap.num_vertices, 'map obstacles': pmap.num_obstacles,
                         'embedding dim': map_params.embedding_dim, 'stress': planner.stress,
+                        'precompute cache': cache_state,
                         'precompute seconds': planner.precompute_seconds,
                         'precompute timings': ', '.join(
                             f'{k}={v:.3f}' for k, v in planner.timings.items())})
@@ -434,6 +596,7 @@ class TspMdsPlannerNode(Node):
         log.info(f'map ready: {pmap.num_vertices} vertices, {pmap.num_obstacles} obstacles, '
                  f'embedding dim {map_params.embedding_dim}, stress {planner.stress:.4f}, '
                  f'precompute {planner.precompute_seconds:.3f} s')
+        self._publish_markers(planner)
         if replan is not None:
             self._answer(replan, planner, settings, replan=True)
 
@@ -483,6 +646,7 @@ class TspMdsPlannerNode(Node):
         self._order_pub.publish(order_to_msg(order))
         self._tour_path_pub.publish(polyline_to_path(path, header))
         self._tour_pub.publish(poses_to_path(poses, header))
+        self._publish_markers(planner, tour, path)
         with self._lock:
             self._last_answered = request
             self._status.update({
@@ -493,6 +657,24 @@ class TspMdsPlannerNode(Node):
         self.get_logger().info(f'{label}: {n} goals, tour length {tour.length:.3f}, planned in '
                                f'{tour.plan_seconds:.3f} s')
         self._diag_trigger.trigger()
+
+    # ------------------------------------------------------------------ markers
+    def _publish_markers(self, planner: TourPlanner, tour: Tour | None = None,
+                         path: np.ndarray | None = None) -> None:
+        """Publish the complete RViz picture: the map in service, and the tour if given."""
+        pmap = planner.map
+        try:
+            msg = build_markers(
+                pmap.frame_id, self.get_clock().now().to_msg(),
+                boundaries=[np.asarray(c.exterior.coords)[:-1] for c in pmap.components],
+                obstacles=[np.asarray(h.coords)[:-1] for c in pmap.components
+                           for h in c.interiors],
+                goals=None if tour is None else tour.goals,
+                order=None if tour is None else tour.order, tour_path=path,
+                scale=pmap.scale)
+            self._markers_pub.publish(msg)
+        except Exception:  # noqa: B902 - a display problem must not lose the answer
+            self.get_logger().error(f'markers not published:\n{traceback.format_exc()}')
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics_status(self) -> DiagnosticStatus:

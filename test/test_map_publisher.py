@@ -1,0 +1,153 @@
+"""polygon_map_publisher and goals_publisher over real rclpy and DDS: a stack from files alone."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+
+from geometry_msgs.msg import PolygonStamped
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+from test_node import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
+                       SQUARE, wait_for, wait_ready)
+from tsp_mds_planner import load_map, PolygonMap
+from tsp_mds_planner.map_publisher import MAP_QOS, PolygonMapPublisher
+from tsp_mds_planner.ros_messages import decode_polygon_map, path_to_xy
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def _local_discovery(monkeypatch):
+    """Keep DDS discovery on this host (read when a context is initialised)."""
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+@pytest.fixture
+def ros():
+    """A private ROS context for one test (torn down afterwards)."""
+    harness = Ros()
+    yield harness
+    harness.close()
+
+
+def _yaml_map(boundary, obstacles, frame='map') -> str:
+    rings = '\n'.join(f'  - {ring}' for ring in obstacles)
+    return f'frame_id: {frame}\nboundary: {boundary}\nobstacles:\n{rings}\n' if obstacles \
+        else f'frame_id: {frame}\nboundary: {boundary}\n'
+
+
+def _publisher(ros: Ros, path, **params) -> PolygonMapPublisher:
+    overrides = [Parameter('map_file', value=str(path))]
+    overrides += [Parameter(k, value=v) for k, v in params.items()]
+    return ros.add(PolygonMapPublisher(context=ros.context, namespace=ros.namespace,
+                                       parameter_overrides=overrides))
+
+
+def _listen(ros: Ros) -> list[PolygonStamped]:
+    received: list[PolygonStamped] = []
+    probe = ros.probe()
+    probe.node.create_subscription(PolygonStamped, 'polygon_map', received.append, MAP_QOS)
+    return received
+
+
+def test_map_file_is_latched_and_republished_when_it_changes(ros, tmp_path):
+    """A late subscriber gets the map; edits republish it; a bad edit keeps the old one."""
+    path = tmp_path / 'map.yaml'
+    path.write_text(_yaml_map(SQUARE, OBSTACLES, frame='world'))
+    publisher = _publisher(ros, path, poll_period=0.05)
+    received = _listen(ros)  # subscribes after the first publication: latched
+    wait_for(lambda: received, DEADLINE, 'the latched map')
+    boundary, obstacles, frame = decode_polygon_map(received[0])
+    np.testing.assert_allclose(boundary, SQUARE)
+    assert len(obstacles) == 2 and frame == 'world'
+
+    moved = [[[5.0, 1.0], [6.0, 1.0], [6.0, 2.0], [5.0, 2.0]]]
+    path.write_text(_yaml_map(SQUARE, moved))
+    wait_for(lambda: len(received) == 2, DEADLINE, 'the changed map')
+    _, obstacles, frame = decode_polygon_map(received[1])
+    np.testing.assert_allclose(obstacles[0], moved[0])
+    assert frame == 'map'
+
+    bad = b'boundary: [[0, 0], [1, 0]]\n'  # invalid: the old map stays latched
+    path.write_bytes(bad)
+    wait_for(lambda: publisher._digest == hashlib.sha256(bad).hexdigest(), DEADLINE,
+             'the bad edit to be seen')
+    assert publisher.published == 2
+    path.unlink()  # a missing file is not fatal either
+    path.write_text(_yaml_map(SQUARE, []))
+    wait_for(lambda: len(received) == 3, DEADLINE, 'the repaired map')
+    assert decode_polygon_map(received[2])[1] == []
+    assert publisher.published == 3 and publisher.context.ok()
+
+
+def test_ctu_text_map_and_frame_override(ros):
+    """A CTU text map is published with all its obstacles; frame_id overrides the file's."""
+    source = REPO / 'config' / 'maps' / 'ctu' / 'original' / 'potholes-cell.txt'
+    _publisher(ros, source, poll_period=0.0, frame_id='odom')
+    received = _listen(ros)
+    wait_for(lambda: received, DEADLINE, 'the latched CTU map')
+    boundary, obstacles, frame = decode_polygon_map(received[0])
+    expected = load_map(source)
+    assert frame == 'odom' and len(obstacles) == len(expected.obstacles)
+    np.testing.assert_allclose(boundary, expected.boundary, atol=1e-5)
+
+
+def test_missing_map_file_is_logged_and_not_fatal(ros, tmp_path, capfd):
+    """A missing file is logged once; the node keeps running and publishes it once present."""
+    path = tmp_path / 'later.yaml'
+    publisher = _publisher(ros, path, poll_period=0.05)
+    received = _listen(ros)
+    path.write_text(_yaml_map(SQUARE, []))
+    wait_for(lambda: received, DEADLINE, 'the map once the file exists')
+    assert publisher.published == 1
+    err = capfd.readouterr().err
+    assert err.count('map not published') == 1 and 'later.yaml' in err
+
+
+def _goals_command() -> tuple[list[str], dict[str, str]]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    beside = Path(sys.executable).parent / 'goals_publisher'
+    found = str(beside) if beside.is_file() else shutil.which('goals_publisher')
+    if found:
+        return [found], env
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])
+    code = ('import sys; from tsp_mds_planner.map_publisher import goals_publisher_main; '
+            'sys.exit(goals_publisher_main())')
+    return [sys.executable, '-c', code], env
+
+
+def test_files_alone_make_a_working_stack(ros, tmp_path):
+    """Map file -> polygon_map_publisher -> planner <- goals_publisher: a tour arrives."""
+    map_path = tmp_path / 'map.yaml'
+    map_path.write_text(_yaml_map(SQUARE, OBSTACLES))
+    goals_path = tmp_path / 'goals.txt'
+    goals_path.write_text('# x y\n' + ''.join(f'{x} {y}\n' for x, y in GOALS))
+    probe = ros.probe()
+    _publisher(ros, map_path)
+    ros.planner()
+    wait_ready(probe)
+    command, env = _goals_command()
+    command += ['--ros-args', '-r', f'__ns:={ros.namespace}', '-p',
+                f'goals_file:={goals_path}', '-p', 'wait_timeout:=20.0']
+    result = subprocess.run(command, env=env, capture_output=True, text=True,
+                            timeout=FIRST_DEADLINE, stdin=subprocess.DEVNULL)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert f'published {len(GOALS)} goals' in result.stderr + result.stdout
+    tour = wait_for(lambda: probe.tours and probe.paths and probe.orders, DEADLINE, 'a tour')
+    assert sorted(probe.orders[0]) == list(range(len(GOALS)))
+    assert tour and covered(PolygonMap.from_rings(SQUARE, OBSTACLES), path_to_xy(probe.paths[0]))
+
+    bad = tmp_path / 'bad.txt'
+    bad.write_text('1 2 3\n')
+    command, env = _goals_command()
+    result = subprocess.run(command + ['--ros-args', '-p', f'goals_file:={bad}'], env=env,
+                            capture_output=True, text=True, timeout=FIRST_DEADLINE,
+                            stdin=subprocess.DEVNULL)
+    assert result.returncode == 2 and "line 1: expected 'x y'" in result.stderr

@@ -1,0 +1,177 @@
+"""Persistent precompute cache: round trip, keys, corrupt/foreign files, atomic writes."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+
+from conftest import random_free_points, random_map
+from tsp_mds_planner import MapParams, PolygonMap, SolverParams, TourPlanner
+from tsp_mds_planner import precompute_cache
+from tsp_mds_planner.precompute_cache import cache_key, PrecomputeCache
+
+
+@pytest.fixture(scope='module')
+def planner() -> TourPlanner:
+    """A precompute of a small random map with holes."""
+    boundary, obstacles = random_map(5, holes=4)
+    return TourPlanner.precompute(PolygonMap.from_rings(boundary, obstacles),
+                                  MapParams(embedding_dim=4))
+
+
+def _same_map(planner: TourPlanner) -> PolygonMap:
+    m = planner.map
+    return PolygonMap.from_rings(m.input_boundary, m.input_obstacles)
+
+
+class Warnings(list):
+    """Collects the cache's warning lines."""
+
+    def __call__(self, message: str) -> None:
+        self.append(message)
+
+
+def test_round_trip_plans_the_same_tours(planner, tmp_path):
+    """A loaded precompute has equal arrays and plans exactly the same tour."""
+    cache = PrecomputeCache(tmp_path / 'cache')
+    path = cache.save(planner)
+    assert path is not None and path.parent == tmp_path / 'cache'
+    loaded = cache.load(_same_map(planner), planner.params)
+    assert loaded is not None and set(loaded.timings) == {'cache_load'}
+    np.testing.assert_array_equal(loaded.metric.reflex_dist, planner.metric.reflex_dist)
+    np.testing.assert_array_equal(loaded.vertex_coords, planner.vertex_coords)
+    np.testing.assert_array_equal(loaded.triangulation.triangles,
+                                  planner.triangulation.triangles)
+    assert loaded.stress == planner.stress
+    goals = random_free_points(planner.map, 30, seed=2)
+    for refine in ('none', 'geodesic'):
+        a = planner.plan(goals, SolverParams(refine=refine))
+        b = loaded.plan(goals, SolverParams(refine=refine))
+        np.testing.assert_array_equal(a.order, b.order)
+        assert a.length == b.length
+        np.testing.assert_array_equal(a.path, b.path)
+
+
+def test_key_depends_on_every_map_parameter_and_the_map(planner):
+    """Changing any MapParams field, or the map, changes the key."""
+    pmap, base = planner.map, planner.params
+    keys = {cache_key(pmap, base)}
+    changed = {'robot_radius': 0.1, 'max_map_vertices': 4999, 'embedding_dim': 5,
+               'mds_max_iter': 299, 'mds_tolerance': 2e-5, 'mds_weight_exponent': 1.0,
+               'cdt_max_area': 1.0, 'cdt_min_angle': 20.0}
+    assert set(changed) == {f.name for f in dataclasses.fields(MapParams)}, \
+        'a new MapParams field: add it here'
+    for name, value in changed.items():
+        keys.add(cache_key(pmap, dataclasses.replace(base, **{name: value})))
+    moved = [o + 0.01 for o in pmap.input_obstacles]
+    keys.add(cache_key(PolygonMap.from_rings(pmap.input_boundary, moved), base))
+    assert len(keys) == len(changed) + 2
+    assert cache_key(_same_map(planner), base) == cache_key(pmap, base)
+
+
+def test_missing_entry_or_other_parameters_is_a_silent_miss(planner, tmp_path):
+    """No file for the key: None without a warning."""
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, warn=warnings)
+    assert cache.load(planner.map, planner.params) is None
+    cache.save(planner)
+    other = dataclasses.replace(planner.params, embedding_dim=5)
+    assert cache.load(planner.map, other) is None
+    assert warnings == []
+
+
+@pytest.mark.parametrize('content', [b'', b'not a zip file at all', b'PK\x03\x04garbage'])
+def test_corrupt_file_is_ignored_with_a_warning_then_rebuilt(planner, tmp_path, content):
+    """A corrupt entry gives a warning and a miss; saving again replaces it."""
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, warn=warnings)
+    path = cache.path(planner.map, planner.params)
+    path.write_bytes(content)
+    assert cache.load(planner.map, planner.params) is None
+    assert len(warnings) == 1 and str(path) in warnings[0] and 'recomputing' in warnings[0]
+    cache.save(planner)
+    assert cache.load(planner.map, planner.params) is not None
+
+
+def test_truncated_file_is_ignored(planner, tmp_path):
+    """A half-written entry (cut in the middle) is a warning and a miss."""
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, warn=warnings)
+    path = cache.save(planner)
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) // 2])
+    assert cache.load(planner.map, planner.params) is None and len(warnings) == 1
+
+
+def test_foreign_file_under_the_key_is_ignored(planner, tmp_path):
+    """An entry of another map copied under this map's name is detected and ignored."""
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, warn=warnings)
+    other = TourPlanner.precompute(PolygonMap.from_rings([[0, 0], [4, 0], [4, 4], [0, 4]]),
+                                   planner.params)
+    os.replace(cache.save(other), cache.path(planner.map, planner.params))
+    assert cache.load(planner.map, planner.params) is None
+    assert 'another map' in warnings[0]
+
+
+def test_other_format_version_is_ignored(planner, tmp_path, monkeypatch):
+    """A file written by another format version is not used."""
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, warn=warnings)
+    path = cache.save(planner)
+    monkeypatch.setattr(precompute_cache, 'FORMAT_VERSION', precompute_cache.FORMAT_VERSION + 1)
+    os.replace(path, cache.path(planner.map, planner.params))  # the new version's name
+    assert cache.load(planner.map, planner.params) is None
+    assert 'format version' in warnings[0]
+
+
+def test_failed_write_leaves_no_partial_file(planner, tmp_path, monkeypatch):
+    """A write that fails midway leaves the old entry and no temporary file."""
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, warn=warnings)
+    path = cache.save(planner)
+    before = path.read_bytes()
+
+    def broken(out, **arrays):
+        out.write(b'partial')
+        raise OSError('disk full')
+
+    monkeypatch.setattr(precompute_cache.np, 'savez', broken)
+    assert cache.save(planner) is None
+    assert 'disk full' in warnings[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+    assert path.read_bytes() == before
+
+
+def test_unusable_directory_is_a_warning_not_an_error(planner, tmp_path):
+    """A cache directory that cannot be created only warns."""
+    blocker = tmp_path / 'file'
+    blocker.write_text('x')
+    warnings = Warnings()
+    cache = PrecomputeCache(blocker / 'cache', warn=warnings)
+    assert cache.save(planner) is None and len(warnings) == 1
+    assert cache.load(planner.map, planner.params) is None
+
+
+def test_directory_keeps_at_most_max_entries(planner, tmp_path):
+    """After a save, the least recently used entries beyond max_entries are deleted."""
+    cache = PrecomputeCache(tmp_path, max_entries=2)
+    paths = []
+    for dim in (2, 3, 4):
+        params = dataclasses.replace(planner.params, embedding_dim=dim)
+        p = TourPlanner.precompute(planner.map, params)
+        paths.append(cache.save(p))
+        os.utime(paths[-1], (dim, dim))  # distinct, increasing modification times
+    assert sorted(tmp_path.iterdir()) == sorted(paths[1:])
+
+
+def test_default_directory_honours_the_environment(monkeypatch):
+    """$TSP_MDS_PLANNER_CACHE_DIR overrides ~/.cache/tsp_mds_planner."""
+    monkeypatch.setenv(precompute_cache.CACHE_DIR_ENV, '/somewhere/else')
+    assert precompute_cache.default_cache_dir() == '/somewhere/else'
+    monkeypatch.delenv(precompute_cache.CACHE_DIR_ENV)
+    assert precompute_cache.default_cache_dir() == '~/.cache/tsp_mds_planner'
+    assert str(PrecomputeCache('~/x').directory) == os.path.expanduser('~/x')
