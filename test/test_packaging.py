@@ -2,6 +2,7 @@
 
 import os
 from pathlib import Path
+import re
 import shutil
 import subprocess
 import sys
@@ -24,7 +25,7 @@ def find_colcon() -> str | None:
 
 
 def test_colcon_build_installs_package(tmp_path):
-    """A colcon build installs the console script, package.xml, params and maps."""
+    """A colcon build installs every console script, package.xml, params, RViz config and maps."""
     colcon = find_colcon()
     if colcon is None:
         pytest.skip('colcon not found next to the interpreter nor on PATH '
@@ -47,9 +48,14 @@ def test_colcon_build_installs_package(tmp_path):
 
     install = tmp_path / 'install' / PACKAGE
     share = install / 'share' / PACKAGE
+    # Every console script of setup.py is an executable under lib/<package>.
+    scripts = re.findall(r"'(\w+) = tsp_mds_planner\.", (REPO / 'setup.py').read_text())
+    assert 'tsp_mds_planner_node' in scripts and 'tsp_mds_plan' in scripts
+    executables = [install / 'lib' / PACKAGE / name for name in scripts]
     expected = [
-        install / 'lib' / PACKAGE / 'tsp_mds_plan',
+        *executables,
         install / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE,
+        share / 'config' / 'tsp_mds_planner.rviz',
         share / 'package.xml',
         share / 'config' / 'params.yaml',
         share / 'config' / 'maps' / 'ctu' / 'SOURCES.md',
@@ -62,4 +68,4 @@ def test_colcon_build_installs_package(tmp_path):
         expected += [share / path.relative_to(REPO) for path in REPO.glob(pattern)]
     missing = [str(path.relative_to(tmp_path)) for path in expected if not path.exists()]
     assert not missing, f'not installed: {missing}'
-    assert os.access(expected[0], os.X_OK)
+    assert all(os.access(path, os.X_OK) for path in executables)

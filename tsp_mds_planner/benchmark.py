@@ -551,7 +551,7 @@ def markdown(report: dict[str, Any]) -> str:
         f'{opt["ref_runs"]} runs and every tour of the run. Command: `{report["command"]}`.', '',
         'PDM / PDB: % above L_ref of the mean / best tour over the seeds. Times in seconds '
         f'(1-minute load average during the run: {_load_range(res)}; times of a loaded machine '
-        'are inflated, most of all the multi-threaded MDS stage). '
+        'are inflated). '
         "Rows marked * use the seed's own goals (same instance); other CTU rows use the same "
         "map with different (random, seeded) goals, so the paper's figures are only indicative "
         'there; synthetic rows have no paper figures.', '',
