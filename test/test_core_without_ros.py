@@ -1,12 +1,12 @@
 """The core imports and plans with rclpy unavailable."""
 
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SCRIPT = '''
+SCRIPT = """
 import sys
 class Block:
     def find_spec(self, name, path=None, target=None):
@@ -18,7 +18,7 @@ import tsp_mds_planner
 from tsp_mds_planner import PolygonMap, TourPlanner
 p = TourPlanner.precompute(PolygonMap.from_rings([[0, 0], [4, 0], [4, 4], [0, 4]]))
 print(p.plan([[1, 1], [3, 1], [3, 3], [1, 3]]).length)
-'''
+"""
 
 
 def test_core_imports_without_ros():

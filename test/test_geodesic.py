@@ -7,9 +7,8 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
+from conftest import random_free_points, random_map, SQUARE
 from tsp_mds_planner import GeodesicMetric, PolygonMap
-
-from conftest import SQUARE, random_free_points, random_map
 
 extremitypathfinder = pytest.importorskip('extremitypathfinder')
 

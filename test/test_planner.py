@@ -7,10 +7,9 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
+from conftest import random_free_points, random_map, SQUARE
 from tsp_mds_planner import (InvalidGoalsError, MapParams, PolygonMap, SolverParams,
                              TourPlanner)
-
-from conftest import SQUARE, random_free_points, random_map
 
 
 @pytest.fixture(scope='module')

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from tsp_mds_planner import InvalidGoalsError, InvalidMapError, PolygonMap, UnreachableGoalError
-
 from conftest import SQUARE
+from tsp_mds_planner import InvalidGoalsError, InvalidMapError, PolygonMap, UnreachableGoalError
 
 
 @pytest.mark.parametrize('boundary, obstacles, message', [

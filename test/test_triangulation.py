@@ -4,9 +4,8 @@ import numpy as np
 import pytest
 import shapely
 
-from tsp_mds_planner import MapParams, PolygonMap, Triangulation, TourPlanner
-
 from conftest import random_free_points, random_map
+from tsp_mds_planner import MapParams, PolygonMap, TourPlanner, Triangulation
 
 
 @pytest.fixture(scope='module')

@@ -8,7 +8,7 @@ from .embedding import Embedding, smacof
 from .errors import (InvalidGoalsError, InvalidMapError, InvalidParameterError, PlannerError,
                      PlannerInputError, PrecomputeCancelled, UnreachableGoalError)
 from .geodesic import GeodesicMetric, PointSet
-from .map_io import MapFile, load_goals, load_map
+from .map_io import load_goals, load_map, MapFile
 from .params import MapParams, SolverParams
 from .planner import Tour, TourPlanner
 from .polygon_map import PolygonMap

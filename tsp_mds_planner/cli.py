@@ -13,7 +13,7 @@ from typing import Sequence
 
 from .errors import PlannerInputError
 from .map_io import load_goals, load_map
-from .params import REFINE_MODES, MapParams, SolverParams
+from .params import MapParams, REFINE_MODES, SolverParams
 from .planner import TourPlanner
 from .polygon_map import PolygonMap
 
@@ -27,9 +27,10 @@ class CliArgumentParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``tsp_mds_plan`` argument parser."""
-    p = CliArgumentParser(prog='tsp_mds_plan',
-                description='Plan a short collision-free closed tour through goals in a '
-                            'polygonal map (SOM on an MDS embedding of geodesic distances).')
+    p = CliArgumentParser(
+        prog='tsp_mds_plan',
+        description='Plan a short collision-free closed tour through goals in a polygonal map '
+                    '(SOM on an MDS embedding of geodesic distances).')
     p.add_argument('--map', required=True, metavar='MAP',
                    help='map file: our YAML, or a CTU text format')
     p.add_argument('--goals', metavar='GOALS',

@@ -8,8 +8,8 @@ minimizes the weighted raw stress ``sum_ij w_ij (|x_i - x_j| - d_ij)^2`` with we
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numba as nb
 import numpy as np

@@ -12,9 +12,9 @@ and the distance between two points is the direct segment if free, else
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import time
-from dataclasses import dataclass, field
 
 import numba as nb
 import numpy as np
@@ -22,7 +22,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
 from .polygon_map import PolygonMap
-from .visibility import VisibilityIndex, segment_free
+from .visibility import segment_free, VisibilityIndex
 
 
 @dataclass(frozen=True, eq=False)

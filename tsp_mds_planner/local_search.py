@@ -10,8 +10,6 @@ re-optimizes around the changed edges and keeps the result unless it got longer.
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 

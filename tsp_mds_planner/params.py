@@ -152,15 +152,22 @@ class SolverParams:
         return asdict(self)
 
 
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    """Convert a parameter value to the type of its default, refusing lossy conversions."""
+    kind = type(default).__name__
+    if isinstance(default, str):
+        if isinstance(value, str):
+            return value
+    elif isinstance(value, bool):
+        pass
+    elif isinstance(default, int):
+        if isinstance(value, int) or (isinstance(value, float) and value.is_integer()):
+            return int(value)
+    elif isinstance(value, (int, float)):
+        return float(value)
+    raise InvalidParameterError(f'{name} must be of type {kind}, got {value!r}')
+
+
 def _from_mapping(cls, values: Mapping[str, Any]):
-    kwargs = {}
-    for f in fields(cls):
-        if f.name in values:
-            default = f.default
-            value = values[f.name]
-            try:
-                kwargs[f.name] = type(default)(value) if not isinstance(default, str) else str(value)
-            except (TypeError, ValueError):
-                raise InvalidParameterError(
-                    f'{f.name} must be of type {type(default).__name__}, got {value!r}') from None
-    return cls(**kwargs)
+    return cls(**{f.name: _coerce(f.name, f.default, values[f.name])
+                  for f in fields(cls) if f.name in values})

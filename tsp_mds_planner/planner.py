@@ -8,9 +8,9 @@ tour with exact geodesics.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import logging
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -18,7 +18,7 @@ from scipy.spatial.distance import cdist
 
 from .embedding import Embedding, smacof
 from .errors import PrecomputeCancelled
-from .geodesic import GeodesicMetric, PointSet
+from .geodesic import GeodesicMetric
 from .local_search import improve_tour, nearest_neighbours
 from .params import MapParams, SolverParams
 from .polygon_map import PolygonMap

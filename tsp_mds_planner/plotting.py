@@ -23,7 +23,8 @@ def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
         from matplotlib.patches import PathPatch
         from matplotlib.path import Path as MplPath
     except ImportError as err:  # pragma: no cover - depends on the install
-        raise ImportError('plotting needs matplotlib: pip install "tsp_mds_planner[plot]"') from err
+        raise ImportError(
+            'plotting needs matplotlib: pip install "tsp_mds_planner[plot]"') from err
 
     fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
     bx0, by0 = pmap.input_boundary.min(axis=0)

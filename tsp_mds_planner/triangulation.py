@@ -8,8 +8,8 @@ triangle corners, as in the seed paper.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numba as nb
 import numpy as np
@@ -148,8 +148,9 @@ class Triangulation:
         nx = int(span[0] / h) + 1
         ny = int(span[1] / h) + 1
         start, items = _grid_triangles(tri_pts, float(lo[0]), float(lo[1]), h, nx, ny)
+        grid = (tri_pts, start, items, float(lo[0]), float(lo[1]), h, nx, ny)
         return cls(vertices=verts, triangles=tris, num_map_vertices=pmap.num_vertices,
-                   vertex_component=vertex_comp, _grid=(tri_pts, start, items, float(lo[0]), float(lo[1]), h, nx, ny))
+                   vertex_component=vertex_comp, _grid=grid)
 
     @property
     def steiner_points(self) -> np.ndarray:

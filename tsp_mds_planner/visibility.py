@@ -12,8 +12,8 @@ The hot loops are numba kernels; everything else is numpy.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numba as nb
 import numpy as np
