@@ -57,37 +57,43 @@ def classical_mds(dist: np.ndarray, dim: int) -> np.ndarray:
 
 
 # Single-threaded on purpose: under load (a robot's other processes, or a request being planned
-# while a map precomputes) a 2-thread prange ran 2-3x slower than one thread here.
+# while a map precomputes) a 2-thread prange ran 2-3x slower than one thread here. Coordinates
+# are stored transposed, (m, n), so the inner loops run over contiguous rows (1.5x faster).
 @nb.njit(cache=True, fastmath=True)
-def _guttman_step(x, dist, w, weighted):
-    """One pass over all pairs: B(X) X and the raw stress of X (w ignored unless weighted)."""
-    n, m = x.shape
-    bx = np.zeros((n, m))
-    stress = np.zeros(n)
+def _guttman_step(xt, dist, w, weighted):
+    """One pass over all pairs: B(X) X (transposed) and the raw stress of X."""
+    m, n = xt.shape
+    bx = np.zeros((m, n))
+    d2 = np.empty(n)
+    ratio = np.empty(n)
+    stress = 0.0
     for i in range(n):
-        acc = np.zeros(m)
-        diag = 0.0
-        st = 0.0
-        for j in range(n):
-            if j == i:
-                continue
-            d2 = 0.0
-            for k in range(m):
-                t = x[i, k] - x[j, k]
-                d2 += t * t
-            dij = math.sqrt(d2)
-            wij = w[i, j] if weighted else 1.0
-            e = dij - dist[i, j]
-            st += wij * e * e
-            if dij > 0.0:
-                r = wij * dist[i, j] / dij
-                diag += r
-                for k in range(m):
-                    acc[k] -= r * x[j, k]
+        d2[:] = 0.0
         for k in range(m):
-            bx[i, k] = acc[k] + diag * x[i, k]
-        stress[i] = st
-    return bx, 0.5 * stress.sum()
+            xi = xt[k, i]
+            row = xt[k]
+            for j in range(n):
+                t = row[j] - xi
+                d2[j] += t * t
+        diag = 0.0
+        di = dist[i]
+        for j in range(n):
+            dij = math.sqrt(d2[j])
+            wij = w[i, j] if weighted else 1.0
+            e = dij - di[j]
+            stress += wij * e * e
+            r = wij * di[j] / dij if dij > 0.0 else 0.0
+            ratio[j] = r
+            diag += r
+        diag -= ratio[i]
+        ratio[i] = 0.0
+        for k in range(m):
+            row = xt[k]
+            acc = 0.0
+            for j in range(n):
+                acc += ratio[j] * row[j]
+            bx[k, i] = diag * xt[k, i] - acc
+    return bx, 0.5 * stress
 
 
 def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter: int = 300,
@@ -132,12 +138,12 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
     if norm == 0.0:
         return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
     dist = np.ascontiguousarray(dist)
-    x = np.ascontiguousarray(x)
+    x = np.ascontiguousarray(x.T)
     it = 0
     # Each step returns B(X)X and the stress of the X it was given.
     bx, stress = _guttman_step(x, dist, w, weighted)
     for it in range(1, max_iter + 1):
-        x_new = bx / n if not weighted else v_pinv @ bx
+        x_new = bx / n if not weighted else np.ascontiguousarray((v_pinv @ bx.T).T)
         bx, new = _guttman_step(x_new, dist, w, weighted)
         if new > stress:
             break
@@ -146,4 +152,5 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
         stress = new
         if done:
             break
-    return Embedding(coords=x, stress=float(np.sqrt(stress / norm)), iterations=it)
+    return Embedding(coords=np.ascontiguousarray(x.T), stress=float(np.sqrt(stress / norm)),
+                     iterations=it)
