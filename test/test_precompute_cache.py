@@ -175,3 +175,13 @@ def test_default_directory_honours_the_environment(monkeypatch):
     monkeypatch.delenv(precompute_cache.CACHE_DIR_ENV)
     assert precompute_cache.default_cache_dir() == '~/.cache/tsp_mds_planner'
     assert str(PrecomputeCache('~/x').directory) == os.path.expanduser('~/x')
+
+
+def test_entries_of_other_planner_code_are_not_loaded(planner, tmp_path, monkeypatch):
+    """A change to the precompute's code changes the key: old entries are not used."""
+    cache = PrecomputeCache(tmp_path)
+    cache.save(planner)
+    old_key = cache_key(planner.map, planner.params)
+    monkeypatch.setattr(precompute_cache, '_code_digest', lambda: 'other code')
+    assert cache_key(planner.map, planner.params) != old_key
+    assert cache.load(planner.map, planner.params) is None

@@ -21,6 +21,7 @@ Bump :data:`FORMAT_VERSION` whenever the stored arrays or their meaning change.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -58,10 +59,24 @@ def default_cache_dir() -> str:
     return os.environ.get(CACHE_DIR_ENV) or DEFAULT_CACHE_DIR
 
 
+#: Modules whose code determines the precomputed arrays: a change to any of them (a new release,
+#: a local edit) must not load entries written by the old code.
+_PRECOMPUTE_MODULES = ('polygon_map', 'visibility', 'geodesic', 'triangulation', 'embedding',
+                       'planner')
+
+
+@functools.lru_cache(maxsize=1)
+def _code_digest() -> str:
+    digest = hashlib.sha256()
+    for name in _PRECOMPUTE_MODULES:
+        digest.update((Path(__file__).with_name(f'{name}.py')).read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def _schema() -> str:
     names = [f'{cls.__name__}({",".join(f.name for f in dataclasses.fields(cls))})'
              for cls in (TourPlanner, GeodesicMetric, Triangulation, Embedding)]
-    return ';'.join(names)
+    return ';'.join(names) + f';code {_code_digest()}'
 
 
 def cache_key(pmap: PolygonMap, params: MapParams) -> str:
