@@ -17,8 +17,8 @@ from rclpy.parameter import Parameter
 from test_node import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
                        SQUARE, wait_for, wait_ready)
 from tsp_mds_planner import load_map, PolygonMap
-from tsp_mds_planner.map_publisher import MAP_QOS, PolygonMapPublisher
-from tsp_mds_planner.ros_messages import decode_polygon_map, path_to_xy
+from tsp_mds_planner.map_publisher import PolygonMapPublisher
+from tsp_mds_planner.ros_messages import decode_polygon_map, MAP_QOS, path_to_xy
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -36,10 +36,10 @@ from shapely.geometry import LineString
 from std_msgs.msg import Int32MultiArray
 
 from tsp_mds_planner import PolygonMap
-from tsp_mds_planner.node import (DIAGNOSTICS_QOS, MAP_QOS, NODE_NAME, TOUR_QOS,
-                                  TspMdsPlannerNode)
-from tsp_mds_planner.ros_messages import encode_polygon_map, path_to_xy, quaternion_to_yaw
-from tsp_mds_planner.ros_messages import xy_to_pose_array
+from tsp_mds_planner.node import NODE_NAME, TspMdsPlannerNode
+from tsp_mds_planner.ros_messages import (DIAGNOSTICS_QOS, encode_polygon_map, MAP_QOS,
+                                          path_to_xy, quaternion_to_yaw, TOUR_QOS,
+                                          xy_to_pose_array)
 
 REPO = Path(__file__).resolve().parents[1]
 # One domain for this module (other processes on the host may use the default one).
@@ -651,7 +651,7 @@ def test_markers_show_the_map_goals_and_visit_order(ros):
     """~/markers (latched) carries the outline, a sphere and visit index per goal, the tour."""
     from visualization_msgs.msg import MarkerArray
 
-    from tsp_mds_planner.node import MARKERS_QOS
+    from tsp_mds_planner.ros_messages import MARKERS_QOS
 
     probe = ros.probe()
     ros.planner()

@@ -122,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
     from nav_msgs.msg import Path as PathMsg
     from std_msgs.msg import Int32MultiArray
 
-    from .node import DIAGNOSTICS_QOS, GOALS_QOS, MAP_QOS, NODE_NAME, TOUR_QOS
+    from .node import NODE_NAME
+    from .ros_messages import DIAGNOSTICS_QOS, GOALS_QOS, MAP_QOS, TOUR_QOS
     from .ros_messages import encode_polygon_map, path_to_xy, xy_to_pose_array
 
     ns = args.namespace.strip('/')

@@ -29,21 +29,11 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .errors import PlannerInputError
 from .map_io import load_goals, load_map
 from .polygon_map import PolygonMap
-from .ros_messages import encode_polygon_map, xy_to_pose_array
-
-#: Same QoS as the planner's ``polygon_map`` subscription (latched, like map_server's ``/map``).
-MAP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Same QoS as the planner's ``goals`` subscription.
-GOALS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+from .ros_messages import encode_polygon_map, GOALS_QOS, MAP_QOS, xy_to_pose_array
 
 
 def _seconds(description: str, low: float, high: float) -> ParameterDescriptor:

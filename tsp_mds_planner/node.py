@@ -50,7 +50,6 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int32MultiArray
 from visualization_msgs.msg import MarkerArray
 
@@ -62,29 +61,11 @@ from .params import MapParams, REFINE_MODES, SolverParams
 from .planner import STAGES, Tour, TourPlanner
 from .polygon_map import PolygonMap
 from .precompute_cache import default_cache_dir, PrecomputeCache
-from .ros_messages import (decode_polygon_map, make_header, order_to_msg, polyline_to_path,
-                           pose_array_to_xy, poses_to_path, quaternion_to_yaw)
+from .ros_messages import (decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS, make_header, MAP_QOS,
+                           MARKERS_QOS, order_to_msg, polyline_to_path, pose_array_to_xy,
+                           poses_to_path, quaternion_to_yaw, TOUR_QOS)
 
 NODE_NAME = 'tsp_mds_planner'
-
-#: Latched like map_server's ``/map``: a late node still gets the current map.
-MAP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-GOALS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-#: Latched for late subscribers (RViz), deep enough that a burst of answers is not overwritten.
-TOUR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Latched: a late RViz gets the current picture (every message is complete).
-MARKERS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
 
 #: Safety bound on requests queued while a map is ready (the worker drains them in order).
 MAX_QUEUED_REQUESTS = 10000

@@ -17,9 +17,15 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Pose, PoseArray, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 import numpy as np
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension
 
 __all__ = [
+    'DIAGNOSTICS_QOS',
+    'GOALS_QOS',
+    'MAP_QOS',
+    'MARKERS_QOS',
+    'TOUR_QOS',
     'decode_polygon_map',
     'encode_polygon_map',
     'make_header',
@@ -32,6 +38,26 @@ __all__ = [
     'xy_to_pose_array',
     'yaw_to_quaternion',
 ]
+
+
+def _reliable(depth: int, latched: bool) -> QoSProfile:
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
+# QoS of the planner's topics: contracts shared by the node, the publishers and the tests.
+#: ``polygon_map`` / ``map``: latched like map_server's ``/map``, a late node gets the map.
+MAP_QOS = _reliable(1, latched=True)
+#: ``goals``: one request per message.
+GOALS_QOS = _reliable(10, latched=False)
+#: ``tour``, ``tour_path``, ``tour_order``: latched for late subscribers (RViz), deep enough
+#: that a burst of answers is not overwritten.
+TOUR_QOS = _reliable(100, latched=True)
+#: ``~/markers``: latched, every message is complete.
+MARKERS_QOS = _reliable(1, latched=True)
+#: ``/diagnostics``.
+DIAGNOSTICS_QOS = _reliable(10, latched=False)
 
 
 def _unclosed_ring(ring) -> np.ndarray:
