@@ -17,38 +17,7 @@ import triangle as tr
 
 from .errors import InvalidMapError
 from .polygon_map import PolygonMap
-
-
-@nb.njit(cache=True)
-def _grid_triangles(tri_pts, gx0, gy0, h, nx, ny):
-    """CSR lists of the triangles whose bounding box meets each grid cell."""
-    nt = tri_pts.shape[0]
-    counts = np.zeros(nx * ny + 1, dtype=np.int64)
-    for pass_ in range(2):
-        fill = counts.copy()
-        if pass_ == 1:
-            items = np.empty(counts[-1], dtype=np.int64)
-        for t in range(nt):
-            x0 = min(tri_pts[t, 0, 0], tri_pts[t, 1, 0], tri_pts[t, 2, 0])
-            x1 = max(tri_pts[t, 0, 0], tri_pts[t, 1, 0], tri_pts[t, 2, 0])
-            y0 = min(tri_pts[t, 0, 1], tri_pts[t, 1, 1], tri_pts[t, 2, 1])
-            y1 = max(tri_pts[t, 0, 1], tri_pts[t, 1, 1], tri_pts[t, 2, 1])
-            i0 = min(max(int((x0 - gx0) / h), 0), nx - 1)
-            i1 = min(max(int((x1 - gx0) / h), 0), nx - 1)
-            j0 = min(max(int((y0 - gy0) / h), 0), ny - 1)
-            j1 = min(max(int((y1 - gy0) / h), 0), ny - 1)
-            for i in range(i0, i1 + 1):
-                for j in range(j0, j1 + 1):
-                    c = j * nx + i
-                    if pass_ == 0:
-                        counts[c + 1] += 1
-                    else:
-                        items[fill[c]] = t
-                        fill[c] += 1
-        if pass_ == 0:
-            for c in range(nx * ny):
-                counts[c + 1] += counts[c]
-    return counts, items
+from .uniform_grid import bucket_items, grid_frame
 
 
 @nb.njit(cache=True)
@@ -142,13 +111,10 @@ class Triangulation:
         vertex_comp = np.full(len(verts), -1, dtype=np.int64)
         vertex_comp[tris.ravel()] = np.repeat(tri_comp[tri_comp >= 0], 3)
         tri_pts = np.ascontiguousarray(verts[tris])
-        lo = verts.min(axis=0)
-        span = np.maximum(np.ptp(verts, axis=0), 1e-9)
-        h = float(max(math.sqrt(span[0] * span[1] / max(len(tris), 1)), span.max() / 1024))
-        nx = int(span[0] / h) + 1
-        ny = int(span[1] / h) + 1
-        start, items = _grid_triangles(tri_pts, float(lo[0]), float(lo[1]), h, nx, ny)
-        grid = (tri_pts, start, items, float(lo[0]), float(lo[1]), h, nx, ny)
+        frame = grid_frame(verts, len(tris), 1.0 / 1024)
+        start, items = bucket_items(tri_pts.min(axis=1), tri_pts.max(axis=1), np.zeros((0, 4)),
+                                    *frame, 0.0)
+        grid = (tri_pts, start, items, *frame)
         return cls(vertices=verts, triangles=tris, num_map_vertices=pmap.num_vertices,
                    vertex_component=vertex_comp, _grid=grid)
 

@@ -20,6 +20,7 @@ import numpy as np
 import shapely
 
 from .polygon_map import PolygonMap
+from .uniform_grid import bucket_items, grid_frame
 
 # Relative tolerance of the orientation predicates (sine of the angle, roughly).
 EPS = 1e-10
@@ -206,46 +207,6 @@ def segments_free(p, q, p_cones, q_cones, geom):
     return out
 
 
-@nb.njit(cache=True)
-def _build_grid(x, y, nxt, gx0, gy0, h, nx, ny, margin):
-    """Register each edge in every cell its segment (widened by margin) may touch."""
-    m = x.shape[0]
-    counts = np.zeros(nx * ny + 1, dtype=np.int64)
-    half_diag = h * 0.7072 + margin
-    for pass_ in range(2):
-        fill = counts.copy() if pass_ == 1 else counts
-        if pass_ == 1:
-            items = np.empty(counts[-1], dtype=np.int64)
-        for e in range(m):
-            ax = x[e]
-            ay = y[e]
-            bx = x[nxt[e]]
-            by = y[nxt[e]]
-            ex = bx - ax
-            ey = by - ay
-            el = math.hypot(ex, ey)
-            i0 = min(max(int((min(ax, bx) - margin - gx0) / h), 0), nx - 1)
-            i1 = min(max(int((max(ax, bx) + margin - gx0) / h), 0), nx - 1)
-            j0 = min(max(int((min(ay, by) - margin - gy0) / h), 0), ny - 1)
-            j1 = min(max(int((max(ay, by) + margin - gy0) / h), 0), ny - 1)
-            for i in range(i0, i1 + 1):
-                for j in range(j0, j1 + 1):
-                    cx = gx0 + (i + 0.5) * h
-                    cy = gy0 + (j + 0.5) * h
-                    if el > 0 and abs(_cross(ex, ey, cx - ax, cy - ay)) / el > half_diag:
-                        continue
-                    c = j * nx + i
-                    if pass_ == 0:
-                        counts[c + 1] += 1
-                    else:
-                        items[fill[c]] = e
-                        fill[c] += 1
-        if pass_ == 0:
-            for c in range(nx * ny):
-                counts[c + 1] += counts[c]
-    return counts, items
-
-
 @dataclass(frozen=True, eq=False)
 class VisibilityIndex:
     """The map's edges in a uniform grid, with vectorized visibility queries."""
@@ -259,18 +220,15 @@ class VisibilityIndex:
     def build(cls, pmap: PolygonMap) -> 'VisibilityIndex':
         """Index the map's edges (about two cells per edge)."""
         v = pmap.vertices
-        lo = v.min(axis=0)
-        span = np.maximum(np.ptp(v, axis=0), 1e-9)
-        cells = max(1, 2 * len(v))
-        h = float(max(math.sqrt(span[0] * span[1] / cells), span.max() / 512))
-        nx = int(span[0] / h) + 1
-        ny = int(span[1] / h) + 1
+        w = v[pmap.next]
+        frame = grid_frame(v, 2 * len(v), 1.0 / 512)
+        start, items = bucket_items(np.minimum(v, w), np.maximum(v, w),
+                                    np.ascontiguousarray(np.hstack([v, w])), *frame,
+                                    1e-9 * pmap.scale)
         x = np.ascontiguousarray(v[:, 0])
         y = np.ascontiguousarray(v[:, 1])
-        start, items = _build_grid(x, y, pmap.next, float(lo[0]), float(lo[1]), h, nx, ny,
-                                   1e-9 * pmap.scale)
         geom = (x, y, pmap.prev.astype(np.int64), pmap.next.astype(np.int64), start, items,
-                float(lo[0]), float(lo[1]), h, nx, ny)
+                *frame)
         cones = np.column_stack([np.ones(len(v)), v[pmap.prev] - v, v[pmap.next] - v])
         boundary = shapely.boundary(pmap.free_space)
         shapely.prepare(boundary)
