@@ -165,7 +165,7 @@ class GeodesicMetric:
     def point_set(self, points: np.ndarray) -> PointSet:
         """Prepare free points for distance queries (visibility to reflex vertices)."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
-        cones = self.index.point_cones(pts, self.map)
+        cones = self.index.point_cones(pts)
         vis = self.index.visible(pts, cones, self.reflex, tangent_at_target=True)
         # A point sitting on a reflex vertex reaches it at distance 0.
         rv = self.map.vertices[self.reflex]
@@ -174,7 +174,7 @@ class GeodesicMetric:
             for i in on:
                 d = np.linalg.norm(rv - pts[i], axis=1)
                 k = int(np.argmin(d))
-                if d[k] <= 1e-9 * self.map.scale:
+                if d[k] <= self.index.tolerance:
                     vis[i, k] = True
         rows, cols = np.nonzero(vis)
         ptr = np.zeros(len(pts) + 1, dtype=np.int64)
@@ -231,7 +231,7 @@ class GeodesicMetric:
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
         order = np.asarray(order, dtype=np.int64)
         nxt = np.roll(order, -1)
-        cones = self.index.point_cones(pts, self.map)
+        cones = self.index.point_cones(pts)
         direct = self.index.segments_free(pts[order], pts[nxt], cones[order], cones[nxt])
         legs = np.linalg.norm(pts[order] - pts[nxt], axis=1)
         need = np.unique(np.concatenate([order[~direct], nxt[~direct]]))

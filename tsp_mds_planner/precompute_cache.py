@@ -61,8 +61,8 @@ def default_cache_dir() -> str:
 
 #: Modules whose code determines the precomputed arrays: a change to any of them (a new release,
 #: a local edit) must not load entries written by the old code.
-_PRECOMPUTE_MODULES = ('polygon_map', 'visibility', 'geodesic', 'triangulation', 'embedding',
-                       'planner')
+_PRECOMPUTE_MODULES = ('polygon_map', 'visibility', 'uniform_grid', 'geodesic', 'triangulation',
+                       'embedding', 'planner')
 
 
 @functools.lru_cache(maxsize=1)

@@ -215,6 +215,8 @@ class VisibilityIndex:
     vertices: np.ndarray
     vertex_cones: np.ndarray
     boundary: object
+    #: Distance below which a point counts as lying on a vertex or an edge.
+    tolerance: float
 
     @classmethod
     def build(cls, pmap: PolygonMap) -> 'VisibilityIndex':
@@ -232,18 +234,20 @@ class VisibilityIndex:
         cones = np.column_stack([np.ones(len(v)), v[pmap.prev] - v, v[pmap.next] - v])
         boundary = shapely.boundary(pmap.free_space)
         shapely.prepare(boundary)
-        return cls(geom=geom, vertices=v, vertex_cones=cones, boundary=boundary)
+        return cls(geom=geom, vertices=v, vertex_cones=cones, boundary=boundary,
+                   tolerance=1e-9 * pmap.scale)
 
-    def point_cones(self, points: np.ndarray, pmap: PolygonMap) -> np.ndarray:
+    def point_cones(self, points: np.ndarray) -> np.ndarray:
         """Blocked cones of query points: a vertex's cone, an edge's half-plane, or none."""
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         cones = np.zeros((len(points), 5))
         if not len(points):
             return cones
-        tol = 1e-9 * pmap.scale
+        tol = self.tolerance
+        prv, nxt = self.geom[2], self.geom[3]
         v = self.vertices
         a = v
-        b = v[pmap.next]
+        b = v[nxt]
         ab = b - a
         ab2 = np.maximum(np.einsum('ij,ij->i', ab, ab), 1e-300)
         near = shapely.dwithin(self.boundary, shapely.points(points), tol)
@@ -255,7 +259,7 @@ class VisibilityIndex:
             vd = np.linalg.norm(v - p, axis=1)
             w = int(np.argmin(vd))
             if vd[w] <= tol:
-                cones[i] = [1.0, *(v[pmap.prev[w]] - p), *(v[pmap.next[w]] - p)]
+                cones[i] = [1.0, *(v[prv[w]] - p), *(v[nxt[w]] - p)]
             elif dist[e] <= tol:
                 cones[i] = [1.0, *(a[e] - p), *(b[e] - p)]
         return cones
