@@ -52,9 +52,6 @@ class PointSet:
     dist_to_reflex: np.ndarray
     first_hop: np.ndarray
 
-    def __len__(self) -> int:
-        return len(self.points)
-
 
 @nb.njit(cache=True)
 def _min_plus(vis_ptr, vis_idx, vis_len, vertex_dist):

@@ -22,7 +22,7 @@ def _dist(a, b, dist):
 
 
 @nb.njit(cache=True)
-def tour_length(tour, dist):
+def _tour_length(tour, dist):
     """Length of the closed tour."""
     n = tour.shape[0]
     s = 0.0
@@ -194,7 +194,7 @@ def _improve(tour, neigh, dist, kicks, max_seg, rand):
     _local_search(tour, pos, neigh, dist, queue, inq, ht)
     if n < 8:
         return tour
-    length = tour_length(tour, dist)
+    length = _tour_length(tour, dist)
     best = tour.copy()
     for k in range(kicks):
         # Double bridge: swap adjacent segments, ... p | B | C | q ... -> ... p | C | B | q ...
