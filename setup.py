@@ -2,25 +2,25 @@
 
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = 'tsp_mds_planner'
 SHARE = f'share/{PACKAGE}'
 
 # Console scripts, one 'name = module:function' per entry; add new tools here.
 CONSOLE_SCRIPTS = [
-    'tsp_mds_plan = tsp_mds_planner.cli:main',
-    'tsp_mds_planner_node = tsp_mds_planner.node:main',
-    'tsp_mds_demo = tsp_mds_planner.demo:main',
-    'tsp_mds_benchmark = tsp_mds_planner.benchmark:main',
-    'polygon_map_publisher = tsp_mds_planner.map_publisher:map_publisher_main',
-    'goals_publisher = tsp_mds_planner.map_publisher:goals_publisher_main',
+    'tsp_mds_plan = tsp_mds_planner.tools.cli:main',
+    'tsp_mds_planner_node = tsp_mds_planner.ros.node:main',
+    'tsp_mds_demo = tsp_mds_planner.ros.demo:main',
+    'tsp_mds_benchmark = tsp_mds_planner.bench.benchmark:main',
+    'polygon_map_publisher = tsp_mds_planner.ros.publishers:map_publisher_main',
+    'goals_publisher = tsp_mds_planner.ros.publishers:goals_publisher_main',
 ]
 
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=[PACKAGE],
+    packages=find_packages(include=[PACKAGE, f'{PACKAGE}.*']),
     # Paths are relative to this file: colcon and pip both run it from the package folder.
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tsp_mds_planner import benchmark, synthetic_maps
+from tsp_mds_planner.bench import benchmark
+from tsp_mds_planner.tools import synthetic_maps
 from tsp_mds_planner import load_map, PolygonMap, TourPlanner
 
 REPO = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ MAP = ROOT / 'config' / 'maps' / 'ctu' / 'potholes17.yaml'
 
 def _run(*args, cwd=ROOT):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, '-m', 'tsp_mds_planner.cli', *map(str, args)],
+    return subprocess.run([sys.executable, '-m', 'tsp_mds_planner.tools.cli', *map(str, args)],
                           capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
 
 

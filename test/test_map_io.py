@@ -1,4 +1,4 @@
-"""Tests of tsp_mds_planner.map_io: map YAML, the CTU text formats and goals files."""
+"""Tests of tsp_mds_planner.io.map_files: map YAML, the CTU text formats and goals files."""
 
 from pathlib import Path
 import re
@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from tsp_mds_planner.errors import InvalidGoalsError, InvalidMapError
-from tsp_mds_planner.map_io import (
+from tsp_mds_planner.io.map_files import (
     load_goals, load_map, MapFile, parse_goals_text, parse_map_dict)
 
 CTU_DIR = Path(__file__).resolve().parents[1] / 'config' / 'maps' / 'ctu'

@@ -17,8 +17,8 @@ from rclpy.parameter import Parameter
 from test_node import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
                        SQUARE, wait_for, wait_ready)
 from tsp_mds_planner import load_map, PolygonMap
-from tsp_mds_planner.map_publisher import PolygonMapPublisher
-from tsp_mds_planner.ros_messages import decode_polygon_map, MAP_QOS, path_to_xy
+from tsp_mds_planner.ros.publishers import PolygonMapPublisher
+from tsp_mds_planner.ros.messages import decode_polygon_map, MAP_QOS, path_to_xy
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -118,7 +118,7 @@ def _goals_command() -> tuple[list[str], dict[str, str]]:
     if found:
         return [found], env
     env['PYTHONPATH'] = os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])
-    code = ('import sys; from tsp_mds_planner.map_publisher import goals_publisher_main; '
+    code = ('import sys; from tsp_mds_planner.ros.publishers import goals_publisher_main; '
             'sys.exit(goals_publisher_main())')
     return [sys.executable, '-c', code], env
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from visualization_msgs.msg import Marker
 
-from tsp_mds_planner.markers import build_markers
+from tsp_mds_planner.ros.markers import build_markers
 
 SQUARE = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]
 HOLE = [[2.0, 2.0], [2.0, 4.0], [4.0, 4.0], [4.0, 2.0]]

@@ -36,8 +36,8 @@ from shapely.geometry import LineString
 from std_msgs.msg import Int32MultiArray
 
 from tsp_mds_planner import PolygonMap
-from tsp_mds_planner.node import NODE_NAME, TspMdsPlannerNode
-from tsp_mds_planner.ros_messages import (DIAGNOSTICS_QOS, encode_polygon_map, MAP_QOS,
+from tsp_mds_planner.ros.node import NODE_NAME, TspMdsPlannerNode
+from tsp_mds_planner.ros.messages import (DIAGNOSTICS_QOS, encode_polygon_map, MAP_QOS,
                                           path_to_xy, quaternion_to_yaw, TOUR_QOS,
                                           xy_to_pose_array)
 
@@ -526,7 +526,7 @@ def _node_command() -> list[str]:
     if beside.is_file():
         return [str(beside)]
     found = shutil.which('tsp_mds_planner_node')
-    return [found] if found else [sys.executable, '-m', 'tsp_mds_planner.node']
+    return [found] if found else [sys.executable, '-m', 'tsp_mds_planner.ros.node']
 
 
 def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
@@ -563,7 +563,8 @@ def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
 
 def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
     """The README's demo gets a tour from the node over DDS, prints it and writes the PNG."""
-    from tsp_mds_planner import demo, load_map
+    from tsp_mds_planner import load_map
+    from tsp_mds_planner.ros import demo
 
     monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
     monkeypatch.chdir(REPO)
@@ -591,7 +592,7 @@ def _grid_msg(boundary, obstacles, resolution: float, frame_id: str = 'map'):
     """An OccupancyGrid rendering of a polygon map (cell centres in free space are free)."""
     from nav_msgs.msg import OccupancyGrid
 
-    from tsp_mds_planner.occupancy_grid import rasterize
+    from tsp_mds_planner.io.occupancy_grid import rasterize
 
     grid, (x0, y0, _) = rasterize(PolygonMap.from_rings(boundary, obstacles).free_space,
                                   resolution)
@@ -651,7 +652,7 @@ def test_markers_show_the_map_goals_and_visit_order(ros):
     """~/markers (latched) carries the outline, a sphere and visit index per goal, the tour."""
     from visualization_msgs.msg import MarkerArray
 
-    from tsp_mds_planner.ros_messages import MARKERS_QOS
+    from tsp_mds_planner.ros.messages import MARKERS_QOS
 
     probe = ros.probe()
     ros.planner()

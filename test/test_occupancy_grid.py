@@ -12,7 +12,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from tsp_mds_planner import GeodesicMetric, InvalidMapError, load_map, PolygonMap
-from tsp_mds_planner.occupancy_grid import grid_to_polygons, rasterize, UNKNOWN
+from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, rasterize, UNKNOWN
 
 REPO = Path(__file__).resolve().parents[1]
 _LOG = logging.getLogger(__name__)

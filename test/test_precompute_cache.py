@@ -10,8 +10,8 @@ import pytest
 
 from conftest import random_free_points, random_map
 from tsp_mds_planner import MapParams, PolygonMap, SolverParams, TourPlanner
-from tsp_mds_planner import precompute_cache
-from tsp_mds_planner.precompute_cache import cache_key, PrecomputeCache
+from tsp_mds_planner import cache as precompute_cache
+from tsp_mds_planner.cache import cache_key, PrecomputeCache
 
 
 @pytest.fixture(scope='module')

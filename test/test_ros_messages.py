@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from tsp_mds_planner.ros_messages import (decode_polygon_map, encode_polygon_map, make_header,
+from tsp_mds_planner.ros.messages import (decode_polygon_map, encode_polygon_map, make_header,
                                           order_to_msg, path_to_xy, polyline_to_path,
                                           pose_array_to_xy, quaternion_to_yaw,
                                           xy_to_pose_array, yaw_to_quaternion)

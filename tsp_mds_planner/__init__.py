@@ -7,11 +7,11 @@ here.
 from .embedding import Embedding, smacof
 from .errors import (InvalidGoalsError, InvalidMapError, InvalidParameterError, PlannerError,
                      PlannerInputError, PrecomputeCancelled, UnreachableGoalError)
-from .geodesic import GeodesicMetric, PointSet
-from .map_io import load_goals, load_map, MapFile
+from .metric.geodesic import GeodesicMetric, PointSet
+from .io.map_files import load_goals, load_map, MapFile
 from .params import MapParams, SolverParams
 from .planner import Tour, TourPlanner
-from .polygon_map import PolygonMap
+from .geometry.polygon_map import PolygonMap
 from .triangulation import Triangulation
 
 __all__ = [

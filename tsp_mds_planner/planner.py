@@ -18,11 +18,11 @@ from scipy.spatial.distance import cdist
 
 from .embedding import Embedding, smacof
 from .errors import PrecomputeCancelled
-from .geodesic import GeodesicMetric
-from .local_search import improve_tour, nearest_neighbours
+from .metric.geodesic import GeodesicMetric
+from .ordering.local_search import improve_tour, nearest_neighbours
 from .params import MapParams, SolverParams
-from .polygon_map import PolygonMap
-from .som import som_order
+from .geometry.polygon_map import PolygonMap
+from .ordering.som import som_order
 from .triangulation import Triangulation
 
 _LOG = logging.getLogger(__name__)

@@ -16,8 +16,8 @@ import numpy as np
 import triangle as tr
 
 from .errors import InvalidMapError
-from .polygon_map import PolygonMap
-from .uniform_grid import bucket_items, grid_frame
+from .geometry.polygon_map import PolygonMap
+from .geometry.uniform_grid import bucket_items, grid_frame
 
 
 @nb.njit(cache=True)

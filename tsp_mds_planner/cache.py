@@ -34,12 +34,12 @@ from typing import Callable
 import numpy as np
 
 from .embedding import Embedding
-from .geodesic import GeodesicMetric
+from .metric.geodesic import GeodesicMetric
 from .params import MapParams
 from .planner import TourPlanner
-from .polygon_map import PolygonMap
+from .geometry.polygon_map import PolygonMap
 from .triangulation import Triangulation
-from .visibility import VisibilityIndex
+from .geometry.visibility import VisibilityIndex
 
 _LOG = logging.getLogger(__name__)
 
@@ -61,15 +61,16 @@ def default_cache_dir() -> str:
 
 #: Modules whose code determines the precomputed arrays: a change to any of them (a new release,
 #: a local edit) must not load entries written by the old code.
-_PRECOMPUTE_MODULES = ('polygon_map', 'visibility', 'uniform_grid', 'geodesic', 'triangulation',
-                       'embedding', 'planner')
+_PRECOMPUTE_MODULES = ('geometry/polygon_map.py', 'geometry/visibility.py',
+                       'geometry/uniform_grid.py', 'metric/geodesic.py', 'triangulation.py',
+                       'embedding.py', 'planner.py')
 
 
 @functools.lru_cache(maxsize=1)
 def _code_digest() -> str:
     digest = hashlib.sha256()
     for name in _PRECOMPUTE_MODULES:
-        digest.update((Path(__file__).with_name(f'{name}.py')).read_bytes())
+        digest.update((Path(__file__).parent / name).read_bytes())
     return digest.hexdigest()[:16]
 
 

@@ -23,9 +23,9 @@ import sys
 import time
 from typing import Callable, Sequence
 
-from .cli import CliArgumentParser
-from .errors import PlannerInputError
-from .map_io import load_goals, load_map
+from ..tools.cli import CliArgumentParser
+from ..errors import PlannerInputError
+from ..io.map_files import load_goals, load_map
 
 PACKAGE = 'tsp_mds_planner'
 NODE_EXECUTABLE = 'tsp_mds_planner_node'
@@ -40,7 +40,7 @@ def config_dirs() -> list[Path]:
     ``./config`` (the repository root), the source tree next to this package, and the installed
     ``share/tsp_mds_planner/config`` (colcon) if ament_index can find it.
     """
-    dirs = [Path.cwd() / 'config', Path(__file__).resolve().parents[1] / 'config']
+    dirs = [Path.cwd() / 'config', Path(__file__).resolve().parents[2] / 'config']
     try:
         from ament_index_python.packages import get_package_share_directory
         dirs.append(Path(get_package_share_directory(PACKAGE)) / 'config')
@@ -123,8 +123,8 @@ def run(args: argparse.Namespace) -> int:
     from std_msgs.msg import Int32MultiArray
 
     from .node import NODE_NAME
-    from .ros_messages import DIAGNOSTICS_QOS, GOALS_QOS, MAP_QOS, TOUR_QOS
-    from .ros_messages import encode_polygon_map, path_to_xy, xy_to_pose_array
+    from .messages import DIAGNOSTICS_QOS, GOALS_QOS, MAP_QOS, TOUR_QOS
+    from .messages import encode_polygon_map, path_to_xy, xy_to_pose_array
 
     ns = args.namespace.strip('/')
     fqn = f'/{ns}/{NODE_NAME}' if ns else f'/{NODE_NAME}'
@@ -222,8 +222,8 @@ def _write_png(output: str, mapfile, goals_in_order, path, order) -> None:
     """Draw map, goals (numbered in visiting order) and tour_path (matplotlib Agg)."""
     import numpy as np
 
-    from .plotting import plot_tour
-    from .polygon_map import PolygonMap
+    from ..tools.plotting import plot_tour
+    from ..geometry.polygon_map import PolygonMap
 
     pmap = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, max_map_vertices=10**9)
     goals = np.zeros((len(order), 2))

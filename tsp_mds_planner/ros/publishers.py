@@ -30,10 +30,10 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from .errors import PlannerInputError
-from .map_io import load_goals, load_map
-from .polygon_map import PolygonMap
-from .ros_messages import encode_polygon_map, GOALS_QOS, MAP_QOS, xy_to_pose_array
+from ..errors import PlannerInputError
+from ..io.map_files import load_goals, load_map
+from ..geometry.polygon_map import PolygonMap
+from .messages import encode_polygon_map, GOALS_QOS, MAP_QOS, xy_to_pose_array
 
 
 def _seconds(description: str, low: float, high: float) -> ParameterDescriptor:

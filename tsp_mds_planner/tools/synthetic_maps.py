@@ -320,7 +320,7 @@ DEFAULT_MAPS: dict[str, tuple[Callable[..., SyntheticMap], dict, int, int]] = {
 
 def default_map(name: str) -> tuple[SyntheticMap, np.ndarray]:
     """Generate the :data:`DEFAULT_MAPS` entry ``name`` and its default goals."""
-    from .polygon_map import PolygonMap  # local: keep this module importable on its own
+    from ..geometry.polygon_map import PolygonMap  # local: keep this module importable on its own
 
     generator, kwargs, n, goal_seed = DEFAULT_MAPS[name]
     smap = generator(**kwargs)
@@ -348,7 +348,7 @@ def write_default_maps(directory: str | Path) -> list[Path]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Write the default synthetic maps into a directory (default ``config/maps``)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    target = args[0] if args else str(Path(__file__).resolve().parents[1] / 'config' / 'maps')
+    target = args[0] if args else str(Path(__file__).resolve().parents[2] / 'config' / 'maps')
     for path in write_default_maps(target):
         print(path)
     return 0

@@ -26,7 +26,7 @@ from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
-from .errors import InvalidMapError
+from ..errors import InvalidMapError
 
 #: ``OccupancyGrid`` value of an unknown cell.
 UNKNOWN = -1

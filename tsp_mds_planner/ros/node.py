@@ -53,15 +53,15 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Int32MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from .errors import InvalidGoalsError, InvalidParameterError, PlannerInputError
-from .errors import InvalidMapError, PrecomputeCancelled
+from ..errors import InvalidGoalsError, InvalidParameterError, PlannerInputError
+from ..errors import InvalidMapError, PrecomputeCancelled
 from .markers import build_markers
-from .occupancy_grid import DEFAULT_FREE_THRESHOLD, grid_to_polygons
-from .params import MapParams, REFINE_MODES, SolverParams
-from .planner import STAGES, Tour, TourPlanner
-from .polygon_map import PolygonMap
-from .precompute_cache import default_cache_dir, PrecomputeCache
-from .ros_messages import (decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS, make_header, MAP_QOS,
+from ..io.occupancy_grid import DEFAULT_FREE_THRESHOLD, grid_to_polygons
+from ..params import MapParams, REFINE_MODES, SolverParams
+from ..planner import STAGES, Tour, TourPlanner
+from ..geometry.polygon_map import PolygonMap
+from ..cache import default_cache_dir, PrecomputeCache
+from .messages import (decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS, make_header, MAP_QOS,
                            MARKERS_QOS, order_to_msg, polyline_to_path, pose_array_to_xy,
                            poses_to_path, quaternion_to_yaw, TOUR_QOS)
 

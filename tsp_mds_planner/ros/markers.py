@@ -24,7 +24,7 @@ import numpy as np
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .ros_messages import make_header
+from .messages import make_header
 
 BOUNDARY_COLOR = (0.1, 0.1, 0.1, 1.0)
 OBSTACLE_COLOR = (0.8, 0.2, 0.1, 1.0)

@@ -11,11 +11,11 @@ import sys
 import time
 from typing import Sequence
 
-from .errors import PlannerInputError
-from .map_io import load_goals, load_map
-from .params import MapParams, REFINE_MODES, SolverParams
-from .planner import TourPlanner
-from .polygon_map import PolygonMap
+from ..errors import PlannerInputError
+from ..io.map_files import load_goals, load_map
+from ..params import MapParams, REFINE_MODES, SolverParams
+from ..planner import TourPlanner
+from ..geometry.polygon_map import PolygonMap
 
 
 class CliArgumentParser(argparse.ArgumentParser):

@@ -39,12 +39,12 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .cli import CliArgumentParser
-from .map_io import load_map
-from .params import MapParams, SolverParams
-from .planner import TourPlanner
-from .polygon_map import PolygonMap
-from .synthetic_maps import dense_grid, sample_goals
+from ..tools.cli import CliArgumentParser
+from ..io.map_files import load_map
+from ..params import MapParams, SolverParams
+from ..planner import TourPlanner
+from ..geometry.polygon_map import PolygonMap
+from ..tools.synthetic_maps import dense_grid, sample_goals
 
 MODES = ('none', 'embedding', 'geodesic')
 PRECOMPUTE_STAGES = ('visibility_graph', 'shortest_paths', 'CDT', 'vertex_distances', 'MDS')
@@ -231,7 +231,7 @@ class Options:
 
 def default_maps_dir() -> Path:
     """``config/maps`` of the source tree, else of the installed share directory."""
-    here = Path(__file__).resolve().parents[1] / 'config' / 'maps'
+    here = Path(__file__).resolve().parents[2] / 'config' / 'maps'
     if here.is_dir():
         return here
     return Path(sys.prefix) / 'share' / 'tsp_mds_planner' / 'config' / 'maps'
@@ -527,7 +527,7 @@ def _git_revision() -> str | None:
     """Commit of the source tree (with ``+dirty`` for local changes), None outside git."""
     import subprocess
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=root, text=True,
                               capture_output=True, timeout=10, check=True).stdout.strip()

@@ -50,7 +50,7 @@ from typing import Any, Callable, NoReturn
 import numpy as np
 import yaml
 
-from .errors import InvalidGoalsError, InvalidMapError
+from ..errors import InvalidGoalsError, InvalidMapError
 
 __all__ = [
     'INDEXED_FORMAT_SCALE',

@@ -21,8 +21,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
-from .polygon_map import PolygonMap
-from .visibility import segment_free, VisibilityIndex
+from ..geometry.polygon_map import PolygonMap
+from ..geometry.visibility import segment_free, VisibilityIndex
 
 
 @dataclass(frozen=True, eq=False)

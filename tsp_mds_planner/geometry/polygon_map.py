@@ -18,7 +18,7 @@ import shapely
 from shapely.geometry import LinearRing, MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
-from .errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
+from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
 
 # Relative tolerance of the turn test that classifies vertices as reflex.
 _TURN_EPS = 1e-12

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from .polygon_map import PolygonMap
+from ..geometry.polygon_map import PolygonMap
 
 
 def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
