@@ -31,3 +31,7 @@ class InvalidParameterError(PlannerInputError):
 
 class PrecomputeCancelled(PlannerError):
     """A map precompute was cancelled because a newer map superseded it."""
+
+
+class InvalidArraysError(PlannerError, ValueError):
+    """Saved arrays (a cache entry) violate an invariant of the class they are loaded into."""
