@@ -494,10 +494,15 @@ def test_parameters_are_validated_and_applied(ros):
                                 ('mds_tolerance', 0.0, 'mds_tolerance must be in (0, 1)'),
                                 ('refine', 'fast', 'refine must be one of none, embedding'),
                                 ('max_pending_requests', 0, 'max_pending_requests'),
-                                ('return_to_start', 3, 'Wrong parameter type')]:
+                                ('return_to_start', 3,
+                                 'return_to_start must be of type bool, got 3'),
+                                ('seed', 'abc', "seed must be of type int, got 'abc'")]:
         (result,) = set_params(**{name: value})
         assert not result.successful, f'{name}={value!r} was accepted'
         assert reason in result.reason, result.reason
+    # An integer is accepted for a float parameter, as users type it.
+    (result,) = set_params(snap_tolerance=0)
+    assert result.successful, result.reason
     stamp = probe.request(GOALS)
     wait_answer(probe, stamp)
 

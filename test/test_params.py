@@ -19,11 +19,11 @@ def test_parameter_types_are_checked():
 
 @pytest.mark.parametrize('cls, values, message', [
     (MapParams, {'embedding_dim': 1}, r'embedding_dim must be in \[2, 32\], got 1'),
-    (MapParams, {'robot_radius': -1.0}, r'robot_radius must be >= 0, got -1.0'),
-    (MapParams, {'cdt_min_angle': 40.0}, r'cdt_min_angle must be in \[0, 34\] degrees, got 40.0'),
+    (MapParams, {'robot_radius': -1.0}, r'robot_radius must be in \[0, 1000\], got -1.0'),
+    (MapParams, {'cdt_min_angle': 40.0}, r'cdt_min_angle must be in \[0, 34\], got 40.0'),
     (SolverParams, {'refine': 'fast'},
      r"refine must be one of none, embedding, geodesic, got 'fast'"),
-    (SolverParams, {'refine_kicks': -2}, r'refine_kicks must be >= -1, got -2'),
+    (SolverParams, {'refine_kicks': -2}, r'refine_kicks must be in \[-1, 1000000\], got -2'),
     (SolverParams, {'som_gain_decay': 1.0}, r'som_gain_decay must be in \(0, 1\), got 1.0'),
 ])
 def test_out_of_range_values_are_rejected(cls, values, message):

@@ -29,8 +29,16 @@ class InvalidParameterError(PlannerInputError):
     """A planner parameter is out of range or of the wrong kind."""
 
 
-class PrecomputeCancelled(PlannerError):
-    """A map precompute was cancelled because a newer map superseded it."""
+class Cancelled(PlannerError):
+    """Work was cancelled (superseded, stopped or cancelled by the caller)."""
+
+
+class PrecomputeCancelled(Cancelled):
+    """A map precompute was cancelled (a newer map superseded it, or the service stopped)."""
+
+
+class PlanCancelled(Cancelled):
+    """A request was cancelled while it was being planned."""
 
 
 class InvalidArraysError(PlannerError, ValueError):

@@ -1,173 +1,267 @@
-"""Validated, immutable planner parameters.
+"""The parameter schema: validated, immutable parameter sets, one truth per parameter.
 
-:class:`MapParams` holds everything the per-map precompute depends on (changing one of them means
-recomputing the embedding); :class:`SolverParams` holds what each request uses. Both validate
-themselves on construction and raise :class:`~tsp_mds_planner.errors.InvalidParameterError`.
+Every parameter is a field of one of the frozen dataclasses below, declared with :func:`param`:
+its default, description and allowed range live there and nowhere else. The dataclasses
+validate themselves on construction (raising
+:class:`~tsp_mds_planner.errors.InvalidParameterError` with a message that names the parameter,
+the allowed range and the value); the ROS node generates its parameter descriptors and its
+validation from :func:`specs`, and a test checks ``config/params.yaml`` and the README tables
+against them.
+
+- :class:`MapParams`: what the per-map precompute depends on (a change re-runs it);
+- :class:`GridParams`: the occupancy-grid conversion (a change re-converts the current grid);
+- :class:`SolverParams`: what each request uses;
+- :class:`ServiceParams`: the scheduler (:class:`~tsp_mds_planner.service.PlannerService`);
+- :class:`NodeParams`: the ROS node's own wiring.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any, Mapping
+from dataclasses import asdict, dataclass, field, fields
+import functools
+import math
+from typing import Any, Mapping, TypeVar
 
 from .errors import InvalidParameterError
 
 REFINE_MODES = ('none', 'embedding', 'geodesic')
+MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
+#: Words that mean "empty" (off) for string parameters that allow it: an empty string cannot be
+#: given on a ROS command line (``-p cache_dir:=`` fails in rcl's argument parser).
+EMPTY_WORDS = ('', 'none')
+#: Safety bound on requests queued while a map is ready (the worker drains them in order).
+MAX_QUEUED_REQUESTS = 10000
 
-
-def _check(condition: bool, message: str) -> None:
-    if not condition:
-        raise InvalidParameterError(message)
-
-
-@dataclass(frozen=True)
-class MapParams:
-    """Parameters of the per-map precompute (geometry, metric, embedding, triangulation).
-
-    Attributes
-    ----------
-    robot_radius:
-        Obstacles are inflated and the boundary shrunk by this radius (metres, >= 0).
-    max_map_vertices:
-        Maps with more free-space vertices than this are rejected.
-    embedding_dim:
-        Dimension m of the Euclidean space the vertices are embedded in (2..32).
-    mds_max_iter:
-        Maximum SMACOF iterations.
-    mds_tolerance:
-        SMACOF stops when the relative stress decrease of one iteration falls below this.
-    mds_weight_exponent:
-        SMACOF weights are ``d_ij ** -mds_weight_exponent``: 0 is plain stress, larger values fit
-        short distances more closely (1 is Sammon-like).
-    cdt_max_area:
-        If > 0, triangle refines the CDT so no triangle is larger (m^2); the Steiner vertices get
-        geodesic distances and embedded positions too.
-    cdt_min_angle:
-        If > 0, triangle's quality refinement with this minimum angle (degrees, <= 34).
-    """
-
-    robot_radius: float = 0.0
-    max_map_vertices: int = 5000
-    embedding_dim: int = 10
-    mds_max_iter: int = 300
-    mds_tolerance: float = 1e-5
-    mds_weight_exponent: float = 0.0
-    cdt_max_area: float = 0.0
-    cdt_min_angle: float = 0.0
-
-    def __post_init__(self) -> None:
-        _check(self.robot_radius >= 0.0, f'robot_radius must be >= 0, got {self.robot_radius}')
-        _check(self.max_map_vertices >= 3,
-               f'max_map_vertices must be >= 3, got {self.max_map_vertices}')
-        _check(2 <= self.embedding_dim <= 32,
-               f'embedding_dim must be in [2, 32], got {self.embedding_dim}')
-        _check(self.mds_max_iter >= 0, f'mds_max_iter must be >= 0, got {self.mds_max_iter}')
-        _check(0.0 < self.mds_tolerance < 1.0,
-               f'mds_tolerance must be in (0, 1), got {self.mds_tolerance}')
-        _check(0.0 <= self.mds_weight_exponent <= 4.0,
-               f'mds_weight_exponent must be in [0, 4], got {self.mds_weight_exponent}')
-        _check(self.cdt_max_area >= 0.0, f'cdt_max_area must be >= 0, got {self.cdt_max_area}')
-        _check(0.0 <= self.cdt_min_angle <= 34.0,
-               f'cdt_min_angle must be in [0, 34] degrees, got {self.cdt_min_angle}')
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> 'MapParams':
-        """Build from a mapping, ignoring keys that are not map parameters."""
-        return _from_mapping(cls, values)
-
-    def as_dict(self) -> dict[str, Any]:
-        """Return the parameters as a plain dict."""
-        return asdict(self)
+_P = TypeVar('_P', bound='_ParamSet')
 
 
 @dataclass(frozen=True)
-class SolverParams:
-    """Parameters of one goal-ordering request.
+class ParamSpec:
+    """One parameter: name, default, description and allowed values.
 
-    Attributes
-    ----------
-    refine:
-        ``none`` (the seed paper's method: the SOM order as is), ``embedding`` (2-opt + Or-opt on
-        distances in R^m) or ``geodesic`` (additionally, local search with exact geodesic
-        distances on candidate pairs from the embedding).
-    seed:
-        Seed of every random choice of the request (SOM goal order, perturbations).
-    snap_tolerance:
-        Goals outside the free space but within this distance (metres) are moved onto it; 0
-        rejects every goal outside.
-    max_goals:
-        Requests with more goals are rejected.
-    som_neurons_per_goal:
-        Ring size of the SOM as a multiple of the number of goals.
-    som_learning_rate:
-        SOM learning rate mu (0, 1].
-    som_gain_decay:
-        SOM neighbourhood gain decay alpha per epoch (0, 1).
-    som_max_epochs:
-        Upper bound on SOM epochs.
-    geodesic_neighbours:
-        Candidate neighbours per goal for the geodesic local search.
-    refine_kicks:
-        Perturbation rounds of the iterated local search in ``geodesic`` mode; -1 = automatic
-        (10 per goal, at most 50000), 0 = plain local search.
+    ``low``/``high`` bound numbers (``None``: unbounded), ``low_open``/``high_open`` exclude the
+    bound itself; ``choices`` lists the allowed strings; ``empty_ok`` marks a string whose empty
+    value means "off" (any of :data:`EMPTY_WORDS` is accepted for it); ``read_only`` parameters
+    are set at start-up only (the node refuses changes).
     """
 
-    refine: str = 'geodesic'
-    seed: int = 0
-    snap_tolerance: float = 0.0
-    max_goals: int = 5000
-    som_neurons_per_goal: float = 2.5
-    som_learning_rate: float = 0.6
-    som_gain_decay: float = 0.1
-    som_max_epochs: int = 200
-    geodesic_neighbours: int = 10
-    refine_kicks: int = -1
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] | None = None
+    empty_ok: bool = False
+    read_only: bool = False
 
-    def __post_init__(self) -> None:
-        _check(self.refine in REFINE_MODES,
-               f'refine must be one of {", ".join(REFINE_MODES)}, got {self.refine!r}')
-        _check(0 <= self.seed < 2**31, f'seed must be in [0, 2^31), got {self.seed}')
-        _check(self.snap_tolerance >= 0.0,
-               f'snap_tolerance must be >= 0, got {self.snap_tolerance}')
-        _check(self.max_goals >= 1, f'max_goals must be >= 1, got {self.max_goals}')
-        _check(1.0 <= self.som_neurons_per_goal <= 10.0,
-               f'som_neurons_per_goal must be in [1, 10], got {self.som_neurons_per_goal}')
-        _check(0.0 < self.som_learning_rate <= 1.0,
-               f'som_learning_rate must be in (0, 1], got {self.som_learning_rate}')
-        _check(0.0 < self.som_gain_decay < 1.0,
-               f'som_gain_decay must be in (0, 1), got {self.som_gain_decay}')
-        _check(self.som_max_epochs >= 1,
-               f'som_max_epochs must be >= 1, got {self.som_max_epochs}')
-        _check(2 <= self.geodesic_neighbours <= 50,
-               f'geodesic_neighbours must be in [2, 50], got {self.geodesic_neighbours}')
-        _check(self.refine_kicks >= -1, f'refine_kicks must be >= -1, got {self.refine_kicks}')
+    @property
+    def kind(self) -> type:
+        """Python type of the parameter (bool, int, float or str)."""
+        return type(self.default)
 
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> 'SolverParams':
-        """Build from a mapping, ignoring keys that are not solver parameters."""
-        return _from_mapping(cls, values)
+    def range_text(self) -> str:
+        """Allowed values in words, e.g. ``[0, 1)``, ``>= 0`` or ``one of a, b``."""
+        if self.choices is not None:
+            return f'one of {", ".join(self.choices)}'
+        if self.low is not None and self.high is not None:
+            return (f'{"(" if self.low_open else "["}{_num(self.low)}, {_num(self.high)}'
+                    f'{")" if self.high_open else "]"}')
+        if self.low is not None:
+            return f'{">" if self.low_open else ">="} {_num(self.low)}'
+        if self.high is not None:
+            return f'{"<" if self.high_open else "<="} {_num(self.high)}'
+        return ''
 
-    def as_dict(self) -> dict[str, Any]:
-        """Return the parameters as a plain dict."""
-        return asdict(self)
+    def coerce(self, value: Any) -> Any:
+        """Return ``value`` converted to the parameter's type and checked against its range.
 
-
-def _coerce(name: str, default: Any, value: Any) -> Any:
-    """Convert a parameter value to the type of its default, refusing lossy conversions."""
-    kind = type(default).__name__
-    if isinstance(default, str):
-        if isinstance(value, str):
+        An integer is accepted for a float; lossy conversions (a fractional float for an
+        integer, a number for a string, anything for a bool but a bool) are refused.
+        """
+        kind = self.kind
+        if kind is bool:
+            ok = isinstance(value, bool)
+        elif kind is int:
+            ok = not isinstance(value, bool) and (
+                isinstance(value, int) or (isinstance(value, float) and value.is_integer()))
+        elif kind is float:
+            ok = not isinstance(value, bool) and isinstance(value, (int, float))
+        else:
+            ok = isinstance(value, str)
+        if not ok:
+            raise InvalidParameterError(
+                f'{self.name} must be of type {_TYPE_WORDS[kind]}, got {value!r}')
+        value = kind(value)
+        if kind is str:
+            if self.empty_ok and value.strip().lower() in EMPTY_WORDS:
+                return ''
+            if self.choices is not None and value not in self.choices:
+                raise InvalidParameterError(
+                    f'{self.name} must be one of {", ".join(self.choices)}, got {value!r}')
             return value
-    elif isinstance(value, bool):
-        pass
-    elif isinstance(default, int):
-        if isinstance(value, int) or (isinstance(value, float) and value.is_integer()):
-            return int(value)
-    elif isinstance(value, (int, float)):
-        return float(value)
-    raise InvalidParameterError(f'{name} must be of type {kind}, got {value!r}')
+        if kind is float and not math.isfinite(value):
+            raise InvalidParameterError(f'{self.name} must be finite, got {value}')
+        if kind in (int, float) and not self._in_range(value):
+            raise InvalidParameterError(
+                f'{self.name} must be {self._range_phrase()}, got {value}')
+        return value
+
+    def _in_range(self, value: float) -> bool:
+        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+            return False
+        return self.high is None or not (
+            value > self.high or (self.high_open and value == self.high))
+
+    def _range_phrase(self) -> str:
+        text = self.range_text()
+        return text if text[:1] in '<>' else f'in {text}'
 
 
-def _from_mapping(cls, values: Mapping[str, Any]):
-    return cls(**{f.name: _coerce(f.name, f.default, values[f.name])
-                  for f in fields(cls) if f.name in values})
+_TYPE_WORDS = {bool: 'bool', int: 'int', float: 'float', str: 'str'}
+
+
+def _num(x: float) -> str:
+    if float(x).is_integer() and abs(x) < 1e15:
+        return str(int(x))
+    return f'{x:g}'
+
+
+def param(default: Any, description: str, **constraints: Any) -> Any:
+    """Declare a parameter field: its default, description and constraints (see ParamSpec)."""
+    return field(default=default, metadata={'param': (description, constraints)})
+
+
+@functools.lru_cache(maxsize=None)
+def specs(cls: type) -> tuple[ParamSpec, ...]:
+    """The :class:`ParamSpec` of every field of a parameter dataclass, in declaration order."""
+    out = []
+    for f in fields(cls):
+        description, constraints = f.metadata['param']
+        out.append(ParamSpec(name=f.name, default=f.default, description=description,
+                             **constraints))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class _ParamSet:
+    """Validation and conversion shared by the parameter dataclasses."""
+
+    def __post_init__(self) -> None:
+        for spec in specs(type(self)):
+            object.__setattr__(self, spec.name, spec.coerce(getattr(self, spec.name)))
+
+    @classmethod
+    def from_mapping(cls: type[_P], values: Mapping[str, Any]) -> _P:
+        """Build from a mapping, ignoring keys that are not parameters of this class."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in names})
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return the parameters as a plain dict."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class MapParams(_ParamSet):
+    """Parameters of the per-map precompute (geometry, metric, embedding, triangulation)."""
+
+    robot_radius: float = param(
+        0.0, 'Obstacles are inflated and the boundary shrunk by this radius (m).',
+        low=0.0, high=1000.0)
+    max_map_vertices: int = param(
+        5000, 'Maps with more free-space vertices are rejected.', low=3, high=1_000_000)
+    embedding_dim: int = param(
+        10, 'Dimension m of the MDS embedding of the geodesic distances (the paper uses 5 or 10).',
+        low=2, high=32)
+    mds_max_iter: int = param(
+        300, 'Maximum SMACOF iterations.', low=0, high=100_000)
+    mds_tolerance: float = param(
+        1e-5, 'SMACOF stops when the relative stress decrease of one iteration is below this.',
+        low=0.0, high=1.0, low_open=True, high_open=True)
+    mds_weight_exponent: float = param(
+        0.0, 'SMACOF weights d_ij^-exponent: 0 plain stress, 1 Sammon-like.',
+        low=0.0, high=4.0)
+    cdt_max_area: float = param(
+        0.0, 'If > 0, the CDT is refined so no triangle is larger (m^2); the Steiner points are '
+        'embedded too.', low=0.0)
+    cdt_min_angle: float = param(
+        0.0, 'If > 0, CDT quality refinement with this minimum angle (degrees).',
+        low=0.0, high=34.0)
+
+
+@dataclass(frozen=True)
+class GridParams(_ParamSet):
+    """Parameters of the occupancy-grid conversion into a polygonal domain."""
+
+    free_threshold: int = param(
+        25, 'Occupancy grid cells with a value in 0..free_threshold are free; others and '
+        'unknown (-1) are obstacles.', low=0, high=100)
+    min_obstacle_area: float = param(
+        0.0, 'Obstacles of an occupancy grid smaller than this (m^2) are dropped as noise.',
+        low=0.0)
+
+
+@dataclass(frozen=True)
+class SolverParams(_ParamSet):
+    """Parameters of one goal-ordering request."""
+
+    refine: str = param(
+        'geodesic', 'Tour refinement after the SOM: none (the paper\'s method), embedding '
+        '(2-opt/Or-opt in R^m) or geodesic (then iterated local search on exact geodesics).',
+        choices=REFINE_MODES)
+    seed: int = param(0, 'Seed of every random choice of a request.', low=0, high=2**31 - 1)
+    snap_tolerance: float = param(
+        0.0, 'Goals outside the free space but within this distance (m) are moved onto it; 0 '
+        'rejects them.', low=0.0, high=1e6)
+    max_goals: int = param(5000, 'Requests with more goals are rejected.', low=1,
+                           high=1_000_000)
+    som_neurons_per_goal: float = param(
+        2.5, 'SOM ring size as a multiple of the number of goals.', low=1.0, high=10.0)
+    som_learning_rate: float = param(
+        0.6, 'SOM learning rate mu.', low=0.0, high=1.0, low_open=True)
+    som_gain_decay: float = param(
+        0.1, 'SOM neighbourhood gain decay alpha per epoch.', low=0.0, high=1.0,
+        low_open=True, high_open=True)
+    som_max_epochs: int = param(200, 'Upper bound on SOM epochs.', low=1, high=1_000_000)
+    geodesic_neighbours: int = param(
+        10, 'Candidate neighbours per goal of the local searches.', low=2, high=50)
+    refine_kicks: int = param(
+        -1, 'Perturbation rounds of the geodesic iterated local search; -1 automatic (10 per '
+        'goal, at most 50000), 0 plain local search.', low=-1, high=1_000_000)
+
+
+@dataclass(frozen=True)
+class ServiceParams(_ParamSet):
+    """Parameters of the request scheduler."""
+
+    max_pending_requests: int = param(
+        16, 'Requests waiting for a map (none ready, or a precompute running) are bounded by '
+        'this; overflow drops the oldest.', low=1, high=MAX_QUEUED_REQUESTS)
+    replan_on_map_change: bool = param(
+        True, 'When a new map becomes ready, re-plan the last answered request on it and '
+        'publish the new tour.')
+    cache_dir: str = param(
+        '~/.cache/tsp_mds_planner', 'Directory of the persistent precompute cache (~ expanded; '
+        'default $TSP_MDS_PLANNER_CACHE_DIR if set); empty or none disables the cache.',
+        empty_ok=True)
+
+
+@dataclass(frozen=True)
+class NodeParams(_ParamSet):
+    """Parameters of the ROS node's wiring (topics, frames, answers)."""
+
+    frame_id: str = param(
+        'map', 'Map frame used when a map message has an empty header.frame_id; goals must be '
+        'in the map frame (empty = map frame).')
+    return_to_start: bool = param(
+        True, 'The tour ends with pose 0 again (a closed tour); false ends it at the last goal.')
+    map_topic_type: str = param(
+        'polygon', 'Map input: polygon (geometry_msgs/PolygonStamped on polygon_map) or '
+        'occupancy_grid (nav_msgs/OccupancyGrid on map, as map_server publishes it).',
+        choices=MAP_TOPIC_TYPES, read_only=True)
+
+
+#: Every parameter set, in the order the node declares them.
+PARAMETER_SETS = (NodeParams, MapParams, GridParams, SolverParams, ServiceParams)

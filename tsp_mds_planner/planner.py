@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from .embedding import Embedding, smacof
-from .errors import PrecomputeCancelled
+from .errors import InvalidMapError, InvalidParameterError, PrecomputeCancelled
 from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
 from .params import MapParams, SolverParams
@@ -29,6 +29,22 @@ _LOG = logging.getLogger(__name__)
 
 #: Precompute stages in order, as reported to ``progress`` callbacks.
 STAGES = ('visibility graph', 'shortest paths', 'CDT', 'vertex distances', 'MDS')
+#: Planning steps in order, as reported to ``plan``'s ``progress`` callback.
+PLAN_STEPS = ('ordering', 'refining', 'evaluating')
+
+#: ``progress(step, fraction, best_length)`` of :meth:`TourPlanner.plan`.
+PlanProgress = Callable[[str, float, float], None]
+
+
+def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
+              frame_id: str = 'map') -> PolygonMap:
+    """Build the :class:`PolygonMap` of the rings with every geometric map parameter applied.
+
+    This is the one place that turns :class:`MapParams` into ``PolygonMap.from_rings``
+    arguments; :meth:`TourPlanner.precompute` refuses a map built with other values.
+    """
+    return PolygonMap.from_rings(boundary, obstacles, robot_radius=params.robot_radius,
+                                 max_map_vertices=params.max_map_vertices, frame_id=frame_id)
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,14 +95,28 @@ class TourPlanner:
     timings: dict
 
     @classmethod
+    def from_rings(cls, boundary, obstacles=(), params: MapParams = MapParams(), *,
+                   frame_id: str = 'map',
+                   progress: Callable[[str, float, dict], None] | None = None,
+                   cancelled: Callable[[], bool] | None = None) -> 'TourPlanner':
+        """Build the map from its rings with ``params`` (:func:`build_map`) and precompute it."""
+        return cls.precompute(build_map(boundary, obstacles, params, frame_id=frame_id), params,
+                              progress=progress, cancelled=cancelled)
+
+    @classmethod
     def precompute(cls, pmap: PolygonMap, params: MapParams = MapParams(), *,
                    progress: Callable[[str, float, dict], None] | None = None,
                    cancelled: Callable[[], bool] | None = None) -> 'TourPlanner':
         """Run the per-map precompute.
 
+        ``pmap`` must have been built with ``params``' geometric parameters (use
+        :func:`build_map` or :meth:`from_rings`): a different ``robot_radius`` raises
+        :class:`InvalidParameterError`, a map over ``max_map_vertices`` :class:`InvalidMapError`.
         ``progress(stage, seconds, info)`` is called after each stage of :data:`STAGES`;
-        ``cancelled()`` is polled between stages and raises :class:`PrecomputeCancelled`.
+        ``cancelled()`` is polled between and inside stages and raises
+        :class:`PrecomputeCancelled`.
         """
+        check_map_params(pmap, params)
         timings: dict[str, float] = {}
 
         def report(stage, seconds, info):
@@ -145,12 +175,21 @@ class TourPlanner:
         """Positions of free points in R^m (barycentric in their CDT triangle)."""
         return self.triangulation.lift(goals, self.vertex_coords)
 
-    def plan(self, goals, params: SolverParams = SolverParams()) -> Tour:
+    def plan(self, goals, params: SolverParams = SolverParams(), *,
+             progress: PlanProgress | None = None,
+             cancelled: Callable[[], bool] | None = None) -> Tour:
         """Order the goals into a short closed tour starting at goal 0.
 
-        Raises :class:`~.errors.InvalidGoalsError` (or its subclass
-        :class:`~.errors.UnreachableGoalError`) for goals that cannot be used.
+        ``progress(step, fraction, best_length)`` reports the steps of :data:`PLAN_STEPS`
+        (``best_length`` is NaN until the refinement knows one); ``cancelled()`` is polled
+        inside the ordering and the refinement and raises
+        :class:`~.errors.PlanCancelled`. Raises :class:`~.errors.InvalidGoalsError` (or its
+        subclass :class:`~.errors.UnreachableGoalError`) for goals that cannot be used.
         """
+        def report(step: str, fraction: float, best: float = float('nan')) -> None:
+            if progress is not None:
+                progress(step, fraction, best)
+
         t0 = time.perf_counter()
         pts, _ = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
                                          max_goals=params.max_goals)
@@ -159,12 +198,14 @@ class TourPlanner:
         timings = {'lifting': time.perf_counter() - t0}
 
         t0 = time.perf_counter()
+        report('ordering', 0.0)
         order, epochs = som_order(lifted, seed=params.seed,
                                   neurons_per_goal=params.som_neurons_per_goal,
                                   learning_rate=params.som_learning_rate,
                                   gain_decay=params.som_gain_decay,
-                                  max_epochs=params.som_max_epochs)
+                                  max_epochs=params.som_max_epochs, cancelled=cancelled)
         timings['som'] = time.perf_counter() - t0
+        report('refining', 0.0)
 
         t0 = time.perf_counter()
         goal_dist = None
@@ -172,7 +213,7 @@ class TourPlanner:
             k = params.geodesic_neighbours
             emb_dist = cdist(lifted, lifted)
             order = improve_tour(order, nearest_neighbours(emb_dist, k), emb_dist,
-                                 seed=params.seed)
+                                 seed=params.seed, cancelled=cancelled)
             if params.refine == 'geodesic':
                 # The exact goal matrix is cheaper than evaluating pairs lazily in the search
                 # (see local_search); it also gives exact candidate neighbours.
@@ -182,10 +223,12 @@ class TourPlanner:
                 timings['goal_distances'] = time.perf_counter() - t1
                 kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
                 order = improve_tour(order, nearest_neighbours(goal_dist, k), goal_dist,
-                                     kicks=kicks, seed=params.seed)
+                                     kicks=kicks, seed=params.seed, cancelled=cancelled,
+                                     progress=lambda f, best: report('refining', f, best))
         timings['refinement'] = time.perf_counter() - t0 - timings.get('goal_distances', 0.0)
 
         t0 = time.perf_counter()
+        report('evaluating', 0.0)
         if goal_dist is not None:
             length = float(goal_dist[order, np.roll(order, -1)].sum())
             path = self.metric.tour_path(ps, order.tolist())
@@ -195,6 +238,18 @@ class TourPlanner:
         timings['evaluation'] = time.perf_counter() - t0
         return Tour(order=np.asarray(order, dtype=np.int64), goals=pts, length=length,
                     path=path, timings=timings, som_epochs=epochs)
+
+
+def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
+    """Refuse a map that was not built with ``params``' geometric parameters."""
+    if pmap.robot_radius != params.robot_radius:
+        raise InvalidParameterError(
+            f'the map was built with robot_radius={pmap.robot_radius:g}, but the parameters say '
+            f'{params.robot_radius:g}: build it with tsp_mds_planner.planner.build_map or use '
+            f'TourPlanner.from_rings')
+    if pmap.num_vertices > params.max_map_vertices:
+        raise InvalidMapError(f'map has {pmap.num_vertices} free-space vertices, more than '
+                              f'max_map_vertices={params.max_map_vertices}')
 
 
 def _auto_kicks(n: int) -> int:

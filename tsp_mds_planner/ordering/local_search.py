@@ -10,18 +10,22 @@ re-optimizes around the changed edges and keeps the result unless it got longer.
 
 from __future__ import annotations
 
+from typing import Callable, NamedTuple
+
 import numba as nb
 import numpy as np
+
+from ..errors import PlanCancelled
 
 _EPS = 1e-10
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True, nogil=True, inline='always')
 def _dist(a, b, dist):
     return dist[a, b]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _tour_length(tour, dist):
     """Length of the closed tour."""
     n = tour.shape[0]
@@ -31,7 +35,7 @@ def _tour_length(tour, dist):
     return s
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True, nogil=True, inline='always')
 def _reverse(tour, pos, i, j):
     """Reverse the cyclic run of positions i..j (inclusive), or its complement if shorter."""
     n = tour.shape[0]
@@ -50,7 +54,7 @@ def _reverse(tour, pos, i, j):
         j = (j - 1) % n
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True, nogil=True, inline='always')
 def _push(queue, inq, head_tail, c):
     if not inq[c]:
         inq[c] = True
@@ -59,7 +63,7 @@ def _push(queue, inq, head_tail, c):
         head_tail[1] += 1
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True, nogil=True, inline='always')
 def _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht):
     n = tour.shape[0]
     for direction in range(2):
@@ -90,7 +94,7 @@ def _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht):
     return 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _move_segment(tour, pos, i, seg_len, u, reverse):
     """Move the run of seg_len positions from i to just after city u, reversed if asked."""
     n = tour.shape[0]
@@ -115,7 +119,7 @@ def _move_segment(tour, pos, i, seg_len, u, reverse):
         pos[out[k]] = k
 
 
-@nb.njit(cache=True, inline='always')
+@nb.njit(cache=True, nogil=True, inline='always')
 def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
     n = tour.shape[0]
     for seg_len in range(1, 4):
@@ -162,7 +166,7 @@ def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
     return 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _local_search(tour, pos, neigh, dist, queue, inq, ht):
     """Run 2-opt + Or-opt from the queued cities until no move improves; return the gain."""
     n = tour.shape[0]
@@ -180,8 +184,21 @@ def _local_search(tour, pos, neigh, dist, queue, inq, ht):
     return gain
 
 
-@nb.njit(cache=True)
-def _improve(tour, neigh, dist, kicks, max_seg, rand):
+class SearchState(NamedTuple):
+    """The iterated local search's state between two calls of its kernel."""
+
+    tour: np.ndarray     # (n,) current tour
+    best: np.ndarray     # (n,) best tour so far (the current one after a kept kick)
+    pos: np.ndarray      # (n,) position of each city in ``tour``
+    queue: np.ndarray    # (n,) ring buffer of cities whose moves are to be tried
+    inq: np.ndarray      # (n,) city is in the queue
+    head_tail: np.ndarray  # (2,) read and write counters of the queue
+    length: np.ndarray   # (1,) length of ``best``
+
+
+@nb.njit(cache=True, nogil=True)
+def _start(tour, neigh, dist):
+    """Run the plain local search on ``tour`` (in place); return the search state arrays."""
     n = tour.shape[0]
     pos = np.empty(n, dtype=np.int64)
     for i in range(n):
@@ -192,11 +209,18 @@ def _improve(tour, neigh, dist, kicks, max_seg, rand):
     for i in range(n):
         _push(queue, inq, ht, tour[i])
     _local_search(tour, pos, neigh, dist, queue, inq, ht)
-    if n < 8:
-        return tour
-    length = _tour_length(tour, dist)
-    best = tour.copy()
-    for k in range(kicks):
+    length = np.array([_tour_length(tour, dist)])
+    return pos, queue, inq, ht, length
+
+
+@nb.njit(cache=True, nogil=True)
+def _kick_rounds(state, neigh, dist, rand, k0, k1, max_seg):
+    """Kicks ``k0..k1-1`` of the iterated local search (``rand`` rows), updating ``state``."""
+    tour, best, pos = state.tour, state.best, state.pos
+    queue, inq, ht = state.queue, state.inq, state.head_tail
+    n = tour.shape[0]
+    length = state.length[0]
+    for k in range(k0, k1):
         # Double bridge: swap adjacent segments, ... p | B | C | q ... -> ... p | C | B | q ...
         i = rand[k, 0] % n
         lb = 1 + rand[k, 1] % max_seg
@@ -224,29 +248,52 @@ def _improve(tour, neigh, dist, kicks, max_seg, rand):
             tour[:] = best
             for j in range(n):
                 pos[tour[j]] = j
-    return best
+    state.length[0] = length
+
+
+#: Kicks per kernel call: between two calls the search polls for cancellation and reports its
+#: progress. A kick costs microseconds to a fraction of a millisecond even at thousands of
+#: goals, so a chunk stays well below 0.1 s; the chunking does not change the result.
+KICKS_PER_CALL = 256
 
 
 def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
-                 kicks: int = 0, seed: int = 0) -> np.ndarray:
+                 kicks: int = 0, seed: int = 0,
+                 cancelled: Callable[[], bool] | None = None,
+                 progress: Callable[[float, float], None] | None = None) -> np.ndarray:
     """Improve a closed tour by 2-opt + Or-opt, then ``kicks`` rounds of iterated local search.
 
     ``neighbours`` is an (n, K) array of candidate cities per city sorted by increasing
     distance (-1 padded); ``dist`` the (n, n) symmetric distance matrix. The result starts
-    where ``order`` starts.
+    where ``order`` starts. ``cancelled()`` is polled between chunks of kicks and raises
+    :class:`~tsp_mds_planner.errors.PlanCancelled`; ``progress(fraction, best_length)`` is
+    called after each chunk.
     """
     tour = np.ascontiguousarray(order, dtype=np.int64).copy()
     n = len(tour)
     if n <= 3:
         return tour
     rng = np.random.default_rng(seed)
-    rand = rng.integers(0, 2**31 - 1, size=(max(kicks, 0), 3), dtype=np.int64)
+    kicks = max(int(kicks), 0)
+    rand = rng.integers(0, 2**31 - 1, size=(kicks, 3), dtype=np.int64)
     # Segments up to half the tour (at most 200): measured better than short local kicks.
     max_seg = max(1, min(200, n // 2))
-    out = _improve(tour, np.ascontiguousarray(neighbours, dtype=np.int64),
-                   np.ascontiguousarray(dist, dtype=float), int(kicks), max_seg, rand)
-    start = int(np.flatnonzero(out == order[0])[0])
-    return np.roll(out, -start)
+    neigh = np.ascontiguousarray(neighbours, dtype=np.int64)
+    dist = np.ascontiguousarray(dist, dtype=float)
+    pos, queue, inq, ht, length = _start(tour, neigh, dist)
+    if n >= 8:
+        state = SearchState(tour=tour, best=tour.copy(), pos=pos, queue=queue, inq=inq,
+                            head_tail=ht, length=length)
+        for k0 in range(0, kicks, KICKS_PER_CALL):
+            if cancelled is not None and cancelled():
+                raise PlanCancelled('refinement cancelled')
+            k1 = min(kicks, k0 + KICKS_PER_CALL)
+            _kick_rounds(state, neigh, dist, rand, k0, k1, max_seg)
+            if progress is not None:
+                progress(k1 / kicks, float(state.length[0]))
+        tour = state.best
+    start = int(np.flatnonzero(tour == order[0])[0])
+    return np.roll(tour, -start)
 
 
 def nearest_neighbours(dist: np.ndarray, k: int) -> np.ndarray:
