@@ -534,36 +534,95 @@ def _node_command() -> list[str]:
     return [found] if found else [sys.executable, '-m', 'tsp_mds_planner.ros.node']
 
 
-def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
-    """The real executable with --params-file answers a latched map and exits 0 on SIGINT."""
-    probe = ros.probe()
-    probe.publish_map(SQUARE, OBSTACLES)  # latched before the node exists
+def _start_node(ros, log_path, *ros_args):
+    """Start the node executable in the test's namespace and domain, output to ``log_path``."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
     command = _node_command()
     if command[0] == sys.executable:  # not installed: run the source tree's module
         env['PYTHONPATH'] = os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])
-    command += ['--ros-args', '--params-file', str(REPO / 'config/params.yaml'),
-                '-r', f'__ns:={ros.namespace}']
-    log_path = tmp_path / 'node.log'
+    command += ['--ros-args', *ros_args, '-r', f'__ns:={ros.namespace}']
     with open(log_path, 'w') as log:
-        process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL)
-        try:
-            wait_matched(probe)
-            stamp = probe.request(GOALS)
-            tour, path, order = wait_answer(probe, stamp, timeout=FIRST_DEADLINE)
-            assert sorted(order) == list(range(len(GOALS)))
-            assert path_to_xy(tour)[-1].tolist() == GOALS[0]
-            process.send_signal(signal.SIGINT)
-            code = process.wait(timeout=30)
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
+        return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+
+
+def _stop(process, sig=signal.SIGINT, timeout=30.0):
+    """Send ``sig`` and return ``(exit code, seconds until exit)``; kill it if it hangs."""
+    try:
+        t0 = time.monotonic()
+        process.send_signal(sig)
+        code = process.wait(timeout=timeout)
+        return code, time.monotonic() - t0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
+    """The real executable with --params-file answers a latched map and exits 0 on SIGINT."""
+    probe = ros.probe()
+    probe.publish_map(SQUARE, OBSTACLES)  # latched before the node exists
+    log_path = tmp_path / 'node.log'
+    # An integer for a float parameter is accepted, as users type it.
+    process = _start_node(ros, log_path, '--params-file', str(REPO / 'config/params.yaml'),
+                          '-p', 'robot_radius:=0', '-p', 'cache_dir:=none')
+    try:
+        wait_matched(probe)
+        stamp = probe.request(GOALS)
+        tour, path, order = wait_answer(probe, stamp, timeout=FIRST_DEADLINE)
+        assert sorted(order) == list(range(len(GOALS)))
+        assert path_to_xy(tour)[-1].tolist() == GOALS[0]
+    finally:
+        code, _ = _stop(process)
     output = log_path.read_text()
     assert code == 0, f'exit code {code}; output:\n{output}'
     assert 'map ready' in output and 'precompute MDS' in output
     assert 'Traceback' not in output, output
+
+
+@pytest.mark.parametrize('value, expected', [
+    ('embedding_dim:=abc', "embedding_dim must be of type int, got 'abc'"),
+    ('refine_kicks:=1.5', 'refine_kicks must be of type int, got 1.5'),
+    ('robot_radius:=-1.0', 'robot_radius must be in [0, 1000], got -1.0'),
+])
+def test_invalid_start_up_parameter_gives_one_line_and_exit_2(ros, tmp_path, value, expected):
+    """A wrongly typed or out-of-range start-up parameter: one error line, exit code 2."""
+    log_path = tmp_path / 'node.log'
+    process = _start_node(ros, log_path, '-p', value)
+    try:
+        code = process.wait(timeout=FIRST_DEADLINE)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    lines = log_path.read_text().strip().splitlines()
+    assert code == 2, lines
+    assert len(lines) == 1 and expected in lines[0], lines
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_during_a_precompute_exits_cleanly_and_promptly(ros, tmp_path, sig):
+    """SIGINT or SIGTERM in the middle of a long precompute ends the process cleanly."""
+    from tsp_mds_planner.tools.synthetic_maps import dense_grid
+
+    big = dense_grid(30)  # 3604 vertices: its precompute takes far longer than the bound
+    probe = ros.probe()
+    probe.publish_map(big.boundary, big.obstacles)
+    log_path = tmp_path / 'node.log'
+    process = _start_node(ros, log_path, '-p', 'cache_dir:=none', '-p', 'max_map_vertices:=5000')
+    try:
+        wait_for(lambda: 'precompute visibility graph' in log_path.read_text(), FIRST_DEADLINE,
+                 'the precompute to start')
+    except AssertionError:
+        _stop(process)
+        raise
+    code, seconds = _stop(process, sig)
+    output = log_path.read_text()
+    assert code == 0, f'exit code {code}; output:\n{output}'
+    assert 'map ready' not in output and 'Traceback' not in output, output
+    # The target is 2 s; a generous bound keeps a loaded CI machine from failing it.
+    assert seconds < 10.0, f'exit took {seconds:.1f} s'
 
 
 def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):

@@ -265,3 +265,24 @@ class NodeParams(_ParamSet):
 
 #: Every parameter set, in the order the node declares them.
 PARAMETER_SETS = (NodeParams, MapParams, GridParams, SolverParams, ServiceParams)
+
+
+def default_text(spec: ParamSpec) -> str:
+    """The default as written in YAML and the README (``true``, ``0.0``, ``geodesic``...)."""
+    if spec.kind is bool:
+        return 'true' if spec.default else 'false'
+    if spec.kind is str:
+        return spec.default if spec.default else "''"
+    return repr(spec.default)
+
+
+def markdown_table(cls: type) -> str:
+    """The README table of a parameter dataclass: name, default, allowed values, meaning."""
+    rows = ['| name | default | allowed | meaning |', '|---|---|---|---|']
+    for spec in specs(cls):
+        allowed = spec.range_text() or spec.kind.__name__
+        if spec.read_only:
+            allowed += ', read-only'
+        rows.append(f'| `{spec.name}` | `{default_text(spec)}` | {allowed} | '
+                    f'{spec.description} |')
+    return '\n'.join(rows)

@@ -17,10 +17,11 @@ from typing import Any, Callable, Sequence, TypeVar
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..errors import PlannerInputError
+from ..errors import InvalidParameterError, PlannerInputError
 from ..params import ParamSpec, specs
 
 _P = TypeVar('_P')
@@ -48,9 +49,18 @@ def declare(node: Node, classes: Sequence[type],
             defaults: dict[str, Any] | None = None) -> None:
     """Declare every parameter of the dataclasses ``classes`` (``defaults`` overrides some)."""
     defaults = defaults or {}
-    node.declare_parameters('', [
-        (s.name, defaults.get(s.name, s.default), descriptor(s))
-        for cls in classes for s in specs(cls)])
+    all_specs = [s for cls in classes for s in specs(cls)]
+    # Check the command-line and params-file overrides first, so that a bad one is reported in
+    # the schema's words rather than as rclpy's range or type exception.
+    overrides = getattr(node, '_parameter_overrides', {})
+    for spec in all_specs:
+        if spec.name in overrides:
+            spec.coerce(overrides[spec.name].value)
+    try:
+        node.declare_parameters('', [(s.name, defaults.get(s.name, s.default), descriptor(s))
+                                     for s in all_specs])
+    except InvalidParameterValueException as err:
+        raise InvalidParameterError(str(err)) from None
 
 
 def values(node: Node, classes: Sequence[type],
