@@ -1,8 +1,13 @@
-"""MapParams / SolverParams: validation and type conversion."""
+"""The parameter schema: validation, type conversion, and agreement of params.yaml and README."""
+
+from pathlib import Path
 
 import pytest
 
 from tsp_mds_planner import InvalidParameterError, MapParams, SolverParams
+from tsp_mds_planner.params import markdown_table, PARAMETER_SETS, ServiceParams, specs
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_parameter_types_are_checked():
@@ -30,3 +35,49 @@ def test_out_of_range_values_are_rejected(cls, values, message):
     """Each out-of-range value is rejected with the parameter, its range and the value."""
     with pytest.raises(InvalidParameterError, match=message):
         cls.from_mapping(values)
+
+
+def _params_yaml() -> dict:
+    import yaml
+    data = yaml.safe_load((ROOT / 'config' / 'params.yaml').read_text())
+    return data['/**/tsp_mds_planner']['ros__parameters']
+
+
+def test_params_yaml_lists_every_parameter_with_its_default():
+    """config/params.yaml sets every node parameter (but cache_dir) to the schema's default."""
+    listed = _params_yaml()
+    expected = {s.name: s.default for cls in PARAMETER_SETS for s in specs(cls)
+                if s.name != 'cache_dir'}  # left to $TSP_MDS_PLANNER_CACHE_DIR on purpose
+    assert listed == expected
+
+
+def test_readme_parameter_tables_are_the_schema():
+    """Each parameter set's table in the README is the one generated from the schema."""
+    readme = (ROOT / 'README.md').read_text()
+    for cls in PARAMETER_SETS:
+        assert markdown_table(cls) in readme, f'README table of {cls.__name__} differs'
+
+
+def test_every_schema_range_is_enforced():
+    """A value just outside each declared bound is rejected, the bound itself only if closed."""
+    for cls in PARAMETER_SETS:
+        for spec in specs(cls):
+            for bound, is_open, step in ((spec.low, spec.low_open, -1),
+                                         (spec.high, spec.high_open, 1)):
+                if bound is None:
+                    continue
+                outside = bound + step * (1 if spec.kind is int else 1e-9 * max(1, abs(bound)))
+                with pytest.raises(InvalidParameterError, match=spec.name):
+                    cls(**{spec.name: spec.kind(outside)})
+                if is_open:
+                    with pytest.raises(InvalidParameterError, match=spec.name):
+                        cls(**{spec.name: spec.kind(bound)})
+                else:
+                    assert getattr(cls(**{spec.name: spec.kind(bound)}), spec.name) == bound
+
+
+def test_empty_string_parameters_accept_none():
+    """A string parameter whose off value is empty also takes 'none' (it survives a CLI)."""
+    assert ServiceParams(cache_dir='none').cache_dir == ''
+    assert ServiceParams(cache_dir='').cache_dir == ''
+    assert ServiceParams(cache_dir='/tmp/x').cache_dir == '/tmp/x'

@@ -20,6 +20,8 @@ import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension
 
+from ..geometry.rings import open_ring
+
 __all__ = [
     'DIAGNOSTICS_QOS',
     'GOALS_QOS',
@@ -60,14 +62,6 @@ MARKERS_QOS = _reliable(1, latched=True)
 DIAGNOSTICS_QOS = _reliable(10, latched=False)
 
 
-def _unclosed_ring(ring) -> np.ndarray:
-    """Return a ring as a (k, 2) float array without a repeated closing point."""
-    arr = np.asarray(ring, dtype=float).reshape(-1, 2)
-    if len(arr) > 1 and np.array_equal(arr[0], arr[-1]):
-        arr = arr[:-1]
-    return arr
-
-
 def encode_polygon_map(boundary, obstacles: Iterable = (), frame_id: str = '',
                        stamp: Time | None = None) -> PolygonStamped:
     """Encode a polygon map as a ``PolygonStamped`` of closed rings (boundary first).
@@ -89,7 +83,7 @@ def encode_polygon_map(boundary, obstacles: Iterable = (), frame_id: str = '',
         msg.header.stamp = stamp
     points = []
     for ring in (boundary, *obstacles):
-        arr = _unclosed_ring(ring)
+        arr = open_ring(np.asarray(ring, dtype=float).reshape(-1, 2))
         if len(arr) == 0:
             continue
         # Each ring is written closed so the decoder can find where it ends.

@@ -38,6 +38,7 @@ from .messages import (decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS, make_head
                        MARKERS_QOS, order_to_msg, polyline_to_path, pose_array_to_xy,
                        poses_to_path, quaternion_to_yaw, TOUR_QOS)
 from ..cache import default_cache_dir
+from ..geometry.rings import exterior, interiors
 from ..params import GridParams, MapParams, NodeParams, PARAMETER_SETS, ServiceParams
 from ..params import SolverParams
 from ..planner import Tour, TourPlanner
@@ -195,9 +196,8 @@ class TspMdsPlannerNode(Node):
         try:
             self._markers_pub.publish(build_markers(
                 pmap.frame_id, self.get_clock().now().to_msg(),
-                boundaries=[np.asarray(c.exterior.coords)[:-1] for c in pmap.components],
-                obstacles=[np.asarray(h.coords)[:-1] for c in pmap.components
-                           for h in c.interiors],
+                boundaries=[exterior(c) for c in pmap.components],
+                obstacles=[h for c in pmap.components for h in interiors(c)],
                 goals=None if tour is None else tour.goals,
                 order=None if tour is None else tour.order, tour_path=path,
                 scale=pmap.scale))
