@@ -10,6 +10,7 @@ from shapely.geometry import LineString
 from conftest import random_free_points, random_map, SQUARE
 from tsp_mds_planner import (InvalidGoalsError, MapParams, PolygonMap, SolverParams,
                              TourPlanner)
+from tsp_mds_planner.ordering.tours import tour_length
 
 
 @pytest.fixture(scope='module')
@@ -28,8 +29,7 @@ def _brute_force(dist: np.ndarray) -> float:
 
 def _true_length(planner, goals, order):
     ps = planner.metric.point_set(goals)
-    d = planner.metric.distance_matrix(ps)
-    return float(d[order, np.roll(order, -1)].sum())
+    return tour_length(planner.metric.distance_matrix(ps), order)
 
 
 @pytest.mark.parametrize('seed', range(8))

@@ -14,7 +14,7 @@ Families
 ``concave_boundary``  a star-shaped boundary with deep spikes and a few obstacles
 ``corridors``         a serpentine corridor with dead-end side branches
 
-Run ``python -m tsp_mds_planner.synthetic_maps [DIR]`` to (re)write the maps of
+Run ``python -m tsp_mds_planner.tools.synthetic_maps [DIR]`` to (re)write the maps of
 :data:`DEFAULT_MAPS` as map YAML files with their default goal sets (``config/maps`` by default).
 """
 
@@ -38,6 +38,9 @@ __all__ = [
 ]
 
 _DECIMALS = 3
+#: Lower bound of the region's share of its bounding box used to size sampling batches (a
+#: sliver-thin region would otherwise ask for huge batches).
+_MIN_FILL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -256,20 +259,44 @@ def corridors(lanes: int = 6, length: float = 40.0, lane_width: float = 3.0, wal
 
 
 # ------------------------------------------------------------------------------- goals
-def sample_goals(free_space, n: int, seed: int, clearance: float = 0.0) -> np.ndarray:
-    """``n`` goals uniform in ``free_space`` (a shapely polygon) shrunk by ``clearance``.
+def sample_goals(free_space: shapely.Geometry, n: int, seed: int,
+                 clearance: float = 0.0) -> np.ndarray:
+    """``n`` points uniform in ``free_space`` shrunk by ``clearance``: the one sampler of goals.
 
     Rejection sampling in the bounding box with ``shapely.covers``; numpy's PCG64 generator
-    seeded with ``seed``. Coordinates are rounded to millimetres (and re-checked).
+    seeded with ``seed``, so the same arguments give the same points. Coordinates are rounded
+    to millimetres before the test, so every returned point is covered by the region.
+
+    Parameters
+    ----------
+    free_space : shapely geometry
+        Region to sample, e.g. ``PolygonMap.components[0]`` (any areal geometry).
+    n : int
+        Number of points (>= 0).
+    seed : int
+        Seed of the generator.
+    clearance : float
+        Distance (m) the points keep from the region's boundary.
+
+    Returns
+    -------
+    (n, 2) float array
+
+    Raises
+    ------
+    ValueError
+        For a negative ``n`` or when nothing is left of the region after the clearance.
     """
+    if n < 0:
+        raise ValueError(f'n must be >= 0, got {n}')
     region = free_space.buffer(-clearance) if clearance > 0 else free_space
-    if region.is_empty:
+    if region.is_empty or region.area <= 0.0:
         raise ValueError('no free space left after the clearance')
     shapely.prepare(region)
     rng = np.random.default_rng(seed)
     x0, y0, x1, y1 = region.bounds
-    fraction = max(region.area / max((x1 - x0) * (y1 - y0), 1e-12), 1e-3)
-    out: list[np.ndarray] = []
+    fraction = max(region.area / max((x1 - x0) * (y1 - y0), 1e-12), _MIN_FILL)
+    out: list[np.ndarray] = [np.zeros((0, 2))]
     count = 0
     while count < n:
         batch = np.round(rng.uniform((x0, y0), (x1, y1),
