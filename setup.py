@@ -12,7 +12,7 @@ CONSOLE_SCRIPTS = [
     'tsp_mds_plan = tsp_mds_planner.tools.cli:main',
     'tsp_mds_planner_node = tsp_mds_planner.ros.node:main',
     'tsp_mds_demo = tsp_mds_planner.ros.demo:main',
-    'tsp_mds_benchmark = tsp_mds_planner.bench.benchmark:main',
+    'tsp_mds_benchmark = tsp_mds_planner.bench.cli:main',
     'polygon_map_publisher = tsp_mds_planner.ros.publishers:map_publisher_main',
     'goals_publisher = tsp_mds_planner.ros.publishers:goals_publisher_main',
 ]

@@ -1,6 +1,8 @@
-"""Shared fixtures: small named maps and a generator of random maps with holes."""
+"""Shared fixtures: small named maps, random maps with holes, the CTU maps (when present)."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,6 +10,16 @@ import shapely
 from shapely.geometry import Polygon
 
 from tsp_mds_planner import PolygonMap
+from tsp_mds_planner.bench.suite import CTU_MAPS_ENV, default_ctu_dir
+from tsp_mds_planner.tools.synthetic_maps import sample_goals
+
+REPO = Path(__file__).resolve().parents[1]
+#: The CTU maps (yaml/ and original/) are shared data, not part of the repository.
+CTU_DIR = default_ctu_dir(REPO)
+CTU_SKIP_REASON = (f'CTU maps not found at {CTU_DIR} (shared data beside the repository; '
+                   f'set {CTU_MAPS_ENV} to the folder with yaml/ and original/)')
+#: Marks a test (or a parametrize case) that reads the CTU maps.
+needs_ctu = pytest.mark.skipif(not CTU_DIR.is_dir(), reason=CTU_SKIP_REASON)
 
 SQUARE = [[0, 0], [10, 0], [10, 10], [0, 10]]
 # L-shaped corridor: the shortest path between the arms bends at the inner corner (4, 4).
@@ -40,6 +52,14 @@ def two_rooms() -> PolygonMap:
 def _private_precompute_cache(tmp_path_factory, monkeypatch):
     """Point the node's default cache_dir at a fresh tmp dir (never the user's cache)."""
     monkeypatch.setenv('TSP_MDS_PLANNER_CACHE_DIR', str(tmp_path_factory.mktemp('cache')))
+
+
+def ctu_map(name: str) -> Path:
+    """Path of a CTU map file (``'yaml/h2.yaml'``, ``'original/jf-h2.txt'``); skips if absent."""
+    path = CTU_DIR / name
+    if not path.is_file():
+        pytest.skip(CTU_SKIP_REASON if not CTU_DIR.is_dir() else f'{path} not found')
+    return path
 
 
 def random_map(seed: int, *, holes: int = 6, concave: bool = True):
@@ -78,13 +98,5 @@ def random_map(seed: int, *, holes: int = 6, concave: bool = True):
 
 
 def random_free_points(pmap: PolygonMap, n: int, seed: int) -> np.ndarray:
-    """n uniform random points in the largest free-space component."""
-    rng = np.random.default_rng(seed)
-    comp = pmap.components[0]
-    lo, hi = np.asarray(comp.bounds[:2]), np.asarray(comp.bounds[2:])
-    out = []
-    while len(out) < n:
-        p = rng.uniform(lo, hi, (4 * n, 2))
-        inside = shapely.contains_xy(comp, p[:, 0], p[:, 1])
-        out.extend(p[inside])
-    return np.asarray(out[:n])
+    """n uniform random points in the largest free-space component (see ``sample_goals``)."""
+    return sample_goals(pmap.components[0], n, seed)

@@ -1,16 +1,24 @@
 """Tests of ``tsp_mds_benchmark`` on a tiny suite (in-process) and of the synthetic maps."""
 
 import json
-from pathlib import Path
+import shutil
 
 import numpy as np
 import pytest
 
-from tsp_mds_planner.bench import benchmark
-from tsp_mds_planner.tools import synthetic_maps
+from conftest import CTU_DIR, CTU_SKIP_REASON, ctu_map, REPO
 from tsp_mds_planner import load_map, PolygonMap, TourPlanner
+from tsp_mds_planner.bench import cli, peers, runner
+from tsp_mds_planner.bench.plots import plot_scaling
+from tsp_mds_planner.bench.results import (InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES,
+                                           Report, Scaling)
+from tsp_mds_planner.bench.report import summarize
+from tsp_mds_planner.bench.suite import (build_suite, CTU_MAPS_ENV, default_ctu_dir,
+                                         MapLocations, SuiteError)
+from tsp_mds_planner.ordering.tours import tour_length
+from tsp_mds_planner.params import REFINE_MODES
+from tsp_mds_planner.tools import synthetic_maps
 
-REPO = Path(__file__).resolve().parents[1]
 MAPS = REPO / 'config' / 'maps'
 TINY = ('complex2_8', 'potholes17', 'corridors_40')
 
@@ -21,10 +29,12 @@ def report_dir(tmp_path_factory):
     pytest.importorskip('elkai')
     pytest.importorskip('ortools')
     pytest.importorskip('matplotlib')
+    if not CTU_DIR.is_dir():
+        pytest.skip(CTU_SKIP_REASON)
     out = tmp_path_factory.mktemp('bench')
-    code = benchmark.main(['--instances', ','.join(TINY), '--seeds', '2', '--no-scaling',
-                           '--ortools-seconds', '0.1', '--ref-runs', '3',
-                           '--precompute-repeats', '1', '--out', str(out)])
+    code = cli.main(['--instances', ','.join(TINY), '--seeds', '2', '--no-scaling',
+                     '--ortools-seconds', '0.1', '--ref-runs', '3', '--precompute-repeats', '1',
+                     '--ctu-dir', str(CTU_DIR), '--out', str(out)])
     assert code == 0
     return out
 
@@ -38,20 +48,29 @@ def test_json_structure(report_dir):
     for r in report['instances']:
         ref = r['reference']['length']
         assert ref > 0
-        assert set(r['precompute']) == set(benchmark.PRECOMPUTE_STAGES)
-        for mode in benchmark.MODES:
+        assert set(r['precompute']) == set(PRECOMPUTE_STAGES)
+        for mode in REFINE_MODES:
             m = r['modes'][mode]
             assert len(m['runs']) == 2
             assert m['pdb'] >= -1e-9 and m['pdm'] >= m['pdb'] - 1e-9
-            assert set(m['stage_seconds']) == set(benchmark.PLAN_STAGES)
+            assert set(m['stage_seconds']) == set(PLAN_STAGES)
         for peer in ('lkh', 'ortools'):
             assert r['peers'][peer]['length'] >= ref - 1e-9
             assert r['peers'][peer]['seconds'] > 0
             assert sorted(r['peers'][peer]['order']) == list(range(r['n']))
+        assert 'runs' in r['peers']['lkh'] and 'time_limit' in r['peers']['ortools']
     potholes = report['instances'][1]
     assert potholes['n'] == 17 and potholes['paper_row'] == 'potholes'
     assert potholes['reference']['matches_paper']
     assert 'geodesic mean PDM <= 1 %' in report['summary']['targets']
+
+
+def test_results_json_round_trips_through_dataclasses(report_dir):
+    """results.json read into the result dataclasses writes back the same JSON."""
+    data = json.loads((report_dir / 'results.json').read_text())
+    instances = [InstanceResult.from_dict(r) for r in data['instances']]
+    report = Report.from_dict(data, summarize(instances))
+    assert json.loads(json.dumps(report.to_dict())) == data
 
 
 def test_markdown_structure(report_dir):
@@ -68,37 +87,85 @@ def test_markdown_structure(report_dir):
 
 def test_render_from_json(report_dir, tmp_path):
     """--render re-writes the Markdown from results.json alone."""
-    assert benchmark.main(['--render', str(report_dir / 'results.json'),
-                           '--out', str(tmp_path)]) == 0
+    assert cli.main(['--render', str(report_dir / 'results.json'), '--out', str(tmp_path)]) == 0
     assert (tmp_path / 'results.md').read_text() == (report_dir / 'results.md').read_text()
 
 
 def test_scaling_curves_and_plot(tmp_path):
     """Both scaling curves produce rows, exponents and a PNG on tiny sizes."""
     pytest.importorskip('matplotlib')
-    opts = benchmark.Options(seeds=1, peers=False)
-    benchmark.warm_up()
-    pre = benchmark.scaling_precompute((2, 3, 4), opts)
-    assert [r['vertices'] for r in pre['rows']] == [20, 40, 68]
+    opts = runner.Options(seeds=1, peers=False)
+    runner.warm_up()
+    pre = runner.scaling_precompute((2, 3, 4), opts)
+    assert [r.vertices for r in pre.rows] == [20, 40, 68]
     smap = synthetic_maps.corridors(seed=8)
     planner = TourPlanner.precompute(PolygonMap.from_rings(smap.boundary, smap.obstacles))
-    goals = benchmark.scaling_goals(planner, (10, 20, 40), opts, 'corridors')
-    assert [r['n'] for r in goals['rows']] == [10, 20, 40]
-    assert set(goals['exponents']) == {'none', 'embedding', 'geodesic', 'lkh'}
-    benchmark.plot_scaling({'precompute': pre, 'goals': goals}, tmp_path)
+    goals = runner.scaling_goals(planner, (10, 20, 40), opts, 'corridors')
+    assert [r.n for r in goals.rows] == [10, 20, 40]
+    assert all(set(r.solvers) == set(REFINE_MODES) for r in goals.rows)
+    assert set(goals.exponents) == {*REFINE_MODES, 'lkh'}
+    plot_scaling(Scaling(precompute=pre, goals=goals), tmp_path)
     assert (tmp_path / 'scaling.png').stat().st_size > 1000
 
 
 def test_suite_goals_deterministic():
     """Generated goal sets are reproducible, inside the free space and of the Table's size."""
-    a = benchmark.build_suite(['jh_80', 'pb_104'], MAPS)
-    b = benchmark.build_suite(['jh_80', 'pb_104'], MAPS)
+    if not CTU_DIR.is_dir():
+        pytest.skip(CTU_SKIP_REASON)
+    where = MapLocations(MAPS, CTU_DIR)
+    a = build_suite(['jh_80', 'pb_104'], where)
+    b = build_suite(['jh_80', 'pb_104'], where)
     for x, y, n in zip(a, b, (80, 104)):
         assert len(x.goals) == n
         np.testing.assert_array_equal(x.goals, y.goals)
-        mfile = load_map(MAPS / x.map_file)
+        mfile = load_map(where.path(x.map_file))
         pmap = PolygonMap.from_rings(mfile.boundary, mfile.obstacles)
         assert np.all(pmap.component_of(x.goals) == 0)
+
+
+def test_unknown_instance_is_an_exception_not_an_exit():
+    """build_suite raises SuiteError (a ValueError) naming an unknown instance."""
+    with pytest.raises(SuiteError, match='unknown instances: nope'):
+        build_suite(['nope'], MapLocations(MAPS, CTU_DIR))
+
+
+def test_missing_ctu_maps_give_a_one_line_error(tmp_path, capsys):
+    """A CTU instance without the CTU maps exits with code 2 and names the folder and option."""
+    missing = tmp_path / 'no_ctu'
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['--instances', 'complex2_8', '--ctu-dir', str(missing),
+                  '--out', str(tmp_path / 'out')])
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error: CTU map ctu/complex2.yaml not found')
+    assert str(missing) in lines[0] and '--ctu-dir' in lines[0] and CTU_MAPS_ENV in lines[0]
+    assert not (tmp_path / 'out' / 'results.json').exists()
+
+
+def test_synthetic_instances_need_no_ctu_maps(tmp_path):
+    """Synthetic instances are built without any CTU maps folder."""
+    (suite,) = build_suite(['corridors_40'], MapLocations(MAPS, tmp_path / 'no_ctu'))
+    assert suite.map_file == 'corridors.yaml' and len(suite.goals) == 40
+
+
+def test_ctu_folder_from_environment_and_option(tmp_path, monkeypatch):
+    """The environment variable sets the default CTU folder; --ctu-dir runs on another one."""
+    pytest.importorskip('elkai')
+    source = ctu_map('yaml/complex2.yaml')
+    other = tmp_path / 'ctu'
+    (other / 'yaml').mkdir(parents=True)
+    shutil.copy2(source, other / 'yaml' / 'complex2.yaml')
+    monkeypatch.setenv(CTU_MAPS_ENV, str(other))
+    assert default_ctu_dir() == other
+    assert MapLocations.default().path('ctu/complex2.yaml') == other / 'yaml' / 'complex2.yaml'
+    monkeypatch.delenv(CTU_MAPS_ENV)
+    assert default_ctu_dir(REPO) == REPO / '..' / 'shared' / 'maps' / 'ctu'
+    out = tmp_path / 'out'
+    assert cli.main(['--instances', 'complex2_8', '--ctu-dir', str(other), '--seeds', '1',
+                     '--no-peers', '--no-scaling', '--no-plots', '--ref-runs', '1',
+                     '--out', str(out)]) == 0
+    (inst,) = json.loads((out / 'results.json').read_text())['instances']
+    assert inst['map'] == 'ctu/complex2.yaml' and inst['n'] == 8 and not inst['peers']
 
 
 @pytest.mark.parametrize('name', sorted(synthetic_maps.DEFAULT_MAPS))
@@ -114,6 +181,31 @@ def test_synthetic_yaml_matches_generator(name):
     assert np.all(pmap.component_of(goals) == 0)
 
 
+def test_sample_goals_seeded_inside_and_empty():
+    """sample_goals is reproducible per seed, keeps the clearance, and allows n = 0."""
+    from shapely.geometry import box
+
+    region = box(0, 0, 10, 2)
+    a = synthetic_maps.sample_goals(region, 50, seed=3, clearance=0.5)
+    b = synthetic_maps.sample_goals(region, 50, seed=3, clearance=0.5)
+    c = synthetic_maps.sample_goals(region, 50, seed=4, clearance=0.5)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (50, 2) and not np.array_equal(a, c)
+    assert np.all((a >= 0.5) & (a <= [9.5, 1.5]))
+    assert synthetic_maps.sample_goals(region, 0, seed=0).shape == (0, 2)
+    with pytest.raises(ValueError, match='no free space'):
+        synthetic_maps.sample_goals(region, 5, seed=0, clearance=1.0)
+
+
+def test_tour_length_closes_the_tour():
+    """tour_length sums the legs including the one back to the start."""
+    pts = np.array([[0, 0], [3, 0], [3, 4], [0, 4]], dtype=float)
+    dist = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    assert tour_length(dist, [0, 1, 2, 3]) == pytest.approx(14.0)
+    assert tour_length(dist, [0, 2, 1, 3]) == pytest.approx(18.0)
+    assert tour_length(dist, [2]) == 0.0
+
+
 def test_peers_agree_on_a_small_matrix():
     """LKH and OR-Tools peers return permutations starting at 0 with the optimal length."""
     pytest.importorskip('elkai')
@@ -121,8 +213,16 @@ def test_peers_agree_on_a_small_matrix():
     rng = np.random.default_rng(0)
     pts = rng.uniform(size=(12, 2))
     dist = np.linalg.norm(pts[:, None] - pts[None], axis=2)
-    lkh = benchmark.solve_lkh(dist, runs=2)
-    ort = benchmark.solve_ortools(dist, seconds=0.2)
+    lkh = peers.solve_lkh(dist, runs=2)
+    ort = peers.solve_ortools(dist, seconds=0.2)
     for order in (lkh, ort):
         assert order[0] == 0 and sorted(order) == list(range(12))
-    assert benchmark.tour_length(dist, ort) >= benchmark.tour_length(dist, lkh) - 1e-6
+    assert tour_length(dist, ort) >= tour_length(dist, lkh) - 1e-6
+
+
+def test_bad_option_is_a_one_line_error(capsys):
+    """--seeds 0 exits with code 2 and one 'error:' line before any work."""
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['--seeds', '0', '--instances', 'corridors_40'])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.strip() == 'error: seeds must be >= 1, got 0'

@@ -1,0 +1,171 @@
+"""``tsp_mds_benchmark``: quality and speed of the planner against LKH-3 and OR-Tools.
+
+For every instance of the suite (the public CTU maps with the seed Table's goal counts plus the
+synthetic families of :mod:`tsp_mds_planner.tools.synthetic_maps`) the command
+
+1. precomputes the map once (timings per stage: visibility graph, shortest paths, CDT, vertex
+   distances, MDS);
+2. plans the goals with ``refine=none`` (the seed paper's method), ``embedding`` and
+   ``geodesic`` (the default), each with ``--seeds`` SOM seeds (0, 1, ...);
+3. runs the peers on the same goals: (a) exact geodesic goal matrix + LKH-3 (``elkai``,
+   ``--lkh-runs`` runs), (b) exact matrix + OR-Tools routing (guided local search, time limit
+   ``--ortools-seconds`` x max(1, n / 100) s); a peer's time includes its goal matrix and the
+   path construction, as a request to the planner does;
+4. computes the reference L_ref: the best of LKH-3 with ``--ref-runs`` runs and every tour
+   seen in the run (so PDB >= 0).
+
+Quality is PDM = 100 (mean / L_ref - 1) and PDB = 100 (best / L_ref - 1), in percent.
+
+The CTU maps are not part of the package: they are read from ``--ctu-dir`` (default: the
+environment variable ``TSP_MDS_PLANNER_CTU_MAPS``, else ``../shared/maps/ctu`` next to the
+source tree), a folder with the map YAML files in ``yaml/``. Goal sets of the CTU maps without
+public goals are drawn uniformly in the largest free-space component by
+:func:`~tsp_mds_planner.tools.synthetic_maps.sample_goals` (clearance 0.05 m) with the seed
+``1000 + n``; potholes17 and dense53 use the seed's own goals; synthetic maps use the goals of
+their YAML files. Outputs go to ``--out`` (default ``doc/benchmark``): ``results.json`` (all raw
+figures), ``results.md`` (tables), ``scaling.png`` and ``tour_*.png`` (``ablation.json`` and
+``ablation.md`` with ``--ablation``). One progress line per instance is printed on stderr.
+
+Exit codes: 0 success, 2 bad arguments or missing maps (one ``error: ...`` line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+import time
+from typing import Sequence
+
+from ..tools.cli import CliArgumentParser
+from .plots import plot_scaling, plot_tours, TOUR_FIGURES
+from .report import ablation_markdown, markdown, summarize, write_json, write_report
+from .results import InstanceResult, Report
+from .runner import Options, progress, run_ablation, run_suite, warm_up
+from .suite import (build_suite, CTU_MAPS_ENV, FULL_SUITE, Instance, MapLocations, QUICK_SUITE,
+                    SuiteError)
+
+__all__ = ['benchmark', 'build_parser', 'main', 'render']
+
+#: Defaults that differ with --quick: (full, quick).
+SEEDS = (20, 3)
+PRECOMPUTE_REPEATS = (2, 1)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line interface of ``tsp_mds_benchmark``."""
+    p = CliArgumentParser(
+        prog='tsp_mds_benchmark',
+        description='Benchmark the planner (refine=none/embedding/geodesic) against LKH-3 '
+                    '(elkai) and OR-Tools on the CTU maps and synthetic families.')
+    p.add_argument('--quick', action='store_true',
+                   help='a subset of the suite, 3 seeds and short scaling curves (< 2 min)')
+    p.add_argument('--seeds', type=int, default=None,
+                   help='SOM seeds per mode and instance (default 20, 3 with --quick)')
+    p.add_argument('--instances', default='',
+                   help='comma-separated instance names (default: the whole suite)')
+    p.add_argument('--list', action='store_true', help='list the instances and exit')
+    p.add_argument('--out', default='doc/benchmark', help='output directory')
+    p.add_argument('--maps-dir', default=None, help='maps directory (default: config/maps)')
+    p.add_argument('--ctu-dir', default=None,
+                   help=f'CTU maps folder, with the YAML files in yaml/ (default: ${CTU_MAPS_ENV}'
+                        ', else ../shared/maps/ctu next to the source tree)')
+    p.add_argument('--lkh-runs', type=int, default=1, help='elkai runs of peer (a)')
+    p.add_argument('--ref-runs', type=int, default=10, help='elkai runs of the reference')
+    p.add_argument('--ortools-seconds', type=float, default=1.0,
+                   help='OR-Tools time limit per 100 goals (at least this much)')
+    p.add_argument('--embedding-dim', type=int, default=10, help='embedding dimension m')
+    p.add_argument('--precompute-repeats', type=int, default=None,
+                   help='precompute each map this often and keep the fastest '
+                        '(default 2, 1 with --quick)')
+    p.add_argument('--no-peers', action='store_true', help='skip peers (a) and (b)')
+    p.add_argument('--no-plots', action='store_true', help='write no PNG files')
+    p.add_argument('--no-scaling', action='store_true', help='skip the scaling curves')
+    p.add_argument('--ablation', action='store_true',
+                   help='instead of the suite, compare the embedding options (dimension, '
+                        'SMACOF weights, CDT Steiner points) on the (quick) instances')
+    p.add_argument('--render', metavar='JSON', default=None,
+                   help='only re-write results.md (into --out) from an existing results.json')
+    return p
+
+
+def render(results_json: Path, out: Path) -> Report:
+    """Re-write ``out/results.md`` from a ``results.json`` (summary re-computed)."""
+    data = json.loads(Path(results_json).read_text(encoding='utf-8'))
+    instances = [InstanceResult.from_dict(r) for r in data['instances']]
+    report = Report.from_dict(data, summarize(instances))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'results.md').write_text(markdown(report), encoding='utf-8')
+    return report
+
+
+def benchmark(instances: Sequence[Instance], opts: Options, locations: MapLocations,
+              out: Path, command: str = '') -> Report:
+    """Run the suite and write ``results.json``, ``results.md`` and the PNGs into ``out``."""
+    t_start = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    run = run_suite(instances, opts, locations, command=command)
+    report = run.report
+    if opts.plots:
+        report.figures = plot_tours(report.instances, run.planners, run.tours, TOUR_FIGURES,
+                                    out)
+        if report.scaling is not None:
+            plot_scaling(report.scaling, out)
+    report.total_seconds = time.perf_counter() - t_start
+    write_report(report, out)
+    progress(f'wrote {out / "results.json"} and {out / "results.md"} '
+             f'({report.total_seconds:.0f} s in all)')
+    return report
+
+
+def _options(args: argparse.Namespace) -> Options:
+    pick = 1 if args.quick else 0
+    return Options(
+        seeds=args.seeds if args.seeds is not None else SEEDS[pick],
+        lkh_runs=args.lkh_runs, ref_runs=args.ref_runs, ortools_seconds=args.ortools_seconds,
+        embedding_dim=args.embedding_dim,
+        precompute_repeats=(args.precompute_repeats if args.precompute_repeats is not None
+                            else PRECOMPUTE_REPEATS[pick]),
+        peers=not args.no_peers, plots=not args.no_plots, scaling=not args.no_scaling,
+        quick=args.quick)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``tsp_mds_benchmark``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    if args.render:
+        render(Path(args.render), out)
+        return 0
+    if args.list:
+        for name, f, n in FULL_SUITE:
+            print(f'{name:22s} {f:28s} {n if n else "file goals"}'
+                  f'{"  (quick)" if name in QUICK_SUITE else ""}')
+        return 0
+    try:
+        opts = _options(args)
+    except ValueError as exc:
+        parser.error(str(exc))
+    names = [s.strip() for s in args.instances.split(',') if s.strip()]
+    locations = MapLocations.default(args.maps_dir, args.ctu_dir)
+    try:
+        instances = build_suite(names, locations, quick=args.quick)
+        if args.ablation:
+            warm_up()
+            out.mkdir(parents=True, exist_ok=True)
+            ablation = run_ablation(instances, opts, locations)
+            write_json(out / 'ablation.json', ablation.to_dict())
+            (out / 'ablation.md').write_text(ablation_markdown(ablation), encoding='utf-8')
+            progress(f'wrote {out / "ablation.md"}')
+            return 0
+        command = 'tsp_mds_benchmark ' + ' '.join(sys.argv[1:] if argv is None else argv)
+        benchmark(instances, opts, locations, out, command=command.strip())
+    except SuiteError as exc:
+        parser.error(str(exc))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""Peer solvers of the benchmark on the exact geodesic goal matrix: LKH-3 and OR-Tools."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..ordering.tours import tour_length
+from ..planner import TourPlanner
+from .results import PeerResult
+
+__all__ = ['INTEGER_SCALE', 'ortools_limit', 'run_peer', 'solve_lkh', 'solve_ortools']
+
+#: Both solvers take integer costs: the largest finite goal distance becomes this integer, which
+#: keeps five significant digits of every leg while sums stay far from integer overflow.
+INTEGER_SCALE = 1.0e5
+#: Below this many points every order is optimal (one cycle up to direction).
+_TRIVIAL = 3
+
+
+def _integer_matrix(dist: np.ndarray) -> np.ndarray:
+    finite = dist[np.isfinite(dist)]
+    top = float(finite.max()) if finite.size else 1.0
+    return np.round(dist * (INTEGER_SCALE / max(top, 1e-12))).astype(np.int64)
+
+
+def _rotate(order: Sequence[int]) -> list[int]:
+    """The cyclic order started at point 0 (without a repeated closing point)."""
+    order = [int(i) for i in order]
+    if len(order) > 1 and order[0] == order[-1]:
+        order = order[:-1]
+    k = order.index(0)
+    return order[k:] + order[:k]
+
+
+def solve_lkh(dist: np.ndarray, runs: int) -> list[int]:
+    """Tour through all points of ``dist`` by LKH-3 (``elkai``) with ``runs`` runs, from 0."""
+    import elkai
+
+    n = len(dist)
+    if n <= _TRIVIAL:
+        return list(range(n))
+    return _rotate(elkai.DistanceMatrix(_integer_matrix(dist).tolist()).solve_tsp(runs=runs))
+
+
+def solve_ortools(dist: np.ndarray, seconds: float) -> list[int]:
+    """Tour by OR-Tools routing: path-cheapest-arc start, guided local search for ``seconds``."""
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    n = len(dist)
+    if n <= _TRIVIAL:
+        return list(range(n))
+    rows = _integer_matrix(dist).tolist()
+    manager = pywrapcp.RoutingIndexManager(n, 1, 0)
+    routing = pywrapcp.RoutingModel(manager)
+
+    def cost(i: int, j: int) -> int:
+        return rows[manager.IndexToNode(i)][manager.IndexToNode(j)]
+
+    routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitCallback(cost))
+    search = pywrapcp.DefaultRoutingSearchParameters()
+    search.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    search.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
+    search.time_limit.FromMilliseconds(max(1, int(round(seconds * 1000))))
+    solution = routing.SolveWithParameters(search)
+    if solution is None:
+        raise RuntimeError('OR-Tools found no tour')
+    order, index = [], routing.Start(0)
+    while not routing.IsEnd(index):
+        order.append(manager.IndexToNode(index))
+        index = solution.Value(routing.NextVar(index))
+    return order
+
+
+def ortools_limit(n: int, base: float) -> float:
+    """OR-Tools time limit for ``n`` goals: ``base`` x max(1, n / 100) seconds."""
+    return base * max(1.0, n / 100.0)
+
+
+def run_peer(planner: TourPlanner, goals: np.ndarray,
+             solve: Callable[[np.ndarray], list[int]]) -> tuple[PeerResult, np.ndarray]:
+    """Time a peer as a request: goal matrix, ordering, and the collision-free path.
+
+    Returns
+    -------
+    PeerResult
+        Length and timings (``runs`` / ``time_limit`` / ``pd`` left for the caller).
+    ndarray
+        The exact goal matrix, for the reference.
+    """
+    t0 = time.perf_counter()
+    ps = planner.metric.point_set(goals)
+    dist = planner.metric.distance_matrix(ps)
+    t1 = time.perf_counter()
+    order = solve(dist)
+    t2 = time.perf_counter()
+    planner.metric.tour_path(ps, order)
+    t3 = time.perf_counter()
+    return PeerResult(length=tour_length(dist, order), seconds=t3 - t0, matrix_seconds=t1 - t0,
+                      solve_seconds=t2 - t1, order=[int(i) for i in order]), dist

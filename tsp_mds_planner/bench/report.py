@@ -1,0 +1,331 @@
+"""Benchmark output: the summary and targets, Markdown tables, machine data, JSON files."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+import platform
+import subprocess
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..params import REFINE_MODES
+from .results import (AblationResult, InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES, Report,
+                      Summary)
+from .suite import PAPER_TABLE, PAPER_TBA_MEAN_PDM, REAL_INSTANCES
+
+__all__ = ['ablation_markdown', 'machine_info', 'markdown', 'summarize', 'write_json',
+           'write_report']
+
+#: Targets of the planner against its peers and the seed paper.
+TARGET_GEODESIC_PDM = 1.0       # mean PDM (%) of the default mode over the suite
+TARGET_SPEEDUP_GEODESIC = 2.0   # peer (a) time / geodesic time, n >= TARGET_MIN_GOALS
+TARGET_PDM_GAP = 1.0            # geodesic PDM - peer (a) PD, percentage points
+TARGET_SPEEDUP_FAST = 10.0      # peer (a) time / none and embedding times
+TARGET_MIN_GOALS = 100
+TARGET_H2_PRECOMPUTE = 5.0      # seconds
+H2_MAP = 'ctu/h2.yaml'
+
+
+def summarize(results: Sequence[InstanceResult]) -> Summary:
+    """Suite means per solver and the targets, met or not, with their figures."""
+    mean_pdm = {m: float(np.mean([r.modes[m].pdm for r in results])) for m in REFINE_MODES}
+    mean_pdb = {m: float(np.mean([r.modes[m].pdb for r in results])) for m in REFINE_MODES}
+    peers = [r for r in results if r.peers]
+    for peer in ('lkh', 'ortools'):
+        if peers:
+            mean_pdm[peer] = float(np.mean([r.peers[peer].pd for r in peers]))
+    paper = [r for r in results if r.paper_row]
+    targets: dict[str, dict[str, Any]] = {}
+    targets[f'geodesic mean PDM <= {TARGET_GEODESIC_PDM:g} %'] = {
+        'value': mean_pdm['geodesic'], 'met': mean_pdm['geodesic'] <= TARGET_GEODESIC_PDM}
+    same = [r for r in paper if r.name in REAL_INSTANCES]
+    worse = [r.name for r in same if r.modes['none'].pdm > PAPER_TABLE[r.paper_row][1]]
+    targets['refine=none PDM <= seed column (same instances)'] = {
+        'rows': {r.name: [round(r.modes['none'].pdm, 2), PAPER_TABLE[r.paper_row][1]]
+                 for r in same},
+        'worse': worse, 'met': bool(same) and not worse}
+    ours = float(np.mean([r.modes['none'].pdm for r in paper])) if paper else None
+    theirs = float(np.mean([PAPER_TABLE[r.paper_row][1] for r in paper])) if paper else None
+    targets['(indicative) refine=none mean PDM <= seed mean on the same maps'] = {
+        'mean_ours': ours, 'mean_paper': theirs, 'met': bool(paper) and ours <= theirs}
+    big = [r for r in peers if r.n >= TARGET_MIN_GOALS]
+    if big:
+        rows = []
+        for r in big:
+            a = r.peers['lkh'].seconds
+            rows.append({'name': r.name, 'n': r.n,
+                         'ratio_geodesic': a / r.modes['geodesic'].plan_seconds,
+                         'ratio_none': a / r.modes['none'].plan_seconds,
+                         'ratio_embedding': a / r.modes['embedding'].plan_seconds,
+                         'pdm_gap': r.modes['geodesic'].pdm - r.peers['lkh'].pd})
+
+        def fast(x: dict[str, Any]) -> bool:
+            return x['ratio_geodesic'] >= TARGET_SPEEDUP_GEODESIC and \
+                x['pdm_gap'] <= TARGET_PDM_GAP
+
+        targets[f'geodesic >= {TARGET_SPEEDUP_GEODESIC:g}x faster than peer (a), PDM within '
+                f'{TARGET_PDM_GAP:g} point (n >= {TARGET_MIN_GOALS})'] = {
+            'rows': rows, 'met': all(fast(x) for x in rows),
+            'ratio_range': [min(x['ratio_geodesic'] for x in rows),
+                            max(x['ratio_geodesic'] for x in rows)],
+            'max_pdm_gap': max(x['pdm_gap'] for x in rows),
+            'failing': [x['name'] for x in rows if not fast(x)]}
+        targets[f'none/embedding >= {TARGET_SPEEDUP_FAST:g}x faster than peer (a) '
+                f'(n >= {TARGET_MIN_GOALS})'] = {
+            'met': all(min(x['ratio_none'], x['ratio_embedding']) >= TARGET_SPEEDUP_FAST
+                       for x in rows),
+            'min_ratio_none': min(x['ratio_none'] for x in rows),
+            'min_ratio_embedding': min(x['ratio_embedding'] for x in rows)}
+    h2 = [r for r in results if r.map == H2_MAP]
+    if h2:
+        t = h2[0].precompute_seconds
+        targets[f'h2 precompute < {TARGET_H2_PRECOMPUTE:g} s'] = {
+            'value': t, 'met': t < TARGET_H2_PRECOMPUTE}
+    return Summary(mean_pdm=mean_pdm, mean_pdb=mean_pdb, targets=targets)
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU model, core count, Python and library versions, git revision."""
+    model = platform.processor() or 'unknown'
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                model = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info: dict[str, Any] = {'cpu': model, 'cores': os.cpu_count(),
+                            'python': platform.python_version(),
+                            'platform': platform.platform(), 'git': _git_revision()}
+    for mod in ('numpy', 'scipy', 'shapely', 'numba', 'elkai', 'ortools'):
+        try:
+            info[mod] = __import__(mod).__version__
+        except (ImportError, AttributeError):
+            info[mod] = None
+    return info
+
+
+def _git_revision() -> str | None:
+    """Commit of the source tree (with ``+dirty`` for local changes), None outside git."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=root, text=True,
+                              capture_output=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
+                               cwd=root, text=True, capture_output=True, timeout=10).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ('+dirty' if dirty.strip() else '')
+
+
+def fmt(value: float | None, digits: int = 2) -> str:
+    """A figure with ``digits`` decimals, '–' for none, no '-0.00'."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return '–'
+    text = f'{value:.{digits}f}'
+    return text[1:] if text.startswith('-') and float(text) == 0.0 else text
+
+
+def _t(value: float | None) -> str:
+    if value is None:
+        return '–'
+    return f'{value:.3f}' if value < 10 else f'{value:.1f}'
+
+
+def _rounded(value: Any) -> Any:
+    if isinstance(value, float):
+        return round(value, 3)
+    if isinstance(value, (list, tuple)):
+        return [_rounded(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    return value
+
+
+def _load_range(results: Sequence[InstanceResult]) -> str:
+    loads = [x for r in results for x in r.load_average if x is not None]
+    return f'{min(loads):.1f}–{max(loads):.1f}' if loads else 'not recorded'
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    raise TypeError(f'not JSON serializable: {type(obj)}')
+
+
+def _table1(res: Sequence[InstanceResult]) -> list[str]:
+    lines = [
+        "## Table 1: seed Table layout (refine=none is the paper's method)", '',
+        '| Problem | n | L_ref | paper L_opt | PDM | PDB | T | T_MDS | T_SOM '
+        '| paper PDM | paper PDB | paper T | paper T_MDS | paper T_SOM |',
+        '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    for r in res:
+        m = r.modes['none']
+        t_total = r.precompute_seconds + m.plan_seconds
+        star = '*' if r.name in REAL_INSTANCES else ''
+        paper = PAPER_TABLE.get(r.paper_row) if r.paper_row else None
+        cells = ([f'{r.paper_row}{star}' if paper else r.name, str(r.n),
+                  fmt(r.reference.length, 1)]
+                 + ([fmt(paper[0], 1)] if paper else ['–'])
+                 + [fmt(m.pdm), fmt(m.pdb), _t(t_total), _t(r.precompute['MDS']),
+                    _t(m.stage_seconds['som'])]
+                 + ([fmt(paper[1]), fmt(paper[2]), _t(paper[3]), _t(paper[4]), _t(paper[5])]
+                    if paper else ['–'] * 5))
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return lines
+
+
+def _table2(res: Sequence[InstanceResult]) -> list[str]:
+    lines = ['## Table 2: refinement modes and peers (per-request times)', '',
+             '| Problem | n | L_ref | none PDM | none PDB | none T | embedding PDM | embedding '
+             'PDB | embedding T | geodesic PDM | geodesic PDB | geodesic T | (a) LKH PD | (a) T '
+             '| (b) OR-Tools PD | (b) T | (a)/geodesic | (a)/none | (b)/geodesic |',
+             '|---|---:|---:|' + '---:|' * 16]
+    for r in res:
+        cells = [r.name, str(r.n), fmt(r.reference.length, 1)]
+        for mode in REFINE_MODES:
+            m = r.modes[mode]
+            cells += [fmt(m.pdm), fmt(m.pdb), _t(m.plan_seconds)]
+        if r.peers:
+            a, b = r.peers['lkh'], r.peers['ortools']
+            geo, none = r.modes['geodesic'].plan_seconds, r.modes['none'].plan_seconds
+            cells += [fmt(a.pd), _t(a.seconds), fmt(b.pd), _t(b.seconds),
+                      fmt(a.seconds / geo, 1), fmt(a.seconds / none, 1), fmt(b.seconds / geo, 1)]
+        else:
+            cells += ['–'] * 7
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return lines
+
+
+def _table3(res: Sequence[InstanceResult]) -> list[str]:
+    lines = ['## Table 3: precompute split (s) and geodesic-mode plan split (s)', '',
+             '| Problem | V | reflex | CDT vertices | vis. graph | shortest paths | CDT | vertex '
+             'dist. | MDS | precompute | stress | lifting | SOM | goal matrix | refinement | '
+             'evaluation |', '|---|' + '---:|' * 15]
+    for r in res:
+        p, s = r.precompute, r.modes['geodesic'].stage_seconds
+        cells = ([r.name, str(r.map_vertices), str(r.reflex_vertices), str(r.cdt_vertices)]
+                 + [_t(p[k]) for k in PRECOMPUTE_STAGES]
+                 + [_t(r.precompute_seconds), fmt(r.stress, 4)]
+                 + [_t(s[k]) for k in PLAN_STAGES])
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return lines
+
+
+def _summary_lines(report: Report) -> list[str]:
+    summ = report.summary
+    lines = ['## Summary', '',
+             '| | none | embedding | geodesic | (a) LKH | (b) OR-Tools |',
+             '|---|---:|---:|---:|---:|---:|',
+             '| mean PDM over the suite (%) | ' + ' | '.join(
+                 fmt(summ.mean_pdm.get(k)) for k in (*REFINE_MODES, 'lkh', 'ortools')) + ' |', '',
+             f'Seed paper (TBA) mean PDM over its whole Table: {PAPER_TBA_MEAN_PDM} %.', '',
+             '### Targets', '']
+    for name, t in summ.targets.items():
+        detail = {k: _rounded(v) for k, v in t.items()
+                  if k != 'met' and not (k == 'rows' and isinstance(v, list))}
+        lines.append(f'- {"MET" if t["met"] else "NOT MET"}: {name} — '
+                     + json.dumps(detail, default=_json_default))
+    checks = [r for r in report.instances if r.reference.paper_L_opt is not None]
+    if checks:
+        lines += ['', "### Reference check (instances with the seed's goals)", '']
+        for r in checks:
+            ref = r.reference
+            lines.append(f'- {r.name}: LKH-3 ({ref.lkh_runs} runs) {ref.lkh_length:.2f}'
+                         f' vs paper L_opt {ref.paper_L_opt} — '
+                         f'{"within" if ref.matches_paper else "NOT within"} 0.1 %')
+    return lines
+
+
+def _scaling_lines(report: Report) -> list[str]:
+    sc = report.scaling
+    if sc is None:
+        return []
+    lines = ['', '## Scaling', '', '![scaling](scaling.png)', '']
+    pre = sc.precompute
+    if pre:
+        lines.append(f'- Precompute vs map vertices (dense_grid, '
+                     f'{pre.rows[0].vertices}–{pre.rows[-1].vertices} vertices): '
+                     f'fitted exponent {fmt(pre.exponent)}; per stage ' + ', '.join(
+                         f'{k} {fmt(v)}' for k, v in pre.stage_exponents.items()) + '.')
+    goals = sc.goals
+    if goals:
+        keys = (*REFINE_MODES, 'lkh')
+        lines.append(f'- Plan time vs goals ({goals.map}, n = {goals.rows[0].n}–'
+                     f'{goals.rows[-1].n}): fitted exponents ' + ', '.join(
+                         f'{k} {fmt(v)}' for k, v in goals.exponents.items()) + '.')
+        lines += ['', '| n | ' + ' | '.join(f'{k} T' for k in keys) + ' | '
+                  + ' | '.join(f'{k} L' for k in keys) + ' |', '|---:|' + '---:|' * 8]
+        for row in goals.rows:
+            got = row.solvers
+            lines.append(f'| {row.n} | ' + ' | '.join(
+                _t(got[k].seconds) if k in got else '–' for k in keys)
+                + ' | ' + ' | '.join(fmt(got[k].length, 1) if k in got else '–'
+                                     for k in keys) + ' |')
+    return lines
+
+
+def markdown(report: Report) -> str:
+    """Markdown of a report: the three tables, summary, targets, scaling and figures."""
+    res = report.instances
+    opt = report.options
+    lines = [
+        '# tsp_mds_benchmark results', '',
+        f'Machine: {report.machine["cpu"]}, {report.machine["cores"]} cores (shared); '
+        f'{opt["seeds"]} seeds per mode; embedding m = {opt["embedding_dim"]}; '
+        f'peer (a) LKH-3 (elkai) runs = {opt["lkh_runs"]}; peer (b) OR-Tools GLS time limit = '
+        f'{opt["ortools_seconds"]} s x max(1, n/100); L_ref = best of LKH-3 with '
+        f'{opt["ref_runs"]} runs and every tour of the run. Command: `{report.command}`.', '',
+        'PDM / PDB: % above L_ref of the mean / best tour over the seeds. Times in seconds '
+        f'(1-minute load average during the run: {_load_range(res)}; times of a loaded machine '
+        'are inflated). '
+        "Rows marked * use the seed's own goals (same instance); other CTU rows use the same "
+        "map with different (random, seeded) goals, so the paper's figures are only indicative "
+        'there; synthetic rows have no paper figures.', '']
+    lines += _table1(res)
+    lines += ['', 'T = precompute + mean plan time; T_MDS = SMACOF stage; T_SOM = mean SOM time '
+              "(the paper's T_MDS/T_SOM are the same stages on its own machine and code).", '']
+    lines += _table2(res)
+    lines += ['']
+    lines += _table3(res)
+    lines += ['']
+    lines += _summary_lines(report)
+    lines += _scaling_lines(report)
+    if report.figures:
+        lines += ['', '## Tours', ''] + [f'![{f}]({f})' for f in report.figures]
+    return '\n'.join(lines) + '\n'
+
+
+def ablation_markdown(ablation: AblationResult) -> str:
+    """Markdown table of an ablation."""
+    labels = list(ablation.means)
+    lines = ['## Embedding options (ablation)', '',
+             f'PDM (%) of refine=none / refine=geodesic over {ablation.seeds} seeds, against '
+             'LKH-3; precompute in seconds.', '',
+             '| Problem | n | ' + ' | '.join(labels) + ' |',
+             '|---|---:|' + '---|' * len(labels)]
+    rows = [(r.name, str(r.n), r.variants) for r in ablation.rows]
+    rows.append(('**mean**', '', ablation.means))
+    for name, n, variants in rows:
+        lines.append(f'| {name} | {n} | ' + ' | '.join(
+            f'{v["none"]:.2f} / {v["geodesic"]:.2f} ({v["precompute_seconds"]:.2f} s)'
+            for v in (variants[k] for k in labels)) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as indented JSON (numpy scalars and arrays converted)."""
+    path.write_text(json.dumps(data, indent=1, default=_json_default) + '\n', encoding='utf-8')
+
+
+def write_report(report: Report, out: Path) -> None:
+    """Write ``results.json`` and ``results.md`` of ``report`` into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / 'results.json', report.to_dict())
+    (out / 'results.md').write_text(markdown(report), encoding='utf-8')

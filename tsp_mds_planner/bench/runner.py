@@ -1,0 +1,323 @@
+"""Running the benchmark: precompute, plan every mode and seed, peers, reference, scaling."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..geometry.polygon_map import PolygonMap
+from ..ordering.tours import tour_length
+from ..params import MapParams, REFINE_MODES, SolverParams
+from ..planner import Tour, TourPlanner
+from ..tools.synthetic_maps import dense_grid, sample_goals
+from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
+from .report import machine_info, summarize
+from .results import (AblationResult, AblationRow, CtuPrecompute, GoalScaling, GoalScalingRow,
+                      InstanceResult, ModeResult, PLAN_STAGES, PlanRun, PRECOMPUTE_STAGES,
+                      PrecomputeScaling, PrecomputeScalingRow, Reference, Report, Scaling,
+                      TimedTour, percent_above)
+from .suite import (CTU_PREFIX, GOAL_CLEARANCE, Instance, load_suite_map, MapLocations,
+                    REAL_INSTANCES)
+
+__all__ = [
+    'ABLATION_VARIANTS', 'Options', 'SuiteRun',
+    'precompute', 'run_ablation', 'run_instance', 'run_suite', 'scaling_goals',
+    'scaling_precompute', 'warm_up',
+]
+
+#: Scaling curves: dense_grid sizes k (4 k^2 + 4 vertices) and goal counts on the h2 map.
+SCALING_GRID = (3, 5, 7, 10, 14, 18, 22, 25)
+SCALING_GOALS = (10, 20, 50, 100, 200, 500, 1000, 2000)
+QUICK_SCALING_GRID = (3, 5, 7, 10, 14)
+QUICK_SCALING_GOALS = (10, 20, 50, 100, 200)
+#: Peer (a) is run on the goal-scaling curve up to this many goals (its matrix and LKH-3 time
+#: grow too fast beyond).
+SCALING_PEER_MAX = 1000
+#: Map of the goal-scaling curve (the largest CTU map) and the seed base of its goal sets.
+SCALING_GOALS_MAP = 'ctu/h2.yaml'
+SCALING_GOAL_SEED_BASE = 5000
+#: Fitted exponents ignore times below this (s): timer noise dominates there.
+FIT_FLOOR_SECONDS = 2e-3
+#: Relative tolerance of the reference against the seed's L_opt; the Table also rounds to 0.1.
+PAPER_MATCH_RTOL = 1e-3
+PAPER_MATCH_ROUNDING = 0.05
+
+#: Map-parameter variants of ``--ablation``: embedding dimension, SMACOF weights, Steiner points.
+ABLATION_VARIANTS: dict[str, dict[str, Any]] = {
+    'default (m=10)': {},
+    'm=5': {'embedding_dim': 5},
+    'weights d^-1': {'mds_weight_exponent': 1.0},
+    'Steiner 25 deg': {'cdt_min_angle': 25.0},
+    'weights + Steiner': {'mds_weight_exponent': 1.0, 'cdt_min_angle': 25.0},
+}
+
+
+@dataclass
+class Options:
+    """Settings of one benchmark run (see ``tsp_mds_benchmark --help``)."""
+
+    seeds: int = 20
+    lkh_runs: int = 1
+    ref_runs: int = 10
+    ortools_seconds: float = 1.0
+    embedding_dim: int = 10
+    precompute_repeats: int = 1
+    peers: bool = True
+    plots: bool = True
+    scaling: bool = True
+    quick: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ('seeds', 'lkh_runs', 'ref_runs', 'precompute_repeats'):
+            if getattr(self, name) < 1:
+                raise ValueError(f'{name} must be >= 1, got {getattr(self, name)}')
+        if not self.ortools_seconds > 0:
+            raise ValueError(f'ortools_seconds must be > 0, got {self.ortools_seconds}')
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options recorded in ``results.json``."""
+        return {'seeds': self.seeds, 'lkh_runs': self.lkh_runs, 'ref_runs': self.ref_runs,
+                'ortools_seconds': self.ortools_seconds, 'embedding_dim': self.embedding_dim,
+                'precompute_repeats': self.precompute_repeats, 'peers': self.peers,
+                'quick': self.quick}
+
+
+@dataclass
+class SuiteRun:
+    """A finished run: the report plus the live objects the figures need."""
+
+    report: Report
+    #: Map name -> its precomputed planner.
+    planners: dict[str, TourPlanner] = field(default_factory=dict)
+    #: Instance name -> mode -> the seed-0 tour.
+    tours: dict[str, dict[str, Tour]] = field(default_factory=dict)
+
+
+def progress(message: str) -> None:
+    """One progress line on stderr."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def _load_average() -> float | None:
+    """1-minute load average of the machine (None where the OS has none)."""
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return None
+
+
+def warm_up() -> None:
+    """Compile / load every numba kernel on a tiny map so no timing includes the JIT."""
+    t0 = time.perf_counter()
+    smap = dense_grid(k=2)
+    pmap = PolygonMap.from_rings(smap.boundary, smap.obstacles)
+    planner = TourPlanner.precompute(pmap)
+    goals = sample_goals(pmap.components[0], 12, 0, clearance=GOAL_CLEARANCE)
+    for mode in REFINE_MODES:
+        planner.plan(goals, SolverParams(refine=mode, seed=0))
+    planner.metric.distance_matrix(planner.metric.point_set(goals))
+    progress(f'warm-up (numba JIT / cache load): {time.perf_counter() - t0:.1f} s')
+
+
+def precompute(pmap: PolygonMap, opts: Options) -> TourPlanner:
+    """Precompute, repeated ``opts.precompute_repeats`` times; keep the fastest run's timings."""
+    best = None
+    for _ in range(opts.precompute_repeats):
+        planner = TourPlanner.precompute(pmap, MapParams(embedding_dim=opts.embedding_dim))
+        if best is None or planner.precompute_seconds < best.precompute_seconds:
+            best = planner
+    return best
+
+
+def _reference(dist: np.ndarray, seen: list[float], runs: int) -> Reference:
+    t0 = time.perf_counter()
+    lkh = tour_length(dist, solve_lkh(dist, runs))
+    ref = min([lkh] + seen)
+    return Reference(lkh_runs=runs, lkh_length=lkh, length=ref,
+                     seconds=time.perf_counter() - t0,
+                     source='lkh' if ref >= lkh - 1e-9 else 'best seen')
+
+
+def run_instance(inst: Instance, planner: TourPlanner,
+                 opts: Options) -> tuple[InstanceResult, dict[str, Tour]]:
+    """Plan one instance with every mode and seed, run the peers and the reference.
+
+    Returns the result and the seed-0 tour of every mode.
+    """
+    load_start = _load_average()
+    modes: dict[str, ModeResult] = {}
+    tours: dict[str, Tour] = {}
+    for mode in REFINE_MODES:
+        runs = []
+        for seed in range(opts.seeds):
+            tour = planner.plan(inst.goals, SolverParams(refine=mode, seed=seed))
+            runs.append(PlanRun(seed=seed, length=tour.length, seconds=tour.plan_seconds,
+                                timings=dict(tour.timings), som_epochs=tour.som_epochs))
+            if seed == 0:
+                tours[mode] = tour
+        modes[mode] = ModeResult(runs=runs, order_seed0=tours[mode].order.tolist())
+    peers = {}
+    dist = None
+    if opts.peers:
+        peers['lkh'], dist = run_peer(planner, inst.goals, lambda d: solve_lkh(d, opts.lkh_runs))
+        peers['lkh'].runs = opts.lkh_runs
+        limit = ortools_limit(len(inst.goals), opts.ortools_seconds)
+        peers['ortools'], _ = run_peer(planner, inst.goals, lambda d: solve_ortools(d, limit))
+        peers['ortools'].time_limit = limit
+    if dist is None:
+        dist = planner.metric.distance_matrix(planner.metric.point_set(inst.goals))
+    seen = [r.length for m in modes.values() for r in m.runs] + [p.length for p in peers.values()]
+    reference = _reference(dist, seen, opts.ref_runs)
+    for data in modes.values():
+        data.score(reference.length, PLAN_STAGES)
+    for peer in peers.values():
+        peer.pd = percent_above(peer.length, reference.length)
+    if inst.name in REAL_INSTANCES:
+        expected = REAL_INSTANCES[inst.name]
+        reference.paper_L_opt = expected
+        reference.matches_paper = bool(abs(reference.lkh_length - expected)
+                                       <= PAPER_MATCH_RTOL * expected + PAPER_MATCH_ROUNDING)
+    result = InstanceResult(
+        name=inst.name, map=inst.map_file, n=len(inst.goals), goal_source=inst.goal_source,
+        paper_row=inst.paper_row, map_vertices=planner.map.num_vertices,
+        reflex_vertices=int(planner.map.is_reflex.sum()),
+        cdt_vertices=len(planner.triangulation.vertices), precompute=dict(planner.timings),
+        precompute_seconds=planner.precompute_seconds, stress=planner.stress, modes=modes,
+        peers=peers, reference=reference, load_average=[load_start, _load_average()])
+    return result, tours
+
+
+def _fit(x: Sequence[float], y: Sequence[float]) -> float | None:
+    """Slope of log y against log x over the points with y >= FIT_FLOOR_SECONDS (None: < 3)."""
+    pts = [(a, b) for a, b in zip(x, y) if b >= FIT_FLOOR_SECONDS]
+    if len(pts) < 3:
+        return None
+    lx, ly = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(lx, ly, 1)[0])
+
+
+def scaling_precompute(sizes: Sequence[int], opts: Options) -> PrecomputeScaling:
+    """Precompute time against map vertices on ``dense_grid(k)``."""
+    rows = []
+    for k in sizes:
+        smap = dense_grid(k=k, seed=0)
+        pmap = PolygonMap.from_rings(smap.boundary, smap.obstacles)
+        planner = precompute(pmap, opts)
+        rows.append(PrecomputeScalingRow(k=k, vertices=pmap.num_vertices,
+                                         timings=dict(planner.timings),
+                                         seconds=planner.precompute_seconds))
+        progress(f'scaling precompute: dense_grid k={k}: {pmap.num_vertices} vertices, '
+                 f'{planner.precompute_seconds:.2f} s')
+    v = [r.vertices for r in rows]
+    return PrecomputeScaling(rows=rows, exponent=_fit(v, [r.seconds for r in rows]),
+                             stage_exponents={s: _fit(v, [r.timings[s] for r in rows])
+                                              for s in PRECOMPUTE_STAGES})
+
+
+def scaling_goals(planner: TourPlanner, counts: Sequence[int], opts: Options,
+                  map_name: str) -> GoalScaling:
+    """Plan time of every mode (seed 0) and of peer (a) against the number of goals."""
+    rows = []
+    for n in counts:
+        goals = sample_goals(planner.map.components[0], n, SCALING_GOAL_SEED_BASE + n,
+                             clearance=GOAL_CLEARANCE)
+        solvers = {}
+        for mode in REFINE_MODES:
+            tour = planner.plan(goals, SolverParams(refine=mode, seed=0))
+            solvers[mode] = TimedTour(seconds=tour.plan_seconds, length=tour.length,
+                                      timings=dict(tour.timings))
+        if opts.peers and n <= SCALING_PEER_MAX:
+            peer, _ = run_peer(planner, goals, lambda d: solve_lkh(d, opts.lkh_runs))
+            solvers['lkh'] = TimedTour(seconds=peer.seconds, length=peer.length)
+        rows.append(GoalScalingRow(n=n, solvers=solvers))
+        progress(f'scaling goals on {map_name}: n={n}: ' + ', '.join(
+            f'{k} {v.seconds:.2f} s' for k, v in solvers.items()))
+    exponents = {}
+    for key in (*REFINE_MODES, 'lkh'):
+        pts = [(r.n, r.solvers[key].seconds) for r in rows if key in r.solvers]
+        exponents[key] = _fit([p[0] for p in pts], [p[1] for p in pts])
+    return GoalScaling(map=map_name, rows=rows, exponents=exponents)
+
+
+def _instance_line(i: int, total: int, r: InstanceResult, seconds: float) -> str:
+    peer = ''
+    if r.peers:
+        a, b = r.peers['lkh'], r.peers['ortools']
+        peer = f', (a) {a.pd:.2f} % {a.seconds:.2f} s, (b) {b.pd:.2f} %'
+    return (f'[{i}/{total}] {r.name} n={r.n} V={r.map_vertices}: '
+            f'L_ref {r.reference.length:.2f}, precompute {r.precompute_seconds:.2f} s, '
+            + ', '.join(f'{m} {r.modes[m].pdm:.2f} % {r.modes[m].plan_seconds:.3f} s'
+                        for m in REFINE_MODES) + peer + f' ({seconds:.1f} s)')
+
+
+def run_suite(instances: Sequence[Instance], opts: Options, locations: MapLocations,
+              command: str = '') -> SuiteRun:
+    """Run the benchmark on ``instances`` (and the scaling curves unless disabled).
+
+    Writes nothing; see :func:`tsp_mds_planner.bench.report.write_report`.
+    """
+    t_start = time.perf_counter()
+    warm_up()
+    planners: dict[str, TourPlanner] = {}
+    tours: dict[str, dict[str, Tour]] = {}
+    results = []
+    for i, inst in enumerate(instances, start=1):
+        t0 = time.perf_counter()
+        if inst.map_file not in planners:
+            pmap, _ = load_suite_map(locations.path(inst.map_file))
+            planners[inst.map_file] = precompute(pmap, opts)
+        result, tours[inst.name] = run_instance(inst, planners[inst.map_file], opts)
+        results.append(result)
+        progress(_instance_line(i, len(instances), result, time.perf_counter() - t0))
+    scaling = None
+    if opts.scaling:
+        grid = QUICK_SCALING_GRID if opts.quick else SCALING_GRID
+        counts = QUICK_SCALING_GOALS if opts.quick else SCALING_GOALS
+        scaling = Scaling(precompute=scaling_precompute(grid, opts))
+        scaling.ctu_maps = [
+            CtuPrecompute(name=Path(f).stem, vertices=p.map.num_vertices,
+                          seconds=p.precompute_seconds)
+            for f, p in planners.items() if f.startswith(CTU_PREFIX)]
+        if SCALING_GOALS_MAP not in planners:
+            pmap, _ = load_suite_map(locations.path(SCALING_GOALS_MAP))
+            planners[SCALING_GOALS_MAP] = precompute(pmap, opts)
+        scaling.goals = scaling_goals(planners[SCALING_GOALS_MAP], counts, opts,
+                                      Path(SCALING_GOALS_MAP).stem)
+    report = Report(command=command, machine=machine_info(), options=opts.to_dict(),
+                    instances=results, summary=summarize(results), scaling=scaling,
+                    total_seconds=time.perf_counter() - t_start)
+    return SuiteRun(report=report, planners=planners, tours=tours)
+
+
+def run_ablation(instances: Sequence[Instance], opts: Options,
+                 locations: MapLocations) -> AblationResult:
+    """PDM of refine=none and refine=geodesic and precompute time per embedding variant."""
+    rows = []
+    for i, inst in enumerate(instances, start=1):
+        pmap, _ = load_suite_map(locations.path(inst.map_file))
+        base = TourPlanner.precompute(pmap)
+        dist = base.metric.distance_matrix(base.metric.point_set(inst.goals))
+        ref = tour_length(dist, solve_lkh(dist, opts.ref_runs))
+        row = AblationRow(name=inst.name, n=len(inst.goals), ref=ref, variants={})
+        for label, overrides in ABLATION_VARIANTS.items():
+            planner = TourPlanner.precompute(pmap, MapParams(**overrides))
+            out = {'precompute_seconds': planner.precompute_seconds, 'stress': planner.stress}
+            for mode in ('none', 'geodesic'):
+                lengths = [planner.plan(inst.goals, SolverParams(refine=mode, seed=s)).length
+                           for s in range(opts.seeds)]
+                out[mode] = percent_above(float(np.mean(lengths)), ref)
+            row.variants[label] = out
+        rows.append(row)
+        progress(f'[ablation {i}/{len(instances)}] {inst.name}: ' + ', '.join(
+            f'{k} none {v["none"]:.2f} % geo {v["geodesic"]:.2f} %'
+            for k, v in row.variants.items()))
+    means = {label: {key: float(np.mean([r.variants[label][key] for r in rows]))
+                     for key in ('none', 'geodesic', 'precompute_seconds')}
+             for label in ABLATION_VARIANTS}
+    return AblationResult(seeds=opts.seeds, rows=rows, means=means)
