@@ -26,10 +26,8 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (SHARE, ['package.xml']),
         (f'{SHARE}/config', glob('config/*.yaml') + glob('config/*.rviz')),
+        # The generated synthetic maps only: the CTU maps are external data (see the README).
         (f'{SHARE}/config/maps', glob('config/maps/*.yaml')),
-        (f'{SHARE}/config/maps/ctu',
-         glob('config/maps/ctu/*.yaml') + ['config/maps/ctu/SOURCES.md']),
-        (f'{SHARE}/config/maps/ctu/original', glob('config/maps/ctu/original/*.txt')),
     ],
     install_requires=['numpy', 'scipy', 'shapely>=2.0', 'triangle', 'pyyaml', 'numba'],
     extras_require={

@@ -8,8 +8,10 @@ import sys
 
 import pytest
 
+from conftest import CTU_DIR, needs_ctu
+
 ROOT = Path(__file__).resolve().parents[1]
-MAP = ROOT / 'config' / 'maps' / 'ctu' / 'potholes17.yaml'
+MAP = CTU_DIR / 'yaml' / 'potholes17.yaml'
 
 
 def _run(*args, cwd=ROOT):
@@ -18,6 +20,7 @@ def _run(*args, cwd=ROOT):
                           capture_output=True, text=True, cwd=cwd, env=env, timeout=300)
 
 
+@needs_ctu
 def test_json_output_schema():
     """--json prints one object with the contract's keys; order is a permutation from 0."""
     out = _run('--map', MAP, '--json', '--seed', '1')
@@ -32,6 +35,7 @@ def test_json_output_schema():
     assert data['embedding']['dim'] == 10 and data['embedding']['stress'] > 0
 
 
+@needs_ctu
 def test_goals_file_and_plot(tmp_path):
     """--goals overrides the map's goals; --plot writes a PNG; text summary without --json."""
     goals = tmp_path / 'g.txt'
@@ -46,9 +50,11 @@ def test_goals_file_and_plot(tmp_path):
 @pytest.mark.parametrize('args, message', [
     (['--map', 'missing.yaml'], 'error: missing.yaml: no such file'),
     (['--map', MAP, '--refine', 'fast'], "error: argument --refine: invalid choice: 'fast'"),
-    (['--map', MAP, '--embedding-dim', '1'], 'error: embedding_dim must be in [2, 32], got 1'),
-    (['--map', MAP, '--robot-radius', '50'], 'error: free space is empty after inflating'),
-    (['--map', ROOT / 'config' / 'maps' / 'ctu' / 'h2.yaml'], 'error: '),
+    pytest.param(['--map', MAP, '--embedding-dim', '1'],
+                 'error: embedding_dim must be in [2, 32], got 1', marks=needs_ctu),
+    pytest.param(['--map', MAP, '--robot-radius', '50'],
+                 'error: free space is empty after inflating', marks=needs_ctu),
+    pytest.param(['--map', CTU_DIR / 'yaml' / 'h2.yaml'], 'error: ', marks=needs_ctu),
 ])
 def test_input_errors_exit_2_with_one_line(args, message):
     """Bad input gives exit code 2 and a single 'error: ...' line, no traceback."""
@@ -59,6 +65,7 @@ def test_input_errors_exit_2_with_one_line(args, message):
     assert 'Traceback' not in out.stderr
 
 
+@needs_ctu
 def test_goal_outside_free_space(tmp_path):
     """A goal outside the free space is an input error naming the goal."""
     goals = tmp_path / 'g.txt'

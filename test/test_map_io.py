@@ -11,9 +11,9 @@ from tsp_mds_planner.errors import InvalidGoalsError, InvalidMapError
 from tsp_mds_planner.io.map_files import (
     load_goals, load_map, MapFile, parse_goals_text, parse_map_dict)
 
-CTU_DIR = Path(__file__).resolve().parents[1] / 'config' / 'maps' / 'ctu'
+from conftest import ctu_map
 
-# yaml file -> original (see config/maps/ctu/SOURCES.md).
+# yaml/ file -> original/ file of the CTU maps folder (see its SOURCES.md).
 CTU_PAIRS = {
     'potholes17.yaml': 'potholes-cell.txt',
     'dense53.yaml': 'dense-cell.txt',
@@ -117,19 +117,19 @@ def test_yaml_exponent_without_dot_is_a_number(tmp_path):
 @pytest.mark.parametrize('yaml_name, original', sorted(CTU_PAIRS.items()))
 def test_ctu_original_matches_yaml(yaml_name, original):
     """Each CTU original loads to the same rings and goals as its YAML conversion."""
-    converted = load_map(CTU_DIR / yaml_name)
-    loaded = load_map(CTU_DIR / 'original' / original)
+    converted = load_map(ctu_map(f'yaml/{yaml_name}'))
+    loaded = load_map(ctu_map(f'original/{original}'))
     assert loaded.frame_id == 'map'
     assert_same_map(loaded, converted, atol=CTU_ATOL)
 
 
 def test_ctu_goals_of_seed_instances():
     """The indexed format's [CITY_POINTS] become the goals, scaled to metres."""
-    potholes = load_map(CTU_DIR / 'original' / 'potholes-cell.txt')
+    potholes = load_map(ctu_map('original/potholes-cell.txt'))
     assert potholes.goals.shape == (17, 2)
     np.testing.assert_allclose(potholes.goals[0], [5.6309664501058, 8.5767948836555])
-    assert load_map(CTU_DIR / 'original' / 'dense-cell.txt').goals.shape == (53, 2)
-    assert load_map(CTU_DIR / 'original' / 'jf-ta.txt').goals is None
+    assert load_map(ctu_map('original/dense-cell.txt')).goals.shape == (53, 2)
+    assert load_map(ctu_map('original/jf-ta.txt')).goals is None
 
 
 def test_ctu_simple_format_scale(tmp_path):
@@ -186,9 +186,9 @@ def test_goals_from_map_files(tmp_path):
     data = {'boundary': SQUARE, 'goals': [[1, 1], [2, 3]]}
     goals = load_goals(write(tmp_path, 'm.yaml', yaml.safe_dump(data)))
     np.testing.assert_array_equal(goals, [[1, 1], [2, 3]])
-    potholes = load_goals(CTU_DIR / 'original' / 'potholes-cell.txt')
+    potholes = load_goals(ctu_map('original/potholes-cell.txt'))
     np.testing.assert_array_equal(
-        potholes, load_map(CTU_DIR / 'original' / 'potholes-cell.txt').goals)
+        potholes, load_map(ctu_map('original/potholes-cell.txt')).goals)
 
 
 def test_parse_goals_text_source():

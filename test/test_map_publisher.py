@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
+from conftest import ctu_map
 from test_node import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
                        SQUARE, wait_for, wait_ready)
 from tsp_mds_planner import load_map, PolygonMap
@@ -89,7 +90,7 @@ def test_map_file_is_latched_and_republished_when_it_changes(ros, tmp_path):
 
 def test_ctu_text_map_and_frame_override(ros):
     """A CTU text map is published with all its obstacles; frame_id overrides the file's."""
-    source = REPO / 'config' / 'maps' / 'ctu' / 'original' / 'potholes-cell.txt'
+    source = ctu_map('original/potholes-cell.txt')
     _publisher(ros, source, poll_period=0.0, frame_id='odom')
     received = _listen(ros)
     wait_for(lambda: received, DEADLINE, 'the latched CTU map')

@@ -4,36 +4,25 @@ from __future__ import annotations
 
 import logging
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-import shapely
 from shapely.geometry import Polygon
 
 from tsp_mds_planner import GeodesicMetric, InvalidMapError, load_map, PolygonMap
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, rasterize, UNKNOWN
+from tsp_mds_planner.tools.synthetic_maps import sample_goals
 
-REPO = Path(__file__).resolve().parents[1]
+from conftest import ctu_map
+
 _LOG = logging.getLogger(__name__)
-
-
-def _free_points(inner, n: int, seed: int) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    lo, hi = np.asarray(inner.bounds[:2]), np.asarray(inner.bounds[2:])
-    shapely.prepare(inner)
-    out = np.zeros((0, 2))
-    while len(out) < n:
-        p = rng.uniform(lo, hi, (8 * n, 2))
-        out = np.vstack([out, p[shapely.contains_xy(inner, p[:, 0], p[:, 1])]])
-    return out[:n]
 
 
 @pytest.mark.parametrize('name', ['potholes17', 'dense53'])
 def test_ctu_map_through_a_grid_keeps_geodesic_distances(name):
     """A CTU map rendered at 0.05 m and converted back has geodesics within 3 cells."""
     res = 0.05
-    mapfile = load_map(REPO / 'config' / 'maps' / 'ctu' / f'{name}.yaml')
+    mapfile = load_map(ctu_map(f'yaml/{name}.yaml'))
     exact = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles)
     grid, origin = rasterize(exact.free_space, res)
     polygons = grid_to_polygons(grid, res, origin)
@@ -45,7 +34,7 @@ def test_ctu_map_through_a_grid_keeps_geodesic_distances(name):
     assert polygons.num_vertices < 3 * exact.num_vertices
     # Goals clear of the (discretized) obstacles in both maps.
     both = exact.free_space.buffer(-3 * res).intersection(converted.free_space.buffer(-res))
-    goals = _free_points(both, 25, seed=1)
+    goals = sample_goals(both, 25, seed=1)
     d_exact = GeodesicMetric.build(exact)
     d_grid = GeodesicMetric.build(converted)
     a = d_exact.distance_matrix(d_exact.point_set(goals))

@@ -25,7 +25,7 @@ def find_colcon() -> str | None:
 
 
 def test_colcon_build_installs_package(tmp_path):
-    """A colcon build installs every console script, package.xml, params, RViz config and maps."""
+    """A colcon build installs the console scripts, package.xml, params, RViz config, maps."""
     colcon = find_colcon()
     if colcon is None:
         pytest.skip('colcon not found next to the interpreter nor on PATH '
@@ -58,14 +58,13 @@ def test_colcon_build_installs_package(tmp_path):
         share / 'config' / 'tsp_mds_planner.rviz',
         share / 'package.xml',
         share / 'config' / 'params.yaml',
-        share / 'config' / 'maps' / 'ctu' / 'SOURCES.md',
-        share / 'config' / 'maps' / 'ctu' / 'potholes17.yaml',
-        share / 'config' / 'maps' / 'ctu' / 'original' / 'potholes-cell.txt',
+        share / 'config' / 'maps' / 'default.yaml',
     ]
-    # Every map of the repository is installed, including those added later.
-    for pattern in ('config/maps/*.yaml', 'config/maps/ctu/*.yaml',
-                    'config/maps/ctu/original/*.txt'):
-        expected += [share / path.relative_to(REPO) for path in REPO.glob(pattern)]
+    # Every (synthetic) map of the repository is installed, including those added later.
+    expected += [share / path.relative_to(REPO) for path in REPO.glob('config/maps/*.yaml')]
     missing = [str(path.relative_to(tmp_path)) for path in expected if not path.exists()]
     assert not missing, f'not installed: {missing}'
     assert all(os.access(path, os.X_OK) for path in executables)
+    # External data (the CTU maps) is neither in the repository nor installed.
+    assert not (REPO / 'config' / 'maps' / 'ctu').exists()
+    assert not (share / 'config' / 'maps' / 'ctu').exists()
