@@ -226,3 +226,26 @@ def test_bad_option_is_a_one_line_error(capsys):
         cli.main(['--seeds', '0', '--instances', 'corridors_40'])
     assert exc.value.code == 2
     assert capsys.readouterr().err.strip() == 'error: seeds must be >= 1, got 0'
+
+
+def test_solvers_refuse_an_unreachable_pair():
+    """An infinite (unreachable) distance is a ValueError before LKH-3 or OR-Tools sees it."""
+    pytest.importorskip('elkai')
+    pytest.importorskip('ortools')
+    dist = np.ones((5, 5)) - np.eye(5)
+    dist[1, 3] = dist[3, 1] = np.inf
+    with pytest.raises(ValueError, match='non-finite'):
+        peers.solve_lkh(dist, runs=1)
+    with pytest.raises(ValueError, match='non-finite'):
+        peers.solve_ortools(dist, seconds=0.1)
+
+
+def test_render_of_a_broken_file_is_a_one_line_error(tmp_path, capsys):
+    """--render on a file that is not a results.json exits with code 2 and one line."""
+    bad = tmp_path / 'results.json'
+    bad.write_text('{"instances": []}')
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['--render', str(bad), '--out', str(tmp_path / 'out')])
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f'error: {bad}: cannot render')

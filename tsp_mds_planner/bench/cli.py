@@ -137,7 +137,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     if args.render:
-        render(Path(args.render), out)
+        try:
+            render(Path(args.render), out)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            parser.error(f'{args.render}: cannot render ({type(exc).__name__}: {exc})')
         return 0
     if args.list:
         for name, f, n in FULL_SUITE:

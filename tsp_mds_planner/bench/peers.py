@@ -21,8 +21,21 @@ _TRIVIAL = 3
 
 
 def _integer_matrix(dist: np.ndarray) -> np.ndarray:
-    finite = dist[np.isfinite(dist)]
-    top = float(finite.max()) if finite.size else 1.0
+    """``dist`` scaled to integers for the native solvers, which get only a finite square matrix.
+
+    Raises
+    ------
+    ValueError
+        If ``dist`` is not square or has a negative, NaN or infinite entry (an unreachable
+        pair): neither solver can represent it.
+    """
+    dist = np.asarray(dist, dtype=float)
+    if dist.ndim != 2 or dist.shape[0] != dist.shape[1]:
+        raise ValueError(f'distance matrix must be square, got shape {dist.shape}')
+    if not np.all(np.isfinite(dist)) or np.any(dist < 0):
+        raise ValueError('distance matrix has negative or non-finite entries '
+                         '(goals in different free-space components?)')
+    top = float(dist.max()) if dist.size else 0.0
     return np.round(dist * (INTEGER_SCALE / max(top, 1e-12))).astype(np.int64)
 
 
@@ -39,20 +52,22 @@ def solve_lkh(dist: np.ndarray, runs: int) -> list[int]:
     """Tour through all points of ``dist`` by LKH-3 (``elkai``) with ``runs`` runs, from 0."""
     import elkai
 
-    n = len(dist)
+    ints = _integer_matrix(dist)
+    n = len(ints)
     if n <= _TRIVIAL:
         return list(range(n))
-    return _rotate(elkai.DistanceMatrix(_integer_matrix(dist).tolist()).solve_tsp(runs=runs))
+    return _rotate(elkai.DistanceMatrix(ints.tolist()).solve_tsp(runs=max(1, int(runs))))
 
 
 def solve_ortools(dist: np.ndarray, seconds: float) -> list[int]:
     """Tour by OR-Tools routing: path-cheapest-arc start, guided local search for ``seconds``."""
     from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
-    n = len(dist)
+    ints = _integer_matrix(dist)
+    n = len(ints)
     if n <= _TRIVIAL:
         return list(range(n))
-    rows = _integer_matrix(dist).tolist()
+    rows = ints.tolist()
     manager = pywrapcp.RoutingIndexManager(n, 1, 0)
     routing = pywrapcp.RoutingModel(manager)
 

@@ -31,7 +31,15 @@ H2_MAP = 'ctu/h2.yaml'
 
 
 def summarize(results: Sequence[InstanceResult]) -> Summary:
-    """Suite means per solver and the targets, met or not, with their figures."""
+    """Suite means per solver and the targets, met or not, with their figures.
+
+    Raises
+    ------
+    ValueError
+        For no results (there is nothing to average).
+    """
+    if not results:
+        raise ValueError('no instance results to summarize')
     mean_pdm = {m: float(np.mean([r.modes[m].pdm for r in results])) for m in REFINE_MODES}
     mean_pdb = {m: float(np.mean([r.modes[m].pdb for r in results])) for m in REFINE_MODES}
     peers = [r for r in results if r.peers]
