@@ -640,7 +640,7 @@ def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
     code = demo.main(['--output', str(output), '--namespace', namespace, '--timeout', '120'])
     printed = capsys.readouterr().out
     assert code == 0, printed
-    default = demo.find_config(demo.DEFAULT_MAP) or demo.find_config(demo.FALLBACK_MAP)
+    default = demo.find_config(demo.DEFAULT_MAP)
     n = len(load_map(default).goals)
     order_line = next(line for line in printed.splitlines() if line.startswith('order'))
     assert sorted(int(i) for i in order_line.split(':')[1].split()) == list(range(n))

@@ -23,6 +23,7 @@ from .ordering.local_search import improve_tour, nearest_neighbours
 from .params import MapParams, SolverParams
 from .geometry.polygon_map import PolygonMap
 from .ordering.som import som_order
+from .ordering.tours import tour_length
 from .triangulation import Triangulation
 
 _LOG = logging.getLogger(__name__)
@@ -230,7 +231,7 @@ class TourPlanner:
         t0 = time.perf_counter()
         report('evaluating', 0.0)
         if goal_dist is not None:
-            length = float(goal_dist[order, np.roll(order, -1)].sum())
+            length = tour_length(goal_dist, order)
             path = self.metric.tour_path(ps, order.tolist())
         else:
             legs, path = self.metric.closed_tour(pts, order)

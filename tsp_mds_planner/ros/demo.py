@@ -30,7 +30,6 @@ from ..io.map_files import load_goals, load_map
 PACKAGE = 'tsp_mds_planner'
 NODE_EXECUTABLE = 'tsp_mds_planner_node'
 DEFAULT_MAP = 'maps/default.yaml'
-FALLBACK_MAP = 'maps/ctu/dense53.yaml'  # used if the default map is not bundled
 DEFAULT_PARAMS = 'params.yaml'
 
 
@@ -88,16 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _resolve(path: str | None, default: str, fallback: str | None, what: str) -> Path:
+def _resolve(path: str | None, default: str, what: str) -> Path:
     if path:
         if not Path(path).is_file():
             raise PlannerInputError(f'{what} file not found: {path}')
         return Path(path)
     found = find_config(default)
-    if found is None and fallback is not None:
-        found = find_config(fallback)
-        if found is not None:
-            print(f'note: config/{default} not found, using config/{fallback}')
     if found is None:
         raise PlannerInputError(f'no {what} file given and config/{default} not found')
     return found
@@ -105,8 +100,8 @@ def _resolve(path: str | None, default: str, fallback: str | None, what: str) ->
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo; returns the exit code."""
-    map_path = _resolve(args.map, DEFAULT_MAP, FALLBACK_MAP, 'map')
-    params_path = _resolve(args.params, DEFAULT_PARAMS, None, 'parameters')
+    map_path = _resolve(args.map, DEFAULT_MAP, 'map')
+    params_path = _resolve(args.params, DEFAULT_PARAMS, 'parameters')
     mapfile = load_map(map_path)
     goals = load_goals(args.goals) if args.goals else mapfile.goals
     if goals is None or len(goals) == 0:
