@@ -9,14 +9,15 @@ ROOT = Path(__file__).resolve().parents[1]
 # Imports every module of the package except tsp_mds_planner.ros.*, then lists the imported
 # top-level modules that come from ROS: those of a 'ros-*' distribution (the PyPI wheels) or
 # installed under /opt/ros (an apt install). No list of ROS package names is kept here. Modules
-# loaded at interpreter start (site hooks of the wheels) are not counted.
+# loaded at interpreter start (site hooks of the wheels) are not counted; ``__main__`` modules
+# run their program when imported, so they are left out.
 IMPORT_ALL = """
 import sys
 before = set(sys.modules)
 import importlib, importlib.metadata as md, pkgutil
 import tsp_mds_planner
 names = [m.name for m in pkgutil.walk_packages(tsp_mds_planner.__path__, 'tsp_mds_planner.')
-         if not m.name.startswith('tsp_mds_planner.ros')]
+         if not m.name.startswith('tsp_mds_planner.ros') and not m.name.endswith('__main__')]
 for name in names:
     importlib.import_module(name)
 dists = md.packages_distributions()
