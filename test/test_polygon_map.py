@@ -61,13 +61,6 @@ def test_orientation_and_reflex_vertices(l_corridor):
     assert set(map(tuple, m.vertices[m.is_reflex])) == {(4, 4), (6, 4), (6, 6), (4, 6)}
 
 
-def test_robot_radius_inflates_with_mitre_joins():
-    """Inflation keeps a square obstacle a square (mitre joins, no vertex blow-up)."""
-    m = PolygonMap.from_rings(SQUARE, [[[4, 4], [6, 4], [6, 6], [4, 6]]], robot_radius=0.5)
-    assert m.num_vertices == 8
-    assert m.free_space.area == pytest.approx(9 * 9 - 3 * 3)
-
-
 def test_components_and_unreachable_goals():
     """A wall across the map makes two components; goals on both sides are rejected."""
     m = PolygonMap.from_rings(SQUARE, [[[-1, 4], [11, 4], [11, 6], [-1, 6]]])

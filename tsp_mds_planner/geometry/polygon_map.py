@@ -11,7 +11,7 @@ and tangency predicates rely on.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import shapely
@@ -19,6 +19,7 @@ from shapely.geometry import LinearRing, MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
 from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
+from .inflation import erode_free_space
 
 # Relative tolerance of the turn test that classifies vertices as reflex.
 _TURN_EPS = 1e-12
@@ -104,8 +105,15 @@ class PolygonMap:
     @classmethod
     def from_rings(cls, boundary: Sequence, obstacles: Sequence = (), *,
                    robot_radius: float = 0.0, max_map_vertices: int = 5000,
-                   frame_id: str = 'map') -> 'PolygonMap':
+                   frame_id: str = 'map',
+                   cancelled: Callable[[], bool] | None = None) -> 'PolygonMap':
         """Validate the rings and build the free space.
+
+        With ``robot_radius`` r > 0 the free space is eroded by
+        :func:`~tsp_mds_planner.geometry.inflation.erode_free_space`: no point closer than r to
+        an obstacle or to the boundary is kept, and every point at least
+        ``(1 + MAX_EXCESS) r`` (about 1.083 r) from all of them is. ``cancelled`` is polled
+        during the erosion (it raises :class:`~tsp_mds_planner.errors.PrecomputeCancelled`).
 
         Raises
         ------
@@ -119,14 +127,14 @@ class PolygonMap:
         holes = tuple(_ring_array(ring, f'obstacle {i}') for i, ring in enumerate(obstacles))
         region = Polygon(outer)
         blocked = shapely.union_all([Polygon(h) for h in holes]) if holes else Polygon()
-        if robot_radius > 0:
-            region = region.buffer(-robot_radius, join_style='mitre')
-            if not blocked.is_empty:
-                blocked = blocked.buffer(robot_radius, join_style='mitre')
         free = region.difference(blocked) if not blocked.is_empty else region
+        if robot_radius > 0:
+            pieces = erode_free_space(free, robot_radius, cancelled=cancelled)
+        else:
+            pieces = _polygons_of(free)
         # Drop slivers that the boolean operations can leave behind.
         scale = max(np.ptp(outer, axis=0).max(), 1e-9)
-        parts = [orient(p, 1.0) for p in _polygons_of(free) if p.area > 1e-12 * scale**2]
+        parts = [orient(p, 1.0) for p in pieces if p.area > 1e-12 * scale**2]
         if not parts:
             why = ' after inflating by robot_radius' if robot_radius > 0 else ''
             raise InvalidMapError(f'free space is empty{why}')
