@@ -193,6 +193,12 @@ def test_grid_cells_with_clearance_stay_connected_in_the_inflated_free_space(see
     _assert_conservative(_geometry(pmap), _geometry(given), r)
 
     free = grid == 0
+    # The outlines are within the tolerance (one cell) of the cells: r - res from blocked cells.
+    rows, cols = np.nonzero(~np.pad(free, 1))
+    blocked = shapely.union_all(shapely.box((cols - 1) * res, (rows - 1) * res, cols * res,
+                                            rows * res))
+    assert shapely.distance(blocked, _geometry(pmap)) >= r - res - EPS * r
+
     labels, _ = ndimage.label(free)  # 4-connected, as the boxes of free cells merge
     kept = labels == np.argmax(np.bincount(labels.ravel())[1:]) + 1
     clearance = _grid_clearance(free, res)

@@ -51,8 +51,11 @@ _MIN_TURN = 1e-9
 # Relative to the radius: the simplification tolerance that removes the collinear vertices where
 # an edge's rectangle meets a fan (the only change it makes to the shape).
 _CLEANUP = 1e-9
-# Pieces per union call: about 0.1 s of work on a laptop core, so cancellation stays responsive.
+# Pieces per union call: a chunk of edge rectangles and fans takes about 0.1 s (0.2 s on a busy
+# shared core), below the 0.3 s within which a cancel request must be seen.
 _CHUNK = 2048
+# Chunk unions merged per call: each is a large polygon, so few at a time.
+_MERGE_FAN_IN = 4
 
 
 def _polygons_of(geom: BaseGeometry) -> list[Polygon]:
@@ -148,13 +151,17 @@ def erode_free_space(free: BaseGeometry, radius: float, *,
     rings = _oriented_rings(free)
     if not rings:
         return []
-    pieces = _cut_pieces(rings, radius)
-    unions = []
-    for lo in range(0, len(pieces), _CHUNK):
-        poll()
-        unions.append(shapely.union_all(pieces[lo:lo + _CHUNK]))
+    cut = list(_cut_pieces(rings, radius))
+    # A tree of unions, a bounded amount of work per call, polling the cancel flag in between.
+    fan_in = _CHUNK
+    while len(cut) > 1:
+        merged = []
+        for lo in range(0, len(cut), fan_in):
+            poll()
+            merged.append(shapely.union_all(cut[lo:lo + fan_in]))
+        cut, fan_in = merged, _MERGE_FAN_IN
     poll()
-    eroded = shapely.difference(free, shapely.union_all(unions))
+    eroded = shapely.difference(free, cut[0])
     poll()
     eroded = shapely.simplify(eroded, _CLEANUP * radius, preserve_topology=True)
     return [p for p in _polygons_of(eroded) if p.area > 0.0]
