@@ -38,8 +38,9 @@ from shapely.geometry.polygon import orient
 from ..errors import PrecomputeCancelled
 
 #: Largest turn spanned by one tangent segment of a corner's fan: two segments per quarter turn.
-#: Halving it quadruples the accuracy but adds about one vertex per corner (measured on occupancy
-#: grid maps: 0.1 r excess costs 40 % more vertices than a mitre join, 0.02 r costs 120 %).
+#: The excess grows with its square; halving it doubles the vertices of every corner sharper than
+#: it (measured on occupancy-grid maps: an excess of 0.1 r costs 40 % more vertices than a mitre
+#: join, 0.02 r costs 120 % more).
 FAN_STEP = math.pi / 4
 #: Largest distance beyond the radius that the inflation may remove, relative to the radius
 #: (about 0.0824: every free point at least ``(1 + MAX_EXCESS) * r`` from all obstacles is kept).
@@ -101,14 +102,16 @@ def _cut_pieces(rings: list[np.ndarray], radius: float) -> np.ndarray:
     turn[(cross == 0.0) & (dot < 0.0)] = -math.pi  # a spike: treat as the sharpest reflex turn
     corner = np.flatnonzero(turn < -_MIN_TURN)  # right turns: reflex corners of the free space
     angle = -turn[corner]
-    segments = np.ceil(angle / FAN_STEP * (1.0 - 1e-12)).astype(np.int64)  # exact multiples fit
+    # A turn of exactly k * FAN_STEP gets k segments despite rounding.
+    segments = np.ceil(angle / FAN_STEP * (1.0 - 1e-12)).astype(np.int64)
     start_dir = np.arctan2(normal[corner, 1], normal[corner, 0])
     for m in np.unique(segments):
         pick = segments == m
         idx = corner[pick]
         half = angle[pick] / (2 * m)  # half the turn of one tangent segment
-        # Tangent segment j touches the circle at start_dir - (2j + 1) * half; consecutive ones
-        # meet at radius r / cos(half), on the bisector of their touching points.
+        # Tangent line j touches the circle at start_dir - 2j * half (j = 0..m, from the normal
+        # of edge i to that of edge nxt[i]); lines j and j + 1 meet at start_dir - (2j + 1) * half,
+        # at radius r / cos(half).
         joints = start_dir[pick, None] - (2 * np.arange(m)[None, :] + 1) * half[:, None]
         reach = radius / np.cos(half)
         apex = end[idx]
