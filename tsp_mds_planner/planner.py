@@ -38,14 +38,15 @@ PlanProgress = Callable[[str, float, float], None]
 
 
 def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
-              frame_id: str = 'map') -> PolygonMap:
+              frame_id: str = 'map', cancelled: Callable[[], bool] | None = None) -> PolygonMap:
     """Build the :class:`PolygonMap` of the rings with every geometric map parameter applied.
 
     This is the one place that turns :class:`MapParams` into ``PolygonMap.from_rings``
     arguments; :meth:`TourPlanner.precompute` refuses a map built with other values.
     """
     return PolygonMap.from_rings(boundary, obstacles, robot_radius=params.robot_radius,
-                                 max_map_vertices=params.max_map_vertices, frame_id=frame_id)
+                                 max_map_vertices=params.max_map_vertices, frame_id=frame_id,
+                                 cancelled=cancelled)
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,8 +102,8 @@ class TourPlanner:
                    progress: Callable[[str, float, dict], None] | None = None,
                    cancelled: Callable[[], bool] | None = None) -> 'TourPlanner':
         """Build the map from its rings with ``params`` (:func:`build_map`) and precompute it."""
-        return cls.precompute(build_map(boundary, obstacles, params, frame_id=frame_id), params,
-                              progress=progress, cancelled=cancelled)
+        pmap = build_map(boundary, obstacles, params, frame_id=frame_id, cancelled=cancelled)
+        return cls.precompute(pmap, params, progress=progress, cancelled=cancelled)
 
     @classmethod
     def precompute(cls, pmap: PolygonMap, params: MapParams = MapParams(), *,

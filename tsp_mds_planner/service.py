@@ -477,13 +477,15 @@ class PlannerService:
         source = job.source
         frame = source.frame_id or self._default_frame
         if isinstance(source, PolygonSource):
-            return build_map(source.boundary, source.obstacles, job.map_params, frame_id=frame)
+            return build_map(source.boundary, source.obstacles, job.map_params, frame_id=frame,
+                             cancelled=cancelled)
         t0 = time.perf_counter()
         polygons = grid_to_polygons(source.cells, source.resolution, source.origin,
                                     **job.grid_params.as_dict())
         if cancelled():
             raise PrecomputeCancelled('superseded after the grid conversion')
-        pmap = build_map(polygons.boundary, polygons.obstacles, job.map_params, frame_id=frame)
+        pmap = build_map(polygons.boundary, polygons.obstacles, job.map_params, frame_id=frame,
+                         cancelled=cancelled)
         height, width = source.cells.shape
         summary = (f'occupancy grid {width}x{height} at {source.resolution:g} m converted in '
                    f'{time.perf_counter() - t0:.3f} s: {polygons.summary()}')
