@@ -24,6 +24,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- `triangle` and `numba` have no rosdep key: pip install them (see README.md). -->
 

@@ -31,7 +31,7 @@ setup(
          glob('config/maps/ctu/*.yaml') + ['config/maps/ctu/SOURCES.md']),
         (f'{SHARE}/config/maps/ctu/original', glob('config/maps/ctu/original/*.txt')),
     ],
-    install_requires=['numpy', 'scipy', 'shapely>=2.0', 'triangle', 'pyyaml', 'numba'],
+    install_requires=['numpy', 'scipy', 'shapely>=2.0', 'triangle', 'pyyaml', 'numba', 'Pillow'],
     extras_require={
         'ros': [
             'ros-rclpy[fastrtps]==7.1.6',

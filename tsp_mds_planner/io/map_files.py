@@ -10,6 +10,13 @@ Map files
       - [[x, y], ...]
     goals: [[x, y], ...]     # optional
 
+*map_server YAML* (``image``, ``resolution``, ``origin``, ``negate``, ``occupied_thresh``,
+``free_thresh``, optional ``mode``), detected by its ``image`` key: the image is read into an
+occupancy grid exactly as nav2_map_server does (:mod:`~tsp_mds_planner.io.map_server`) and
+converted to polygons by :func:`~tsp_mds_planner.io.occupancy_grid.grid_to_polygons`, the code
+the node uses for an ``OccupancyGrid``, so both give the same polygons. Such a map has no goals
+and is in frame ``map``.
+
 *CTU text formats* (the maps of the Czech Technical University group), detected by content: a
 file whose first non-blank line starts with ``[`` is read as one of them, anything else as YAML.
 
@@ -24,7 +31,7 @@ file whose first non-blank line starts with ``[`` is read as one of them, anythi
   centimetres, so coordinates are multiplied by ``INDEXED_FORMAT_SCALE`` (0.01) to get metres.
 
 Only the *structure* is checked here (the right keys, sections and shapes, every point a pair of
-numbers). NaN/inf coordinates, too few points, self-intersections etc. pass through and are
+numbers of magnitude at most ``MAX_ABS_COORDINATE``). NaN/inf coordinates, too few points, self-intersections etc. pass through and are
 rejected by :class:`~tsp_mds_planner.polygon_map.PolygonMap`. Rings are returned as written
 (orientation untouched) except that a repeated closing point is dropped.
 
@@ -34,7 +41,7 @@ Either YAML with a ``goals:`` list (a map YAML with goals works too), or text wi
 line as ``x y``, ``x,y`` or ``x, y``; ``#`` starts a comment (whole-line or trailing) and blank
 lines are ignored. A CTU map file with ``[CITY_POINTS]`` is accepted as well.
 
-Every problem raises :class:`~tsp_mds_planner.errors.InvalidMapError` or
+Files larger than ``MAX_TEXT_BYTES`` are refused. Every problem raises :class:`~tsp_mds_planner.errors.InvalidMapError` or
 :class:`~tsp_mds_planner.errors.InvalidGoalsError` with one line of the form
 ``<source>: <location>: <problem>``.
 """
@@ -51,10 +58,15 @@ import numpy as np
 import yaml
 
 from ..errors import InvalidGoalsError, InvalidMapError
+from .map_server import grid_from_yaml_data, is_map_server_yaml, OccupancyGridMap
+from .occupancy_grid import (DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE, grid_to_polygons,
+                             GridPolygons)
 
 __all__ = [
     'INDEXED_FORMAT_SCALE',
     'MAP_KEYS',
+    'MAX_ABS_COORDINATE',
+    'MAX_TEXT_BYTES',
     'MapFile',
     'load_goals',
     'load_map',
@@ -68,6 +80,15 @@ MAP_KEYS = ('frame_id', 'boundary', 'obstacles', 'goals')
 
 #: Factor applied to the CTU indexed format, which stores no scale: its maps are in centimetres.
 INDEXED_FORMAT_SCALE = 0.01
+
+#: Largest map or goals text file read (bytes); the largest published CTU maps are below 2 MB.
+MAX_TEXT_BYTES = 64 * 2**20
+#: Largest coordinate magnitude accepted (m). Far beyond any map, and small enough that squares
+#: and cross products of differences stay finite and exact enough in double precision.
+MAX_ABS_COORDINATE = 1e9
+#: Longest integer literal read (characters): no map needs more, and Python refuses to convert
+#: integers of over 4300 digits.
+_MAX_INT_CHARS = 40
 
 _SIMPLE_SECTIONS = ('SCALE', 'BORDER', 'OBSTACLE')
 # A section name that only the indexed format has; any of them makes a file indexed.
@@ -102,6 +123,10 @@ class MapFile:
         Frame the coordinates are given in.
     source:
         Where the map came from (the path, for messages).
+    grid:
+        For a map_server map, the occupancy grid read from its image (else None).
+    conversion:
+        For a map_server map, the grid-to-polygons result with its statistics (else None).
     """
 
     boundary: np.ndarray
@@ -109,6 +134,8 @@ class MapFile:
     goals: np.ndarray | None
     frame_id: str = 'map'
     source: str = '<map>'
+    grid: OccupancyGridMap | None = None
+    conversion: GridPolygons | None = None
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,7 +180,20 @@ def _as_points(value: Any, where: str, source: str, error: ErrorType) -> np.ndar
             points[i] = (float(point[0]), float(point[1]))
         except OverflowError:  # a YAML integer too large for a float
             _fail(error, source, f'{where}[{i}]', f'coordinate out of range: {_short(point)}')
+    _check_magnitude(points, source, error, lambda i: f'{where}[{i}]')
     return points
+
+
+def _check_magnitude(points: np.ndarray, source: str, error: ErrorType,
+                     where: Callable[[int], str]) -> None:
+    """Refuse finite coordinates so large that the geometry would overflow."""
+    with np.errstate(invalid='ignore'):
+        huge = np.isfinite(points) & (np.abs(points) > MAX_ABS_COORDINATE)
+    if huge.any():
+        i = int(np.nonzero(huge.any(axis=1))[0][0])
+        _fail(error, source, where(i),
+              f'coordinate {_short(points[i].tolist())} out of range: |x|, |y| must be at most '
+              f'{MAX_ABS_COORDINATE:g} m (larger values overflow the geometry)')
 
 
 def _read_text(path: str | os.PathLike, error: ErrorType) -> tuple[str, str]:
@@ -163,7 +203,7 @@ def _read_text(path: str | os.PathLike, error: ErrorType) -> tuple[str, str]:
         source = os.fsdecode(source)
     try:
         with open(source, 'rb') as stream:
-            raw = stream.read()
+            raw = stream.read(MAX_TEXT_BYTES + 1)  # bounded: the path may be a device or pipe
     except FileNotFoundError:
         _fail(error, source, None, 'no such file')
     except IsADirectoryError:
@@ -172,6 +212,8 @@ def _read_text(path: str | os.PathLike, error: ErrorType) -> tuple[str, str]:
         _fail(error, source, None, 'permission denied')
     except OSError as exc:
         _fail(error, source, None, f'cannot read: {exc.strerror or exc}')
+    if len(raw) > MAX_TEXT_BYTES:
+        _fail(error, source, None, f'larger than the limit of {MAX_TEXT_BYTES} bytes')
     try:
         text = raw.decode('utf-8-sig')  # -sig: tolerate a byte order mark
     except UnicodeDecodeError as exc:
@@ -211,6 +253,18 @@ class _StrictLoader(yaml.SafeLoader):
                     raise yaml.constructor.ConstructorError(
                         None, None, f'duplicate key {_short(key)}', key_node.start_mark)
         return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_int(self, node: yaml.Node) -> int:
+        """Refuse overlong integers with their position (int() would raise without one)."""
+        text = self.construct_scalar(node)
+        if len(text) > _MAX_INT_CHARS:
+            raise yaml.constructor.ConstructorError(
+                None, None, f'integer with {len(text)} characters (at most {_MAX_INT_CHARS})',
+                node.start_mark)
+        return super().construct_yaml_int(node)
+
+
+_StrictLoader.add_constructor('tag:yaml.org,2002:int', _StrictLoader.construct_yaml_int)
 
 
 # PyYAML follows YAML 1.1, where `1e-3` (no dot) is a string; YAML 1.2 and users read it as a
@@ -322,6 +376,11 @@ def _number(token: str, where: str, source: str, what: str) -> float:
     return float(token)
 
 
+def _is_id(token: str) -> bool:
+    """A CTU point id: an integer literal of reasonable length."""
+    return len(token) <= _MAX_INT_CHARS and _INT_RE.fullmatch(token) is not None
+
+
 def _xy_rows(section: _Section, source: str, allowed: tuple[int, ...],
              expected: str) -> list[tuple[int, list[float]]]:
     """Parse rows of numbers with one of the ``allowed`` column counts."""
@@ -337,8 +396,10 @@ def _xy_rows(section: _Section, source: str, allowed: tuple[int, ...],
     return out
 
 
-def _ring(rows: list[list[float]], scale: float) -> np.ndarray:
+def _ring(rows: list[list[float]], scale: float, source: str = '<map>',
+          what: str = 'ring') -> np.ndarray:
     ring = np.asarray(rows, dtype=np.float64).reshape(-1, 2) * scale
+    _check_magnitude(ring, source, InvalidMapError, lambda i: f'{what} point {i}')
     return _drop_closing_point(ring)
 
 
@@ -376,8 +437,9 @@ def _parse_simple(sections: list[_Section], source: str) -> MapFile:
             obstacles.append(rows)
     if boundary is None:
         _fail(InvalidMapError, source, None, 'no [BORDER] section')
-    return MapFile(boundary=_ring(boundary, scale),
-                   obstacles=tuple(_ring(rows, scale) for rows in obstacles),
+    return MapFile(boundary=_ring(boundary, scale, source, '[BORDER]'),
+                   obstacles=tuple(_ring(rows, scale, source, f'[OBSTACLE] {i}')
+                                   for i, rows in enumerate(obstacles)),
                    goals=None, frame_id='map', source=source)
 
 
@@ -395,7 +457,7 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
             seen.add(section.name)
         if section.name == 'MAP_POINTS':
             for number, tokens in section.rows:
-                if len(tokens) != 3 or not _INT_RE.fullmatch(tokens[0]):
+                if len(tokens) != 3 or not _is_id(tokens[0]):
                     _fail(InvalidMapError, source, f'line {number}',
                           f"[MAP_POINTS]: expected 'id x y', got {_short(' '.join(tokens))}")
                 point_id = int(tokens[0])
@@ -408,7 +470,7 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
         elif section.name in ('MAP_BORDER', 'MAP_OBSTACLE'):
             ids = []
             for number, tokens in section.rows:
-                if len(tokens) != 1 or not _INT_RE.fullmatch(tokens[0]):
+                if len(tokens) != 1 or not _is_id(tokens[0]):
                     _fail(InvalidMapError, source, f'line {number}',
                           f'[{section.name}]: expected one point id, '
                           f'got {_short(" ".join(tokens))}')
@@ -428,13 +490,14 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
                 _fail(InvalidMapError, source, f'line {number}',
                       f'[{section.name}]: unknown point id {point_id} (not in [MAP_POINTS])')
             rows.append(points[point_id])
-        return _ring(rows, scale)
+        return _ring(rows, scale, source, f'[{section.name}] starting at line {section.line}')
 
     boundary = next(resolve(s, ids) for s, ids in rings if s.name == 'MAP_BORDER')
     obstacles = tuple(resolve(s, ids) for s, ids in rings if s.name == 'MAP_OBSTACLE')
     goal_array = None
     if goals:
         goal_array = np.asarray(goals, dtype=np.float64).reshape(-1, 2) * scale
+        _check_magnitude(goal_array, source, InvalidMapError, lambda i: f'[CITY_POINTS] {i}')
     return MapFile(boundary=boundary, obstacles=obstacles, goals=goal_array, frame_id='map',
                    source=source)
 
@@ -453,15 +516,37 @@ def parse_map_text(text: str, source: str = '<map>') -> MapFile:
     return parse_map_dict(_load_yaml(text, source, InvalidMapError), source)
 
 
-def load_map(path: str | os.PathLike) -> MapFile:
-    """Load a map file (map YAML or a CTU text format, detected by content).
+def load_map(path: str | os.PathLike, *, free_threshold: int = DEFAULT_FREE_THRESHOLD,
+             min_obstacle_area: float = 0.0,
+             simplify_tolerance: float = DEFAULT_SIMPLIFY_TOLERANCE,
+             max_map_vertices: int | None = None,
+             cancelled: Callable[[], bool] | None = None) -> MapFile:
+    """Load a map file (map YAML, map_server YAML or a CTU text format, detected by content).
 
     CTU indexed-format coordinates are multiplied by :data:`INDEXED_FORMAT_SCALE` (0.01, the
     published maps are in centimetres); the simple format uses its ``[SCALE]`` (default 1.0).
-    Raises :class:`InvalidMapError` whose message starts with the path.
+
+    The keyword arguments apply to map_server maps only and are passed to
+    :func:`~tsp_mds_planner.io.occupancy_grid.grid_to_polygons` (see there); the other formats
+    ignore them. Raises :class:`InvalidMapError` whose message starts with the path.
     """
     source, text = _read_text(path, InvalidMapError)
-    return parse_map_text(text, source)
+    if _first_content_line(text).startswith('['):
+        return parse_map_text(text, source)
+    data = _load_yaml(text, source, InvalidMapError)
+    if not is_map_server_yaml(data):
+        return parse_map_dict(data, source)
+    grid = grid_from_yaml_data(data, source)
+    try:
+        polygons = grid_to_polygons(grid.cells, grid.resolution, grid.origin,
+                                    free_threshold=free_threshold,
+                                    min_obstacle_area=min_obstacle_area,
+                                    simplify_tolerance=simplify_tolerance,
+                                    max_map_vertices=max_map_vertices, cancelled=cancelled)
+    except InvalidMapError as err:
+        raise InvalidMapError(f'{source}: {err}') from None
+    return MapFile(boundary=polygons.boundary, obstacles=polygons.obstacles, goals=None,
+                   frame_id=grid.frame_id, source=source, grid=grid, conversion=polygons)
 
 
 # --------------------------------------------------------------------------------------------
@@ -521,7 +606,9 @@ def _parse_goal_lines(text: str, source: str) -> np.ndarray:
         goals.append((float(tokens[0]), float(tokens[1])))
     if not goals:
         _fail(InvalidGoalsError, source, None, 'no goals (only comments and blank lines)')
-    return np.asarray(goals, dtype=np.float64)
+    points = np.asarray(goals, dtype=np.float64)
+    _check_magnitude(points, source, InvalidGoalsError, lambda i: f'goal {i}')
+    return points
 
 
 def load_goals(path: str | os.PathLike) -> np.ndarray:

@@ -5,33 +5,70 @@ ROS-free: a grid is a ``(height, width)`` integer array in ``nav_msgs/msg/Occupa
 ``(x, y, yaw)`` of the corner of cell (0, 0).
 
 :func:`grid_to_polygons` turns the free cells (``0 <= value <= free_threshold``; unknown counts
-as obstacle) into a boundary ring and obstacle rings: every run of free cells in a row becomes a
-box, the boxes are merged with :func:`shapely.union_all`, the component with the most free area
-is kept, holes (obstacles) smaller than ``min_obstacle_area`` are filled, and the rings are
-simplified (Douglas-Peucker, topology preserving) with a tolerance of about one cell, which
-turns the staircase outlines into a few long edges. :func:`rasterize` renders a polygonal free
-space into a grid (cell centres inside the free space are free), for tests and for publishing a
-polygon map as an ``OccupancyGrid``.
+as obstacle) into a boundary ring and obstacle rings:
+
+1. Free cells that touch only at a corner (a 2x2 checkerboard) are resolved by marking one of
+   them occupied, so no two rings of the result share a point.
+2. The 4-connected free component with the most cells is kept (the others are counted).
+3. Obstacles (holes of the kept component) smaller than ``min_obstacle_area`` are filled. If the
+   remaining obstacles alone would need more than ``max_map_vertices`` vertices, the grid is
+   rejected here, before any polygon is built.
+4. The cell-edge outlines are traced (a numba kernel, row band by row band) into staircase rings
+   whose vertices are the corners, and simplified (Douglas-Peucker, topology preserving) with a
+   tolerance in metres, which turns the staircases into a few long edges.
+
+:func:`rasterize` renders a polygonal free space into a grid (cell centres inside the free space
+are free), for tests and for publishing a polygon map as an ``OccupancyGrid``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import Callable, NamedTuple, Sequence
 
+import numba as nb
 import numpy as np
+from scipy import ndimage
 import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
-from ..errors import InvalidMapError
+from ..errors import InvalidMapError, PrecomputeCancelled
+
+__all__ = [
+    'DEFAULT_FREE_THRESHOLD',
+    'DEFAULT_SIMPLIFY_TOLERANCE',
+    'GridPolygons',
+    'MAX_GRID_CELLS',
+    'UNKNOWN',
+    'grid_to_polygons',
+    'rasterize',
+]
 
 #: ``OccupancyGrid`` value of an unknown cell.
 UNKNOWN = -1
 #: Default largest occupancy value still treated as free (map_server publishes 0, 100 and -1).
 DEFAULT_FREE_THRESHOLD = 25
+#: Default outline simplification tolerance (m). Douglas-Peucker moves no outline point farther
+#: than this, so geodesics between goals stay within about this distance of the grid's; it also
+#: exceeds the 0.05 m cells of typical SLAM maps, which removes their staircases.
+DEFAULT_SIMPLIFY_TOLERANCE = 0.05
+#: Largest grid accepted (cells): 8192 x 8192. The conversion holds a few arrays of this size
+#: (labels are int32), so this bounds its memory to about 1.5 GB.
+MAX_GRID_CELLS = 8192 * 8192
+#: Vertices every ring keeps after topology-preserving simplification (a triangle), used for the
+#: early lower bound on the vertex count.
+_MIN_RING_VERTICES = 3
+#: Vertex-grid points the outline tracer visits between two polls of ``cancelled`` (about
+#: 0.05 s of kernel time, well inside the 0.3 s budget).
+_TRACE_CHUNK_POINTS = 4_000_000
+
+# Directions of a cell edge in the tracer (index into _STEP_X/_STEP_Y), -1 = no edge.
+_NO_EDGE = -1
+_STEP_X = np.array([1, 0, -1, 0], dtype=np.int64)   # +x, +y, -x, -y
+_STEP_Y = np.array([0, 1, 0, -1], dtype=np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +109,114 @@ class GridPolygons:
                 f'{self.dropped_components} smaller free components')
 
 
+class _TraceState(NamedTuple):
+    """Arrays the outline tracer reads and fills, kept between row bands."""
+
+    inside: np.ndarray    # (h + 2, w + 2) uint8: 1 = kept free space, with an outside frame
+    visited: np.ndarray   # (h + 3, w + 3) uint8: vertex already on a traced ring
+    xy: np.ndarray        # (capacity, 2) int64: ring corners in padded cell units
+    ring_end: np.ndarray  # (capacity,) int64: end index (exclusive) of ring r in xy
+    cursor: np.ndarray    # (2,) int64: corners written, rings written
+
+
+@nb.njit(cache=True, nogil=True)
+def _resolve_pinches(free: np.ndarray) -> int:
+    """Mark occupied one free cell of each 2x2 checkerboard until none is left.
+
+    Two free cells touching only at a corner would give rings that share a point; filling one of
+    them keeps every ring simple and the rings pairwise disjoint. Returns the cells filled.
+    """
+    height, width = free.shape
+    filled = 0
+    stack = np.empty(0, dtype=np.int64)
+    size = 0
+    for r in range(height - 1):
+        for c in range(width - 1):
+            a, b = free[r, c], free[r, c + 1]
+            lo, hi = free[r + 1, c], free[r + 1, c + 1]
+            if not ((a and hi and not b and not lo) or (b and lo and not a and not hi)):
+                continue
+            # Fill, then re-check the windows around the filled cell (depth-first worklist).
+            if size + 1 > stack.shape[0]:
+                grown = np.empty(2 * stack.shape[0] + 64, dtype=np.int64)
+                grown[:size] = stack[:size]
+                stack = grown
+            stack[size] = r * width + c
+            size += 1
+            while size > 0:
+                size -= 1
+                wr, wc = stack[size] // width, stack[size] % width
+                a, b = free[wr, wc], free[wr, wc + 1]
+                lo, hi = free[wr + 1, wc], free[wr + 1, wc + 1]
+                if a and hi and not b and not lo:
+                    fr, fc = wr, wc
+                elif b and lo and not a and not hi:
+                    fr, fc = wr, wc + 1
+                else:
+                    continue
+                free[fr, fc] = 0
+                filled += 1
+                for nr in range(max(fr - 1, 0), min(fr, height - 2) + 1):
+                    for nc in range(max(fc - 1, 0), min(fc, width - 2) + 1):
+                        if size + 1 > stack.shape[0]:
+                            grown = np.empty(2 * stack.shape[0] + 64, dtype=np.int64)
+                            grown[:size] = stack[:size]
+                            stack = grown
+                        stack[size] = nr * width + nc
+                        size += 1
+    return filled
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _out_edge(inside: np.ndarray, i: int, j: int) -> int:
+    """Direction of the boundary edge leaving vertex (x=j, y=i) with the inside on its left."""
+    bl, br = inside[i - 1, j - 1], inside[i - 1, j]
+    tl, tr = inside[i, j - 1], inside[i, j]
+    if tr and not br:
+        return 0
+    if tl and not tr:
+        return 1
+    if bl and not tl:
+        return 2
+    if br and not bl:
+        return 3
+    return _NO_EDGE
+
+
+@nb.njit(cache=True, nogil=True)
+def _trace_band(state: _TraceState, row_start: int, row_stop: int) -> None:
+    """Trace every ring whose lowest-leftmost vertex lies in vertex rows [row_start, row_stop).
+
+    Vertices are scanned row by row, so the first unvisited vertex of a ring is its
+    lowest-leftmost one, always a corner. Only corners (direction changes) are written.
+    """
+    inside, visited, xy, ring_end, cursor = state
+    width = inside.shape[1]
+    for i in range(max(row_start, 1), row_stop):
+        for j in range(1, width):
+            if visited[i, j]:
+                continue
+            d = _out_edge(inside, i, j)
+            if d == _NO_EDGE:
+                continue
+            n = cursor[0]
+            x, y = j, i
+            previous = -2  # the start vertex is a corner
+            while not visited[y, x]:
+                visited[y, x] = 1
+                d = _out_edge(inside, y, x)
+                if d != previous:
+                    xy[n, 0] = x
+                    xy[n, 1] = y
+                    n += 1
+                    previous = d
+                x += _STEP_X[d]
+                y += _STEP_Y[d]
+            ring_end[cursor[1]] = n
+            cursor[0] = n
+            cursor[1] += 1
+
+
 def _check_grid(grid, resolution: float) -> np.ndarray:
     try:
         cells = np.asarray(grid)
@@ -82,23 +227,14 @@ def _check_grid(grid, resolution: float) -> np.ndarray:
                               f'got shape {cells.shape}')
     if not np.issubdtype(cells.dtype, np.number):
         raise InvalidMapError('occupancy grid: data is not an array of numbers')
+    if cells.size > MAX_GRID_CELLS:
+        raise InvalidMapError(f'occupancy grid {cells.shape[1]}x{cells.shape[0]}: more than '
+                              f'{MAX_GRID_CELLS} cells')
     if not (isinstance(resolution, (int, float)) and math.isfinite(resolution)
             and resolution > 0):
         raise InvalidMapError(f'occupancy grid: resolution must be a finite number > 0, '
                               f'got {resolution!r}')
     return cells
-
-
-def _free_boxes(free: np.ndarray, resolution: float) -> list[Polygon]:
-    """One box per maximal run of free cells in a row, in grid-frame metres."""
-    height, width = free.shape
-    padded = np.zeros((height, width + 2), dtype=np.int8)
-    padded[:, 1:-1] = free
-    step = np.diff(padded, axis=1)
-    rows, starts = np.nonzero(step == 1)
-    _, ends = np.nonzero(step == -1)  # same row-major order as the starts
-    return list(shapely.box(starts * resolution, rows * resolution, ends * resolution,
-                            (rows + 1) * resolution))
 
 
 def _polygon_parts(geom: BaseGeometry) -> list[Polygon]:
@@ -109,17 +245,54 @@ def _polygon_parts(geom: BaseGeometry) -> list[Polygon]:
     return [p for g in getattr(geom, 'geoms', []) for p in _polygon_parts(g)]
 
 
-def _to_world(ring: np.ndarray, origin: Sequence[float]) -> np.ndarray:
+def _to_world(ring: np.ndarray, resolution: float, origin: Sequence[float]) -> np.ndarray:
     x0, y0, yaw = (float(v) for v in origin)
     c, s = math.cos(yaw), math.sin(yaw)
-    return np.column_stack([x0 + c * ring[:, 0] - s * ring[:, 1],
-                            y0 + s * ring[:, 0] + c * ring[:, 1]])
+    u, v = ring[:, 0] * resolution, ring[:, 1] * resolution
+    return np.column_stack([x0 + c * u - s * v, y0 + s * u + c * v])
+
+
+def _poller(cancelled: Callable[[], bool] | None) -> Callable[[], None]:
+    def poll() -> None:
+        if cancelled is not None and cancelled():
+            raise PrecomputeCancelled('occupancy grid conversion cancelled')
+    return poll
+
+
+def _trace_rings(inside: np.ndarray, poll: Callable[[], None]) -> tuple[np.ndarray, np.ndarray]:
+    """Corners (cell units) and ring ends of the outlines of ``inside`` (padded, pinch-free)."""
+    height, width = inside.shape
+    # A corner has at least one inside cell and one outside cell among its four.
+    window = (inside[:-1, :-1].astype(np.int8) + inside[:-1, 1:] + inside[1:, :-1]
+              + inside[1:, 1:])
+    capacity = int(np.count_nonzero((window > 0) & (window < 4))) + 1
+    del window
+    state = _TraceState(inside=inside, visited=np.zeros((height + 1, width + 1), np.uint8),
+                        xy=np.empty((capacity, 2), np.int64),
+                        ring_end=np.empty(capacity // 4 + 1, np.int64),
+                        cursor=np.zeros(2, np.int64))
+    band = max(1, _TRACE_CHUNK_POINTS // max(width, 1))
+    for row in range(0, height, band):
+        poll()
+        _trace_band(state, row, min(row + band, height))
+    return state.xy[:state.cursor[0]] - 1, state.ring_end[:state.cursor[1]].copy()
+
+
+def _signed_areas(xy: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Shoelace areas of the rings ``xy[ends[k-1]:ends[k]]`` (counter-clockwise > 0)."""
+    starts = np.concatenate([[0], ends[:-1]])
+    nxt = np.arange(1, len(xy) + 1)
+    nxt[ends - 1] = starts
+    x, y = xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64)
+    return 0.5 * np.add.reduceat(x * y[nxt] - x[nxt] * y, starts)
 
 
 def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.0, 0.0), *,
                      free_threshold: int = DEFAULT_FREE_THRESHOLD,
                      min_obstacle_area: float = 0.0,
-                     tolerance: float | None = None) -> GridPolygons:
+                     simplify_tolerance: float = DEFAULT_SIMPLIFY_TOLERANCE,
+                     max_map_vertices: int | None = None,
+                     cancelled: Callable[[], bool] | None = None) -> GridPolygons:
     """Extract the polygonal free space of an occupancy grid.
 
     Parameters
@@ -127,7 +300,7 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     grid:
         (height, width) occupancy values, row 0 at the origin (``OccupancyGrid.data`` reshaped);
         cells with ``0 <= value <= free_threshold`` are free, everything else (occupied, unknown
-        = -1) is an obstacle.
+        = -1) is an obstacle. At most :data:`MAX_GRID_CELLS` cells.
     resolution:
         Cell size (m).
     origin:
@@ -136,48 +309,97 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
         Largest occupancy value (0..100) that is free.
     min_obstacle_area:
         Holes of the free space with a smaller area (m^2) are filled (specks of noise).
-    tolerance:
-        Simplification tolerance (m); default one cell (``resolution``), 0 keeps the staircase.
+    simplify_tolerance:
+        Outline simplification tolerance (m, >= 0; 0 keeps the staircase): no outline point
+        moves farther than this.
+    max_map_vertices:
+        If given, reject the grid as soon as its obstacles alone need more vertices than this
+        (each ring keeps at least 3), before the polygons are built.
+    cancelled:
+        Polled during the conversion (at least every ~0.1 s of work); when it returns True the
+        conversion stops with :class:`~tsp_mds_planner.errors.PrecomputeCancelled`.
 
     Raises
     ------
     InvalidMapError
-        For a malformed grid or one without free cells.
+        For a malformed grid, one without free cells, or one over ``max_map_vertices``.
     """
     cells = _check_grid(grid, resolution)
+    resolution = float(resolution)
     if not 0 <= free_threshold <= 100:
         raise InvalidMapError(f'free_threshold must be in [0, 100], got {free_threshold}')
     if not (math.isfinite(min_obstacle_area) and min_obstacle_area >= 0):
         raise InvalidMapError(f'min_obstacle_area must be >= 0, got {min_obstacle_area}')
+    if not (math.isfinite(simplify_tolerance) and simplify_tolerance >= 0):
+        raise InvalidMapError(f'simplify_tolerance must be >= 0, got {simplify_tolerance}')
     if len(origin) != 3 or not all(math.isfinite(float(v)) for v in origin):
         raise InvalidMapError(f'occupancy grid: origin must be finite (x, y, yaw), got {origin}')
-    tol = float(resolution) if tolerance is None else float(tolerance)
-    free = (cells >= 0) & (cells <= free_threshold)
-    free_cells = int(free.sum())
+    poll = _poller(cancelled)
+    height, width = cells.shape
+    # An outside frame of obstacle cells: every ring then lies inside the padded array.
+    free = np.zeros((height + 2, width + 2), dtype=np.uint8)
+    free[1:-1, 1:-1] = (cells >= 0) & (cells <= free_threshold)
+    free_cells = int(np.count_nonzero(free))
     if free_cells == 0:
-        raise InvalidMapError(f'occupancy grid {cells.shape[1]}x{cells.shape[0]}: no free '
-                              f'cells (values 0..{free_threshold})')
+        raise InvalidMapError(f'occupancy grid {width}x{height}: no free cells '
+                              f'(values 0..{free_threshold})')
+    poll()
+    _resolve_pinches(free)
+    poll()
 
-    parts = _polygon_parts(shapely.union_all(_free_boxes(free, float(resolution))))
-    dropped_components = len(parts) - 1
-    kept = max(parts, key=lambda p: p.area)
-    holes = [h for h in kept.interiors if Polygon(h).area >= min_obstacle_area]
-    dropped_holes = len(kept.interiors) - len(holes)
-    # Tolerance 0 only removes collinear points: each ring then starts at a real corner (the
-    # simplifier keeps a ring's first point and could cut a corner next to a mid-edge start).
-    raw = Polygon(kept.exterior, holes).simplify(0.0, preserve_topology=True)
-    raw_vertices = len(raw.exterior.coords) - 1 + sum(len(h.coords) - 1 for h in raw.interiors)
-    poly = raw.simplify(tol, preserve_topology=True) if tol > 0 else raw
+    labels, count = ndimage.label(free)  # 4-connected: the free space is connected via edges
+    if count == 0:
+        raise InvalidMapError(f'occupancy grid {width}x{height}: no free cells left after '
+                              f'separating cells that touch only at a corner')
+    sizes = np.bincount(labels.ravel(), minlength=count + 1)
+    sizes[0] = 0
+    kept = int(np.argmax(sizes))
+    inside = labels == kept
+    del labels
+    poll()
+
+    # Holes = components of the rest that do not reach the outside frame.
+    holes, hole_count = ndimage.label(~inside)
+    hole_sizes = np.bincount(holes.ravel(), minlength=hole_count + 1)
+    outside = holes[0, 0]
+    hole_sizes[[0, outside]] = 0
+    small = (hole_sizes > 0) & (hole_sizes * resolution ** 2 < min_obstacle_area)
+    kept_holes = int(np.count_nonzero(hole_sizes > 0)) - int(np.count_nonzero(small))
+    if max_map_vertices is not None:
+        lower_bound = _MIN_RING_VERTICES * (kept_holes + 1)
+        if lower_bound > max_map_vertices:
+            cell_area = resolution ** 2
+            raise InvalidMapError(
+                f'occupancy grid {width}x{height}: {kept_holes} obstacles need at least '
+                f'{lower_bound} vertices, more than max_map_vertices={max_map_vertices} '
+                f'(min_obstacle_area={min_obstacle_area:g} m^2; one cell is {cell_area:g} m^2)')
+    if np.any(small):
+        inside |= small[holes]
+    del holes
+    poll()
+
+    xy, ends = _trace_rings(inside.view(np.uint8), poll)
+    del inside
+    rings = np.split(xy, ends[:-1])
+    shell_index = int(np.argmax(_signed_areas(xy, ends)))  # the only counter-clockwise ring
+    poly = Polygon(rings[shell_index], rings[:shell_index] + rings[shell_index + 1:])
+    poll()
+    tolerance_cells = float(simplify_tolerance) / resolution
+    if tolerance_cells > 0:
+        poly = poly.simplify(tolerance_cells, preserve_topology=True)
     if not poly.is_valid:  # the topology-preserving simplifier should not get here
         poly = max(_polygon_parts(shapely.make_valid(poly)), key=lambda p: p.area)
     poly = orient(poly, 1.0)
+    poll()
 
-    boundary = _to_world(np.asarray(poly.exterior.coords)[:-1], origin)
-    obstacles = tuple(_to_world(np.asarray(h.coords)[:-1], origin) for h in poly.interiors)
-    count = len(boundary) + sum(len(o) for o in obstacles)
-    return GridPolygons(boundary=boundary, obstacles=obstacles, num_vertices=count,
-                        raw_vertices=raw_vertices, free_cells=free_cells,
-                        dropped_obstacles=dropped_holes, dropped_components=dropped_components)
+    boundary = _to_world(np.asarray(poly.exterior.coords)[:-1], resolution, origin)
+    obstacles = tuple(_to_world(np.asarray(h.coords)[:-1], resolution, origin)
+                      for h in poly.interiors)
+    vertices = len(boundary) + sum(len(o) for o in obstacles)
+    return GridPolygons(boundary=boundary, obstacles=obstacles, num_vertices=vertices,
+                        raw_vertices=len(xy), free_cells=free_cells,
+                        dropped_obstacles=int(np.count_nonzero(small)),
+                        dropped_components=count - 1)
 
 
 def rasterize(free_space: BaseGeometry, resolution: float, *, margin: int = 1,
