@@ -370,10 +370,15 @@ def _split_sections(text: str, source: str) -> list[_Section]:
     return sections
 
 
-def _number(token: str, where: str, source: str, what: str) -> float:
+def _number(token: str, where: str, source: str, what: str,
+            error: ErrorType = InvalidMapError) -> float:
     if not _NUMBER_RE.fullmatch(token):
-        _fail(InvalidMapError, source, where, f'expected {what}, got {_short(token)}')
-    return float(token)
+        _fail(error, source, where, f'expected {what}, got {_short(token)}')
+    value = float(token)
+    if math.isinf(value) and 'inf' not in token.lower():
+        _fail(error, source, where, f'{what[2:] if what.startswith("a ") else what} '
+                                    f'{_short(token)} overflows a double')
+    return value
 
 
 def _is_id(token: str) -> bool:
@@ -603,7 +608,8 @@ def _parse_goal_lines(text: str, source: str) -> np.ndarray:
         if len(tokens) != 2 or not all(_NUMBER_RE.fullmatch(token) for token in tokens):
             _fail(InvalidGoalsError, source, f'line {number}',
                   f"expected 'x y' or 'x,y', got {_short(content)}")
-        goals.append((float(tokens[0]), float(tokens[1])))
+        goals.append(tuple(_number(token, f'line {number}', source, 'a coordinate',
+                                   InvalidGoalsError) for token in tokens))
     if not goals:
         _fail(InvalidGoalsError, source, None, 'no goals (only comments and blank lines)')
     points = np.asarray(goals, dtype=np.float64)

@@ -1,5 +1,9 @@
 """Command line planner ``tsp_mds_plan``: plan a tour on a map file, print it or its JSON.
 
+The map is our map YAML, a CTU text format or a map_server YAML (image + resolution + origin,
+converted to polygons as the node converts an ``OccupancyGrid``; ``--free-threshold``,
+``--min-obstacle-area`` and ``--simplify-tolerance`` control that conversion).
+
 Exit codes: 0 success, 2 bad input (one ``error: ...`` line on stderr), 1 internal error.
 """
 
@@ -13,6 +17,7 @@ from typing import Sequence
 
 from ..errors import PlannerInputError
 from ..io.map_files import load_goals, load_map
+from ..io.occupancy_grid import DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE
 from ..params import MapParams, REFINE_MODES, SolverParams
 from ..planner import TourPlanner
 from ..geometry.polygon_map import PolygonMap
@@ -32,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
         description='Plan a short collision-free closed tour through goals in a polygonal map '
                     '(SOM on an MDS embedding of geodesic distances).')
     p.add_argument('--map', required=True, metavar='MAP',
-                   help='map file: our YAML, or a CTU text format')
+                   help='map file: our YAML, a map_server YAML, or a CTU text format')
     p.add_argument('--goals', metavar='GOALS',
                    help="goals file (YAML 'goals:' list or 'x y' lines); default: the map's goals")
     p.add_argument('--refine', choices=REFINE_MODES, default=SolverParams.refine,
@@ -41,20 +46,47 @@ def build_parser() -> argparse.ArgumentParser:
                    help='dimension of the MDS embedding (default: %(default)s)')
     p.add_argument('--robot-radius', type=float, default=0.0, metavar='R',
                    help='inflate obstacles / shrink the boundary by R metres (default: 0)')
+    p.add_argument('--max-map-vertices', type=int, default=MapParams.max_map_vertices,
+                   metavar='N', help='reject maps with more free-space vertices '
+                                     '(default: %(default)s)')
+    grid = p.add_argument_group('map_server maps (occupancy grid conversion)')
+    # Defaults are filled in by run(): an option given for a polygon map is refused, not ignored.
+    grid.add_argument('--free-threshold', type=int, metavar='T',
+                      help=f'cells with occupancy 0..T are free (default: {DEFAULT_FREE_THRESHOLD})')
+    grid.add_argument('--min-obstacle-area', type=float, metavar='A',
+                      help='drop obstacles smaller than A square metres (default: 0)')
+    grid.add_argument('--simplify-tolerance', type=float, metavar='D',
+                      help='outline simplification tolerance in metres '
+                           f'(default: {DEFAULT_SIMPLIFY_TOLERANCE})')
     p.add_argument('--seed', type=int, default=0, metavar='S',
                    help='seed of all random choices (default: 0)')
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
-    p.add_argument('--plot', metavar='OUT.png', help='write a PNG of map, goals and tour')
+    p.add_argument('--plot', metavar='OUT.png',
+                   help='write a PNG of map, goals and tour to this file (written as named)')
     return p
 
 
 def run(args: argparse.Namespace) -> dict:
     """Plan for parsed arguments; return the JSON-ready result."""
-    map_file = load_map(args.map)
+    if args.plot:
+        from .plotting import check_output_path
+        try:
+            check_output_path(args.plot)  # before the work, not after it
+        except PlannerInputError as err:
+            raise PlannerInputError(f'--plot {err}') from None
+    grid_options = {name: value for name, value in (
+        ('free_threshold', args.free_threshold), ('min_obstacle_area', args.min_obstacle_area),
+        ('simplify_tolerance', args.simplify_tolerance)) if value is not None}
+    map_params = MapParams(embedding_dim=args.embedding_dim, robot_radius=args.robot_radius,
+                           max_map_vertices=args.max_map_vertices)
+    map_file = load_map(args.map, max_map_vertices=map_params.max_map_vertices, **grid_options)
+    if map_file.grid is None and grid_options:
+        option = '--' + next(iter(grid_options)).replace('_', '-')
+        raise PlannerInputError(f'{option} applies to map_server maps only; {args.map} is a '
+                                f'polygon map')
     goals = load_goals(args.goals) if args.goals else map_file.goals
     if goals is None:
         raise PlannerInputError(f'{args.map}: the map has no goals; give --goals')
-    map_params = MapParams(embedding_dim=args.embedding_dim, robot_radius=args.robot_radius)
     solver = SolverParams(refine=args.refine, seed=args.seed)
     t0 = time.perf_counter()
     pmap = PolygonMap.from_rings(map_file.boundary, map_file.obstacles,

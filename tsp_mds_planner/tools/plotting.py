@@ -6,7 +6,32 @@ import os
 
 import numpy as np
 
+from ..errors import PlannerInputError
 from ..geometry.polygon_map import PolygonMap
+
+
+def check_output_path(path: str | os.PathLike) -> str:
+    """Check that a PNG can be written to ``path`` (exactly that name); return it as a str.
+
+    The file is created if missing (and removed again), so a missing or read-only directory is
+    reported before any work is done. Raises :class:`PlannerInputError` with the reason.
+    """
+    name = os.fspath(path)
+    if os.path.isdir(name):
+        raise PlannerInputError(f'{name}: is a directory; give a file name such as '
+                                f'{os.path.join(name, "tour.png")}')
+    folder = os.path.dirname(name) or '.'
+    if not os.path.isdir(folder):
+        raise PlannerInputError(f'{name}: no such directory {folder}')
+    existed = os.path.exists(name)
+    try:
+        with open(name, 'ab'):
+            pass
+    except OSError as err:
+        raise PlannerInputError(f'{name}: cannot write: {err.strerror or err}') from None
+    if not existed:
+        os.remove(name)
+    return name
 
 
 def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
@@ -14,7 +39,9 @@ def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
               title: str = '') -> None:
     """Write a PNG of the free space (obstacles grey), the goals and the tour polyline.
 
-    Raises ImportError with an install hint when matplotlib is missing.
+    The file gets exactly the name given (no extension is appended). Raises ImportError with
+    an install hint when matplotlib is missing and :class:`PlannerInputError` when the file
+    cannot be written.
     """
     try:
         import matplotlib
@@ -54,5 +81,10 @@ def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(os.fspath(path))
-    plt.close(fig)
+    try:
+        fig.savefig(os.fspath(path), format='png')
+    except OSError as err:
+        raise PlannerInputError(f'{os.fspath(path)}: cannot write: {err.strerror or err}') \
+            from None
+    finally:
+        plt.close(fig)
