@@ -310,3 +310,208 @@ def test_goals_errors(tmp_path, text, pattern):
     with pytest.raises(InvalidGoalsError, match=re.escape(str(path)) + ': ' + pattern) as info:
         load_goals(path)
     check_message(str(info.value), str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+# map_server YAML + image
+
+SHARED_REAL = Path(__file__).resolve().parents[1] / '..' / 'shared' / 'maps' / 'real'
+REAL_MAPS = ('diag_basement', 'nav2_depot', 'nav2_tb3_sandbox', 'nav2_warehouse', 'tb3_world')
+
+
+def _needs_shared_maps() -> Path:
+    if not SHARED_REAL.is_dir():
+        pytest.skip(f'the shared real maps are not here ({SHARED_REAL.resolve()} is absent)')
+    return SHARED_REAL
+
+
+def _nav2_reference(pixels: np.ndarray, alpha: np.ndarray | None, negate: bool, free: float,
+                    occupied: float, mode: str) -> np.ndarray:
+    """nav2_map_server's loadMapFromFile, pixel by pixel, for 8-bit RGB(A) pixels."""
+    height, width = pixels.shape[:2]
+    out = np.zeros((height, width), dtype=np.int8)
+    for y in range(height):
+        for x in range(width):
+            channels = [float(v) * 257.0 for v in pixels[y, x]]
+            if mode == 'trinary' and alpha is not None:
+                channels.append(float(alpha[y, x]) * 257.0)
+            shade = (sum(channels) / len(channels)) / 65535.0
+            occ = shade if negate else 1.0 - shade
+            if mode == 'trinary':
+                cell = 100 if occupied < occ else 0 if occ < free else -1
+            elif mode == 'scale':
+                if alpha is not None and alpha[y, x] != 255:
+                    cell = -1
+                elif occupied < occ:
+                    cell = 100
+                elif occ < free:
+                    cell = 0
+                else:
+                    cell = int(np.rint((occ - free) / (occupied - free) * 100.0))
+            else:
+                percent = round(shade * 255)
+                cell = percent if 0 <= percent <= 100 else -1
+            out[height - y - 1, x] = cell  # image row 0 is the top of the map
+    return out
+
+
+def _map_server_yaml(tmp_path: Path, image: str, **fields) -> Path:
+    data = {'image': image, 'resolution': 0.1, 'origin': [1.0, -2.0, 0.5], 'negate': 0,
+            'occupied_thresh': 0.65, 'free_thresh': 0.196, **fields}
+    path = tmp_path / 'map.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize('mode', ['trinary', 'scale', 'raw'])
+@pytest.mark.parametrize('negate', [0, 1])
+@pytest.mark.parametrize('kind', ['L', 'LA', 'RGB', 'RGBA'])
+def test_map_server_pixels_follow_nav2_rules(tmp_path, mode, negate, kind):
+    """Every pixel becomes the cell nav2_map_server's loader would make of it."""
+    from PIL import Image
+
+    from tsp_mds_planner.io.map_server import load_occupancy_grid
+
+    rng = np.random.default_rng(7)
+    size = (9, 13)
+    channels = {'L': 1, 'LA': 2, 'RGB': 3, 'RGBA': 4}[kind]
+    raw = rng.integers(0, 256, (*size, channels), dtype=np.uint8)
+    raw[0, :4, :] = [[0], [205], [254], [255]][:4] if channels == 1 else raw[0, :4, :]
+    if kind in ('LA', 'RGBA'):
+        raw[1, :3, -1] = [255, 0, 128]  # opaque, transparent, half
+    image = Image.fromarray(raw[..., 0] if channels == 1 else raw, mode=kind)
+    image.save(tmp_path / 'map.png')
+    path = _map_server_yaml(tmp_path, 'map.png', mode=mode, negate=negate)
+    grid = load_occupancy_grid(path)
+    colour = raw[..., :1].repeat(3, axis=2) if kind in ('L', 'LA') else raw[..., :3]
+    alpha = raw[..., -1] if kind in ('LA', 'RGBA') else None
+    expected = _nav2_reference(colour, alpha, bool(negate), 0.196, 0.65, mode)
+    np.testing.assert_array_equal(grid.cells, expected)
+    assert grid.cells.dtype == np.int8 and grid.resolution == 0.1
+    assert grid.origin == (1.0, -2.0, 0.5) and grid.frame_id == 'map'
+
+
+def test_map_saver_pgm_golden_values(tmp_path):
+    """map_saver's 0/205/254 become occupied/unknown/free; the top image row is the last row."""
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n3 2\n255\n' + bytes([0, 205, 254, 254, 254, 254]))
+    path = _map_server_yaml(tmp_path, 'm.pgm')
+    from tsp_mds_planner.io.map_server import load_occupancy_grid
+    np.testing.assert_array_equal(load_occupancy_grid(path).cells, [[0, 0, 0], [100, -1, 0]])
+    # free_thresh 0.25 (nav2's depot map) reads 205 as free: occ = 50/255 < 0.25.
+    path = _map_server_yaml(tmp_path, 'm.pgm', free_thresh=0.25)
+    np.testing.assert_array_equal(load_occupancy_grid(path).cells[1], [100, 0, 0])
+
+
+def test_map_server_map_gives_the_node_conversion(tmp_path):
+    """load_map of a map_server YAML equals grid_to_polygons of its grid (the node's path)."""
+    from PIL import Image
+
+    from tsp_mds_planner.io.map_server import load_occupancy_grid
+    from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
+
+    pixels = np.full((40, 60), 254, dtype=np.uint8)
+    pixels[:, :2] = pixels[:2, :] = pixels[-2:, :] = pixels[:, -2:] = 0
+    pixels[10:20, 15:30] = 0
+    pixels[25:28, 40:45] = 205
+    Image.fromarray(pixels).save(tmp_path / 'rooms.pgm')
+    absolute = tmp_path / 'rooms.pgm'
+    path = _map_server_yaml(tmp_path, str(absolute))  # an absolute image path works too
+    mapfile = load_map(path, min_obstacle_area=0.01)
+    grid = load_occupancy_grid(path)
+    direct = grid_to_polygons(grid.cells, grid.resolution, grid.origin, min_obstacle_area=0.01)
+    np.testing.assert_array_equal(mapfile.boundary, direct.boundary)
+    assert len(mapfile.obstacles) == len(direct.obstacles) == 2
+    for a, b in zip(mapfile.obstacles, direct.obstacles):
+        np.testing.assert_array_equal(a, b)
+    assert mapfile.goals is None and mapfile.frame_id == 'map' and mapfile.source == str(path)
+    assert mapfile.grid is not None and mapfile.conversion.num_vertices == 12
+
+
+@pytest.mark.parametrize('fields, match', [
+    ({'image': None}, 'image: expected a file name'),
+    ({'resolution': 0}, 'resolution: expected a finite number > 0'),
+    ({'origin': [0, 0]}, r'origin: expected \[x, y, yaw\]'),
+    ({'negate': 2}, 'negate: expected 0 or 1'),
+    ({'occupied_thresh': 1.5}, r'occupied_thresh: expected a number in \[0, 1\]'),
+    ({'free_thresh': 0.9}, 'free_thresh: 0.9 is above occupied_thresh 0.65'),
+    ({'mode': 'fancy'}, 'mode: expected one of trinary, scale, raw'),
+    ({'mode': 'scale', 'free_thresh': 0.65}, 'free_thresh: mode scale needs free_thresh below'),
+    ({'image': 'absent.pgm'}, 'image: .*absent.pgm: no such file'),
+    ({'image': 'notes.txt'}, 'image: .*notes.txt: not an image Pillow can read'),
+])
+def test_bad_map_server_yaml_is_rejected_with_the_key(tmp_path, fields, match):
+    """Each malformed map_server field or image gives one line naming the file and key."""
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n1 1\n255\n\xfe')
+    (tmp_path / 'notes.txt').write_text('not an image\n')
+    path = _map_server_yaml(tmp_path, **{'image': 'm.pgm', **fields})
+    with pytest.raises(InvalidMapError, match=f'^{re.escape(str(path))}: {match}'):
+        load_map(path)
+
+
+def test_map_server_yaml_without_a_required_key(tmp_path):
+    """A YAML with an image key but no resolution is reported as a map_server YAML."""
+    path = write(tmp_path, 'm.yaml', 'image: m.pgm\norigin: [0, 0, 0]\n')
+    with pytest.raises(InvalidMapError, match="map_server YAML without 'resolution', 'negate'"):
+        load_map(path)
+
+
+def test_oversized_images_are_refused_before_decoding(tmp_path, monkeypatch):
+    """An image with more pixels than the grid limit is refused by its header alone."""
+    from tsp_mds_planner.io import map_server
+
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n30 20\n255\n' + bytes(600))
+    monkeypatch.setattr(map_server, 'MAX_GRID_CELLS', 599)
+    with pytest.raises(InvalidMapError, match='30x20 pixels, more than the limit of 599'):
+        load_map(_map_server_yaml(tmp_path, 'm.pgm'))
+
+
+@pytest.mark.parametrize('name', REAL_MAPS)
+def test_real_map_server_maps_load_and_build(name):
+    """Each shared map_server map converts to a valid PolygonMap with radius 0 and 0.2."""
+    from tsp_mds_planner import PolygonMap
+
+    mapfile = load_map(_needs_shared_maps() / f'{name}.yaml', max_map_vertices=5000)
+    assert mapfile.goals is None and mapfile.frame_id == 'map'
+    assert mapfile.conversion.num_vertices < mapfile.conversion.raw_vertices / 2
+    for radius in (0.0, 0.2):
+        pmap = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, robot_radius=radius)
+        assert 3 <= pmap.num_vertices <= 5000
+
+
+# ---------------------------------------------------------------------------------------------
+# Input limits
+
+
+def test_text_files_larger_than_the_limit_are_refused(tmp_path, monkeypatch):
+    """A map or goals file over MAX_TEXT_BYTES is refused by size, without reading it all."""
+    from tsp_mds_planner.io import map_files
+
+    monkeypatch.setattr(map_files, 'MAX_TEXT_BYTES', 100)
+    path = write(tmp_path, 'm.yaml', 'boundary: [[0, 0], [1, 0], [1, 1]]\n' + '#' * 100)
+    with pytest.raises(InvalidMapError, match='larger than the limit of 100 bytes'):
+        load_map(path)
+    with pytest.raises(InvalidGoalsError, match='larger than the limit of 100 bytes'):
+        load_goals(path)
+
+
+@pytest.mark.parametrize('name, text, match', [
+    ('m.yaml', 'boundary: [[0, 0], [1' + '0' * 5000 + ', 0], [1, 1]]\n',
+     'line 1, column 21: YAML syntax error: integer with 5001 characters'),
+    ('m.txt', '[INFO]\n[MAP_POINTS]\n' + '1' * 5000 + ' 0 0\n', "line 3: .*expected 'id x y'"),
+    ('m.txt', '[BORDER]\n0 0\n1' + '0' * 400 + ' 0\n1 1\n', 'line 3: .* overflows a double'),
+    ('m.yaml', 'boundary: [[0, 0], [1e200, 0], [1, 1]]\n',
+     r'boundary\[1\]: coordinate .* out of range: .* overflow'),
+    ('m.txt', '[BORDER]\n0 0\n1e200 0\n1 1\n', r'\[BORDER\] point 1: coordinate .* overflow'),
+])
+def test_overlong_and_overflowing_numbers_are_named(tmp_path, name, text, match):
+    """Huge integers and coordinates that would overflow give a one-line reason, not a crash."""
+    with pytest.raises(InvalidMapError, match=match):
+        load_map(write(tmp_path, name, text))
+
+
+def test_overflowing_goal_coordinates_are_named(tmp_path):
+    """Goals of 1e200 or a 400-digit number are refused as out of range."""
+    with pytest.raises(InvalidGoalsError, match='goal 1: coordinate .* out of range'):
+        load_goals(write(tmp_path, 'g.txt', '1 1\n1e200 2\n'))
+    with pytest.raises(InvalidGoalsError, match='line 2: coordinate .* overflows a double'):
+        load_goals(write(tmp_path, 'g.txt', '1 1\n1' + '0' * 400 + ' 2\n'))

@@ -264,10 +264,15 @@ def load_occupancy_grid(path: str | os.PathLike) -> OccupancyGridMap:
 
     Raises :class:`InvalidMapError` whose message starts with the path.
     """
-    from .map_files import _load_yaml, _read_text  # map_files imports this module
+    from .map_files import _first_content_line, _load_yaml, _read_text  # imports this module
 
     source, text = _read_text(path, InvalidMapError)
-    return grid_from_yaml_data(_load_yaml(text, source, InvalidMapError), source)
+    data = None
+    if not _first_content_line(text).startswith('['):  # not a CTU text map
+        data = _load_yaml(text, source, InvalidMapError)
+    if not is_map_server_yaml(data):
+        _fail(source, None, "not a map_server map (a YAML with an 'image' key)")
+    return grid_from_yaml_data(data, source)
 
 
 def grid_from_yaml_data(data: Any, source: str) -> OccupancyGridMap:

@@ -1,12 +1,20 @@
 """Executables that feed the planner from files: ``polygon_map_publisher`` and ``goals_publisher``.
 
-``polygon_map_publisher`` (node ``polygon_map_publisher``) loads a map file (our YAML or a CTU
-text format, see :func:`~.map_io.load_map`) named by the parameter ``map_file`` and publishes it
-latched (reliable + transient_local, depth 1) on ``polygon_map`` in the package's encoding
-(:func:`~.ros_messages.encode_polygon_map`). It checks the file every ``poll_period`` seconds
-and republishes when its content changes. A bad or missing file is logged once per change and
-never stops the node (the last good map stays latched); a file that loads but is not a valid
-map (the rules of :class:`~.polygon_map.PolygonMap`) is not published either.
+``polygon_map_publisher`` (node ``polygon_map_publisher``) loads a map file (our YAML, a
+map_server YAML or a CTU text format, see :func:`~tsp_mds_planner.io.map_files.load_map`) named
+by the parameter ``map_file`` and publishes it latched (reliable + transient_local, depth 1):
+
+- ``publish_as: polygon`` (default): on ``polygon_map`` in the package's encoding
+  (:func:`~.messages.encode_polygon_map`); a map_server map is converted to polygons first with
+  ``free_threshold``, ``min_obstacle_area`` and ``simplify_tolerance`` (the node's conversion).
+- ``publish_as: occupancy_grid``: a map_server map as ``nav_msgs/msg/OccupancyGrid`` on ``map``,
+  cell for cell what nav2_map_server would publish, so the node with ``map_topic_type:
+  occupancy_grid`` runs without map_server. Other map formats are refused (logged).
+
+It checks the file (and a map_server map's image) every ``poll_period`` seconds and republishes
+when it changes. A bad or missing file is logged once per change and never stops the node (the
+last good map stays latched); a file that loads but is not a valid map (the rules of
+:class:`~tsp_mds_planner.geometry.polygon_map.PolygonMap`) is not published either.
 
 ``goals_publisher`` (node ``goals_publisher``) loads a goals file (``goals_file``: YAML with
 ``goals:``, a map file with goals, or ``x y`` lines; see :func:`~.map_io.load_goals`), waits
@@ -23,17 +31,27 @@ import sys
 import time
 from typing import Any, Sequence
 
+from array import array
+import os
+
 from geometry_msgs.msg import PolygonStamped, PoseArray
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from ..errors import PlannerInputError
-from ..io.map_files import load_goals, load_map
+from ..errors import InvalidParameterError, PlannerInputError
 from ..geometry.polygon_map import PolygonMap
-from .messages import encode_polygon_map, GOALS_QOS, MAP_QOS, xy_to_pose_array
+from ..io.map_files import load_goals, load_map
+from ..io.map_server import is_map_server_yaml, load_occupancy_grid, OccupancyGridMap
+from ..io.occupancy_grid import DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE
+from .messages import (encode_polygon_map, GOALS_QOS, make_header, MAP_QOS, xy_to_pose_array,
+                       yaw_to_quaternion)
+
+#: Values of polygon_map_publisher's ``publish_as`` parameter.
+PUBLISH_AS = ('polygon', 'occupancy_grid')
 
 
 def _seconds(description: str, low: float, high: float) -> ParameterDescriptor:
@@ -41,20 +59,75 @@ def _seconds(description: str, low: float, high: float) -> ParameterDescriptor:
         FloatingPointRange(from_value=low, to_value=high, step=0.0)])
 
 
+def encode_occupancy_grid(grid: OccupancyGridMap, frame_id: str, stamp) -> OccupancyGrid:
+    """Return ``grid`` as a ``nav_msgs/msg/OccupancyGrid`` stamped ``stamp`` in ``frame_id``."""
+    msg = OccupancyGrid(header=make_header(frame_id, stamp))
+    height, width = grid.cells.shape
+    msg.info.map_load_time = stamp
+    msg.info.resolution = float(grid.resolution)
+    msg.info.width, msg.info.height = int(width), int(height)
+    msg.info.origin.position.x, msg.info.origin.position.y = map(float, grid.origin[:2])
+    msg.info.origin.orientation = yaw_to_quaternion(float(grid.origin[2]))
+    msg.data = array('b', grid.cells.astype('int8', copy=False).tobytes())
+    return msg
+
+
+def _file_digest(name: str) -> str:
+    """Digest of a map file and, for a map_server YAML, of its image's size and time."""
+    raw = Path(name).read_bytes()
+    digest = hashlib.sha256(raw)
+    try:
+        import yaml
+        data = yaml.safe_load(raw)
+    except Exception:  # noqa: B902 - not YAML: the loader reports it
+        data = None
+    if is_map_server_yaml(data) and isinstance(data['image'], str):
+        image = os.path.join(os.path.dirname(name), data['image'])
+        try:
+            info = os.stat(image)
+            digest.update(f'{image} {info.st_size} {info.st_mtime_ns}'.encode())
+        except OSError as err:
+            digest.update(f'{image} unreadable: {err}'.encode())
+    return digest.hexdigest()
+
+
 class PolygonMapPublisher(Node):
-    """Publishes a map file latched on ``polygon_map`` and republishes it when it changes."""
+    """Publishes a map file latched (as polygons or a grid) and republishes it when it changes."""
 
     def __init__(self, **kwargs: Any) -> None:
-        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node`."""
+        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node`.
+
+        Raises :class:`InvalidParameterError` for a ``publish_as`` not in :data:`PUBLISH_AS`.
+        """
         super().__init__('polygon_map_publisher', **kwargs)
         self.declare_parameter('map_file', '', ParameterDescriptor(
-            description='Map file to publish: map YAML or a CTU text format.'))
+            description='Map file to publish: map YAML, map_server YAML or a CTU text format.'))
         self.declare_parameter('frame_id', '', ParameterDescriptor(
             description="Frame of the published map; empty = the file's frame_id."))
         self.declare_parameter('poll_period', 1.0, _seconds(
             'Seconds between checks of the file for changes (0 = publish once, never check).',
             0.0, 3600.0))
-        self._pub = self.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
+        self.declare_parameter('publish_as', 'polygon', ParameterDescriptor(
+            description='polygon: PolygonStamped on polygon_map; occupancy_grid: a map_server '
+                        'map as nav_msgs/OccupancyGrid on map. Read-only.', read_only=True))
+        self.declare_parameter('free_threshold', DEFAULT_FREE_THRESHOLD, ParameterDescriptor(
+            description='map_server maps as polygons: cells 0..free_threshold are free.',
+            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
+        self.declare_parameter('min_obstacle_area', 0.0, _seconds(
+            'map_server maps as polygons: obstacles below this area (m^2) are dropped.',
+            0.0, 1e12))
+        self.declare_parameter('simplify_tolerance', DEFAULT_SIMPLIFY_TOLERANCE, _seconds(
+            'map_server maps as polygons: outline simplification tolerance (m).', 0.0, 1e3))
+        self.publish_as = str(self.get_parameter('publish_as').value)
+        if self.publish_as not in PUBLISH_AS:
+            raise InvalidParameterError(f'publish_as must be one of {", ".join(PUBLISH_AS)}, '
+                                        f'got {self.publish_as!r}')
+        if self.publish_as == 'polygon':
+            self.topic = 'polygon_map'
+            self._pub = self.create_publisher(PolygonStamped, self.topic, MAP_QOS)
+        else:
+            self.topic = 'map'
+            self._pub = self.create_publisher(OccupancyGrid, self.topic, MAP_QOS)
         self._digest: str | None = None  # of the last file content seen (good or bad)
         self.published = 0
         self.check()
@@ -71,32 +144,52 @@ class PolygonMapPublisher(Node):
                 self._digest = ''
             return False
         try:
-            digest = hashlib.sha256(Path(name).read_bytes()).hexdigest()
+            digest = _file_digest(name)
         except OSError as err:
             digest = f'unreadable: {err}'
         if digest == self._digest:
             return False
         self._digest = digest
         try:
-            mapfile = load_map(name)
-            # The planner would reject a geometrically invalid map: do not publish it.
-            PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles,
-                                  max_map_vertices=sys.maxsize)
+            msg, frame, content = (self._grid_message(name) if self.publish_as == 'occupancy_grid'
+                                   else self._polygon_message(name))
         except PlannerInputError as err:
             self.get_logger().error(f'map not published: {err}'
                                     + (' (the previous map stays latched)' if self.published
                                        else ''))
             return False
-        frame = str(self.get_parameter('frame_id').value) or mapfile.frame_id
-        self._pub.publish(encode_polygon_map(mapfile.boundary, mapfile.obstacles, frame,
-                                             self.get_clock().now().to_msg()))
+        self._pub.publish(msg)
         self.published += 1
         what = 'published' if self.published == 1 else 'changed: republished'
-        self.get_logger().info(
-            f'{name} {what} on {self.resolve_topic_name("polygon_map")}: boundary with '
-            f'{len(mapfile.boundary)} points, {len(mapfile.obstacles)} obstacles, frame '
-            f'"{frame}"')
+        self.get_logger().info(f'{name} {what} on {self.resolve_topic_name(self.topic)}: '
+                               f'{content}, frame "{frame}"')
         return True
+
+    def _frame(self, default: str) -> str:
+        return str(self.get_parameter('frame_id').value) or default
+
+    def _polygon_message(self, name: str) -> tuple[PolygonStamped, str, str]:
+        mapfile = load_map(
+            name, free_threshold=int(self.get_parameter('free_threshold').value),
+            min_obstacle_area=float(self.get_parameter('min_obstacle_area').value),
+            simplify_tolerance=float(self.get_parameter('simplify_tolerance').value))
+        # The planner would reject a geometrically invalid map: do not publish it.
+        PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, max_map_vertices=sys.maxsize)
+        frame = self._frame(mapfile.frame_id)
+        msg = encode_polygon_map(mapfile.boundary, mapfile.obstacles, frame,
+                                 self.get_clock().now().to_msg())
+        content = (f'boundary with {len(mapfile.boundary)} points, {len(mapfile.obstacles)} '
+                   f'obstacles')
+        if mapfile.conversion is not None:
+            content += f' (from an occupancy grid: {mapfile.conversion.summary()})'
+        return msg, frame, content
+
+    def _grid_message(self, name: str) -> tuple[OccupancyGrid, str, str]:
+        grid = load_occupancy_grid(name)
+        frame = self._frame(grid.frame_id)
+        height, width = grid.cells.shape
+        msg = encode_occupancy_grid(grid, frame, self.get_clock().now().to_msg())
+        return msg, frame, f'occupancy grid {width}x{height} at {grid.resolution:g} m'
 
 
 class GoalsPublisher(Node):
@@ -141,19 +234,24 @@ class GoalsPublisher(Node):
 
 
 def map_publisher_main(args: Sequence[str] | None = None) -> int:
-    """Run ``polygon_map_publisher`` until Ctrl-C or an external shutdown (exit code 0)."""
+    """Run ``polygon_map_publisher`` until Ctrl-C or an external shutdown (exit code 0; 2 for
+    a bad parameter)."""
     rclpy.init(args=args)
     node = None
+    code = 0
     try:
         node = PolygonMapPublisher()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except PlannerInputError as err:
+        print(f'polygon_map_publisher: {err}', file=sys.stderr)
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
 def goals_publisher_main(args: Sequence[str] | None = None) -> int:
