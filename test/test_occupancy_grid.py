@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from shapely.geometry import Polygon
 
-from tsp_mds_planner import GeodesicMetric, InvalidMapError, load_map, PolygonMap
+from tsp_mds_planner import (GeodesicMetric, InvalidMapError, load_map, PolygonMap,
+                             PrecomputeCancelled)
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, rasterize, UNKNOWN
 
 REPO = Path(__file__).resolve().parents[1]
@@ -145,3 +147,156 @@ def test_rasterize_marks_cell_centres_inside_the_free_space():
     assert origin == (-0.5, -0.5, 0.0)
     assert grid.shape == (4, 6) and grid.dtype == np.int8
     assert (grid == 0).sum() == 8 and set(np.unique(grid)) == {0, 100}
+
+
+def _cell_union(free: np.ndarray) -> Polygon:
+    """Reference: the largest part of the union of one unit box per free cell."""
+    rows, cols = np.nonzero(free)
+    union = shapely.union_all(shapely.box(cols, rows, cols + 1, rows + 1))
+    parts = [union] if isinstance(union, Polygon) else list(union.geoms)
+    return max(parts, key=lambda p: p.area)
+
+
+def _has_pinch(free: np.ndarray) -> bool:
+    a, b, c, d = free[:-1, :-1], free[:-1, 1:], free[1:, :-1], free[1:, 1:]
+    return bool(np.any((a & d & ~b & ~c) | (b & c & ~a & ~d)))
+
+
+def test_traced_outline_is_the_union_of_free_cells():
+    """Without simplification the rings bound exactly the union of the kept free cells."""
+    rng = np.random.default_rng(3)
+    compared = 0
+    for _ in range(200):
+        shape = tuple(rng.integers(3, 30, 2))
+        grid = np.where(rng.random(shape) < rng.uniform(0.01, 0.12), 100, 0).astype(np.int8)
+        if _has_pinch(grid == 0) or not (grid == 0).any():
+            continue
+        polygons = grid_to_polygons(grid, 1.0, simplify_tolerance=0.0)
+        converted = Polygon(polygons.boundary, polygons.obstacles)
+        assert converted.is_valid
+        assert converted.symmetric_difference(_cell_union(grid == 0)).area < 1e-9
+        assert polygons.raw_vertices == polygons.num_vertices
+        compared += 1
+    assert compared > 50
+
+
+def test_cells_touching_at_a_corner_give_disjoint_simple_rings():
+    """Checkerboard corners are resolved: rings are simple and share no point with each other."""
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        shape = tuple(rng.integers(4, 40, 2))
+        grid = np.where(rng.random(shape) < rng.uniform(0.05, 0.45), 100, 0).astype(np.int8)
+        grid[rng.random(shape) < 0.01] = UNKNOWN
+        if not (grid == 0).any():
+            continue
+        polygons = grid_to_polygons(grid, 0.05, simplify_tolerance=0.0)
+        rings = [shapely.LinearRing(r) for r in (polygons.boundary, *polygons.obstacles)]
+        assert all(r.is_simple for r in rings)
+        tree = shapely.STRtree(rings)
+        pairs = tree.query(rings, predicate='intersects')
+        assert np.all(pairs[0] == pairs[1]), 'two rings touch'
+        # The free space only shrinks: every converted point lies in a free cell.
+        rows, cols = np.nonzero(grid == 0)
+        cells = shapely.union_all(shapely.box(cols, rows, cols + 1, rows + 1))
+        converted = shapely.affinity.scale(Polygon(polygons.boundary, polygons.obstacles),
+                                           20.0, 20.0, origin=(0, 0))
+        assert converted.difference(cells).area < 1e-9
+
+
+def test_reproduced_corner_grid_converts_to_disjoint_rings():
+    """The shared 16x16 corner-touching grid gives simple, pairwise disjoint rings."""
+    path = REPO / '..' / 'shared' / 'repro' / 'cdt_crash_grid16.txt'
+    if not path.is_file():
+        pytest.skip(f'the shared reproduction grid is not here ({path.resolve()} is absent)')
+    polygons = grid_to_polygons(np.loadtxt(path, dtype=np.int8), 0.05, (0, 0, 0))
+    rings = [shapely.LinearRing(r) for r in (polygons.boundary, *polygons.obstacles)]
+    assert all(r.is_simple for r in rings)
+    for i, a in enumerate(rings):
+        assert all(not a.intersects(b) for b in rings[i + 1:])
+
+
+def test_simplify_tolerance_is_in_metres():
+    """Upsampled x2 and x4, a map keeps its vertex count and its geodesics within 5 cm."""
+    res = 0.05
+    mapfile = load_map(REPO / 'config' / 'maps' / 'ctu' / 'potholes17.yaml')
+    exact = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles)
+    grid, origin = rasterize(exact.free_space, res)
+    goals = _free_points(exact.free_space.buffer(-3 * res), 25, seed=2)
+    counts, distances = [], []
+    for k in (1, 2, 4):
+        fine = np.repeat(np.repeat(grid, k, axis=0), k, axis=1)
+        polygons = grid_to_polygons(fine, res / k, origin, max_map_vertices=5000)
+        pmap = PolygonMap.from_rings(polygons.boundary, polygons.obstacles)
+        metric = GeodesicMetric.build(pmap)
+        counts.append(pmap.num_vertices)
+        distances.append(metric.distance_matrix(metric.point_set(goals)))
+    assert max(counts) <= 1.5 * counts[0], counts
+    for d in distances[1:]:
+        assert np.abs(d - distances[0]).max() <= 0.05
+
+
+def test_zero_tolerance_keeps_the_staircase():
+    """simplify_tolerance 0 keeps every corner of a diagonal staircase; the default removes it."""
+    grid = np.zeros((20, 20), dtype=np.int8)
+    grid[np.tril_indices(20, -1)] = 100  # free above the diagonal: a 19-step staircase
+    staircase = grid_to_polygons(grid, 0.05, simplify_tolerance=0.0)
+    simplified = grid_to_polygons(grid, 0.05)
+    assert staircase.num_vertices == 4 + 2 * 19  # the 4 outer corners and 2 per step
+    assert simplified.num_vertices == 4
+
+
+@pytest.mark.parametrize('keyword, value, match', [
+    ('simplify_tolerance', -0.1, 'simplify_tolerance must be >= 0'),
+    ('simplify_tolerance', float('nan'), 'simplify_tolerance must be >= 0'),
+    ('min_obstacle_area', -1.0, 'min_obstacle_area must be >= 0'),
+    ('free_threshold', 101, r'free_threshold must be in \[0, 100\]'),
+])
+def test_bad_conversion_parameters_are_rejected(keyword, value, match):
+    """Out-of-range conversion parameters raise InvalidMapError naming the parameter."""
+    with pytest.raises(InvalidMapError, match=match):
+        grid_to_polygons(np.zeros((4, 4)), 0.1, **{keyword: value})
+
+
+def test_grids_over_the_cell_limit_are_refused(monkeypatch):
+    """A grid with more than MAX_GRID_CELLS cells is refused before any work."""
+    from tsp_mds_planner.io import occupancy_grid
+
+    monkeypatch.setattr(occupancy_grid, 'MAX_GRID_CELLS', 99)
+    with pytest.raises(InvalidMapError, match='10x10: more than 99 cells'):
+        grid_to_polygons(np.zeros((10, 10)), 0.1)
+
+
+def test_noisy_grid_is_rejected_early_by_its_obstacle_count():
+    """A 4000x4000 grid with 2 % speckle is rejected by the vertex bound, naming the remedy."""
+    rng = np.random.default_rng(11)
+    grid = np.where(rng.random((4000, 4000)) < 0.02, 100, 0).astype(np.int8)
+    with pytest.raises(InvalidMapError, match=r'obstacles need at least \d+ vertices, more than '
+                                              r'max_map_vertices=5000 \(min_obstacle_area=0'):
+        grid_to_polygons(grid, 0.05, max_map_vertices=5000)
+    polygons = grid_to_polygons(grid, 0.05, max_map_vertices=5000, min_obstacle_area=0.03)
+    assert polygons.obstacles == () and polygons.dropped_obstacles > 250_000
+
+
+def test_conversion_can_be_cancelled_at_every_poll():
+    """Whichever poll first sees cancelled() true, the conversion stops with PrecomputeCancelled."""
+    grid = np.zeros((3000, 1500), dtype=np.int8)  # tall: the tracer runs in several bands
+    grid[::50, ::40] = 100
+    calls = []
+
+    def count() -> bool:
+        calls.append(1)
+        return False
+
+    grid_to_polygons(grid, 0.05, cancelled=count)
+    polls = len(calls)
+    assert polls >= 8
+    for stop_at in (1, polls // 2, polls):
+        seen = []
+
+        def cancelled(stop_at=stop_at, seen=seen) -> bool:
+            seen.append(1)
+            return len(seen) >= stop_at
+
+        with pytest.raises(PrecomputeCancelled):
+            grid_to_polygons(grid, 0.05, cancelled=cancelled)
+        assert len(seen) == stop_at
