@@ -6,7 +6,10 @@ from pathlib import Path
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+
+from conftest import random_free_points
 
 ROOT = Path(__file__).resolve().parents[1]
 MAP = ROOT / 'config' / 'maps' / 'ctu' / 'potholes17.yaml'
@@ -66,3 +69,115 @@ def test_goal_outside_free_space(tmp_path):
     out = _run('--map', MAP, '--goals', goals)
     assert out.returncode == 2
     assert out.stderr.strip() == 'error: goals [1] are outside the free space'
+
+
+SHARED_REAL = ROOT / '..' / 'shared' / 'maps' / 'real'
+
+
+def _one_error_line(out) -> str:
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('error: '), out.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize('name, text, message', [
+    ('m.yaml', 'boundary: [[0, 0], [1' + '0' * 5000 + ', 0], [1, 1]]\n',
+     'integer with 5001 characters'),
+    ('m.txt', '[INFO]\n[MAP_POINTS]\n' + '1' * 5000 + ' 0 0\n', "expected 'id x y'"),
+    ('m.yaml', 'boundary: [[0, 0], [1e200, 0], [1e200, 1e200], [0, 1e200]]\n',
+     'out of range: |x|, |y| must be at most 1e+09 m (larger values overflow the geometry)'),
+])
+def test_overlong_and_overflowing_map_numbers(tmp_path, name, text, message):
+    """5000-digit ids or coordinates and 1e200 coordinates give one error line and exit 2."""
+    path = tmp_path / name
+    path.write_text(text)
+    goals = tmp_path / 'g.txt'
+    goals.write_text('0.5 0.5\n0.6 0.6\n')
+    out = _run('--map', path, '--goals', goals)
+    assert message in _one_error_line(out)
+    assert 'Warning' not in out.stderr
+
+
+def test_plot_path_problems_are_reported_before_planning(tmp_path):
+    """--plot into a missing directory or onto a directory fails up front; nothing is written."""
+    line = _one_error_line(_run('--map', MAP, '--plot', tmp_path / 'absent' / 'tour.png'))
+    assert line == f'error: --plot {tmp_path / "absent" / "tour.png"}: no such directory ' \
+                   f'{tmp_path / "absent"}'
+    line = _one_error_line(_run('--map', MAP, '--plot', tmp_path))
+    assert line.startswith(f'error: --plot {tmp_path}: is a directory')
+    assert not Path(f'{tmp_path}.png').exists()
+
+
+@pytest.mark.skipif(not os.path.isdir('/sys') or os.access('/sys', os.W_OK)
+                    and os.geteuid() != 0, reason='needs a read-only /sys')
+def test_plot_into_a_forbidden_directory():
+    """--plot into a directory that refuses new files gives one error line."""
+    assert 'cannot write' in _one_error_line(_run('--map', MAP, '--plot', '/sys/tour.png'))
+
+
+def test_plot_is_written_under_the_exact_name(tmp_path):
+    """A --plot name without .png is written as given (no extension appended)."""
+    target = tmp_path / 'tour'
+    out = _run('--map', MAP, '--plot', target, '--refine', 'none')
+    assert out.returncode == 0, out.stderr
+    assert target.read_bytes()[:4] == b'\x89PNG' and not Path(f'{target}.png').exists()
+
+
+@pytest.mark.skipif(not os.path.exists('/dev/zero'), reason='needs /dev/zero')
+def test_endless_map_file_is_capped():
+    """--map /dev/zero stops at the size limit with one error line."""
+    assert 'larger than the limit of' in _one_error_line(_run('--map', '/dev/zero'))
+
+
+def test_grid_options_are_refused_for_polygon_maps():
+    """A grid conversion option with a polygon map is an error, not silently ignored."""
+    line = _one_error_line(_run('--map', MAP, '--min-obstacle-area', '0.1'))
+    assert line.startswith('error: --min-obstacle-area applies to map_server maps only')
+
+
+def _map_server_map(folder: Path) -> Path:
+    from PIL import Image
+
+    pixels = np.full((60, 80), 254, dtype=np.uint8)  # 4 m x 3 m at 0.05 m
+    pixels[[0, -1], :] = pixels[:, [0, -1]] = 0
+    pixels[20:40, 30:50] = 0
+    Image.fromarray(pixels).save(folder / 'room.pgm')
+    path = folder / 'room.yaml'
+    path.write_text('image: room.pgm\nresolution: 0.05\norigin: [-1.0, -1.0, 0.0]\n'
+                    'negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n')
+    return path
+
+
+def test_map_server_map_with_goals(tmp_path):
+    """A map_server YAML plans like any map; the grid options apply to it."""
+    path = _map_server_map(tmp_path)
+    goals = tmp_path / 'g.txt'
+    goals.write_text('-0.5 -0.5\n2.5 -0.5\n2.5 1.5\n-0.5 1.5\n')
+    out = _run('--map', path, '--goals', goals, '--json', '--robot-radius', '0.2')
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert sorted(data['order']) == [0, 1, 2, 3] and data['map']['obstacles'] == 1
+    assert data['length'] == pytest.approx(2 * (3.0 + 2.0))  # the rectangle around the block
+    line = _one_error_line(_run('--map', path, '--goals', goals, '--max-map-vertices', '3'))
+    assert 'more than max_map_vertices=3' in line
+
+
+@pytest.mark.parametrize('name', ['tb3_world', 'nav2_tb3_sandbox'])
+def test_real_map_server_maps_plan_with_both_radii(tmp_path, name, capsys):
+    """tsp_mds_plan --map <shared map_server yaml> --goals G --json works with radius 0 and 0.2."""
+    from tsp_mds_planner import load_map, PolygonMap
+    from tsp_mds_planner.tools.cli import main
+
+    if not SHARED_REAL.is_dir():
+        pytest.skip(f'the shared real maps are not here ({SHARED_REAL.resolve()} is absent)')
+    path = SHARED_REAL / f'{name}.yaml'
+    mapfile = load_map(path)
+    inner = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, robot_radius=0.25)
+    goals = tmp_path / 'g.txt'
+    goals.write_text(''.join(f'{x} {y}\n' for x, y in random_free_points(inner, 12, seed=4)))
+    for radius in ('0', '0.2'):
+        assert main(['--map', str(path), '--goals', str(goals), '--json',
+                     '--robot-radius', radius]) == 0
+        data = json.loads(capsys.readouterr().out)
+        assert sorted(data['order']) == list(range(12)) and data['length'] > 0
