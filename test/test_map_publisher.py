@@ -15,7 +15,7 @@ import pytest
 from rclpy.parameter import Parameter
 
 from test_node import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
-                       SQUARE, wait_for, wait_ready)
+                       SQUARE, wait_answer, wait_for, wait_ready)
 from tsp_mds_planner import load_map, PolygonMap
 from tsp_mds_planner.ros.publishers import PolygonMapPublisher
 from tsp_mds_planner.ros.messages import decode_polygon_map, MAP_QOS, path_to_xy
@@ -151,3 +151,78 @@ def test_files_alone_make_a_working_stack(ros, tmp_path):
                             capture_output=True, text=True, timeout=FIRST_DEADLINE,
                             stdin=subprocess.DEVNULL)
     assert result.returncode == 2 and "line 1: expected 'x y'" in result.stderr
+
+
+def _map_server_files(folder: Path) -> Path:
+    """A 5 m x 4 m room with one block, as map_saver would write it (PGM + YAML)."""
+    from PIL import Image
+
+    pixels = np.full((80, 100), 254, dtype=np.uint8)
+    pixels[[0, -1], :] = pixels[:, [0, -1]] = 0
+    pixels[30:50, 40:60] = 0
+    pixels[5:8, 5:8] = 205  # a patch of unknown
+    Image.fromarray(pixels).save(folder / 'room.pgm')
+    path = folder / 'room.yaml'
+    path.write_text('image: room.pgm\nresolution: 0.05\norigin: [-0.05, -0.05, 0.0]\n'
+                    'negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n')
+    return path
+
+
+def test_map_server_map_as_occupancy_grid(ros, tmp_path):
+    """publish_as occupancy_grid latches the map_server grid on map, cell for cell."""
+    from nav_msgs.msg import OccupancyGrid
+
+    from tsp_mds_planner.io.map_server import load_occupancy_grid
+
+    path = _map_server_files(tmp_path)
+    _publisher(ros, path, poll_period=0.0, publish_as='occupancy_grid')
+    received: list[OccupancyGrid] = []
+    ros.probe().node.create_subscription(OccupancyGrid, 'map', received.append, MAP_QOS)
+    msg = wait_for(lambda: received, DEADLINE, 'the latched grid')[0]
+    expected = load_occupancy_grid(path)
+    assert (msg.info.width, msg.info.height) == (100, 80) and msg.header.frame_id == 'map'
+    assert msg.info.resolution == pytest.approx(0.05)
+    assert msg.info.origin.position.x == pytest.approx(-0.05)
+    np.testing.assert_array_equal(np.asarray(msg.data, dtype=np.int8).reshape(80, 100),
+                                  expected.cells)
+
+
+def test_map_server_map_as_polygons(ros, tmp_path):
+    """publish_as polygon converts a map_server map as load_map does (same polygons)."""
+    path = _map_server_files(tmp_path)
+    _publisher(ros, path, poll_period=0.0, min_obstacle_area=0.05)
+    received = _listen(ros)
+    wait_for(lambda: received, DEADLINE, 'the latched polygon map')
+    boundary, obstacles, frame = decode_polygon_map(received[0])
+    expected = load_map(path, min_obstacle_area=0.05)
+    assert frame == 'map' and len(obstacles) == len(expected.obstacles) == 1
+    np.testing.assert_allclose(boundary, expected.boundary, atol=1e-5)
+
+
+def test_publish_as_is_validated_and_needs_a_map_server_map(ros, tmp_path):
+    """An unknown publish_as is refused; a polygon map is not published as a grid."""
+    from tsp_mds_planner.errors import InvalidParameterError
+
+    path = tmp_path / 'map.yaml'
+    path.write_text(_yaml_map(SQUARE, []))
+    with pytest.raises(InvalidParameterError, match='publish_as must be one of polygon, '
+                                                    'occupancy_grid'):
+        _publisher(ros, path, publish_as='pointcloud')
+    publisher = _publisher(ros, path, poll_period=0.0, publish_as='occupancy_grid')
+    assert publisher.published == 0 and not publisher.check()
+
+
+def test_files_alone_feed_the_occupancy_grid_planner(ros, tmp_path):
+    """A map_server map published as a grid drives the node with map_topic_type occupancy_grid."""
+    path = _map_server_files(tmp_path)
+    probe = ros.probe()
+    _publisher(ros, path, poll_period=0.0, publish_as='occupancy_grid')
+    ros.planner(map_topic_type='occupancy_grid', robot_radius=0.1)
+    wait_ready(probe)
+    goals = [[0.5, 0.5], [4.5, 0.5], [4.5, 3.5], [0.5, 3.5]]
+    stamp = probe.request(goals)
+    _, path_msg, order = wait_answer(probe, stamp)
+    assert sorted(order) == [0, 1, 2, 3]
+    block = [[2.0, 1.5], [3.0, 1.5], [3.0, 2.5], [2.0, 2.5]]
+    assert covered(PolygonMap.from_rings([[0, 0], [5, 0], [5, 4], [0, 4]], [block]),
+                   path_to_xy(path_msg))
