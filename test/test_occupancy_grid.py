@@ -181,7 +181,7 @@ def test_traced_outline_is_the_union_of_free_cells():
 
 
 def test_cells_touching_at_a_corner_give_disjoint_simple_rings():
-    """Checkerboard corners are resolved: rings are simple and share no point with each other."""
+    """Corner contacts are resolved: rings are simple and share no point, simplified or not."""
     rng = np.random.default_rng(5)
     for _ in range(100):
         shape = tuple(rng.integers(4, 40, 2))
@@ -189,12 +189,12 @@ def test_cells_touching_at_a_corner_give_disjoint_simple_rings():
         grid[rng.random(shape) < 0.01] = UNKNOWN
         if not (grid == 0).any():
             continue
-        polygons = grid_to_polygons(grid, 0.05, simplify_tolerance=0.0)
-        rings = [shapely.LinearRing(r) for r in (polygons.boundary, *polygons.obstacles)]
-        assert all(r.is_simple for r in rings)
-        tree = shapely.STRtree(rings)
-        pairs = tree.query(rings, predicate='intersects')
-        assert np.all(pairs[0] == pairs[1]), 'two rings touch'
+        for tolerance in (0.05, 0.0):  # simplified (the default) and the raw staircase
+            polygons = grid_to_polygons(grid, 0.05, simplify_tolerance=tolerance)
+            rings = [shapely.LinearRing(r) for r in (polygons.boundary, *polygons.obstacles)]
+            assert all(r.is_simple for r in rings)
+            pairs = shapely.STRtree(rings).query(rings, predicate='intersects')
+            assert np.all(pairs[0] == pairs[1]), 'two rings touch'
         # The free space only shrinks: every converted point lies in a free cell.
         rows, cols = np.nonzero(grid == 0)
         cells = shapely.union_all(shapely.box(cols, rows, cols + 1, rows + 1))
@@ -278,7 +278,7 @@ def test_noisy_grid_is_rejected_early_by_its_obstacle_count():
 
 
 def test_conversion_can_be_cancelled_at_every_poll():
-    """Whichever poll first sees cancelled() true, the conversion stops with PrecomputeCancelled."""
+    """Whichever poll first sees cancelled() true, the conversion raises PrecomputeCancelled."""
     grid = np.zeros((3000, 1500), dtype=np.int8)  # tall: the tracer runs in several bands
     grid[::50, ::40] = 100
     calls = []

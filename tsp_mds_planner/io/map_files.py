@@ -1,4 +1,4 @@
-"""Reading polygon maps and goal lists from files (ROS-free: numpy and PyYAML only).
+"""Reading polygon maps and goal lists from files (ROS-free: numpy, PyYAML; Pillow for images).
 
 Map files
 ---------
@@ -31,8 +31,9 @@ file whose first non-blank line starts with ``[`` is read as one of them, anythi
   centimetres, so coordinates are multiplied by ``INDEXED_FORMAT_SCALE`` (0.01) to get metres.
 
 Only the *structure* is checked here (the right keys, sections and shapes, every point a pair of
-numbers of magnitude at most ``MAX_ABS_COORDINATE``). NaN/inf coordinates, too few points, self-intersections etc. pass through and are
-rejected by :class:`~tsp_mds_planner.polygon_map.PolygonMap`. Rings are returned as written
+numbers of magnitude at most ``MAX_ABS_COORDINATE``). NaN/inf coordinates, too few points,
+self-intersections etc. pass through and are rejected by
+:class:`~tsp_mds_planner.geometry.polygon_map.PolygonMap`. Rings are returned as written
 (orientation untouched) except that a repeated closing point is dropped.
 
 Goals files
@@ -41,7 +42,8 @@ Either YAML with a ``goals:`` list (a map YAML with goals works too), or text wi
 line as ``x y``, ``x,y`` or ``x, y``; ``#`` starts a comment (whole-line or trailing) and blank
 lines are ignored. A CTU map file with ``[CITY_POINTS]`` is accepted as well.
 
-Files larger than ``MAX_TEXT_BYTES`` are refused. Every problem raises :class:`~tsp_mds_planner.errors.InvalidMapError` or
+Files larger than ``MAX_TEXT_BYTES`` are refused. Every problem raises
+:class:`~tsp_mds_planner.errors.InvalidMapError` or
 :class:`~tsp_mds_planner.errors.InvalidGoalsError` with one line of the form
 ``<source>: <location>: <problem>``.
 """

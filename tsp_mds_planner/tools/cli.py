@@ -52,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     grid = p.add_argument_group('map_server maps (occupancy grid conversion)')
     # Defaults are filled in by run(): an option given for a polygon map is refused, not ignored.
     grid.add_argument('--free-threshold', type=int, metavar='T',
-                      help=f'cells with occupancy 0..T are free (default: {DEFAULT_FREE_THRESHOLD})')
+                      help='cells with occupancy 0..T are free '
+                           f'(default: {DEFAULT_FREE_THRESHOLD})')
     grid.add_argument('--min-obstacle-area', type=float, metavar='A',
                       help='drop obstacles smaller than A square metres (default: 0)')
     grid.add_argument('--simplify-tolerance', type=float, metavar='D',
