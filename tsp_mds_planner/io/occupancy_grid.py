@@ -29,7 +29,6 @@ from typing import Callable, NamedTuple, Sequence
 
 import numba as nb
 import numpy as np
-from scipy import ndimage
 import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
@@ -56,14 +55,14 @@ DEFAULT_FREE_THRESHOLD = 25
 #: exceeds the 0.05 m cells of typical SLAM maps, which removes their staircases.
 DEFAULT_SIMPLIFY_TOLERANCE = 0.05
 #: Largest grid accepted (cells): 8192 x 8192. The conversion holds a few arrays of this size
-#: (labels are int32), so this bounds its memory to about 1.5 GB.
+#: (component parents and sizes are int32), so this bounds its memory to about 1.5 GB.
 MAX_GRID_CELLS = 8192 * 8192
 #: Vertices every ring keeps after topology-preserving simplification (a triangle), used for the
 #: early lower bound on the vertex count.
 _MIN_RING_VERTICES = 3
-#: Vertex-grid points the outline tracer visits between two polls of ``cancelled`` (about
-#: 0.05 s of kernel time, well inside the 0.3 s budget).
-_TRACE_CHUNK_POINTS = 4_000_000
+#: Cells (or vertex-grid points) a kernel visits between two polls of ``cancelled``: about
+#: 0.05 s of kernel time, well inside the 0.3 s budget.
+_CHUNK_CELLS = 4_000_000
 
 # Directions of a cell edge in the tracer (index into _STEP_X/_STEP_Y), -1 = no edge.
 _NO_EDGE = -1
@@ -167,6 +166,117 @@ def _resolve_pinches(free: np.ndarray) -> int:
     return filled
 
 
+class _Components(NamedTuple):
+    """Union-find over the cells of a mask (4-connected), filled row band by row band."""
+
+    mask: np.ndarray    # (h, w) uint8: the cells to group
+    parent: np.ndarray  # (h * w,) int32: parent cell, the cell itself at a root, -1 off the mask
+    size: np.ndarray    # (h * w,) int32: cells of the component, at its root (after counting)
+
+
+@nb.njit(cache=True, nogil=True)
+def _find(parent: np.ndarray, i: int) -> int:
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:  # path compression
+        parent[i], i = root, parent[i]
+    return root
+
+
+@nb.njit(cache=True, nogil=True)
+def _union_band(state: _Components, row_start: int, row_stop: int) -> None:
+    """Join every mask cell of rows [row_start, row_stop) with its left and lower neighbours.
+
+    The smaller cell index becomes the root, so roots (and hence results) are deterministic.
+    """
+    mask, parent, _ = state
+    width = mask.shape[1]
+    for r in range(row_start, row_stop):
+        for c in range(width):
+            i = r * width + c
+            if not mask[r, c]:
+                parent[i] = -1
+                continue
+            parent[i] = i
+            for j in (i - 1 if c > 0 else -1, i - width if r > 0 else -1):
+                if j >= 0 and parent[j] >= 0:
+                    a, b = _find(parent, i), _find(parent, j)
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+
+
+@nb.njit(cache=True, nogil=True)
+def _count_band(state: _Components, start: int, stop: int) -> None:
+    """Point cells [start, stop) straight at their root and count them there."""
+    _, parent, size = state
+    for i in range(start, stop):
+        if parent[i] >= 0:
+            root = _find(parent, i)
+            parent[i] = root
+            size[root] += 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _select_band(parent: np.ndarray, chosen: np.ndarray, out: np.ndarray, start: int,
+                 stop: int) -> None:
+    """Set ``out[i] = 1`` for the cells [start, stop) whose root is chosen (flat arrays)."""
+    for i in range(start, stop):
+        root = parent[i]
+        if root >= 0 and chosen[root]:
+            out[i] = 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _mark_small_band(size: np.ndarray, cell_area: float, min_area: float, small: np.ndarray,
+                     start: int, stop: int) -> tuple[int, int]:
+    """Mark the roots in [start, stop) of components below ``min_area``; count roots, small."""
+    roots = marked = 0
+    for i in range(start, stop):
+        if size[i] > 0:
+            roots += 1
+            if size[i] * cell_area < min_area:
+                small[i] = 1
+                marked += 1
+    return roots, marked
+
+
+@nb.njit(cache=True, nogil=True)
+def _count_corners_band(inside: np.ndarray, row_start: int, row_stop: int) -> int:
+    """Vertex-grid points in rows [row_start, row_stop) with inside and outside cells around."""
+    count = 0
+    for i in range(max(row_start, 1), row_stop):
+        for j in range(1, inside.shape[1]):
+            around = inside[i - 1, j - 1] + inside[i - 1, j] + inside[i, j - 1] + inside[i, j]
+            if 0 < around < 4:
+                count += 1
+    return count
+
+
+def _components(mask: np.ndarray, poll: Callable[[], None]) -> _Components:
+    """4-connected components of a uint8 mask: each cell points at its root, sizes at roots."""
+    height, width = mask.shape
+    state = _Components(mask=mask, parent=np.empty(mask.size, np.int32),
+                        size=np.zeros(mask.size, np.int32))
+    band = max(1, _CHUNK_CELLS // max(width, 1))
+    for row in range(0, height, band):
+        poll()
+        _union_band(state, row, min(row + band, height))
+    for start in range(0, mask.size, _CHUNK_CELLS):
+        poll()
+        _count_band(state, start, min(start + _CHUNK_CELLS, mask.size))
+    return state
+
+
+def _select(state: _Components, chosen: np.ndarray, out: np.ndarray,
+            poll: Callable[[], None]) -> None:
+    """Mark in ``out`` (a mask of the same shape) the cells whose root is ``chosen``."""
+    flat = out.reshape(-1)
+    for start in range(0, flat.size, _CHUNK_CELLS):
+        poll()
+        _select_band(state.parent, chosen, flat, start, min(start + _CHUNK_CELLS, flat.size))
+
+
 @nb.njit(cache=True, nogil=True, inline='always')
 def _out_edge(inside: np.ndarray, i: int, j: int) -> int:
     """Direction of the boundary edge leaving vertex (x=j, y=i) with the inside on its left."""
@@ -262,16 +372,15 @@ def _poller(cancelled: Callable[[], bool] | None) -> Callable[[], None]:
 def _trace_rings(inside: np.ndarray, poll: Callable[[], None]) -> tuple[np.ndarray, np.ndarray]:
     """Corners (cell units) and ring ends of the outlines of ``inside`` (padded, pinch-free)."""
     height, width = inside.shape
-    # A corner has at least one inside cell and one outside cell among its four.
-    window = (inside[:-1, :-1].astype(np.int8) + inside[:-1, 1:] + inside[1:, :-1]
-              + inside[1:, 1:])
-    capacity = int(np.count_nonzero((window > 0) & (window < 4))) + 1
-    del window
+    band = max(1, _CHUNK_CELLS // max(width, 1))
+    capacity = 1  # corners are at most the points with inside and outside cells around
+    for row in range(0, height, band):
+        poll()
+        capacity += _count_corners_band(inside, row, min(row + band, height))
     state = _TraceState(inside=inside, visited=np.zeros((height + 1, width + 1), np.uint8),
                         xy=np.empty((capacity, 2), np.int64),
                         ring_end=np.empty(capacity // 4 + 1, np.int64),
                         cursor=np.zeros(2, np.int64))
-    band = max(1, _TRACE_CHUNK_POINTS // max(width, 1))
     for row in range(0, height, band):
         poll()
         _trace_band(state, row, min(row + band, height))
@@ -347,24 +456,27 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     _resolve_pinches(free)
     poll()
 
-    labels, count = ndimage.label(free)  # 4-connected: the free space is connected via edges
-    if count == 0:
-        raise InvalidMapError(f'occupancy grid {width}x{height}: no free cells left after '
-                              f'separating cells that touch only at a corner')
-    sizes = np.bincount(labels.ravel(), minlength=count + 1)
-    sizes[0] = 0
-    kept = int(np.argmax(sizes))
-    inside = labels == kept
-    del labels
-    poll()
+    # The free space is connected through cell edges (4-connected), as the polygons are.
+    parts = _components(free, poll)
+    count = int(np.count_nonzero(parts.size))
+    chosen = np.zeros(free.size, np.uint8)
+    chosen[int(np.argmax(parts.size))] = 1
+    inside = np.zeros_like(free)
+    _select(parts, chosen, inside, poll)
+    del parts, chosen
 
-    # Holes = components of the rest that do not reach the outside frame.
-    holes, hole_count = ndimage.label(~inside)
-    hole_sizes = np.bincount(holes.ravel(), minlength=hole_count + 1)
-    outside = holes[0, 0]
-    hole_sizes[[0, outside]] = 0
-    small = (hole_sizes > 0) & (hole_sizes * resolution ** 2 < min_obstacle_area)
-    kept_holes = int(np.count_nonzero(hole_sizes > 0)) - int(np.count_nonzero(small))
+    # Holes = components of the rest that do not reach the outside frame (its root is cell 0).
+    holes = _components(1 - inside, poll)
+    holes.size[0] = 0
+    small = np.zeros(free.size, np.uint8)
+    hole_count = small_holes = 0
+    for start in range(0, free.size, _CHUNK_CELLS):
+        poll()
+        roots, marked = _mark_small_band(holes.size, resolution ** 2, float(min_obstacle_area),
+                                         small, start, min(start + _CHUNK_CELLS, free.size))
+        hole_count += roots
+        small_holes += marked
+    kept_holes = hole_count - small_holes
     if max_map_vertices is not None:
         lower_bound = _MIN_RING_VERTICES * (kept_holes + 1)
         if lower_bound > max_map_vertices:
@@ -373,12 +485,12 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
                 f'occupancy grid {width}x{height}: {kept_holes} obstacles need at least '
                 f'{lower_bound} vertices, more than max_map_vertices={max_map_vertices} '
                 f'(min_obstacle_area={min_obstacle_area:g} m^2; one cell is {cell_area:g} m^2)')
-    if np.any(small):
-        inside |= small[holes]
-    del holes
+    if small_holes:
+        _select(holes, small, inside, poll)
+    del holes, small
     poll()
 
-    xy, ends = _trace_rings(inside.view(np.uint8), poll)
+    xy, ends = _trace_rings(inside, poll)
     del inside
     rings = np.split(xy, ends[:-1])
     shell_index = int(np.argmax(_signed_areas(xy, ends)))  # the only counter-clockwise ring
@@ -398,7 +510,7 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     vertices = len(boundary) + sum(len(o) for o in obstacles)
     return GridPolygons(boundary=boundary, obstacles=obstacles, num_vertices=vertices,
                         raw_vertices=len(xy), free_cells=free_cells,
-                        dropped_obstacles=int(np.count_nonzero(small)),
+                        dropped_obstacles=small_holes,
                         dropped_components=count - 1)
 
 
