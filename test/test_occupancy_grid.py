@@ -215,13 +215,31 @@ def test_reproduced_corner_grid_converts_to_disjoint_rings():
         assert all(not a.intersects(b) for b in rings[i + 1:])
 
 
-def test_simplify_tolerance_is_in_metres():
-    """Upsampled x2 and x4, a map keeps its vertex count and its geodesics within 5 cm."""
-    res = 0.05
+def _rendered_ctu_map():
     mapfile = load_map(REPO / 'config' / 'maps' / 'ctu' / 'potholes17.yaml')
     exact = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles)
-    grid, origin = rasterize(exact.free_space, res)
-    goals = _free_points(exact.free_space.buffer(-3 * res), 25, seed=2)
+    grid, origin = rasterize(exact.free_space, 0.05)
+    return grid, 0.05, origin, exact.free_space
+
+
+def _shared_real_map(name: str):
+    from tsp_mds_planner.io.map_server import load_occupancy_grid
+
+    path = REPO / '..' / 'shared' / 'maps' / 'real' / f'{name}.yaml'
+    if not path.is_file():
+        pytest.skip(f'the shared real maps are not here ({path.resolve()} is absent)')
+    grid = load_occupancy_grid(path)
+    polygons = grid_to_polygons(grid.cells, grid.resolution, grid.origin)
+    return grid.cells, grid.resolution, grid.origin, Polygon(polygons.boundary,
+                                                              polygons.obstacles)
+
+
+@pytest.mark.parametrize('source', ['ctu potholes17 at 0.05 m', 'shared tb3_world'])
+def test_simplify_tolerance_is_in_metres(source):
+    """Upsampled x2 and x4, a map keeps its vertex count and its geodesics within 5 cm."""
+    grid, res, origin, free = (_rendered_ctu_map() if source.startswith('ctu')
+                               else _shared_real_map('tb3_world'))
+    goals = _free_points(free.buffer(-3 * res), 25, seed=2)
     counts, distances = [], []
     for k in (1, 2, 4):
         fine = np.repeat(np.repeat(grid, k, axis=0), k, axis=1)

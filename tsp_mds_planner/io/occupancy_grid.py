@@ -425,8 +425,10 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
         If given, reject the grid as soon as its obstacles alone need more vertices than this
         (each ring keeps at least 3), before the polygons are built.
     cancelled:
-        Polled during the conversion (at least every ~0.1 s of work); when it returns True the
-        conversion stops with :class:`~tsp_mds_planner.errors.PrecomputeCancelled`.
+        Polled between chunks of the conversion (each about 4 million cells, a few hundredths
+        of a second); when it returns True the conversion stops with
+        :class:`~tsp_mds_planner.errors.PrecomputeCancelled`. The final simplification is one
+        GEOS call on the traced rings, short once ``max_map_vertices`` bounds the obstacles.
 
     Raises
     ------
