@@ -29,7 +29,7 @@ setup(
         # The generated synthetic maps only: the CTU maps are external data (see the README).
         (f'{SHARE}/config/maps', glob('config/maps/*.yaml')),
     ],
-    install_requires=['numpy', 'scipy', 'shapely>=2.0', 'triangle', 'pyyaml', 'numba'],
+    install_requires=['numpy', 'scipy', 'shapely>=2.0', 'triangle', 'pyyaml', 'numba', 'Pillow'],
     extras_require={
         'ros': [
             'ros-rclpy[fastrtps]==7.1.6',
