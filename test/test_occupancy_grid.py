@@ -16,7 +16,7 @@ from tsp_mds_planner import (GeodesicMetric, InvalidMapError, load_map, PolygonM
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, rasterize, UNKNOWN
 from tsp_mds_planner.tools.synthetic_maps import sample_goals
 
-from conftest import ctu_map
+from conftest import ctu_map, REPO
 
 _LOG = logging.getLogger(__name__)
 
@@ -229,7 +229,7 @@ def test_simplify_tolerance_is_in_metres(source):
     """Upsampled x2 and x4, a map keeps its vertex count and its geodesics within 5 cm."""
     grid, res, origin, free = (_rendered_ctu_map() if source.startswith('ctu')
                                else _shared_real_map('tb3_world'))
-    goals = _free_points(free.buffer(-3 * res), 25, seed=2)
+    goals = sample_goals(free.buffer(-3 * res), 25, seed=2)
     counts, distances = [], []
     for k in (1, 2, 4):
         fine = np.repeat(np.repeat(grid, k, axis=0), k, axis=1)
