@@ -38,5 +38,6 @@
                                # (OccupancyGrid on map, as map_server publishes it); read-only
     free_threshold: 25         # occupancy grids: cells 0..free_threshold are free (map-dependent)
     min_obstacle_area: 0.0     # occupancy grids: drop obstacles below this area, m^2 (map-dep.)
+    simplify_tolerance: 0.05   # occupancy grids: outline simplification tolerance, m (map-dep.)
     # cache_dir: ~/.cache/tsp_mds_planner   # persistent precompute cache; '' disables it. Left
     #                            # unset here so $TSP_MDS_PLANNER_CACHE_DIR can override it.

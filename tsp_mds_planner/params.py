@@ -201,6 +201,10 @@ class GridParams(_ParamSet):
     min_obstacle_area: float = param(
         0.0, 'Obstacles of an occupancy grid smaller than this (m^2) are dropped as noise.',
         low=0.0)
+    simplify_tolerance: float = param(
+        0.05, 'Tolerance (m) of the topology-preserving simplification of the traced cell '
+        'outlines: geodesics stay within about this of the grid\'s, whatever the cell size.',
+        low=0.0, high=1000.0)
 
 
 @dataclass(frozen=True)

@@ -481,9 +481,9 @@ class PlannerService:
                              cancelled=cancelled)
         t0 = time.perf_counter()
         polygons = grid_to_polygons(source.cells, source.resolution, source.origin,
-                                    **job.grid_params.as_dict())
-        if cancelled():
-            raise PrecomputeCancelled('superseded after the grid conversion')
+                                    **job.grid_params.as_dict(),
+                                    max_map_vertices=job.map_params.max_map_vertices,
+                                    cancelled=cancelled)
         pmap = build_map(polygons.boundary, polygons.obstacles, job.map_params, frame_id=frame,
                          cancelled=cancelled)
         height, width = source.cells.shape

@@ -35,6 +35,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
 from ..errors import InvalidMapError, PrecomputeCancelled
+from ..params import GridParams
 
 __all__ = [
     'DEFAULT_FREE_THRESHOLD',
@@ -49,11 +50,11 @@ __all__ = [
 #: ``OccupancyGrid`` value of an unknown cell.
 UNKNOWN = -1
 #: Default largest occupancy value still treated as free (map_server publishes 0, 100 and -1).
-DEFAULT_FREE_THRESHOLD = 25
+DEFAULT_FREE_THRESHOLD = GridParams.free_threshold
 #: Default outline simplification tolerance (m). Douglas-Peucker moves no outline point farther
-#: than this, so geodesics between goals stay within about this distance of the grid's; it also
-#: exceeds the 0.05 m cells of typical SLAM maps, which removes their staircases.
-DEFAULT_SIMPLIFY_TOLERANCE = 0.05
+#: than this, so geodesics between goals stay within about this distance of the grid's; the
+#: default (0.05 m) also reaches the 0.05 m cells of typical SLAM maps, removing their staircases.
+DEFAULT_SIMPLIFY_TOLERANCE = GridParams.simplify_tolerance
 #: Largest grid accepted (cells): 8192 x 8192. The conversion holds a few arrays of this size
 #: (component parents and sizes are int32), so this bounds its memory to about 1.5 GB.
 MAX_GRID_CELLS = 8192 * 8192
