@@ -4,7 +4,7 @@ The core is ROS-free; the ROS 2 node lives in :mod:`tsp_mds_planner.node` and is
 here.
 """
 
-from .embedding import Embedding, smacof
+from .embedding import embed, Embedding, sgd_stress, smacof
 from .errors import (InvalidGoalsError, InvalidMapError, InvalidParameterError, PlannerError,
                      PlannerInputError, PrecomputeCancelled, UnreachableGoalError)
 from .metric.geodesic import GeodesicMetric, PointSet
@@ -18,5 +18,6 @@ __all__ = [
     'Embedding', 'GeodesicMetric', 'InvalidGoalsError', 'InvalidMapError',
     'InvalidParameterError', 'MapFile', 'MapParams', 'PlannerError', 'PlannerInputError',
     'PointSet', 'PolygonMap', 'PrecomputeCancelled', 'SolverParams', 'Tour', 'TourPlanner',
-    'Triangulation', 'UnreachableGoalError', 'load_goals', 'load_map', 'smacof',
+    'Triangulation', 'UnreachableGoalError', 'embed', 'load_goals', 'load_map', 'sgd_stress',
+    'smacof',
 ]

@@ -1,19 +1,36 @@
-"""Metric multidimensional scaling (SMACOF) of a geodesic distance matrix into R^m.
+"""Metric multidimensional scaling of a geodesic distance matrix into R^m.
 
-Classical (Torgerson) MDS gives the initial configuration; SMACOF (Scaling by MAjorizing a
-COmplicated Function, Borg & Groenen, *Modern Multidimensional Scaling*, 2005, ch. 8) then
-minimizes the weighted raw stress ``sum_ij w_ij (|x_i - x_j| - d_ij)^2`` with weights
-``w_ij = d_ij ** -weight_exponent`` by Guttman transforms.
+Both methods minimize the weighted raw stress ``sum_{i<j} w_ij (|x_i - x_j| - d_ij)^2`` with
+weights ``w_ij = d_ij ** -weight_exponent`` (0: plain stress):
+
+* :func:`sgd_stress` (the default of :func:`embed`): stochastic-gradient stress majorization
+  (Zheng, Pawar & Goodman, "Graph Drawing by Stochastic Gradient Descent", IEEE TVCG 2018). Each
+  epoch visits every pair once in a fresh random order and moves the two points along their
+  difference towards their target distance by a step ``min(1, eta * w_ij)`` of the error;
+  ``eta`` anneals geometrically. O(n^2 m) per epoch and a few tens of epochs from classical
+  MDS, against hundreds of SMACOF iterations of the same cost; no (n, n) work arrays besides
+  the distances and one packed term per pair.
+* :func:`smacof`: SMACOF (Scaling by MAjorizing a COmplicated Function, Borg & Groenen, *Modern
+  Multidimensional Scaling*, 2005, ch. 8) from classical (Torgerson) MDS, by Guttman transforms.
+
+:func:`normalized_stress` measures any configuration the same way for both.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Any, Callable, Mapping, NamedTuple
 
 import numba as nb
 import numpy as np
 from scipy.linalg import eigh
+from scipy.sparse.linalg import eigsh, LinearOperator
+
+from .errors import InvalidArraysError, PrecomputeCancelled
+
+#: Embedding methods accepted by :func:`embed`.
+MDS_METHODS = ('sgd', 'smacof')
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,39 +44,389 @@ class Embedding:
     stress:
         Normalized stress ``sqrt(sum w (|x_i - x_j| - d_ij)^2 / sum w d_ij^2)``.
     iterations:
-        SMACOF iterations run.
+        SMACOF iterations or SGD epochs run.
     """
 
     coords: np.ndarray
     stress: float
     iterations: int
 
-    @property
-    def dim(self) -> int:
-        """Embedding dimension m."""
-        return self.coords.shape[1]
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays that :meth:`from_arrays` restores this embedding from (e.g. for ``np.savez``)."""
+        return {'coords': np.asarray(self.coords, dtype=np.float64),
+                'stress': np.array(self.stress, dtype=np.float64),
+                'iterations': np.array(self.iterations, dtype=np.int64)}
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, Any]) -> 'Embedding':
+        """Rebuild an embedding saved by :meth:`to_arrays`.
+
+        Raises
+        ------
+        InvalidArraysError
+            If a key is missing or an invariant fails: ``coords`` 2-D and finite, ``stress`` a
+            finite scalar >= 0, ``iterations`` an integer scalar >= 0.
+        """
+        missing = sorted({'coords', 'stress', 'iterations'} - set(arrays))
+        if missing:
+            raise InvalidArraysError(f'embedding arrays lack {", ".join(missing)}')
+        coords = np.asarray(arrays['coords'])
+        stress = np.asarray(arrays['stress'])
+        iterations = np.asarray(arrays['iterations'])
+        if coords.ndim != 2 or coords.dtype.kind not in 'fiu':
+            raise InvalidArraysError(f'embedding coords must be a 2-D numeric array, got shape '
+                                     f'{coords.shape} of {coords.dtype}')
+        if not np.all(np.isfinite(coords)):
+            raise InvalidArraysError('embedding coords hold NaN or infinite values')
+        if stress.shape != () or stress.dtype.kind not in 'fiu' or not (
+                math.isfinite(float(stress)) and float(stress) >= 0.0):
+            raise InvalidArraysError(f'embedding stress must be a finite scalar >= 0, got '
+                                     f'{stress!r}')
+        if iterations.shape != () or iterations.dtype.kind not in 'iu' or int(iterations) < 0:
+            raise InvalidArraysError(f'embedding iterations must be an integer scalar >= 0, got '
+                                     f'{iterations!r}')
+        return cls(coords=np.array(coords, dtype=np.float64), stress=float(stress),
+                   iterations=int(iterations))
 
 
-def classical_mds(dist: np.ndarray, dim: int) -> np.ndarray:
-    """Torgerson's classical scaling: top eigenvectors of the double-centred squared distances."""
+def _poll(cancelled: Callable[[], bool] | None, what: str) -> None:
+    """Raise :class:`PrecomputeCancelled` if ``cancelled()`` says so."""
+    if cancelled is not None and cancelled():
+        raise PrecomputeCancelled(f'{what} cancelled')
+
+
+def _check_input(dist: Any, dim: int) -> np.ndarray:
+    """The distances as a contiguous float64 (n, n) array; ValueError for unusable input."""
+    dist = np.ascontiguousarray(dist, dtype=np.float64)
+    if dist.ndim != 2 or dist.shape[0] != dist.shape[1]:
+        raise ValueError(f'distance matrix must be square, got shape {dist.shape}')
+    if not np.all(np.isfinite(dist)):
+        raise ValueError('distance matrix holds NaN or infinite values (embed each connected '
+                         'component on its own)')
+    if np.any(dist < 0):
+        raise ValueError('distance matrix holds negative values')
+    if int(dim) != dim or dim < 1:
+        raise ValueError(f'dim must be a positive integer, got {dim}')
+    return dist
+
+
+#: Below this many points classical MDS uses a dense eigensolver (ARPACK needs dim < n and only
+#: pays off for large n).
+_DENSE_EIGH_MAX = 400
+#: Relative accuracy of the ARPACK eigenpairs (ample for a start configuration).
+_EIGSH_TOLERANCE = 1e-6
+
+
+def classical_mds(dist: np.ndarray, dim: int, *,
+                  cancelled: Callable[[], bool] | None = None) -> np.ndarray:
+    """Torgerson's classical scaling: top eigenvectors of the double-centred squared distances.
+
+    Large matrices use ARPACK (Lanczos, a few tens of matrix-vector products) instead of a
+    dense eigendecomposition, from a fixed start vector so the result is deterministic;
+    ``cancelled`` is polled before each product and raises :class:`PrecomputeCancelled`.
+    """
     n = len(dist)
     if n == 1:
         return np.zeros((1, dim))
-    d2 = dist**2
-    b = -0.5 * (d2 - d2.mean(axis=0) - d2.mean(axis=1)[:, None] + d2.mean())
+    b = np.square(dist)
+    col = b.mean(axis=0)
+    b -= col
+    b -= col[:, None]
+    b += col.mean()
+    b *= -0.5
     k = min(dim, n)
-    vals, vecs = eigh(b, subset_by_index=[n - k, n - 1])
+    if n <= _DENSE_EIGH_MAX or k >= n - 1:
+        vals, vecs = eigh(b, subset_by_index=[n - k, n - 1])
+    else:
+        def matvec(v):
+            _poll(cancelled, 'classical MDS')
+            return b @ v
+
+        op = LinearOperator((n, n), matvec=matvec, dtype=np.float64)
+        # Any start vector outside the null space (the constant vector) works; a fixed one keeps
+        # the result a function of the input.
+        v0 = np.random.default_rng(0).uniform(-1.0, 1.0, n)
+        vals, vecs = eigsh(op, k=k, which='LA', v0=v0, tol=_EIGSH_TOLERANCE)
+        order = np.argsort(vals)
+        vals, vecs = vals[order], vecs[:, order]
     vals, vecs = vals[::-1], vecs[:, ::-1]
     x = vecs * np.sqrt(np.maximum(vals, 0.0))
     if k < dim:
         x = np.hstack([x, np.zeros((n, dim - k))])
-    return x
+    return np.ascontiguousarray(x)
 
 
+# ------------------------------------------------------------------------------------- stress
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def _stress_sums(x, dist, weight_exponent):
+    """``sum_{i<j} w e^2`` and ``sum_{i<j} w d^2`` of configuration x (n, m)."""
+    n, m = x.shape
+    num = 0.0
+    den = 0.0
+    for i in range(n):
+        xi = x[i]
+        di = dist[i]
+        for j in range(i + 1, n):
+            xj = x[j]
+            s = 0.0
+            for k in range(m):
+                t = xi[k] - xj[k]
+                s += t * t
+            dij = di[j]
+            if weight_exponent > 0.0:
+                if dij <= 0.0:
+                    continue
+                w = dij ** -weight_exponent
+            else:
+                w = 1.0
+            e = math.sqrt(s) - dij
+            num += w * e * e
+            den += w * dij * dij
+    return num, den
+
+
+def normalized_stress(coords: np.ndarray, dist: np.ndarray, *,
+                      weight_exponent: float = 0.0) -> float:
+    """Normalized stress ``sqrt(sum w (|x_i - x_j| - d_ij)^2 / sum w d_ij^2)`` of coords.
+
+    Sums run over pairs ``i < j``; ``w_ij = d_ij ** -weight_exponent`` (pairs at distance 0 are
+    left out when the exponent is positive). 0 when all distances are 0.
+    """
+    dist = _check_input(dist, 1)
+    x = np.ascontiguousarray(coords, dtype=np.float64)
+    if x.ndim != 2 or len(x) != len(dist):
+        raise ValueError(f'coords must be ({len(dist)}, m), got shape {x.shape}')
+    num, den = _stress_sums(x, dist, float(weight_exponent))
+    return float(math.sqrt(num / den)) if den > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------------------- SGD
+class _Terms(NamedTuple):
+    """The stress terms (pairs i < j) that SGD visits, shuffled in place every epoch.
+
+    A term is packed into one uint64, ``i << 48 | j << 32 | q`` with the distance quantized to
+    ``d = q * d_unit`` (relative error < 1e-9 of the largest distance): the per-epoch shuffle
+    then moves 8 bytes per term, which makes it 3-4x faster than shuffling separate arrays.
+    """
+
+    keys: np.ndarray  # (p,) uint64 packed terms
+    d_unit: float  # distance of one quantization step
+    weight_exponent: float  # w = d ** -weight_exponent * w_scale
+    w_scale: float  # makes the largest weight 1
+
+
+#: Largest n the packed terms hold (16-bit point indices).
+_SGD_MAX_POINTS = 1 << 16
+#: Quantization steps of the largest distance (32 bits).
+_SGD_LEVELS = (1 << 32) - 1
+#: Terms per native call between polls of ``cancelled``; about 0.05 s of SGD work.
+_SGD_CHUNK = 1 << 20
+#: Epochs of geometric step annealing: Zheng et al. find 15-30 enough on graphs, and 30 matches
+#: SMACOF's stress on large maps; small maps (where an epoch costs little) reach a lower stress
+#: with more, so the count grows up to the maximum while it keeps the work below the budget.
+_SGD_ANNEAL_EPOCHS = (30, 100)
+#: Term updates of the annealing (epochs times pairs) that buy more than the minimum epochs.
+_SGD_ANNEAL_BUDGET = 10_000_000
+#: Final step size relative to a point's total weight (Zheng's epsilon).
+_SGD_EPS = 0.1
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _unpack(terms, key):
+    """(i, j, d, w) of a packed term."""
+    i = np.int64(key >> np.uint64(48))
+    j = np.int64((key >> np.uint64(32)) & np.uint64(0xFFFF))
+    d = np.float64(key & np.uint64(0xFFFFFFFF)) * terms.d_unit
+    k = terms.weight_exponent
+    if k == 0.0:
+        w = 1.0
+    elif k == 2.0:
+        w = terms.w_scale / (d * d)
+    else:
+        w = terms.w_scale * d ** -k
+    return i, j, d, w
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill_terms(dist, d_unit, weight_exponent, keys):
+    """Pack the pairs i < j (only those with d_ij > 0 for weighted stress); returns the count."""
+    n = dist.shape[0]
+    p = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            q = np.uint64(round(dist[i, j] / d_unit))
+            if weight_exponent > 0.0 and q == 0:
+                continue
+            keys[p] = (np.uint64(i) << np.uint64(48)) | (np.uint64(j) << np.uint64(32)) | q
+            p += 1
+    return p
+
+
+@nb.njit(cache=True, nogil=True)
+def _load(terms, n):
+    """Total weight of the terms at each point, and the smallest weight."""
+    load = np.zeros(n)
+    w_min = np.inf
+    for t in range(terms.keys.shape[0]):
+        i, j, _, w = _unpack(terms, terms.keys[t])
+        load[i] += w
+        load[j] += w
+        w_min = min(w_min, w)
+    return load, w_min
+
+
+@nb.njit(cache=True, nogil=True)
+def _xorshift(state):
+    """One step of Marsaglia's xorshift64* generator: (new state, 64 random bits)."""
+    state ^= state >> np.uint64(12)
+    state ^= state << np.uint64(25)
+    state ^= state >> np.uint64(27)
+    return state, state * np.uint64(2685821657736338717)
+
+
+@nb.njit(cache=True, nogil=True)
+def _shuffle(keys, start, stop, rng):
+    """Fisher-Yates steps k = start-1 .. stop (descending) over keys.
+
+    ``rng`` is a (1,) uint64 xorshift state, advanced in place.
+    """
+    state = rng[0]
+    for k in range(start - 1, stop - 1, -1):
+        state, r = _xorshift(state)
+        s = np.int64(r >> np.uint64(11)) % (k + 1)
+        keys[k], keys[s] = keys[s], keys[k]
+    rng[0] = state
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def _sgd_pass(x, terms, start, stop, eta):
+    """Zheng's update for terms start..stop-1 at step eta; ``sum w e^2`` seen before each move."""
+    m = x.shape[1]
+    seen = 0.0
+    for t in range(start, stop):
+        i, j, d, w = _unpack(terms, terms.keys[t])
+        s = 0.0
+        for k in range(m):
+            u = x[i, k] - x[j, k]
+            s += u * u
+        mag = math.sqrt(s)
+        e = mag - d
+        seen += w * e * e
+        mu = min(1.0, eta * w)
+        if mag == 0.0:
+            # Coincident points have no direction to move along; the first axis separates them
+            # (otherwise two points with equal distances to all others would stay together).
+            x[i, 0] -= 0.5 * mu * d
+            x[j, 0] += 0.5 * mu * d
+            continue
+        r = 0.5 * mu * e / mag
+        for k in range(m):
+            u = r * (x[i, k] - x[j, k])
+            x[i, k] -= u
+            x[j, k] += u
+    return seen
+
+
+def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
+               max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
+               init: np.ndarray | None = None,
+               cancelled: Callable[[], bool] | None = None) -> Embedding:
+    """Embed a symmetric distance matrix into R^dim by stochastic-gradient stress majorization.
+
+    Each epoch shuffles the pairs and applies, pair by pair, the move of both points along their
+    difference that removes a fraction ``mu = min(1, eta * w_ij)`` of the distance error. The
+    step ``eta`` falls geometrically over the annealing epochs from ``1 / min w`` (every pair
+    fully satisfied) to ``0.1 / max_i sum_j w_ij`` (the moves of a point in one epoch add up to
+    about a tenth of its errors), then as ``1 / t``. This adapts Zheng et al.'s schedule
+    (``eta_min = 0.1 / max w``, made for sparse graph distances) to dense geodesic matrices,
+    where a point has n - 1 terms of similar weight (all 1 for plain stress). There are 30
+    annealing epochs, more (up to 100) on small inputs where they cost little and lower the
+    stress further, at most ``max_iter``.
+
+    Parameters
+    ----------
+    dist:
+        (n, n) symmetric, finite, non-negative distances with a zero diagonal.
+    dim:
+        Target dimension m.
+    weight_exponent:
+        Weights ``d_ij ** -weight_exponent``; 0 is plain stress.
+    max_iter:
+        Maximum number of epochs (0 returns the start configuration).
+    tolerance:
+        After the annealing epochs, stop when one epoch lowers the stress by less than this,
+        relative (the stress as seen pair by pair during the epoch, which costs nothing extra).
+    seed:
+        Seed of the pair order (the result is a function of ``dist``, the parameters and it).
+    init:
+        (n, dim) start configuration; classical MDS when None.
+    cancelled:
+        Polled every 2^20 pairs (about 0.05 s of work) and during classical MDS; when it
+        returns True, :class:`PrecomputeCancelled` is raised.
+
+    Raises
+    ------
+    ValueError
+        For a non-square matrix, NaN, infinite or negative distances, or a wrong ``init``.
+    """
+    dist = _check_input(dist, dim)
+    n = len(dist)
+    if n <= 1:
+        return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
+    if n > _SGD_MAX_POINTS:
+        raise ValueError(f'sgd_stress embeds at most {_SGD_MAX_POINTS} points, got {n}')
+    if init is None:
+        x = classical_mds(dist, dim, cancelled=cancelled)
+    else:
+        x = np.array(init, dtype=np.float64)
+        if x.shape != (n, dim) or not np.all(np.isfinite(x)):
+            raise ValueError(f'init must be a finite ({n}, {dim}) array, got shape {x.shape}')
+    x = np.ascontiguousarray(x)
+    _poll(cancelled, 'SGD embedding')
+    d_max = float(dist.max())
+    if d_max == 0.0:
+        return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
+    keys = np.empty(n * (n - 1) // 2, dtype=np.uint64)
+    k = float(weight_exponent)
+    p = _fill_terms(dist, d_max / _SGD_LEVELS, k, keys)
+    d_min = float(dist[dist > 0].min())
+    terms = _Terms(keys=keys[:p], d_unit=d_max / _SGD_LEVELS, weight_exponent=k,
+                   w_scale=d_min**k)
+    # A point's moves in one epoch add up to about eta times its total weight.
+    load, w_min = _load(terms, n)
+    eta_max = 1.0 / w_min
+    eta_min = _SGD_EPS / load.max()
+    lo, hi = _SGD_ANNEAL_EPOCHS
+    anneal = max(min(int(np.clip(_SGD_ANNEAL_BUDGET // p, lo, hi)), max_iter), 2)
+    decay = math.log(eta_max / eta_min) / (anneal - 1)
+    # xorshift needs a non-zero state.
+    rng = np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
+    previous = math.inf
+    epoch = 0
+    for epoch in range(1, max_iter + 1):
+        t = epoch - 1
+        eta = (eta_max * math.exp(-decay * t) if t < anneal
+               else eta_min / (1.0 + decay * (t - anneal + 1)))
+        for start in range(p, 0, -_SGD_CHUNK):
+            _shuffle(terms.keys, start, max(start - _SGD_CHUNK, 0), rng)
+            _poll(cancelled, 'SGD embedding')
+        seen = 0.0
+        for start in range(0, p, _SGD_CHUNK):
+            seen += _sgd_pass(x, terms, start, min(start + _SGD_CHUNK, p), eta)
+            _poll(cancelled, 'SGD embedding')
+        if epoch >= anneal and previous - seen < tolerance * previous:
+            break
+        previous = seen
+    del terms, keys
+    stress = normalized_stress(x, dist, weight_exponent=weight_exponent)
+    return Embedding(coords=x, stress=stress, iterations=epoch)
+
+
+# ------------------------------------------------------------------------------------- SMACOF
 # Single-threaded on purpose: under load (a robot's other processes, or a request being planned
 # while a map precomputes) a 2-thread prange ran 2-3x slower than one thread here. Coordinates
 # are stored transposed, (m, n), so the inner loops run over contiguous rows (1.5x faster).
-@nb.njit(cache=True, fastmath=True)
+@nb.njit(cache=True, nogil=True, fastmath=True)
 def _guttman_step(xt, dist, w, weighted):
     """One pass over all pairs: B(X) X (transposed) and the raw stress of X."""
     m, n = xt.shape
@@ -97,7 +464,8 @@ def _guttman_step(xt, dist, w, weighted):
 
 
 def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter: int = 300,
-           tolerance: float = 1e-5, init: np.ndarray | None = None) -> Embedding:
+           tolerance: float = 1e-5, init: np.ndarray | None = None,
+           cancelled: Callable[[], bool] | None = None) -> Embedding:
     """Embed a symmetric distance matrix into R^dim by weighted SMACOF.
 
     Parameters
@@ -113,10 +481,19 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
         ``tolerance`` relative.
     init:
         Initial configuration; classical MDS when None.
+    cancelled:
+        Polled before each Guttman transform; when it returns True,
+        :class:`PrecomputeCancelled` is raised.
+
+    Raises
+    ------
+    ValueError
+        For a non-square matrix, NaN, infinite or negative distances.
     """
-    dist = np.asarray(dist, dtype=float)
+    dist = _check_input(dist, dim)
     n = len(dist)
-    x = classical_mds(dist, dim) if init is None else np.array(init, dtype=float)
+    x = (classical_mds(dist, dim, cancelled=cancelled) if init is None
+         else np.array(init, dtype=float))
     if n <= 1:
         return Embedding(coords=x, stress=0.0, iterations=0)
     if weight_exponent > 0:
@@ -137,12 +514,13 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
     norm = float((w * dist * dist).sum()) / 2.0
     if norm == 0.0:
         return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
-    dist = np.ascontiguousarray(dist)
     x = np.ascontiguousarray(x.T)
     it = 0
+    _poll(cancelled, 'SMACOF embedding')
     # Each step returns B(X)X and the stress of the X it was given.
     bx, stress = _guttman_step(x, dist, w, weighted)
     for it in range(1, max_iter + 1):
+        _poll(cancelled, 'SMACOF embedding')
         x_new = bx / n if not weighted else np.ascontiguousarray((v_pinv @ bx.T).T)
         bx, new = _guttman_step(x_new, dist, w, weighted)
         if new > stress:
@@ -154,3 +532,20 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
             break
     return Embedding(coords=np.ascontiguousarray(x.T), stress=float(np.sqrt(stress / norm)),
                      iterations=it)
+
+
+def embed(dist: np.ndarray, dim: int, *, method: str = 'sgd', weight_exponent: float = 0.0,
+          max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
+          cancelled: Callable[[], bool] | None = None) -> Embedding:
+    """Embed a distance matrix with :func:`sgd_stress` (``'sgd'``) or :func:`smacof`.
+
+    ``max_iter`` counts SGD epochs or Guttman transforms; ``seed`` only affects SGD. See the two
+    functions for the parameters.
+    """
+    if method == 'sgd':
+        return sgd_stress(dist, dim, weight_exponent=weight_exponent, max_iter=max_iter,
+                          tolerance=tolerance, seed=seed, cancelled=cancelled)
+    if method == 'smacof':
+        return smacof(dist, dim, weight_exponent=weight_exponent, max_iter=max_iter,
+                      tolerance=tolerance, cancelled=cancelled)
+    raise ValueError(f'method must be one of {", ".join(MDS_METHODS)}, got {method!r}')
