@@ -97,6 +97,16 @@ def test_weighted_stress_fits_short_distances_better(method):
             < short_error(embed(d, 2, method=method)))
 
 
+@pytest.mark.parametrize('method', METHODS)
+def test_near_duplicate_points_do_not_swamp_weighted_stress(method):
+    """Points 1e-15 apart (left by map inflation) neither break SMACOF nor dominate the stress."""
+    x = np.random.default_rng(6).uniform(size=(30, 2))
+    x = np.vstack([x, x[:3] + 1e-15])
+    emb = embed(cdist(x, x), 2, method=method, weight_exponent=2.0, tolerance=1e-9)
+    assert emb.stress < 1e-4
+    np.testing.assert_allclose(cdist(emb.coords, emb.coords), cdist(x, x), atol=1e-3)
+
+
 @pytest.mark.parametrize('weight_exponent', [0.0, 1.0, 2.0])
 def test_sgd_stress_not_worse_than_smacof_on_geodesics(geodesic_matrix, weight_exponent):
     """On vertex geodesics SGD reaches SMACOF's stress (within 0.5 %), well below the start."""

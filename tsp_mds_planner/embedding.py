@@ -31,6 +31,10 @@ from .errors import InvalidArraysError, PrecomputeCancelled
 
 #: Embedding methods accepted by :func:`embed`.
 MDS_METHODS = ('sgd', 'smacof')
+#: In weighted stress, pairs closer than this fraction of the largest distance count as
+#: coincident and get no weight: ``d ** -k`` of near-duplicate vertices (a few 1e-15 m apart, as
+#: inflating a map can leave) would swamp every other term and make SMACOF's V singular.
+COINCIDENT = 2.0**-20
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,8 +162,11 @@ def classical_mds(dist: np.ndarray, dim: int, *,
 
 # ------------------------------------------------------------------------------------- stress
 @nb.njit(cache=True, nogil=True, fastmath=True)
-def _stress_sums(x, dist, weight_exponent):
-    """``sum_{i<j} w e^2`` and ``sum_{i<j} w d^2`` of configuration x (n, m)."""
+def _stress_sums(x, dist, weight_exponent, floor):
+    """``sum_{i<j} w e^2`` and ``sum_{i<j} w d^2`` of configuration x (n, m).
+
+    With a positive weight exponent, pairs with ``d_ij <= floor`` are left out.
+    """
     n, m = x.shape
     num = 0.0
     den = 0.0
@@ -174,7 +181,7 @@ def _stress_sums(x, dist, weight_exponent):
                 s += t * t
             dij = di[j]
             if weight_exponent > 0.0:
-                if dij <= 0.0:
+                if dij <= floor:
                     continue
                 w = dij ** -weight_exponent
             else:
@@ -189,14 +196,16 @@ def normalized_stress(coords: np.ndarray, dist: np.ndarray, *,
                       weight_exponent: float = 0.0) -> float:
     """Normalized stress ``sqrt(sum w (|x_i - x_j| - d_ij)^2 / sum w d_ij^2)`` of coords.
 
-    Sums run over pairs ``i < j``; ``w_ij = d_ij ** -weight_exponent`` (pairs at distance 0 are
-    left out when the exponent is positive). 0 when all distances are 0.
+    Sums run over pairs ``i < j``; ``w_ij = d_ij ** -weight_exponent`` (when the exponent is
+    positive, pairs closer than :data:`COINCIDENT` times the largest distance are left out). 0
+    when all distances are 0.
     """
     dist = _check_input(dist, 1)
     x = np.ascontiguousarray(coords, dtype=np.float64)
     if x.ndim != 2 or len(x) != len(dist):
         raise ValueError(f'coords must be ({len(dist)}, m), got shape {x.shape}')
-    num, den = _stress_sums(x, dist, float(weight_exponent))
+    floor = COINCIDENT * float(dist.max()) if dist.size else 0.0
+    num, den = _stress_sums(x, dist, float(weight_exponent), floor)
     return float(math.sqrt(num / den)) if den > 0 else 0.0
 
 
@@ -205,7 +214,8 @@ class _Terms(NamedTuple):
     """The stress terms (pairs i < j) that SGD visits, shuffled in place every epoch.
 
     A term is packed into one uint64, ``i << 48 | j << 32 | q`` with the distance quantized to
-    ``d = q * d_unit`` (relative error < 1e-9 of the largest distance): the per-epoch shuffle
+    ``d = q * d_unit`` (error < 1.2e-10 of the largest distance, relative error < 1.2e-4 for
+    weighted pairs, which are at least :data:`COINCIDENT` of it): the per-epoch shuffle
     then moves 8 bytes per term, which makes it 3-4x faster than shuffling separate arrays.
     """
 
@@ -221,12 +231,14 @@ _SGD_MAX_POINTS = 1 << 16
 _SGD_LEVELS = (1 << 32) - 1
 #: Terms per native call between polls of ``cancelled``; about 0.05 s of SGD work.
 _SGD_CHUNK = 1 << 20
-#: Epochs of geometric step annealing: Zheng et al. find 15-30 enough on graphs, and 30 matches
-#: SMACOF's stress on large maps; small maps (where an epoch costs little) reach a lower stress
-#: with more, so the count grows up to the maximum while it keeps the work below the budget.
-_SGD_ANNEAL_EPOCHS = (30, 100)
-#: Term updates of the annealing (epochs times pairs) that buy more than the minimum epochs.
-_SGD_ANNEAL_BUDGET = 10_000_000
+#: Largest fall of log(eta) per annealing epoch: about 15 epochs for the plain stress of 1000
+#: points, where 15 already beats SMACOF's stress (Zheng et al. find 15-30 enough on graphs);
+#: weighted stress spans a wider step range and so gets more epochs.
+_SGD_MAX_DECAY = 0.6
+#: Annealing epochs: at least 15, and small inputs (where an epoch costs little and more epochs
+#: still lower the stress) get more, up to 200, while epochs times pairs stays within the budget.
+_SGD_ANNEAL_EPOCHS = (15, 200)
+_SGD_ANNEAL_BUDGET = 5_000_000
 #: Final step size relative to a point's total weight (Zheng's epsilon).
 _SGD_EPS = 0.1
 
@@ -248,15 +260,15 @@ def _unpack(terms, key):
 
 
 @nb.njit(cache=True, nogil=True)
-def _fill_terms(dist, d_unit, weight_exponent, keys):
-    """Pack the pairs i < j (only those with d_ij > 0 for weighted stress); returns the count."""
+def _fill_terms(dist, d_unit, weight_exponent, floor, keys):
+    """Pack the pairs i < j (for weighted stress those with d_ij > floor); returns the count."""
     n = dist.shape[0]
     p = 0
     for i in range(n):
         for j in range(i + 1, n):
-            q = np.uint64(round(dist[i, j] / d_unit))
-            if weight_exponent > 0.0 and q == 0:
+            if weight_exponent > 0.0 and dist[i, j] <= floor:
                 continue
+            q = np.uint64(round(dist[i, j] / d_unit))
             keys[p] = (np.uint64(i) << np.uint64(48)) | (np.uint64(j) << np.uint64(32)) | q
             p += 1
     return p
@@ -293,7 +305,8 @@ def _shuffle(keys, start, stop, rng):
     state = rng[0]
     for k in range(start - 1, stop - 1, -1):
         state, r = _xorshift(state)
-        s = np.int64(r >> np.uint64(11)) % (k + 1)
+        # Uniform in [0, k] by Lemire's multiply-shift (k < 2^32): no 64-bit division.
+        s = np.int64(((r >> np.uint64(32)) * np.uint64(k + 1)) >> np.uint64(32))
         keys[k], keys[s] = keys[s], keys[k]
     rng[0] = state
 
@@ -339,9 +352,10 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     fully satisfied) to ``0.1 / max_i sum_j w_ij`` (the moves of a point in one epoch add up to
     about a tenth of its errors), then as ``1 / t``. This adapts Zheng et al.'s schedule
     (``eta_min = 0.1 / max w``, made for sparse graph distances) to dense geodesic matrices,
-    where a point has n - 1 terms of similar weight (all 1 for plain stress). There are 30
-    annealing epochs, more (up to 100) on small inputs where they cost little and lower the
-    stress further, at most ``max_iter``.
+    where a point has n - 1 terms of similar weight (all 1 for plain stress). There are at
+    least 15 annealing epochs and at least ``log(eta_max / eta_min) / 0.6`` (weighted stress),
+    more on small inputs where they cost little and lower the stress further (up to 200, while
+    epochs times pairs stays below 5e6), at most ``max_iter``.
 
     Parameters
     ----------
@@ -388,8 +402,9 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
         return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
     keys = np.empty(n * (n - 1) // 2, dtype=np.uint64)
     k = float(weight_exponent)
-    p = _fill_terms(dist, d_max / _SGD_LEVELS, k, keys)
-    d_min = float(dist[dist > 0].min())
+    floor = COINCIDENT * d_max
+    p = _fill_terms(dist, d_max / _SGD_LEVELS, k, floor, keys)
+    d_min = float(dist[dist > floor].min())
     terms = _Terms(keys=keys[:p], d_unit=d_max / _SGD_LEVELS, weight_exponent=k,
                    w_scale=d_min**k)
     # A point's moves in one epoch add up to about eta times its total weight.
@@ -397,7 +412,8 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     eta_max = 1.0 / w_min
     eta_min = _SGD_EPS / load.max()
     lo, hi = _SGD_ANNEAL_EPOCHS
-    anneal = max(min(int(np.clip(_SGD_ANNEAL_BUDGET // p, lo, hi)), max_iter), 2)
+    lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
+    anneal = max(min(max(lo, min(_SGD_ANNEAL_BUDGET // p, hi)), max_iter), 2)
     decay = math.log(eta_max / eta_min) / (anneal - 1)
     # xorshift needs a non-zero state.
     rng = np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
@@ -498,7 +514,7 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
         return Embedding(coords=x, stress=0.0, iterations=0)
     if weight_exponent > 0:
         with np.errstate(divide='ignore'):
-            w = np.where(dist > 0, dist, np.inf) ** -weight_exponent
+            w = np.where(dist > COINCIDENT * dist.max(), dist, np.inf) ** -weight_exponent
         np.fill_diagonal(w, 0.0)
         w /= w[np.isfinite(w)].max()
         # V+ of the weighted Laplacian: (V + 11'/n)^-1 - 11'/n.
