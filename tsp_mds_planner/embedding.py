@@ -99,6 +99,12 @@ def _poll(cancelled: Callable[[], bool] | None, what: str) -> None:
         raise PrecomputeCancelled(f'{what} cancelled')
 
 
+def _row_chunks(n: int) -> list[tuple[int, int]]:
+    """Row ranges of an (n, n) matrix with about :data:`_SGD_CHUNK` entries each."""
+    step = max(1, _SGD_CHUNK // max(n, 1))
+    return [(lo, min(lo + step, n)) for lo in range(0, n, step)]
+
+
 def _check_input(dist: Any, dim: int) -> np.ndarray:
     """The distances as a contiguous float64 (n, n) array; ValueError for unusable input."""
     dist = np.ascontiguousarray(dist, dtype=np.float64)
@@ -132,12 +138,21 @@ def classical_mds(dist: np.ndarray, dim: int, *,
     n = len(dist)
     if n == 1:
         return np.zeros((1, dim))
-    b = np.square(dist)
+    # Double centring of the squared distances by row blocks, polling in between (dist is
+    # symmetric, so row and column means agree).
+    b = np.empty_like(dist)
+    for lo, hi in _row_chunks(n):
+        np.square(dist[lo:hi], out=b[lo:hi])
+        _poll(cancelled, 'classical MDS')
     col = b.mean(axis=0)
-    b -= col
-    b -= col[:, None]
-    b += col.mean()
-    b *= -0.5
+    total = col.mean()
+    for lo, hi in _row_chunks(n):
+        block = b[lo:hi]
+        block -= col
+        block -= col[lo:hi, None]
+        block += total
+        block *= -0.5
+        _poll(cancelled, 'classical MDS')
     k = min(dim, n)
     if n <= _DENSE_EIGH_MAX or k >= n - 1:
         vals, vecs = eigh(b, subset_by_index=[n - k, n - 1])
@@ -260,31 +275,32 @@ def _unpack(terms, key):
 
 
 @nb.njit(cache=True, nogil=True)
-def _fill_terms(dist, d_unit, weight_exponent, floor, keys):
-    """Pack the pairs i < j (for weighted stress those with d_ij > floor); returns the count."""
+def _fill_terms(dist, d_unit, weight_exponent, floor, rows, keys, p, load):
+    """Pack the pairs i < j of rows ``rows[0] <= i < rows[1]`` into keys from index p on.
+
+    Weighted stress keeps only pairs with ``d_ij > floor``. Adds the unscaled weights
+    ``d_ij ** -weight_exponent`` of the kept pairs to ``load`` at both points; returns the new
+    count and the smallest positive distance kept.
+    """
     n = dist.shape[0]
-    p = 0
-    for i in range(n):
+    d_min = np.inf
+    for i in range(rows[0], rows[1]):
         for j in range(i + 1, n):
-            if weight_exponent > 0.0 and dist[i, j] <= floor:
-                continue
-            q = np.uint64(round(dist[i, j] / d_unit))
+            dij = dist[i, j]
+            if weight_exponent > 0.0:
+                if dij <= floor:
+                    continue
+                w = dij ** -weight_exponent
+            else:
+                w = 1.0
+            if dij > 0.0:
+                d_min = min(d_min, dij)
+            load[i] += w
+            load[j] += w
+            q = np.uint64(round(dij / d_unit))
             keys[p] = (np.uint64(i) << np.uint64(48)) | (np.uint64(j) << np.uint64(32)) | q
             p += 1
-    return p
-
-
-@nb.njit(cache=True, nogil=True)
-def _load(terms, n):
-    """Total weight of the terms at each point, and the smallest weight."""
-    load = np.zeros(n)
-    w_min = np.inf
-    for t in range(terms.keys.shape[0]):
-        i, j, _, w = _unpack(terms, terms.keys[t])
-        load[i] += w
-        load[j] += w
-        w_min = min(w_min, w)
-    return load, w_min
+    return p, d_min
 
 
 @nb.njit(cache=True, nogil=True)
@@ -403,14 +419,20 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     keys = np.empty(n * (n - 1) // 2, dtype=np.uint64)
     k = float(weight_exponent)
     floor = COINCIDENT * d_max
-    p = _fill_terms(dist, d_max / _SGD_LEVELS, k, floor, keys)
-    d_min = float(dist[dist > floor].min())
+    p, d_min = 0, math.inf
+    load = np.zeros(n)
+    for rows in _row_chunks(n):
+        p, low = _fill_terms(dist, d_max / _SGD_LEVELS, k, floor, rows, keys, p, load)
+        d_min = min(d_min, low)
+        _poll(cancelled, 'SGD embedding')
+    # Weights scaled so the largest (at the shortest distance) is 1; the smallest is at d_max.
+    w_scale = d_min**k
     terms = _Terms(keys=keys[:p], d_unit=d_max / _SGD_LEVELS, weight_exponent=k,
-                   w_scale=d_min**k)
+                   w_scale=w_scale)
+    w_min = (d_min / d_max)**k
     # A point's moves in one epoch add up to about eta times its total weight.
-    load, w_min = _load(terms, n)
     eta_max = 1.0 / w_min
-    eta_min = _SGD_EPS / load.max()
+    eta_min = _SGD_EPS / (w_scale * load.max())
     lo, hi = _SGD_ANNEAL_EPOCHS
     lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
     anneal = max(min(max(lo, min(_SGD_ANNEAL_BUDGET // p, hi)), max_iter), 2)
