@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
 
+from conftest import random_map
 from tsp_mds_planner import GeodesicMetric, PolygonMap, PrecomputeCancelled
 from tsp_mds_planner.embedding import (classical_mds, embed, Embedding, normalized_stress,
                                        sgd_stress, smacof)
@@ -116,6 +117,23 @@ def test_sgd_stress_not_worse_than_smacof_on_geodesics(geodesic_matrix, weight_e
     assert sgd.stress < 0.8 * normalized_stress(classical_mds(geodesic_matrix, 6),
                                                 geodesic_matrix,
                                                 weight_exponent=weight_exponent)
+
+
+def test_sgd_stress_matches_smacof_on_random_maps():
+    """On random maps, dims and weights SGD is never 1 % worse than SMACOF, on average no worse."""
+    ratios = []
+    for seed in range(12):
+        pmap = PolygonMap.from_rings(*random_map(seed, holes=8))
+        metric = GeodesicMetric.build(pmap)
+        dist = metric.distance_matrix(metric.point_set(pmap.vertices))
+        keep = np.isfinite(dist[0])
+        dist = dist[np.ix_(keep, keep)]
+        for k in (0.0, 2.0):
+            for dim in (3, 10):
+                ratios.append(sgd_stress(dist, dim, weight_exponent=k, seed=seed).stress
+                              / smacof(dist, dim, weight_exponent=k).stress)
+    assert max(ratios) < 1.01
+    assert np.mean(ratios) <= 1.0
 
 
 @pytest.mark.parametrize('method', METHODS)

@@ -25,7 +25,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 import numba as nb
 import numpy as np
 from scipy.linalg import eigh
-from scipy.sparse.linalg import eigsh, LinearOperator
+from scipy.sparse.linalg import ArpackNoConvergence, eigsh, LinearOperator
 
 from .errors import InvalidArraysError, PrecomputeCancelled
 
@@ -93,6 +93,11 @@ class Embedding:
                    iterations=int(iterations))
 
 
+#: Matrix entries or SGD terms per native call between polls of ``cancelled`` (about 0.05 s of
+#: SGD work, a few ms of numpy work).
+_CHUNK = 1 << 20
+
+
 def _poll(cancelled: Callable[[], bool] | None, what: str) -> None:
     """Raise :class:`PrecomputeCancelled` if ``cancelled()`` says so."""
     if cancelled is not None and cancelled():
@@ -100,8 +105,8 @@ def _poll(cancelled: Callable[[], bool] | None, what: str) -> None:
 
 
 def _row_chunks(n: int) -> list[tuple[int, int]]:
-    """Row ranges of an (n, n) matrix with about :data:`_SGD_CHUNK` entries each."""
-    step = max(1, _SGD_CHUNK // max(n, 1))
+    """Row ranges of an (n, n) matrix with about :data:`_CHUNK` entries each."""
+    step = max(1, _CHUNK // max(n, 1))
     return [(lo, min(lo + step, n)) for lo in range(0, n, step)]
 
 
@@ -135,6 +140,7 @@ def classical_mds(dist: np.ndarray, dim: int, *,
     dense eigendecomposition, from a fixed start vector so the result is deterministic;
     ``cancelled`` is polled before each product and raises :class:`PrecomputeCancelled`.
     """
+    dist = np.asarray(dist, dtype=np.float64)
     n = len(dist)
     if n == 1:
         return np.zeros((1, dim))
@@ -165,7 +171,10 @@ def classical_mds(dist: np.ndarray, dim: int, *,
         # Any start vector outside the null space (the constant vector) works; a fixed one keeps
         # the result a function of the input.
         v0 = np.random.default_rng(0).uniform(-1.0, 1.0, n)
-        vals, vecs = eigsh(op, k=k, which='LA', v0=v0, tol=_EIGSH_TOLERANCE)
+        try:
+            vals, vecs = eigsh(op, k=k, which='LA', v0=v0, tol=_EIGSH_TOLERANCE)
+        except ArpackNoConvergence:  # not seen on geodesic matrices; the dense solver always is
+            vals, vecs = eigh(b, subset_by_index=[n - k, n - 1])
         order = np.argsort(vals)
         vals, vecs = vals[order], vecs[:, order]
     vals, vecs = vals[::-1], vecs[:, ::-1]
@@ -244,8 +253,6 @@ class _Terms(NamedTuple):
 _SGD_MAX_POINTS = 1 << 16
 #: Quantization steps of the largest distance (32 bits).
 _SGD_LEVELS = (1 << 32) - 1
-#: Terms per native call between polls of ``cancelled``; about 0.05 s of SGD work.
-_SGD_CHUNK = 1 << 20
 #: Largest fall of log(eta) per annealing epoch: about 15 epochs for the plain stress of 1000
 #: points, where 15 already beats SMACOF's stress (Zheng et al. find 15-30 enough on graphs);
 #: weighted stress spans a wider step range and so gets more epochs.
@@ -445,12 +452,12 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
         t = epoch - 1
         eta = (eta_max * math.exp(-decay * t) if t < anneal
                else eta_min / (1.0 + decay * (t - anneal + 1)))
-        for start in range(p, 0, -_SGD_CHUNK):
-            _shuffle(terms.keys, start, max(start - _SGD_CHUNK, 0), rng)
+        for start in range(p, 0, -_CHUNK):
+            _shuffle(terms.keys, start, max(start - _CHUNK, 0), rng)
             _poll(cancelled, 'SGD embedding')
         seen = 0.0
-        for start in range(0, p, _SGD_CHUNK):
-            seen += _sgd_pass(x, terms, start, min(start + _SGD_CHUNK, p), eta)
+        for start in range(0, p, _CHUNK):
+            seen += _sgd_pass(x, terms, start, min(start + _CHUNK, p), eta)
             _poll(cancelled, 'SGD embedding')
         if epoch >= anneal and previous - seen < tolerance * previous:
             break
