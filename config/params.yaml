@@ -10,11 +10,13 @@
     frame_id: map              # map frame when a map's header.frame_id is empty (map-dependent)
     robot_radius: 0.0          # m, >= 0: obstacles inflated, boundary shrunk (map-dependent)
     max_map_vertices: 5000     # maps with more free-space vertices are rejected (map-dependent)
-    # --- embedding (SMACOF multidimensional scaling of geodesic distances) -----------------
+    # --- embedding (multidimensional scaling of geodesic distances) ------------------------
     embedding_dim: 10          # dimension m of the embedding, 2..32 (map-dependent)
-    mds_max_iter: 300          # maximum SMACOF iterations (map-dependent)
+    mds_method: sgd            # sgd (stochastic-gradient stress majorization) | smacof (map-dep.)
+    mds_max_iter: 300          # maximum SGD epochs / SMACOF iterations (map-dependent)
     mds_tolerance: 1.0e-05     # stop at this relative stress decrease, in (0, 1) (map-dependent)
     mds_weight_exponent: 0.0   # weights d^-e: 0 plain stress, 1 Sammon-like, 0..4 (map-dependent)
+    mds_seed: 0                # seed of the SGD pair order (map-dependent)
     # --- constrained Delaunay triangulation used to lift goals into the embedding ----------
     cdt_max_area: 0.0          # m^2; > 0 refines the CDT to triangles no larger (map-dependent)
     cdt_min_angle: 0.0         # degrees, 0..34; > 0 quality refinement (map-dependent)

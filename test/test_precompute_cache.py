@@ -61,6 +61,7 @@ def test_key_depends_on_every_map_parameter_and_the_map(planner):
     keys = {cache_key(pmap, base)}
     changed = {'robot_radius': 0.1, 'max_map_vertices': 4999, 'embedding_dim': 5,
                'mds_max_iter': 299, 'mds_tolerance': 2e-5, 'mds_weight_exponent': 1.0,
+               'mds_method': 'smacof', 'mds_seed': 1,
                'cdt_max_area': 1.0, 'cdt_min_angle': 20.0}
     assert set(changed) == {f.name for f in dataclasses.fields(MapParams)}, \
         'a new MapParams field: add it here'

@@ -28,9 +28,8 @@ from scipy.linalg import eigh
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh, LinearOperator
 
 from .errors import InvalidArraysError, PrecomputeCancelled
+from .params import MDS_METHODS
 
-#: Embedding methods accepted by :func:`embed`.
-MDS_METHODS = ('sgd', 'smacof')
 #: In weighted stress, pairs closer than this fraction of the largest distance count as
 #: coincident and get no weight: ``d ** -k`` of near-duplicate vertices (a few 1e-15 m apart, as
 #: inflating a map can leave) would swamp every other term and make SMACOF's V singular.

@@ -25,6 +25,8 @@ from typing import Any, Mapping, TypeVar
 from .errors import InvalidParameterError
 
 REFINE_MODES = ('none', 'embedding', 'geodesic')
+#: Values of ``mds_method``.
+MDS_METHODS = ('sgd', 'smacof')
 MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
 #: Words that mean "empty" (off) for string parameters that allow it: an empty string cannot be
 #: given on a ROS command line (``-p cache_dir:=`` fails in rcl's argument parser).
@@ -175,14 +177,19 @@ class MapParams(_ParamSet):
     embedding_dim: int = param(
         10, 'Dimension m of the MDS embedding of the geodesic distances (the paper uses 5 or 10).',
         low=2, high=32)
+    mds_method: str = param(
+        'sgd', 'Embedding method: sgd (stochastic-gradient stress majorization, Zheng et al. '
+        '2018) or smacof (Guttman transforms, as in the seed paper).', choices=MDS_METHODS)
     mds_max_iter: int = param(
-        300, 'Maximum SMACOF iterations.', low=0, high=100_000)
+        300, 'Maximum SGD epochs or SMACOF iterations.', low=0, high=100_000)
     mds_tolerance: float = param(
-        1e-5, 'SMACOF stops when the relative stress decrease of one iteration is below this.',
+        1e-5, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
+        'lowers the stress by less than this, relative.',
         low=0.0, high=1.0, low_open=True, high_open=True)
     mds_weight_exponent: float = param(
-        0.0, 'SMACOF weights d_ij^-exponent: 0 plain stress, 1 Sammon-like.',
+        0.0, 'Stress weights d_ij^-exponent: 0 plain stress, 1 Sammon-like.',
         low=0.0, high=4.0)
+    mds_seed: int = param(0, 'Seed of the SGD pair order.', low=0, high=2**31 - 1)
     cdt_max_area: float = param(
         0.0, 'If > 0, the CDT is refined so no triangle is larger (m^2); the Steiner points are '
         'embedded too.', low=0.0)

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from .embedding import Embedding, smacof
+from .embedding import embed, Embedding
 from .errors import InvalidMapError, InvalidParameterError, PrecomputeCancelled
 from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
@@ -152,9 +152,12 @@ class TourPlanner:
         embeddings = []
         for c in range(len(pmap.components)):
             idx = np.flatnonzero(comp == c)
-            emb = smacof(dist[np.ix_(idx, idx)], params.embedding_dim,
-                         weight_exponent=params.mds_weight_exponent,
-                         max_iter=params.mds_max_iter, tolerance=params.mds_tolerance)
+            # One component (the usual case) needs no copy of the V x V matrix.
+            sub = dist if len(idx) == len(dist) else dist[np.ix_(idx, idx)]
+            emb = embed(sub, params.embedding_dim, method=params.mds_method,
+                        weight_exponent=params.mds_weight_exponent,
+                        max_iter=params.mds_max_iter, tolerance=params.mds_tolerance,
+                        seed=params.mds_seed, cancelled=cancelled)
             coords[idx] = emb.coords
             embeddings.append(emb)
         done('MDS', t0, stress=_mean_stress(embeddings, pmap),
