@@ -227,3 +227,20 @@ def test_files_alone_feed_the_occupancy_grid_planner(ros, tmp_path):
     block = [[2.0, 1.5], [3.0, 1.5], [3.0, 2.5], [2.0, 2.5]]
     assert covered(PolygonMap.from_rings([[0, 0], [5, 0], [5, 4], [0, 4]], [block]),
                    path_to_xy(path_msg))
+
+
+@pytest.mark.parametrize('executable, value, expected', [
+    ('goals_publisher', 'wait_timeout:=-5.0', 'wait_timeout must be in [0, 1000000], got -5.0'),
+    ('goals_publisher', 'period:=abc', "period must be of type float, got 'abc'"),
+    ('polygon_map_publisher', 'poll_period:=-1.0', 'poll_period must be in [0, 3600], got -1.0'),
+    ('polygon_map_publisher', 'publish_as:=png',
+     "publish_as must be one of polygon, occupancy_grid, got 'png'"),
+])
+def test_publishers_refuse_bad_parameters_in_one_line(executable, value, expected):
+    """A bad start-up parameter of a publisher: one error line naming it, exit code 2."""
+    command = [str(Path(sys.executable).parent / executable), '--ros-args', '-p', value]
+    out = subprocess.run(command, capture_output=True, text=True, timeout=120,
+                         stdin=subprocess.DEVNULL)
+    lines = (out.stdout + out.stderr).strip().splitlines()
+    assert out.returncode == 2, lines
+    assert len(lines) == 1 and expected in lines[0], lines

@@ -34,7 +34,7 @@ EMPTY_WORDS = ('', 'none')
 #: Safety bound on requests queued while a map is ready (the worker drains them in order).
 MAX_QUEUED_REQUESTS = 10000
 
-_P = TypeVar('_P', bound='_ParamSet')
+_P = TypeVar('_P', bound='ParamSet')
 
 
 @dataclass(frozen=True)
@@ -147,8 +147,9 @@ def specs(cls: type) -> tuple[ParamSpec, ...]:
 
 
 @dataclass(frozen=True)
-class _ParamSet:
-    """Validation and conversion shared by the parameter dataclasses."""
+class ParamSet:
+    """Base of the parameter dataclasses: fields declared with :func:`param` are converted
+    and checked on construction."""
 
     def __post_init__(self) -> None:
         for spec in specs(type(self)):
@@ -166,7 +167,7 @@ class _ParamSet:
 
 
 @dataclass(frozen=True)
-class MapParams(_ParamSet):
+class MapParams(ParamSet):
     """Parameters of the per-map precompute (geometry, metric, embedding, triangulation)."""
 
     robot_radius: float = param(
@@ -199,7 +200,7 @@ class MapParams(_ParamSet):
 
 
 @dataclass(frozen=True)
-class GridParams(_ParamSet):
+class GridParams(ParamSet):
     """Parameters of the occupancy-grid conversion into a polygonal domain."""
 
     free_threshold: int = param(
@@ -215,7 +216,7 @@ class GridParams(_ParamSet):
 
 
 @dataclass(frozen=True)
-class SolverParams(_ParamSet):
+class SolverParams(ParamSet):
     """Parameters of one goal-ordering request."""
 
     refine: str = param(
@@ -244,7 +245,7 @@ class SolverParams(_ParamSet):
 
 
 @dataclass(frozen=True)
-class ServiceParams(_ParamSet):
+class ServiceParams(ParamSet):
     """Parameters of the request scheduler."""
 
     max_pending_requests: int = param(
@@ -260,7 +261,7 @@ class ServiceParams(_ParamSet):
 
 
 @dataclass(frozen=True)
-class NodeParams(_ParamSet):
+class NodeParams(ParamSet):
     """Parameters of the ROS node's wiring (topics, frames, answers)."""
 
     frame_id: str = param(

@@ -94,11 +94,12 @@ def validator(node: Node, classes: Sequence[type],
 
 
 def run(name: str, make_node: Callable[[], Node], args: Sequence[str] | None = None,
-        spin: Callable[[Node], None] = rclpy.spin) -> int:
-    """Run a node until Ctrl-C or an external shutdown; return the exit code.
+        spin: Callable[[Node], int | None] = rclpy.spin) -> int:
+    """Run a node until ``spin`` returns, Ctrl-C or an external shutdown; return the exit code
+    (``spin``'s, else 0).
 
-    Invalid start-up parameters (or another input error while constructing the node) give one
-    log line and exit code 2.
+    Invalid start-up parameters (or another input error while constructing or running the
+    node, such as an unreadable file) give one log line and exit code 2.
     """
     from rclpy.executors import ExternalShutdownException
 
@@ -107,11 +108,11 @@ def run(name: str, make_node: Callable[[], Node], args: Sequence[str] | None = N
     code = 0
     try:
         node = make_node()
-        spin(node)
+        code = spin(node) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except PlannerInputError as err:
-        rclpy.logging.get_logger(name).error(f'invalid parameter: {err}')
+        rclpy.logging.get_logger(name).error(str(err))
         code = 2
     finally:
         if node is not None:

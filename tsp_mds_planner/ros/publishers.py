@@ -32,21 +32,21 @@ import time
 from typing import Any, Sequence
 
 from array import array
+from dataclasses import dataclass
 import os
 
 from geometry_msgs.msg import PolygonStamped, PoseArray
 from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from ..errors import InvalidParameterError, PlannerInputError
+from . import parameters
+from ..errors import PlannerInputError
 from ..geometry.polygon_map import PolygonMap
 from ..io.map_files import load_goals, load_map
 from ..io.map_server import is_map_server_yaml, load_occupancy_grid, OccupancyGridMap
-from ..io.occupancy_grid import DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE
+from ..params import GridParams, param, ParamSet
 from .messages import (encode_polygon_map, GOALS_QOS, make_header, MAP_QOS, xy_to_pose_array,
                        yaw_to_quaternion)
 
@@ -54,9 +54,36 @@ from .messages import (encode_polygon_map, GOALS_QOS, make_header, MAP_QOS, xy_t
 PUBLISH_AS = ('polygon', 'occupancy_grid')
 
 
-def _seconds(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, floating_point_range=[
-        FloatingPointRange(from_value=low, to_value=high, step=0.0)])
+@dataclass(frozen=True)
+class MapPublisherParams(ParamSet):
+    """Parameters of ``polygon_map_publisher`` (plus :class:`GridParams` for map_server maps
+    published as polygons)."""
+
+    map_file: str = param('', 'Map file to publish: map YAML, map_server YAML or a CTU text '
+                              'format.')
+    frame_id: str = param('', "Frame of the published map; empty = the file's frame_id.")
+    poll_period: float = param(
+        1.0, 'Seconds between checks of the file for changes (0 = publish once, never check).',
+        low=0.0, high=3600.0)
+    publish_as: str = param(
+        'polygon', 'polygon: PolygonStamped on polygon_map; occupancy_grid: a map_server map as '
+        'nav_msgs/OccupancyGrid on map.', choices=PUBLISH_AS, read_only=True)
+
+
+@dataclass(frozen=True)
+class GoalsPublisherParams(ParamSet):
+    """Parameters of ``goals_publisher``."""
+
+    goals_file: str = param('', 'Goals file: YAML with goals:, a map file with goals, or x y '
+                                'lines.')
+    frame_id: str = param('map', 'header.frame_id of the PoseArray (the map frame; empty = map '
+                                 'frame).')
+    wait_timeout: float = param(
+        30.0, 'Seconds to wait for a subscriber before giving up (0 = forever).',
+        low=0.0, high=1e6)
+    period: float = param(
+        0.0, 'If > 0, republish every period seconds instead of exiting after one message.',
+        low=0.0, high=1e6)
 
 
 def encode_occupancy_grid(grid: OccupancyGridMap, frame_id: str, stamp) -> OccupancyGrid:
@@ -97,31 +124,15 @@ class PolygonMapPublisher(Node):
     def __init__(self, **kwargs: Any) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node`.
 
-        Raises :class:`InvalidParameterError` for a ``publish_as`` not in :data:`PUBLISH_AS`.
+        Raises :class:`~tsp_mds_planner.errors.InvalidParameterError` for invalid parameters.
         """
         super().__init__('polygon_map_publisher', **kwargs)
-        self.declare_parameter('map_file', '', ParameterDescriptor(
-            description='Map file to publish: map YAML, map_server YAML or a CTU text format.'))
-        self.declare_parameter('frame_id', '', ParameterDescriptor(
-            description="Frame of the published map; empty = the file's frame_id."))
-        self.declare_parameter('poll_period', 1.0, _seconds(
-            'Seconds between checks of the file for changes (0 = publish once, never check).',
-            0.0, 3600.0))
-        self.declare_parameter('publish_as', 'polygon', ParameterDescriptor(
-            description='polygon: PolygonStamped on polygon_map; occupancy_grid: a map_server '
-                        'map as nav_msgs/OccupancyGrid on map. Read-only.', read_only=True))
-        self.declare_parameter('free_threshold', DEFAULT_FREE_THRESHOLD, ParameterDescriptor(
-            description='map_server maps as polygons: cells 0..free_threshold are free.',
-            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)]))
-        self.declare_parameter('min_obstacle_area', 0.0, _seconds(
-            'map_server maps as polygons: obstacles below this area (m^2) are dropped.',
-            0.0, 1e12))
-        self.declare_parameter('simplify_tolerance', DEFAULT_SIMPLIFY_TOLERANCE, _seconds(
-            'map_server maps as polygons: outline simplification tolerance (m).', 0.0, 1e3))
-        self.publish_as = str(self.get_parameter('publish_as').value)
-        if self.publish_as not in PUBLISH_AS:
-            raise InvalidParameterError(f'publish_as must be one of {", ".join(PUBLISH_AS)}, '
-                                        f'got {self.publish_as!r}')
+        classes = (MapPublisherParams, GridParams)
+        parameters.declare(self, classes)
+        self.add_on_set_parameters_callback(parameters.validator(self, classes))
+        settings = parameters.read(self, MapPublisherParams)
+        parameters.read(self, GridParams)  # refuse bad start-up values now, not at publishing
+        self.publish_as = settings.publish_as
         if self.publish_as == 'polygon':
             self.topic = 'polygon_map'
             self._pub = self.create_publisher(PolygonStamped, self.topic, MAP_QOS)
@@ -131,13 +142,12 @@ class PolygonMapPublisher(Node):
         self._digest: str | None = None  # of the last file content seen (good or bad)
         self.published = 0
         self.check()
-        period = float(self.get_parameter('poll_period').value)
-        if period > 0:
-            self.create_timer(period, self.check)
+        if settings.poll_period > 0:
+            self.create_timer(settings.poll_period, self.check)
 
     def check(self) -> bool:
         """Load and publish the file if its content changed; return True if published."""
-        name = str(self.get_parameter('map_file').value)
+        name = parameters.read(self, MapPublisherParams).map_file
         if not name:
             if self._digest != '':
                 self.get_logger().error('parameter map_file is empty: nothing to publish')
@@ -166,13 +176,10 @@ class PolygonMapPublisher(Node):
         return True
 
     def _frame(self, default: str) -> str:
-        return str(self.get_parameter('frame_id').value) or default
+        return parameters.read(self, MapPublisherParams).frame_id or default
 
     def _polygon_message(self, name: str) -> tuple[PolygonStamped, str, str]:
-        mapfile = load_map(
-            name, free_threshold=int(self.get_parameter('free_threshold').value),
-            min_obstacle_area=float(self.get_parameter('min_obstacle_area').value),
-            simplify_tolerance=float(self.get_parameter('simplify_tolerance').value))
+        mapfile = load_map(name, **parameters.read(self, GridParams).as_dict())
         # The planner would reject a geometrically invalid map: do not publish it.
         PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, max_map_vertices=sys.maxsize)
         frame = self._frame(mapfile.frame_id)
@@ -198,22 +205,15 @@ class GoalsPublisher(Node):
     def __init__(self, **kwargs: Any) -> None:
         """Create the node and load the file; raises :class:`PlannerInputError` if bad."""
         super().__init__('goals_publisher', **kwargs)
-        self.declare_parameter('goals_file', '', ParameterDescriptor(
-            description='Goals file: YAML with goals:, a map file with goals, or x y lines.'))
-        self.declare_parameter('frame_id', 'map', ParameterDescriptor(
-            description='header.frame_id of the PoseArray (the map frame; empty = map frame).'))
-        self.declare_parameter('wait_timeout', 30.0, _seconds(
-            'Seconds to wait for a subscriber before giving up (0 = forever).', 0.0, 1e6))
-        self.declare_parameter('period', 0.0, _seconds(
-            'If > 0, republish every period seconds instead of exiting after one message.',
-            0.0, 1e6))
-        name = str(self.get_parameter('goals_file').value)
+        parameters.declare(self, [GoalsPublisherParams])
+        settings = parameters.read(self, GoalsPublisherParams)
+        name = settings.goals_file
         if not name:
             raise PlannerInputError('parameter goals_file is empty')
         self.goals = load_goals(name)
-        self.frame_id = str(self.get_parameter('frame_id').value)
-        self.wait_timeout = float(self.get_parameter('wait_timeout').value)
-        self.period = float(self.get_parameter('period').value)
+        self.frame_id = settings.frame_id
+        self.wait_timeout = settings.wait_timeout
+        self.period = settings.period
         self._pub = self.create_publisher(PoseArray, 'goals', GOALS_QOS)
         self.source = name
 
@@ -236,57 +236,31 @@ class GoalsPublisher(Node):
 def map_publisher_main(args: Sequence[str] | None = None) -> int:
     """Run ``polygon_map_publisher`` until Ctrl-C or an external shutdown (exit code 0; 2 for
     a bad parameter)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = PolygonMapPublisher()
+    return parameters.run('polygon_map_publisher', PolygonMapPublisher, args)
+
+
+def _deliver(node: GoalsPublisher) -> int:
+    """Wait for a subscriber, publish (once, or every ``period``); return the exit code."""
+    deadline = time.monotonic() + node.wait_timeout if node.wait_timeout > 0 else None
+    while not node.subscribed():
+        if deadline is not None and time.monotonic() > deadline:
+            node.get_logger().error(f'no subscriber on {node.resolve_topic_name("goals")} '
+                                    f'within {node.wait_timeout:g} s: goals not sent')
+            return 1
+        rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(0.2)  # let discovery settle on the reader's side too
+    node.publish()
+    if node.period > 0:
+        node.create_timer(node.period, node.publish)
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except PlannerInputError as err:
-        print(f'polygon_map_publisher: {err}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    elif not node.wait_for_delivery(5.0):
+        node.get_logger().warning('goals not acknowledged by every subscriber in 5 s')
+    return 0
 
 
 def goals_publisher_main(args: Sequence[str] | None = None) -> int:
     """Run ``goals_publisher``: publish once a subscriber is there, then exit (see module)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = GoalsPublisher()
-        deadline = time.monotonic() + node.wait_timeout if node.wait_timeout > 0 else None
-        while not node.subscribed():
-            if deadline is not None and time.monotonic() > deadline:
-                node.get_logger().error(f'no subscriber on {node.resolve_topic_name("goals")} '
-                                        f'within {node.wait_timeout:g} s: goals not sent')
-                code = 1
-                break
-            rclpy.spin_once(node, timeout_sec=0.05)
-        if code == 0:
-            time.sleep(0.2)  # let discovery settle on the reader's side too
-            node.publish()
-            if node.period > 0:
-                node.create_timer(node.period, node.publish)
-                rclpy.spin(node)
-            elif not node.wait_for_delivery(5.0):
-                node.get_logger().warning('goals not acknowledged by every subscriber in 5 s')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except PlannerInputError as err:
-        print(f'goals_publisher: {err}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return parameters.run('goals_publisher', GoalsPublisher, args, spin=_deliver)
 
 
 if __name__ == '__main__':
