@@ -8,58 +8,138 @@ within half a cell diagonal of the cell's centre).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
+#: Half the diagonal of a unit cell, rounded up (sqrt(2) / 2 = 0.70711): a segment's line that
+#: passes farther than this (times the cell side) from a cell's centre cannot meet the cell.
+HALF_DIAGONAL = 0.7072
+#: Smallest extent (m) of a degenerate (flat) point set, so the grid's cell side stays > 0.
+MIN_SPAN = 1e-9
 
-def grid_frame(points: np.ndarray, cells: int, min_cell_fraction: float) -> tuple:
-    """``(x0, y0, h, nx, ny)`` of a grid of about ``cells`` square cells over the points.
+
+class GridFrame(NamedTuple):
+    """A grid of ``nx`` x ``ny`` square cells of side ``h`` with its lower-left corner at ``x0, y0``.
+
+    Cell ``(i, j)`` (column, row) has the flat index ``j * nx + i``.
+    """
+
+    x0: float
+    y0: float
+    h: float
+    nx: int
+    ny: int
+
+
+class ItemBoxes(NamedTuple):
+    """Items to bucket: (k, 2) lower and upper bounding-box corners and, for segments, (k, 4)
+    endpoints ``ax, ay, bx, by`` (a (0, 4) array for items that are not segments)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    segments: np.ndarray
+
+
+def grid_frame(points: np.ndarray, cells: int, min_cell_fraction: float) -> GridFrame:
+    """Frame of a grid of about ``cells`` square cells over the points' bounding box.
 
     The cell side is at least ``min_cell_fraction`` of the larger extent (bounds the grid size).
     """
     lo = points.min(axis=0)
-    span = np.maximum(np.ptp(points, axis=0), 1e-9)
+    span = np.maximum(np.ptp(points, axis=0), MIN_SPAN)
     h = float(max(math.sqrt(span[0] * span[1] / max(cells, 1)), span.max() * min_cell_fraction))
-    return float(lo[0]), float(lo[1]), h, int(span[0] / h) + 1, int(span[1] / h) + 1
+    return GridFrame(float(lo[0]), float(lo[1]), h, int(span[0] / h) + 1, int(span[1] / h) + 1)
 
 
-@nb.njit(cache=True)
-def bucket_items(lo, hi, seg, gx0, gy0, h, nx, ny, margin):
-    """CSR ``(start, items)`` of the items whose box ``lo``-``hi`` (widened by margin) meets
-    each cell; with ``seg`` (k, 4) segment endpoints, cells far from the segment are skipped."""
-    k = lo.shape[0]
-    segments = seg.shape[0] > 0
-    half_diag = h * 0.7072 + margin
-    counts = np.zeros(nx * ny + 1, dtype=np.int64)
-    items = np.empty(0, dtype=np.int64)
+@nb.njit(cache=True, nogil=True)
+def _cell_range(lo, hi, margin, frame):
+    """Inclusive cell index ranges ``i0, i1, j0, j1`` of a box widened by ``margin``."""
+    i0 = min(max(int((lo[0] - margin - frame.x0) / frame.h), 0), frame.nx - 1)
+    i1 = min(max(int((hi[0] + margin - frame.x0) / frame.h), 0), frame.nx - 1)
+    j0 = min(max(int((lo[1] - margin - frame.y0) / frame.h), 0), frame.ny - 1)
+    j1 = min(max(int((hi[1] + margin - frame.y0) / frame.h), 0), frame.ny - 1)
+    return i0, i1, j0, j1
+
+
+@nb.njit(cache=True, nogil=True)
+def _meets_line(seg, i, j, frame, margin):
+    """False if the line through segment ``seg`` passes too far from cell (i, j) to meet it."""
+    ax, ay = seg[0], seg[1]
+    ex, ey = seg[2] - ax, seg[3] - ay
+    el = math.hypot(ex, ey)
+    if el == 0.0:
+        return True
+    cx = frame.x0 + (i + 0.5) * frame.h
+    cy = frame.y0 + (j + 0.5) * frame.h
+    return abs(ex * (cy - ay) - ey * (cx - ax)) / el <= frame.h * HALF_DIAGONAL + margin
+
+
+@nb.njit(cache=True, nogil=True)
+def bucket_kernel(items, frame, margin):
+    """CSR ``(start, items)`` of the items whose box (widened by ``margin``) meets each cell.
+
+    Segments (``items.segments`` not empty) skip the cells of their box that their line
+    passes too far from. Items are listed in increasing order within each cell.
+    """
+    k = items.lo.shape[0]
+    segments = items.segments.shape[0] > 0
+    cells = frame.nx * frame.ny
+    start = np.zeros(cells + 1, dtype=np.int64)
+    out = np.empty(0, dtype=np.int64)
     for pass_ in range(2):
-        fill = counts.copy()
+        fill = start.copy()
         if pass_ == 1:
-            items = np.empty(counts[-1], dtype=np.int64)
+            out = np.empty(start[-1], dtype=np.int64)
         for e in range(k):
-            i0 = min(max(int((lo[e, 0] - margin - gx0) / h), 0), nx - 1)
-            i1 = min(max(int((hi[e, 0] + margin - gx0) / h), 0), nx - 1)
-            j0 = min(max(int((lo[e, 1] - margin - gy0) / h), 0), ny - 1)
-            j1 = min(max(int((hi[e, 1] + margin - gy0) / h), 0), ny - 1)
-            if segments:
-                ax, ay = seg[e, 0], seg[e, 1]
-                ex, ey = seg[e, 2] - ax, seg[e, 3] - ay
-                el = math.hypot(ex, ey)
+            i0, i1, j0, j1 = _cell_range(items.lo[e], items.hi[e], margin, frame)
             for i in range(i0, i1 + 1):
                 for j in range(j0, j1 + 1):
-                    if segments and el > 0:
-                        cx = gx0 + (i + 0.5) * h
-                        cy = gy0 + (j + 0.5) * h
-                        if abs(ex * (cy - ay) - ey * (cx - ax)) / el > half_diag:
-                            continue
-                    c = j * nx + i
+                    if segments and not _meets_line(items.segments[e], i, j, frame, margin):
+                        continue
+                    c = j * frame.nx + i
                     if pass_ == 0:
-                        counts[c + 1] += 1
+                        start[c + 1] += 1
                     else:
-                        items[fill[c]] = e
+                        out[fill[c]] = e
                         fill[c] += 1
         if pass_ == 0:
-            for c in range(nx * ny):
-                counts[c + 1] += counts[c]
-    return counts, items
+            for c in range(cells):
+                start[c + 1] += start[c]
+    return start, out
+
+
+def bucket_items(lo: np.ndarray, hi: np.ndarray, seg: np.ndarray, x0: float, y0: float,
+                 h: float, nx: int, ny: int, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(start, items)`` of the items whose box ``lo``-``hi`` (widened by ``margin``) meets
+    each cell of the grid ``x0, y0, h, nx, ny`` (a :class:`GridFrame`, unpacked).
+
+    Parameters
+    ----------
+    lo, hi:
+        (k, 2) bounding-box corners of the items.
+    seg:
+        (k, 4) segment endpoints when the items are segments (cells far from the segment's
+        line are skipped), else a (0, 4) array.
+    margin:
+        Widening of every box (and of the line test), in map units.
+
+    Returns
+    -------
+    start, items:
+        ``items[start[c]:start[c + 1]]`` are the items of cell ``c`` (int64, increasing).
+    """
+    frame = GridFrame(float(x0), float(y0), float(h), int(nx), int(ny))
+    if not (frame.h > 0 and frame.nx >= 1 and frame.ny >= 1):
+        raise ValueError(f'invalid grid frame {frame}')
+    boxes = ItemBoxes(np.ascontiguousarray(lo, dtype=np.float64).reshape(-1, 2),
+                      np.ascontiguousarray(hi, dtype=np.float64).reshape(-1, 2),
+                      np.ascontiguousarray(seg, dtype=np.float64).reshape(-1, 4))
+    if len(boxes.segments) and len(boxes.segments) != len(boxes.lo) or \
+            len(boxes.hi) != len(boxes.lo):
+        raise ValueError('lo, hi (and seg, if given) must have one row per item')
+    if not (np.all(np.isfinite(boxes.lo)) and np.all(np.isfinite(boxes.hi))
+            and np.all(np.isfinite(boxes.segments))):
+        raise ValueError('item boxes must be finite')
+    return bucket_kernel(boxes, frame, float(margin))

@@ -7,33 +7,91 @@ vertices, or lie on an edge, carry the *cone* of blocked directions there: the b
 swept counter-clockwise from ``v = prev - w`` to ``u = next - w`` (free space lies on the left of
 every ring), and a half-plane for a point on an edge.
 
-The hot loops are numba kernels; everything else is numpy.
+The hot loops are numba kernels (compiled without the GIL); the Python methods of
+:class:`VisibilityIndex` call them in row chunks so that long queries can be cancelled.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+from scipy.spatial import cKDTree
 import shapely
 
+from ..chunked import Cancelled, Progress, run_chunked
 from .polygon_map import PolygonMap
 from .uniform_grid import bucket_items, grid_frame
 
-# Relative tolerance of the orientation predicates (sine of the angle, roughly).
+#: Relative tolerance of the orientation predicates (sine of the angle, roughly): far above the
+#: rounding error of a cross product of map coordinates, far below any real angle in a map.
 EPS = 1e-10
+#: Distance, relative to the map's scale, below which a point counts as lying on a vertex or an
+#: edge (millimetre coordinates of kilometre maps stay well above it).
+ON_BOUNDARY_TOLERANCE = 1e-9
+#: Target number of grid cells per map edge: a segment test looks at few edges per cell.
+CELLS_PER_EDGE = 2
+#: Smallest cell side relative to the map's extent (bounds the grid of a map with long edges).
+MIN_CELL_FRACTION = 1.0 / 512
+
+#: Columns of a cone array: flag (1 if the point has a cone), v (x, y), u (x, y).
+CONE_COLUMNS = 5
 
 
-@nb.njit(cache=True, inline='always')
+class EdgeGrid(NamedTuple):
+    """The map's ring edges bucketed in a uniform grid (input of the segment kernels).
+
+    Edge ``e`` runs from vertex ``e`` to vertex ``next_vertex[e]``.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    prev_vertex: np.ndarray
+    next_vertex: np.ndarray
+    cell_start: np.ndarray
+    cell_items: np.ndarray
+    x0: float
+    y0: float
+    h: float
+    nx: int
+    ny: int
+
+
+class Cone(NamedTuple):
+    """Blocked directions at a segment endpoint: swept CCW from ``v`` to ``u`` when ``blocked``."""
+
+    blocked: bool
+    vx: float
+    vy: float
+    ux: float
+    uy: float
+
+
+class ConePoints(NamedTuple):
+    """(n, 2) points and their (n, 5) cone rows (see :meth:`VisibilityIndex.point_cones`)."""
+
+    xy: np.ndarray
+    cones: np.ndarray
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
 def _cross(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
-@nb.njit(cache=True)
-def strictly_blocked(dx, dy, vx, vy, ux, uy):
+@nb.njit(cache=True, nogil=True, inline='always')
+def cone_of(cones, i):
+    """Row ``i`` of a cone array as a :class:`Cone`."""
+    return Cone(cones[i, 0] != 0.0, cones[i, 1], cones[i, 2], cones[i, 3], cones[i, 4])
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def strictly_blocked(dx, dy, cone):
     """True if direction d lies strictly inside the blocked cone swept CCW from v to u."""
+    vx, vy, ux, uy = cone.vx, cone.vy, cone.ux, cone.uy
     nd = math.hypot(dx, dy)
     nv = math.hypot(vx, vy)
     nu = math.hypot(ux, uy)
@@ -55,86 +113,108 @@ def strictly_blocked(dx, dy, vx, vy, ux, uy):
     return False
 
 
-@nb.njit(cache=True)
-def segment_free(px, py, qx, qy, p_cone, q_cone, geom):
-    """True if the closed segment p-q lies in the closed free space.
+@nb.njit(cache=True, nogil=True, inline='always')
+def tangent_at(cone, dx, dy):
+    """True unless the cone is blocked and the line continuing direction d enters it.
 
-    ``p_cone``/``q_cone`` are ``(has, vx, vy, ux, uy)``; ``geom`` is the tuple built by
-    :class:`VisibilityIndex`.
+    ``d`` points *into* the cone's apex; a shortest path may only bend at the apex if the
+    line through it, extended past it, does not enter the obstacle.
     """
-    x, y, prv, nxt, cell_start, cell_items, gx0, gy0, h, nx, ny = geom
+    if not cone.blocked:
+        return True
+    return not strictly_blocked(dx, dy, cone)
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _sign(value, tolerance):
+    if abs(value) <= tolerance:
+        return 0
+    return 1 if value > 0 else -1
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _edge_blocks(px, py, qx, qy, length, e, grid):
+    """True if edge e crosses the segment p-q properly, or p-q passes through e's start
+    vertex into its blocked cone (each vertex is the start of exactly one edge)."""
     dx = qx - px
     dy = qy - py
-    length = math.hypot(dx, dy)
-    if length == 0.0:
+    ax = grid.x[e]
+    ay = grid.y[e]
+    bx = grid.x[grid.next_vertex[e]]
+    by = grid.y[grid.next_vertex[e]]
+    # Bounding-box reject.
+    if max(ax, bx) < min(px, qx) or min(ax, bx) > max(px, qx):
+        return False
+    if max(ay, by) < min(py, qy) or min(ay, by) > max(py, qy):
+        return False
+    s1 = _sign(_cross(dx, dy, ax - px, ay - py), EPS * length * math.hypot(ax - px, ay - py))
+    s2 = _sign(_cross(dx, dy, bx - px, by - py), EPS * length * math.hypot(bx - px, by - py))
+    if s1 * s2 < 0:
+        ex = bx - ax
+        ey = by - ay
+        el = math.hypot(ex, ey)
+        o3 = _cross(ex, ey, px - ax, py - ay)
+        o4 = _cross(ex, ey, qx - ax, qy - ay)
+        t3 = EPS * el * math.hypot(px - ax, py - ay)
+        t4 = EPS * el * math.hypot(qx - ax, qy - ay)
+        if (o3 > t3 and o4 < -t4) or (o3 < -t3 and o4 > t4):
+            return True
+    if s1 == 0:
+        # Vertex a lies on the line p-q: if inside the open segment, the segment must not
+        # pass through a's blocked cone in either direction.
+        t = ((ax - px) * dx + (ay - py) * dy) / (length * length)
+        if EPS < t < 1.0 - EPS:
+            cone = Cone(True, grid.x[grid.prev_vertex[e]] - ax, grid.y[grid.prev_vertex[e]] - ay,
+                        bx - ax, by - ay)
+            if strictly_blocked(dx, dy, cone) or strictly_blocked(-dx, -dy, cone):
+                return True
+    return False
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
+    """True if the closed segment p-q lies in the closed free space.
+
+    ``p_cone``/``q_cone`` are the endpoints' :class:`Cone` s; ``grid`` the :class:`EdgeGrid`.
+    The cells the segment passes through are walked in order (Amanatides-Woo), so a blocked
+    segment usually stops after a few cells.
+    """
+    dx = qx - px
+    dy = qy - py
+    if dx == 0.0 and dy == 0.0:
         return True
-    if p_cone[0] and strictly_blocked(dx, dy, p_cone[1], p_cone[2], p_cone[3], p_cone[4]):
+    if p_cone.blocked and strictly_blocked(dx, dy, p_cone):
         return False
-    if q_cone[0] and strictly_blocked(-dx, -dy, q_cone[1], q_cone[2], q_cone[3], q_cone[4]):
+    if q_cone.blocked and strictly_blocked(-dx, -dy, q_cone):
         return False
-    ix = min(max(int((px - gx0) / h), 0), nx - 1)
-    iy = min(max(int((py - gy0) / h), 0), ny - 1)
-    jx = min(max(int((qx - gx0) / h), 0), nx - 1)
-    jy = min(max(int((qy - gy0) / h), 0), ny - 1)
+    length = math.hypot(dx, dy)
+    h = grid.h
+    nx = grid.nx
+    ny = grid.ny
+    ix = min(max(int((px - grid.x0) / h), 0), nx - 1)
+    iy = min(max(int((py - grid.y0) / h), 0), ny - 1)
+    jx = min(max(int((qx - grid.x0) / h), 0), nx - 1)
+    jy = min(max(int((qy - grid.y0) / h), 0), ny - 1)
     stepx = 1 if dx > 0 else -1
     stepy = 1 if dy > 0 else -1
     if dx != 0.0:
-        edge_x = gx0 + (ix + (1 if dx > 0 else 0)) * h
-        tmaxx = (edge_x - px) / dx
+        tmaxx = (grid.x0 + (ix + (1 if dx > 0 else 0)) * h - px) / dx
         tdx = h / abs(dx)
     else:
         tmaxx = np.inf
         tdx = np.inf
     if dy != 0.0:
-        edge_y = gy0 + (iy + (1 if dy > 0 else 0)) * h
-        tmaxy = (edge_y - py) / dy
+        tmaxy = (grid.y0 + (iy + (1 if dy > 0 else 0)) * h - py) / dy
         tdy = h / abs(dy)
     else:
         tmaxy = np.inf
         tdy = np.inf
-    len2 = length * length
-    t_eps = EPS
+    # A walk visits at most nx + ny - 1 cells; the bound keeps the loop finite on any input.
     for _ in range(nx + ny + 2):
         c = iy * nx + ix
-        for k in range(cell_start[c], cell_start[c + 1]):
-            e = cell_items[k]
-            ax = x[e]
-            ay = y[e]
-            bx = x[nxt[e]]
-            by = y[nxt[e]]
-            # Bounding-box reject.
-            if max(ax, bx) < min(px, qx) or min(ax, bx) > max(px, qx):
-                continue
-            if max(ay, by) < min(py, qy) or min(ay, by) > max(py, qy):
-                continue
-            o1 = _cross(dx, dy, ax - px, ay - py)
-            o2 = _cross(dx, dy, bx - px, by - py)
-            t1 = EPS * length * math.hypot(ax - px, ay - py)
-            t2 = EPS * length * math.hypot(bx - px, by - py)
-            s1 = 0 if abs(o1) <= t1 else (1 if o1 > 0 else -1)
-            s2 = 0 if abs(o2) <= t2 else (1 if o2 > 0 else -1)
-            if s1 * s2 < 0:
-                ex = bx - ax
-                ey = by - ay
-                el = math.hypot(ex, ey)
-                o3 = _cross(ex, ey, px - ax, py - ay)
-                o4 = _cross(ex, ey, qx - ax, qy - ay)
-                t3 = EPS * el * math.hypot(px - ax, py - ay)
-                t4 = EPS * el * math.hypot(qx - ax, qy - ay)
-                if (o3 > t3 and o4 < -t4) or (o3 < -t3 and o4 > t4):
-                    return False
-            if s1 == 0:
-                # Vertex a lies on the line p-q: if inside the open segment, the segment
-                # must not pass through a's blocked cone in either direction.
-                t = ((ax - px) * dx + (ay - py) * dy) / len2
-                if t_eps < t < 1.0 - t_eps:
-                    vx = x[prv[e]] - ax
-                    vy = y[prv[e]] - ay
-                    ux = bx - ax
-                    uy = by - ay
-                    if strictly_blocked(dx, dy, vx, vy, ux, uy) or \
-                            strictly_blocked(-dx, -dy, vx, vy, ux, uy):
-                        return False
+        for k in range(grid.cell_start[c], grid.cell_start[c + 1]):
+            if _edge_blocks(px, py, qx, qy, length, grid.cell_items[k], grid):
+                return False
         if ix == jx and iy == jy:
             break
         if tmaxx < tmaxy:
@@ -148,136 +228,202 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, geom):
     return True
 
 
-@nb.njit(cache=True)
-def _cone(cones, i):
-    return (cones[i, 0] != 0.0, cones[i, 1], cones[i, 2], cones[i, 3], cones[i, 4])
-
-
-@nb.njit(cache=True)
-def _tangent(cones, i, dx, dy):
-    """True unless i is a cone point and the line through it in direction d enters the cone."""
-    if cones[i, 0] == 0.0:
-        return True
-    return not strictly_blocked(-dx, -dy, cones[i, 1], cones[i, 2], cones[i, 3], cones[i, 4])
-
-
-@nb.njit(cache=True)
-def visibility_matrix(points, cones, targets, t_cones, tangent_at_target, symmetric, geom):
-    """Boolean (n, k) matrix: is the segment points[i] - targets[j] free?
+@nb.njit(cache=True, nogil=True)
+def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out):
+    """Fill rows ``lo..hi-1`` of the boolean (n, k) matrix ``out``: is ``src[i] - dst[j]`` free?
 
     With ``tangent_at_target`` the line must also be tangent to the target's cone (only such
-    segments can continue a shortest path around the target). With ``symmetric`` (points ==
-    targets) only j > i is computed and tangency is required at both ends.
+    segments can continue a shortest path around the target). With ``symmetric`` (src == dst)
+    only ``j > i`` is computed (the rest stays False) and tangency is required at both ends.
     """
-    n = points.shape[0]
-    k = targets.shape[0]
-    out = np.zeros((n, k), dtype=np.bool_)
-    for i in range(n):
-        px = points[i, 0]
-        py = points[i, 1]
-        pc = _cone(cones, i)
+    k = dst.xy.shape[0]
+    for i in range(lo, hi):
+        px = src.xy[i, 0]
+        py = src.xy[i, 1]
+        pc = cone_of(src.cones, i)
         for j in range(i + 1 if symmetric else 0, k):
-            qx = targets[j, 0]
-            qy = targets[j, 1]
+            qx = dst.xy[j, 0]
+            qy = dst.xy[j, 1]
             dx = qx - px
             dy = qy - py
             if dx == 0.0 and dy == 0.0:
                 continue
-            if tangent_at_target and not _tangent(t_cones, j, -dx, -dy):
+            qc = cone_of(dst.cones, j)
+            if tangent_at_target and not tangent_at(qc, dx, dy):
                 continue
-            if symmetric and not _tangent(cones, i, dx, dy):
+            if symmetric and not tangent_at(pc, -dx, -dy):
                 continue
-            if segment_free(px, py, qx, qy, pc, _cone(t_cones, j), geom):
-                out[i, j] = True
-    if symmetric:
-        for i in range(n):
-            for j in range(i + 1, k):
-                out[j, i] = out[i, j]
-    return out
+            out[i, j] = segment_free(px, py, qx, qy, pc, qc, grid)
 
 
-@nb.njit(cache=True)
-def segments_free(p, q, p_cones, q_cones, geom):
-    """Boolean (n,): is each segment p[i] - q[i] free?"""
-    n = p.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        out[i] = segment_free(p[i, 0], p[i, 1], q[i, 0], q[i, 1], _cone(p_cones, i),
-                              _cone(q_cones, i), geom)
-    return out
+@nb.njit(cache=True, nogil=True)
+def segments_free_kernel(p, q, grid, out):
+    """``out[i]``: is the segment ``p[i] - q[i]`` (two :class:`ConePoints`) free?"""
+    for i in range(out.shape[0]):
+        out[i] = segment_free(p.xy[i, 0], p.xy[i, 1], q.xy[i, 0], q.xy[i, 1],
+                              cone_of(p.cones, i), cone_of(q.cones, i), grid)
+
+
+def _points(points) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+
+
+def _cones(cones, n: int) -> np.ndarray:
+    cones = np.ascontiguousarray(np.asarray(cones, dtype=np.float64))
+    if cones.shape != (n, CONE_COLUMNS):
+        raise ValueError(f'cones must have shape ({n}, {CONE_COLUMNS}), got {cones.shape}')
+    return cones
+
+
+def _require_finite(*arrays) -> None:
+    for a in arrays:
+        if not np.all(np.isfinite(a)):
+            raise ValueError('points and cones must be finite')
 
 
 @dataclass(frozen=True, eq=False)
 class VisibilityIndex:
-    """The map's edges in a uniform grid, with vectorized visibility queries."""
+    """The map's edges in a uniform grid, with vectorized visibility queries.
 
-    geom: tuple
+    Attributes
+    ----------
+    grid:
+        The :class:`EdgeGrid` the kernels walk.
+    vertices:
+        (V, 2) map vertices.
+    vertex_cones:
+        (V, 5) blocked cone of every vertex.
+    tolerance:
+        Distance below which a point counts as lying on a vertex or an edge.
+    """
+
+    grid: EdgeGrid
     vertices: np.ndarray
     vertex_cones: np.ndarray
     boundary: object
-    #: Distance below which a point counts as lying on a vertex or an edge.
     tolerance: float
+    _vertex_tree: cKDTree
+    _edge_tree: shapely.STRtree
 
     @classmethod
     def build(cls, pmap: PolygonMap) -> 'VisibilityIndex':
-        """Index the map's edges (about two cells per edge)."""
-        v = pmap.vertices
-        w = v[pmap.next]
-        frame = grid_frame(v, 2 * len(v), 1.0 / 512)
-        start, items = bucket_items(np.minimum(v, w), np.maximum(v, w),
-                                    np.ascontiguousarray(np.hstack([v, w])), *frame,
-                                    1e-9 * pmap.scale)
-        x = np.ascontiguousarray(v[:, 0])
-        y = np.ascontiguousarray(v[:, 1])
-        geom = (x, y, pmap.prev.astype(np.int64), pmap.next.astype(np.int64), start, items,
-                *frame)
-        cones = np.column_stack([np.ones(len(v)), v[pmap.prev] - v, v[pmap.next] - v])
+        """Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge)."""
+        v = np.ascontiguousarray(pmap.vertices, dtype=np.float64)
+        nxt = pmap.next.astype(np.int64)
+        w = v[nxt]
+        tolerance = ON_BOUNDARY_TOLERANCE * pmap.scale
+        frame = grid_frame(v, CELLS_PER_EDGE * len(v), MIN_CELL_FRACTION)
+        start, items = bucket_items(np.minimum(v, w), np.maximum(v, w), np.hstack([v, w]),
+                                    *frame, tolerance)
+        grid = EdgeGrid(np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]),
+                        pmap.prev.astype(np.int64), nxt, start, items, *frame)
+        cones = np.ascontiguousarray(
+            np.column_stack([np.ones(len(v)), v[pmap.prev] - v, w - v]))
         boundary = shapely.boundary(pmap.free_space)
         shapely.prepare(boundary)
-        return cls(geom=geom, vertices=v, vertex_cones=cones, boundary=boundary,
-                   tolerance=1e-9 * pmap.scale)
+        edges = shapely.linestrings(np.stack([v, w], axis=1))
+        return cls(grid=grid, vertices=v, vertex_cones=cones, boundary=boundary,
+                   tolerance=tolerance, _vertex_tree=cKDTree(v),
+                   _edge_tree=shapely.STRtree(edges))
 
     def point_cones(self, points: np.ndarray) -> np.ndarray:
-        """Blocked cones of query points: a vertex's cone, an edge's half-plane, or none."""
-        points = np.asarray(points, dtype=float).reshape(-1, 2)
-        cones = np.zeros((len(points), 5))
+        """(n, 5) blocked cones of query points: a vertex's cone, an edge's half-plane, or none.
+
+        A point within :attr:`tolerance` of a vertex gets the vertex's cone (seen from the
+        point), else one within it of an edge gets the edge's half-plane.
+        """
+        points = _points(points)
+        cones = np.zeros((len(points), CONE_COLUMNS))
         if not len(points):
             return cones
-        tol = self.tolerance
-        prv, nxt = self.geom[2], self.geom[3]
-        v = self.vertices
-        a = v
-        b = v[nxt]
-        ab = b - a
-        ab2 = np.maximum(np.einsum('ij,ij->i', ab, ab), 1e-300)
-        near = shapely.dwithin(self.boundary, shapely.points(points), tol)
-        for i in np.flatnonzero(near):
-            p = points[i]
-            t = np.clip(np.einsum('ej,ej->e', p - a, ab) / ab2, 0.0, 1.0)
-            dist = np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
-            e = int(np.argmin(dist))
-            vd = np.linalg.norm(v - p, axis=1)
-            w = int(np.argmin(vd))
-            if vd[w] <= tol:
-                cones[i] = [1.0, *(v[prv[w]] - p), *(v[nxt[w]] - p)]
-            elif dist[e] <= tol:
-                cones[i] = [1.0, *(a[e] - p), *(b[e] - p)]
+        near = np.flatnonzero(shapely.dwithin(self.boundary, shapely.points(points),
+                                              self.tolerance))
+        if not len(near):
+            return cones
+        p = points[near]
+        g = self.grid
+        vd, w = self._vertex_tree.query(p)
+        on_vertex = vd <= self.tolerance
+        a = np.column_stack([g.x[g.prev_vertex[w]], g.y[g.prev_vertex[w]]])
+        b = np.column_stack([g.x[g.next_vertex[w]], g.y[g.next_vertex[w]]])
+        rows = near[on_vertex]
+        cones[rows] = np.column_stack([np.ones(len(rows)), (a - p)[on_vertex],
+                                       (b - p)[on_vertex]])
+        rest = np.flatnonzero(~on_vertex)
+        if len(rest):
+            hit, edge = self._edge_tree.query_nearest(shapely.points(p[rest]),
+                                                      max_distance=self.tolerance,
+                                                      all_matches=False)
+            rows = near[rest[hit]]
+            start = self.vertices[edge]
+            end = self.vertices[g.next_vertex[edge]]
+            cones[rows] = np.column_stack([np.ones(len(rows)), start - points[rows],
+                                           end - points[rows]])
         return cones
 
-    def visible(self, points, cones, target_ids, *, tangent_at_target: bool) -> np.ndarray:
-        """(n, k) free-segment matrix from points to the map vertices ``target_ids``."""
-        targets = np.ascontiguousarray(self.vertices[target_ids])
-        return visibility_matrix(np.ascontiguousarray(points, dtype=float), cones, targets,
-                                 self.vertex_cones[target_ids], tangent_at_target, False,
-                                 self.geom)
+    def nearest_vertex(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of the nearest map vertex of each point and the distance to it."""
+        d, w = self._vertex_tree.query(_points(points))
+        return w.astype(np.int64), d
+
+    def visible(self, points, cones, target_ids, *, tangent_at_target: bool,
+                cancelled: Cancelled | None = None,
+                progress: Progress | None = None) -> np.ndarray:
+        """(n, k) free-segment matrix from points to the map vertices ``target_ids``.
+
+        ``cancelled`` is polled between row chunks (raises
+        :class:`~tsp_mds_planner.errors.PrecomputeCancelled`).
+        """
+        pts = _points(points)
+        cones = _cones(cones, len(pts))
+        _require_finite(pts, cones)
+        target_ids = np.asarray(target_ids, dtype=np.int64)
+        dst = ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
+                         np.ascontiguousarray(self.vertex_cones[target_ids]))
+        src = ConePoints(pts, cones)
+        out = np.zeros((len(pts), len(target_ids)), dtype=np.bool_)
+        run_chunked(len(pts), lambda lo, hi: visibility_rows(
+            src, dst, tangent_at_target, False, self.grid, lo, hi, out),
+            what='visibility', cancelled=cancelled, progress=progress)
+        return out
+
+    def bitangent_edges(self, vertex_ids, *, cancelled: Cancelled | None = None,
+                        progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs ``(a, b)``, ``a < b`` (positions in ``vertex_ids``), of vertices joined by a
+        free segment that is tangent at both ends."""
+        vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
+        pts = ConePoints(np.ascontiguousarray(self.vertices[vertex_ids]),
+                         np.ascontiguousarray(self.vertex_cones[vertex_ids]))
+        k = len(vertex_ids)
+        out = np.zeros((k, k), dtype=np.bool_)
+        # Row i tests k - i - 1 pairs: weight the progress by pairs, not rows.
+        done = np.concatenate([[0.0], np.cumsum(np.arange(k - 1, -1, -1, dtype=np.float64))])
+        report = None if progress is None else (
+            lambda f: progress(done[round(f * k)] / max(done[-1], 1.0)))
+        run_chunked(k, lambda lo, hi: visibility_rows(
+            pts, pts, True, True, self.grid, lo, hi, out),
+            what='visibility graph', cancelled=cancelled, progress=report)
+        a, b = np.nonzero(out)
+        return a.astype(np.int64), b.astype(np.int64)
 
     def bitangent_graph(self, vertex_ids) -> np.ndarray:
-        """(k, k) matrix of free segments between vertices that are tangent at both ends."""
-        pts = np.ascontiguousarray(self.vertices[vertex_ids])
-        cones = self.vertex_cones[vertex_ids]
-        return visibility_matrix(pts, cones, pts, cones, True, True, self.geom)
+        """(k, k) symmetric matrix of free segments between vertices tangent at both ends."""
+        k = len(vertex_ids)
+        a, b = self.bitangent_edges(vertex_ids)
+        out = np.zeros((k, k), dtype=np.bool_)
+        out[a, b] = True
+        out[b, a] = True
+        return out
 
     def segments_free(self, p, q, p_cones, q_cones) -> np.ndarray:
         """(n,) is each segment p[i] - q[i] free?"""
-        return segments_free(np.ascontiguousarray(p, dtype=float),
-                             np.ascontiguousarray(q, dtype=float), p_cones, q_cones, self.geom)
+        p = _points(p)
+        q = _points(q)
+        if p.shape != q.shape:
+            raise ValueError('p and q must have the same shape')
+        pc = _cones(p_cones, len(p))
+        qc = _cones(q_cones, len(q))
+        _require_finite(p, q, pc, qc)
+        out = np.zeros(len(p), dtype=np.bool_)
+        segments_free_kernel(ConePoints(p, pc), ConePoints(q, qc), self.grid, out)
+        return out

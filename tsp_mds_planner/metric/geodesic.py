@@ -2,12 +2,17 @@
 
 Only reflex free-space corners can be interior points of a shortest path, and a shortest path
 touches each such corner along lines tangent to the obstacle there. So the graph is the
-*bitangent* visibility graph over reflex vertices, solved all-pairs with
-:func:`scipy.sparse.csgraph.shortest_path`. An arbitrary free point ``p`` (a goal, a convex
-vertex, a Steiner point) enters through the reflex vertices it sees along lines tangent at the
-vertex; ``D_pt[p, v]`` is then the shortest distance from ``p`` arriving at ``v`` tangentially,
-and the distance between two points is the direct segment if free, else
-``min_v D_pt[p, v] + |v - q|`` over the tangent-visible vertices ``v`` of ``q``.
+*bitangent* visibility graph over reflex vertices (sparse: its edges are few compared with the
+R^2 vertex pairs), solved all-pairs by Dijkstra from every reflex vertex, O(R E log R). An
+arbitrary free point ``p`` (a goal, a convex vertex, a Steiner point) enters through the reflex
+vertices it sees along lines tangent at the vertex; ``D_pt[p, v]`` is then the shortest distance
+from ``p`` arriving at ``v`` tangentially, and the distance between two points is the direct
+segment if free, else ``min_v D_pt[p, v] + |v - q|`` over the tangent-visible vertices ``v`` of
+``q``.
+
+Every long loop is a numba kernel compiled without the GIL and called in row chunks, so the
+stages can be cancelled (``cancelled`` callbacks raise
+:class:`~tsp_mds_planner.errors.PrecomputeCancelled`) and report progress.
 """
 
 from __future__ import annotations
@@ -15,14 +20,52 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import time
+from typing import Mapping, NamedTuple
 
 import numba as nb
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import shortest_path
 
+from ..chunked import Cancelled, check_cancelled, Progress, run_chunked
+from ..errors import InvalidArraysError
 from ..geometry.polygon_map import PolygonMap
-from ..geometry.visibility import segment_free, VisibilityIndex
+from ..geometry.visibility import cone_of, segment_free, tangent_at, VisibilityIndex
+
+#: Predecessor of a vertex without one (the source itself, or unreachable), as
+#: :func:`scipy.sparse.csgraph.shortest_path` writes it.
+NO_PREDECESSOR = -9999
+#: A path through a vertex lying exactly on the straight segment is as long as the segment up
+#: to rounding; within this relative margin the bent path is taken without a segment test.
+DIRECT_TIE = 1e-12
+#: Relative tolerance of the checks of loaded arrays (sums of the same float64 lengths taken in
+#: another order differ by far less).
+ARRAY_RTOL = 1e-9
+#: Share of :meth:`GeodesicMetric.build`'s progress given to the visibility graph (it takes
+#: roughly this share of the time on dense maps); shortest paths get the rest.
+VISIBILITY_PROGRESS_SHARE = 0.2
+#: Rows of a tile of the distance matrix mirrored at once (a 64 x 64 float64 tile is 32 KiB and
+#: stays in the L1/L2 cache while its transpose is written).
+MIRROR_TILE = 64
+
+
+class ReflexGraph(NamedTuple):
+    """Undirected weighted graph in CSR form: the neighbours of ``u`` are
+    ``index[start[u]:start[u + 1]]`` at lengths ``length[start[u]:start[u + 1]]``."""
+
+    start: np.ndarray
+    index: np.ndarray
+    length: np.ndarray
+
+
+class PointArrays(NamedTuple):
+    """The arrays of a :class:`PointSet`, as the distance kernels take them."""
+
+    xy: np.ndarray
+    cones: np.ndarray
+    on_reflex: np.ndarray
+    vis_ptr: np.ndarray
+    vis_idx: np.ndarray
+    vis_len: np.ndarray
+    dist_to_reflex: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,96 +78,266 @@ class PointSet:
         (n, 2) the points.
     cones:
         (n, 5) blocked cones of points on vertices or edges (see :mod:`.visibility`).
+    on_reflex:
+        (n,) index into ``GeodesicMetric.reflex`` of the reflex vertex a point coincides with
+        exactly, else -1.
     vis_ptr, vis_idx, vis_len:
         CSR lists of the reflex vertices (indices into ``GeodesicMetric.reflex``) each point
         sees along a line tangent at the vertex, and the segment lengths.
     dist_to_reflex:
         (n, R) geodesic distance from each point to each reflex vertex, arriving tangentially.
-    first_hop:
-        (n, R) the first reflex vertex on that path (index into ``reflex``), -1 if unreachable.
     """
 
     points: np.ndarray
     cones: np.ndarray
+    on_reflex: np.ndarray
     vis_ptr: np.ndarray
     vis_idx: np.ndarray
     vis_len: np.ndarray
     dist_to_reflex: np.ndarray
-    first_hop: np.ndarray
+
+    @property
+    def arrays(self) -> PointArrays:
+        """The kernels' view of the point set."""
+        return PointArrays(self.points, self.cones, self.on_reflex, self.vis_ptr, self.vis_idx,
+                           self.vis_len, self.dist_to_reflex)
+
+    def __len__(self) -> int:
+        return len(self.points)
 
 
-@nb.njit(cache=True)
-def _min_plus(vis_ptr, vis_idx, vis_len, vertex_dist):
-    """dist[p, r] = min over visible u of len(p, u) + D[u, r], with the argmin u."""
-    n = vis_ptr.shape[0] - 1
-    r = vertex_dist.shape[0]
-    dist = np.full((n, r), np.inf)
-    hop = np.full((n, r), -1, dtype=np.int32)
-    for p in range(n):
-        for k in range(vis_ptr[p], vis_ptr[p + 1]):
-            u = vis_idx[k]
-            base = vis_len[k]
-            row = vertex_dist[u]
-            for t in range(r):
-                d = base + row[t]
-                if d < dist[p, t]:
-                    dist[p, t] = d
-                    hop[p, t] = u
-    return dist, hop
+# ---------------------------------------------------------------------------------- kernels
+@nb.njit(cache=True, nogil=True, inline='always')
+def _heap_up(heap, pos, key, i):
+    """Move heap entry i up to its place (binary min-heap of nodes keyed by ``key[node]``)."""
+    node = heap[i]
+    k = key[node]
+    while i > 0:
+        parent = (i - 1) >> 1
+        up = heap[parent]
+        if key[up] <= k:
+            break
+        heap[i] = up
+        pos[up] = i
+        i = parent
+    heap[i] = node
+    pos[node] = i
 
 
-@nb.njit(cache=True)
-def pair_distance(i, j, pa, ca, da, pb, cb, vp, vi, vl, geom):
-    """Geodesic distance from point i of set A to point j of set B, and the last vertex.
+@nb.njit(cache=True, nogil=True, inline='always')
+def _heap_down(heap, pos, key, size):
+    """Move the root down to its place."""
+    node = heap[0]
+    k = key[node]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and key[heap[child + 1]] < key[heap[child]]:
+            child += 1
+        down = heap[child]
+        if key[down] >= k:
+            break
+        heap[i] = down
+        pos[down] = i
+        i = child
+    heap[i] = node
+    pos[node] = i
 
-    ``pa, ca, da``: A's points, cones and dist_to_reflex; ``pb, cb, vp, vi, vl``: B's points,
-    cones and tangent-visibility CSR. Returns ``(distance, last_reflex)`` with -1 for a direct
-    segment.
+
+@nb.njit(cache=True, nogil=True)
+def dijkstra_rows(graph, lo, hi, dist, pred):
+    """Single-source shortest paths from every source ``lo..hi-1``, into rows of dist / pred.
+
+    Dijkstra with an indexed binary heap (decrease-key, so the heap never holds more than the
+    R nodes). Unreached nodes keep ``inf`` and :data:`NO_PREDECESSOR`.
+    """
+    r = dist.shape[1]
+    heap = np.empty(r, dtype=np.int64)
+    # pos[v]: place of v in the heap; -1 not yet reached, -2 settled.
+    pos = np.empty(r, dtype=np.int64)
+    for s in range(lo, hi):
+        key = dist[s]
+        prow = pred[s]
+        key[:] = np.inf
+        prow[:] = NO_PREDECESSOR
+        pos[:] = -1
+        key[s] = 0.0
+        heap[0] = s
+        pos[s] = 0
+        size = 1
+        while size > 0:
+            u = heap[0]
+            size -= 1
+            if size > 0:
+                heap[0] = heap[size]
+                pos[heap[0]] = 0
+                _heap_down(heap, pos, key, size)
+            pos[u] = -2
+            du = key[u]
+            for k in range(graph.start[u], graph.start[u + 1]):
+                v = graph.index[k]
+                if pos[v] == -2:
+                    continue
+                nd = du + graph.length[k]
+                if nd < key[v]:
+                    key[v] = nd
+                    prow[v] = u
+                    if pos[v] == -1:
+                        heap[size] = v
+                        pos[v] = size
+                        size += 1
+                    _heap_up(heap, pos, key, pos[v])
+
+
+@nb.njit(cache=True, nogil=True)
+def _min_plus_rows(pa, reflex_dist, lo, hi):
+    """dist_to_reflex[p, t] = min over visible u of len(p, u) + D[u, t], rows lo..hi-1."""
+    out = pa.dist_to_reflex
+    for p in range(lo, hi):
+        row = out[p]
+        row[:] = np.inf
+        for k in range(pa.vis_ptr[p], pa.vis_ptr[p + 1]):
+            base = pa.vis_len[k]
+            via = reflex_dist[pa.vis_idx[k]]
+            for t in range(row.shape[0]):
+                row[t] = min(row[t], base + via[t])
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def pair_distance(i, j, a, b, grid):
+    """Geodesic distance from point i of set ``a`` to point j of set ``b``, and the last vertex.
+
+    ``a``, ``b`` are :class:`PointArrays`; ``grid`` the map's :class:`EdgeGrid`. Returns
+    ``(distance, last_reflex)`` with -1 for a direct segment.
     """
     best = np.inf
     last = -1
-    for k in range(vp[j], vp[j + 1]):
-        d = da[i, vi[k]] + vl[k]
+    for k in range(b.vis_ptr[j], b.vis_ptr[j + 1]):
+        d = a.dist_to_reflex[i, b.vis_idx[k]] + b.vis_len[k]
         if d < best:
             best = d
-            last = vi[k]
-    direct = math.hypot(pa[i, 0] - pb[j, 0], pa[i, 1] - pb[j, 1])
-    if best <= direct * (1.0 + 1e-12):
+            last = b.vis_idx[k]
+    px, py = a.xy[i, 0], a.xy[i, 1]
+    qx, qy = b.xy[j, 0], b.xy[j, 1]
+    dx = qx - px
+    dy = qy - py
+    direct = math.hypot(dx, dy)
+    if best <= direct * (1.0 + DIRECT_TIE):
         return best, last
-    ci = (ca[i, 0] != 0.0, ca[i, 1], ca[i, 2], ca[i, 3], ca[i, 4])
-    cj = (cb[j, 0] != 0.0, cb[j, 1], cb[j, 2], cb[j, 3], cb[j, 4])
-    if segment_free(pa[i, 0], pa[i, 1], pb[j, 0], pb[j, 1], ci, cj, geom):
+    ci = cone_of(a.cones, i)
+    cj = cone_of(b.cones, j)
+    if direct > 0.0:
+        # An end exactly on a reflex vertex, with the line tangent there: the point set's
+        # visibility rows already tested this very segment, and had it been free the bent
+        # distance would not exceed the direct one. So it is blocked.
+        if b.on_reflex[j] >= 0 and tangent_at(cj, dx, dy):
+            return best, last
+        if a.on_reflex[i] >= 0 and tangent_at(ci, -dx, -dy):
+            return best, last
+    if segment_free(px, py, qx, qy, ci, cj, grid):
         return direct, -1
     return best, last
 
 
-@nb.njit(cache=True)
-def _pairs(ii, jj, pa, ca, da, pb, cb, vp, vi, vl, geom):
-    out = np.empty(ii.shape[0])
-    last = np.empty(ii.shape[0], dtype=np.int64)
+@nb.njit(cache=True, nogil=True)
+def _pairs(ii, jj, a, b, grid, out, last):
     for k in range(ii.shape[0]):
-        out[k], last[k] = pair_distance(ii[k], jj[k], pa, ca, da, pb, cb, vp, vi, vl, geom)
-    return out, last
+        out[k], last[k] = pair_distance(ii[k], jj[k], a, b, grid)
 
 
-@nb.njit(cache=True)
-def _matrix(pa, ca, da, vp, vi, vl, geom):
-    n = pa.shape[0]
-    out = np.zeros((n, n))
-    for i in range(n):
+@nb.njit(cache=True, nogil=True)
+def _matrix_rows(a, grid, lo, hi, out):
+    """Upper triangle of the distance matrix, rows lo..hi-1."""
+    n = a.xy.shape[0]
+    for i in range(lo, hi):
+        out[i, i] = 0.0
         for j in range(i + 1, n):
-            d, _ = pair_distance(i, j, pa, ca, da, pa, ca, vp, vi, vl, geom)
-            out[i, j] = d
-            out[j, i] = d
-    return out
+            out[i, j] = pair_distance(i, j, a, a, grid)[0]
 
 
+@nb.njit(cache=True, nogil=True)
+def _mirror_rows(out, lo, hi):
+    """Copy the upper triangle of rows lo..hi-1 to the lower one, tile by tile."""
+    n = out.shape[0]
+    for j0 in range(lo, n, MIRROR_TILE):
+        for i in range(lo, hi):
+            for j in range(max(j0, i + 1), min(j0 + MIRROR_TILE, n)):
+                out[j, i] = out[i, j]
+
+
+@nb.njit(cache=True, nogil=True)
+def _check_trees(dist, pred, xy, lo, hi):
+    """First violation ``(source, target, code)`` of the shortest-path trees of rows lo..hi-1,
+    or ``(-1, -1, 0)``.
+
+    Codes: 1 predecessor out of range, 2 a predecessor exactly where the distance is infinite
+    or on the diagonal (and none elsewhere), 3 a cycle, 4 ``dist[s, t]`` is not
+    ``dist[s, pred] + |pred - t|``.
+    """
+    r = dist.shape[1]
+    state = np.zeros(r, dtype=np.int8)
+    chain = np.empty(r, dtype=np.int64)
+    for s in range(lo, hi):
+        for t in range(r):
+            p = pred[s, t]
+            if p == NO_PREDECESSOR:
+                if t != s and np.isfinite(dist[s, t]):
+                    return s, t, 2
+                continue
+            if p < 0 or p >= r:
+                return s, t, 1
+            if t == s or not np.isfinite(dist[s, t]):
+                return s, t, 2
+            step = math.hypot(xy[t, 0] - xy[p, 0], xy[t, 1] - xy[p, 1])
+            if not abs(dist[s, p] + step - dist[s, t]) <= ARRAY_RTOL * dist[s, t]:
+                return s, t, 4
+        # 0 unknown, 1 on the chain being followed, 2 leads to s.
+        state[:] = 0
+        state[s] = 2
+        for t in range(r):
+            if state[t] != 0 or pred[s, t] == NO_PREDECESSOR:
+                continue
+            n = 0
+            u = t
+            while state[u] == 0 and pred[s, u] != NO_PREDECESSOR:
+                state[u] = 1
+                chain[n] = u
+                n += 1
+                u = pred[s, u]
+            if state[u] == 1:
+                return s, u, 3
+            for m in range(n):
+                state[chain[m]] = 2
+    return -1, -1, 0
+
+
+def _fail(problem: str):
+    raise InvalidArraysError(f'geodesic metric arrays: {problem}')
+
+
+# ------------------------------------------------------------------------------ the metric
 @dataclass(eq=False)
 class GeodesicMetric:
     """Exact geodesic metric of a :class:`PolygonMap`.
 
-    Build it with :meth:`build`; query with :meth:`point_set`, :meth:`distance_matrix`,
-    :meth:`distances` and :meth:`path`.
+    Build it with :meth:`build` (or restore it with :meth:`from_arrays`); query with
+    :meth:`point_set`, :meth:`distance_matrix`, :meth:`distances` and :meth:`path`.
+
+    Attributes
+    ----------
+    reflex:
+        (R,) map vertex indices of the reflex vertices.
+    reflex_dist:
+        (R, R) float64 geodesic distances between reflex vertices (inf between components).
+    reflex_pred:
+        (R, R) int32: ``reflex_pred[s, t]`` is the vertex before ``t`` on the shortest path
+        from ``s`` (:data:`NO_PREDECESSOR` for ``t == s`` and unreachable ``t``).
+    num_graph_edges:
+        Edges of the bitangent visibility graph.
+    timings:
+        Seconds of the ``visibility_graph`` and ``shortest_paths`` stages.
     """
 
     map: PolygonMap
@@ -136,84 +349,238 @@ class GeodesicMetric:
     timings: dict = field(default_factory=dict)
 
     @classmethod
-    def build(cls, pmap: PolygonMap) -> 'GeodesicMetric':
-        """Visibility graph over reflex vertices plus all-pairs shortest paths."""
+    def build(cls, pmap: PolygonMap, *, cancelled: Cancelled | None = None,
+              progress: Progress | None = None) -> 'GeodesicMetric':
+        """Visibility graph over reflex vertices plus all-pairs shortest paths.
+
+        Parameters
+        ----------
+        pmap:
+            The map.
+        cancelled:
+            Polled every few tens of milliseconds of work; when it returns True,
+            :class:`~tsp_mds_planner.errors.PrecomputeCancelled` is raised.
+        progress:
+            Called with the fraction of the build done (the visibility graph is the first
+            :data:`VISIBILITY_PROGRESS_SHARE` of it).
+        """
+        def scaled(lo, hi):
+            return None if progress is None else (lambda f: progress(lo + (hi - lo) * f))
+
         t0 = time.perf_counter()
         index = VisibilityIndex.build(pmap)
-        reflex = np.flatnonzero(pmap.is_reflex)
-        adj = index.bitangent_graph(reflex) if len(reflex) else np.zeros((0, 0), bool)
+        reflex = np.flatnonzero(pmap.is_reflex).astype(np.int64)
+        a, b = index.bitangent_edges(reflex, cancelled=cancelled,
+                                     progress=scaled(0.0, VISIBILITY_PROGRESS_SHARE))
         t1 = time.perf_counter()
-        ii, jj = np.nonzero(np.triu(adj, 1))
         pts = pmap.vertices[reflex]
-        w = np.linalg.norm(pts[ii] - pts[jj], axis=1)
-        graph = csr_matrix((w, (ii, jj)), shape=(len(reflex), len(reflex)))
-        if len(reflex):
-            dist, pred = shortest_path(graph, method='D', directed=False,
-                                       return_predecessors=True)
-        else:
-            dist = np.zeros((0, 0))
-            pred = np.zeros((0, 0), dtype=np.int32)
+        graph = _csr_graph(len(reflex), a, b, np.linalg.norm(pts[a] - pts[b], axis=1))
+        r = len(reflex)
+        dist = np.empty((r, r), dtype=np.float64)
+        pred = np.empty((r, r), dtype=np.int32)
+        run_chunked(r, lambda lo, hi: dijkstra_rows(graph, lo, hi, dist, pred),
+                    what='shortest paths', cancelled=cancelled,
+                    progress=scaled(VISIBILITY_PROGRESS_SHARE, 1.0))
         t2 = time.perf_counter()
-        return cls(map=pmap, index=index, reflex=reflex, reflex_dist=dist,
-                   reflex_pred=pred.astype(np.int32), num_graph_edges=len(ii),
+        return cls(map=pmap, index=index, reflex=reflex, reflex_dist=dist, reflex_pred=pred,
+                   num_graph_edges=len(a),
                    timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1})
 
-    # ------------------------------------------------------------------ queries
-    def point_set(self, points: np.ndarray) -> PointSet:
-        """Prepare free points for distance queries (visibility to reflex vertices)."""
-        pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
-        cones = self.index.point_cones(pts)
-        vis = self.index.visible(pts, cones, self.reflex, tangent_at_target=True)
-        # A point sitting on a reflex vertex reaches it at distance 0.
-        rv = self.map.vertices[self.reflex]
-        if len(self.reflex) and len(pts):
-            on = np.flatnonzero(cones[:, 0] != 0)
-            for i in on:
-                d = np.linalg.norm(rv - pts[i], axis=1)
-                k = int(np.argmin(d))
-                if d[k] <= self.index.tolerance:
-                    vis[i, k] = True
-        rows, cols = np.nonzero(vis)
-        ptr = np.zeros(len(pts) + 1, dtype=np.int64)
-        np.add.at(ptr, rows + 1, 1)
-        ptr = np.cumsum(ptr)
-        lengths = np.linalg.norm(pts[rows] - rv[cols], axis=1) if len(rows) else np.zeros(0)
-        cols = cols.astype(np.int64)
-        if len(self.reflex):
-            dist, hop = _min_plus(ptr, cols, lengths, self.reflex_dist)
-        else:
-            dist = np.zeros((len(pts), 0))
-            hop = np.zeros((len(pts), 0), dtype=np.int32)
-        return PointSet(points=pts, cones=cones, vis_ptr=ptr, vis_idx=cols, vis_len=lengths,
-                        dist_to_reflex=dist, first_hop=hop)
+    # ------------------------------------------------------------------- save and load
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Plain numeric arrays of the metric (savable with :func:`numpy.savez`, no pickle).
 
-    def distance_matrix(self, ps: PointSet) -> np.ndarray:
-        """(n, n) exact geodesic distances between the points of ``ps`` (inf if unreachable)."""
-        return _matrix(ps.points, ps.cones, ps.dist_to_reflex, ps.vis_ptr, ps.vis_idx,
-                       ps.vis_len, self.index.geom)
+        :meth:`from_arrays` restores the metric from them and the same map.
+        """
+        return {'reflex': np.asarray(self.reflex, dtype=np.int64),
+                'reflex_dist': np.asarray(self.reflex_dist, dtype=np.float64),
+                'reflex_pred': np.asarray(self.reflex_pred, dtype=np.int32),
+                'num_graph_edges': np.array(self.num_graph_edges, dtype=np.int64)}
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], pmap: PolygonMap, *,
+                    cancelled: Cancelled | None = None) -> 'GeodesicMetric':
+        """Restore a metric saved with :meth:`to_arrays` for the map ``pmap``.
+
+        Every invariant the queries rely on is checked: the reflex vertices are the map's,
+        shapes and dtypes, distances non-negative, symmetric, zero on the diagonal, finite
+        exactly within a free-space component, predecessors in range (or
+        :data:`NO_PREDECESSOR` exactly where there is none) forming a shortest-path tree
+        (acyclic, lengths adding up) from every source.
+
+        Raises
+        ------
+        InvalidArraysError
+            Naming the first violated invariant.
+        """
+        missing = {'reflex', 'reflex_dist', 'reflex_pred', 'num_graph_edges'} - set(arrays)
+        if missing:
+            _fail(f'missing {sorted(missing)}')
+        reflex = np.asarray(arrays['reflex'])
+        dist = np.asarray(arrays['reflex_dist'])
+        pred = np.asarray(arrays['reflex_pred'])
+        edges = np.asarray(arrays['num_graph_edges'])
+        expected = np.flatnonzero(pmap.is_reflex)
+        if reflex.dtype.kind not in 'iu' or reflex.shape != expected.shape \
+                or not np.array_equal(reflex, expected):
+            _fail('reflex vertices differ from the map\'s')
+        r = len(expected)
+        if dist.dtype != np.float64 or dist.shape != (r, r):
+            _fail(f'reflex_dist must be float64 of shape {(r, r)}, got {dist.dtype} '
+                  f'{dist.shape}')
+        if pred.dtype.kind not in 'iu' or pred.shape != (r, r):
+            _fail(f'reflex_pred must be integer of shape {(r, r)}, got {pred.dtype} '
+                  f'{pred.shape}')
+        if edges.shape != () or edges.dtype.kind not in 'iu' or not 0 <= int(edges) <= r * r:
+            _fail('num_graph_edges must be an integer in [0, R^2]')
+        if r and (np.abs(pred).max() > abs(NO_PREDECESSOR)):
+            _fail('predecessor out of range')
+        dist = np.ascontiguousarray(dist)
+        pred = np.ascontiguousarray(pred, dtype=np.int32)
+        comp = pmap.component_of_vertex[expected]
+        for lo in range(0, r, 256):
+            check_cancelled(cancelled, 'loading the geodesic metric')
+            block = dist[lo:lo + 256]
+            if np.isnan(block).any() or (block < 0).any():
+                _fail('distances must be non-negative numbers')
+            same = comp[lo:lo + 256, None] == comp[None, :]
+            if not np.array_equal(np.isfinite(block), same) or np.isneginf(block).any():
+                _fail('distances must be finite exactly within a free-space component')
+            mirror = dist[:, lo:lo + 256].T
+            if not np.allclose(block, mirror, rtol=ARRAY_RTOL, atol=0.0):
+                _fail('distances are not symmetric')
+        if r and np.any(np.diagonal(dist) != 0):
+            _fail('distances from a vertex to itself must be 0')
+        xy = np.ascontiguousarray(pmap.vertices[expected])
+        bad = []
+
+        def check(lo, hi):
+            found = _check_trees(dist, pred, xy, lo, hi)
+            if found[2] and not bad:
+                bad.append(found)
+                raise _StopCheck
+
+        try:
+            run_chunked(r, check, what='loading the geodesic metric', cancelled=cancelled)
+        except _StopCheck:
+            s, t, code = bad[0]
+            what = {1: 'a predecessor is out of range',
+                    2: 'predecessors must be given exactly for reachable vertices other than '
+                       'the source',
+                    3: 'the predecessors contain a cycle',
+                    4: 'a distance is not its predecessor\'s distance plus the last step'}
+            _fail(f'{what[code]} (source {s}, target {t})')
+        return cls(map=pmap, index=VisibilityIndex.build(pmap), reflex=expected.astype(np.int64),
+                   reflex_dist=dist, reflex_pred=pred, num_graph_edges=int(edges), timings={})
+
+    # ------------------------------------------------------------------------- queries
+    def point_set(self, points: np.ndarray, *, cancelled: Cancelled | None = None,
+                  progress: Progress | None = None) -> PointSet:
+        """Prepare free points for distance queries (visibility to reflex vertices).
+
+        ``cancelled`` and ``progress`` as in :meth:`build`; the visibility rows are the first
+        half of the progress, the distances to the reflex vertices the second.
+        """
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        if not np.all(np.isfinite(pts)):
+            raise ValueError('points must be finite')
+        n, r = len(pts), len(self.reflex)
+        cones = self.index.point_cones(pts)
+        on_reflex = np.full(n, -1, dtype=np.int64)
+        if n and r:
+            slot = np.full(self.map.num_vertices, -1, dtype=np.int64)
+            slot[self.reflex] = np.arange(r)
+            nearest, gap = self.index.nearest_vertex(pts)
+            on_reflex = np.where(gap == 0.0, slot[nearest], -1)
+            half = None if progress is None else (lambda f: progress(0.5 * f))
+            vis = self.index.visible(pts, cones, self.reflex, tangent_at_target=True,
+                                     cancelled=cancelled, progress=half)
+            # A point sitting on a reflex vertex reaches it at (nearly) distance 0.
+            near = np.flatnonzero((gap <= self.index.tolerance) & (slot[nearest] >= 0))
+            vis[near, slot[nearest[near]]] = True
+            rows, cols = np.nonzero(vis)
+            del vis
+        else:
+            rows = cols = np.zeros(0, dtype=np.int64)
+        ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=n), out=ptr[1:])
+        cols = cols.astype(np.int64)
+        rv = self.map.vertices[self.reflex]
+        lengths = np.linalg.norm(pts[rows] - rv[cols], axis=1) if len(rows) else np.zeros(0)
+        ps = PointSet(points=pts, cones=cones, on_reflex=on_reflex, vis_ptr=ptr, vis_idx=cols,
+                      vis_len=lengths, dist_to_reflex=np.empty((n, r), dtype=np.float64))
+        if n and r:
+            pa = ps.arrays
+            rest = None if progress is None else (lambda f: progress(0.5 + 0.5 * f))
+            run_chunked(n, lambda lo, hi: _min_plus_rows(pa, self.reflex_dist, lo, hi),
+                        what='distances to reflex vertices', cancelled=cancelled,
+                        progress=rest)
+        return ps
+
+    def distance_matrix(self, ps: PointSet, *, cancelled: Cancelled | None = None,
+                        progress: Progress | None = None) -> np.ndarray:
+        """(n, n) exact geodesic distances between the points of ``ps`` (inf if unreachable).
+
+        ``cancelled`` and ``progress`` as in :meth:`build`.
+        """
+        n = len(ps.points)
+        out = np.empty((n, n), dtype=np.float64)
+        pa = ps.arrays
+        # Row i computes n - i - 1 pairs: weight the progress by pairs.
+        done = np.concatenate([[0.0], np.cumsum(np.arange(n - 1, -1, -1, dtype=np.float64))])
+        report = None if progress is None else (
+            lambda f: progress(done[round(f * n)] / max(done[-1], 1.0)))
+        run_chunked(n, lambda lo, hi: _matrix_rows(pa, self.index.grid, lo, hi, out),
+                    what='distance matrix', cancelled=cancelled, progress=report)
+        run_chunked(n, lambda lo, hi: _mirror_rows(out, lo, hi), what='distance matrix',
+                    cancelled=cancelled, first_chunk=MIRROR_TILE)
+        return out
 
     def distances(self, ps: PointSet, i, j) -> np.ndarray:
         """Exact geodesic distances of the point pairs ``(i[k], j[k])`` of ``ps``."""
-        i = np.ascontiguousarray(i, dtype=np.int64)
-        j = np.ascontiguousarray(j, dtype=np.int64)
         return self._pairs(ps, i, j)[0]
 
-    def _pairs(self, ps, i, j):
-        return _pairs(i, j, ps.points, ps.cones, ps.dist_to_reflex, ps.points, ps.cones,
-                      ps.vis_ptr, ps.vis_idx, ps.vis_len, self.index.geom)
+    def _pairs(self, ps: PointSet, i, j) -> tuple[np.ndarray, np.ndarray]:
+        i = np.ascontiguousarray(i, dtype=np.int64).ravel()
+        j = np.ascontiguousarray(j, dtype=np.int64).ravel()
+        n = len(ps.points)
+        if i.shape != j.shape:
+            raise ValueError('i and j must have the same length')
+        if len(i) and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
+            raise IndexError(f'point indices must be in [0, {n})')
+        out = np.empty(len(i), dtype=np.float64)
+        last = np.empty(len(i), dtype=np.int64)
+        pa = ps.arrays
+        _pairs(i, j, pa, pa, self.index.grid, out, last)
+        return out, last
+
+    def _first_hop(self, ps: PointSet, i: int, last: int) -> int:
+        """The reflex vertex through which point i's shortest path to ``last`` starts."""
+        lo, hi = ps.vis_ptr[i], ps.vis_ptr[i + 1]
+        via = ps.vis_len[lo:hi] + self.reflex_dist[ps.vis_idx[lo:hi], last]
+        return int(ps.vis_idx[lo + int(np.argmin(via))])
 
     def path(self, ps: PointSet, i: int, j: int) -> np.ndarray:
         """Shortest collision-free polyline from point i to point j of ``ps``, (k, 2)."""
-        d, last = self._pairs(ps, np.array([i]), np.array([j]))
+        d, last = self._pairs(ps, [i], [j])
         if not np.isfinite(d[0]):
             raise ValueError(f'point {j} is not reachable from point {i}')
         a, b = ps.points[i], ps.points[j]
         if last[0] < 0:
             return np.array([a, b])
-        first = int(ps.first_hop[i, last[0]])
+        first = self._first_hop(ps, i, int(last[0]))
         chain = [int(last[0])]
-        while chain[-1] != first:
-            chain.append(int(self.reflex_pred[first, chain[-1]]))
+        # A shortest path visits each reflex vertex at most once: the bound keeps corrupt
+        # predecessors from looping forever.
+        for _ in range(len(self.reflex)):
+            if chain[-1] == first:
+                break
+            p = int(self.reflex_pred[first, chain[-1]])
+            if not 0 <= p < len(self.reflex):
+                raise InvalidArraysError(f'broken shortest path from reflex vertex {first}')
+            chain.append(p)
+        else:
+            raise InvalidArraysError(f'cyclic shortest path from reflex vertex {first}')
         pts = np.vstack([a, self.map.vertices[self.reflex[chain[::-1]]], b])
         # A point sitting on a reflex vertex would repeat it.
         keep = np.concatenate([[True], np.any(pts[1:] != pts[:-1], axis=1)])
@@ -257,3 +624,19 @@ class GeodesicMetric:
         for a, b in zip(order, order[1:] + order[:1]):
             parts.append(self.path(ps, a, b)[1:])
         return np.vstack(parts)
+
+
+class _StopCheck(Exception):
+    """Ends the chunked array check at the first violation."""
+
+
+def _csr_graph(r: int, a: np.ndarray, b: np.ndarray, length: np.ndarray) -> ReflexGraph:
+    """Symmetric CSR adjacency of the undirected edges ``a[k] - b[k]``."""
+    src = np.concatenate([a, b])
+    dst = np.concatenate([b, a])
+    w = np.concatenate([length, length])
+    order = np.lexsort((dst, src))
+    start = np.zeros(r + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=r), out=start[1:])
+    return ReflexGraph(start, np.ascontiguousarray(dst[order], dtype=np.int64),
+                       np.ascontiguousarray(w[order], dtype=np.float64))
