@@ -21,7 +21,7 @@ MIN_SPAN = 1e-9
 
 
 class GridFrame(NamedTuple):
-    """A grid of ``nx`` x ``ny`` square cells of side ``h`` with its lower-left corner at ``x0, y0``.
+    """A grid of ``nx`` x ``ny`` square cells of side ``h``, lower-left corner ``(x0, y0)``.
 
     Cell ``(i, j)`` (column, row) has the flat index ``j * nx + i``.
     """

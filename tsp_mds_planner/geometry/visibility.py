@@ -125,59 +125,16 @@ def tangent_at(cone, dx, dy):
     return not strictly_blocked(dx, dy, cone)
 
 
-@nb.njit(cache=True, nogil=True, inline='always')
-def _sign(value, tolerance):
-    if abs(value) <= tolerance:
-        return 0
-    return 1 if value > 0 else -1
-
-
-@nb.njit(cache=True, nogil=True, inline='always')
-def _edge_blocks(px, py, qx, qy, length, e, grid):
-    """True if edge e crosses the segment p-q properly, or p-q passes through e's start
-    vertex into its blocked cone (each vertex is the start of exactly one edge)."""
-    dx = qx - px
-    dy = qy - py
-    ax = grid.x[e]
-    ay = grid.y[e]
-    bx = grid.x[grid.next_vertex[e]]
-    by = grid.y[grid.next_vertex[e]]
-    # Bounding-box reject.
-    if max(ax, bx) < min(px, qx) or min(ax, bx) > max(px, qx):
-        return False
-    if max(ay, by) < min(py, qy) or min(ay, by) > max(py, qy):
-        return False
-    s1 = _sign(_cross(dx, dy, ax - px, ay - py), EPS * length * math.hypot(ax - px, ay - py))
-    s2 = _sign(_cross(dx, dy, bx - px, by - py), EPS * length * math.hypot(bx - px, by - py))
-    if s1 * s2 < 0:
-        ex = bx - ax
-        ey = by - ay
-        el = math.hypot(ex, ey)
-        o3 = _cross(ex, ey, px - ax, py - ay)
-        o4 = _cross(ex, ey, qx - ax, qy - ay)
-        t3 = EPS * el * math.hypot(px - ax, py - ay)
-        t4 = EPS * el * math.hypot(qx - ax, qy - ay)
-        if (o3 > t3 and o4 < -t4) or (o3 < -t3 and o4 > t4):
-            return True
-    if s1 == 0:
-        # Vertex a lies on the line p-q: if inside the open segment, the segment must not
-        # pass through a's blocked cone in either direction.
-        t = ((ax - px) * dx + (ay - py) * dy) / (length * length)
-        if EPS < t < 1.0 - EPS:
-            cone = Cone(True, grid.x[grid.prev_vertex[e]] - ax, grid.y[grid.prev_vertex[e]] - ay,
-                        bx - ax, by - ay)
-            if strictly_blocked(dx, dy, cone) or strictly_blocked(-dx, -dy, cone):
-                return True
-    return False
-
-
-@nb.njit(cache=True, nogil=True, inline='always')
+@nb.njit(cache=True, nogil=True)
 def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
     """True if the closed segment p-q lies in the closed free space.
 
     ``p_cone``/``q_cone`` are the endpoints' :class:`Cone` s; ``grid`` the :class:`EdgeGrid`.
     The cells the segment passes through are walked in order (Amanatides-Woo), so a blocked
-    segment usually stops after a few cells.
+    segment usually stops after a few cells. An edge blocks the segment if it crosses it
+    properly, or if the segment passes through the edge's start vertex into that vertex's
+    blocked cone (every vertex starts exactly one edge). The edge test is written out in the
+    loop: as a helper function, even an inlined one, the kernel ran 1.5-2x slower.
     """
     dx = qx - px
     dy = qy - py
@@ -187,24 +144,35 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
         return False
     if q_cone.blocked and strictly_blocked(-dx, -dy, q_cone):
         return False
-    length = math.hypot(dx, dy)
+    x = grid.x
+    y = grid.y
+    prv = grid.prev_vertex
+    nxt = grid.next_vertex
+    cell_start = grid.cell_start
+    cell_items = grid.cell_items
+    gx0 = grid.x0
+    gy0 = grid.y0
     h = grid.h
     nx = grid.nx
     ny = grid.ny
-    ix = min(max(int((px - grid.x0) / h), 0), nx - 1)
-    iy = min(max(int((py - grid.y0) / h), 0), ny - 1)
-    jx = min(max(int((qx - grid.x0) / h), 0), nx - 1)
-    jy = min(max(int((qy - grid.y0) / h), 0), ny - 1)
+    length = math.hypot(dx, dy)
+    len2 = length * length
+    xlo, xhi = min(px, qx), max(px, qx)
+    ylo, yhi = min(py, qy), max(py, qy)
+    ix = min(max(int((px - gx0) / h), 0), nx - 1)
+    iy = min(max(int((py - gy0) / h), 0), ny - 1)
+    jx = min(max(int((qx - gx0) / h), 0), nx - 1)
+    jy = min(max(int((qy - gy0) / h), 0), ny - 1)
     stepx = 1 if dx > 0 else -1
     stepy = 1 if dy > 0 else -1
     if dx != 0.0:
-        tmaxx = (grid.x0 + (ix + (1 if dx > 0 else 0)) * h - px) / dx
+        tmaxx = (gx0 + (ix + (1 if dx > 0 else 0)) * h - px) / dx
         tdx = h / abs(dx)
     else:
         tmaxx = np.inf
         tdx = np.inf
     if dy != 0.0:
-        tmaxy = (grid.y0 + (iy + (1 if dy > 0 else 0)) * h - py) / dy
+        tmaxy = (gy0 + (iy + (1 if dy > 0 else 0)) * h - py) / dy
         tdy = h / abs(dy)
     else:
         tmaxy = np.inf
@@ -212,9 +180,40 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
     # A walk visits at most nx + ny - 1 cells; the bound keeps the loop finite on any input.
     for _ in range(nx + ny + 2):
         c = iy * nx + ix
-        for k in range(grid.cell_start[c], grid.cell_start[c + 1]):
-            if _edge_blocks(px, py, qx, qy, length, grid.cell_items[k], grid):
-                return False
+        for k in range(cell_start[c], cell_start[c + 1]):
+            e = cell_items[k]
+            ax = x[e]
+            ay = y[e]
+            bx = x[nxt[e]]
+            by = y[nxt[e]]
+            # Bounding-box reject.
+            if max(ax, bx) < xlo or min(ax, bx) > xhi or max(ay, by) < ylo \
+                    or min(ay, by) > yhi:
+                continue
+            o1 = _cross(dx, dy, ax - px, ay - py)
+            o2 = _cross(dx, dy, bx - px, by - py)
+            t1 = EPS * length * math.hypot(ax - px, ay - py)
+            t2 = EPS * length * math.hypot(bx - px, by - py)
+            s1 = 0 if abs(o1) <= t1 else (1 if o1 > 0 else -1)
+            s2 = 0 if abs(o2) <= t2 else (1 if o2 > 0 else -1)
+            if s1 * s2 < 0:
+                ex = bx - ax
+                ey = by - ay
+                el = math.hypot(ex, ey)
+                o3 = _cross(ex, ey, px - ax, py - ay)
+                o4 = _cross(ex, ey, qx - ax, qy - ay)
+                t3 = EPS * el * math.hypot(px - ax, py - ay)
+                t4 = EPS * el * math.hypot(qx - ax, qy - ay)
+                if (o3 > t3 and o4 < -t4) or (o3 < -t3 and o4 > t4):
+                    return False
+            if s1 == 0:
+                # Vertex a lies on the line p-q: if inside the open segment, the segment
+                # must not pass through a's blocked cone in either direction.
+                t = ((ax - px) * dx + (ay - py) * dy) / len2
+                if EPS < t < 1.0 - EPS:
+                    cone = Cone(True, x[prv[e]] - ax, y[prv[e]] - ay, bx - ax, by - ay)
+                    if strictly_blocked(dx, dy, cone) or strictly_blocked(-dx, -dy, cone):
+                        return False
         if ix == jx and iy == jy:
             break
         if tmaxx < tmaxy:
@@ -228,19 +227,43 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
     return True
 
 
+class KnownPairs(NamedTuple):
+    """Target pairs whose segment was already tested, tangent at both ends.
+
+    Source point ``i`` coincides exactly with target ``source_target[i]`` (-1: with none; an
+    empty array: no source does); ``index[start[a]:start[a + 1]]`` are the targets joined to
+    target ``a`` by a free segment tangent at both ends (all others are not).
+    """
+
+    source_target: np.ndarray
+    start: np.ndarray
+    index: np.ndarray
+
+
+NO_KNOWN_PAIRS = KnownPairs(np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64),
+                            np.zeros(0, dtype=np.int64))
+
+
 @nb.njit(cache=True, nogil=True)
-def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out):
+def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, known):
     """Fill rows ``lo..hi-1`` of the boolean (n, k) matrix ``out``: is ``src[i] - dst[j]`` free?
 
     With ``tangent_at_target`` the line must also be tangent to the target's cone (only such
     segments can continue a shortest path around the target). With ``symmetric`` (src == dst)
     only ``j > i`` is computed (the rest stays False) and tangency is required at both ends.
+    Pairs covered by ``known`` (a :class:`KnownPairs`) are looked up instead of tested.
     """
     k = dst.xy.shape[0]
+    use_known = known.source_target.shape[0] > 0
+    joined = np.zeros(k, dtype=np.bool_)
     for i in range(lo, hi):
         px = src.xy[i, 0]
         py = src.xy[i, 1]
         pc = cone_of(src.cones, i)
+        a = known.source_target[i] if use_known else -1
+        if a >= 0:
+            for m in range(known.start[a], known.start[a + 1]):
+                joined[known.index[m]] = True
         for j in range(i + 1 if symmetric else 0, k):
             qx = dst.xy[j, 0]
             qy = dst.xy[j, 1]
@@ -253,7 +276,13 @@ def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out):
                 continue
             if symmetric and not tangent_at(pc, -dx, -dy):
                 continue
-            out[i, j] = segment_free(px, py, qx, qy, pc, qc, grid)
+            if a >= 0 and tangent_at_target and tangent_at(pc, -dx, -dy):
+                out[i, j] = joined[j]
+            else:
+                out[i, j] = segment_free(px, py, qx, qy, pc, qc, grid)
+        if a >= 0:
+            for m in range(known.start[a], known.start[a + 1]):
+                joined[known.index[m]] = False
 
 
 @nb.njit(cache=True, nogil=True)
@@ -279,6 +308,15 @@ def _require_finite(*arrays) -> None:
     for a in arrays:
         if not np.all(np.isfinite(a)):
             raise ValueError('points and cones must be finite')
+
+
+def _check_known(known: KnownPairs, n: int, k: int) -> None:
+    st, start, index = known
+    if st.shape != (n,) or start.shape != (k + 1,) or start[0] != 0 \
+            or np.any(np.diff(start) < 0) or index.shape != (start[-1],) \
+            or (len(index) and (index.min() < 0 or index.max() >= k)) \
+            or (n and (st.min() < -1 or st.max() >= k)):
+        raise ValueError('inconsistent known pairs')
 
 
 @dataclass(frozen=True, eq=False)
@@ -367,11 +405,12 @@ class VisibilityIndex:
         return w.astype(np.int64), d
 
     def visible(self, points, cones, target_ids, *, tangent_at_target: bool,
-                cancelled: Cancelled | None = None,
+                known: KnownPairs | None = None, cancelled: Cancelled | None = None,
                 progress: Progress | None = None) -> np.ndarray:
         """(n, k) free-segment matrix from points to the map vertices ``target_ids``.
 
-        ``cancelled`` is polled between row chunks (raises
+        ``known`` gives pairs already decided (see :class:`KnownPairs`; with
+        ``tangent_at_target`` only). ``cancelled`` is polled between row chunks (raises
         :class:`~tsp_mds_planner.errors.PrecomputeCancelled`).
         """
         pts = _points(points)
@@ -381,9 +420,12 @@ class VisibilityIndex:
         dst = ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
                          np.ascontiguousarray(self.vertex_cones[target_ids]))
         src = ConePoints(pts, cones)
+        known = NO_KNOWN_PAIRS if known is None else known
+        if len(known.source_target):
+            _check_known(known, len(pts), len(target_ids))
         out = np.zeros((len(pts), len(target_ids)), dtype=np.bool_)
         run_chunked(len(pts), lambda lo, hi: visibility_rows(
-            src, dst, tangent_at_target, False, self.grid, lo, hi, out),
+            src, dst, tangent_at_target, False, self.grid, lo, hi, out, known),
             what='visibility', cancelled=cancelled, progress=progress)
         return out
 
@@ -401,7 +443,7 @@ class VisibilityIndex:
         report = None if progress is None else (
             lambda f: progress(done[round(f * k)] / max(done[-1], 1.0)))
         run_chunked(k, lambda lo, hi: visibility_rows(
-            pts, pts, True, True, self.grid, lo, hi, out),
+            pts, pts, True, True, self.grid, lo, hi, out, NO_KNOWN_PAIRS),
             what='visibility graph', cancelled=cancelled, progress=report)
         a, b = np.nonzero(out)
         return a.astype(np.int64), b.astype(np.int64)

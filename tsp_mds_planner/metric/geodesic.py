@@ -28,7 +28,7 @@ import numpy as np
 from ..chunked import Cancelled, check_cancelled, Progress, run_chunked
 from ..errors import InvalidArraysError
 from ..geometry.polygon_map import PolygonMap
-from ..geometry.visibility import cone_of, segment_free, tangent_at, VisibilityIndex
+from ..geometry.visibility import cone_of, KnownPairs, segment_free, tangent_at, VisibilityIndex
 
 #: Predecessor of a vertex without one (the source itself, or unreachable), as
 #: :func:`scipy.sparse.csgraph.shortest_path` writes it.
@@ -108,41 +108,40 @@ class PointSet:
 
 # ---------------------------------------------------------------------------------- kernels
 @nb.njit(cache=True, nogil=True, inline='always')
-def _heap_up(heap, pos, key, i):
-    """Move heap entry i up to its place (binary min-heap of nodes keyed by ``key[node]``)."""
-    node = heap[i]
-    k = key[node]
+def _heap_up(heap, hkey, pos, i, node, k):
+    """Place ``node`` with key ``k`` at heap slot i or above (binary min-heap; the keys are
+    kept next to the nodes so comparisons read one contiguous array)."""
     while i > 0:
         parent = (i - 1) >> 1
-        up = heap[parent]
-        if key[up] <= k:
+        if hkey[parent] <= k:
             break
-        heap[i] = up
-        pos[up] = i
+        heap[i] = heap[parent]
+        hkey[i] = hkey[parent]
+        pos[heap[i]] = i
         i = parent
     heap[i] = node
+    hkey[i] = k
     pos[node] = i
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _heap_down(heap, pos, key, size):
-    """Move the root down to its place."""
-    node = heap[0]
-    k = key[node]
+def _heap_down(heap, hkey, pos, size, node, k):
+    """Place ``node`` with key ``k`` at the root or below."""
     i = 0
     while True:
         child = 2 * i + 1
         if child >= size:
             break
-        if child + 1 < size and key[heap[child + 1]] < key[heap[child]]:
+        if child + 1 < size and hkey[child + 1] < hkey[child]:
             child += 1
-        down = heap[child]
-        if key[down] >= k:
+        if hkey[child] >= k:
             break
-        heap[i] = down
-        pos[down] = i
+        heap[i] = heap[child]
+        hkey[i] = hkey[child]
+        pos[heap[i]] = i
         i = child
     heap[i] = node
+    hkey[i] = k
     pos[node] = i
 
 
@@ -154,9 +153,10 @@ def dijkstra_rows(graph, lo, hi, dist, pred):
     R nodes). Unreached nodes keep ``inf`` and :data:`NO_PREDECESSOR`.
     """
     r = dist.shape[1]
-    heap = np.empty(r, dtype=np.int64)
-    # pos[v]: place of v in the heap; -1 not yet reached, -2 settled.
-    pos = np.empty(r, dtype=np.int64)
+    heap = np.empty(r, dtype=np.int32)
+    hkey = np.empty(r, dtype=np.float64)
+    # pos[v]: slot of v in the heap; -1 not yet reached, -2 settled.
+    pos = np.empty(r, dtype=np.int32)
     for s in range(lo, hi):
         key = dist[s]
         prow = pred[s]
@@ -165,30 +165,28 @@ def dijkstra_rows(graph, lo, hi, dist, pred):
         pos[:] = -1
         key[s] = 0.0
         heap[0] = s
+        hkey[0] = 0.0
         pos[s] = 0
         size = 1
         while size > 0:
             u = heap[0]
+            du = hkey[0]
             size -= 1
             if size > 0:
-                heap[0] = heap[size]
-                pos[heap[0]] = 0
-                _heap_down(heap, pos, key, size)
+                _heap_down(heap, hkey, pos, size, heap[size], hkey[size])
             pos[u] = -2
-            du = key[u]
             for k in range(graph.start[u], graph.start[u + 1]):
                 v = graph.index[k]
-                if pos[v] == -2:
-                    continue
                 nd = du + graph.length[k]
                 if nd < key[v]:
+                    # Settled nodes never improve (non-negative lengths).
                     key[v] = nd
                     prow[v] = u
-                    if pos[v] == -1:
-                        heap[size] = v
-                        pos[v] = size
+                    slot = pos[v]
+                    if slot == -1:
+                        slot = size
                         size += 1
-                    _heap_up(heap, pos, key, pos[v])
+                    _heap_up(heap, hkey, pos, slot, v, nd)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -206,55 +204,87 @@ def _min_plus_rows(pa, reflex_dist, lo, hi):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def pair_distance(i, j, a, b, grid):
-    """Geodesic distance from point i of set ``a`` to point j of set ``b``, and the last vertex.
-
-    ``a``, ``b`` are :class:`PointArrays`; ``grid`` the map's :class:`EdgeGrid`. Returns
-    ``(distance, last_reflex)`` with -1 for a direct segment.
-    """
+def _bent_distance(i, j, a, b):
+    """Shortest distance from point i of ``a`` to point j of ``b`` over the reflex vertices
+    j sees (the value only: tracking the argmin too makes the loop twice as slow)."""
     best = np.inf
-    last = -1
     for k in range(b.vis_ptr[j], b.vis_ptr[j + 1]):
         d = a.dist_to_reflex[i, b.vis_idx[k]] + b.vis_len[k]
         if d < best:
             best = d
-            last = b.vis_idx[k]
+    return best
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _decided_blocked(i, j, a, b, dx, dy, ci, cj):
+    """True if the segment from point i of ``a`` to point j of ``b`` is known to be blocked.
+
+    When an end sits exactly on a reflex vertex and the line is tangent there, the point
+    set's visibility rows already tested this very segment; had it been free, the bent
+    distance would not exceed the direct one. Only call this when it does.
+    """
+    if b.on_reflex[j] >= 0 and tangent_at(cj, dx, dy):
+        return True
+    return a.on_reflex[i] >= 0 and tangent_at(ci, -dx, -dy)
+
+
+@nb.njit(cache=True, nogil=True)
+def pair_distance(i, j, a, b, grid):
+    """Geodesic distance from point i of set ``a`` to point j of set ``b``.
+
+    ``a``, ``b`` are :class:`PointArrays`; ``grid`` the map's :class:`EdgeGrid`. The result
+    is the direct length when the straight segment is free and shorter, else the bent
+    distance through the reflex vertices j sees (inf if there is none).
+    """
+    best = _bent_distance(i, j, a, b)
     px, py = a.xy[i, 0], a.xy[i, 1]
     qx, qy = b.xy[j, 0], b.xy[j, 1]
     dx = qx - px
     dy = qy - py
     direct = math.hypot(dx, dy)
     if best <= direct * (1.0 + DIRECT_TIE):
-        return best, last
+        return best
     ci = cone_of(a.cones, i)
     cj = cone_of(b.cones, j)
-    if direct > 0.0:
-        # An end exactly on a reflex vertex, with the line tangent there: the point set's
-        # visibility rows already tested this very segment, and had it been free the bent
-        # distance would not exceed the direct one. So it is blocked.
-        if b.on_reflex[j] >= 0 and tangent_at(cj, dx, dy):
-            return best, last
-        if a.on_reflex[i] >= 0 and tangent_at(ci, -dx, -dy):
-            return best, last
+    if direct > 0.0 and _decided_blocked(i, j, a, b, dx, dy, ci, cj):
+        return best
     if segment_free(px, py, qx, qy, ci, cj, grid):
-        return direct, -1
-    return best, last
+        return direct
+    return best
 
 
 @nb.njit(cache=True, nogil=True)
-def _pairs(ii, jj, a, b, grid, out, last):
+def _pairs(ii, jj, a, b, grid, out):
     for k in range(ii.shape[0]):
-        out[k], last[k] = pair_distance(ii[k], jj[k], a, b, grid)
+        out[k] = pair_distance(ii[k], jj[k], a, b, grid)
 
 
 @nb.njit(cache=True, nogil=True)
 def _matrix_rows(a, grid, lo, hi, out):
-    """Upper triangle of the distance matrix, rows lo..hi-1."""
+    """Upper triangle of the distance matrix, rows lo..hi-1.
+
+    The steps of :func:`pair_distance`, written out in the loop: as a function call (even
+    inlined) the kernel ran twice as slow.
+    """
     n = a.xy.shape[0]
     for i in range(lo, hi):
         out[i, i] = 0.0
+        px, py = a.xy[i, 0], a.xy[i, 1]
+        ci = cone_of(a.cones, i)
         for j in range(i + 1, n):
-            out[i, j] = pair_distance(i, j, a, a, grid)[0]
+            best = _bent_distance(i, j, a, a)
+            qx, qy = a.xy[j, 0], a.xy[j, 1]
+            dx = qx - px
+            dy = qy - py
+            direct = math.hypot(dx, dy)
+            if best <= direct * (1.0 + DIRECT_TIE):
+                out[i, j] = best
+                continue
+            cj = cone_of(a.cones, j)
+            if direct > 0.0 and _decided_blocked(i, j, a, a, dx, dy, ci, cj):
+                out[i, j] = best
+                continue
+            out[i, j] = direct if segment_free(px, py, qx, qy, ci, cj, grid) else best
 
 
 @nb.njit(cache=True, nogil=True)
@@ -338,6 +368,9 @@ class GeodesicMetric:
         Edges of the bitangent visibility graph.
     timings:
         Seconds of the ``visibility_graph`` and ``shortest_paths`` stages.
+    graph:
+        The bitangent visibility graph (positions in ``reflex``) when built here, None when
+        restored; it spares point sets on reflex vertices most of their segment tests.
     """
 
     map: PolygonMap
@@ -347,6 +380,7 @@ class GeodesicMetric:
     reflex_pred: np.ndarray
     num_graph_edges: int
     timings: dict = field(default_factory=dict)
+    graph: ReflexGraph | None = None
 
     @classmethod
     def build(cls, pmap: PolygonMap, *, cancelled: Cancelled | None = None,
@@ -384,7 +418,8 @@ class GeodesicMetric:
         t2 = time.perf_counter()
         return cls(map=pmap, index=index, reflex=reflex, reflex_dist=dist, reflex_pred=pred,
                    num_graph_edges=len(a),
-                   timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1})
+                   timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1},
+                   graph=graph)
 
     # ------------------------------------------------------------------- save and load
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -433,8 +468,8 @@ class GeodesicMetric:
                   f'{pred.shape}')
         if edges.shape != () or edges.dtype.kind not in 'iu' or not 0 <= int(edges) <= r * r:
             _fail('num_graph_edges must be an integer in [0, R^2]')
-        if r and (np.abs(pred).max() > abs(NO_PREDECESSOR)):
-            _fail('predecessor out of range')
+        if r and (np.any(pred >= r) or np.any((pred < 0) & (pred != NO_PREDECESSOR))):
+            _fail(f'predecessors must be in [0, {r}) or {NO_PREDECESSOR}')
         dist = np.ascontiguousarray(dist)
         pred = np.ascontiguousarray(pred, dtype=np.int32)
         comp = pmap.component_of_vertex[expected]
@@ -493,8 +528,11 @@ class GeodesicMetric:
             nearest, gap = self.index.nearest_vertex(pts)
             on_reflex = np.where(gap == 0.0, slot[nearest], -1)
             half = None if progress is None else (lambda f: progress(0.5 * f))
+            known = None
+            if self.graph is not None and np.any(on_reflex >= 0):
+                known = KnownPairs(on_reflex, self.graph.start, self.graph.index)
             vis = self.index.visible(pts, cones, self.reflex, tangent_at_target=True,
-                                     cancelled=cancelled, progress=half)
+                                     known=known, cancelled=cancelled, progress=half)
             # A point sitting on a reflex vertex reaches it at (nearly) distance 0.
             near = np.flatnonzero((gap <= self.index.tolerance) & (slot[nearest] >= 0))
             vis[near, slot[nearest[near]]] = True
@@ -538,9 +576,6 @@ class GeodesicMetric:
 
     def distances(self, ps: PointSet, i, j) -> np.ndarray:
         """Exact geodesic distances of the point pairs ``(i[k], j[k])`` of ``ps``."""
-        return self._pairs(ps, i, j)[0]
-
-    def _pairs(self, ps: PointSet, i, j) -> tuple[np.ndarray, np.ndarray]:
         i = np.ascontiguousarray(i, dtype=np.int64).ravel()
         j = np.ascontiguousarray(j, dtype=np.int64).ravel()
         n = len(ps.points)
@@ -549,27 +584,25 @@ class GeodesicMetric:
         if len(i) and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
             raise IndexError(f'point indices must be in [0, {n})')
         out = np.empty(len(i), dtype=np.float64)
-        last = np.empty(len(i), dtype=np.int64)
         pa = ps.arrays
-        _pairs(i, j, pa, pa, self.index.grid, out, last)
-        return out, last
-
-    def _first_hop(self, ps: PointSet, i: int, last: int) -> int:
-        """The reflex vertex through which point i's shortest path to ``last`` starts."""
-        lo, hi = ps.vis_ptr[i], ps.vis_ptr[i + 1]
-        via = ps.vis_len[lo:hi] + self.reflex_dist[ps.vis_idx[lo:hi], last]
-        return int(ps.vis_idx[lo + int(np.argmin(via))])
+        _pairs(i, j, pa, pa, self.index.grid, out)
+        return out
 
     def path(self, ps: PointSet, i: int, j: int) -> np.ndarray:
         """Shortest collision-free polyline from point i to point j of ``ps``, (k, 2)."""
-        d, last = self._pairs(ps, [i], [j])
-        if not np.isfinite(d[0]):
+        d = self.distances(ps, [i], [j])[0]
+        if not np.isfinite(d):
             raise ValueError(f'point {j} is not reachable from point {i}')
         a, b = ps.points[i], ps.points[j]
-        if last[0] < 0:
+        lo, hi = ps.vis_ptr[j], ps.vis_ptr[j + 1]
+        # The same sums as the distance kernel: the bent path is taken exactly when the
+        # distance is its length.
+        bent = ps.dist_to_reflex[i, ps.vis_idx[lo:hi]] + ps.vis_len[lo:hi]
+        if not len(bent) or d != bent.min():
             return np.array([a, b])
-        first = self._first_hop(ps, i, int(last[0]))
-        chain = [int(last[0])]
+        last = int(ps.vis_idx[lo + int(np.argmin(bent))])
+        first = self._first_hop(ps, i, last)
+        chain = [last]
         # A shortest path visits each reflex vertex at most once: the bound keeps corrupt
         # predecessors from looping forever.
         for _ in range(len(self.reflex)):
@@ -585,6 +618,12 @@ class GeodesicMetric:
         # A point sitting on a reflex vertex would repeat it.
         keep = np.concatenate([[True], np.any(pts[1:] != pts[:-1], axis=1)])
         return pts[keep]
+
+    def _first_hop(self, ps: PointSet, i: int, last: int) -> int:
+        """The reflex vertex through which point i's shortest path to ``last`` starts."""
+        lo, hi = ps.vis_ptr[i], ps.vis_ptr[i + 1]
+        via = ps.vis_len[lo:hi] + self.reflex_dist[ps.vis_idx[lo:hi], last]
+        return int(ps.vis_idx[lo + int(np.argmin(via))])
 
     def closed_tour(self, points: np.ndarray, order) -> tuple[np.ndarray, np.ndarray]:
         """Exact leg lengths and the full path of the closed tour ``order`` through ``points``.
