@@ -153,3 +153,177 @@ def test_disconnected_components_are_infinitely_far():
     metric = GeodesicMetric.build(pmap)
     ps = metric.point_set([[1, 1], [1, 9]])
     assert np.isinf(metric.distances(ps, [0], [1])[0])
+
+
+# ------------------------------------------------------------------ shortest paths, save/load
+@pytest.fixture(scope='module')
+def holes_metric():
+    """The metric of a random map with holes."""
+    boundary, obstacles = random_map(41, holes=6)
+    return GeodesicMetric.build(PolygonMap.from_rings(boundary, obstacles))
+
+
+def test_shortest_paths_equal_scipy_dijkstra(holes_metric):
+    """The all-pairs distances over the bitangent graph equal scipy's Dijkstra."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+    g = holes_metric.graph
+    r = len(holes_metric.reflex)
+    rows = np.repeat(np.arange(r), np.diff(g.start))
+    expected = shortest_path(csr_matrix((g.length, (rows, g.index)), shape=(r, r)),
+                             method='D', directed=True)
+    np.testing.assert_allclose(holes_metric.reflex_dist, expected, rtol=1e-12)
+    assert holes_metric.reflex_pred.dtype == np.int32
+
+
+def test_matrix_equals_pairwise_distances_with_and_without_the_graph(holes_metric):
+    """Vertex matrices agree with per-pair queries, and a restored metric (no graph) agrees."""
+    pmap = holes_metric.map
+    pts = np.vstack([pmap.vertices, random_free_points(pmap, 20, 3)])
+    ps = holes_metric.point_set(pts)
+    dist = holes_metric.distance_matrix(ps)
+    i, j = np.triu_indices(len(pts), 1)
+    np.testing.assert_array_equal(dist[i, j], holes_metric.distances(ps, i, j))
+    np.testing.assert_array_equal(dist, dist.T)
+    restored = GeodesicMetric.from_arrays(holes_metric.to_arrays(), pmap)
+    assert restored.graph is None
+    ps2 = restored.point_set(pts)
+    np.testing.assert_allclose(restored.distance_matrix(ps2), dist, rtol=1e-12)
+
+
+def test_arrays_round_trip_through_npz(holes_metric, tmp_path):
+    """to_arrays is savez-able without pickle and from_arrays restores equal arrays."""
+    arrays = holes_metric.to_arrays()
+    np.savez(tmp_path / 'm.npz', **arrays)
+    with np.load(tmp_path / 'm.npz', allow_pickle=False) as data:
+        loaded = GeodesicMetric.from_arrays({k: data[k] for k in data.files}, holes_metric.map)
+    np.testing.assert_array_equal(loaded.reflex_dist, holes_metric.reflex_dist)
+    np.testing.assert_array_equal(loaded.reflex_pred, holes_metric.reflex_pred)
+    assert loaded.num_graph_edges == holes_metric.num_graph_edges
+
+
+def _reachable_pair(metric):
+    """A source and a target two or more hops apart."""
+    pred = metric.reflex_pred
+    s, t = np.nonzero((pred >= 0) & (pred != np.arange(len(pred))[:, None]))
+    for a, b in zip(s, t):
+        if pred[a, pred[a, b]] >= 0:
+            return int(a), int(b)
+    raise AssertionError('no path with two hops')
+
+
+def _corrupt(metric, how):
+    arrays = {k: v.copy() for k, v in metric.to_arrays().items()}
+    d, p = arrays['reflex_dist'], arrays['reflex_pred']
+    s, t = _reachable_pair(metric)
+    if how == 'reflex':
+        arrays['reflex'] = arrays['reflex'][:-1]
+    elif how == 'shape':
+        arrays['reflex_dist'] = d[:-1]
+    elif how == 'dtype':
+        arrays['reflex_pred'] = p.astype(np.float64)
+    elif how == 'missing':
+        del arrays['reflex_pred']
+    elif how == 'nan':
+        d[s, t] = d[t, s] = np.nan
+    elif how == 'negative':
+        d[s, t] = d[t, s] = -1.0
+    elif how == 'asymmetric':
+        d[s, t] *= 1.5
+    elif how == 'inf_within':
+        d[s, t] = d[t, s] = np.inf
+    elif how == 'diagonal':
+        d[s, s] = 1.0
+    elif how == 'pred_range':
+        p[s, t] = len(p)
+    elif how == 'pred_negative':
+        p[s, t] = -3
+    elif how == 'pred_source':
+        p[s, s] = t
+    elif how == 'pred_missing':
+        p[s, t] = -9999
+    elif how == 'cycle':
+        u = p[s, t]
+        p[s, u] = t  # t -> u -> t
+    elif how == 'length':
+        p[s, t] = next(u for u in range(len(p)) if u not in (s, t, p[s, t]))
+    return arrays
+
+
+@pytest.mark.parametrize('how', ['reflex', 'shape', 'dtype', 'missing', 'nan', 'negative',
+                                 'asymmetric', 'inf_within', 'diagonal', 'pred_range',
+                                 'pred_negative', 'pred_source', 'pred_missing', 'cycle',
+                                 'length'])
+def test_corrupt_arrays_are_refused(holes_metric, how):
+    """Each violated invariant raises InvalidArraysError instead of loading."""
+    from tsp_mds_planner.errors import InvalidArraysError
+    with pytest.raises(InvalidArraysError):
+        GeodesicMetric.from_arrays(_corrupt(holes_metric, how), holes_metric.map)
+
+
+def test_finite_distance_between_components_is_refused():
+    """Between free-space components the distance must be infinite."""
+    from tsp_mds_planner.errors import InvalidArraysError
+    wall = [[-1, 4], [11, 4], [11, 6], [-1, 6]]
+    pmap = PolygonMap.from_rings(SQUARE, [wall, [[2, 1], [3, 1], [3, 2], [2, 2]],
+                                          [[7, 8], [8, 8], [8, 9], [7, 9]]])
+    metric = GeodesicMetric.build(pmap)
+    comp = pmap.component_of_vertex[metric.reflex]
+    assert np.array_equal(np.isinf(metric.reflex_dist), comp[:, None] != comp[None, :])
+    GeodesicMetric.from_arrays(metric.to_arrays(), pmap)
+    arrays = metric.to_arrays()
+    a, b = np.flatnonzero(comp == comp[0])[0], np.flatnonzero(comp != comp[0])[0]
+    arrays['reflex_dist'][a, b] = arrays['reflex_dist'][b, a] = 3.0
+    with pytest.raises(InvalidArraysError):
+        GeodesicMetric.from_arrays(arrays, pmap)
+
+
+def test_path_reconstruction_stops_on_a_cycle(holes_metric):
+    """Predecessors with a cycle (bypassing from_arrays) raise instead of looping forever."""
+    import dataclasses
+    from tsp_mds_planner.errors import InvalidArraysError
+    pmap = holes_metric.map
+    pts = random_free_points(pmap, 30, 8)
+    ps = holes_metric.point_set(pts)
+    dist = holes_metric.distance_matrix(ps)
+    pred = holes_metric.reflex_pred.copy()
+    bent = [(i, j) for i in range(len(pts)) for j in range(len(pts))
+            if i != j and len(holes_metric.path(ps, i, j)) > 3]
+    assert bent, 'no path with two bends'
+    i, j = bent[0]
+    chain = holes_metric.path(ps, i, j)[1:-1]
+    slot = {tuple(pmap.vertices[v]): k for k, v in enumerate(holes_metric.reflex)}
+    first, last = slot[tuple(chain[0])], slot[tuple(chain[-1])]
+    other = next(u for u in range(len(pred)) if u not in (first, last))
+    pred[first, last] = other  # last -> other -> last -> ..., never back to first
+    pred[first, other] = last
+    broken = dataclasses.replace(holes_metric, reflex_pred=pred)
+    assert np.isfinite(dist[i, j])
+    with pytest.raises(InvalidArraysError):
+        broken.path(ps, i, j)
+
+
+def test_stages_can_be_cancelled_and_report_progress(holes_metric):
+    """build, point_set and distance_matrix raise PrecomputeCancelled; progress reaches 1."""
+    from tsp_mds_planner import PrecomputeCancelled
+    pmap = holes_metric.map
+    with pytest.raises(PrecomputeCancelled):
+        GeodesicMetric.build(pmap, cancelled=lambda: True)
+    pts = pmap.vertices
+    with pytest.raises(PrecomputeCancelled):
+        holes_metric.point_set(pts, cancelled=lambda: True)
+    ps = holes_metric.point_set(pts)
+    polls = []
+
+    def cancel_later():
+        polls.append(1)
+        return len(polls) > 2
+
+    with pytest.raises(PrecomputeCancelled):
+        holes_metric.distance_matrix(ps, cancelled=cancel_later)
+    seen = []
+    GeodesicMetric.build(pmap, progress=seen.append)
+    assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)
+    seen.clear()
+    holes_metric.distance_matrix(ps, progress=seen.append)
+    assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)

@@ -360,7 +360,9 @@ class GeodesicMetric:
     reflex:
         (R,) map vertex indices of the reflex vertices.
     reflex_dist:
-        (R, R) float64 geodesic distances between reflex vertices (inf between components).
+        (R, R) float64 shortest distances between reflex vertices over paths tangent at
+        every vertex (the bitangent graph's; inf between components). These are the
+        geodesics wherever the queries use them: between interior bends of a path.
     reflex_pred:
         (R, R) int32: ``reflex_pred[s, t]`` is the vertex before ``t`` on the shortest path
         from ``s`` (:data:`NO_PREDECESSOR` for ``t == s`` and unreachable ``t``).
@@ -439,9 +441,10 @@ class GeodesicMetric:
 
         Every invariant the queries rely on is checked: the reflex vertices are the map's,
         shapes and dtypes, distances non-negative, symmetric, zero on the diagonal, finite
-        exactly within a free-space component, predecessors in range (or
-        :data:`NO_PREDECESSOR` exactly where there is none) forming a shortest-path tree
-        (acyclic, lengths adding up) from every source.
+        exactly between the vertices of one connected part of the bitangent graph (never
+        between free-space components), predecessors in range (or :data:`NO_PREDECESSOR`
+        exactly where there is none) forming a shortest-path tree (acyclic, lengths adding
+        up) from every source.
 
         Raises
         ------
@@ -473,15 +476,25 @@ class GeodesicMetric:
         dist = np.ascontiguousarray(dist)
         pred = np.ascontiguousarray(pred, dtype=np.int32)
         comp = pmap.component_of_vertex[expected]
-        for lo in range(0, r, 256):
+        # Reflex vertices are joined by finite distances exactly when they are in the same
+        # connected part of the graph, which lies within one free-space component (a very
+        # flat reflex corner may see no other vertex along its few tangent directions and
+        # form a part of its own). Label every vertex by its part's first vertex.
+        label = np.empty(r, dtype=np.int64)
+        for lo in range(0, r, _CHECK_ROWS):
+            label[lo:lo + _CHECK_ROWS] = np.argmax(np.isfinite(dist[lo:lo + _CHECK_ROWS]), axis=1)
+        if r and np.any(comp[label] != comp):
+            _fail('a finite distance joins two free-space components')
+        for lo in range(0, r, _CHECK_ROWS):
             check_cancelled(cancelled, 'loading the geodesic metric')
-            block = dist[lo:lo + 256]
+            block = dist[lo:lo + _CHECK_ROWS]
             if np.isnan(block).any() or (block < 0).any():
                 _fail('distances must be non-negative numbers')
-            same = comp[lo:lo + 256, None] == comp[None, :]
-            if not np.array_equal(np.isfinite(block), same) or np.isneginf(block).any():
-                _fail('distances must be finite exactly within a free-space component')
-            mirror = dist[:, lo:lo + 256].T
+            same = label[lo:lo + _CHECK_ROWS, None] == label[None, :]
+            if not np.array_equal(np.isfinite(block), same):
+                _fail('finite distances must join exactly the vertices of one connected part '
+                      'of the graph')
+            mirror = dist[:, lo:lo + _CHECK_ROWS].T
             if not np.allclose(block, mirror, rtol=ARRAY_RTOL, atol=0.0):
                 _fail('distances are not symmetric')
         if r and np.any(np.diagonal(dist) != 0):
@@ -663,6 +676,10 @@ class GeodesicMetric:
         for a, b in zip(order, order[1:] + order[:1]):
             parts.append(self.path(ps, a, b)[1:])
         return np.vstack(parts)
+
+
+#: Rows of the distance matrix checked at once (bounds the temporaries to a few MB).
+_CHECK_ROWS = 256
 
 
 class _StopCheck(Exception):

@@ -1,0 +1,126 @@
+"""Segment-in-free-space predicates: touching the boundary is free, entering an obstacle not."""
+
+import numpy as np
+import pytest
+import shapely
+
+from conftest import random_free_points, random_map, SQUARE
+from tsp_mds_planner import PolygonMap, PrecomputeCancelled
+from tsp_mds_planner.geometry.visibility import VisibilityIndex
+
+BOX = [[4, 4], [6, 4], [6, 6], [4, 6]]
+
+
+@pytest.fixture(scope='module')
+def box_index():
+    """A 10 m square with a 2 m box obstacle in the middle."""
+    return VisibilityIndex.build(PolygonMap.from_rings(SQUARE, [BOX]))
+
+
+def _free(index, p, q):
+    p = np.atleast_2d(np.asarray(p, float))
+    q = np.atleast_2d(np.asarray(q, float))
+    return bool(index.segments_free(p, q, index.point_cones(p), index.point_cones(q))[0])
+
+
+def test_grazing_a_vertex_is_free(box_index):
+    """A segment touching the box only at its corner (6, 4) is free."""
+    assert _free(box_index, [5, 3], [7, 5])
+    assert _free(box_index, [8, 2], [2, 8]) is False  # through the box's diagonal
+    assert _free(box_index, [2, 2], [4, 4])  # ends on the corner
+
+
+def test_running_along_an_edge_is_free(box_index):
+    """Segments along the box's bottom edge, partly or beyond it, are free."""
+    assert _free(box_index, [1, 4], [9, 4])
+    assert _free(box_index, [4.5, 4], [5.5, 4])  # inside the edge
+    assert _free(box_index, [4, 4], [6, 4])  # the edge itself
+    assert _free(box_index, [3, 4], [5, 4])  # collinear overlap with one end on the edge
+
+
+def test_crossing_an_edge_is_not_free(box_index):
+    """A segment crossing the box, or entering it from an edge point, is blocked."""
+    assert not _free(box_index, [5, 3], [5, 7])
+    assert not _free(box_index, [5, 4], [5, 5])  # from a point on the edge into the box
+    assert _free(box_index, [5, 4], [5, 3])  # from the edge point away from the box
+
+
+def test_passing_through_a_vertex_into_the_obstacle_is_not_free(box_index):
+    """Entering the box through its corner, or from the corner, is blocked."""
+    assert not _free(box_index, [3, 3], [5, 5])  # through (4, 4) into the box
+    assert not _free(box_index, [4, 4], [5, 5])  # from the corner into the box
+    assert not _free(box_index, [3, 3], [7, 7])  # through both opposite corners
+
+
+def test_diamond_through_two_vertices_is_blocked():
+    """A line entering at one vertex and leaving at the opposite one crosses the obstacle."""
+    index = VisibilityIndex.build(PolygonMap.from_rings(SQUARE, [[[5, 3], [7, 5], [5, 7],
+                                                                  [3, 5]]]))
+    assert not _free(index, [1, 5], [9, 5])
+    assert _free(index, [1, 7], [9, 7])  # grazes the top corner (5, 7)
+
+
+def test_collinear_edges_of_a_concave_boundary():
+    """Along a boundary with collinear consecutive edges the segment stays free."""
+    ring = [[0, 0], [4, 0], [8, 0], [8, 2], [4, 2], [4, 6], [0, 6]]
+    index = VisibilityIndex.build(PolygonMap.from_rings(ring))
+    assert _free(index, [0, 0], [8, 0])  # passes through the collinear vertex (4, 0)
+    assert _free(index, [1, 2], [8, 2])  # along the top edge of the arm and beyond
+    assert not _free(index, [2, 5], [7, 3])  # cuts the reflex corner (4, 2)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_segments_agree_with_shapely(seed):
+    """On random maps the predicate equals shapely's covers (free space grown by 1e-9)."""
+    boundary, obstacles = random_map(300 + seed, holes=6)
+    pmap = PolygonMap.from_rings(boundary, obstacles)
+    index = VisibilityIndex.build(pmap)
+    rng = np.random.default_rng(seed)
+    pts = np.vstack([random_free_points(pmap, 40, seed), pmap.vertices])
+    i = rng.integers(0, len(pts), 3000)
+    j = rng.integers(0, len(pts), 3000)
+    cones = index.point_cones(pts)
+    got = index.segments_free(pts[i], pts[j], cones[i], cones[j])
+    free = pmap.free_space.buffer(1e-9)
+    expected = shapely.covers(free, shapely.linestrings(np.stack([pts[i], pts[j]], axis=1)))
+    expected[i == j] = True
+    assert np.array_equal(got, expected)
+
+
+def test_point_cones_of_vertices_edges_and_interior(box_index):
+    """Vertices get their corner cone, edge points a half-plane, interior points none."""
+    cones = box_index.point_cones([[4, 4], [5, 4], [2, 2]])
+    # The obstacle ring runs clockwise (free space on its left): (6, 4) -> (4, 4) -> (4, 6).
+    np.testing.assert_allclose(cones[0], [1, 2, 0, 0, 2])
+    np.testing.assert_allclose(cones[1], [1, 1, 0, -1, 0])
+    assert cones[2].tolist() == [0, 0, 0, 0, 0]
+    v = box_index.vertices
+    np.testing.assert_allclose(box_index.point_cones(v), box_index.vertex_cones)
+
+
+def test_bitangent_edges_are_the_free_tangent_pairs(box_index):
+    """The bitangent graph of the box: its four sides, each tangent at both ends."""
+    ids = np.arange(4, 8)  # the box's ring after the boundary's four vertices
+    a, b = box_index.bitangent_edges(ids)
+    assert np.all(a < b)
+    v = box_index.vertices
+    pairs = {frozenset([tuple(v[ids[x]]), tuple(v[ids[y]])]) for x, y in zip(a, b)}
+    sides = {frozenset([tuple(map(float, BOX[k])), tuple(map(float, BOX[(k + 1) % 4]))])
+             for k in range(4)}
+    assert pairs == sides
+
+
+def test_visibility_rows_can_be_cancelled(box_index):
+    """A cancelled query raises PrecomputeCancelled instead of returning."""
+    pts = random_free_points(PolygonMap.from_rings(SQUARE, [BOX]), 50, 0)
+    with pytest.raises(PrecomputeCancelled):
+        box_index.visible(pts, box_index.point_cones(pts), np.arange(8),
+                          tangent_at_target=True, cancelled=lambda: True)
+
+
+def test_bad_query_input_is_refused(box_index):
+    """NaN points and mis-shaped cones raise ValueError before reaching the kernels."""
+    with pytest.raises(ValueError):
+        box_index.segments_free([[np.nan, 1]], [[1, 1]], np.zeros((1, 5)), np.zeros((1, 5)))
+    with pytest.raises(ValueError):
+        box_index.visible([[1, 1]], np.zeros((2, 5)), [0], tangent_at_target=False)
