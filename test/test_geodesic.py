@@ -185,6 +185,7 @@ def test_matrix_equals_pairwise_distances_with_and_without_the_graph(holes_metri
     i, j = np.triu_indices(len(pts), 1)
     np.testing.assert_array_equal(dist[i, j], holes_metric.distances(ps, i, j))
     np.testing.assert_array_equal(dist, dist.T)
+    np.testing.assert_array_equal(holes_metric.point_distance_matrix(pts), dist)
     restored = GeodesicMetric.from_arrays(holes_metric.to_arrays(), pmap)
     assert restored.graph is None
     ps2 = restored.point_set(pts)
@@ -321,9 +322,25 @@ def test_stages_can_be_cancelled_and_report_progress(holes_metric):
 
     with pytest.raises(PrecomputeCancelled):
         holes_metric.distance_matrix(ps, cancelled=cancel_later)
+    polls.clear()
+    with pytest.raises(PrecomputeCancelled):
+        holes_metric.point_distance_matrix(pts, cancelled=cancel_later)
     seen = []
     GeodesicMetric.build(pmap, progress=seen.append)
     assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)
-    seen.clear()
-    holes_metric.distance_matrix(ps, progress=seen.append)
-    assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)
+    for run in (lambda: holes_metric.distance_matrix(ps, progress=seen.append),
+                lambda: holes_metric.point_set(pts, progress=seen.append),
+                lambda: holes_metric.point_distance_matrix(pts, progress=seen.append)):
+        seen.clear()
+        run()
+        assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)
+
+
+def test_a_foreign_point_set_never_reaches_the_kernels(holes_metric, l_corridor):
+    """A point set of another metric is refused with ValueError."""
+    other = GeodesicMetric.build(l_corridor)
+    ps = other.point_set([[1, 1], [2, 2]])
+    with pytest.raises(ValueError):
+        holes_metric.distance_matrix(ps)
+    with pytest.raises(ValueError):
+        holes_metric.distances(ps, [0], [1])

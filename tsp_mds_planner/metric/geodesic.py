@@ -190,11 +190,10 @@ def dijkstra_rows(graph, lo, hi, dist, pred):
 
 
 @nb.njit(cache=True, nogil=True)
-def _min_plus_rows(pa, reflex_dist, lo, hi):
-    """dist_to_reflex[p, t] = min over visible u of len(p, u) + D[u, t], rows lo..hi-1."""
-    out = pa.dist_to_reflex
+def _min_plus_rows(pa, reflex_dist, lo, hi, table):
+    """``table[p - lo, t]`` = min over visible u of len(p, u) + D[u, t], for p in lo..hi-1."""
     for p in range(lo, hi):
-        row = out[p]
+        row = table[p - lo]
         row[:] = np.inf
         for k in range(pa.vis_ptr[p], pa.vis_ptr[p + 1]):
             base = pa.vis_len[k]
@@ -204,12 +203,13 @@ def _min_plus_rows(pa, reflex_dist, lo, hi):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _bent_distance(i, j, a, b):
-    """Shortest distance from point i of ``a`` to point j of ``b`` over the reflex vertices
-    j sees (the value only: tracking the argmin too makes the loop twice as slow)."""
+def _bent_distance(row, j, b):
+    """Shortest distance from a point with distances ``row`` to the reflex vertices to point
+    j of ``b`` over the reflex vertices j sees (the value only: tracking the argmin too makes
+    the loop twice as slow)."""
     best = np.inf
     for k in range(b.vis_ptr[j], b.vis_ptr[j + 1]):
-        d = a.dist_to_reflex[i, b.vis_idx[k]] + b.vis_len[k]
+        d = row[b.vis_idx[k]] + b.vis_len[k]
         if d < best:
             best = d
     return best
@@ -236,7 +236,7 @@ def pair_distance(i, j, a, b, grid):
     is the direct length when the straight segment is free and shorter, else the bent
     distance through the reflex vertices j sees (inf if there is none).
     """
-    best = _bent_distance(i, j, a, b)
+    best = _bent_distance(a.dist_to_reflex[i], j, b)
     px, py = a.xy[i, 0], a.xy[i, 1]
     qx, qy = b.xy[j, 0], b.xy[j, 1]
     dx = qx - px
@@ -260,8 +260,9 @@ def _pairs(ii, jj, a, b, grid, out):
 
 
 @nb.njit(cache=True, nogil=True)
-def _matrix_rows(a, grid, lo, hi, out):
-    """Upper triangle of the distance matrix, rows lo..hi-1.
+def _matrix_rows(a, table, grid, lo, hi, out):
+    """Upper triangle of the distance matrix, rows lo..hi-1; ``table[i - lo]`` holds point i's
+    distances to the reflex vertices.
 
     The steps of :func:`pair_distance`, written out in the loop: as a function call (even
     inlined) the kernel ran twice as slow.
@@ -269,10 +270,11 @@ def _matrix_rows(a, grid, lo, hi, out):
     n = a.xy.shape[0]
     for i in range(lo, hi):
         out[i, i] = 0.0
+        row = table[i - lo]
         px, py = a.xy[i, 0], a.xy[i, 1]
         ci = cone_of(a.cones, i)
         for j in range(i + 1, n):
-            best = _bent_distance(i, j, a, a)
+            best = _bent_distance(row, j, a)
             qx, qy = a.xy[j, 0], a.xy[j, 1]
             dx = qx - px
             dy = qy - py
@@ -529,6 +531,24 @@ class GeodesicMetric:
         ``cancelled`` and ``progress`` as in :meth:`build`; the visibility rows are the first
         half of the progress, the distances to the reflex vertices the second.
         """
+        half = None if progress is None else (lambda f: progress(0.5 * f))
+        ps = self._prepare(points, np.empty((len(np.reshape(points, (-1, 2))),
+                                             len(self.reflex))), cancelled, half)
+        n, r = ps.dist_to_reflex.shape
+        if n and r:
+            pa = self._checked(ps)
+            rest = None if progress is None else (lambda f: progress(0.5 + 0.5 * f))
+            run_chunked(n, lambda lo, hi: _min_plus_rows(pa, self.reflex_dist, lo, hi,
+                                                         ps.dist_to_reflex[lo:hi]),
+                        what='distances to reflex vertices', cancelled=cancelled,
+                        progress=rest)
+        elif n:
+            ps.dist_to_reflex[:] = np.inf
+        return ps
+
+    def _prepare(self, points, table: np.ndarray, cancelled, progress) -> PointSet:
+        """A point set with its visibility lists; ``table`` becomes its ``dist_to_reflex``
+        (left unfilled)."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         if not np.all(np.isfinite(pts)):
             raise ValueError('points must be finite')
@@ -540,12 +560,11 @@ class GeodesicMetric:
             slot[self.reflex] = np.arange(r)
             nearest, gap = self.index.nearest_vertex(pts)
             on_reflex = np.where(gap == 0.0, slot[nearest], -1)
-            half = None if progress is None else (lambda f: progress(0.5 * f))
             known = None
             if self.graph is not None and np.any(on_reflex >= 0):
                 known = KnownPairs(on_reflex, self.graph.start, self.graph.index)
             vis = self.index.visible(pts, cones, self.reflex, tangent_at_target=True,
-                                     known=known, cancelled=cancelled, progress=half)
+                                     known=known, cancelled=cancelled, progress=progress)
             # A point sitting on a reflex vertex reaches it at (nearly) distance 0.
             near = np.flatnonzero((gap <= self.index.tolerance) & (slot[nearest] >= 0))
             vis[near, slot[nearest[near]]] = True
@@ -558,15 +577,8 @@ class GeodesicMetric:
         cols = cols.astype(np.int64)
         rv = self.map.vertices[self.reflex]
         lengths = np.linalg.norm(pts[rows] - rv[cols], axis=1) if len(rows) else np.zeros(0)
-        ps = PointSet(points=pts, cones=cones, on_reflex=on_reflex, vis_ptr=ptr, vis_idx=cols,
-                      vis_len=lengths, dist_to_reflex=np.empty((n, r), dtype=np.float64))
-        if n and r:
-            pa = ps.arrays
-            rest = None if progress is None else (lambda f: progress(0.5 + 0.5 * f))
-            run_chunked(n, lambda lo, hi: _min_plus_rows(pa, self.reflex_dist, lo, hi),
-                        what='distances to reflex vertices', cancelled=cancelled,
-                        progress=rest)
-        return ps
+        return PointSet(points=pts, cones=cones, on_reflex=on_reflex, vis_ptr=ptr, vis_idx=cols,
+                        vis_len=lengths, dist_to_reflex=table)
 
     def distance_matrix(self, ps: PointSet, *, cancelled: Cancelled | None = None,
                         progress: Progress | None = None) -> np.ndarray:
@@ -574,14 +586,61 @@ class GeodesicMetric:
 
         ``cancelled`` and ``progress`` as in :meth:`build`.
         """
-        n = len(ps.points)
-        out = np.empty((n, n), dtype=np.float64)
+        pa = self._checked(ps)
+        return self._matrix(pa, lambda lo, hi: pa.dist_to_reflex[lo:hi], cancelled, progress)
+
+    def point_distance_matrix(self, points: np.ndarray, *, cancelled: Cancelled | None = None,
+                              progress: Progress | None = None) -> np.ndarray:
+        """(n, n) exact geodesic distances between ``points``, as
+        ``distance_matrix(point_set(points))`` but without holding the (n, R) table of
+        distances to the reflex vertices: it is computed a chunk of rows at a time. For the
+        CDT vertices of a large map this saves ``8 n R`` bytes of peak memory.
+
+        ``cancelled`` and ``progress`` as in :meth:`build` (visibility is the first half).
+        """
+        half = None if progress is None else (lambda f: progress(0.5 * f))
+        r = len(self.reflex)
+        ps = self._prepare(points, np.empty((0, r)), cancelled, half)
+        pa = self._checked(ps, table=False)
+
+        def table(lo, hi):
+            rows = np.empty((hi - lo, r))
+            if r:
+                _min_plus_rows(pa, self.reflex_dist, lo, hi, rows)
+            else:
+                rows[:] = np.inf
+            return rows
+
+        rest = None if progress is None else (lambda f: progress(0.5 + 0.5 * f))
+        return self._matrix(pa, table, cancelled, rest)
+
+    def _checked(self, ps: PointSet, table: bool = True) -> PointArrays:
+        """The kernels' view of ``ps`` after checking that it fits this metric (the kernels
+        index without bounds checks)."""
         pa = ps.arrays
+        n, r = len(pa.xy), len(self.reflex)
+        ptr, idx = pa.vis_ptr, pa.vis_idx
+        ok = (pa.xy.shape == (n, 2) and pa.cones.shape == (n, 5) and pa.on_reflex.shape == (n,)
+              and ptr.shape == (n + 1,) and ptr[0] == 0 and np.all(np.diff(ptr) >= 0)
+              and idx.shape == (ptr[-1],) and pa.vis_len.shape == idx.shape
+              and (not len(idx) or (idx.min() >= 0 and idx.max() < r))
+              and (not n or (pa.on_reflex.min() >= -1 and pa.on_reflex.max() < r))
+              and pa.dist_to_reflex.shape == ((n, r) if table else (0, r)))
+        if not ok:
+            raise ValueError('the point set does not belong to this metric')
+        return pa
+
+    def _matrix(self, pa: PointArrays, table, cancelled, progress) -> np.ndarray:
+        """The distance matrix of ``pa``; ``table(lo, hi)`` gives rows lo..hi-1 of the
+        distances to the reflex vertices."""
+        n = len(pa.xy)
+        out = np.empty((n, n), dtype=np.float64)
         # Row i computes n - i - 1 pairs: weight the progress by pairs.
         done = np.concatenate([[0.0], np.cumsum(np.arange(n - 1, -1, -1, dtype=np.float64))])
         report = None if progress is None else (
             lambda f: progress(done[round(f * n)] / max(done[-1], 1.0)))
-        run_chunked(n, lambda lo, hi: _matrix_rows(pa, self.index.grid, lo, hi, out),
+        run_chunked(n, lambda lo, hi: _matrix_rows(pa, table(lo, hi), self.index.grid, lo, hi,
+                                                   out),
                     what='distance matrix', cancelled=cancelled, progress=report)
         run_chunked(n, lambda lo, hi: _mirror_rows(out, lo, hi), what='distance matrix',
                     cancelled=cancelled, first_chunk=MIRROR_TILE)
@@ -597,7 +656,7 @@ class GeodesicMetric:
         if len(i) and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
             raise IndexError(f'point indices must be in [0, {n})')
         out = np.empty(len(i), dtype=np.float64)
-        pa = ps.arrays
+        pa = self._checked(ps)
         _pairs(i, j, pa, pa, self.index.grid, out)
         return out
 
