@@ -240,8 +240,10 @@ class KnownPairs(NamedTuple):
     index: np.ndarray
 
 
+#: No known pairs (int32 targets, as the metric's bitangent graph stores them, so both uses
+#: share one compiled kernel).
 NO_KNOWN_PAIRS = KnownPairs(np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64),
-                            np.zeros(0, dtype=np.int64))
+                            np.zeros(0, dtype=np.int32))
 
 
 @nb.njit(cache=True, nogil=True)
