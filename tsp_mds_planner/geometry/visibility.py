@@ -450,15 +450,6 @@ class VisibilityIndex:
         a, b = np.nonzero(out)
         return a.astype(np.int64), b.astype(np.int64)
 
-    def bitangent_graph(self, vertex_ids) -> np.ndarray:
-        """(k, k) symmetric matrix of free segments between vertices tangent at both ends."""
-        k = len(vertex_ids)
-        a, b = self.bitangent_edges(vertex_ids)
-        out = np.zeros((k, k), dtype=np.bool_)
-        out[a, b] = True
-        out[b, a] = True
-        return out
-
     def segments_free(self, p, q, p_cones, q_cones) -> np.ndarray:
         """(n,) is each segment p[i] - q[i] free?"""
         p = _points(p)

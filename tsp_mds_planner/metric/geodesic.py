@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import time
-from typing import Mapping, NamedTuple
+from typing import Mapping, NamedTuple, NoReturn
 
 import numba as nb
 import numpy as np
@@ -42,8 +42,12 @@ ARRAY_RTOL = 1e-9
 #: Share of :meth:`GeodesicMetric.build`'s progress given to the visibility graph (it takes
 #: roughly this share of the time on dense maps); shortest paths get the rest.
 VISIBILITY_PROGRESS_SHARE = 0.2
+#: Rows of the distance matrix checked at once by :meth:`GeodesicMetric.from_arrays` (bounds
+#: its temporaries to a few MB).
+_CHECK_ROWS = 256
 #: Children per node of Dijkstra's heap: a 4-ary heap is half as deep as a binary one and a
-#: node's children share a cache line of keys (1.3x faster than binary on dense grids).
+#: node's children share a cache line of keys (with int32 neighbour indices 1.3x faster than a
+#: binary heap on dense grids).
 HEAP_ARITY = 4
 #: Rows of a tile of the distance matrix mirrored at once (a 64 x 64 float64 tile is 32 KiB and
 #: stays in the L1/L2 cache while its transpose is written).
@@ -104,9 +108,6 @@ class PointSet:
         """The kernels' view of the point set."""
         return PointArrays(self.points, self.cones, self.on_reflex, self.vis_ptr, self.vis_idx,
                            self.vis_len, self.dist_to_reflex)
-
-    def __len__(self) -> int:
-        return len(self.points)
 
 
 # ---------------------------------------------------------------------------------- kernels
@@ -353,7 +354,15 @@ def _check_trees(dist, pred, xy, lo, hi):
     return -1, -1, 0
 
 
-def _fail(problem: str):
+#: Messages of :func:`_check_trees`' violation codes.
+_TREE_PROBLEMS = {1: 'a predecessor is out of range',
+                  2: 'predecessors must be given exactly for reachable vertices other than the '
+                     'source',
+                  3: 'the predecessors contain a cycle',
+                  4: 'a distance is not its predecessor\'s distance plus the last step'}
+
+
+def _fail(problem: str) -> NoReturn:
     raise InvalidArraysError(f'geodesic metric arrays: {problem}')
 
 
@@ -510,24 +519,13 @@ class GeodesicMetric:
         if r and np.any(np.diagonal(dist) != 0):
             _fail('distances from a vertex to itself must be 0')
         xy = np.ascontiguousarray(pmap.vertices[expected])
-        bad = []
 
         def check(lo, hi):
-            found = _check_trees(dist, pred, xy, lo, hi)
-            if found[2] and not bad:
-                bad.append(found)
-                raise _StopCheck
+            s, t, code = _check_trees(dist, pred, xy, lo, hi)
+            if code:
+                _fail(f'{_TREE_PROBLEMS[code]} (source {s}, target {t})')
 
-        try:
-            run_chunked(r, check, what='loading the geodesic metric', cancelled=cancelled)
-        except _StopCheck:
-            s, t, code = bad[0]
-            what = {1: 'a predecessor is out of range',
-                    2: 'predecessors must be given exactly for reachable vertices other than '
-                       'the source',
-                    3: 'the predecessors contain a cycle',
-                    4: 'a distance is not its predecessor\'s distance plus the last step'}
-            _fail(f'{what[code]} (source {s}, target {t})')
+        run_chunked(r, check, what='loading the geodesic metric', cancelled=cancelled)
         return cls(map=pmap, index=VisibilityIndex.build(pmap), reflex=expected.astype(np.int64),
                    reflex_dist=dist, reflex_pred=pred, num_graph_edges=int(edges), timings={})
 
@@ -743,14 +741,6 @@ class GeodesicMetric:
         for a, b in zip(order, order[1:] + order[:1]):
             parts.append(self.path(ps, a, b)[1:])
         return np.vstack(parts)
-
-
-#: Rows of the distance matrix checked at once (bounds the temporaries to a few MB).
-_CHECK_ROWS = 256
-
-
-class _StopCheck(Exception):
-    """Ends the chunked array check at the first violation."""
 
 
 def _csr_graph(r: int, a: np.ndarray, b: np.ndarray, length: np.ndarray) -> ReflexGraph:
