@@ -1,14 +1,18 @@
 """GeodesicMetric: exact distances against an independent oracle; collision-free paths."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import shortest_path
 import shapely
 from shapely.geometry import LineString
 
 from conftest import random_free_points, random_map, SQUARE
-from tsp_mds_planner import GeodesicMetric, PolygonMap
+from tsp_mds_planner import GeodesicMetric, PolygonMap, PrecomputeCancelled
+from tsp_mds_planner.errors import InvalidArraysError
 
 extremitypathfinder = pytest.importorskip('extremitypathfinder')
 
@@ -27,7 +31,6 @@ def _oracle(pmap: PolygonMap):
 
 def _shapely_oracle(pmap: PolygonMap, points: np.ndarray) -> np.ndarray:
     """All-pairs geodesics by brute force: every vertex pair tested with shapely, Dijkstra."""
-    from scipy.sparse.csgraph import shortest_path
     nodes = np.vstack([points, pmap.vertices])
     free = pmap.free_space.buffer(1e-9)
     shapely.prepare(free)
@@ -165,8 +168,6 @@ def holes_metric():
 
 def test_shortest_paths_equal_scipy_dijkstra(holes_metric):
     """The all-pairs distances over the bitangent graph equal scipy's Dijkstra."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import shortest_path
     g = holes_metric.graph
     r = len(holes_metric.reflex)
     rows = np.repeat(np.arange(r), np.diff(g.start))
@@ -257,14 +258,12 @@ def _corrupt(metric, how):
                                  'length'])
 def test_corrupt_arrays_are_refused(holes_metric, how):
     """Each violated invariant raises InvalidArraysError instead of loading."""
-    from tsp_mds_planner.errors import InvalidArraysError
     with pytest.raises(InvalidArraysError):
         GeodesicMetric.from_arrays(_corrupt(holes_metric, how), holes_metric.map)
 
 
 def test_finite_distance_between_components_is_refused():
     """Between free-space components the distance must be infinite."""
-    from tsp_mds_planner.errors import InvalidArraysError
     wall = [[-1, 4], [11, 4], [11, 6], [-1, 6]]
     pmap = PolygonMap.from_rings(SQUARE, [wall, [[2, 1], [3, 1], [3, 2], [2, 2]],
                                           [[7, 8], [8, 8], [8, 9], [7, 9]]])
@@ -281,8 +280,6 @@ def test_finite_distance_between_components_is_refused():
 
 def test_path_reconstruction_stops_on_a_cycle(holes_metric):
     """Predecessors with a cycle (bypassing from_arrays) raise instead of looping forever."""
-    import dataclasses
-    from tsp_mds_planner.errors import InvalidArraysError
     pmap = holes_metric.map
     pts = random_free_points(pmap, 30, 8)
     ps = holes_metric.point_set(pts)
@@ -306,7 +303,6 @@ def test_path_reconstruction_stops_on_a_cycle(holes_metric):
 
 def test_stages_can_be_cancelled_and_report_progress(holes_metric):
     """build, point_set and distance_matrix raise PrecomputeCancelled; progress reaches 1."""
-    from tsp_mds_planner import PrecomputeCancelled
     pmap = holes_metric.map
     with pytest.raises(PrecomputeCancelled):
         GeodesicMetric.build(pmap, cancelled=lambda: True)
