@@ -372,7 +372,8 @@ class GeodesicMetric:
     """Exact geodesic metric of a :class:`PolygonMap`.
 
     Build it with :meth:`build` (or restore it with :meth:`from_arrays`); query with
-    :meth:`point_set`, :meth:`distance_matrix`, :meth:`distances` and :meth:`path`.
+    :meth:`point_set`, :meth:`distance_matrix`, :meth:`distances` and :meth:`path`, or get a
+    whole matrix with the leaner :meth:`point_distance_matrix`.
 
     Attributes
     ----------
