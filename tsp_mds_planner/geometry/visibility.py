@@ -7,33 +7,91 @@ vertices, or lie on an edge, carry the *cone* of blocked directions there: the b
 swept counter-clockwise from ``v = prev - w`` to ``u = next - w`` (free space lies on the left of
 every ring), and a half-plane for a point on an edge.
 
-The hot loops are numba kernels; everything else is numpy.
+The hot loops are numba kernels (compiled without the GIL); the Python methods of
+:class:`VisibilityIndex` call them in row chunks so that long queries can be cancelled.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+from scipy.spatial import cKDTree
 import shapely
 
+from ..chunked import Cancelled, Progress, run_chunked
 from .polygon_map import PolygonMap
 from .uniform_grid import bucket_items, grid_frame
 
-# Relative tolerance of the orientation predicates (sine of the angle, roughly).
+#: Relative tolerance of the orientation predicates (sine of the angle, roughly): far above the
+#: rounding error of a cross product of map coordinates, far below any real angle in a map.
 EPS = 1e-10
+#: Distance, relative to the map's scale, below which a point counts as lying on a vertex or an
+#: edge (millimetre coordinates of kilometre maps stay well above it).
+ON_BOUNDARY_TOLERANCE = 1e-9
+#: Target number of grid cells per map edge: a segment test looks at few edges per cell.
+CELLS_PER_EDGE = 2
+#: Smallest cell side relative to the map's extent (bounds the grid of a map with long edges).
+MIN_CELL_FRACTION = 1.0 / 512
+
+#: Columns of a cone array: flag (1 if the point has a cone), v (x, y), u (x, y).
+CONE_COLUMNS = 5
 
 
-@nb.njit(cache=True, inline='always')
+class EdgeGrid(NamedTuple):
+    """The map's ring edges bucketed in a uniform grid (input of the segment kernels).
+
+    Edge ``e`` runs from vertex ``e`` to vertex ``next_vertex[e]``.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    prev_vertex: np.ndarray
+    next_vertex: np.ndarray
+    cell_start: np.ndarray
+    cell_items: np.ndarray
+    x0: float
+    y0: float
+    h: float
+    nx: int
+    ny: int
+
+
+class Cone(NamedTuple):
+    """Blocked directions at a segment endpoint: swept CCW from ``v`` to ``u`` when ``blocked``."""
+
+    blocked: bool
+    vx: float
+    vy: float
+    ux: float
+    uy: float
+
+
+class ConePoints(NamedTuple):
+    """(n, 2) points and their (n, 5) cone rows (see :meth:`VisibilityIndex.point_cones`)."""
+
+    xy: np.ndarray
+    cones: np.ndarray
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
 def _cross(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
-@nb.njit(cache=True)
-def strictly_blocked(dx, dy, vx, vy, ux, uy):
+@nb.njit(cache=True, nogil=True, inline='always')
+def cone_of(cones, i):
+    """Row ``i`` of a cone array as a :class:`Cone`."""
+    return Cone(cones[i, 0] != 0.0, cones[i, 1], cones[i, 2], cones[i, 3], cones[i, 4])
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def strictly_blocked(dx, dy, cone):
     """True if direction d lies strictly inside the blocked cone swept CCW from v to u."""
+    vx, vy, ux, uy = cone.vx, cone.vy, cone.ux, cone.uy
     nd = math.hypot(dx, dy)
     nv = math.hypot(vx, vy)
     nu = math.hypot(ux, uy)
@@ -55,23 +113,52 @@ def strictly_blocked(dx, dy, vx, vy, ux, uy):
     return False
 
 
-@nb.njit(cache=True)
-def segment_free(px, py, qx, qy, p_cone, q_cone, geom):
+@nb.njit(cache=True, nogil=True, inline='always')
+def tangent_at(cone, dx, dy):
+    """True unless the cone is blocked and the line continuing direction d enters it.
+
+    ``d`` points *into* the cone's apex; a shortest path may only bend at the apex if the
+    line through it, extended past it, does not enter the obstacle.
+    """
+    if not cone.blocked:
+        return True
+    return not strictly_blocked(dx, dy, cone)
+
+
+@nb.njit(cache=True, nogil=True)
+def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
     """True if the closed segment p-q lies in the closed free space.
 
-    ``p_cone``/``q_cone`` are ``(has, vx, vy, ux, uy)``; ``geom`` is the tuple built by
-    :class:`VisibilityIndex`.
+    ``p_cone``/``q_cone`` are the endpoints' :class:`Cone` s; ``grid`` the :class:`EdgeGrid`.
+    The cells the segment passes through are walked in order (Amanatides-Woo), so a blocked
+    segment usually stops after a few cells. An edge blocks the segment if it crosses it
+    properly, or if the segment passes through the edge's start vertex into that vertex's
+    blocked cone (every vertex starts exactly one edge). The edge test is written out in the
+    loop: as a helper function, even an inlined one, the kernel ran 1.5-2x slower.
     """
-    x, y, prv, nxt, cell_start, cell_items, gx0, gy0, h, nx, ny = geom
     dx = qx - px
     dy = qy - py
-    length = math.hypot(dx, dy)
-    if length == 0.0:
+    if dx == 0.0 and dy == 0.0:
         return True
-    if p_cone[0] and strictly_blocked(dx, dy, p_cone[1], p_cone[2], p_cone[3], p_cone[4]):
+    if p_cone.blocked and strictly_blocked(dx, dy, p_cone):
         return False
-    if q_cone[0] and strictly_blocked(-dx, -dy, q_cone[1], q_cone[2], q_cone[3], q_cone[4]):
+    if q_cone.blocked and strictly_blocked(-dx, -dy, q_cone):
         return False
+    x = grid.x
+    y = grid.y
+    prv = grid.prev_vertex
+    nxt = grid.next_vertex
+    cell_start = grid.cell_start
+    cell_items = grid.cell_items
+    gx0 = grid.x0
+    gy0 = grid.y0
+    h = grid.h
+    nx = grid.nx
+    ny = grid.ny
+    length = math.hypot(dx, dy)
+    len2 = length * length
+    xlo, xhi = min(px, qx), max(px, qx)
+    ylo, yhi = min(py, qy), max(py, qy)
     ix = min(max(int((px - gx0) / h), 0), nx - 1)
     iy = min(max(int((py - gy0) / h), 0), ny - 1)
     jx = min(max(int((qx - gx0) / h), 0), nx - 1)
@@ -79,21 +166,18 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, geom):
     stepx = 1 if dx > 0 else -1
     stepy = 1 if dy > 0 else -1
     if dx != 0.0:
-        edge_x = gx0 + (ix + (1 if dx > 0 else 0)) * h
-        tmaxx = (edge_x - px) / dx
+        tmaxx = (gx0 + (ix + (1 if dx > 0 else 0)) * h - px) / dx
         tdx = h / abs(dx)
     else:
         tmaxx = np.inf
         tdx = np.inf
     if dy != 0.0:
-        edge_y = gy0 + (iy + (1 if dy > 0 else 0)) * h
-        tmaxy = (edge_y - py) / dy
+        tmaxy = (gy0 + (iy + (1 if dy > 0 else 0)) * h - py) / dy
         tdy = h / abs(dy)
     else:
         tmaxy = np.inf
         tdy = np.inf
-    len2 = length * length
-    t_eps = EPS
+    # A walk visits at most nx + ny - 1 cells; the bound keeps the loop finite on any input.
     for _ in range(nx + ny + 2):
         c = iy * nx + ix
         for k in range(cell_start[c], cell_start[c + 1]):
@@ -103,9 +187,8 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, geom):
             bx = x[nxt[e]]
             by = y[nxt[e]]
             # Bounding-box reject.
-            if max(ax, bx) < min(px, qx) or min(ax, bx) > max(px, qx):
-                continue
-            if max(ay, by) < min(py, qy) or min(ay, by) > max(py, qy):
+            if max(ax, bx) < xlo or min(ax, bx) > xhi or max(ay, by) < ylo \
+                    or min(ay, by) > yhi:
                 continue
             o1 = _cross(dx, dy, ax - px, ay - py)
             o2 = _cross(dx, dy, bx - px, by - py)
@@ -127,13 +210,9 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, geom):
                 # Vertex a lies on the line p-q: if inside the open segment, the segment
                 # must not pass through a's blocked cone in either direction.
                 t = ((ax - px) * dx + (ay - py) * dy) / len2
-                if t_eps < t < 1.0 - t_eps:
-                    vx = x[prv[e]] - ax
-                    vy = y[prv[e]] - ay
-                    ux = bx - ax
-                    uy = by - ay
-                    if strictly_blocked(dx, dy, vx, vy, ux, uy) or \
-                            strictly_blocked(-dx, -dy, vx, vy, ux, uy):
+                if EPS < t < 1.0 - EPS:
+                    cone = Cone(True, x[prv[e]] - ax, y[prv[e]] - ay, bx - ax, by - ay)
+                    if strictly_blocked(dx, dy, cone) or strictly_blocked(-dx, -dy, cone):
                         return False
         if ix == jx and iy == jy:
             break
@@ -148,136 +227,238 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, geom):
     return True
 
 
-@nb.njit(cache=True)
-def _cone(cones, i):
-    return (cones[i, 0] != 0.0, cones[i, 1], cones[i, 2], cones[i, 3], cones[i, 4])
+class KnownPairs(NamedTuple):
+    """Target pairs whose segment was already tested, tangent at both ends.
+
+    Source point ``i`` coincides exactly with target ``source_target[i]`` (-1: with none; an
+    empty array: no source does); ``index[start[a]:start[a + 1]]`` are the targets joined to
+    target ``a`` by a free segment tangent at both ends (all others are not).
+    """
+
+    source_target: np.ndarray
+    start: np.ndarray
+    index: np.ndarray
 
 
-@nb.njit(cache=True)
-def _tangent(cones, i, dx, dy):
-    """True unless i is a cone point and the line through it in direction d enters the cone."""
-    if cones[i, 0] == 0.0:
-        return True
-    return not strictly_blocked(-dx, -dy, cones[i, 1], cones[i, 2], cones[i, 3], cones[i, 4])
+#: No known pairs (int32 targets, as the metric's bitangent graph stores them, so both uses
+#: share one compiled kernel).
+NO_KNOWN_PAIRS = KnownPairs(np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64),
+                            np.zeros(0, dtype=np.int32))
 
 
-@nb.njit(cache=True)
-def visibility_matrix(points, cones, targets, t_cones, tangent_at_target, symmetric, geom):
-    """Boolean (n, k) matrix: is the segment points[i] - targets[j] free?
+@nb.njit(cache=True, nogil=True)
+def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, known):
+    """Fill rows ``lo..hi-1`` of the boolean (n, k) matrix ``out``: is ``src[i] - dst[j]`` free?
 
     With ``tangent_at_target`` the line must also be tangent to the target's cone (only such
-    segments can continue a shortest path around the target). With ``symmetric`` (points ==
-    targets) only j > i is computed and tangency is required at both ends.
+    segments can continue a shortest path around the target). With ``symmetric`` (src == dst)
+    only ``j > i`` is computed (the rest stays False) and tangency is required at both ends.
+    Pairs covered by ``known`` (a :class:`KnownPairs`) are looked up instead of tested.
     """
-    n = points.shape[0]
-    k = targets.shape[0]
-    out = np.zeros((n, k), dtype=np.bool_)
-    for i in range(n):
-        px = points[i, 0]
-        py = points[i, 1]
-        pc = _cone(cones, i)
+    k = dst.xy.shape[0]
+    use_known = known.source_target.shape[0] > 0
+    joined = np.zeros(k, dtype=np.bool_)
+    for i in range(lo, hi):
+        px = src.xy[i, 0]
+        py = src.xy[i, 1]
+        pc = cone_of(src.cones, i)
+        a = known.source_target[i] if use_known else -1
+        if a >= 0:
+            for m in range(known.start[a], known.start[a + 1]):
+                joined[known.index[m]] = True
         for j in range(i + 1 if symmetric else 0, k):
-            qx = targets[j, 0]
-            qy = targets[j, 1]
+            qx = dst.xy[j, 0]
+            qy = dst.xy[j, 1]
             dx = qx - px
             dy = qy - py
             if dx == 0.0 and dy == 0.0:
                 continue
-            if tangent_at_target and not _tangent(t_cones, j, -dx, -dy):
+            qc = cone_of(dst.cones, j)
+            if tangent_at_target and not tangent_at(qc, dx, dy):
                 continue
-            if symmetric and not _tangent(cones, i, dx, dy):
+            if symmetric and not tangent_at(pc, -dx, -dy):
                 continue
-            if segment_free(px, py, qx, qy, pc, _cone(t_cones, j), geom):
-                out[i, j] = True
-    if symmetric:
-        for i in range(n):
-            for j in range(i + 1, k):
-                out[j, i] = out[i, j]
-    return out
+            if a >= 0 and tangent_at_target and tangent_at(pc, -dx, -dy):
+                out[i, j] = joined[j]
+            else:
+                out[i, j] = segment_free(px, py, qx, qy, pc, qc, grid)
+        if a >= 0:
+            for m in range(known.start[a], known.start[a + 1]):
+                joined[known.index[m]] = False
 
 
-@nb.njit(cache=True)
-def segments_free(p, q, p_cones, q_cones, geom):
-    """Boolean (n,): is each segment p[i] - q[i] free?"""
-    n = p.shape[0]
-    out = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        out[i] = segment_free(p[i, 0], p[i, 1], q[i, 0], q[i, 1], _cone(p_cones, i),
-                              _cone(q_cones, i), geom)
-    return out
+@nb.njit(cache=True, nogil=True)
+def segments_free_kernel(p, q, grid, out):
+    """``out[i]``: is the segment ``p[i] - q[i]`` (two :class:`ConePoints`) free?"""
+    for i in range(out.shape[0]):
+        out[i] = segment_free(p.xy[i, 0], p.xy[i, 1], q.xy[i, 0], q.xy[i, 1],
+                              cone_of(p.cones, i), cone_of(q.cones, i), grid)
+
+
+def _points(points) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+
+
+def _cones(cones, n: int) -> np.ndarray:
+    cones = np.ascontiguousarray(np.asarray(cones, dtype=np.float64))
+    if cones.shape != (n, CONE_COLUMNS):
+        raise ValueError(f'cones must have shape ({n}, {CONE_COLUMNS}), got {cones.shape}')
+    return cones
+
+
+def _require_finite(*arrays) -> None:
+    for a in arrays:
+        if not np.all(np.isfinite(a)):
+            raise ValueError('points and cones must be finite')
+
+
+def _check_known(known: KnownPairs, n: int, k: int) -> None:
+    st, start, index = known
+    if st.shape != (n,) or start.shape != (k + 1,) or start[0] != 0 \
+            or np.any(np.diff(start) < 0) or index.shape != (start[-1],) \
+            or (len(index) and (index.min() < 0 or index.max() >= k)) \
+            or (n and (st.min() < -1 or st.max() >= k)):
+        raise ValueError('inconsistent known pairs')
 
 
 @dataclass(frozen=True, eq=False)
 class VisibilityIndex:
-    """The map's edges in a uniform grid, with vectorized visibility queries."""
+    """The map's edges in a uniform grid, with vectorized visibility queries.
 
-    geom: tuple
+    Attributes
+    ----------
+    grid:
+        The :class:`EdgeGrid` the kernels walk.
+    vertices:
+        (V, 2) map vertices.
+    vertex_cones:
+        (V, 5) blocked cone of every vertex.
+    tolerance:
+        Distance below which a point counts as lying on a vertex or an edge.
+    """
+
+    grid: EdgeGrid
     vertices: np.ndarray
     vertex_cones: np.ndarray
     boundary: object
-    #: Distance below which a point counts as lying on a vertex or an edge.
     tolerance: float
+    _vertex_tree: cKDTree
+    _edge_tree: shapely.STRtree
 
     @classmethod
     def build(cls, pmap: PolygonMap) -> 'VisibilityIndex':
-        """Index the map's edges (about two cells per edge)."""
-        v = pmap.vertices
-        w = v[pmap.next]
-        frame = grid_frame(v, 2 * len(v), 1.0 / 512)
-        start, items = bucket_items(np.minimum(v, w), np.maximum(v, w),
-                                    np.ascontiguousarray(np.hstack([v, w])), *frame,
-                                    1e-9 * pmap.scale)
-        x = np.ascontiguousarray(v[:, 0])
-        y = np.ascontiguousarray(v[:, 1])
-        geom = (x, y, pmap.prev.astype(np.int64), pmap.next.astype(np.int64), start, items,
-                *frame)
-        cones = np.column_stack([np.ones(len(v)), v[pmap.prev] - v, v[pmap.next] - v])
+        """Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge)."""
+        v = np.ascontiguousarray(pmap.vertices, dtype=np.float64)
+        nxt = pmap.next.astype(np.int64)
+        w = v[nxt]
+        tolerance = ON_BOUNDARY_TOLERANCE * pmap.scale
+        frame = grid_frame(v, CELLS_PER_EDGE * len(v), MIN_CELL_FRACTION)
+        start, items = bucket_items(np.minimum(v, w), np.maximum(v, w), np.hstack([v, w]),
+                                    *frame, tolerance)
+        grid = EdgeGrid(np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1]),
+                        pmap.prev.astype(np.int64), nxt, start, items, *frame)
+        cones = np.ascontiguousarray(
+            np.column_stack([np.ones(len(v)), v[pmap.prev] - v, w - v]))
         boundary = shapely.boundary(pmap.free_space)
         shapely.prepare(boundary)
-        return cls(geom=geom, vertices=v, vertex_cones=cones, boundary=boundary,
-                   tolerance=1e-9 * pmap.scale)
+        edges = shapely.linestrings(np.stack([v, w], axis=1))
+        return cls(grid=grid, vertices=v, vertex_cones=cones, boundary=boundary,
+                   tolerance=tolerance, _vertex_tree=cKDTree(v),
+                   _edge_tree=shapely.STRtree(edges))
 
     def point_cones(self, points: np.ndarray) -> np.ndarray:
-        """Blocked cones of query points: a vertex's cone, an edge's half-plane, or none."""
-        points = np.asarray(points, dtype=float).reshape(-1, 2)
-        cones = np.zeros((len(points), 5))
+        """(n, 5) blocked cones of query points: a vertex's cone, an edge's half-plane, or none.
+
+        A point within :attr:`tolerance` of a vertex gets the vertex's cone (seen from the
+        point), else one within it of an edge gets the edge's half-plane.
+        """
+        points = _points(points)
+        cones = np.zeros((len(points), CONE_COLUMNS))
         if not len(points):
             return cones
-        tol = self.tolerance
-        prv, nxt = self.geom[2], self.geom[3]
-        v = self.vertices
-        a = v
-        b = v[nxt]
-        ab = b - a
-        ab2 = np.maximum(np.einsum('ij,ij->i', ab, ab), 1e-300)
-        near = shapely.dwithin(self.boundary, shapely.points(points), tol)
-        for i in np.flatnonzero(near):
-            p = points[i]
-            t = np.clip(np.einsum('ej,ej->e', p - a, ab) / ab2, 0.0, 1.0)
-            dist = np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
-            e = int(np.argmin(dist))
-            vd = np.linalg.norm(v - p, axis=1)
-            w = int(np.argmin(vd))
-            if vd[w] <= tol:
-                cones[i] = [1.0, *(v[prv[w]] - p), *(v[nxt[w]] - p)]
-            elif dist[e] <= tol:
-                cones[i] = [1.0, *(a[e] - p), *(b[e] - p)]
+        near = np.flatnonzero(shapely.dwithin(self.boundary, shapely.points(points),
+                                              self.tolerance))
+        if not len(near):
+            return cones
+        p = points[near]
+        g = self.grid
+        vd, w = self._vertex_tree.query(p)
+        on_vertex = vd <= self.tolerance
+        a = np.column_stack([g.x[g.prev_vertex[w]], g.y[g.prev_vertex[w]]])
+        b = np.column_stack([g.x[g.next_vertex[w]], g.y[g.next_vertex[w]]])
+        rows = near[on_vertex]
+        cones[rows] = np.column_stack([np.ones(len(rows)), (a - p)[on_vertex],
+                                       (b - p)[on_vertex]])
+        rest = np.flatnonzero(~on_vertex)
+        if len(rest):
+            hit, edge = self._edge_tree.query_nearest(shapely.points(p[rest]),
+                                                      max_distance=self.tolerance,
+                                                      all_matches=False)
+            rows = near[rest[hit]]
+            start = self.vertices[edge]
+            end = self.vertices[g.next_vertex[edge]]
+            cones[rows] = np.column_stack([np.ones(len(rows)), start - points[rows],
+                                           end - points[rows]])
         return cones
 
-    def visible(self, points, cones, target_ids, *, tangent_at_target: bool) -> np.ndarray:
-        """(n, k) free-segment matrix from points to the map vertices ``target_ids``."""
-        targets = np.ascontiguousarray(self.vertices[target_ids])
-        return visibility_matrix(np.ascontiguousarray(points, dtype=float), cones, targets,
-                                 self.vertex_cones[target_ids], tangent_at_target, False,
-                                 self.geom)
+    def nearest_vertex(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of the nearest map vertex of each point and the distance to it."""
+        d, w = self._vertex_tree.query(_points(points))
+        return w.astype(np.int64), d
 
-    def bitangent_graph(self, vertex_ids) -> np.ndarray:
-        """(k, k) matrix of free segments between vertices that are tangent at both ends."""
-        pts = np.ascontiguousarray(self.vertices[vertex_ids])
-        cones = self.vertex_cones[vertex_ids]
-        return visibility_matrix(pts, cones, pts, cones, True, True, self.geom)
+    def visible(self, points, cones, target_ids, *, tangent_at_target: bool,
+                known: KnownPairs | None = None, cancelled: Cancelled | None = None,
+                progress: Progress | None = None) -> np.ndarray:
+        """(n, k) free-segment matrix from points to the map vertices ``target_ids``.
+
+        ``known`` gives pairs already decided (see :class:`KnownPairs`; with
+        ``tangent_at_target`` only). ``cancelled`` is polled between row chunks (raises
+        :class:`~tsp_mds_planner.errors.PrecomputeCancelled`).
+        """
+        pts = _points(points)
+        cones = _cones(cones, len(pts))
+        _require_finite(pts, cones)
+        target_ids = np.asarray(target_ids, dtype=np.int64)
+        dst = ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
+                         np.ascontiguousarray(self.vertex_cones[target_ids]))
+        src = ConePoints(pts, cones)
+        known = NO_KNOWN_PAIRS if known is None else known
+        if len(known.source_target):
+            _check_known(known, len(pts), len(target_ids))
+        out = np.zeros((len(pts), len(target_ids)), dtype=np.bool_)
+        run_chunked(len(pts), lambda lo, hi: visibility_rows(
+            src, dst, tangent_at_target, False, self.grid, lo, hi, out, known),
+            what='visibility', cancelled=cancelled, progress=progress)
+        return out
+
+    def bitangent_edges(self, vertex_ids, *, cancelled: Cancelled | None = None,
+                        progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs ``(a, b)``, ``a < b`` (positions in ``vertex_ids``), of vertices joined by a
+        free segment that is tangent at both ends."""
+        vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
+        pts = ConePoints(np.ascontiguousarray(self.vertices[vertex_ids]),
+                         np.ascontiguousarray(self.vertex_cones[vertex_ids]))
+        k = len(vertex_ids)
+        out = np.zeros((k, k), dtype=np.bool_)
+        # Row i tests k - i - 1 pairs: weight the progress by pairs, not rows.
+        done = np.concatenate([[0.0], np.cumsum(np.arange(k - 1, -1, -1, dtype=np.float64))])
+        report = None if progress is None else (
+            lambda f: progress(done[round(f * k)] / max(done[-1], 1.0)))
+        run_chunked(k, lambda lo, hi: visibility_rows(
+            pts, pts, True, True, self.grid, lo, hi, out, NO_KNOWN_PAIRS),
+            what='visibility graph', cancelled=cancelled, progress=report)
+        a, b = np.nonzero(out)
+        return a.astype(np.int64), b.astype(np.int64)
 
     def segments_free(self, p, q, p_cones, q_cones) -> np.ndarray:
         """(n,) is each segment p[i] - q[i] free?"""
-        return segments_free(np.ascontiguousarray(p, dtype=float),
-                             np.ascontiguousarray(q, dtype=float), p_cones, q_cones, self.geom)
+        p = _points(p)
+        q = _points(q)
+        if p.shape != q.shape:
+            raise ValueError('p and q must have the same shape')
+        pc = _cones(p_cones, len(p))
+        qc = _cones(q_cones, len(q))
+        _require_finite(p, q, pc, qc)
+        out = np.zeros(len(p), dtype=np.bool_)
+        segments_free_kernel(ConePoints(p, pc), ConePoints(q, qc), self.grid, out)
+        return out
