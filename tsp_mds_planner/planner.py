@@ -132,7 +132,7 @@ class TourPlanner:
         def done(stage, t0, **info):
             report(stage, time.perf_counter() - t0, info)
 
-        metric = GeodesicMetric.build(pmap)
+        metric = GeodesicMetric.build(pmap, cancelled=cancelled)
         graph = {'reflex_vertices': len(metric.reflex), 'graph_edges': metric.num_graph_edges}
         for stage in STAGES[:2]:
             report(stage, metric.timings[stage.replace(' ', '_')], graph)
@@ -142,8 +142,7 @@ class TourPlanner:
         done('CDT', t0, triangles=len(tri.triangles), steiner_points=len(tri.steiner_points))
 
         t0 = time.perf_counter()
-        vps = metric.point_set(tri.vertices)
-        dist = metric.distance_matrix(vps)
+        dist = metric.point_distance_matrix(tri.vertices, cancelled=cancelled)
         done('vertex distances', t0, vertices=len(tri.vertices))
 
         t0 = time.perf_counter()
