@@ -238,10 +238,11 @@ def random_ring_soup(rng: np.random.Generator) -> tuple[np.ndarray, list, float]
     return boundary, obstacles, radius
 
 
-def run_random_cases(kind: str, seed: int, count: int) -> dict[str, int]:
-    """Build and check ``count`` random maps of ``kind`` ('grid' or 'soup'); outcome counts."""
+def run_random_cases(kind: str, seed: int, count: int, start: int = 0) -> dict[str, int]:
+    """Build and check random maps ``start .. start + count - 1`` of ``kind`` ('grid' or
+    'soup'); returns the outcome counts."""
     counts = {'triangulated': 0, 'invalid_map': 0}
-    for case in range(count):
+    for case in range(start, start + count):
         rng = np.random.default_rng([seed, case])
         try:
             if kind == 'grid':

@@ -133,15 +133,21 @@ def _split_at_vertices(verts: np.ndarray, seg: np.ndarray) -> np.ndarray:
 
 
 def _check_no_crossings(verts: np.ndarray, seg: np.ndarray) -> None:
-    """Raise unless segments meet only at shared endpoints (exact GEOS predicates)."""
+    """Raise unless segments meet only at shared endpoints (exact GEOS predicates).
+
+    Two segments with a common endpoint can only overlap if one holds the other's far endpoint
+    in its interior, which :func:`_split_at_vertices` has ruled out; so only pairs without a
+    common endpoint are tested.
+    """
     lines = shapely.linestrings(verts[seg])
-    a, b = shapely.STRtree(lines).query(lines, predicate='intersects')
+    a, b = shapely.STRtree(lines).query(lines)  # bounding boxes overlap
     a, b = a[a < b], b[a < b]
     share = np.any(seg[a][:, :, None] == seg[b][:, None, :], axis=(1, 2))
-    bad = ~share | ~shapely.touches(lines[a], lines[b])
-    if np.any(bad):
-        where = shapely.get_coordinates(shapely.intersection(lines[a[bad][0]],
-                                                              lines[b[bad][0]]))[0]
+    a, b = a[~share], b[~share]
+    bad = np.flatnonzero(shapely.intersects(lines[a], lines[b]))
+    if len(bad):
+        where = shapely.get_coordinates(shapely.intersection(lines[a[bad[0]]],
+                                                              lines[b[bad[0]]]))[0]
         raise InvalidMapError(f'free-space boundary edges cross near ({where[0]:.9g}, '
                               f'{where[1]:.9g}): the free space is not a valid polygon')
 
@@ -445,14 +451,14 @@ class _ArrayReader:
     def float_array(self, name: str, shape: tuple) -> np.ndarray:
         arr = self._get(name, 'f', 'floats')
         self._shaped(name, arr, shape)
-        return np.ascontiguousarray(arr, dtype=np.float64)
+        return np.array(arr, dtype=np.float64, order='C', copy=True)
 
     def int_array(self, name: str, shape: tuple) -> np.ndarray:
         arr = self._get(name, 'iu', 'integers')
         self._shaped(name, arr, shape)
         if arr.dtype.kind == 'u' and arr.size and arr.max() > np.iinfo(np.int64).max:
             raise InvalidArraysError(f'triangulation arrays: {name!r} overflows int64')
-        return np.ascontiguousarray(arr, dtype=np.int64)
+        return np.array(arr, dtype=np.int64, order='C', copy=True)
 
     def float_scalar(self, name: str) -> float:
         return float(self.float_array(name, ()))
