@@ -8,7 +8,7 @@ import shapely
 
 from conftest import random_free_points, random_map
 from tsp_mds_planner import MapParams, PolygonMap, TourPlanner, Triangulation
-from tsp_mds_planner.errors import InvalidArraysError
+from tsp_mds_planner.errors import InvalidArraysError, InvalidParameterError
 
 
 @pytest.fixture(scope='module')
@@ -196,3 +196,20 @@ def test_locate_handles_non_finite_and_far_points(tri_map):
     _, tri = tri_map
     found, _ = tri.locate(np.array([[np.nan, 1.0], [np.inf, 0.0], [-1e300, 1e300], [1e19, 5]]))
     assert np.all(found == -1)
+
+
+def test_tiny_max_area_is_honoured():
+    """A max_area below 1e-4 (exponent notation in Python) still bounds every triangle."""
+    pmap = PolygonMap.from_rings([[0, 0], [0.1, 0], [0.1, 0.1], [0, 0.1]])
+    tri = Triangulation.build(pmap, max_area=5e-5)
+    areas = shapely.area(shapely.polygons(tri.vertices[tri.triangles]))
+    assert len(tri.triangles) >= 200 and areas.max() <= 5e-5 * (1 + 1e-9)
+
+
+@pytest.mark.parametrize('kwargs', [{'max_area': np.inf}, {'max_area': -1.0},
+                                    {'min_angle': np.nan}, {'min_angle': 40.0}])
+def test_bad_refinement_parameters_are_rejected(kwargs):
+    """Refinement settings triangle cannot take raise InvalidParameterError before it runs."""
+    pmap = PolygonMap.from_rings([[0, 0], [1, 0], [1, 1], [0, 1]])
+    with pytest.raises(InvalidParameterError):
+        Triangulation.build(pmap, **kwargs)

@@ -26,7 +26,7 @@ import numpy as np
 import shapely
 import triangle as tr
 
-from .errors import InvalidArraysError, InvalidMapError
+from .errors import InvalidArraysError, InvalidMapError, InvalidParameterError
 from .geometry.polygon_map import PolygonMap
 from .geometry.uniform_grid import bucket_items, grid_frame
 
@@ -39,6 +39,10 @@ _MIN_CELL_FRACTION = 1.0 / 1024
 _MAX_STEINER_BASE = 1000
 _MAX_STEINER_PER_VERTEX = 20
 _MAX_STEINER_PER_AREA = 2.0
+# Hard cap on Steiner points whatever max_area asks for (keeps the S switch a sane integer).
+_MAX_STEINER_POINTS = 10**8
+# Largest quality angle (degrees) accepted: beyond it triangle's refinement need not terminate.
+_MAX_MIN_ANGLE = 34.0
 
 
 class TriangleGrid(NamedTuple):
@@ -165,6 +169,11 @@ def hole_points(tri_pts: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(cen[inside], dtype=np.float64).reshape(-1, 2)
 
 
+def _switch_number(value: float) -> str:
+    """``value`` as a triangle switch argument: triangle reads digits and '.', no exponent."""
+    return np.format_float_positional(float(value), trim='-')
+
+
 def _triangulate(pslg: Pslg, holes: np.ndarray, opts: str) -> tuple[np.ndarray, np.ndarray]:
     """Run triangle on the PSLG; returns its vertices (the PSLG's first) and triangles."""
     data = {'vertices': pslg.vertices, 'segments': pslg.segments}
@@ -270,7 +279,14 @@ class Triangulation:
         InvalidMapError
             If the free-space boundary is not a valid planar straight-line graph or triangle
             returns no free-space triangles.
+        InvalidParameterError
+            If ``max_area`` is negative or not finite, or ``min_angle`` is outside [0, 34].
         """
+        if not (math.isfinite(max_area) and max_area >= 0):
+            raise InvalidParameterError(f'CDT max_area must be finite and >= 0, got {max_area}')
+        if not (math.isfinite(min_angle) and 0 <= min_angle <= _MAX_MIN_ANGLE):
+            raise InvalidParameterError(f'CDT min_angle must be in [0, {_MAX_MIN_ANGLE:g}] '
+                                        f'degrees, got {min_angle}')
         pslg = free_space_pslg(pmap)
         # First the plain CDT: no hole points needed, the free triangles are kept by their
         # centroids (triangle eats only what lies outside all segments).
@@ -284,11 +300,12 @@ class Triangulation:
             cap = _MAX_STEINER_BASE + _MAX_STEINER_PER_VERTEX * len(pslg.vertices)
             opts = 'pQ'
             if min_angle > 0:
-                opts += f'q{min_angle:g}'
+                opts += f'q{_switch_number(min_angle)}'
             if max_area > 0:
-                opts += f'a{max_area:.12g}'
-                cap += int(min(_MAX_STEINER_PER_AREA * pmap.free_space.area / max_area, 1e8))
-            verts, tris = _triangulate(pslg, holes, f'{opts}S{cap}')
+                opts += f'a{_switch_number(max_area)}'
+                cap += int(min(_MAX_STEINER_PER_AREA * pmap.free_space.area / max_area,
+                               _MAX_STEINER_POINTS))
+            verts, tris = _triangulate(pslg, holes, f'{opts}S{min(cap, _MAX_STEINER_POINTS)}')
             tri_comp = _triangle_components(pmap, verts, tris)
         tris, tri_comp = tris[tri_comp >= 0], tri_comp[tri_comp >= 0]
         if len(tris) == 0:
