@@ -1,28 +1,30 @@
 """A persistent cache of per-map precomputes (geodesic metric, embedding, CDT) in ``.npz`` files.
 
-ROS-free. :class:`PrecomputeCache` stores the arrays of a :class:`~.planner.TourPlanner` that
-are expensive to compute (the all-pairs shortest paths between reflex vertices, the CDT with its
-point-location grid, the embedded vertex coordinates) in ``<directory>/<key>.npz``; the cheap
-parts (the :class:`~.polygon_map.PolygonMap`, the edge grid of the visibility index) are rebuilt
-from the map on load.
+ROS-free. :class:`PrecomputeCache` keeps keys, files and atomic writes only: what is stored is
+:meth:`TourPlanner.to_arrays <tsp_mds_planner.planner.TourPlanner.to_arrays>`, and loading is
+:meth:`TourPlanner.from_arrays <tsp_mds_planner.planner.TourPlanner.from_arrays>`, which checks
+every invariant the planner relies on (index ranges, finite values, acyclic predecessors, grid
+sizes, offsets). The cheap parts (the :class:`~.geometry.polygon_map.PolygonMap`, the edge grid
+of the visibility index) are rebuilt from the map on load.
 
-The key is the SHA-256 of a format version, the field names of the stored classes, the map's
-free-space rings (after union, clipping and inflation, as the precompute sees them) and every
-:class:`~.params.MapParams` field, so a different map or map parameter never hits a stale
-entry. Writes are atomic (a temporary file in the same directory, then :func:`os.replace`), so a
-crash or a concurrent writer never leaves a half-written entry under the final name. A file that
-cannot be read, or that does not belong to the requested map (corrupt, truncated, from another
-format version), is reported through ``warn`` and ignored; the caller recomputes and
-overwrites it. The directory keeps at most ``max_entries`` entries (least recently used go).
+The key is the SHA-256 of a format version, a digest of the precompute's code (only the code
+that computes the stored arrays: editing how requests are planned does not invalidate entries),
+the map's free-space rings (after union, clipping and inflation, as the precompute sees them)
+and every :class:`~.params.MapParams` field, so a different map or map parameter never hits a
+stale entry. Writes are atomic (a temporary file in the same directory, then
+:func:`os.replace`), so a crash or a concurrent writer never leaves a half-written entry under
+the final name. An entry that cannot be read, does not belong to the requested map, or fails an
+invariant is reported through ``warn``, deleted and recomputed by the caller. The directory keeps
+at most ``max_entries`` entries and ``max_bytes`` bytes (least recently used go first).
 
 Bump :data:`FORMAT_VERSION` whenever the stored arrays or their meaning change.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
+import inspect
 import json
 import logging
 import os
@@ -33,25 +35,22 @@ from typing import Callable
 
 import numpy as np
 
-from .embedding import Embedding
-from .metric.geodesic import GeodesicMetric
+from . import planner as planner_module
+from .geometry.polygon_map import PolygonMap
 from .params import MapParams
 from .planner import TourPlanner
-from .geometry.polygon_map import PolygonMap
-from .triangulation import Triangulation
-from .geometry.visibility import VisibilityIndex
 
 _LOG = logging.getLogger(__name__)
 
 #: Version of the file layout; part of the key.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 #: Default cache directory (``~`` is expanded); the node's ``cache_dir`` parameter.
 DEFAULT_CACHE_DIR = '~/.cache/tsp_mds_planner'
 #: Environment variable that overrides :data:`DEFAULT_CACHE_DIR` (tests point it at a tmp dir).
 CACHE_DIR_ENV = 'TSP_MDS_PLANNER_CACHE_DIR'
-
-_GRID_ARRAYS = ('grid_tri_pts', 'grid_start', 'grid_items')
-_GRID_SCALARS = ('grid_x0', 'grid_y0', 'grid_h', 'grid_nx', 'grid_ny')
+#: Default bound on the directory's total size: entries grow with the square of the reflex
+#: vertices (about 0.3 GB at 5000), so a count alone does not bound the disk use.
+DEFAULT_MAX_BYTES = 2 * 1024**3
 
 
 def default_cache_dir() -> str:
@@ -59,31 +58,33 @@ def default_cache_dir() -> str:
     return os.environ.get(CACHE_DIR_ENV) or DEFAULT_CACHE_DIR
 
 
-#: Modules whose code determines the precomputed arrays: a change to any of them (a new release,
-#: a local edit) must not load entries written by the old code.
-_PRECOMPUTE_MODULES = ('geometry/polygon_map.py', 'geometry/visibility.py',
-                       'geometry/uniform_grid.py', 'metric/geodesic.py', 'triangulation.py',
-                       'embedding.py', 'planner.py')
+#: Source files whose code computes the stored arrays from the free-space rings (paths relative
+#: to the package). The rings themselves are in the key, so the code that builds them (grid
+#: conversion, inflation) need not be.
+_PRECOMPUTE_FILES = ('geometry/polygon_map.py', 'geometry/visibility.py', 'geometry/uniform_grid.py',
+                     'geometry/rings.py', 'metric/geodesic.py', 'chunked.py', 'triangulation.py',
+                     'embedding.py')
+#: Functions of the planner module that take part in the precompute (``plan`` does not).
+_PRECOMPUTE_FUNCTIONS = (TourPlanner.precompute, TourPlanner.to_arrays, TourPlanner.from_arrays,
+                         planner_module.check_map_params)
 
 
 @functools.lru_cache(maxsize=1)
 def _code_digest() -> str:
     digest = hashlib.sha256()
-    for name in _PRECOMPUTE_MODULES:
-        digest.update((Path(__file__).parent / name).read_bytes())
+    root = Path(__file__).parent
+    for name in _PRECOMPUTE_FILES:
+        digest.update((root / name).read_bytes())
+    for function in _PRECOMPUTE_FUNCTIONS:
+        digest.update(inspect.getsource(function).encode())
     return digest.hexdigest()[:16]
-
-
-def _schema() -> str:
-    names = [f'{cls.__name__}({",".join(f.name for f in dataclasses.fields(cls))})'
-             for cls in (TourPlanner, GeodesicMetric, Triangulation, Embedding)]
-    return ';'.join(names) + f';code {_code_digest()}'
 
 
 def cache_key(pmap: PolygonMap, params: MapParams) -> str:
     """SHA-256 hex key of a map's precompute: format, schema, free-space rings, map params."""
     digest = hashlib.sha256()
-    digest.update(f'tsp_mds_planner precompute v{FORMAT_VERSION}\n{_schema()}\n'.encode())
+    digest.update(f'tsp_mds_planner precompute v{FORMAT_VERSION}\ncode {_code_digest()}\n'
+                  .encode())
     digest.update(json.dumps(params.as_dict(), sort_keys=True).encode())
     for ring in pmap.rings:
         arr = np.ascontiguousarray(ring, dtype='<f8')
@@ -105,18 +106,21 @@ class PrecomputeCache:
     ----------
     directory:
         Where the entries live (``~`` is expanded; created on the first save).
-    max_entries:
-        Keep at most this many entries; the least recently used are deleted after a save.
+    max_entries, max_bytes:
+        Keep at most this many entries and this many bytes; the least recently used are
+        deleted after a save.
     warn:
         Called with a one-line message for every problem (unreadable or foreign file, failed
         write); default: the module logger's ``warning``.
     """
 
     def __init__(self, directory: str | os.PathLike, *, max_entries: int = 16,
+                 max_bytes: int = DEFAULT_MAX_BYTES,
                  warn: Callable[[str], None] | None = None) -> None:
         """Create a cache over ``directory`` (nothing is touched until a load or save)."""
         self.directory = Path(os.path.expanduser(os.fspath(directory)))
         self.max_entries = int(max_entries)
+        self.max_bytes = int(max_bytes)
         self._warn = warn if warn is not None else _LOG.warning
 
     def path(self, pmap: PolygonMap, params: MapParams) -> Path:
@@ -138,6 +142,10 @@ class PrecomputeCache:
             planner = _planner_from_file(path, key, pmap, params)
         except Exception as err:  # noqa: B902 - any unreadable file is a cache miss
             self._warn(f'ignoring precompute cache file {path}: {err}; recomputing')
+            try:
+                path.unlink()  # discarded: the caller recomputes and saves a good one
+            except OSError:
+                pass
             return None
         try:
             os.utime(path)  # least recently used pruning
@@ -157,7 +165,8 @@ class PrecomputeCache:
             fd, tmp_name = tempfile.mkstemp(prefix=f'.{key[:16]}-', suffix='.tmp',
                                             dir=self.directory)
             with os.fdopen(fd, 'wb') as out:
-                np.savez(out, **_planner_arrays(planner, key))
+                np.savez(out, format_version=np.array(FORMAT_VERSION), key=np.array(key),
+                         **planner.to_arrays())
                 out.flush()
                 os.fsync(out.fileno())
             os.replace(tmp_name, path)
@@ -176,95 +185,24 @@ class PrecomputeCache:
 
     def _prune(self, keep: Path) -> None:
         try:
-            entries = sorted(self.directory.glob('*.npz'), key=lambda p: p.stat().st_mtime,
-                             reverse=True)
-            for old in [p for p in entries if p != keep][max(self.max_entries - 1, 0):]:
-                old.unlink()
+            stats = {p: p.stat() for p in self.directory.glob('*.npz')}
+            others = sorted((p for p in stats if p != keep), key=lambda p: -stats[p].st_mtime)
+            total = stats[keep].st_size if keep in stats else 0
+            for count, old in enumerate(others, start=2):
+                total += stats[old].st_size
+                if count > self.max_entries or total > self.max_bytes:
+                    old.unlink()
         except OSError as err:
             self._warn(f'could not prune the precompute cache in {self.directory}: {err}')
-
-
-def _planner_arrays(planner: TourPlanner, key: str) -> dict[str, np.ndarray]:
-    metric, tri = planner.metric, planner.triangulation
-    tri_pts, start, items, x0, y0, h, nx, ny = tri._grid
-    return {
-        'format_version': np.array(FORMAT_VERSION),
-        'key': np.array(key),
-        'reflex': np.asarray(metric.reflex, dtype=np.int64),
-        'reflex_dist': np.asarray(metric.reflex_dist, dtype=np.float64),
-        'reflex_pred': np.asarray(metric.reflex_pred, dtype=np.int32),
-        'num_graph_edges': np.array(metric.num_graph_edges),
-        'tri_vertices': tri.vertices, 'tri_triangles': tri.triangles,
-        'tri_num_map_vertices': np.array(tri.num_map_vertices),
-        'tri_vertex_component': tri.vertex_component,
-        'grid_tri_pts': tri_pts, 'grid_start': start, 'grid_items': items,
-        'grid_x0': np.array(x0), 'grid_y0': np.array(y0), 'grid_h': np.array(h),
-        'grid_nx': np.array(nx), 'grid_ny': np.array(ny),
-        'vertex_coords': planner.vertex_coords,
-        'stress': np.array([e.stress for e in planner.embeddings], dtype=np.float64),
-        'iterations': np.array([e.iterations for e in planner.embeddings], dtype=np.int64),
-        'precompute_timings': np.array(json.dumps(planner.timings)),
-    }
-
-
-def _require(condition: bool, problem: str) -> None:
-    if not condition:
-        raise CacheEntryError(problem)
 
 
 def _planner_from_file(path: Path, key: str, pmap: PolygonMap,
                        params: MapParams) -> TourPlanner:
     with np.load(path, allow_pickle=False) as data:
         arrays = {name: data[name] for name in data.files}
-    _require('format_version' in arrays and int(arrays['format_version']) == FORMAT_VERSION,
-             'not a precompute cache file of format version '
-             f'{FORMAT_VERSION}')
-    _require(str(arrays.get('key')) == key, 'it belongs to another map or map parameters')
-    reflex = arrays['reflex'].astype(np.int64)
-    _require(np.array_equal(reflex, np.flatnonzero(pmap.is_reflex)), 'reflex vertices differ')
-    r = len(reflex)
-    dist = np.ascontiguousarray(arrays['reflex_dist'], dtype=np.float64)
-    pred = np.ascontiguousarray(arrays['reflex_pred'], dtype=np.int32)
-    _require(dist.shape == (r, r) and pred.shape == (r, r), 'shortest-path arrays have the '
-             'wrong shape')
-    verts = np.ascontiguousarray(arrays['tri_vertices'], dtype=np.float64)
-    tris = np.ascontiguousarray(arrays['tri_triangles'], dtype=np.int64)
-    comp = np.ascontiguousarray(arrays['tri_vertex_component'], dtype=np.int64)
-    v = pmap.num_vertices
-    _require(int(arrays['tri_num_map_vertices']) == v and len(verts) >= v
-             and np.array_equal(verts[:v], pmap.vertices), 'CDT vertices differ from the map')
-    _require(tris.ndim == 2 and tris.shape[1] == 3 and len(tris) > 0
-             and tris.min() >= 0 and tris.max() < len(verts), 'CDT triangles are invalid')
-    _require(comp.shape == (len(verts),), 'vertex components have the wrong shape')
-    coords = np.ascontiguousarray(arrays['vertex_coords'], dtype=np.float64)
-    _require(coords.shape == (len(verts), params.embedding_dim),
-             'embedded coordinates have the wrong shape')
-    stress, iterations = arrays['stress'], arrays['iterations']
-    ncomp = len(pmap.components)
-    _require(stress.shape == (ncomp,) and iterations.shape == (ncomp,),
-             'one embedding per free-space component expected')
-    for name in ('reflex_dist', 'tri_vertices', 'vertex_coords', *_GRID_ARRAYS[:1]):
-        values = arrays[name]
-        _require(not np.any(np.isnan(values)), f'{name} holds NaN')
-    grid = (np.ascontiguousarray(arrays['grid_tri_pts'], dtype=np.float64),
-            np.ascontiguousarray(arrays['grid_start'], dtype=np.int64),
-            np.ascontiguousarray(arrays['grid_items'], dtype=np.int64),
-            float(arrays['grid_x0']), float(arrays['grid_y0']), float(arrays['grid_h']),
-            int(arrays['grid_nx']), int(arrays['grid_ny']))
-    _require(grid[0].shape == (len(tris), 3, 2)
-             and grid[1].shape == (grid[6] * grid[7] + 1,)
-             and len(grid[2]) == grid[1][-1] and (len(grid[2]) == 0 or (
-                 grid[2].min() >= 0 and grid[2].max() < len(tris))),
-             'point-location grid is inconsistent')
-
-    metric = GeodesicMetric(map=pmap, index=VisibilityIndex.build(pmap), reflex=reflex,
-                            reflex_dist=dist, reflex_pred=pred,
-                            num_graph_edges=int(arrays['num_graph_edges']), timings={})
-    triangulation = Triangulation(vertices=verts, triangles=tris, num_map_vertices=v,
-                                  vertex_component=comp, _grid=grid)
-    embeddings = tuple(
-        Embedding(coords=coords[comp == c], stress=float(stress[c]),
-                  iterations=int(iterations[c]))
-        for c in range(ncomp))
-    return TourPlanner(map=pmap, params=params, metric=metric, triangulation=triangulation,
-                       vertex_coords=coords, embeddings=embeddings, timings={})
+    version = arrays.pop('format_version', None)
+    if version is None or version.shape != () or int(version) != FORMAT_VERSION:
+        raise CacheEntryError(f'not a precompute cache file of format version {FORMAT_VERSION}')
+    if str(arrays.pop('key', '')) != key:
+        raise CacheEntryError('it belongs to another map or map parameters')
+    return TourPlanner.from_arrays(arrays, pmap, params)

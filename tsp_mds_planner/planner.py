@@ -11,13 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import logging
 import time
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 from scipy.spatial.distance import cdist
 
 from .embedding import embed, Embedding
-from .errors import InvalidMapError, InvalidParameterError, PrecomputeCancelled
+from .errors import (InvalidArraysError, InvalidMapError, InvalidParameterError,
+                     PrecomputeCancelled)
 from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
 from .params import MapParams, SolverParams
@@ -163,6 +164,50 @@ class TourPlanner:
              iterations=max(e.iterations for e in embeddings))
         return cls(map=pmap, params=params, metric=metric, triangulation=tri,
                    vertex_coords=coords, embeddings=tuple(embeddings), timings=timings)
+
+    # --------------------------------------------------------------------- save and load
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The precompute as plain numeric arrays (``np.savez``-able without pickle).
+
+        Each part saves itself under its own prefix (``metric.``, ``triangulation.``,
+        ``embedding<c>.``); :meth:`from_arrays` restores the planner from them and the map.
+        """
+        out = {'vertex_coords': np.asarray(self.vertex_coords, dtype=np.float64)}
+        parts = [('metric', self.metric), ('triangulation', self.triangulation),
+                 *((f'embedding{c}', e) for c, e in enumerate(self.embeddings))]
+        for prefix, part in parts:
+            out.update({f'{prefix}.{k}': v for k, v in part.to_arrays().items()})
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], pmap: PolygonMap,
+                    params: MapParams) -> 'TourPlanner':
+        """Restore a planner saved with :meth:`to_arrays` for ``pmap`` and ``params`` (its
+        ``timings`` are empty: nothing was computed).
+
+        Every part checks its own invariants; this checks how they fit together. Raises
+        :class:`~.errors.InvalidArraysError` for arrays that violate any of them.
+        """
+        check_map_params(pmap, params)
+
+        def part(prefix: str) -> dict[str, np.ndarray]:
+            return {k[len(prefix) + 1:]: v for k, v in arrays.items()
+                    if k.startswith(prefix + '.')}
+
+        metric = GeodesicMetric.from_arrays(part('metric'), pmap)
+        tri = Triangulation.from_arrays(part('triangulation'), pmap)
+        embeddings = tuple(Embedding.from_arrays(part(f'embedding{c}'))
+                           for c in range(len(pmap.components)))
+        coords = arrays.get('vertex_coords')
+        shape = (len(tri.vertices), params.embedding_dim)
+        if coords is None or coords.shape != shape or not np.all(np.isfinite(coords)):
+            raise InvalidArraysError(f'vertex_coords must be finite of shape {shape}')
+        for c, emb in enumerate(embeddings):
+            if not np.array_equal(emb.coords, coords[tri.vertex_component == c]):
+                raise InvalidArraysError(f'embedding {c} differs from its vertex coordinates')
+        return cls(map=pmap, params=params, metric=metric, triangulation=tri,
+                   vertex_coords=np.ascontiguousarray(coords, dtype=np.float64),
+                   embeddings=embeddings, timings={})
 
     @property
     def stress(self) -> float:
