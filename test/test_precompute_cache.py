@@ -186,3 +186,94 @@ def test_entries_of_other_planner_code_are_not_loaded(planner, tmp_path, monkeyp
     monkeypatch.setattr(precompute_cache, '_code_digest', lambda: 'other code')
     assert cache_key(planner.map, planner.params) != old_key
     assert cache.load(planner.map, planner.params) is None
+
+
+def _cycle(pred):
+    """Predecessors with a cycle: two reflex vertices pointing at each other for source 0."""
+    pred = pred.copy()
+    pred[0, 1], pred[0, 2] = 2, 1
+    return pred
+
+
+# Crafted entries: each would hang, loop or raise at every request if it were trusted.
+CRAFTED = {
+    'a predecessor cycle': ('metric.reflex_pred', _cycle),
+    'predecessors out of range': ('metric.reflex_pred', lambda p: p + 10**6),
+    'infinite distances': ('metric.reflex_dist', lambda d: np.full_like(d, np.inf)),
+    'grid_h = 0': ('triangulation.grid_h', lambda h: np.zeros_like(h)),
+    'non-monotonic grid starts': ('triangulation.cell_start', lambda s: s[::-1].copy()),
+    'infinite coordinates': ('vertex_coords', lambda c: np.full_like(c, np.inf)),
+    'triangles out of range': ('triangulation.triangles', lambda t: t + 10**6),
+}
+
+
+@pytest.mark.parametrize('what', sorted(CRAFTED))
+def test_crafted_entry_is_refused_deleted_and_rebuilt(planner, tmp_path, what):
+    """An entry whose arrays break an invariant is a warning and a miss, and is replaced."""
+    name, change = CRAFTED[what]
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, warn=warnings)
+    path = cache.save(planner)
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays[name] = change(arrays[name])
+    with open(path, 'wb') as out:
+        np.savez(out, **arrays)
+    assert cache.load(planner.map, planner.params) is None, what
+    assert len(warnings) == 1 and 'recomputing' in warnings[0]
+    assert not path.exists(), 'the bad entry must be discarded'
+    cache.save(planner)
+    assert cache.load(planner.map, planner.params) is not None
+
+
+def test_directory_size_is_bounded(planner, tmp_path):
+    """Entries beyond max_bytes (least recently used first) are deleted after a save."""
+    probe = PrecomputeCache(tmp_path / 'probe')
+    size = probe.save(planner).stat().st_size
+    cache = PrecomputeCache(tmp_path / 'c', max_bytes=int(2.5 * size))
+    paths = []
+    for dim in (2, 3, 4):
+        params = dataclasses.replace(planner.params, embedding_dim=dim)
+        paths.append(cache.save(TourPlanner.precompute(planner.map, params)))
+        os.utime(paths[-1], (dim, dim))
+    assert sorted((tmp_path / 'c').iterdir()) == sorted(paths[1:])
+
+
+KEY_SCRIPT = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from tsp_mds_planner import MapParams
+from tsp_mds_planner.cache import cache_key
+from tsp_mds_planner.planner import build_map
+print(cache_key(build_map([[0, 0], [4, 0], [4, 4], [0, 4]]), MapParams()))
+"""
+
+
+def test_only_precompute_code_is_in_the_key(tmp_path):
+    """Editing plan() keeps every cached key; editing the triangulation changes them."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    source = Path(__file__).resolve().parents[1] / 'tsp_mds_planner'
+
+    def key_after(edit_file, edit):
+        root = tmp_path / edit_file.replace('/', '_')
+        shutil.copytree(source, root / 'tsp_mds_planner',
+                        ignore=shutil.ignore_patterns('__pycache__'))
+        if edit:
+            target = root / 'tsp_mds_planner' / edit_file
+            text = target.read_text()
+            target.write_text(text.replace(edit[0], edit[1], 1))
+            assert target.read_text() != text
+        out = subprocess.run([sys.executable, '-c', KEY_SCRIPT, str(root)], capture_output=True,
+                             text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        return out.stdout.strip()
+
+    base = key_after('none', None)
+    plan_edit = ('        t0 = time.perf_counter()\n        pts, _',
+                 '        t0 = time.perf_counter()  # edited\n        pts, _')
+    assert key_after('planner.py', plan_edit) == base
+    assert key_after('triangulation.py', ('import math\n', 'import math  # edited\n')) != base
