@@ -10,6 +10,7 @@
     frame_id: map              # map frame when a map's header.frame_id is empty (map-dependent)
     robot_radius: 0.0          # m, >= 0: obstacles inflated, boundary shrunk (map-dependent)
     max_map_vertices: 5000     # maps with more free-space vertices are rejected (map-dependent)
+    min_component_area: 0.0    # m^2: smaller free-space components are dropped (map-dependent)
     # --- embedding (multidimensional scaling of geodesic distances) ------------------------
     embedding_dim: 10          # dimension m of the embedding, 2..32 (map-dependent)
     mds_method: sgd            # sgd (stochastic-gradient stress majorization) | smacof (map-dep.)
@@ -25,6 +26,7 @@
     seed: 0                    # seed of every random choice, 0..2^31-1
     snap_tolerance: 0.0        # m: goals this close outside the free space are snapped onto it
     max_goals: 5000            # requests with more goals are rejected
+    unreachable_goals: reject  # reject | skip: goals not reachable from pose 0 (skip lists them)
     som_neurons_per_goal: 2.5  # SOM ring size as a multiple of the number of goals, 1..10
     som_learning_rate: 0.6     # SOM learning rate mu, (0, 1]
     som_gain_decay: 0.1        # SOM neighbourhood gain decay alpha per epoch, (0, 1)

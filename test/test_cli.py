@@ -27,8 +27,9 @@ def test_json_output_schema():
     out = _run('--map', MAP, '--json', '--seed', '1')
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
-    assert set(data) == {'order', 'length', 'path', 'precompute_s', 'plan_s', 'map',
+    assert set(data) == {'order', 'skipped', 'length', 'path', 'precompute_s', 'plan_s', 'map',
                          'embedding'}
+    assert data['skipped'] == []
     assert data['order'][0] == 0 and sorted(data['order']) == list(range(17))
     assert data['length'] == pytest.approx(88.54, abs=0.5)
     assert data['path'][0] == data['path'][-1]
@@ -186,3 +187,19 @@ def test_real_map_server_maps_plan_with_both_radii(tmp_path, name, capsys):
                      '--robot-radius', radius]) == 0
         data = json.loads(capsys.readouterr().out)
         assert sorted(data['order']) == list(range(12)) and data['length'] > 0
+
+
+def test_skip_unreachable_plans_the_reachable_goals(tmp_path):
+    """--skip-unreachable: the tour covers the goals reachable from goal 0, JSON lists the rest."""
+    two_rooms = tmp_path / 'rooms.yaml'
+    two_rooms.write_text('boundary: [[0, 0], [20, 0], [20, 10], [0, 10]]\n'
+                         'obstacles: [[[9, -1], [11, -1], [11, 11], [9, 11]]]\n'
+                         'goals: [[1, 1], [15, 5], [8, 8], [5, 5], [12, 2], [10, 5]]\n')
+    rejected = _run('--map', str(two_rooms), '--json')
+    assert rejected.returncode == 2
+    assert rejected.stderr.strip() == 'error: goals [5] are outside the free space'
+    out = _run('--map', str(two_rooms), '--json', '--skip-unreachable')
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data['skipped'] == [1, 4, 5]  # the other room, and a goal inside the wall
+    assert sorted(data['order']) == [0, 2, 3]

@@ -8,8 +8,8 @@ import shapely
 from shapely.geometry import LineString
 
 from conftest import random_free_points, random_map, SQUARE
-from tsp_mds_planner import (InvalidGoalsError, MapParams, PolygonMap, SolverParams,
-                             TourPlanner)
+from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, MapParams, PolygonMap,
+                             SolverParams, TourPlanner)
 from tsp_mds_planner.ordering.tours import tour_length
 
 
@@ -106,3 +106,36 @@ def test_outside_goal_rejected(planner):
     goals[3] = [-50, -50]
     with pytest.raises(InvalidGoalsError, match=r'goals \[3\] are outside the free space'):
         planner.plan(goals)
+
+
+TWO_ROOMS = ([[0, 0], [20, 0], [20, 10], [0, 10]], [[[9, -1], [11, -1], [11, 11], [9, 11]]])
+
+
+@pytest.mark.parametrize('refine', ['none', 'embedding', 'geodesic'])
+def test_skip_unreachable_plans_what_can_be_reached(refine):
+    """With unreachable_goals=skip, goals of the other room and in the wall are skipped."""
+    planner = TourPlanner.from_rings(*TWO_ROOMS)
+    goals = [[1, 1], [15, 5], [8, 8], [5, 5], [12, 2], [10, 5], [2, 9]]
+    tour = planner.plan(goals, SolverParams(refine=refine, unreachable_goals='skip'))
+    assert tour.skipped == (1, 4, 5)
+    assert tour.order[0] == 0 and sorted(tour.order) == [0, 2, 3, 6]
+    legs = planner.metric.distance_matrix(planner.metric.point_set(tour.goals[tour.order]))
+    assert tour.length == pytest.approx(sum(legs[i, (i + 1) % 4] for i in range(4)))
+    with pytest.raises(InvalidGoalsError, match=r'goals \[0\] are outside the free space'):
+        planner.plan([[10, 5], [1, 1]], SolverParams(unreachable_goals='skip'))
+
+
+def test_min_component_area_drops_small_free_components():
+    """Components below min_component_area are dropped; the largest one always stays."""
+    boundary = [[0, 0], [20, 0], [20, 10], [0, 10]]
+    wall = [[[15, -1], [16, -1], [16, 11], [15, 11]]]  # rooms of 150 and 40 m^2
+    both = TourPlanner.from_rings(boundary, wall, MapParams(min_component_area=40.0))
+    assert [round(c.area) for c in both.map.components] == [150, 40]
+    large = TourPlanner.from_rings(boundary, wall, MapParams(min_component_area=41.0))
+    assert [round(c.area) for c in large.map.components] == [150]
+    with pytest.raises(InvalidGoalsError, match=r'goals \[1\] are outside the free space'):
+        large.plan([[1, 1], [18, 5]])
+    only = TourPlanner.from_rings(boundary, wall, MapParams(min_component_area=1e6))
+    assert len(only.map.components) == 1
+    with pytest.raises(InvalidParameterError, match='min_component_area'):
+        TourPlanner.precompute(both.map, MapParams(min_component_area=41.0))

@@ -84,7 +84,7 @@ def test_goal_rejections(two_rooms):
 
 def test_snap_tolerance(square_map):
     """Goals just outside are snapped inside within snap_tolerance, rejected beyond it."""
-    pts, _ = square_map.validate_goals([[5, 5], [10.05, 5]], snap_tolerance=0.1)
+    pts, _, _ = square_map.validate_goals([[5, 5], [10.05, 5]], snap_tolerance=0.1)
     assert 9.99 < pts[1, 0] < 10.0 and pts[1, 1] == 5
     assert square_map.component_of(pts).tolist() == [0, 0]
     with pytest.raises(InvalidGoalsError, match=r'goals \[1\] are outside the free space '
@@ -94,5 +94,5 @@ def test_snap_tolerance(square_map):
 
 def test_goals_on_boundary_are_free(square_map):
     """Goals on the boundary and on vertices are in the (closed) free space."""
-    pts, comp = square_map.validate_goals([[0, 0], [5, 0], [10, 10]])
+    pts, comp, _ = square_map.validate_goals([[0, 0], [5, 0], [10, 10]])
     assert comp == 0 and len(pts) == 3

@@ -25,6 +25,8 @@ from typing import Any, Mapping, TypeVar
 from .errors import InvalidParameterError
 
 REFINE_MODES = ('none', 'embedding', 'geodesic')
+#: Values of ``unreachable_goals``.
+UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.
 MDS_METHODS = ('sgd', 'smacof')
 MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
@@ -175,6 +177,9 @@ class MapParams(ParamSet):
         low=0.0, high=1000.0)
     max_map_vertices: int = param(
         5000, 'Maps with more free-space vertices are rejected.', low=3, high=1_000_000)
+    min_component_area: float = param(
+        0.0, 'Free-space components smaller than this (m^2) are dropped (the largest is always '
+        'kept), so specks do not burden the embedding or reject goals.', low=0.0)
     embedding_dim: int = param(
         10, 'Dimension m of the MDS embedding of the geodesic distances (the paper uses 5 or 10).',
         low=2, high=32)
@@ -229,6 +234,10 @@ class SolverParams(ParamSet):
         'rejects them.', low=0.0, high=1e6)
     max_goals: int = param(5000, 'Requests with more goals are rejected.', low=1,
                            high=1_000_000)
+    unreachable_goals: str = param(
+        'reject', 'Goals outside the free space or not reachable from goal 0: reject the '
+        'request, or skip them (the tour covers the reachable goals and lists the skipped).',
+        choices=UNREACHABLE_MODES)
     som_neurons_per_goal: float = param(
         2.5, 'SOM ring size as a multiple of the number of goals.', low=1.0, high=10.0)
     som_learning_rate: float = param(

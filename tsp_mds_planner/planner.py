@@ -46,8 +46,9 @@ def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
     arguments; :meth:`TourPlanner.precompute` refuses a map built with other values.
     """
     return PolygonMap.from_rings(boundary, obstacles, robot_radius=params.robot_radius,
-                                 max_map_vertices=params.max_map_vertices, frame_id=frame_id,
-                                 cancelled=cancelled)
+                                 max_map_vertices=params.max_map_vertices,
+                                 min_component_area=params.min_component_area,
+                                 frame_id=frame_id, cancelled=cancelled)
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,9 +58,13 @@ class Tour:
     Attributes
     ----------
     order:
-        Indices into the request's goals in visiting order, starting with 0, each once.
+        Indices into the request's goals in visiting order, starting with 0, each planned goal
+        once.
     goals:
         (n, 2) goal positions as used (snapped where ``snap_tolerance`` moved them).
+    skipped:
+        Indices of the goals left out because they are not reachable from goal 0
+        (``unreachable_goals: skip``); empty otherwise.
     length:
         Exact geodesic length of the closed tour.
     path:
@@ -75,6 +80,7 @@ class Tour:
     path: np.ndarray
     timings: dict = field(default_factory=dict)
     som_epochs: int = 0
+    skipped: tuple[int, ...] = ()
 
     @property
     def plan_seconds(self) -> float:
@@ -240,8 +246,12 @@ class TourPlanner:
                 progress(step, fraction, best)
 
         t0 = time.perf_counter()
-        pts, _ = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
-                                         max_goals=params.max_goals)
+        checked = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
+                                          max_goals=params.max_goals,
+                                          skip_unreachable=params.unreachable_goals == 'skip')
+        # The goals planned (all but skipped ones; goal 0 is always among them).
+        kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
+        pts = checked.points[kept]
         n = len(pts)
         lifted = self.lift(pts)
         timings = {'lifting': time.perf_counter() - t0}
@@ -285,8 +295,9 @@ class TourPlanner:
             legs, path = self.metric.closed_tour(pts, order)
             length = float(legs.sum())
         timings['evaluation'] = time.perf_counter() - t0
-        return Tour(order=np.asarray(order, dtype=np.int64), goals=pts, length=length,
-                    path=path, timings=timings, som_epochs=epochs)
+        return Tour(order=kept[np.asarray(order, dtype=np.int64)], goals=checked.points,
+                    length=length, path=path, timings=timings, som_epochs=epochs,
+                    skipped=tuple(int(i) for i in checked.skipped))
 
 
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
@@ -296,6 +307,11 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
             f'the map was built with robot_radius={pmap.robot_radius:g}, but the parameters say '
             f'{params.robot_radius:g}: build it with tsp_mds_planner.planner.build_map or use '
             f'TourPlanner.from_rings')
+    small = [c.area for c in pmap.components[1:] if c.area < params.min_component_area]
+    if small:
+        raise InvalidParameterError(
+            f'the map has a free-space component of {min(small):g} m^2, below the parameters\' '
+            f'min_component_area={params.min_component_area:g}: build it with build_map')
     if pmap.num_vertices > params.max_map_vertices:
         raise InvalidMapError(f'map has {pmap.num_vertices} free-space vertices, more than '
                               f'max_map_vertices={params.max_map_vertices}')

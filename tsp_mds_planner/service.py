@@ -242,6 +242,7 @@ class PlannerStatus:
     last_request: str = 'none'      # 'ok', or 'rejected: <why>'
     last_error: ErrorCode = ErrorCode.NONE
     last_goals: int = 0
+    last_skipped: int = 0
     last_length: float = math.nan
     last_plan_seconds: float = math.nan
     last_plan_timings: dict = field(default_factory=dict)
@@ -620,7 +621,7 @@ class PlannerService:
             solver = request.solver or self._solver_params
             self._current = handle
         t0 = time.perf_counter()
-        tour, skipped = None, ()
+        tour = None
         try:
             frame = planner.map.frame_id
             if request.frame_id not in ('', frame):
@@ -641,7 +642,7 @@ class PlannerService:
             code, message = ErrorCode.INTERNAL, f'internal error: {err!r}'
             self._event('error', f'planning failed:\n{traceback.format_exc()}')
         result = PlanResult(request=request, error_code=code, message=message, tour=tour,
-                            planner=planner, skipped=skipped,
+                            planner=planner, skipped=tour.skipped if tour is not None else (),
                             planning_time=time.perf_counter() - t0, replanned=replanned)
         with self._lock:
             self._current = None
@@ -655,6 +656,7 @@ class PlannerService:
                 self._status, last_request='ok' if result.ok else f'rejected: {message}',
                 last_error=code,
                 last_goals=len(tour.order) if tour is not None else _count(request.goals),
+                last_skipped=len(tour.skipped) if tour is not None else 0,
                 last_length=tour.length if tour is not None else math.nan,
                 last_plan_seconds=tour.plan_seconds if tour is not None else math.nan,
                 last_plan_timings=dict(tour.timings) if tour is not None else {})
@@ -685,8 +687,11 @@ class PlannerService:
                 label = f're-plan of {label} on the new map'
             if result.ok:
                 tour = result.tour
+                skipped = (f' (goals {list(tour.skipped)} skipped: not reachable from goal 0)'
+                           if tour.skipped else '')
                 self._event('info', f'{label}: {len(tour.order)} goals, tour length '
-                                    f'{tour.length:.3f}, planned in {tour.plan_seconds:.3f} s')
+                                    f'{tour.length:.3f}, planned in {tour.plan_seconds:.3f} s'
+                                    f'{skipped}')
             elif result.error_code == ErrorCode.BUSY:
                 self._event('warning', f'{label} {result.message}')
             elif result.error_code == ErrorCode.CANCELED:

@@ -11,7 +11,7 @@ and tangency predicates rely on.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 import shapely
@@ -105,9 +105,12 @@ class PolygonMap:
     @classmethod
     def from_rings(cls, boundary: Sequence, obstacles: Sequence = (), *,
                    robot_radius: float = 0.0, max_map_vertices: int = 5000,
-                   frame_id: str = 'map',
+                   min_component_area: float = 0.0, frame_id: str = 'map',
                    cancelled: Callable[[], bool] | None = None) -> 'PolygonMap':
         """Validate the rings and build the free space.
+
+        Free-space components smaller than ``min_component_area`` are dropped (specks that a
+        SLAM map or the inflation leaves); the largest component is always kept.
 
         With ``robot_radius`` r > 0 the free space is eroded by
         :func:`~tsp_mds_planner.geometry.inflation.erode_free_space`: no point closer than r to
@@ -139,6 +142,7 @@ class PolygonMap:
             why = ' after inflating by robot_radius' if robot_radius > 0 else ''
             raise InvalidMapError(f'free space is empty{why}')
         parts.sort(key=lambda p: -p.area)
+        parts = parts[:1] + [p for p in parts[1:] if p.area >= min_component_area]
 
         rings, ring_comp = [], []
         for ci, poly in enumerate(parts):
@@ -204,12 +208,16 @@ class PolygonMap:
         return out
 
     def validate_goals(self, goals, *, snap_tolerance: float = 0.0,
-                       max_goals: int | None = None) -> tuple[np.ndarray, int]:
-        """Check goals against the free space and return ``(goals, component)``.
+                       max_goals: int | None = None,
+                       skip_unreachable: bool = False) -> 'CheckedGoals':
+        """Check goals against the free space and return :class:`CheckedGoals`.
 
         Goals outside the free space but within ``snap_tolerance`` are moved onto it (just
         inside). Raises :class:`InvalidGoalsError` naming the offending goal indices, or
-        :class:`UnreachableGoalError` if the goals lie in different components.
+        :class:`UnreachableGoalError` if the goals lie in different components. With
+        ``skip_unreachable``, goals outside the free space or in another component than goal 0
+        are listed in ``skipped`` instead; goal 0 itself outside the free space is still an
+        error.
         """
         try:
             pts = np.array(goals, dtype=float)
@@ -241,16 +249,24 @@ class PolygonMap:
                 pts[idx] = target + step * 1e-9 * self.scale
                 comp[idx] = self.component_of(pts[idx])
                 outside = np.flatnonzero(comp < 0)
-        if len(outside):
-            how = f' (beyond snap_tolerance={snap_tolerance})' if snap_tolerance > 0 else ''
-            raise InvalidGoalsError(
-                f'goals {_index_list(outside)} are outside the free space{how}')
-        if np.any(comp != comp[0]):
-            others = np.flatnonzero(comp != comp[0])
+        how = f' (beyond snap_tolerance={snap_tolerance})' if snap_tolerance > 0 else ''
+        if len(outside) and (not skip_unreachable or comp[0] < 0):
+            which = outside if not skip_unreachable else [0]
+            raise InvalidGoalsError(f'goals {_index_list(which)} are outside the free space{how}')
+        others = np.flatnonzero(comp != comp[0])
+        if len(others) and not skip_unreachable:
             raise UnreachableGoalError(
                 f'goals {_index_list(others)} are not reachable from goal 0 (they lie in a '
                 f'different connected part of the free space)')
-        return pts, int(comp[0])
+        return CheckedGoals(points=pts, component=int(comp[0]), skipped=others)
+
+
+class CheckedGoals(NamedTuple):
+    """Goals checked against the free space (see :meth:`PolygonMap.validate_goals`)."""
+
+    points: np.ndarray   # (n, 2), snapped where snap_tolerance moved them
+    component: int       # free-space component of goal 0
+    skipped: np.ndarray  # indices of the goals not reachable from goal 0 (when skipping)
 
 
 def _index_list(indices, limit: int = 10) -> str:

@@ -32,7 +32,7 @@ def diagnostic_status(status: PlannerStatus, name: str, map_source: str) -> Diag
         'precompute timings': _timings(status.precompute_timings),
         'precompute cache': status.cache_state, 'occupancy grid': status.grid_summary,
         'last request': status.last_request, 'last error code': status.last_error.name,
-        'goals': status.last_goals,
+        'goals': status.last_goals, 'skipped goals': status.last_skipped,
         'tour length': status.last_length, 'plan seconds': status.last_plan_seconds,
         'plan timings': _timings(status.last_plan_timings),
         'pending requests': status.pending_requests,

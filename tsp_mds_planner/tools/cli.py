@@ -20,7 +20,6 @@ from ..io.map_files import load_goals, load_map
 from ..io.occupancy_grid import DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE
 from ..params import MapParams, REFINE_MODES, SolverParams
 from ..planner import TourPlanner
-from ..geometry.polygon_map import PolygonMap
 
 
 class CliArgumentParser(argparse.ArgumentParser):
@@ -59,6 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
     grid.add_argument('--simplify-tolerance', type=float, metavar='D',
                       help='outline simplification tolerance in metres '
                            f'(default: {DEFAULT_SIMPLIFY_TOLERANCE})')
+    p.add_argument('--min-component-area', type=float, default=MapParams.min_component_area,
+                   metavar='A', help='drop free-space components smaller than this (m^2; '
+                                     'default: 0)')
+    p.add_argument('--skip-unreachable', action='store_true',
+                   help='plan the goals reachable from goal 0 and list the others as skipped '
+                        '(default: reject the request)')
     p.add_argument('--seed', type=int, default=0, metavar='S',
                    help='seed of all random choices (default: 0)')
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
@@ -79,7 +84,8 @@ def run(args: argparse.Namespace) -> dict:
         ('free_threshold', args.free_threshold), ('min_obstacle_area', args.min_obstacle_area),
         ('simplify_tolerance', args.simplify_tolerance)) if value is not None}
     map_params = MapParams(embedding_dim=args.embedding_dim, robot_radius=args.robot_radius,
-                           max_map_vertices=args.max_map_vertices)
+                           max_map_vertices=args.max_map_vertices,
+                           min_component_area=args.min_component_area)
     map_file = load_map(args.map, max_map_vertices=map_params.max_map_vertices, **grid_options)
     if map_file.grid is None and grid_options:
         option = '--' + next(iter(grid_options)).replace('_', '-')
@@ -88,13 +94,12 @@ def run(args: argparse.Namespace) -> dict:
     goals = load_goals(args.goals) if args.goals else map_file.goals
     if goals is None:
         raise PlannerInputError(f'{args.map}: the map has no goals; give --goals')
-    solver = SolverParams(refine=args.refine, seed=args.seed)
+    solver = SolverParams(refine=args.refine, seed=args.seed,
+                          unreachable_goals='skip' if args.skip_unreachable else 'reject')
     t0 = time.perf_counter()
-    pmap = PolygonMap.from_rings(map_file.boundary, map_file.obstacles,
-                                 robot_radius=map_params.robot_radius,
-                                 max_map_vertices=map_params.max_map_vertices,
-                                 frame_id=map_file.frame_id)
-    planner = TourPlanner.precompute(pmap, map_params)
+    planner = TourPlanner.from_rings(map_file.boundary, map_file.obstacles, map_params,
+                                     frame_id=map_file.frame_id)
+    pmap = planner.map
     precompute_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     tour = planner.plan(goals, solver)
@@ -106,6 +111,7 @@ def run(args: argparse.Namespace) -> dict:
                         f'(refine={args.refine})')
     return {
         'order': tour.order.tolist(),
+        'skipped': list(tour.skipped),
         'length': tour.length,
         'path': tour.path.tolist(),
         'precompute_s': precompute_s,
@@ -123,6 +129,8 @@ def _summary(result: dict, args: argparse.Namespace) -> str:
         f'{result["map"]["obstacles"]} obstacles',
         f'embedding: dim {result["embedding"]["dim"]}, stress {result["embedding"]["stress"]:.4f}',
         f'tour ({len(order)} goals, refine={args.refine}): {shown}',
+        *([f'skipped (not reachable from goal 0): {result["skipped"]}'] if result['skipped']
+          else []),
         f'length {result["length"]:.3f} m (exact geodesic, closed)',
         f'precompute {result["precompute_s"]:.3f} s, plan {result["plan_s"]:.3f} s',
     ])
