@@ -173,7 +173,11 @@ class MapParams(ParamSet):
     """Parameters of the per-map precompute (geometry, metric, embedding, triangulation)."""
 
     robot_radius: float = param(
-        0.0, 'Obstacles are inflated and the boundary shrunk by this radius (m).',
+        0.0, 'Obstacles are inflated and the boundary shrunk by this radius r (m). Relative to the '
+        'map\'s polygons (for a grid: the simplified outlines), no point of the free space is '
+        'closer than r to an obstacle or the boundary, and every point at least 1.083 r from all '
+        'of them is kept (edges are offset by exactly r, corners by tangent segments, two per '
+        'quarter turn): a door wider than 2.17 r stays open, one narrower than 2 r closes.',
         low=0.0, high=1000.0)
     max_map_vertices: int = param(
         5000, 'Maps with more free-space vertices are rejected.', low=3, high=1_000_000)
