@@ -76,8 +76,8 @@ class PolygonMap:
     prev, next:
         (V,) index of the previous / next vertex on the same ring (free space on the left of
         ``vertices[i] -> vertices[next[i]]``).
-    ring_of, component_of_vertex:
-        (V,) ring index and component index of every vertex.
+    component_of_vertex:
+        (V,) component index of every vertex.
     is_reflex:
         (V,) True where the free-space interior angle exceeds 180 degrees; only these vertices
         can be interior points of shortest paths.
@@ -93,7 +93,6 @@ class PolygonMap:
     vertices: np.ndarray
     prev: np.ndarray
     next: np.ndarray
-    ring_of: np.ndarray
     component_of_vertex: np.ndarray
     is_reflex: np.ndarray
     rings: tuple[np.ndarray, ...]
@@ -169,7 +168,7 @@ class PolygonMap:
         norms = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
         is_reflex = turn < -_TURN_EPS * norms
         return cls(components=tuple(parts), vertices=vertices, prev=prv, next=nxt,
-                   ring_of=ring_of, component_of_vertex=np.asarray(ring_comp)[ring_of],
+                   component_of_vertex=np.asarray(ring_comp)[ring_of],
                    is_reflex=is_reflex, rings=tuple(rings), frame_id=frame_id,
                    input_boundary=outer, input_obstacles=holes, robot_radius=float(robot_radius))
 

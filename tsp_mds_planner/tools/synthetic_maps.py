@@ -52,11 +52,6 @@ class SyntheticMap:
     obstacles: tuple[np.ndarray, ...]
     description: str
 
-    @property
-    def num_input_vertices(self) -> int:
-        """Vertices of all input rings."""
-        return len(self.boundary) + sum(len(o) for o in self.obstacles)
-
 
 def _ring(geom: Polygon) -> np.ndarray:
     """Counter-clockwise exterior ring of a polygon, rounded, without the closing point."""
