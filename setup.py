@@ -15,6 +15,7 @@ CONSOLE_SCRIPTS = [
     'tsp_mds_benchmark = tsp_mds_planner.bench.cli:main',
     'polygon_map_publisher = tsp_mds_planner.ros.publishers:map_publisher_main',
     'goals_publisher = tsp_mds_planner.ros.publishers:goals_publisher_main',
+    'tsp_mds_warmup = tsp_mds_planner.tools.warmup:main',
 ]
 
 setup(

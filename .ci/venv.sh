@@ -2,7 +2,8 @@
 # Sourced by run_tests.sh and run_demo.sh from the repository root: creates .venv (or reuses it)
 # with python3.12 or python3.11, installs the package into it in editable mode with all extras,
 # and puts .venv/bin first on PATH. The install is skipped while setup.py and package.xml are
-# unchanged (stamp file .venv/.installed-<hash>).
+# unchanged (stamp file .venv/.installed-<hash>). After an install it runs tsp_mds_warmup, which
+# compiles the numba kernels into their on-disk cache (see tsp_mds_planner/tools/warmup.py).
 
 VENV_DIR="$PWD/.venv"
 VENV_EXTRAS='ros,test,plot,bench'
@@ -54,6 +55,10 @@ _venv_setup() {
       --progress-bar off -e ".[$VENV_EXTRAS]"
     rm -f "$VENV_DIR"/.installed-*
     touch "$stamp"
+    # Fill numba's on-disk kernel cache now, so no first request pays for compilation.
+    echo 'compiling the numba kernels into their on-disk cache (tsp_mds_warmup)' >&2
+    "$VENV_DIR/bin/tsp_mds_warmup" >&2 ||
+      echo 'warning: tsp_mds_warmup failed; the first request will compile the kernels' >&2
   fi
 
   export VIRTUAL_ENV="$VENV_DIR"

@@ -128,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
         command += ['-r', f'__ns:=/{ns}']
     print(f'map: {map_path} ({len(mapfile.obstacles)} obstacles, {len(goals)} goals)')
     print(f'starting the node: {" ".join(command)}')
+    started = time.monotonic()
     process = subprocess.Popen(command, stdin=subprocess.DEVNULL)
 
     context = Context()
@@ -170,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
         if not spin_until(lambda: goals_pub.get_subscription_count() > 0, deadline):
             print('error: the node did not subscribe to goals in time', file=sys.stderr)
             return 1
+        subscribed = time.monotonic() - started
         stamp = node.get_clock().now().to_msg()
         request = xy_to_pose_array(goals, mapfile.frame_id, stamp)
         t0 = time.monotonic()
@@ -185,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
                   f'{" (node exited)" if process.poll() is not None else ""}', file=sys.stderr)
             return 1
         wall = time.monotonic() - t0
+        since_start = time.monotonic() - started
         tour, path, order = got['tour'], path_to_xy(got['path']), list(got['order'].data)
         status = next(d for d in reversed(diagnostics) if d.get('answered requests') != '0')
         length = float(sum(math.dist(a, b) for a, b in zip(path[:-1], path[1:])))
@@ -196,6 +199,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'plan: {status.get("plan seconds")} s ({status.get("plan timings")})')
         print(f'request to tour over DDS: {wall:.3f} s (includes the precompute when the map '
               f'arrived just before)')
+        print(f'node start to goals subscription: {subscribed:.3f} s; node start to tour: '
+              f'{since_start:.3f} s')
         try:
             _write_png(args.output, mapfile, path_to_xy(tour)[:len(order)], path, order)
             print(f'wrote {args.output}')
