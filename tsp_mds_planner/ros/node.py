@@ -44,6 +44,7 @@ from ..params import SolverParams
 from ..planner import Tour, TourPlanner
 from ..service import (GridSource, Overflow, PlannerService, PlanRequest, PlanResult,
                        PolygonSource)
+from ..tools.warmup import start_warm_up
 
 NODE_NAME = 'tsp_mds_planner'
 #: Seconds ``destroy_node`` waits for the service's threads (stop is polled inside stages).
@@ -90,6 +91,10 @@ class TspMdsPlannerNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
 
         log = self.get_logger()
+        # Load (or compile) the numba kernels now, beside the executor, not at the first map.
+        start_warm_up(on_done=lambda report: self._log('info', report.summary()),
+                      on_error=lambda err: self._log('warning', f'numba warm-up failed: {err}'),
+                      cancelled=lambda: not self.context.ok())
         self._service = PlannerService(
             parameters.read(self, MapParams), parameters.read(self, GridParams),
             parameters.read(self, SolverParams), parameters.read(self, ServiceParams),

@@ -88,7 +88,8 @@ class WarmUpReport:
         Kernels compiled in this call (``module.function(argument types)``): not found in
         the on-disk cache (first run, changed source, other numba version or CPU).
     loaded:
-        Kernel signatures in memory after the call (loaded from the on-disk cache or compiled).
+        Kernel signatures loaded from the on-disk cache in this call (0 when all were in
+        memory already, or all compiled).
     cache_dirs:
         Directories the package's kernels are cached in.
     """
@@ -102,8 +103,10 @@ class WarmUpReport:
         """One line: what was compiled or loaded, how long it took, where the cache lives."""
         if self.compiled:
             what = f'compiled {len(self.compiled)} numba kernel signatures into the disk cache'
-        else:
+        elif self.loaded:
             what = f'loaded {self.loaded} numba kernel signatures from the disk cache'
+        else:
+            what = 'every numba kernel was in memory already'
         if not self.cache_dirs:
             where = 'no writable cache directory: set NUMBA_CACHE_DIR'
         elif len(self.cache_dirs) == 1:
@@ -171,13 +174,16 @@ def _check(cancelled: Callable[[], bool] | None) -> None:
 
 
 def _exercise(cancelled: Callable[[], bool] | None) -> None:
-    """Call every kernel with the argument types the precompute, plans and grids use."""
-    for method in MDS_METHODS:
-        params = MapParams(mds_method=method, mds_max_iter=WARM_UP_MDS_ITER)
-        planner = TourPlanner.from_rings(WARM_UP_BOUNDARY, WARM_UP_OBSTACLES, params,
-                                         cancelled=cancelled)
-        _check(cancelled)
-    for mode in REFINE_MODES:
+    """Call every kernel with the argument types the precompute, plans and grids use.
+
+    In the order of a default first request (precompute with the default embedding method,
+    then a plan in the default refine mode), so a request that arrives during a cold warm-up
+    in another thread waits for little more than what it needs itself.
+    """
+    methods = sorted(MDS_METHODS, key=lambda m: m != MapParams().mds_method)
+    modes = sorted(REFINE_MODES, key=lambda m: m != SolverParams().refine)
+    planner = _precompute(methods[0], cancelled)
+    for mode in modes:
         planner.plan(WARM_UP_GOALS, SolverParams(refine=mode, seed=0), cancelled=cancelled)
         _check(cancelled)
     # A planner loaded from the precompute cache rebuilds parts of the metric from the file.
@@ -191,6 +197,17 @@ def _exercise(cancelled: Callable[[], bool] | None) -> None:
     polygons = grid_to_polygons(WARM_UP_GRID, WARM_UP_GRID_RESOLUTION,
                                 min_obstacle_area=WARM_UP_MIN_OBSTACLE_AREA, cancelled=cancelled)
     build_map(polygons.boundary, polygons.obstacles, cancelled=cancelled)
+    _check(cancelled)
+    for method in methods[1:]:
+        _precompute(method, cancelled)
+
+
+def _precompute(method: str, cancelled: Callable[[], bool] | None) -> TourPlanner:
+    params = MapParams(mds_method=method, mds_max_iter=WARM_UP_MDS_ITER)
+    planner = TourPlanner.from_rings(WARM_UP_BOUNDARY, WARM_UP_OBSTACLES, params,
+                                     cancelled=cancelled)
+    _check(cancelled)
+    return planner
 
 
 def warm_up(*, cancelled: Callable[[], bool] | None = None) -> WarmUpReport:
@@ -217,12 +234,17 @@ def warm_up(*, cancelled: Callable[[], bool] | None = None) -> WarmUpReport:
     """
     t0 = time.perf_counter()
     _check(cancelled)
+    before = _signatures_in_memory()
     with record_compilations() as compiled:
         _exercise(cancelled)
-    kernels = package_kernels()
+    # Compiled signatures are in memory too (with the nested kernels they compiled).
+    loaded = max(0, _signatures_in_memory() - before - len(compiled))
     return WarmUpReport(seconds=time.perf_counter() - t0, compiled=tuple(compiled),
-                        loaded=sum(len(k.overloads) for k in kernels),
-                        cache_dirs=kernel_cache_dirs())
+                        loaded=loaded, cache_dirs=kernel_cache_dirs())
+
+
+def _signatures_in_memory() -> int:
+    return sum(len(kernel.overloads) for kernel in package_kernels())
 
 
 def start_warm_up(on_done: Callable[[WarmUpReport], None] | None = None,
