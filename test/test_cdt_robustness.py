@@ -85,10 +85,14 @@ def test_obstacles_sharing_one_vertex_triangulate():
 
 
 def test_grid_with_cells_touching_at_a_corner_triangulates():
-    """A grid whose conversion gives rings sharing a vertex triangulates exactly."""
+    """A grid with blocks touching at a corner converts to disjoint rings and triangulates.
+
+    The grid conversion separates corner-only contacts, so its rings never share a vertex; the
+    shared-vertex case itself is the polygon map of the test above.
+    """
     polygons = grid_to_polygons(CORNER_GRID, 0.05, (0, 0, 0))
     pmap = PolygonMap.from_rings(polygons.boundary, polygons.obstacles)
-    assert len(np.unique(pmap.vertices, axis=0)) < pmap.num_vertices, 'no shared vertex'
+    assert len(np.unique(pmap.vertices, axis=0)) == pmap.num_vertices
     check_pslg(pmap)
     check_triangulation(pmap, Triangulation.build(pmap), np.random.default_rng(1))
 
@@ -124,7 +128,7 @@ def _map_of_components(polys: list[Polygon]) -> PolygonMap:
     return dataclasses.replace(
         base, components=tuple(polys), vertices=np.concatenate(rings),
         next=starts[ring_of] + (local + 1) % sizes[ring_of],
-        prev=starts[ring_of] + (local - 1) % sizes[ring_of], ring_of=ring_of,
+        prev=starts[ring_of] + (local - 1) % sizes[ring_of],
         component_of_vertex=ring_of.copy(), is_reflex=np.zeros(sizes.sum(), dtype=bool),
         rings=tuple(rings))
 
@@ -188,7 +192,7 @@ def random_grid(rng: np.random.Generator) -> tuple[np.ndarray, float, tuple, flo
         grid[:, [0, -1]] = 100
     yaw = float(rng.choice([0.0, rng.uniform(-math.pi, math.pi)]))
     origin = (float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), yaw)
-    tolerance = [None, 0.0, 0.025][int(rng.integers(0, 3))]
+    tolerance = [0.05, 0.0, 0.025][int(rng.integers(0, 3))]
     return grid, 0.05, origin, tolerance
 
 
@@ -247,7 +251,7 @@ def run_random_cases(kind: str, seed: int, count: int, start: int = 0) -> dict[s
         try:
             if kind == 'grid':
                 grid, res, origin, tolerance = random_grid(rng)
-                polygons = grid_to_polygons(grid, res, origin, tolerance=tolerance)
+                polygons = grid_to_polygons(grid, res, origin, simplify_tolerance=tolerance)
                 pmap = PolygonMap.from_rings(polygons.boundary, polygons.obstacles)
             else:
                 boundary, obstacles, radius = random_ring_soup(rng)
