@@ -61,7 +61,7 @@ def test_key_depends_on_every_map_parameter_and_the_map(planner):
     keys = {cache_key(pmap, base)}
     changed = {'robot_radius': 0.1, 'max_map_vertices': 4999, 'embedding_dim': 5,
                'mds_max_iter': 299, 'mds_tolerance': 2e-5, 'mds_weight_exponent': 1.0,
-               'mds_method': 'smacof', 'mds_seed': 1,
+               'mds_method': 'smacof', 'mds_seed': 1, 'min_component_area': 0.5,
                'cdt_max_area': 1.0, 'cdt_min_angle': 20.0}
     assert set(changed) == {f.name for f in dataclasses.fields(MapParams)}, \
         'a new MapParams field: add it here'
@@ -273,7 +273,6 @@ def test_only_precompute_code_is_in_the_key(tmp_path):
         return out.stdout.strip()
 
     base = key_after('none', None)
-    plan_edit = ('        t0 = time.perf_counter()\n        pts, _',
-                 '        t0 = time.perf_counter()  # edited\n        pts, _')
+    plan_edit = ("        report('evaluating', 0.0)\n", "        report('evaluating', 0.0)  # edit\n")
     assert key_after('planner.py', plan_edit) == base
     assert key_after('triangulation.py', ('import math\n', 'import math  # edited\n')) != base
