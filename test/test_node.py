@@ -423,6 +423,20 @@ def test_snapped_goals_are_published_where_snapped(ros):
                                       '(beyond snap_tolerance=0.5)')
 
 
+def test_unreachable_goals_are_skipped_and_counted_when_asked(ros):
+    """With unreachable_goals=skip the reachable goals are toured; diagnostics count the rest."""
+    probe = ros.probe()
+    ros.planner(unreachable_goals='skip')
+    probe.publish_map(SQUARE, OBSTACLES)
+    wait_ready(probe)
+    goals = [[1.0, 1.0], [3.0, 3.0], [9.0, 9.0], [5.0, 5.0]]  # goal 1 is inside obstacle 0
+    stamp = probe.request(goals)
+    tour, _, order = wait_answer(probe, stamp)
+    assert sorted(order) == [0, 2, 3] and len(tour.poses) == 4
+    wait_for(lambda: probe.status.get('skipped goals') == '1', DEADLINE, 'the skipped count')
+    assert probe.status['last request'] == 'ok'
+
+
 def test_burst_of_50_requests_gets_50_answers_in_order(ros):
     """A burst of 50 requests is answered completely and in arrival order."""
     probe = ros.probe()
