@@ -102,6 +102,18 @@ def test_refinement_with_shared_vertices():
     assert np.all(pmap.component_of(tri.steiner_points) >= 0)
 
 
+def test_refinement_refuses_features_near_coordinate_precision():
+    """Obstacles 1e-14 apart triangulate, but refining around them raises InvalidMapError."""
+    gap = [[[2, 2], [3, 2], [2.5, 3]], [[3 + 1e-14, 2], [4, 2], [3.5, 3]]]
+    pmap = PolygonMap.from_rings(BOX, gap)
+    check_triangulation(pmap, Triangulation.build(pmap), np.random.default_rng(4))
+    with pytest.raises(InvalidMapError, match='too small for CDT refinement'):
+        Triangulation.build(pmap, min_angle=20)
+    wider = PolygonMap.from_rings(BOX, [gap[0], [[3 + 1e-9, 2], [4, 2], [3.5, 3]]])
+    check_triangulation(wider, Triangulation.build(wider, min_angle=20),
+                        np.random.default_rng(5))
+
+
 def test_hole_points_lie_strictly_inside_their_triangles():
     """Hole points are centroids strictly inside their triangle; flat slivers give none."""
     tri_pts = np.array([[[0, 0], [3, 0], [0, 3]],

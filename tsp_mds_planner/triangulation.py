@@ -41,6 +41,10 @@ _MAX_STEINER_PER_VERTEX = 20
 _MAX_STEINER_PER_AREA = 2.0
 # Hard cap on Steiner points whatever max_area asks for (keeps the S switch a sane integer).
 _MAX_STEINER_POINTS = 10**8
+# Smallest feature (segment length, vertex-segment distance) relative to the coordinate
+# magnitude that CDT refinement is run around; smaller ones are within a few thousand ulps of
+# the coordinates, where triangle's refinement crashes.
+_MIN_REFINE_FEATURE = 1e-12
 # Largest quality angle (degrees) accepted: beyond it triangle's refinement need not terminate.
 _MAX_MIN_ANGLE = 34.0
 
@@ -169,6 +173,28 @@ def hole_points(tri_pts: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(cen[inside], dtype=np.float64).reshape(-1, 2)
 
 
+def _check_refinable(pslg: Pslg) -> None:
+    """Raise unless every feature of the PSLG is large enough for triangle to refine around.
+
+    A feature is a segment's length or the distance of a vertex from a segment not incident to
+    it (two close vertices give both). Refinement splits segments down to about the feature
+    size; near the precision of the coordinates it corrupts triangle's mesh.
+    """
+    v, s = pslg.vertices, pslg.segments
+    magnitude = float(max(np.abs(v).max(), np.ptp(v, axis=0).max()))
+    limit = _MIN_REFINE_FEATURE * magnitude
+    short = np.linalg.norm(v[s[:, 0]] - v[s[:, 1]], axis=1) < limit
+    lines = shapely.linestrings(v[s])
+    p, q = shapely.STRtree(lines).query(shapely.points(v), predicate='dwithin', distance=limit)
+    close = (s[q, 0] != p) & (s[q, 1] != p)
+    if np.any(short) or np.any(close):
+        at = v[s[np.flatnonzero(short)[0], 0]] if np.any(short) else v[p[close][0]]
+        raise InvalidMapError(
+            f'map features near ({at[0]:.9g}, {at[1]:.9g}) are smaller than '
+            f'{limit:.3g} ({_MIN_REFINE_FEATURE:g} of the coordinate magnitude): too small for '
+            f'CDT refinement; set the CDT minimum angle and maximum area to 0 or clean the map')
+
+
 def _switch_number(value: float) -> str:
     """``value`` as a triangle switch argument: triangle reads digits and '.', no exponent."""
     return np.format_float_positional(float(value), trim='-')
@@ -293,6 +319,7 @@ class Triangulation:
         verts, tris = _triangulate(pslg, np.zeros((0, 2)), 'pQY')
         tri_comp = _triangle_components(pmap, verts, tris)
         if min_angle > 0 or max_area > 0:
+            _check_refinable(pslg)
             # Refine with the non-free triangles carved away first (their centroids as hole
             # points), so no Steiner points are spent inside obstacles. The Steiner-point cap
             # makes refinement terminate where tiny input features exhaust the precision.
