@@ -280,3 +280,9 @@ def test_random_maps_triangulate_or_raise_invalid_map(kind, count):
     """Random touching-blob grids and ring soups triangulate exactly or raise InvalidMapError."""
     counts = run_random_cases(kind, seed=8, count=count)
     assert counts['triangulated'] > count // 2, counts
+
+
+def test_soak_crash_case_is_refused():
+    """A soup that crashed a longer soak (refinement around 1e-19 features) is refused."""
+    assert run_random_cases('soup', 2, count=1, start=140) == {'triangulated': 0,
+                                                                'invalid_map': 1}
