@@ -21,7 +21,7 @@ from shapely.geometry import Polygon
 
 from tsp_mds_planner import InvalidMapError, PolygonMap, Triangulation
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, UNKNOWN
-from tsp_mds_planner.triangulation import free_space_pslg, hole_points
+from tsp_mds_planner.triangulation import free_space_pslg, hole_points, refinable_pslg
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO / '..' / 'shared'
@@ -286,3 +286,13 @@ def test_soak_crash_case_is_refused():
     """A soup that crashed a longer soak (refinement around 1e-19 features) is refused."""
     assert run_random_cases('soup', 2, count=1, start=140) == {'triangulated': 0,
                                                                 'invalid_map': 1}
+
+
+def test_vertex_a_hair_off_an_edge_is_put_on_it_for_refinement():
+    """A ring vertex 1e-15 off another ring's edge splits that edge for refinement."""
+    right = Polygon([(2 + 1e-15, 1), (3, 0), (3, 2)])  # a hair off left's edge x = 2
+    pmap = _map_of_components([Polygon([(0, 0), (2, 0), (2, 2), (0, 2)]), right])
+    assert len(free_space_pslg(pmap).segments) == 7  # not on the edge exactly: no split
+    assert len(refinable_pslg(free_space_pslg(pmap)).segments) == 8
+    tri = Triangulation.build(pmap, min_angle=20)
+    check_triangulation(pmap, tri, np.random.default_rng(6))

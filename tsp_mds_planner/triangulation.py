@@ -123,15 +123,20 @@ def _split_at_vertices(verts: np.ndarray, seg: np.ndarray) -> np.ndarray:
     lines = shapely.linestrings(verts[seg])
     on, sid = shapely.STRtree(lines).query(shapely.points(verts), predicate='intersects')
     inner = (on != seg[sid, 0]) & (on != seg[sid, 1])
-    if not np.any(inner):
+    return _split_segments(verts, seg, on[inner], sid[inner])
+
+
+def _split_segments(verts: np.ndarray, seg: np.ndarray, on: np.ndarray,
+                    sid: np.ndarray) -> np.ndarray:
+    """Replace each segment ``sid[k]`` by the chain through its vertices ``on[k]``."""
+    if len(on) == 0:
         return seg
-    on, sid = on[inner], sid[inner]
     keep = np.ones(len(seg), dtype=bool)
     keep[sid] = False
     pieces = [seg[keep]]
     for s in np.unique(sid):
         a, b = seg[s]
-        mid = on[sid == s]
+        mid = np.unique(on[sid == s])
         # Order the interior vertices along the segment.
         t = (verts[mid] - verts[a]) @ (verts[b] - verts[a])
         chain = np.concatenate([[a], mid[np.argsort(t, kind='stable')], [b]])
@@ -173,26 +178,58 @@ def hole_points(tri_pts: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(cen[inside], dtype=np.float64).reshape(-1, 2)
 
 
-def _check_refinable(pslg: Pslg) -> None:
-    """Raise unless every feature of the PSLG is large enough for triangle to refine around.
+def _small_features(verts: np.ndarray, seg: np.ndarray,
+                    limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Segments shorter than ``limit``, and (vertex, segment) pairs closer than ``limit``
+    where the segment is not incident to the vertex."""
+    short = np.flatnonzero(np.linalg.norm(verts[seg[:, 0]] - verts[seg[:, 1]], axis=1) < limit)
+    lines = shapely.linestrings(verts[seg])
+    p, q = shapely.STRtree(lines).query(shapely.points(verts), predicate='dwithin',
+                                        distance=limit)
+    close = (seg[q, 0] != p) & (seg[q, 1] != p)
+    return short, p[close], q[close]
+
+
+def refinable_pslg(pslg: Pslg) -> Pslg:
+    """The PSLG to refine: every feature large enough for triangle to refine around.
 
     A feature is a segment's length or the distance of a vertex from a segment not incident to
-    it (two close vertices give both). Refinement splits segments down to about the feature
-    size; near the precision of the coordinates it corrupts triangle's mesh.
+    it. A vertex a hair off a segment's interior (a ring touching another ring's edge, up to
+    rounding) is put on the segment, which is split there. Any feature still below
+    ``_MIN_REFINE_FEATURE`` of the coordinate magnitude raises: refinement splits segments down
+    to about the feature size and near the precision of the coordinates corrupts triangle's
+    mesh.
+
+    Raises
+    ------
+    InvalidMapError
+        If the map has features too small to refine around.
     """
-    v, s = pslg.vertices, pslg.segments
+    v = pslg.vertices
+    seg = pslg.segments.astype(np.int64)
     magnitude = float(max(np.abs(v).max(), np.ptp(v, axis=0).max()))
     limit = _MIN_REFINE_FEATURE * magnitude
-    short = np.linalg.norm(v[s[:, 0]] - v[s[:, 1]], axis=1) < limit
-    lines = shapely.linestrings(v[s])
-    p, q = shapely.STRtree(lines).query(shapely.points(v), predicate='dwithin', distance=limit)
-    close = (s[q, 0] != p) & (s[q, 1] != p)
-    if np.any(short) or np.any(close):
-        at = v[s[np.flatnonzero(short)[0], 0]] if np.any(short) else v[p[close][0]]
-        raise InvalidMapError(
-            f'map features near ({at[0]:.9g}, {at[1]:.9g}) are smaller than '
-            f'{limit:.3g} ({_MIN_REFINE_FEATURE:g} of the coordinate magnitude): too small for '
-            f'CDT refinement; set the CDT minimum angle and maximum area to 0 or clean the map')
+
+    def refuse(at: np.ndarray) -> InvalidMapError:
+        return InvalidMapError(
+            f'map features near ({at[0]:.9g}, {at[1]:.9g}) are smaller than {limit:.3g} '
+            f'({_MIN_REFINE_FEATURE:g} of the coordinate magnitude): too small for CDT '
+            f'refinement; set the CDT minimum angle and maximum area to 0 or clean the map')
+
+    short, p, q = _small_features(v, seg, limit)
+    if len(short):
+        raise refuse(v[seg[short[0], 0]])
+    if len(p) == 0:
+        return pslg
+    split = _split_segments(v, seg, p, q)
+    try:
+        _check_no_crossings(v, split)
+    except InvalidMapError:
+        raise refuse(v[p[0]]) from None
+    short, p2, _ = _small_features(v, split, limit)
+    if len(short) or len(p2):
+        raise refuse(v[split[short[0], 0]] if len(short) else v[p2[0]])
+    return pslg._replace(segments=np.ascontiguousarray(split, dtype=np.int32))
 
 
 def _switch_number(value: float) -> str:
@@ -313,13 +350,15 @@ class Triangulation:
         if not (math.isfinite(min_angle) and 0 <= min_angle <= _MAX_MIN_ANGLE):
             raise InvalidParameterError(f'CDT min_angle must be in [0, {_MAX_MIN_ANGLE:g}] '
                                         f'degrees, got {min_angle}')
+        refine = min_angle > 0 or max_area > 0
         pslg = free_space_pslg(pmap)
+        if refine:
+            pslg = refinable_pslg(pslg)
         # First the plain CDT: no hole points needed, the free triangles are kept by their
         # centroids (triangle eats only what lies outside all segments).
         verts, tris = _triangulate(pslg, np.zeros((0, 2)), 'pQY')
         tri_comp = _triangle_components(pmap, verts, tris)
-        if min_angle > 0 or max_area > 0:
-            _check_refinable(pslg)
+        if refine:
             # Refine with the non-free triangles carved away first (their centroids as hole
             # points), so no Steiner points are spent inside obstacles. The Steiner-point cap
             # makes refinement terminate where tiny input features exhaust the precision.
