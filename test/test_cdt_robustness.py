@@ -21,7 +21,7 @@ from shapely.geometry import Polygon
 
 from tsp_mds_planner import InvalidMapError, PolygonMap, Triangulation
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, UNKNOWN
-from tsp_mds_planner.triangulation import free_space_pslg, hole_points
+from tsp_mds_planner.triangulation import free_space_pslg, hole_points, refinable_pslg
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO / '..' / 'shared'
@@ -104,6 +104,18 @@ def test_refinement_with_shared_vertices():
     check_triangulation(pmap, tri, np.random.default_rng(2))
     assert len(tri.steiner_points) > 0
     assert np.all(pmap.component_of(tri.steiner_points) >= 0)
+
+
+def test_refinement_refuses_features_near_coordinate_precision():
+    """Obstacles 1e-14 apart triangulate, but refining around them raises InvalidMapError."""
+    gap = [[[2, 2], [3, 2], [2.5, 3]], [[3 + 1e-14, 2], [4, 2], [3.5, 3]]]
+    pmap = PolygonMap.from_rings(BOX, gap)
+    check_triangulation(pmap, Triangulation.build(pmap), np.random.default_rng(4))
+    with pytest.raises(InvalidMapError, match='too small for CDT refinement'):
+        Triangulation.build(pmap, min_angle=20)
+    wider = PolygonMap.from_rings(BOX, [gap[0], [[3 + 1e-9, 2], [4, 2], [3.5, 3]]])
+    check_triangulation(wider, Triangulation.build(wider, min_angle=20),
+                        np.random.default_rng(5))
 
 
 def test_hole_points_lie_strictly_inside_their_triangles():
@@ -272,3 +284,19 @@ def test_random_maps_triangulate_or_raise_invalid_map(kind, count):
     """Random touching-blob grids and ring soups triangulate exactly or raise InvalidMapError."""
     counts = run_random_cases(kind, seed=8, count=count)
     assert counts['triangulated'] > count // 2, counts
+
+
+def test_soak_crash_case_is_refused():
+    """A soup that crashed a longer soak (refinement around 1e-19 features) is refused."""
+    assert run_random_cases('soup', 2, count=1, start=140) == {'triangulated': 0,
+                                                                'invalid_map': 1}
+
+
+def test_vertex_a_hair_off_an_edge_is_put_on_it_for_refinement():
+    """A ring vertex 1e-15 off another ring's edge splits that edge for refinement."""
+    right = Polygon([(2 + 1e-15, 1), (3, 0), (3, 2)])  # a hair off left's edge x = 2
+    pmap = _map_of_components([Polygon([(0, 0), (2, 0), (2, 2), (0, 2)]), right])
+    assert len(free_space_pslg(pmap).segments) == 7  # not on the edge exactly: no split
+    assert len(refinable_pslg(free_space_pslg(pmap)).segments) == 8
+    tri = Triangulation.build(pmap, min_angle=20)
+    check_triangulation(pmap, tri, np.random.default_rng(6))
