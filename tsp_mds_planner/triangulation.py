@@ -328,10 +328,6 @@ class Triangulation:
     vertex_component: np.ndarray
     _grid: TriangleGrid
 
-    def __post_init__(self) -> None:
-        if not isinstance(self._grid, TriangleGrid):  # a plain 8-tuple in the same order
-            object.__setattr__(self, '_grid', TriangleGrid(*self._grid))
-
     @classmethod
     def build(cls, pmap: PolygonMap, *, max_area: float = 0.0,
               min_angle: float = 0.0) -> 'Triangulation':
