@@ -1,7 +1,7 @@
 """Robot-radius inflation on map_server maps: components, vertices, precompute time.
 
 Run as ``python -m tsp_mds_planner.bench.inflation MAP.yaml ... --radius 0.2 0.3``. For every
-map (a map_server YAML with a PGM/PPM image, read in ``trinary`` mode) and radius it converts the
+map (a map_server YAML with its image) and radius it converts the
 grid with :func:`~tsp_mds_planner.io.occupancy_grid.grid_to_polygons` (defaults), builds the
 inflated :class:`~tsp_mds_planner.PolygonMap` and, unless ``--no-precompute``, runs the
 precompute. It prints one Markdown row per map and radius:
@@ -13,8 +13,8 @@ precompute. It prints one Markdown row per map and radius:
   region is one reachable piece, as it is in reality);
 * the seconds of the inflation and of the precompute (one run, in-process).
 
-Only absolute imports are used, so the file also runs as a script against another checkout of
-the package (``PYTHONPATH=OTHER python PATH/TO/inflation.py ...``) for a before/after table.
+The map is read with :func:`~tsp_mds_planner.io.map_server.load_occupancy_grid`, as
+``tsp_mds_plan --map`` reads it.
 """
 
 from __future__ import annotations
@@ -27,26 +27,13 @@ import time
 import numpy as np
 from scipy import ndimage
 
-from tsp_mds_planner import PolygonMap, TourPlanner
+from tsp_mds_planner import MapParams, TourPlanner
+from tsp_mds_planner.io.map_server import load_occupancy_grid
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
+from tsp_mds_planner.planner import build_map
 
 # Goals are sampled this far (m) beyond the radius from every occupied or unknown cell.
 DEFAULT_MARGIN = 0.15
-
-
-def read_map_server(path: Path) -> tuple[np.ndarray, float, tuple[float, float, float]]:
-    """A map_server map (trinary mode) as ``(grid, resolution, origin)``, row 0 at the origin."""
-    import yaml
-    from PIL import Image
-
-    meta = yaml.safe_load(path.read_text())
-    pixels = np.asarray(Image.open(path.parent / meta['image']).convert('L'), dtype=float)
-    occ = pixels / 255.0 if meta.get('negate', 0) else (255.0 - pixels) / 255.0
-    grid = np.full(pixels.shape, -1, dtype=np.int8)
-    grid[occ > float(meta['occupied_thresh'])] = 100
-    grid[occ < float(meta['free_thresh'])] = 0
-    origin = tuple(float(v) for v in meta['origin'])
-    return grid[::-1], float(meta['resolution']), origin
 
 
 def clear_cells(grid: np.ndarray, resolution: float, origin, clearance: float) -> np.ndarray:
@@ -66,11 +53,12 @@ def clear_cells(grid: np.ndarray, resolution: float, origin, clearance: float) -
 
 def measure(path: Path, radius: float, margin: float, precompute: bool) -> dict:
     """Figures of one map and radius (see the module docstring)."""
-    grid, res, origin = read_map_server(path)
+    loaded = load_occupancy_grid(path)
+    grid, res, origin = loaded.cells, loaded.resolution, loaded.origin
     polygons = grid_to_polygons(grid, res, origin)
+    params = MapParams(robot_radius=radius, max_map_vertices=10**6)
     t0 = time.perf_counter()
-    pmap = PolygonMap.from_rings(polygons.boundary, polygons.obstacles, robot_radius=radius,
-                                 max_map_vertices=10**7)
+    pmap = build_map(polygons.boundary, polygons.obstacles, params)
     inflate = time.perf_counter() - t0
     cells = clear_cells(grid, res, origin, radius + margin)
     comp = pmap.component_of(cells)
@@ -81,7 +69,7 @@ def measure(path: Path, radius: float, margin: float, precompute: bool) -> dict:
            'inflate_s': inflate, 'precompute_s': float('nan')}
     if precompute:
         t0 = time.perf_counter()
-        TourPlanner.precompute(pmap)
+        TourPlanner.precompute(pmap, params)
         row['precompute_s'] = time.perf_counter() - t0
     return row
 
