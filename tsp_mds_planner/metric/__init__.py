@@ -1,0 +1,1 @@
+"""The exact geodesic metric of the free space (shortest collision-free paths)."""

@@ -1,0 +1,1 @@
+"""Ordering goals into tours: the ring SOM, the local search, tour helpers."""
