@@ -273,6 +273,7 @@ def test_only_precompute_code_is_in_the_key(tmp_path):
         return out.stdout.strip()
 
     base = key_after('none', None)
-    plan_edit = ("        report('evaluating', 0.0)\n", "        report('evaluating', 0.0)  # edit\n")
+    plan_edit = ("        report('evaluating', 0.0)\n",
+                 "        report('evaluating', 0.0)  # edit\n")
     assert key_after('planner.py', plan_edit) == base
     assert key_after('triangulation.py', ('import math\n', 'import math  # edited\n')) != base

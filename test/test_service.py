@@ -115,7 +115,7 @@ def request(goals=GOALS, **kwargs):
 
 @pytest.mark.parametrize('stage', STAGES)
 def test_newer_map_supersedes_a_precompute_in_each_stage(make_service, stage):
-    """A map submitted while the previous one is in any stage replaces it; the old is never used."""
+    """A map submitted during any stage of the previous one replaces it; the old is never used."""
     service = make_service()
     gate = service.stepped.hold(stage)
     service.submit_map(PolygonSource(SQUARE, BOX))

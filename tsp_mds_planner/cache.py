@@ -61,9 +61,9 @@ def default_cache_dir() -> str:
 #: Source files whose code computes the stored arrays from the free-space rings (paths relative
 #: to the package). The rings themselves are in the key, so the code that builds them (grid
 #: conversion, inflation) need not be.
-_PRECOMPUTE_FILES = ('geometry/polygon_map.py', 'geometry/visibility.py', 'geometry/uniform_grid.py',
-                     'geometry/rings.py', 'metric/geodesic.py', 'chunked.py', 'triangulation.py',
-                     'embedding.py')
+_PRECOMPUTE_FILES = ('geometry/polygon_map.py', 'geometry/visibility.py',
+                     'geometry/uniform_grid.py', 'geometry/rings.py', 'metric/geodesic.py',
+                     'chunked.py', 'triangulation.py', 'embedding.py')
 #: Functions of the planner module that take part in the precompute (``plan`` does not).
 _PRECOMPUTE_FUNCTIONS = (TourPlanner.precompute, TourPlanner.to_arrays, TourPlanner.from_arrays,
                          planner_module.check_map_params)

@@ -173,8 +173,8 @@ class MapParams(ParamSet):
     """Parameters of the per-map precompute (geometry, metric, embedding, triangulation)."""
 
     robot_radius: float = param(
-        0.0, 'Obstacles are inflated and the boundary shrunk by this radius r (m). Relative to the '
-        'map\'s polygons (for a grid: the simplified outlines), no point of the free space is '
+        0.0, 'Obstacles are inflated and the boundary shrunk by this radius r (m). Relative to '
+        "the map's polygons (for a grid: the simplified outlines), no point of the free space is "
         'closer than r to an obstacle or the boundary, and every point at least 1.083 r from all '
         'of them is kept (edges are offset by exactly r, corners by tangent segments, two per '
         'quarter turn): a door wider than 2.17 r stays open, one narrower than 2 r closes.',
@@ -220,7 +220,7 @@ class GridParams(ParamSet):
         low=0.0)
     simplify_tolerance: float = param(
         0.05, 'Tolerance (m) of the topology-preserving simplification of the traced cell '
-        'outlines: geodesics stay within about this of the grid\'s, whatever the cell size.',
+        "outlines: geodesics stay within about this of the grid's, whatever the cell size.",
         low=0.0, high=1000.0)
 
 
@@ -229,7 +229,7 @@ class SolverParams(ParamSet):
     """Parameters of one goal-ordering request."""
 
     refine: str = param(
-        'geodesic', 'Tour refinement after the SOM: none (the paper\'s method), embedding '
+        'geodesic', "Tour refinement after the SOM: none (the paper's method), embedding "
         '(2-opt/Or-opt in R^m) or geodesic (then iterated local search on exact geodesics).',
         choices=REFINE_MODES)
     seed: int = param(0, 'Seed of every random choice of a request.', low=0, high=2**31 - 1)

@@ -310,7 +310,7 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
     small = [c.area for c in pmap.components[1:] if c.area < params.min_component_area]
     if small:
         raise InvalidParameterError(
-            f'the map has a free-space component of {min(small):g} m^2, below the parameters\' '
+            f'the map has a free-space component of {min(small):g} m^2, below '
             f'min_component_area={params.min_component_area:g}: build it with build_map')
     if pmap.num_vertices > params.max_map_vertices:
         raise InvalidMapError(f'map has {pmap.num_vertices} free-space vertices, more than '

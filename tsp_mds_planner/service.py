@@ -40,7 +40,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .cache import PrecomputeCache
-from .errors import (Cancelled, InvalidGoalsError, PlanCancelled, PlannerInputError,
+from .errors import (Cancelled, InvalidGoalsError, PlannerInputError,
                      PrecomputeCancelled, UnreachableGoalError)
 from .io.occupancy_grid import grid_to_polygons
 from .params import GridParams, MapParams, MAX_QUEUED_REQUESTS, ServiceParams, SolverParams

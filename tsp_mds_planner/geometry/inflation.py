@@ -168,4 +168,3 @@ def erode_free_space(free: BaseGeometry, radius: float, *,
     poll()
     eroded = shapely.simplify(eroded, _CLEANUP * radius, preserve_topology=True)
     return [p for p in _polygons_of(eroded) if p.area > 0.0]
-
