@@ -26,6 +26,13 @@ their YAML files. Outputs go to ``--out`` (default ``doc/benchmark``): ``results
 figures), ``results.md`` (tables), ``scaling.png`` and ``tour_*.png`` (``ablation.json`` and
 ``ablation.md`` with ``--ablation``). One progress line per instance is printed on stderr.
 
+``--real-maps`` (the map_server maps of ``--real-dir``, default ``../shared/maps/real``) and
+``--scaling`` (precompute time and peak memory of ``dense_grid(k)`` up to about 4 GiB, and the
+ready-time targets) run instead of the suite, every map in a fresh process
+(:mod:`tsp_mds_planner.bench.readiness`); their sections are merged into an existing
+``results.json`` / ``results.md`` (else written to ``readiness.json`` / ``readiness.md``), the
+memory curve into ``precompute_scaling.png``.
+
 Exit codes: 0 success, 2 bad arguments or missing maps (one ``error: ...`` line on stderr).
 """
 
@@ -36,17 +43,18 @@ import json
 from pathlib import Path
 import sys
 import time
-from typing import Sequence
+from typing import Any, Sequence
 
 from ..tools.cli import CliArgumentParser
-from .plots import plot_scaling, plot_tours, TOUR_FIGURES
-from .report import ablation_markdown, markdown, summarize, write_json, write_report
+from .plots import plot_precompute_memory, plot_scaling, plot_tours, TOUR_FIGURES
+from .report import (ablation_markdown, markdown, readiness_lines, summarize, write_json,
+                     write_report)
 from .results import InstanceResult, Report
 from .runner import Options, progress, run_ablation, run_suite, warm_up
 from .suite import (build_suite, CTU_MAPS_ENV, FULL_SUITE, Instance, MapLocations, QUICK_SUITE,
                     SuiteError)
 
-__all__ = ['benchmark', 'build_parser', 'main', 'render']
+__all__ = ['benchmark', 'build_parser', 'main', 'readiness', 'render']
 
 #: Defaults that differ with --quick: (full, quick).
 SEEDS = (20, 3)
@@ -85,6 +93,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--ablation', action='store_true',
                    help='instead of the suite, compare the embedding options (dimension, '
                         'SMACOF weights, CDT Steiner points) on the (quick) instances')
+    p.add_argument('--real-maps', action='store_true',
+                   help='instead of the suite, the real-map table: every map_server map of '
+                        '--real-dir with robot_radius 0 and 0.2, each in a fresh process '
+                        '(ready time per stage, peak RSS, PDM against LKH-3 for 50 and 200 '
+                        'goals, SGD and SMACOF)')
+    p.add_argument('--real-dir', default=None,
+                   help='map_server maps of --real-maps (default: ../shared/maps/real next to '
+                        'the source tree)')
+    p.add_argument('--scaling', action='store_true',
+                   help='instead of the suite, precompute time and peak RSS of dense_grid(k) '
+                        'in fresh processes up to about 4 GiB, and the ready-time targets '
+                        '(h2, dense_grid(35), a speckled 4000x4000 grid)')
     p.add_argument('--render', metavar='JSON', default=None,
                    help='only re-write results.md (into --out) from an existing results.json')
     return p
@@ -119,6 +139,56 @@ def benchmark(instances: Sequence[Instance], opts: Options, locations: MapLocati
     return report
 
 
+def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, Any]:
+    """Run ``--real-maps`` and / or ``--scaling``; merge them into ``out/results.json``.
+
+    The sections replace those of an existing ``results.json`` (the rest is kept) and
+    ``results.md`` is re-rendered; without one they are written to ``readiness.json`` and
+    ``readiness.md``.
+
+    Raises
+    ------
+    SuiteError
+        If ``--real-maps`` finds no map_server map in its folder.
+    """
+    from .readiness import (default_real_dir, run_precompute_scaling, run_real_maps,
+                            run_targets)
+
+    sections: dict[str, Any] = {}
+    if args.real_maps:
+        real_dir = Path(args.real_dir) if args.real_dir else default_real_dir()
+        if not real_dir.is_dir():
+            raise SuiteError(f'real maps not found at {real_dir} (shared data beside the '
+                             'repository; set --real-dir)')
+        try:
+            sections['real_maps'] = run_real_maps(real_dir, seeds=opts.seeds,
+                                                  lkh_runs=opts.lkh_runs,
+                                                  ref_runs=opts.ref_runs, progress=progress)
+        except FileNotFoundError as exc:
+            raise SuiteError(str(exc)) from None
+    if args.scaling:
+        sections['precompute_memory'] = run_precompute_scaling(progress=progress)
+        ctu = Path(args.ctu_dir) if args.ctu_dir else MapLocations.default().ctu_dir
+        sections['readiness_targets'] = run_targets(ctu, sections['precompute_memory'],
+                                                    progress=progress)
+        if opts.plots:
+            plot_precompute_memory(sections['precompute_memory'], out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = out / 'results.json'
+    if results.is_file():
+        data = json.loads(results.read_text(encoding='utf-8'))
+        data.update(sections)
+        write_json(results, data)
+        render(results, out)
+        progress(f'updated {results} and {out / "results.md"}')
+    else:
+        write_json(out / 'readiness.json', sections)
+        (out / 'readiness.md').write_text('\n'.join(readiness_lines(sections)) + '\n',
+                                          encoding='utf-8')
+        progress(f'wrote {out / "readiness.json"} and {out / "readiness.md"}')
+    return sections
+
+
 def _options(args: argparse.Namespace) -> Options:
     pick = 1 if args.quick else 0
     return Options(
@@ -151,6 +221,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         opts = _options(args)
     except ValueError as exc:
         parser.error(str(exc))
+    if args.real_maps or args.scaling:
+        try:
+            readiness(args, opts, out)
+        except SuiteError as exc:
+            parser.error(str(exc))
+        return 0
     names = [s.strip() for s in args.instances.split(',') if s.strip()]
     locations = MapLocations.default(args.maps_dir, args.ctu_dir)
     try:

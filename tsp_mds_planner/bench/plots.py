@@ -10,7 +10,7 @@ from ..planner import Tour, TourPlanner
 from .report import fmt
 from .results import InstanceResult, percent_above, Scaling
 
-__all__ = ['TOUR_FIGURES', 'plot_scaling', 'plot_tours']
+__all__ = ['TOUR_FIGURES', 'plot_precompute_memory', 'plot_scaling', 'plot_tours']
 
 DPI = 110
 #: Instances whose seed-0 tours are drawn (when they are in the run).
@@ -105,3 +105,45 @@ def plot_scaling(scaling: Scaling, out: Path) -> str:
     fig.savefig(out / 'scaling.png', dpi=DPI)
     plt.close(fig)
     return 'scaling.png'
+
+
+def plot_precompute_memory(data: dict, out: Path,
+                           name: str = 'precompute_scaling.png') -> str:
+    """Precompute time and peak RSS against map vertices, measured and fitted, as one PNG.
+
+    ``data`` is :func:`~tsp_mds_planner.bench.readiness.run_precompute_scaling`'s result;
+    returns the file name written into ``out``.
+    """
+    import numpy as np
+
+    plt = _pyplot()
+    rows = data['rows']
+    v = np.array([r['vertices'] for r in rows], float)
+    fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(11, 4.2))
+    ax_t.loglog(v, [r['seconds'] for r in rows], 'o-', label='total')
+    for stage in ('visibility_graph', 'shortest_paths', 'vertex_distances', 'MDS'):
+        ax_t.loglog(v, [max(r['stages'].get(stage, 0.0), MIN_PLOTTED_SECONDS) for r in rows],
+                    '.--', label=stage)
+    ax_m.loglog(v, [r['precompute_rss_mb'] for r in rows], 'o-', label='peak RSS')
+    if 'memory_fit' in data:
+        top = max(float(v.max()), max((e['vertices'] for e in data.get('extrapolated', [])),
+                                      default=0.0))
+        xs = np.geomspace(v.min(), top, 50)
+        t, m = data['time_fit'], data['memory_fit']
+        ax_t.loglog(xs, t['a'] * xs ** t['b'], ':', color='grey',
+                    label=f'fit V^{t["b"]:.2f}')
+        ax_m.loglog(xs, m['baseline_mb'] + m['a'] * xs ** m['b'], ':', color='grey',
+                    label=f'fit base + V^{m["b"]:.2f}')
+        ax_m.axhline(data['budget_mb'], color='red', lw=0.8,
+                     label=f'{data["budget_mb"]:.0f} MiB')
+        ax_m.axvline(data['vertices_at_budget'], color='red', lw=0.8, ls='--',
+                     label=f'{data["vertices_at_budget"]:.0f} vertices')
+    ax_t.set(xlabel='map vertices', ylabel='seconds', title='precompute time (dense_grid)')
+    ax_m.set(xlabel='map vertices', ylabel='MiB', title='peak RSS of the process')
+    for ax in (ax_t, ax_m):
+        ax.grid(True, which='both', alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=DPI)
+    plt.close(fig)
+    return name

@@ -17,8 +17,8 @@ from .results import (AblationResult, InstanceResult, PLAN_STAGES, PRECOMPUTE_ST
                       Summary)
 from .suite import PAPER_TABLE, PAPER_TBA_MEAN_PDM, REAL_INSTANCES
 
-__all__ = ['ablation_markdown', 'machine_info', 'markdown', 'summarize', 'write_json',
-           'write_report']
+__all__ = ['ablation_markdown', 'machine_info', 'markdown', 'readiness_lines', 'summarize',
+           'write_json', 'write_report']
 
 #: Targets of the planner against its peers and the seed paper.
 TARGET_GEODESIC_PDM = 1.0       # mean PDM (%) of the default mode over the suite
@@ -279,6 +279,20 @@ def _scaling_lines(report: Report) -> list[str]:
     return lines
 
 
+def readiness_lines(sections: dict[str, Any]) -> list[str]:
+    """Markdown of the fresh-process sections present in ``sections``."""
+    from .readiness import precompute_scaling_markdown, real_maps_markdown, targets_markdown
+
+    lines: list[str] = []
+    if sections.get('real_maps'):
+        lines += real_maps_markdown(sections['real_maps'])
+    if sections.get('precompute_memory'):
+        lines += precompute_scaling_markdown(sections['precompute_memory'])
+    if sections.get('readiness_targets'):
+        lines += targets_markdown(sections['readiness_targets'])
+    return lines
+
+
 def markdown(report: Report) -> str:
     """Markdown of a report: the three tables, summary, targets, scaling and figures."""
     res = report.instances
@@ -305,6 +319,7 @@ def markdown(report: Report) -> str:
     lines += ['']
     lines += _summary_lines(report)
     lines += _scaling_lines(report)
+    lines += readiness_lines(report.readiness)
     if report.figures:
         lines += ['', '## Tours', ''] + [f'![{f}]({f})' for f in report.figures]
     return '\n'.join(lines) + '\n'

@@ -14,12 +14,15 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    'PLAN_STAGES', 'PRECOMPUTE_STAGES', 'AblationResult', 'AblationRow', 'CtuPrecompute',
-    'GoalScaling', 'GoalScalingRow', 'InstanceResult', 'ModeResult', 'PeerResult', 'PlanRun',
+    'PLAN_STAGES', 'PRECOMPUTE_STAGES', 'READINESS_SECTIONS', 'AblationResult', 'AblationRow',
+    'CtuPrecompute', 'GoalScaling', 'GoalScalingRow', 'InstanceResult', 'ModeResult',
+    'PeerResult', 'PlanRun',
     'PrecomputeScaling', 'PrecomputeScalingRow', 'Reference', 'Report', 'Scaling', 'Summary',
     'TimedTour', 'percent_above',
 ]
 
+#: Keys of ``results.json`` written by ``--real-maps`` / ``--scaling`` (fresh processes).
+READINESS_SECTIONS = ('real_maps', 'precompute_memory', 'readiness_targets')
 #: Timed stages of a precompute (``TourPlanner.timings``) and of a request (``Tour.timings``).
 PRECOMPUTE_STAGES = ('visibility_graph', 'shortest_paths', 'CDT', 'vertex_distances', 'MDS')
 PLAN_STAGES = ('lifting', 'som', 'goal_distances', 'refinement', 'evaluation')
@@ -396,6 +399,9 @@ class Report:
     scaling: Scaling | None = None
     figures: list[str] = field(default_factory=list)
     total_seconds: float = math.nan
+    #: Fresh-process sections (plain JSON data of :mod:`tsp_mds_planner.bench.readiness`),
+    #: keyed as in :data:`READINESS_SECTIONS`; a missing key was not measured.
+    readiness: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON object of ``results.json``."""
@@ -403,6 +409,7 @@ class Report:
                                'options': dict(self.options)}
         if self.scaling is not None:
             out['scaling'] = self.scaling.to_dict()
+        out.update({k: self.readiness[k] for k in READINESS_SECTIONS if k in self.readiness})
         out.update({'summary': self.summary.to_dict(), 'figures': list(self.figures),
                     'total_seconds': self.total_seconds,
                     'instances': [r.to_dict() for r in self.instances]})
@@ -417,7 +424,8 @@ class Report:
                    instances=[InstanceResult.from_dict(r) for r in data['instances']],
                    summary=summary, scaling=Scaling.from_dict(scaling) if scaling else None,
                    figures=list(data.get('figures', [])),
-                   total_seconds=float(data.get('total_seconds', math.nan)))
+                   total_seconds=float(data.get('total_seconds', math.nan)),
+                   readiness={k: data[k] for k in READINESS_SECTIONS if k in data})
 
 
 @dataclass
