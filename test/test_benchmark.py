@@ -1,6 +1,7 @@
 """Tests of ``tsp_mds_benchmark`` on a tiny suite (in-process) and of the synthetic maps."""
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -8,8 +9,9 @@ import pytest
 
 from conftest import CTU_DIR, CTU_SKIP_REASON, ctu_map, REPO
 from tsp_mds_planner import load_map, PolygonMap, TourPlanner
-from tsp_mds_planner.bench import cli, peers, runner
-from tsp_mds_planner.bench.plots import plot_scaling
+from tsp_mds_planner.bench import cli, peers, probe, readiness, runner
+from tsp_mds_planner.bench import report as bench_report
+from tsp_mds_planner.bench.plots import plot_precompute_memory, plot_scaling
 from tsp_mds_planner.bench.results import (InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES,
                                            Report, Scaling)
 from tsp_mds_planner.bench.report import summarize
@@ -249,3 +251,125 @@ def test_render_of_a_broken_file_is_a_one_line_error(tmp_path, capsys):
     assert exc.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f'error: {bad}: cannot render')
+
+
+# --------------------------------------------------------------------------------------------
+# Fresh-process measurements (real maps, precompute memory, ready-time targets)
+
+REAL_DIR = REPO / '..' / 'shared' / 'maps' / 'real'
+REAL_SKIP_REASON = f'real map_server maps not found at {REAL_DIR} (shared data beside the repo)'
+
+
+@pytest.fixture(scope='module')
+def real_small(tmp_path_factory):
+    """The real-map suite on one small map (a folder linking tb3_world), 12 goals, r = 0.2."""
+    pytest.importorskip('elkai')
+    yaml_file = REAL_DIR / 'tb3_world.yaml'
+    if not yaml_file.is_file():
+        pytest.skip(REAL_SKIP_REASON)
+    folder = tmp_path_factory.mktemp('real')
+    for name in ('tb3_world.yaml', 'tb3_world.pgm'):
+        (folder / name).symlink_to((REAL_DIR / name).resolve())
+    return readiness.run_real_maps(folder, radii=(0.2,), goals=(12,), seeds=1, ref_runs=1)
+
+
+def test_real_map_rows_hold_conversion_stages_memory_and_quality(real_small):
+    """A real-map row has the grid figures, every ready stage, its peak RSS and PDM per mode."""
+    (row,) = real_small['rows']
+    assert row['map'] == 'tb3_world' and row['robot_radius'] == 0.2
+    assert row['raw_vertices'] > row['grid_vertices'] >= 3
+    assert row['components'] >= 1 and row['vertices'] >= 3
+    assert {'map_read', 'grid_conversion', 'inflation', *PRECOMPUTE_STAGES} == set(row['stages'])
+    assert row['ready_s'] == pytest.approx(sum(row['stages'].values()))
+    assert row['peak_rss_mb'] >= row['precompute_rss_mb'] >= row['baseline_rss_mb'] > 0
+    (plan,) = row['plans']
+    assert plan['n'] == 12 and plan['ref'] <= plan['ref_lkh'] + 1e-9
+    assert set(plan['methods']) == {'sgd', 'smacof'}
+    for method in plan['methods'].values():
+        assert set(method) == set(REFINE_MODES)
+        for mode in method.values():
+            assert mode['pdm'] >= mode['pdb'] >= -1e-9
+    assert set(row['stress']) == {'sgd', 'smacof'}
+
+
+def test_real_map_markdown_has_tables_and_target_line(real_small):
+    """The real-map section renders both tables and a met / NOT met target line."""
+    text = '\n'.join(bench_report.readiness_lines({'real_maps': real_small}))
+    assert '| tb3_world | 384x384 @ 0.05 m | 0.2 |' in text
+    assert 'LKH-3 PD / T' in text and 'stress smacof' in text
+    assert re.search(r'Target: every real map ready ≤ 3 s .*: (met|\*\*NOT met\*\*)', text)
+
+
+def test_readiness_sections_merge_into_results_json(real_small, tmp_path, monkeypatch):
+    """--real-maps adds its section to results.json and results.md and keeps the rest."""
+    if not (REPO / 'doc' / 'benchmark' / 'results.json').is_file():
+        pytest.skip('no committed results.json to merge into')
+    shutil.copy(REPO / 'doc' / 'benchmark' / 'results.json', tmp_path / 'results.json')
+    before = json.loads((tmp_path / 'results.json').read_text())
+    monkeypatch.setattr(readiness, 'run_real_maps', lambda *a, **k: real_small)
+    assert cli.main(['--real-maps', '--real-dir', str(tmp_path), '--out', str(tmp_path)]) == 0
+    after = json.loads((tmp_path / 'results.json').read_text())
+    assert after['real_maps'] == json.loads(json.dumps(real_small))
+    assert after['instances'] == before['instances']
+    assert '## Real maps (map_server)' in (tmp_path / 'results.md').read_text()
+
+
+def test_missing_real_maps_give_a_one_line_error(tmp_path, capsys):
+    """--real-maps with a missing folder exits 2 with one error line naming it."""
+    with pytest.raises(SystemExit) as exc:
+        cli.main(['--real-maps', '--real-dir', str(tmp_path / 'none'), '--out', str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert 'real maps not found' in err[-1] and 'none' in err[-1]
+
+
+def test_precompute_scaling_stops_after_a_slow_run_and_plots(tmp_path):
+    """A run over the time bound stops the curve; the rest is listed as not run."""
+    data = readiness.run_precompute_scaling(sizes=(2, 3), stop_seconds=0.0)
+    assert [r['k'] for r in data['rows']] == [2]
+    assert data['rows'][0]['vertices'] == 4 * 2 * 2 + 4
+    assert data['skipped'][0]['k'] == 3 and 'previous run' in data['skipped'][0]['why']
+    text = '\n'.join(readiness.precompute_scaling_markdown(data))
+    assert '| 2 | 20 |' in text and 'Not run: k=3' in text
+    assert plot_precompute_memory(data, tmp_path) == 'precompute_scaling.png'
+    assert (tmp_path / 'precompute_scaling.png').stat().st_size > 0
+
+
+def test_power_fit_recovers_a_power_law():
+    """The fit used to extrapolate time and memory recovers a and b of y = a x^b."""
+    x = [100.0, 200.0, 400.0, 800.0]
+    a, b = readiness._power_fit(x, [3e-4 * v ** 2.5 for v in x])
+    assert a == pytest.approx(3e-4) and b == pytest.approx(2.5)
+
+
+def test_speckled_grid_is_rejected_then_converted_without_specks():
+    """Speckle over max_map_vertices is rejected; dropped as noise, the grid converts."""
+    rejected = probe._noisy_grid({'size': 200, 'speckle': 0.02, 'seed': 1,
+                                  'max_map_vertices': 100})
+    assert rejected['outcome'].startswith('rejected:')
+    assert 'max_map_vertices=100' in rejected['outcome']
+    converted = probe._noisy_grid({'size': 200, 'speckle': 0.02, 'seed': 1,
+                                   'max_map_vertices': 100, 'min_obstacle_area': 0.01})
+    assert converted['outcome'].startswith('converted:')
+    assert np.array_equal(probe.noisy_grid(50, 0.1, 3), probe.noisy_grid(50, 0.1, 3))
+
+
+def test_failed_probe_raises_with_the_child_error():
+    """A probe whose child fails raises ProbeError carrying the child's last error line."""
+    with pytest.raises(probe.ProbeError, match='unknown probe kind'):
+        probe.run_probe({'kind': 'nothing'})
+
+
+def test_ablation_compares_smacof_on_every_refine_mode(tmp_path):
+    """--ablation has a SMACOF variant and reports stress and every refine mode's PDM."""
+    pytest.importorskip('elkai')
+    assert runner.ABLATION_VARIANTS['SMACOF'] == {'mds_method': 'smacof'}
+    locations = MapLocations.default(MAPS, tmp_path)
+    instances = build_suite(['corridors_40'], locations)
+    result = runner.run_ablation(instances, runner.Options(seeds=1, ref_runs=1), locations)
+    (row,) = result.rows
+    for variant in row.variants.values():
+        assert {*REFINE_MODES, 'stress', 'precompute_seconds'} <= set(variant)
+        assert 0 < variant['stress'] < 1
+    text = bench_report.ablation_markdown(result)
+    assert 'SMACOF' in text and 'Normalized stress' in text

@@ -30,7 +30,7 @@ from .suite import _source_root
 __all__ = [
     'DEFAULT_RADII', 'MEMORY_BUDGET_MB', 'REAL_GOALS', 'SCALING_SIZES', 'default_real_dir',
     'precompute_scaling_markdown', 'real_maps_markdown', 'run_precompute_scaling',
-    'run_real_maps', 'run_targets', 'targets_markdown',
+    'run_real_maps', 'run_targets', 'targets_markdown', 'warm_cache',
 ]
 
 #: Robot radii (m) of the real-map table.
@@ -55,9 +55,12 @@ TARGET_NOISY_SECONDS = 10.0
 NOISY_SIZE = 4000
 NOISY_SPECKLE = 0.02
 NOISY_SEED = 0
-#: A noisy-grid variant whose speckle (single 0.05 m cells, 0.0025 m^2) is dropped as noise.
-NOISY_MIN_OBSTACLE_AREA = 0.01
+#: A noisy-grid variant whose speckle (clusters of up to 20 cells of 0.0025 m^2) is dropped as
+#: noise, so that the grid is converted rather than rejected.
+NOISY_MIN_OBSTACLE_AREA = 0.05
 DENSE_TARGET_K = 35
+#: dense_grid size of the throw-away probe that fills numba's cache.
+WARM_K = 2
 H2_MAP = Path('yaml') / 'h2.yaml'
 
 Progress = Callable[[str], None]
@@ -70,6 +73,11 @@ def default_real_dir(root: Path | None = None) -> Path:
 
 def _quiet(_: str) -> None:
     pass
+
+
+def warm_cache() -> None:
+    """Run one tiny probe so that numba has written its cache before any measured process."""
+    run_probe({'kind': 'dense_grid', 'k': WARM_K})
 
 
 def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
@@ -86,6 +94,7 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
     paths = sorted(Path(real_dir).glob('*.yaml'))
     if not paths:
         raise FileNotFoundError(f'no map_server YAML files in {real_dir}')
+    warm_cache()
     rows = []
     for path in paths:
         for radius in radii:
@@ -126,6 +135,7 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
     count at which the peak reaches ``budget_mb``; time likewise up to
     :data:`SCALING_EXTRAPOLATE_VERTICES`.
     """
+    warm_cache()
     rows: list[dict[str, Any]] = []
     skipped = []
     for k in sizes:

@@ -326,18 +326,25 @@ def markdown(report: Report) -> str:
 
 
 def ablation_markdown(ablation: AblationResult) -> str:
-    """Markdown table of an ablation."""
+    """Markdown tables of an ablation: PDM of every refine mode, then stress and precompute."""
     labels = list(ablation.means)
     lines = ['## Embedding options (ablation)', '',
-             f'PDM (%) of refine=none / refine=geodesic over {ablation.seeds} seeds, against '
-             'LKH-3; precompute in seconds.', '',
+             'PDM (%) of refine=' + ' / '.join(REFINE_MODES) + f' over {ablation.seeds} '
+             'seeds, against LKH-3.', '',
              '| Problem | n | ' + ' | '.join(labels) + ' |',
              '|---|---:|' + '---|' * len(labels)]
     rows = [(r.name, str(r.n), r.variants) for r in ablation.rows]
     rows.append(('**mean**', '', ablation.means))
     for name, n, variants in rows:
         lines.append(f'| {name} | {n} | ' + ' | '.join(
-            f'{v["none"]:.2f} / {v["geodesic"]:.2f} ({v["precompute_seconds"]:.2f} s)'
+            ' / '.join(f'{v[m]:.2f}' for m in REFINE_MODES)
+            for v in (variants[k] for k in labels)) + ' |')
+    lines += ['', 'Normalized stress of the embedding (precompute in seconds).', '',
+              '| Problem | n | ' + ' | '.join(labels) + ' |',
+              '|---|---:|' + '---|' * len(labels)]
+    for name, n, variants in rows:
+        lines.append(f'| {name} | {n} | ' + ' | '.join(
+            f'{v["stress"]:.4f} ({v["precompute_seconds"]:.2f} s)'
             for v in (variants[k] for k in labels)) + ' |')
     return '\n'.join(lines) + '\n'
 

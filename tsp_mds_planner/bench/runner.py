@@ -48,9 +48,11 @@ FIT_FLOOR_SECONDS = 2e-3
 PAPER_MATCH_RTOL = 1e-3
 PAPER_MATCH_ROUNDING = 0.05
 
-#: Map-parameter variants of ``--ablation``: embedding dimension, SMACOF weights, Steiner points.
+#: Map-parameter variants of ``--ablation``: embedding method and dimension, stress weights,
+#: Steiner points.
 ABLATION_VARIANTS: dict[str, dict[str, Any]] = {
-    'default (m=10)': {},
+    'default (SGD, m=10)': {},
+    'SMACOF': {'mds_method': 'smacof'},
     'm=5': {'embedding_dim': 5},
     'weights d^-1': {'mds_weight_exponent': 1.0},
     'Steiner 25 deg': {'cdt_min_angle': 25.0},
@@ -297,7 +299,7 @@ def run_suite(instances: Sequence[Instance], opts: Options, locations: MapLocati
 
 def run_ablation(instances: Sequence[Instance], opts: Options,
                  locations: MapLocations) -> AblationResult:
-    """PDM of refine=none and refine=geodesic and precompute time per embedding variant."""
+    """Stress, precompute time and the PDM of every refine mode per embedding variant."""
     rows = []
     for i, inst in enumerate(instances, start=1):
         pmap, _ = load_suite_map(locations.path(inst.map_file))
@@ -308,16 +310,17 @@ def run_ablation(instances: Sequence[Instance], opts: Options,
         for label, overrides in ABLATION_VARIANTS.items():
             planner = TourPlanner.precompute(pmap, MapParams(**overrides))
             out = {'precompute_seconds': planner.precompute_seconds, 'stress': planner.stress}
-            for mode in ('none', 'geodesic'):
+            for mode in REFINE_MODES:
                 lengths = [planner.plan(inst.goals, SolverParams(refine=mode, seed=s)).length
                            for s in range(opts.seeds)]
                 out[mode] = percent_above(float(np.mean(lengths)), ref)
             row.variants[label] = out
         rows.append(row)
         progress(f'[ablation {i}/{len(instances)}] {inst.name}: ' + ', '.join(
-            f'{k} none {v["none"]:.2f} % geo {v["geodesic"]:.2f} %'
+            f'{k} stress {v["stress"]:.4f} ' + ' '.join(f'{m} {v[m]:.2f} %'
+                                                        for m in REFINE_MODES)
             for k, v in row.variants.items()))
     means = {label: {key: float(np.mean([r.variants[label][key] for r in rows]))
-                     for key in ('none', 'geodesic', 'precompute_seconds')}
+                     for key in (*REFINE_MODES, 'stress', 'precompute_seconds')}
              for label in ABLATION_VARIANTS}
     return AblationResult(seeds=opts.seeds, rows=rows, means=means)
