@@ -10,6 +10,8 @@ operating system gives the parent when it is reaped) right after the precompute
 * ``{'kind': 'map_server', 'path': ..., 'robot_radius': r, 'goals': [50, 200], ...}``: read
   and convert a map_server map, build the (inflated) map, precompute, then plan goal sets drawn
   in the largest free-space component and solve them with LKH-3 for the reference;
+* ``{'kind': 'map_file', 'path': ...}``: the same for any other map file (read with
+  :func:`~tsp_mds_planner.io.map_files.load_map`, e.g. a CTU map);
 * ``{'kind': 'dense_grid', 'k': k, 'max_map_vertices': v}``: precompute ``dense_grid(k)``;
 * ``{'kind': 'noisy_grid', 'size': s, 'speckle': p, 'seed': seed, 'min_obstacle_area': a}``: an
   ``s`` x ``s`` free grid with a fraction ``p`` of occupied cells (seeded), converted or
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['ProbeError', 'run_probe', 'probe']
+__all__ = ['NOISY_GRID_RESOLUTION', 'ProbeError', 'noisy_grid', 'probe', 'run_probe']
 
 #: ``ru_maxrss`` is in KiB on Linux.
 _RSS_UNIT_MB = 1.0 / 1024.0
