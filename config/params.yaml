@@ -9,7 +9,7 @@
     # --- map and frames -------------------------------------------------------------------
     frame_id: map              # map frame when a map's header.frame_id is empty (map-dependent)
     robot_radius: 0.0          # m, >= 0: obstacles inflated, boundary shrunk (map-dependent)
-    max_map_vertices: 5000     # maps with more free-space vertices are rejected (map-dependent)
+    max_map_vertices: 11000    # maps with more free-space vertices are rejected (map-dependent)
     min_component_area: 0.0    # m^2: smaller free-space components are dropped (map-dependent)
     # --- embedding (multidimensional scaling of geodesic distances) ------------------------
     embedding_dim: 10          # dimension m of the embedding, 2..32 (map-dependent)

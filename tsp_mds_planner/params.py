@@ -180,7 +180,10 @@ class MapParams(ParamSet):
         'quarter turn): a door wider than 2.17 r stays open, one narrower than 2 r closes.',
         low=0.0, high=1000.0)
     max_map_vertices: int = param(
-        5000, 'Maps with more free-space vertices are rejected.', low=3, high=1_000_000)
+        11000, 'Maps with more free-space vertices are rejected. Precompute time and peak '
+        'memory grow as V^2 on maps whose vertices are nearly all reflex: about 16 s and 0.9 GiB '
+        'at 5000 vertices, 150 s and 3.6 GiB at 11000 (a 4 GiB peak near 12000); maps with '
+        'fewer reflex vertices need less.', low=3, high=1_000_000)
     min_component_area: float = param(
         0.0, 'Free-space components smaller than this (m^2) are dropped (the largest is always '
         'kept), so specks do not burden the embedding or reject goals.', low=0.0)

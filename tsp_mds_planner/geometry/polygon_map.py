@@ -19,6 +19,7 @@ from shapely.geometry import LinearRing, MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
 from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
+from ..params import MapParams
 from .inflation import erode_free_space
 
 # Relative tolerance of the turn test that classifies vertices as reflex.
@@ -103,7 +104,8 @@ class PolygonMap:
 
     @classmethod
     def from_rings(cls, boundary: Sequence, obstacles: Sequence = (), *,
-                   robot_radius: float = 0.0, max_map_vertices: int = 5000,
+                   robot_radius: float = 0.0,
+                   max_map_vertices: int = MapParams.max_map_vertices,
                    min_component_area: float = 0.0, frame_id: str = 'map',
                    cancelled: Callable[[], bool] | None = None) -> 'PolygonMap':
         """Validate the rings and build the free space.
