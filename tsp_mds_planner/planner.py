@@ -2,8 +2,8 @@
 
 :meth:`TourPlanner.precompute` does the expensive part once per map (geodesic metric, vertex
 distance matrix, SMACOF embedding per free-space component, CDT); :meth:`TourPlanner.plan`
-answers a request: lift the goals, order them with the ring SOM, refine, and evaluate the closed
-tour with exact geodesics.
+answers a request: lift the goals, order them with the ring SOM, refine, and evaluate the tour
+(closed, open or to a fixed end) with exact geodesics.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from .embedding import embed, Embedding
-from .errors import (InvalidArraysError, InvalidMapError, InvalidParameterError,
-                     PrecomputeCancelled)
+from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
+                     InvalidParameterError, PrecomputeCancelled, UnreachableGoalError)
 from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
 from .params import MapParams, SolverParams
@@ -53,25 +53,32 @@ def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
 
 @dataclass(frozen=True, eq=False)
 class Tour:
-    """A planned closed tour.
+    """A planned tour: closed (back to its start), open or with a fixed end.
 
     Attributes
     ----------
     order:
-        Indices into the request's goals in visiting order, starting with 0, each planned goal
-        once.
+        Indices into the request's goals in visiting order, each planned goal once; without a
+        ``start`` it begins with goal 0, the start.
     goals:
         (n, 2) goal positions as used (snapped where ``snap_tolerance`` moved them).
     skipped:
         Indices of the goals left out because they are not reachable from goal 0
         (``unreachable_goals: skip``); empty otherwise.
     length:
-        Exact geodesic length of the closed tour.
+        Exact geodesic length of what is driven: back to the start for ``'closed'``, up to the
+        last goal for ``'open'``, up to ``end`` for ``'fixed'``.
     path:
-        (k, 2) collision-free closed polyline: goal, intermediate vertices, goal, ..., goal 0.
+        (k, 2) collision-free polyline from the start (``start`` or goal 0) through the goals
+        in ``order`` with the intermediate vertices, ending at the start, the last goal or
+        ``end``.
     timings:
         Seconds per planning step: ``lifting``, ``som``, ``goal_distances`` (the exact goal
         matrix, geodesic mode only), ``refinement`` and ``evaluation`` (exact length and path).
+    end_mode:
+        ``'closed'``, ``'open'`` or ``'fixed'``.
+    start, end:
+        (2,) start and end points as used (snapped), or None where not given.
     """
 
     order: np.ndarray
@@ -81,6 +88,9 @@ class Tour:
     timings: dict = field(default_factory=dict)
     som_epochs: int = 0
     skipped: tuple[int, ...] = ()
+    end_mode: str = 'closed'
+    start: np.ndarray | None = None
+    end: np.ndarray | None = None
 
     @property
     def plan_seconds(self) -> float:
@@ -230,21 +240,47 @@ class TourPlanner:
         """Positions of free points in R^m (barycentric in their CDT triangle)."""
         return self.triangulation.lift(goals, self.vertex_coords)
 
-    def plan(self, goals, params: SolverParams = SolverParams(), *,
+    def plan(self, goals, params: SolverParams = SolverParams(), *, start=None,
+             end_mode: str = 'closed', end=None,
              progress: PlanProgress | None = None,
              cancelled: Callable[[], bool] | None = None) -> Tour:
-        """Order the goals into a short closed tour starting at goal 0.
+        """Order the goals into a short tour from the start.
 
-        ``progress(step, fraction, best_length)`` reports the steps of :data:`PLAN_STEPS`
-        (``best_length`` is NaN until the refinement knows one); ``cancelled()`` is polled
-        inside the ordering and the refinement and raises
-        :class:`~.errors.PlanCancelled`. Raises :class:`~.errors.InvalidGoalsError` (or its
-        subclass :class:`~.errors.UnreachableGoalError`) for goals that cannot be used.
+        Parameters
+        ----------
+        goals:
+            (n, 2) goal positions.
+        params:
+            Solver parameters.
+        start:
+            ``[x, y]`` where the tour begins (an extra point, not a goal); default: goal 0.
+        end_mode:
+            ``'closed'`` returns to the start, ``'open'`` ends at whichever goal makes the
+            path shortest, ``'fixed'`` ends at ``end``. Every refine mode optimizes that
+            objective.
+        end:
+            ``[x, y]`` where a ``'fixed'`` tour ends; only with ``end_mode='fixed'``.
+        progress:
+            ``progress(step, fraction, best_length)`` reports the steps of :data:`PLAN_STEPS`
+            (``best_length`` is NaN until the refinement knows one; with an open or fixed end
+            it is the search's objective, which includes a constant offset).
+        cancelled:
+            Polled inside the ordering and the refinement; raises
+            :class:`~.errors.PlanCancelled`.
+
+        Raises
+        ------
+        InvalidParameterError
+            For an unknown ``end_mode`` or an ``end`` that does not fit it.
+        InvalidGoalsError
+            For goals, start or end that cannot be used (its subclass
+            :class:`~.errors.UnreachableGoalError` for ones in another part of the free space).
         """
         def report(step: str, fraction: float, best: float = float('nan')) -> None:
             if progress is not None:
                 progress(step, fraction, best)
 
+        check_end_mode(end_mode, end)
         t0 = time.perf_counter()
         checked = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
                                           max_goals=params.max_goals,
@@ -253,7 +289,13 @@ class TourPlanner:
         kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
         pts = checked.points[kept]
         n = len(pts)
-        lifted = self.lift(pts)
+        extra = [self._check_point(name, point, params, checked.component)
+                 for name, point in (('start', start), ('end', end)) if point is not None]
+        # Cities of the search: the goals, then the start and the end where given.
+        cities = np.vstack([pts, *extra]) if extra else pts
+        first = n if start is not None else 0
+        last = len(cities) - 1 if end is not None else -1
+        lifted = self.lift(cities)
         timings = {'lifting': time.perf_counter() - t0}
 
         t0 = time.perf_counter()
@@ -263,41 +305,159 @@ class TourPlanner:
                                   learning_rate=params.som_learning_rate,
                                   gain_decay=params.som_gain_decay,
                                   max_epochs=params.som_max_epochs, cancelled=cancelled)
+        if end_mode == 'closed':
+            order = np.roll(order, -int(np.flatnonzero(order == first)[0]))
+        else:
+            order = cut_ring(order, first, last, lambda a, b: np.linalg.norm(
+                lifted[a] - lifted[b], axis=-1))
         timings['som'] = time.perf_counter() - t0
         report('refining', 0.0)
 
         t0 = time.perf_counter()
         goal_dist = None
-        if params.refine != 'none' and n > 3:
+        if params.refine != 'none' and len(cities) > 3:
             k = params.geodesic_neighbours
             emb_dist = cdist(lifted, lifted)
-            order = improve_tour(order, nearest_neighbours(emb_dist, k), emb_dist,
-                                 seed=params.seed, cancelled=cancelled)
+            order = _improve(order, emb_dist, first, last, end_mode, k, seed=params.seed,
+                             cancelled=cancelled)
             if params.refine == 'geodesic':
                 # The exact goal matrix is cheaper than evaluating pairs lazily in the search
                 # (see local_search); it also gives exact candidate neighbours.
                 t1 = time.perf_counter()
-                ps = self.metric.point_set(pts)
+                ps = self.metric.point_set(cities)
                 goal_dist = self.metric.distance_matrix(ps)
                 timings['goal_distances'] = time.perf_counter() - t1
                 kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
-                order = improve_tour(order, nearest_neighbours(goal_dist, k), goal_dist,
-                                     kicks=kicks, seed=params.seed, cancelled=cancelled,
-                                     progress=lambda f, best: report('refining', f, best))
+                order = _improve(order, goal_dist, first, last, end_mode, k, kicks=kicks,
+                                 seed=params.seed, cancelled=cancelled,
+                                 progress=lambda f, best: report('refining', f, best))
         timings['refinement'] = time.perf_counter() - t0 - timings.get('goal_distances', 0.0)
 
         t0 = time.perf_counter()
         report('evaluating', 0.0)
+        closed = end_mode == 'closed'
         if goal_dist is not None:
-            length = tour_length(goal_dist, order)
-            path = self.metric.tour_path(ps, order.tolist())
+            length = (tour_length(goal_dist, order) if closed
+                      else float(goal_dist[order[:-1], order[1:]].sum()))
+            path = self.metric.tour_path(ps, order.tolist(), closed=closed)
         else:
-            legs, path = self.metric.closed_tour(pts, order)
+            legs, path = self.metric.closed_tour(cities, order, closed=closed)
             length = float(legs.sum())
         timings['evaluation'] = time.perf_counter() - t0
-        return Tour(order=kept[np.asarray(order, dtype=np.int64)], goals=checked.points,
+        goal_order = order[order < n]
+        return Tour(order=kept[np.asarray(goal_order, dtype=np.int64)], goals=checked.points,
                     length=length, path=path, timings=timings, som_epochs=epochs,
-                    skipped=tuple(int(i) for i in checked.skipped))
+                    skipped=tuple(int(i) for i in checked.skipped), end_mode=end_mode,
+                    start=None if start is None else cities[first].copy(),
+                    end=None if end is None else cities[last].copy())
+
+    def _check_point(self, name: str, point, params: SolverParams,
+                     component: int) -> np.ndarray:
+        """The start or end as a free point of the goals' component (snapped like goals)."""
+        try:
+            p = np.array(point, dtype=float)
+        except (TypeError, ValueError):
+            p = np.empty(0)
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise InvalidGoalsError(f'{name} must be an [x, y] pair of finite numbers')
+        try:
+            checked = self.map.validate_goals(p[None], snap_tolerance=params.snap_tolerance)
+        except InvalidGoalsError:
+            how = (f' (beyond snap_tolerance={params.snap_tolerance:g})'
+                   if params.snap_tolerance > 0 else '')
+            raise InvalidGoalsError(
+                f'{name} ({p[0]:g}, {p[1]:g}) is outside the free space{how}') from None
+        if checked.component != component:
+            raise UnreachableGoalError(
+                f'{name} ({p[0]:g}, {p[1]:g}) is not reachable from the goals (it lies in a '
+                f'different connected part of the free space)')
+        return checked.points[0]
+
+
+#: Ways a tour may end, see :meth:`TourPlanner.plan`.
+END_MODES = ('closed', 'open', 'fixed')
+
+
+def check_end_mode(end_mode: str, end) -> None:
+    """Refuse an unknown ``end_mode``, a ``'fixed'`` one without ``end``, or ``end`` with
+    another mode."""
+    if end_mode not in END_MODES:
+        raise InvalidParameterError(
+            f'end_mode must be one of {", ".join(map(repr, END_MODES))}, got {end_mode!r}')
+    if end_mode == 'fixed' and end is None:
+        raise InvalidParameterError("end_mode 'fixed' needs an end point")
+    if end_mode != 'fixed' and end is not None:
+        raise InvalidParameterError(f"an end point needs end_mode 'fixed', not {end_mode!r}")
+
+
+def cut_ring(ring: np.ndarray, first: int, last: int,
+             leg: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+    """The shortest path from ``first`` (to ``last`` if >= 0) made from a ring of cities.
+
+    ``first`` and ``last`` are taken out of the ring, the rest is cut open between two ring
+    neighbours and run in either direction; the cut and direction with the shortest path under
+    ``leg(a, b)`` (distances of index arrays, broadcasting) win.
+    """
+    ring = np.asarray(ring, dtype=np.int64)
+    rest = ring[(ring != first) & (ring != last)]
+    tail = [last] if last >= 0 else []
+    if not len(rest):
+        return np.array([first, *tail], dtype=np.int64)
+    nxt = np.roll(rest, -1)
+    inner = leg(rest, nxt)  # inner[i]: rest[i] -> rest[i + 1], the leg a cut removes
+    # Forward: first -> rest[i + 1] ... rest[i] (-> last); backward: first -> rest[i] ...
+    forward = leg(first, nxt) - inner
+    backward = leg(first, rest) - inner
+    if last >= 0:
+        forward = forward + leg(rest, last)
+        backward = backward + leg(nxt, last)
+    best = int(np.argmin(np.concatenate([forward, backward])))
+    path = np.roll(rest, -(best % len(rest) + 1))
+    if best >= len(rest):
+        path = path[::-1]
+    return np.concatenate([[first], path, tail]).astype(np.int64)
+
+
+def end_matrix(dist: np.ndarray, first: int, last: int) -> np.ndarray:
+    """``dist`` with a dummy city appended whose ring neighbours must be the path's ends.
+
+    A closed tour through the cities and the dummy (index ``len(dist)``) under this matrix is
+    a path from ``first`` through every city, to ``last`` if ``last >= 0`` (a fixed end), else
+    to any city (an open end), plus a constant. Open end: the dummy costs 0 to every city and
+    every other leg at ``first`` costs ``big`` more, so ``first`` is next to the dummy. Fixed
+    end: the dummy costs 0 to ``first`` and ``last`` and ``big`` to every other city.
+    """
+    c = len(dist)
+    # Any path costs at most (c - 1) max(dist); a tour breaking the rule pays big once more,
+    # so big above c max(dist) makes every such tour longer than every valid one. It is kept
+    # this small (not "huge") so the search's length sums keep their precision.
+    big = (c + 1) * float(np.max(dist, initial=0.0)) + 1.0
+    out = np.zeros((c + 1, c + 1))
+    out[:c, :c] = dist
+    if last < 0:
+        out[first, :c] += big
+        out[:c, first] += big
+        out[first, first] = 0.0
+    else:
+        out[c, :c] = out[:c, c] = big
+        out[c, [first, last]] = out[[first, last], c] = 0.0
+        out[c, c] = 0.0
+    return out
+
+
+def _improve(order: np.ndarray, dist: np.ndarray, first: int, last: int, end_mode: str,
+             k: int, **search) -> np.ndarray:
+    """Local search on the tour or path ``order`` (starting at ``first``) for its objective."""
+    if end_mode == 'closed':
+        return improve_tour(order, nearest_neighbours(dist, k), dist, **search)
+    dummy = len(dist)
+    aug = end_matrix(dist, first, last)
+    tour = improve_tour(np.append(order, dummy), nearest_neighbours(aug, k), aug, **search)
+    if tour[-1] != dummy:  # the dummy is next to the start: run the ring the other way
+        tour = np.concatenate([tour[:1], tour[1:][::-1]])
+    if tour[-1] != dummy or (last >= 0 and tour[-2] != last):
+        raise AssertionError('the local search broke the path ends')  # cannot happen
+    return tour[:-1]
 
 
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:

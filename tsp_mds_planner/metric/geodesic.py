@@ -704,15 +704,22 @@ class GeodesicMetric:
         via = ps.vis_len[lo:hi] + self.reflex_dist[ps.vis_idx[lo:hi], last]
         return int(ps.vis_idx[lo + int(np.argmin(via))])
 
-    def closed_tour(self, points: np.ndarray, order) -> tuple[np.ndarray, np.ndarray]:
+    def closed_tour(self, points: np.ndarray, order, *,
+                    closed: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Exact leg lengths and the full path of the closed tour ``order`` through ``points``.
 
         Cheaper than a full :meth:`point_set` when only the tour is needed: legs whose straight
         segment is free cost one segment test; only the endpoints of the others are prepared.
+        With ``closed=False`` the leg back to the first point is left out (an open path).
         """
         pts = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
         order = np.asarray(order, dtype=np.int64)
         nxt = np.roll(order, -1)
+        first = order[:1]
+        if not closed:
+            order, nxt = order[:-1], nxt[:-1]
+            if not len(order):
+                return np.zeros(0), pts[first].copy()
         cones = self.index.point_cones(pts)
         direct = self.index.segments_free(pts[order], pts[nxt], cones[order], cones[nxt])
         legs = np.linalg.norm(pts[order] - pts[nxt], axis=1)
@@ -723,9 +730,9 @@ class GeodesicMetric:
         if sub is not None:
             bent = np.flatnonzero(~direct)
             legs[bent] = self.distances(sub, local[order[bent]], local[nxt[bent]])
-        parts = [pts[order[:1]]]
+        parts = [pts[first]]
         for k, (a, b) in enumerate(zip(order, nxt)):
-            if len(order) == 1:
+            if closed and len(order) == 1:
                 break
             if direct[k]:
                 parts.append(pts[[b]])
@@ -733,13 +740,14 @@ class GeodesicMetric:
                 parts.append(self.path(sub, int(local[a]), int(local[b]))[1:])
         return legs, np.vstack(parts)
 
-    def tour_path(self, ps: PointSet, order) -> np.ndarray:
-        """Closed polyline visiting the points in ``order`` and returning to the first."""
+    def tour_path(self, ps: PointSet, order, *, closed: bool = True) -> np.ndarray:
+        """Closed polyline visiting the points in ``order`` and returning to the first
+        (with ``closed=False``: the open polyline ending at the last point)."""
         order = list(order)
         if len(order) == 1:
             return ps.points[order[:1]].copy()
         parts = [ps.points[order[:1]]]
-        for a, b in zip(order, order[1:] + order[:1]):
+        for a, b in zip(order, order[1:] + (order[:1] if closed else [])):
             parts.append(self.path(ps, a, b)[1:])
         return np.vstack(parts)
 
