@@ -27,14 +27,55 @@ def test_json_output_schema():
     out = _run('--map', MAP, '--json', '--seed', '1')
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
-    assert set(data) == {'order', 'skipped', 'length', 'path', 'precompute_s', 'plan_s', 'map',
-                         'embedding'}
+    assert set(data) == {'order', 'skipped', 'length', 'start', 'end_mode', 'end', 'path',
+                         'precompute_s', 'plan_s', 'map', 'embedding'}
+    assert data['start'] is None and data['end_mode'] == 'closed' and data['end'] is None
     assert data['skipped'] == []
     assert data['order'][0] == 0 and sorted(data['order']) == list(range(17))
     assert data['length'] == pytest.approx(88.54, abs=0.5)
     assert data['path'][0] == data['path'][-1]
     assert set(data['map']) == {'vertices', 'obstacles'}
     assert data['embedding']['dim'] == 10 and data['embedding']['stress'] > 0
+
+
+@needs_ctu
+def test_start_open_and_end(tmp_path):
+    """--start begins the path there; --open ends it at a goal, --end at the end; length
+    is what is driven."""
+    goals = tmp_path / 'g.txt'
+    goals.write_text('2 2\n18 2\n18 18\n10 1\n15 10\n')
+    common = ('--map', MAP, '--goals', goals, '--json', '--start', '0.5,0.5')
+    runs = {name: json.loads(_run(*common, *extra).stdout) for name, extra in (
+        ('closed', ()), ('open', ('--open',)), ('fixed', ('--end', '19.5,19.5')))}
+    for name, data in runs.items():
+        path = np.array(data['path'])
+        assert data['end_mode'] == name and data['start'] == [0.5, 0.5]
+        assert sorted(data['order']) == list(range(5))
+        assert np.allclose(path[0], [0.5, 0.5])
+        assert data['length'] == pytest.approx(
+            np.linalg.norm(np.diff(path, axis=0), axis=1).sum(), rel=1e-9)
+    assert np.allclose(runs['closed']['path'][-1], [0.5, 0.5])
+    goal_xy = np.loadtxt(goals)
+    assert np.allclose(runs['open']['path'][-1], goal_xy[runs['open']['order'][-1]])
+    assert runs['fixed']['end'] == [19.5, 19.5]
+    assert np.allclose(runs['fixed']['path'][-1], [19.5, 19.5])
+    assert runs['open']['length'] < runs['closed']['length']
+    text = _run('--map', MAP, '--goals', goals, '--open').stdout
+    assert '(exact geodesic, open)' in text, text
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--start', '1;2'], "error: argument --start: '1;2' is not X,Y (two numbers)"),
+    (['--end', '1,inf'], "error: argument --end: '1,inf' is not a finite point"),
+    (['--open', '--end', '1,1'], 'error: argument --end: not allowed with argument --open'),
+    pytest.param(['--start=-5,3'], 'error: start (-5, 3) is outside the free space',
+                 marks=needs_ctu),
+])
+def test_bad_start_and_end_exit_2(args, message):
+    """Malformed, conflicting or unusable --start/--end give one error line and exit 2."""
+    out = _run('--map', MAP, *args)
+    assert out.returncode == 2
+    assert out.stderr.strip() == message, out.stderr
 
 
 @needs_ctu

@@ -284,7 +284,8 @@ class NodeParams(ParamSet):
         'map', 'Map frame used when a map message has an empty header.frame_id; goals must be '
         'in the map frame (empty = map frame).')
     return_to_start: bool = param(
-        True, 'The tour ends with pose 0 again (a closed tour); false ends it at the last goal.')
+        True, 'The tour ends with pose 0 again (a closed tour); false plans an open tour, '
+        'optimized to end at whichever goal makes it shortest.')
     map_topic_type: str = param(
         'polygon', 'Map input: polygon (geometry_msgs/PolygonStamped on polygon_map) or '
         'occupancy_grid (nav_msgs/OccupancyGrid on map, as map_server publishes it).',

@@ -117,7 +117,14 @@ class PlanRequest:
     Attributes
     ----------
     goals:
-        (n, 2) goal positions; goal 0 is the start.
+        (n, 2) goal positions; goal 0 is the start unless ``start`` is given.
+    start:
+        ``[x, y]`` where the tour begins (not a goal), or None (see ``TourPlanner.plan``).
+    end_mode:
+        ``'closed'`` (back to the start), ``'open'`` (ends at the best last goal) or
+        ``'fixed'`` (ends at ``end``); an invalid one is INVALID_GOALS.
+    end:
+        ``[x, y]`` where a ``'fixed'`` tour ends, or None.
     tag:
         Anything the caller wants back with the result (e.g. the request message).
     solver:
@@ -149,6 +156,9 @@ class PlanRequest:
     replan: bool = False
     on_done: Callable[['PlanResult'], None] | None = None
     progress: PlanProgress | None = None
+    start: Any = None
+    end_mode: str = 'closed'
+    end: Any = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -629,7 +639,9 @@ class PlannerService:
                 raise InvalidGoalsError(
                     f'poses 0..{n - 1} are in frame "{request.frame_id}", not in the map frame '
                     f'"{frame}" (no tf here)')
-            tour = planner.plan(request.goals, solver, progress=request.progress,
+            tour = planner.plan(request.goals, solver, start=request.start,
+                                end_mode=request.end_mode, end=request.end,
+                                progress=request.progress,
                                 cancelled=lambda: handle.cancel_requested or self._stop)
             code, message = ErrorCode.NONE, ''
         except Cancelled as err:

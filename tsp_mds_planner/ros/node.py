@@ -51,16 +51,6 @@ NODE_NAME = 'tsp_mds_planner'
 STOP_SECONDS = 1.0
 
 
-def _open_path(tour: Tour) -> np.ndarray:
-    """Return the tour's path without the leg back to goal 0 (it ends at the last goal)."""
-    path = tour.path
-    last = tour.goals[tour.order[-1]]
-    for k in range(len(path) - 2, -1, -1):
-        if np.array_equal(path[k], last):
-            return path[:k + 1]
-    return path
-
-
 def _stamp_text(msg: Any) -> str:
     stamp = msg.header.stamp
     return f'{stamp.sec}.{stamp.nanosec:09d}'
@@ -165,6 +155,7 @@ class TspMdsPlannerNode(Node):
         self._service.submit(PlanRequest(
             goals=pose_array_to_xy(msg), tag=f'stamped {_stamp_text(msg)}',
             frame_id=msg.header.frame_id, overflow=Overflow.DROP_OLDEST, replan=True,
+            end_mode='closed' if self._node_params.return_to_start else 'open',
             on_done=lambda result: self._publish_result(msg, result)))
 
     # ------------------------------------------------------------------ outputs
@@ -173,7 +164,8 @@ class TspMdsPlannerNode(Node):
         if not result.ok:
             return  # the service logged why; diagnostics show it
         tour, planner = result.tour, result.planner
-        closed = self._node_params.return_to_start
+        # The request's end mode, not the parameter: it may have changed since the request.
+        closed = tour.end_mode == 'closed'
         header = make_header(planner.map.frame_id, request.header.stamp)
         order = [int(i) for i in tour.order]
         poses = []
@@ -183,7 +175,7 @@ class TspMdsPlannerNode(Node):
             pose.position.z = request.poses[i].position.z
             pose.orientation = request.poses[i].orientation
             poses.append(pose)
-        path = tour.path if closed else _open_path(tour)
+        path = tour.path
         try:
             # tour last: a caller waiting for ``tour`` then has the other two as well.
             self._order_pub.publish(order_to_msg(order))

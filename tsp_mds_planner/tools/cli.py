@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from typing import Sequence
@@ -29,12 +30,26 @@ class CliArgumentParser(argparse.ArgumentParser):
         self.exit(2, f'error: {message}\n')
 
 
+def _point(text: str) -> tuple[float, float]:
+    """``X,Y`` as a pair of finite floats (argparse type)."""
+    parts = text.split(',')
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        x, y = (float(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not X,Y (two numbers)') from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f'{text!r} is not a finite point')
+    return x, y
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``tsp_mds_plan`` argument parser."""
     p = CliArgumentParser(
         prog='tsp_mds_plan',
-        description='Plan a short collision-free closed tour through goals in a polygonal map '
-                    '(SOM on an MDS embedding of geodesic distances).')
+        description='Plan a short collision-free tour through goals in a polygonal map, closed, '
+                    'open or to a fixed end (SOM on an MDS embedding of geodesic distances).')
     p.add_argument('--map', required=True, metavar='MAP',
                    help='map file: our YAML, a map_server YAML, or a CTU text format')
     p.add_argument('--goals', metavar='GOALS',
@@ -64,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--skip-unreachable', action='store_true',
                    help='plan the goals reachable from goal 0 and list the others as skipped '
                         '(default: reject the request)')
+    ends = p.add_argument_group('start and end (default: a closed tour from goal 0)')
+    ends.add_argument('--start', type=_point, metavar='X,Y',
+                      help='begin the tour here (an extra point, not a goal)')
+    end = ends.add_mutually_exclusive_group()
+    end.add_argument('--open', action='store_true',
+                     help='end at whichever goal makes the tour shortest (no way back)')
+    end.add_argument('--end', type=_point, metavar='X,Y', help='end the tour here')
     p.add_argument('--seed', type=int, default=0, metavar='S',
                    help='seed of all random choices (default: 0)')
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
@@ -102,7 +124,8 @@ def run(args: argparse.Namespace) -> dict:
     pmap = planner.map
     precompute_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    tour = planner.plan(goals, solver)
+    end_mode = 'fixed' if args.end is not None else ('open' if args.open else 'closed')
+    tour = planner.plan(goals, solver, start=args.start, end_mode=end_mode, end=args.end)
     plan_s = time.perf_counter() - t0
     if args.plot:
         from .plotting import plot_tour
@@ -113,6 +136,9 @@ def run(args: argparse.Namespace) -> dict:
         'order': tour.order.tolist(),
         'skipped': list(tour.skipped),
         'length': tour.length,
+        'start': None if tour.start is None else tour.start.tolist(),
+        'end_mode': tour.end_mode,
+        'end': None if tour.end is None else tour.end.tolist(),
         'path': tour.path.tolist(),
         'precompute_s': precompute_s,
         'plan_s': plan_s,
@@ -131,9 +157,18 @@ def _summary(result: dict, args: argparse.Namespace) -> str:
         f'tour ({len(order)} goals, refine={args.refine}): {shown}',
         *([f'skipped (not reachable from goal 0): {result["skipped"]}'] if result['skipped']
           else []),
-        f'length {result["length"]:.3f} m (exact geodesic, closed)',
+        f'length {result["length"]:.3f} m (exact geodesic, {_driven(result)})',
         f'precompute {result["precompute_s"]:.3f} s, plan {result["plan_s"]:.3f} s',
     ])
+
+
+def _driven(result: dict) -> str:
+    """What the length covers, e.g. ``closed`` or ``open from (1, 2)``."""
+    def at(point):
+        return f'({point[0]:g}, {point[1]:g})'
+
+    text = result['end_mode'] + (f' from {at(result["start"])}' if result['start'] else '')
+    return text + (f' to {at(result["end"])}' if result['end'] else '')
 
 
 def main(argv: Sequence[str] | None = None) -> int:
