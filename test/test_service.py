@@ -295,3 +295,16 @@ def test_occupancy_grid_source_is_converted_and_served(make_service):
     assert 'occupancy grid 40x40' in service.status().grid_summary
     result = service.submit(request([[1, 1], [9, 1], [9, 9]])).result(WAIT)
     assert result.ok, result
+
+
+def test_request_start_and_end_reach_the_planner(make_service):
+    """A request's start, end_mode and end shape its tour; a bad end_mode is INVALID_GOALS."""
+    service = make_service()
+    done = Recorder()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    service.submit(request(start=[2, 5], end_mode='fixed', end=[8, 5], on_done=done))
+    service.submit(request(end_mode='loop', on_done=done))
+    fixed, bad = done.wait(2)
+    assert fixed.ok and fixed.tour.end_mode == 'fixed'
+    np.testing.assert_allclose(fixed.tour.path[[0, -1]], [[2, 5], [8, 5]])
+    assert bad.error_code == ErrorCode.INVALID_GOALS and 'end_mode' in bad.message
