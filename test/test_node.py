@@ -437,8 +437,8 @@ def test_unreachable_goals_are_skipped_and_counted_when_asked(ros):
     assert probe.status['last request'] == 'ok'
 
 
-def test_burst_of_50_requests_gets_50_answers_in_order(ros):
-    """A burst of 50 requests is answered completely and in arrival order."""
+def test_burst_of_100_requests_gets_100_answers_in_order(ros):
+    """A burst of 100 requests, sent as fast as possible, is answered completely and in order."""
     probe = ros.probe()
     ros.planner()
     probe.publish_map(SQUARE, OBSTACLES)
@@ -446,11 +446,10 @@ def test_burst_of_50_requests_gets_50_answers_in_order(ros):
     wait_matched(probe)
     rng = np.random.default_rng(3)
     stamps = []
-    for _ in range(50):
+    for _ in range(100):
         goals = [[1.0, 1.0]] + rng.uniform([4.5, 0.5], [9.5, 5.5], (4, 2)).tolist()
         stamps.append(probe.request(goals))
-        time.sleep(0.002)  # a burst, but not faster than one DDS reader queue (depth 10)
-    wait_for(lambda: len(probe.tours) >= 50, 2 * DEADLINE, '50 tours')
+    wait_for(lambda: len(probe.tours) >= 100, 2 * DEADLINE, '100 tours')
     assert [t.header.stamp for t in probe.tours] == stamps
     assert probe.status.get('rejected requests') == '0'
 

@@ -51,8 +51,9 @@ def _reliable(depth: int, latched: bool) -> QoSProfile:
 # QoS of the planner's topics: contracts shared by the node, the publishers and the tests.
 #: ``polygon_map`` / ``map``: latched like map_server's ``/map``, a late node gets the map.
 MAP_QOS = _reliable(1, latched=True)
-#: ``goals``: one request per message.
-GOALS_QOS = _reliable(10, latched=False)
+#: ``goals``: one request per message; deep, so that a burst is queued rather than overwritten
+#: while the executor drains it into the scheduler (which plans in its own thread).
+GOALS_QOS = _reliable(1000, latched=False)
 #: ``tour``, ``tour_path``, ``tour_order``: latched for late subscribers (RViz), deep enough
 #: that a burst of answers is not overwritten.
 TOUR_QOS = _reliable(100, latched=True)
