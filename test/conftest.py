@@ -100,3 +100,13 @@ def random_map(seed: int, *, holes: int = 6, concave: bool = True):
 def random_free_points(pmap: PolygonMap, n: int, seed: int) -> np.ndarray:
     """n uniform random points in the largest free-space component (see ``sample_goals``)."""
     return sample_goals(pmap.components[0], n, seed)
+
+
+@pytest.fixture(scope='module')
+def planner():
+    """A precompute of a random map with holes (m = 8), shared by a test module's tests."""
+    from tsp_mds_planner import MapParams, TourPlanner
+
+    boundary, obstacles = random_map(11, holes=8)
+    return TourPlanner.precompute(PolygonMap.from_rings(boundary, obstacles),
+                                  MapParams(embedding_dim=8))

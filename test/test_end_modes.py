@@ -7,18 +7,11 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
-from conftest import random_free_points, random_map, SQUARE
-from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, MapParams, PolygonMap,
-                             SolverParams, TourPlanner)
+from conftest import random_free_points, SQUARE
+from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, PolygonMap, SolverParams,
+                             TourPlanner)
 from tsp_mds_planner.errors import UnreachableGoalError
 from tsp_mds_planner.planner import cut_ring
-
-
-@pytest.fixture(scope='module')
-def planner():
-    boundary, obstacles = random_map(11, holes=8)
-    return TourPlanner.precompute(PolygonMap.from_rings(boundary, obstacles),
-                                  MapParams(embedding_dim=8))
 
 
 def _points(planner, n, seed, start, end):

@@ -7,17 +7,10 @@ import pytest
 import shapely
 from shapely.geometry import LineString
 
-from conftest import random_free_points, random_map, SQUARE
+from conftest import random_free_points, SQUARE
 from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, MapParams, PolygonMap,
                              SolverParams, TourPlanner)
 from tsp_mds_planner.ordering.tours import tour_length
-
-
-@pytest.fixture(scope='module')
-def planner():
-    boundary, obstacles = random_map(11, holes=8)
-    return TourPlanner.precompute(PolygonMap.from_rings(boundary, obstacles),
-                                  MapParams(embedding_dim=8))
 
 
 def _brute_force(dist: np.ndarray) -> float:

@@ -214,12 +214,12 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
     rows = data['rows']
     stages = list(rows[0]['stages'])
     lines = ['', '## Real maps (map_server)', '',
-             f'Each map and `robot_radius` in a fresh process (numba kernels loaded from their '
-             f'cache first). Grid vertices: the traced cell outline before / after '
-             f'simplification; free-space vertices after inflation (reflex in brackets). '
-             f'Ready = map read + grid conversion + inflation + precompute stages; peak RSS of '
-             f'the process after its precompute (baseline of the interpreter and kernels in '
-             f'brackets). Seconds.', '',
+             'Each map and `robot_radius` in a fresh process (numba kernels loaded from their '
+             'cache first). Grid vertices: the traced cell outline before / after '
+             'simplification; free-space vertices after inflation (reflex in brackets). '
+             'Ready = map read + grid conversion + inflation + precompute stages; peak RSS of '
+             'the process after its precompute (baseline of the interpreter and kernels in '
+             'brackets). Seconds.', '',
              '| map | grid | r | grid vertices | vertices (reflex) | components | '
              + ' | '.join(stages) + ' | ready | peak RSS MiB |',
              '|---|---|---:|---:|---:|---:|' + '---:|' * (len(stages) + 2)]

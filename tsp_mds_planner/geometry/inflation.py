@@ -36,6 +36,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
 from ..errors import PrecomputeCancelled
+from .rings import polygon_parts
 
 #: Largest turn spanned by one tangent segment of a corner's fan: two segments per quarter turn.
 #: The excess grows with its square; halving it doubles the vertices of every corner sharper than
@@ -59,19 +60,10 @@ _CHUNK = 2048
 _MERGE_FAN_IN = 4
 
 
-def _polygons_of(geom: BaseGeometry) -> list[Polygon]:
-    """Polygonal parts of a shapely geometry (dropping points and lines)."""
-    if geom.is_empty:
-        return []
-    if isinstance(geom, Polygon):
-        return [geom]
-    return [p for part in getattr(geom, 'geoms', []) for p in _polygons_of(part)]
-
-
 def _oriented_rings(free: BaseGeometry) -> list[np.ndarray]:
     """Every ring of the free space as an unclosed (k, 2) array, free space on its left."""
     rings = []
-    for poly in _polygons_of(shapely.remove_repeated_points(free, 0.0)):
+    for poly in polygon_parts(shapely.remove_repeated_points(free, 0.0)):
         poly = orient(poly, 1.0)
         for ring in (poly.exterior, *poly.interiors):
             coords = np.asarray(ring.coords)[:-1]
@@ -167,4 +159,4 @@ def erode_free_space(free: BaseGeometry, radius: float, *,
     eroded = shapely.difference(free, cut[0])
     poll()
     eroded = shapely.simplify(eroded, _CLEANUP * radius, preserve_topology=True)
-    return [p for p in _polygons_of(eroded) if p.area > 0.0]
+    return [p for p in polygon_parts(eroded) if p.area > 0.0]

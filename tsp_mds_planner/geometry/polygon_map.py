@@ -21,6 +21,7 @@ from shapely.geometry.polygon import orient
 from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
 from ..params import MapParams
 from .inflation import erode_free_space
+from .rings import open_ring, polygon_parts
 
 # Relative tolerance of the turn test that classifies vertices as reflex.
 _TURN_EPS = 1e-12
@@ -37,8 +38,7 @@ def _ring_array(points, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
         raise InvalidMapError(f'{name}: point {bad} is not finite ({arr[bad].tolist()})')
-    if len(arr) > 1 and np.array_equal(arr[0], arr[-1]):
-        arr = arr[:-1]
+    arr = open_ring(arr)
     if len(arr):
         # Drop consecutive duplicates (including the wrap-around pair).
         keep = np.any(arr != np.roll(arr, 1, axis=0), axis=1) if len(arr) > 1 else [True]
@@ -50,17 +50,6 @@ def _ring_array(points, name: str) -> np.ndarray:
     if not LinearRing(arr).is_simple:
         raise InvalidMapError(f'{name}: ring is self-intersecting')
     return arr
-
-
-def _polygons_of(geom) -> list[Polygon]:
-    """Polygonal parts of a shapely geometry (dropping points and lines)."""
-    if geom.is_empty:
-        return []
-    if isinstance(geom, Polygon):
-        return [geom]
-    if isinstance(geom, MultiPolygon):
-        return list(geom.geoms)
-    return [g for part in getattr(geom, 'geoms', []) for g in _polygons_of(part)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,7 +124,7 @@ class PolygonMap:
         if robot_radius > 0:
             pieces = erode_free_space(free, robot_radius, cancelled=cancelled)
         else:
-            pieces = _polygons_of(free)
+            pieces = polygon_parts(free)
         # Drop slivers that the boolean operations can leave behind.
         scale = max(np.ptp(outer, axis=0).max(), 1e-9)
         parts = [orient(p, 1.0) for p in pieces if p.area > 1e-12 * scale**2]

@@ -60,6 +60,7 @@ import numpy as np
 import yaml
 
 from ..errors import InvalidGoalsError, InvalidMapError
+from ..geometry.rings import open_ring
 from .map_server import grid_from_yaml_data, is_map_server_yaml, OccupancyGridMap
 from .occupancy_grid import (DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE, grid_to_polygons,
                              GridPolygons)
@@ -159,13 +160,6 @@ def _fail(error: ErrorType, source: str, where: str | None, problem: str) -> NoR
 def _is_number(value: Any) -> bool:
     # bool is an int subclass, but `true` as a coordinate is surely a mistake.
     return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def _drop_closing_point(ring: np.ndarray) -> np.ndarray:
-    """Remove the last point if it repeats the first one (the ring is closed implicitly)."""
-    if len(ring) >= 2 and np.array_equal(ring[0], ring[-1]):
-        return ring[:-1]
-    return ring
 
 
 def _as_points(value: Any, where: str, source: str, error: ErrorType) -> np.ndarray:
@@ -325,7 +319,7 @@ def parse_map_dict(data: Any, source: str = '<map>') -> MapFile:
               f'expected a non-empty string, got {_short(frame_id)}')
     if data.get('boundary') is None:
         _fail(InvalidMapError, source, None, "missing key 'boundary' (a list of [x, y] points)")
-    boundary = _drop_closing_point(
+    boundary = open_ring(
         _as_points(data['boundary'], 'boundary', source, InvalidMapError))
     raw_obstacles = data.get('obstacles')
     if raw_obstacles is None:  # `obstacles:` with nothing after it
@@ -334,7 +328,7 @@ def parse_map_dict(data: Any, source: str = '<map>') -> MapFile:
         _fail(InvalidMapError, source, 'obstacles',
               f'expected a list of rings (lists of [x, y] points), got {_short(raw_obstacles)}')
     obstacles = tuple(
-        _drop_closing_point(_as_points(ring, f'obstacles[{i}]', source, InvalidMapError))
+        open_ring(_as_points(ring, f'obstacles[{i}]', source, InvalidMapError))
         for i, ring in enumerate(raw_obstacles))
     goals = _parse_goal_list(data.get('goals'), source, InvalidMapError)
     return MapFile(boundary=boundary, obstacles=obstacles, goals=goals, frame_id=frame_id,
@@ -407,7 +401,7 @@ def _ring(rows: list[list[float]], scale: float, source: str = '<map>',
           what: str = 'ring') -> np.ndarray:
     ring = np.asarray(rows, dtype=np.float64).reshape(-1, 2) * scale
     _check_magnitude(ring, source, InvalidMapError, lambda i: f'{what} point {i}')
-    return _drop_closing_point(ring)
+    return open_ring(ring)
 
 
 def _parse_simple(sections: list[_Section], source: str) -> MapFile:

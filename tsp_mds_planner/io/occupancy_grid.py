@@ -35,6 +35,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
 from ..errors import InvalidMapError, PrecomputeCancelled
+from ..geometry.rings import polygon_parts
 from ..params import GridParams
 
 __all__ = [
@@ -348,14 +349,6 @@ def _check_grid(grid, resolution: float) -> np.ndarray:
     return cells
 
 
-def _polygon_parts(geom: BaseGeometry) -> list[Polygon]:
-    if geom.is_empty:
-        return []
-    if isinstance(geom, Polygon):
-        return [geom]
-    return [p for g in getattr(geom, 'geoms', []) for p in _polygon_parts(g)]
-
-
 def _to_world(ring: np.ndarray, resolution: float, origin: Sequence[float]) -> np.ndarray:
     x0, y0, yaw = (float(v) for v in origin)
     c, s = math.cos(yaw), math.sin(yaw)
@@ -503,7 +496,7 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     if tolerance_cells > 0:
         poly = poly.simplify(tolerance_cells, preserve_topology=True)
     if not poly.is_valid:  # the topology-preserving simplifier should not get here
-        poly = max(_polygon_parts(shapely.make_valid(poly)), key=lambda p: p.area)
+        poly = max(polygon_parts(shapely.make_valid(poly)), key=lambda p: p.area)
     poly = orient(poly, 1.0)
     poll()
 
