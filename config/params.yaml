@@ -35,6 +35,7 @@
     refine_kicks: -1           # geodesic iterated local search rounds; -1 automatic, 0 none
     # --- node behaviour ----------------------------------------------------------------------
     return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
+    map_wait_timeout: 30.0     # s a plan_tour call/goal with timeout 0 waits for a ready map
     max_pending_requests: 16   # requests waiting for a map; overflow drops the oldest
     replan_on_map_change: true # re-plan the last answered request when a new map is ready
     # --- robot-stack integration (see README "Using it with Nav2/map_server") ----------------

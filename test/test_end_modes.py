@@ -123,13 +123,26 @@ def test_invalid_start_and_end_rejected(planner):
 
 
 def test_unreachable_start_rejected():
-    """A start in another part of the free space than the goals is unreachable."""
+    """Goals in another part of the free space than the start are unreachable from it; with
+    skip they are left out, and reachability is measured from the start, not goal 0."""
     # A wall across the square makes two components.
     planner = TourPlanner.precompute(PolygonMap.from_rings(SQUARE, [[[-1, 4], [11, 4], [11, 6],
                                                                      [-1, 6]]]))
     with pytest.raises(UnreachableGoalError,
-                       match=r'^start \(2, 8\) is not reachable from the goals'):
+                       match=r'^goals \[0, 1\] are not reachable from the start \(they lie'):
         planner.plan([[1, 1], [3, 3]], start=[2, 8])
+    with pytest.raises(UnreachableGoalError, match=r'^no goal is reachable from the start$'):
+        planner.plan([[1, 1], [3, 3]], start=[2, 8],
+                     params=SolverParams(unreachable_goals='skip'))
+    # Goal 0 is below the wall, the start and goals 1 and 3 above: goals 0 and 2 are skipped.
+    tour = planner.plan([[1, 1], [2, 9], [3, 3], [8, 8]], start=[2, 8],
+                        params=SolverParams(unreachable_goals='skip'))
+    assert tour.skipped == (0, 2)
+    assert sorted(tour.order.tolist()) == [1, 3]
+    assert np.allclose(tour.path[0], [2, 8]) and np.allclose(tour.path[-1], [2, 8])
+    with pytest.raises(UnreachableGoalError,
+                       match=r'^end \(1, 1\) is not reachable from the goals'):
+        planner.plan([[2, 9], [8, 8]], start=[2, 8], end_mode='fixed', end=[1, 1])
 
 
 def test_end_mode_checked(planner):

@@ -1,4 +1,5 @@
-"""Packaging test: `colcon build` of the package installs its executables and data files."""
+"""Packaging test: `colcon build` of both packages (the node's and the interfaces') installs the
+executables, data files and the PlanTour service and action, importable from the install."""
 
 import os
 from pathlib import Path
@@ -14,6 +15,8 @@ PACKAGE = 'tsp_mds_planner'
 # What a colcon workspace needs of the repository (tests, scripts and the venv are left out).
 PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'README.md']
 PACKAGE_DIRS = ['resource', PACKAGE, 'config']
+INTERFACES = 'tsp_mds_planner_interfaces'
+INTERFACES_SOURCE = REPO / 'interfaces' / INTERFACES
 
 
 def find_colcon() -> str | None:
@@ -25,11 +28,14 @@ def find_colcon() -> str | None:
 
 
 def test_colcon_build_installs_package(tmp_path):
-    """A colcon build installs the console scripts, package.xml, params, RViz config, maps."""
+    """A colcon build of both packages installs the console scripts, package.xml, params, RViz
+    config, maps, and the interfaces (their Python module imports from the install)."""
     colcon = find_colcon()
     if colcon is None:
         pytest.skip('colcon not found next to the interpreter nor on PATH '
                     '(pip install colcon-common-extensions to run this test)')
+    if not (shutil.which('cmake') and (shutil.which('c++') or shutil.which('g++'))):
+        pytest.skip('cmake or a C++ compiler is missing (apt-get install cmake g++)')
     source = tmp_path / 'src' / PACKAGE
     source.mkdir(parents=True)
     for name in PACKAGE_FILES:
@@ -38,12 +44,18 @@ def test_colcon_build_installs_package(tmp_path):
     for name in PACKAGE_DIRS:
         shutil.copytree(REPO / name, source / name,
                         ignore=shutil.ignore_patterns('__pycache__', '*.pyc'))
+    shutil.copytree(INTERFACES_SOURCE, tmp_path / 'src' / INTERFACES)
     env = dict(os.environ)
     env['PATH'] = str(Path(colcon).parent) + os.pathsep + env.get('PATH', '')
     env['COLCON_HOME'] = str(tmp_path / 'colcon_home')  # ignore the user's colcon defaults
+    # The ROS prefix: an apt install's (/opt/ros/jazzy, already set by its setup.bash) or
+    # this interpreter's, where the PyPI wheels are.
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env.setdefault('CMAKE_PREFIX_PATH', env['AMENT_PREFIX_PATH'])
     result = subprocess.run(
-        [colcon, 'build', '--base-paths', 'src'], cwd=tmp_path, env=env,
-        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
+        [colcon, 'build', '--base-paths', 'src',
+         '--cmake-args', f'-DPython3_EXECUTABLE={sys.executable}'], cwd=tmp_path, env=env,
+        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
 
     install = tmp_path / 'install' / PACKAGE
@@ -68,3 +80,29 @@ def test_colcon_build_installs_package(tmp_path):
     # External data (the CTU maps) is neither in the repository nor installed.
     assert not (REPO / 'config' / 'maps' / 'ctu').exists()
     assert not (share / 'config' / 'maps' / 'ctu').exists()
+
+    # The interfaces: type support libraries, the Python module, the ament index entry.
+    interfaces = tmp_path / 'install' / INTERFACES
+    expected = [interfaces / 'lib' / f'lib{INTERFACES}__rosidl_typesupport_fastrtps_c.so',
+                interfaces / 'share' / INTERFACES / 'srv' / 'PlanTour.srv',
+                interfaces / 'share' / INTERFACES / 'action' / 'PlanTour.action',
+                interfaces / 'share' / 'ament_index' / 'resource_index' / 'packages' / INTERFACES]
+    missing = [str(path.relative_to(tmp_path)) for path in expected if not path.exists()]
+    assert not missing, f'not installed: {missing}'
+    site = next(interfaces.glob('lib/python3*/site-packages'))
+    probe = (
+        'import rclpy.serialization as s, tsp_mds_planner_interfaces as p\n'
+        'from tsp_mds_planner_interfaces.srv import PlanTour\n'
+        'from tsp_mds_planner_interfaces.action import PlanTour as A\n'
+        'r = PlanTour.Request(end_mode=PlanTour.Request.END_FIXED, refine="none")\n'
+        'assert s.deserialize_message(s.serialize_message(r), PlanTour.Request) == r\n'
+        'assert A.Feedback().state == "" and PlanTour.Response.BUSY == 6\n'
+        'print(p.__file__)\n')
+    run_env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site),
+                                                           os.environ.get('PYTHONPATH', '')]),
+                   LD_LIBRARY_PATH=os.pathsep.join([str(interfaces / 'lib'),
+                                                    os.environ.get('LD_LIBRARY_PATH', '')]))
+    run = subprocess.run([sys.executable, '-c', probe], env=run_env, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.stdout.strip().startswith(str(site)), run.stdout

@@ -290,6 +290,10 @@ class NodeParams(ParamSet):
         'polygon', 'Map input: polygon (geometry_msgs/PolygonStamped on polygon_map) or '
         'occupancy_grid (nav_msgs/OccupancyGrid on map, as map_server publishes it).',
         choices=MAP_TOPIC_TYPES, read_only=True)
+    map_wait_timeout: float = param(
+        30.0, 'Seconds a plan_tour service call or action goal waits for a ready map (a '
+        'precompute in progress included) when its timeout is 0; then NO_MAP or TIMEOUT.',
+        low=0.0, high=1e6, low_open=True)
 
 
 #: Every parameter set, in the order the node declares them.

@@ -63,8 +63,8 @@ class Tour:
     goals:
         (n, 2) goal positions as used (snapped where ``snap_tolerance`` moved them).
     skipped:
-        Indices of the goals left out because they are not reachable from goal 0
-        (``unreachable_goals: skip``); empty otherwise.
+        Indices of the goals left out because they are outside the free space or not
+        reachable from the start (``unreachable_goals: skip``); empty otherwise.
     length:
         Exact geodesic length of what is driven: back to the start for ``'closed'``, up to the
         last goal for ``'open'``, up to ``end`` for ``'fixed'``.
@@ -282,15 +282,25 @@ class TourPlanner:
 
         check_end_mode(end_mode, end)
         t0 = time.perf_counter()
+        # A start pose decides which part of the free space the tour lives in; else goal 0.
+        start_xy, start_comp = (None, None) if start is None else self._check_point(
+            'start', start, params)
         checked = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
                                           max_goals=params.max_goals,
-                                          skip_unreachable=params.unreachable_goals == 'skip')
-        # The goals planned (all but skipped ones; goal 0 is always among them).
+                                          skip_unreachable=params.unreachable_goals == 'skip',
+                                          component=start_comp)
+        # The goals planned (all but skipped ones; goal 0 is among them unless a start is).
         kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
         pts = checked.points[kept]
         n = len(pts)
-        extra = [self._check_point(name, point, params, checked.component)
-                 for name, point in (('start', start), ('end', end)) if point is not None]
+        extra = [] if start_xy is None else [start_xy]
+        if end is not None:
+            end_xy, end_comp = self._check_point('end', end, params)
+            if end_comp != checked.component:
+                raise UnreachableGoalError(
+                    f'end ({end_xy[0]:g}, {end_xy[1]:g}) is not reachable from the goals (it '
+                    f'lies in a different connected part of the free space)')
+            extra.append(end_xy)
         # Cities of the search: the goals, then the start and the end where given.
         cities = np.vstack([pts, *extra]) if extra else pts
         first = n if start is not None else 0
@@ -351,9 +361,8 @@ class TourPlanner:
                     start=None if start is None else cities[first].copy(),
                     end=None if end is None else cities[last].copy())
 
-    def _check_point(self, name: str, point, params: SolverParams,
-                     component: int) -> np.ndarray:
-        """The start or end as a free point of the goals' component (snapped like goals)."""
+    def _check_point(self, name: str, point, params: SolverParams) -> tuple[np.ndarray, int]:
+        """The start or end as a free point (snapped like goals) and its component."""
         try:
             p = np.array(point, dtype=float)
         except (TypeError, ValueError):
@@ -367,11 +376,7 @@ class TourPlanner:
                    if params.snap_tolerance > 0 else '')
             raise InvalidGoalsError(
                 f'{name} ({p[0]:g}, {p[1]:g}) is outside the free space{how}') from None
-        if checked.component != component:
-            raise UnreachableGoalError(
-                f'{name} ({p[0]:g}, {p[1]:g}) is not reachable from the goals (it lies in a '
-                f'different connected part of the free space)')
-        return checked.points[0]
+        return checked.points[0], checked.component
 
 
 #: Ways a tour may end, see :meth:`TourPlanner.plan`.

@@ -35,7 +35,7 @@ import math
 import threading
 import time
 import traceback
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -129,6 +129,9 @@ class PlanRequest:
         Anything the caller wants back with the result (e.g. the request message).
     solver:
         Solver parameters of this request; None uses the service's current ones.
+    overrides:
+        ``SolverParams`` fields set for this request on top of ``solver`` (e.g.
+        ``{'refine': 'none', 'unreachable_goals': 'skip'}``); an invalid value is INVALID_GOALS.
     frame_id:
         Frame of the goals; '' means the map frame. Another frame is INVALID_GOALS.
     map_timeout:
@@ -159,6 +162,7 @@ class PlanRequest:
     start: Any = None
     end_mode: str = 'closed'
     end: Any = None
+    overrides: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -639,6 +643,8 @@ class PlannerService:
                 raise InvalidGoalsError(
                     f'poses 0..{n - 1} are in frame "{request.frame_id}", not in the map frame '
                     f'"{frame}" (no tf here)')
+            if request.overrides:
+                solver = replace(solver, **request.overrides)
             tour = planner.plan(request.goals, solver, start=request.start,
                                 end_mode=request.end_mode, end=request.end,
                                 progress=request.progress,

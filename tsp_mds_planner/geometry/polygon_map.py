@@ -199,15 +199,17 @@ class PolygonMap:
 
     def validate_goals(self, goals, *, snap_tolerance: float = 0.0,
                        max_goals: int | None = None,
-                       skip_unreachable: bool = False) -> 'CheckedGoals':
+                       skip_unreachable: bool = False,
+                       component: int | None = None) -> 'CheckedGoals':
         """Check goals against the free space and return :class:`CheckedGoals`.
 
         Goals outside the free space but within ``snap_tolerance`` are moved onto it (just
         inside). Raises :class:`InvalidGoalsError` naming the offending goal indices, or
-        :class:`UnreachableGoalError` if the goals lie in different components. With
-        ``skip_unreachable``, goals outside the free space or in another component than goal 0
-        are listed in ``skipped`` instead; goal 0 itself outside the free space is still an
-        error.
+        :class:`UnreachableGoalError` if the goals lie in different components. Reachability
+        is measured from ``component`` (the start's) when given, else from goal 0. With
+        ``skip_unreachable``, goals outside the free space or in another component are listed
+        in ``skipped`` instead; goal 0 outside the free space is still an error when it is the
+        start (no ``component``), and so is skipping every goal.
         """
         try:
             pts = np.array(goals, dtype=float)
@@ -240,23 +242,27 @@ class PolygonMap:
                 comp[idx] = self.component_of(pts[idx])
                 outside = np.flatnonzero(comp < 0)
         how = f' (beyond snap_tolerance={snap_tolerance})' if snap_tolerance > 0 else ''
-        if len(outside) and (not skip_unreachable or comp[0] < 0):
+        if len(outside) and (not skip_unreachable or (component is None and comp[0] < 0)):
             which = outside if not skip_unreachable else [0]
             raise InvalidGoalsError(f'goals {_index_list(which)} are outside the free space{how}')
-        others = np.flatnonzero(comp != comp[0])
+        origin = 'goal 0' if component is None else 'the start'
+        reference = int(comp[0]) if component is None else component
+        others = np.flatnonzero(comp != reference)
         if len(others) and not skip_unreachable:
             raise UnreachableGoalError(
-                f'goals {_index_list(others)} are not reachable from goal 0 (they lie in a '
+                f'goals {_index_list(others)} are not reachable from {origin} (they lie in a '
                 f'different connected part of the free space)')
-        return CheckedGoals(points=pts, component=int(comp[0]), skipped=others)
+        if len(others) == len(pts):
+            raise UnreachableGoalError(f'no goal is reachable from {origin}')
+        return CheckedGoals(points=pts, component=reference, skipped=others)
 
 
 class CheckedGoals(NamedTuple):
     """Goals checked against the free space (see :meth:`PolygonMap.validate_goals`)."""
 
     points: np.ndarray   # (n, 2), snapped where snap_tolerance moved them
-    component: int       # free-space component of goal 0
-    skipped: np.ndarray  # indices of the goals not reachable from goal 0 (when skipping)
+    component: int       # free-space component of the start (goal 0 unless given)
+    skipped: np.ndarray  # indices of the goals not reachable from it (when skipping)
 
 
 def _index_list(indices, limit: int = 10) -> str:

@@ -3,8 +3,11 @@
 It starts the node executable as a subprocess (``tsp_mds_planner_node --ros-args --params-file
 config/params.yaml``), publishes the map (latched) and its goals as a separate node would, waits
 for the answer on ``tour`` / ``tour_path`` / ``tour_order`` and the node's ``/diagnostics``,
-prints order, length and timings, writes a PNG of map, goals and ``tour_path``, then stops the
-node with SIGINT. Same code path as a robot's, not a shortcut into the core.
+prints order, length and timings, writes a PNG of map, goals and ``tour_path``. Then, when the
+interfaces package is installed, it asks the ``plan_tour`` action for an open tour of the same
+goals from a start pose (``--start``, default a free point of the map), printing the action's
+feedback while it waits, and stops the node with SIGINT. Same code path as a robot's, not a
+shortcut into the core.
 
 Exit codes: 0 success, 2 bad input (map file without goals, missing file), 1 no answer in time
 or the node failed.
@@ -84,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='namespace of the node and its topics (default: none)')
     p.add_argument('--timeout', type=float, default=180.0, metavar='S',
                    help='seconds to wait for the tour (default: %(default)s)')
+    p.add_argument('--start', metavar='X,Y',
+                   help='start pose of the open tour asked from the plan_tour action '
+                        '(default: a free point of the map)')
     return p
 
 
@@ -206,7 +212,8 @@ def run(args: argparse.Namespace) -> int:
             print(f'wrote {args.output}')
         except ImportError as err:  # matplotlib is optional (extra 'plot')
             print(f'warning: no PNG written: {err}', file=sys.stderr)
-        code = 0
+        code = _open_tour_by_action(node, executor, args, mapfile, goals, spin_until,
+                                    deadline=time.monotonic() + args.timeout, closed=length)
     finally:
         node.destroy_node()
         executor.shutdown()
@@ -216,6 +223,64 @@ def run(args: argparse.Namespace) -> int:
             print(f'error: the node exited with code {node_code}', file=sys.stderr)
             code = code or 1
     return code
+
+
+def _open_tour_by_action(node, executor, args, mapfile, goals, spin_until, *, deadline: float,
+                         closed: float) -> int:
+    """Plan an open tour from a start pose with the ``plan_tour`` action, printing feedback."""
+    from .plan_tour import INTERFACES_AVAILABLE
+    if not INTERFACES_AVAILABLE:
+        print('plan_tour action: skipped (tsp_mds_planner_interfaces is not installed)')
+        return 0
+    from .client import TourPlannerClient
+    from .messages import path_to_xy
+
+    start = _start_point(args.start, mapfile)
+    client = TourPlannerClient(node)
+    if not spin_until(lambda: client.wait_for_server(0.0), deadline):
+        print('error: the plan_tour action server did not appear in time', file=sys.stderr)
+        return 1
+    print(f'plan_tour action: open tour from the start pose ({start[0]:g}, {start[1]:g})')
+    last = {'state': ''}
+
+    def feedback(msg) -> None:
+        # One line per state, and the improving length while refining.
+        if msg.state != last['state'] or msg.state == 'refining':
+            best = f', best {msg.best_length:.3f} m' if math.isfinite(msg.best_length) else ''
+            print(f'  feedback: {msg.state} {100 * msg.progress:.0f} %{best}')
+            last['state'] = msg.state
+
+    t0 = time.monotonic()
+    future = client.plan_async(goals, start=(start[0], start[1], 0.0), end_mode='open',
+                               frame_id=mapfile.frame_id, feedback=feedback)
+    if not spin_until(future.done, deadline):
+        print('error: no plan_tour result in time', file=sys.stderr)
+        return 1
+    result = future.result()
+    if result.error_code != result.NONE:
+        print(f'error: plan_tour answered {result.error_code}: {result.error_msg}',
+              file=sys.stderr)
+        return 1
+    path = path_to_xy(result.tour_path)
+    print(f'open order ({len(result.order)} goals): {" ".join(map(str, result.order))}')
+    print(f'open tour length: {result.length:.3f} m from the start pose to goal '
+          f'{result.order[-1]} (closed tour from goal 0: {closed:.3f} m); {len(path)} path '
+          f'poses; action round trip {time.monotonic() - t0:.3f} s')
+    return 0
+
+
+def _start_point(text: str | None, mapfile) -> tuple[float, float]:
+    """``--start X,Y``, else a point inside the map's free space."""
+    if text:
+        try:
+            x, y = (float(v) for v in text.split(','))
+        except ValueError:
+            raise PlannerInputError(f'--start must be X,Y, got {text!r}') from None
+        return x, y
+    from ..geometry.polygon_map import PolygonMap
+    pmap = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, max_map_vertices=10**9)
+    point = pmap.free_space.representative_point()
+    return float(point.x), float(point.y)
 
 
 def _write_png(output: str, mapfile, goals_in_order, path, order) -> None:

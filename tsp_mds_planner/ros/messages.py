@@ -21,12 +21,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension
 
 from ..geometry.rings import open_ring
+from ..planner import Tour
 
 __all__ = [
     'DIAGNOSTICS_QOS',
     'GOALS_QOS',
     'MAP_QOS',
     'MARKERS_QOS',
+    'SERVICE_QOS',
     'TOUR_QOS',
     'decode_polygon_map',
     'encode_polygon_map',
@@ -35,8 +37,10 @@ __all__ = [
     'path_to_xy',
     'polyline_to_path',
     'pose_array_to_xy',
+    'pose_to_xy',
     'poses_to_path',
     'quaternion_to_yaw',
+    'tour_poses',
     'xy_to_pose_array',
     'yaw_to_quaternion',
 ]
@@ -57,6 +61,10 @@ GOALS_QOS = _reliable(1000, latched=False)
 #: ``tour``, ``tour_path``, ``tour_order``: latched for late subscribers (RViz), deep enough
 #: that a burst of answers is not overwritten.
 TOUR_QOS = _reliable(100, latched=True)
+#: ``plan_tour`` service and the action's goal, result and cancel services (both sides): the
+#: default depth of 10 loses calls of more than 10 concurrent callers (requests or replies
+#: overwritten before they are taken).
+SERVICE_QOS = _reliable(1000, latched=False)
 #: ``~/markers``: latched, every message is complete.
 MARKERS_QOS = _reliable(1, latched=True)
 #: ``/diagnostics``.
@@ -135,6 +143,11 @@ def make_header(frame_id: str, stamp: Time | None = None) -> Header:
     return header
 
 
+def pose_to_xy(pose: Pose) -> np.ndarray:
+    """Return the (2,) x, y position of a ``Pose``."""
+    return np.array([pose.position.x, pose.position.y], dtype=float)
+
+
 def pose_array_to_xy(msg: PoseArray) -> np.ndarray:
     """Return the (n, 2) x, y positions of a ``PoseArray``."""
     return np.array([[p.position.x, p.position.y] for p in msg.poses],
@@ -156,6 +169,36 @@ def xy_to_pose_array(xy, frame_id: str = '', stamp: Time | None = None,
 def poses_to_path(poses: Sequence[Pose], header: Header) -> Path:
     """Return a ``Path`` of the given poses, every pose stamped with ``header``."""
     return Path(header=header, poses=[PoseStamped(header=header, pose=p) for p in poses])
+
+
+def tour_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = None,
+               end: Pose | None = None) -> list[Pose]:
+    """The poses of a tour in visiting order: the start (``start``, else the first goal), the
+    goals at their used (snapped) positions with their own orientation and z, and the end (the
+    start again for a closed tour, ``end`` for a fixed one)."""
+    def goal_pose(i: int) -> Pose:
+        pose = Pose()
+        pose.position.x, pose.position.y = (float(v) for v in tour.goals[i])
+        pose.position.z = goal_poses[i].position.z
+        pose.orientation = goal_poses[i].orientation
+        return pose
+
+    def moved(template: Pose, xy) -> Pose:
+        # The start and end as used (possibly snapped), with the caller's orientation and z.
+        pose = Pose()
+        pose.position.x, pose.position.y = (float(v) for v in xy)
+        pose.position.z = template.position.z
+        pose.orientation = template.orientation
+        return pose
+
+    poses = [goal_pose(int(i)) for i in tour.order]
+    if start is not None and tour.start is not None:
+        poses.insert(0, moved(start, tour.start))
+    if tour.end_mode == 'closed' and poses:
+        poses.append(poses[0])
+    elif tour.end_mode == 'fixed' and end is not None and tour.end is not None:
+        poses.append(moved(end, tour.end))
+    return poses
 
 
 def polyline_to_path(xy, header: Header) -> Path:

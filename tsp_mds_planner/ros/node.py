@@ -8,6 +8,9 @@ its map sources and requests, its results become messages.
   or ``map`` (``nav_msgs/msg/OccupancyGrid``, as map_server publishes it) when
   ``map_topic_type`` is ``occupancy_grid``: each message is a new map.
 - ``goals`` (``geometry_msgs/msg/PoseArray``): each message is one request, pose 0 is the start.
+- ``plan_tour`` (service and action ``tsp_mds_planner_interfaces/PlanTour``, see
+  :mod:`.plan_tour`): a request with a reply (error codes), start pose, end mode, per-request
+  refine and unreachable-goal handling; the action adds feedback and cancel.
 - ``tour`` / ``tour_path`` (``nav_msgs/msg/Path``, reliable + transient_local) and
   ``tour_order`` (``std_msgs/msg/Int32MultiArray``): the answer, stamped with the request's
   stamp, in the map frame.
@@ -23,7 +26,7 @@ import traceback
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, Pose, PoseArray
+from geometry_msgs.msg import PolygonStamped, PoseArray
 from nav_msgs.msg import OccupancyGrid, Path
 import numpy as np
 from rclpy.node import Node
@@ -36,7 +39,8 @@ from .diagnostics import diagnostic_status
 from .markers import build_markers
 from .messages import (decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS, make_header, MAP_QOS,
                        MARKERS_QOS, order_to_msg, polyline_to_path, pose_array_to_xy,
-                       poses_to_path, quaternion_to_yaw, TOUR_QOS)
+                       poses_to_path, quaternion_to_yaw, TOUR_QOS, tour_poses)
+from .plan_tour import INTERFACES_AVAILABLE, PLAN_TOUR, PlanTourServer
 from ..cache import default_cache_dir
 from ..geometry.rings import exterior, interiors
 from ..params import GridParams, MapParams, NodeParams, PARAMETER_SETS, ServiceParams
@@ -98,8 +102,18 @@ class TspMdsPlannerNode(Node):
             map_topic = 'polygon_map'
             self.create_subscription(PolygonStamped, map_topic, self._on_map, MAP_QOS)
         self.create_subscription(PoseArray, 'goals', self._on_goals, GOALS_QOS)
+        self._plan_tour = None
+        requests = self.resolve_topic_name('goals')
+        if INTERFACES_AVAILABLE:
+            self._plan_tour = PlanTourServer(
+                self, self._service, lambda: self._node_params.map_wait_timeout)
+            requests += (f', service and action '
+                         f'{self.resolve_service_name(PLAN_TOUR)}')
+        else:
+            log.warning('tsp_mds_planner_interfaces is not installed: no plan_tour service '
+                        'or action (topics only; see the README, "Installing")')
         log.info(f'ready: waiting for a map on {self.resolve_topic_name(map_topic)} and '
-                 f'requests on {self.resolve_topic_name("goals")}')
+                 f'requests on {requests}')
         self._publish_diagnostics()
 
     def _log(self, level: str, text: str) -> None:
@@ -164,17 +178,9 @@ class TspMdsPlannerNode(Node):
         if not result.ok:
             return  # the service logged why; diagnostics show it
         tour, planner = result.tour, result.planner
-        # The request's end mode, not the parameter: it may have changed since the request.
-        closed = tour.end_mode == 'closed'
         header = make_header(planner.map.frame_id, request.header.stamp)
         order = [int(i) for i in tour.order]
-        poses = []
-        for i in (order + [order[0]] if closed else order):
-            pose = Pose()
-            pose.position.x, pose.position.y = (float(v) for v in tour.goals[i])
-            pose.position.z = request.poses[i].position.z
-            pose.orientation = request.poses[i].orientation
-            poses.append(pose)
+        poses = tour_poses(tour, request.poses)
         path = tour.path
         try:
             # tour last: a caller waiting for ``tour`` then has the other two as well.
@@ -217,6 +223,8 @@ class TspMdsPlannerNode(Node):
         """Stop the service (a running precompute or plan is cancelled), then the node."""
         if not self._service.stop(STOP_SECONDS):
             self.get_logger().warning('worker still busy at shutdown; not waiting for it')
+        if self._plan_tour is not None:
+            self._plan_tour.destroy()
         super().destroy_node()
 
 

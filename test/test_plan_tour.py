@@ -1,0 +1,296 @@
+"""The node's plan_tour service and action over real rclpy and DDS, and TourPlannerClient.
+
+Same harness as test_node (a private Context per test, the node in-process, an executor in a
+background thread); one test runs the node executable as a separate process. Every error code
+a caller can get from outside is provoked here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip('tsp_mds_planner_interfaces',
+                    reason='tsp_mds_planner_interfaces is not built (see README, Installing)')
+
+from geometry_msgs.msg import Pose  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+from test_node import (_local_discovery, _start_node, _stop, covered, DEADLINE,  # noqa: E402,F401
+                       FIRST_DEADLINE, GOALS, OBSTACLES, ros, SQUARE, wait_for, WALL)
+from tsp_mds_planner import PolygonMap  # noqa: E402
+from tsp_mds_planner.ros.client import TourPlannerClient  # noqa: E402
+from tsp_mds_planner.ros.messages import (path_to_xy, SERVICE_QOS,  # noqa: E402
+                                          xy_to_pose_array)
+from tsp_mds_planner.tools.synthetic_maps import dense_grid, sample_goals  # noqa: E402
+from tsp_mds_planner_interfaces.action import PlanTour as PlanTourAction  # noqa: E402
+from tsp_mds_planner_interfaces.srv import PlanTour  # noqa: E402
+
+Response = PlanTour.Response
+
+
+def _pose(x: float, y: float) -> Pose:
+    pose = Pose()
+    pose.position.x, pose.position.y = float(x), float(y)
+    return pose
+
+
+def _request(goals, *, frame_id='map', start=None, end_mode=0, end=None, refine='',
+             unreachable=0, timeout=0.0, stamp_sec=0):
+    req = PlanTour.Request()
+    req.goals = xy_to_pose_array(goals, frame_id)
+    req.goals.header.stamp.sec = stamp_sec
+    req.use_start = start is not None
+    if start is not None:
+        req.start = _pose(*start)
+    req.end_mode = end_mode
+    if end is not None:
+        req.end = _pose(*end)
+    req.refine, req.unreachable, req.timeout = refine, unreachable, float(timeout)
+    return req
+
+
+class Caller:
+    """A service client and an action client on the probe node of ``ros``."""
+
+    def __init__(self, ros) -> None:
+        self.node = ros.probe().node
+        self.service = self.node.create_client(PlanTour, 'plan_tour', qos_profile=SERVICE_QOS)
+        self.planner = TourPlannerClient(self.node)
+
+    def wait_servers(self) -> None:
+        wait_for(lambda: self.service.service_is_ready(), DEADLINE, 'the plan_tour service')
+        assert self.planner.wait_for_server(DEADLINE), 'no plan_tour action server'
+
+    def call(self, request, timeout=FIRST_DEADLINE):
+        future = self.service.call_async(request)
+        wait_for(future.done, timeout, 'the plan_tour reply')
+        return future.result()
+
+
+def _publish_map(ros, boundary, obstacles=()):
+    from geometry_msgs.msg import PolygonStamped
+    from tsp_mds_planner.ros.messages import encode_polygon_map, MAP_QOS
+    node = ros.nodes[-1]
+    pub = node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
+    pub.publish(encode_polygon_map(boundary, obstacles, 'map'))
+    return pub
+
+
+@pytest.fixture
+def ready(ros):
+    """The node on the two-obstacle square, its map ready, and a caller."""
+    ros.planner(cache_dir='none')
+    caller = Caller(ros)
+    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    caller.wait_servers()
+    # The first call waits for the precompute (and maybe the kernels' compilation).
+    assert caller.call(_request(GOALS)).error_code == Response.NONE
+    return caller
+
+
+def _path_length(xy) -> float:
+    return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+
+
+def test_service_plans_a_closed_tour_from_the_robot_pose(ready):
+    """A start pose that is not a goal begins and ends the tour; the reply is consistent."""
+    pmap = PolygonMap.from_rings(SQUARE, OBSTACLES)
+    reply = ready.call(_request(GOALS, start=(0.5, 0.5), stamp_sec=42))
+    assert reply.error_code == Response.NONE and reply.error_msg == ''
+    assert sorted(reply.order) == list(range(len(GOALS)))
+    tour = path_to_xy(reply.tour)
+    # start, the goals in order, the start again
+    assert tour[0].tolist() == [0.5, 0.5] and tour[-1].tolist() == [0.5, 0.5]
+    assert np.allclose(tour[1:-1], np.array(GOALS)[list(reply.order)])
+    path = path_to_xy(reply.tour_path)
+    assert np.allclose(path[0], [0.5, 0.5]) and np.allclose(path[-1], [0.5, 0.5])
+    assert covered(pmap, path)
+    assert reply.length == pytest.approx(_path_length(path), rel=1e-6)
+    assert reply.tour.header.stamp.sec == 42 and reply.tour_path.header.frame_id == 'map'
+    assert list(reply.skipped) == [] and 0.0 < reply.planning_time < DEADLINE
+
+
+def test_action_open_and_fixed_end_with_feedback(ready):
+    """The action plans open and fixed-end tours and sends feedback while planning."""
+    feedback = []
+    result = ready.planner.plan(GOALS, start=(0.5, 0.5, 0.0), end_mode='open',
+                                feedback=feedback.append, wait=DEADLINE)
+    assert result.error_code == Response.NONE
+    assert sorted(result.order) == list(range(len(GOALS)))
+    tour = path_to_xy(result.tour)
+    assert len(tour) == len(GOALS) + 1 and tour[0].tolist() == [0.5, 0.5]
+    assert np.allclose(path_to_xy(result.tour_path)[-1], GOALS[result.order[-1]])
+    states = [f.state for f in feedback]
+    assert 'ordering' in states and 'refining' in states, states
+    fixed = ready.planner.plan(GOALS, start=(0.5, 0.5), end_mode='fixed', end=(9.5, 5.0),
+                               wait=DEADLINE)
+    assert fixed.error_code == Response.NONE
+    assert path_to_xy(fixed.tour)[-1].tolist() == [9.5, 5.0]
+    assert np.allclose(path_to_xy(fixed.tour_path)[-1], [9.5, 5.0])
+    # Open never longer than closed from the same start.
+    closed = ready.planner.plan(GOALS, start=(0.5, 0.5), wait=DEADLINE)
+    assert result.length <= closed.length + 1e-9
+
+
+@pytest.mark.parametrize('request_kwargs, code, message', [
+    ({'goals': [[1, 1], [3, 3]]}, Response.INVALID_GOALS,
+     r'^goals \[1\] are outside the free space$'),
+    ({'goals': GOALS, 'frame_id': 'odom'}, Response.INVALID_GOALS,
+     r'^poses 0\.\.5 are in frame "odom", not in the map frame "map"'),
+    ({'goals': GOALS, 'end_mode': 7}, Response.INVALID_GOALS,
+     r'^end_mode 7 is not END_CLOSED \(0\), END_OPEN \(1\) or END_FIXED \(2\)$'),
+    ({'goals': GOALS, 'unreachable': 3}, Response.INVALID_GOALS, r'^unreachable 3 is not'),
+    ({'goals': GOALS, 'refine': 'best'}, Response.INVALID_GOALS, r"^refine 'best' is not one"),
+    ({'goals': GOALS, 'start': (3, 3)}, Response.INVALID_GOALS,
+     r'^start \(3, 3\) is outside the free space$'),
+    ({'goals': GOALS, 'end_mode': 2, 'end': (7, 7)}, Response.INVALID_GOALS,
+     r'^end \(7, 7\) is outside the free space$'),
+])
+def test_bad_requests_get_invalid_goals(ready, request_kwargs, code, message):
+    """Each bad request gets INVALID_GOALS with a message saying what is wrong."""
+    import re
+    reply = ready.call(_request(**request_kwargs), timeout=DEADLINE)
+    assert reply.error_code == code
+    assert re.search(message, reply.error_msg), reply.error_msg
+    assert list(reply.order) == [] and reply.tour.poses == []
+
+
+def test_refine_override_applies_to_the_request(ready):
+    """refine 'none' in a request gives the SOM order only (it differs from geodesic's, or
+    is not shorter)."""
+    goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 60, seed=3)
+    none = ready.call(_request(goals, refine='none'))
+    full = ready.call(_request(goals))
+    assert none.error_code == full.error_code == Response.NONE
+    assert full.length <= none.length + 1e-9
+
+
+def test_unreachable_goals_reject_and_skip(ros):
+    """Goals behind a wall: UNREACHABLE by default, listed in skipped with UNREACHABLE_SKIP
+    (measured from the start pose), and the node's parameter is the default."""
+    ros.planner(cache_dir='none')
+    caller = Caller(ros)
+    caller.pub = _publish_map(ros, SQUARE, [WALL])
+    caller.wait_servers()
+    goals = [[1, 1], [9, 1], [2, 8], [8, 8]]
+    reply = caller.call(_request(goals))
+    assert reply.error_code == Response.UNREACHABLE
+    assert reply.error_msg.startswith('goals [1, 3] are not reachable from goal 0')
+    skip = caller.call(_request(goals, start=(9, 5), unreachable=2))
+    assert skip.error_code == Response.NONE
+    assert list(skip.skipped) == [0, 2] and sorted(skip.order) == [1, 3]
+    reject = caller.call(_request(goals, start=(9, 5), unreachable=1))
+    assert reject.error_code == Response.UNREACHABLE
+    assert 'not reachable from the start' in reject.error_msg
+
+
+def test_no_map_then_timeout_while_precomputing(ros):
+    """Before any map: NO_MAP after the request's timeout; while a slow precompute runs:
+    TIMEOUT; both after about the timeout, and the executor stays responsive meanwhile."""
+    ros.planner(cache_dir='none')
+    caller = Caller(ros)
+    caller.wait_servers()
+    t0 = time.monotonic()
+    reply = caller.call(_request(GOALS, timeout=0.5), timeout=DEADLINE)
+    assert reply.error_code == Response.NO_MAP
+    assert reply.error_msg == 'no map was received within 0.5 s'
+    assert time.monotonic() - t0 >= 0.5
+    slow = dense_grid(20)
+    caller.pub = _publish_map(ros, slow.boundary, slow.obstacles)
+    node = ros.nodes[0]
+    wait_for(lambda: node.service.status().map_state.value == 'precomputing', DEADLINE,
+             'the precompute to start')
+    goals = sample_goals(PolygonMap.from_rings(slow.boundary, slow.obstacles).free_space, 5, 0)
+    reply = caller.call(_request(goals, timeout=0.3), timeout=DEADLINE)
+    assert reply.error_code == Response.TIMEOUT, reply.error_msg
+    assert reply.error_msg == 'the map was not ready within 0.3 s'
+
+
+def test_busy_when_the_queue_is_full(ros):
+    """With max_pending_requests=2 and no map, a third waiting call is answered BUSY at once,
+    and the two waiting ones are answered once the map arrives."""
+    ros.planner(cache_dir='none', max_pending_requests=2)
+    caller = Caller(ros)
+    caller.wait_servers()
+    first = [caller.service.call_async(_request(GOALS, timeout=60)) for _ in range(2)]
+    wait_for(lambda: ros.nodes[0].service.status().pending_requests == 2, DEADLINE,
+             'two waiting requests')
+    busy = caller.call(_request(GOALS, timeout=60), timeout=DEADLINE)
+    assert busy.error_code == Response.BUSY
+    assert 'max_pending_requests=2' in busy.error_msg
+    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    wait_for(lambda: all(f.done() for f in first), FIRST_DEADLINE, 'the waiting calls')
+    assert [f.result().error_code for f in first] == [Response.NONE, Response.NONE]
+
+
+def test_twenty_concurrent_calls_are_all_answered(ready):
+    """20 calls in flight at once are all answered correctly."""
+    rng = np.random.default_rng(5)
+    free = PolygonMap.from_rings(SQUARE, OBSTACLES).free_space
+    goal_sets = [sample_goals(free, int(rng.integers(3, 40)), seed=i) for i in range(20)]
+    futures = [ready.service.call_async(_request(g, stamp_sec=i))
+               for i, g in enumerate(goal_sets)]
+    wait_for(lambda: all(f.done() for f in futures), 2 * DEADLINE, '20 replies')
+    for i, (goals, future) in enumerate(zip(goal_sets, futures)):
+        reply = future.result()
+        assert reply.error_code == Response.NONE, reply.error_msg
+        assert sorted(reply.order) == list(range(len(goals)))
+        assert reply.tour.header.stamp.sec == i
+
+
+def test_action_cancel_during_a_long_refinement(ready):
+    """A goal cancelled while refining returns CANCELED promptly (generous bound here; the
+    README gives the measured latency)."""
+    goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 1500, seed=1)
+    feedback = []
+    future = ready.planner.plan_async(goals, feedback=feedback.append)
+    wait_for(lambda: any(f.state == 'refining' and f.progress > 0 for f in feedback),
+             FIRST_DEADLINE, 'refining feedback')
+    t0 = time.monotonic()
+    ready.planner.cancel()
+    wait_for(future.done, DEADLINE, 'the cancelled result')
+    latency = time.monotonic() - t0
+    result = future.result()
+    assert result.error_code == Response.CANCELED
+    assert latency < 5.0
+    assert any(math.isfinite(f.best_length) for f in feedback if f.state == 'refining')
+    # The node serves the next request normally.
+    assert ready.call(_request(GOALS)).error_code == Response.NONE
+
+
+def test_raw_action_client_gets_result_and_goal_status(ready):
+    """A plain rclpy ActionClient (as another node would use) gets the result; an error is an
+    aborted goal with the error code in the result."""
+    client = ActionClient(ready.node, PlanTourAction, 'plan_tour')
+    assert client.wait_for_server(DEADLINE)
+    goal = PlanTourAction.Goal()
+    goal.goals = xy_to_pose_array([[1, 1], [3, 3]], 'map')
+    sent = client.send_goal_async(goal)
+    wait_for(sent.done, DEADLINE, 'goal acceptance')
+    handle = sent.result()
+    assert handle.accepted
+    result = handle.get_result_async()
+    wait_for(result.done, DEADLINE, 'the result')
+    from action_msgs.msg import GoalStatus
+    assert result.result().status == GoalStatus.STATUS_ABORTED
+    assert result.result().result.error_code == Response.INVALID_GOALS
+
+
+def test_executable_serves_the_service_across_processes(ros, tmp_path):
+    """The node executable answers a service call from another process."""
+    caller = Caller(ros)
+    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    process = _start_node(ros, tmp_path / 'node.log', '-p', 'cache_dir:=none')
+    try:
+        caller.wait_servers()
+        reply = caller.call(_request(GOALS, start=(0.5, 0.5), end_mode=1))
+        assert reply.error_code == Response.NONE, reply.error_msg
+        assert sorted(reply.order) == list(range(len(GOALS)))
+        assert path_to_xy(reply.tour)[0].tolist() == [0.5, 0.5]
+    finally:
+        code, _ = _stop(process)
+    output = (tmp_path / 'node.log').read_text()
+    assert code == 0 and 'Traceback' not in output, output

@@ -1,0 +1,177 @@
+"""``TourPlannerClient``: call a ``tsp_mds_planner`` node's ``plan_tour`` action from Python.
+
+In the style of nav2_simple_commander: wrap a node you own, then ``plan`` (blocking) or
+``plan_async`` (a future)::
+
+    node = rclpy.create_node('inspection')
+    planner = TourPlannerClient(node)
+    result = planner.plan([[1, 1], [9, 1], [5, 5]], start=(0.5, 0.5, 0.0), end_mode='open')
+    if result.error_code == result.NONE:
+        print(list(result.order), result.length)
+
+Needs ``tsp_mds_planner_interfaces`` (built by the README's set-up).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, Callable
+
+from geometry_msgs.msg import Pose, PoseArray
+import numpy as np
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.node import Node
+from rclpy.task import Future
+
+from .messages import make_header, yaw_to_quaternion
+from .plan_tour import action_qos, END_MODES, PLAN_TOUR, PlanTourAction
+
+#: ``end_mode`` names accepted by :meth:`TourPlannerClient.plan` and their constants.
+END_MODE_CODES = {name: code for code, name in END_MODES.items()}
+#: ``unreachable`` names and their constants ('default' = the node's parameter).
+UNREACHABLE_CODES = {'default': 0, 'reject': 1, 'skip': 2}
+
+
+def as_pose(value: Any) -> Pose:
+    """A ``Pose`` from a ``Pose``, ``(x, y)`` or ``(x, y, yaw)``."""
+    if isinstance(value, Pose):
+        return value
+    xyz = [float(v) for v in value]
+    if len(xyz) not in (2, 3):
+        raise ValueError(f'a pose is (x, y) or (x, y, yaw), got {value!r}')
+    pose = Pose()
+    pose.position.x, pose.position.y = xyz[0], xyz[1]
+    pose.orientation = yaw_to_quaternion(xyz[2] if len(xyz) == 3 else 0.0)
+    return pose
+
+
+def as_pose_array(goals: Any, frame_id: str = '') -> PoseArray:
+    """A ``PoseArray`` from a ``PoseArray``, a sequence of ``Pose``s or (n, 2) / (n, 3) rows."""
+    if isinstance(goals, PoseArray):
+        return goals
+    msg = PoseArray(header=make_header(frame_id))
+    msg.poses = [as_pose(g) for g in (goals.tolist() if isinstance(goals, np.ndarray) else goals)]
+    return msg
+
+
+class TourPlannerClient:
+    """Client of the ``plan_tour`` action of a ``tsp_mds_planner`` node.
+
+    ``name`` resolves like any action name (relative to ``node``'s namespace); for a planner
+    in another namespace pass e.g. ``'/robot1/plan_tour'``.
+    """
+
+    def __init__(self, node: Node, name: str = PLAN_TOUR) -> None:
+        """Create the action client on ``node``."""
+        self._node = node
+        self._client = ActionClient(node, PlanTourAction, name, **action_qos())
+        self._goal_handle: Any = None
+
+    def wait_for_server(self, timeout: float | None = None) -> bool:
+        """Wait until the planner's action server is there; False on timeout."""
+        return self._client.wait_for_server(timeout_sec=timeout)
+
+    def goal(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,
+             refine: str = '', unreachable: str = 'default', timeout: float = 0.0,
+             frame_id: str = '') -> Any:
+        """The ``PlanTour`` goal message of the arguments (see :meth:`plan`)."""
+        if end_mode not in END_MODE_CODES:
+            raise ValueError(f'end_mode must be one of {", ".join(END_MODE_CODES)}, '
+                             f'got {end_mode!r}')
+        if unreachable not in UNREACHABLE_CODES:
+            raise ValueError(f'unreachable must be one of {", ".join(UNREACHABLE_CODES)}, '
+                             f'got {unreachable!r}')
+        if (end is not None) != (end_mode == 'fixed'):
+            raise ValueError("end is given exactly when end_mode is 'fixed'")
+        msg = PlanTourAction.Goal()
+        msg.goals = as_pose_array(goals, frame_id)
+        msg.use_start = start is not None
+        if start is not None:
+            msg.start = as_pose(start)
+        msg.end_mode = END_MODE_CODES[end_mode]
+        if end is not None:
+            msg.end = as_pose(end)
+        msg.refine = refine
+        msg.unreachable = UNREACHABLE_CODES[unreachable]
+        msg.timeout = float(timeout)
+        return msg
+
+    def plan_async(self, goals: Any, *, feedback: Callable[[Any], None] | None = None,
+                   **options: Any) -> Future:
+        """Send a goal; return a future of its ``PlanTour.Result``.
+
+        ``feedback(msg)`` receives each ``PlanTour.Feedback`` (state, progress, best_length).
+        The other arguments are those of :meth:`plan`. The future holds an exception if the
+        server refused the goal.
+        """
+        done = Future()
+        sent = self._client.send_goal_async(
+            self.goal(goals, **options),
+            feedback_callback=None if feedback is None else (lambda m: feedback(m.feedback)))
+
+        def on_result(future: Future) -> None:
+            done.set_result(future.result().result)
+
+        def on_goal(future: Future) -> None:
+            handle = future.result()
+            if not handle.accepted:
+                done.set_exception(RuntimeError('the planner refused the goal'))
+                return
+            self._goal_handle = handle
+            handle.get_result_async().add_done_callback(on_result)
+
+        sent.add_done_callback(on_goal)
+        return done
+
+    def plan(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,
+             refine: str = '', unreachable: str = 'default', timeout: float = 0.0,
+             frame_id: str = '', feedback: Callable[[Any], None] | None = None,
+             wait: float | None = None) -> Any:
+        """Plan a tour and return the ``PlanTour.Result`` (None if ``wait`` s passed first).
+
+        Parameters
+        ----------
+        goals:
+            A ``PoseArray``, ``Pose``s, or ``(x, y)`` / ``(x, y, yaw)`` rows.
+        start:
+            The robot's pose (``Pose``, ``(x, y)`` or ``(x, y, yaw)``), or None to start at
+            the first goal.
+        end_mode, end:
+            ``'closed'`` (back to the start), ``'open'`` (end at the best goal) or
+            ``'fixed'`` (end at ``end``).
+        refine:
+            Refine mode for this request ('' = the node's parameter).
+        unreachable:
+            ``'default'`` (the node's parameter), ``'reject'`` or ``'skip'``.
+        timeout:
+            Seconds the request may wait for a ready map (0 = the node's map_wait_timeout).
+        frame_id:
+            Frame of goals given as rows ('' = the map frame).
+        feedback:
+            Called with each ``PlanTour.Feedback``.
+        wait:
+            Seconds to wait for the result (None: until it comes).
+
+        If ``node`` is not spun by an executor elsewhere, this spins it until the result is
+        there; otherwise it waits for the other thread's executor.
+        """
+        future = self.plan_async(goals, start=start, end_mode=end_mode, end=end,
+                                 refine=refine, unreachable=unreachable, timeout=timeout,
+                                 frame_id=frame_id, feedback=feedback)
+        if self._node.executor is None:
+            rclpy.spin_until_future_complete(self._node, future, timeout_sec=wait)
+        else:
+            finished = threading.Event()
+            future.add_done_callback(lambda _: finished.set())
+            finished.wait(None if wait is None else max(wait, 0.0))
+        return future.result() if future.done() else None
+
+    def cancel(self) -> None:
+        """Cancel the last goal sent (its result then has error_code CANCELED)."""
+        if self._goal_handle is not None:
+            self._goal_handle.cancel_goal_async()
+
+
+__all__ = ['as_pose', 'as_pose_array', 'END_MODE_CODES', 'TourPlannerClient',
+           'UNREACHABLE_CODES']
