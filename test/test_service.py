@@ -211,12 +211,16 @@ def test_cancel_reaches_a_running_refinement(make_service):
         if state == 'refining' and fraction > 0:
             refining.set()
     goals = np.random.default_rng(0).uniform(0.5, 3.5, size=(300, 2))
-    handle = service.submit(request(goals, progress=progress,
+    handle = service.submit(request(goals, progress=progress, tag='long',
                                     solver=SolverParams(refine_kicks=10**6)))
     assert refining.wait(WAIT)
+    # The status shows the running request's step while it plans.
+    status = service.status()
+    assert status.planning.startswith('long: refining'), status.planning
     handle.cancel()
     result = handle.result(WAIT)
     assert result.error_code == ErrorCode.CANCELED, result
+    assert service.status().planning == ''
 
 
 def test_stop_during_a_precompute_ends_the_threads(make_service):
@@ -308,3 +312,18 @@ def test_request_start_and_end_reach_the_planner(make_service):
     assert fixed.ok and fixed.tour.end_mode == 'fixed'
     np.testing.assert_allclose(fixed.tour.path[[0, -1]], [[2, 5], [8, 5]])
     assert bad.error_code == ErrorCode.INVALID_GOALS and 'end_mode' in bad.message
+
+
+def test_overrides_apply_to_one_request_and_bad_ones_are_invalid_goals(make_service):
+    """A request's overrides change its solver parameters only; a bad value is INVALID_GOALS."""
+    service = make_service(solver_params=SolverParams(refine='geodesic'))
+    done = Recorder()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    goals = np.random.default_rng(2).uniform(0.5, 3.5, size=(40, 2))
+    service.submit(request(goals, overrides={'refine': 'none'}, on_done=done))
+    service.submit(request(goals, on_done=done))
+    service.submit(request(goals, overrides={'refine': 'best'}, on_done=done))
+    plain, refined, bad = done.wait(3)
+    assert 'goal_distances' not in plain.tour.timings
+    assert 'goal_distances' in refined.tour.timings
+    assert bad.error_code == ErrorCode.INVALID_GOALS and 'refine' in bad.message

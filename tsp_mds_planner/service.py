@@ -54,6 +54,8 @@ _LOG = logging.getLogger(__name__)
 _PRECOMPUTE_LOCK = threading.Lock()
 #: Seconds between cancellation polls while waiting for :data:`_PRECOMPUTE_LOCK`.
 _LOCK_POLL_SECONDS = 0.05
+#: Seconds between two status updates of a running plan's progress within one step.
+STATUS_PROGRESS_PERIOD = 0.5
 #: Name of the grid-conversion stage, before :data:`~tsp_mds_planner.planner.STAGES`.
 GRID_STAGE = 'occupancy grid'
 
@@ -260,6 +262,8 @@ class PlannerStatus:
     last_length: float = math.nan
     last_plan_seconds: float = math.nan
     last_plan_timings: dict = field(default_factory=dict)
+    planning: str = ''              # the running request: '<tag>: <step> <percent>'
+    planning_best_length: float = math.nan  # best length so far while it refines
 
     @property
     def healthy(self) -> bool:
@@ -647,7 +651,7 @@ class PlannerService:
                 solver = replace(solver, **request.overrides)
             tour = planner.plan(request.goals, solver, start=request.start,
                                 end_mode=request.end_mode, end=request.end,
-                                progress=request.progress,
+                                progress=self._plan_progress(handle),
                                 cancelled=lambda: handle.cancel_requested or self._stop)
             code, message = ErrorCode.NONE, ''
         except Cancelled as err:
@@ -664,6 +668,7 @@ class PlannerService:
                             planning_time=time.perf_counter() - t0, replanned=replanned)
         with self._lock:
             self._current = None
+            self._status = replace(self._status, planning='', planning_best_length=math.nan)
             if result.ok and request.replan:
                 self._replan = request
             counts = {'answered_requests': 1} if result.ok else (
@@ -680,6 +685,25 @@ class PlannerService:
                 last_plan_timings=dict(tour.timings) if tour is not None else {})
         self._finish([(handle, result)])
         self._changed()
+
+    def _plan_progress(self, handle: RequestHandle) -> PlanProgress:
+        """The request's progress callback, also shown in the status (at most every
+        :data:`STATUS_PROGRESS_PERIOD` s, or on a new step)."""
+        last = {'step': '', 'time': 0.0}
+        label = _tag_text(handle) or 'request'
+
+        def progress(step: str, fraction: float, best: float) -> None:
+            now = time.monotonic()
+            if step != last['step'] or now - last['time'] >= STATUS_PROGRESS_PERIOD:
+                last.update(step=step, time=now)
+                with self._lock:
+                    self._status = replace(
+                        self._status, planning=f'{label}: {step} {100 * fraction:.0f} %',
+                        planning_best_length=best)
+                self._changed()
+            if handle.request.progress is not None:
+                handle.request.progress(step, fraction, best)
+        return progress
 
     def _cancel(self, handle: RequestHandle) -> None:
         with self._lock:

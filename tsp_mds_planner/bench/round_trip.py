@@ -11,7 +11,10 @@ until it is ready, then, for every goal count (goals drawn in the free space wit
 - ``topic``: ``--calls`` ``PoseArray``s on ``goals``, each timed from the publish to the
   ``tour`` message with its stamp;
 - ``cancel`` (with ``--cancel-goals``): action goals cancelled while refining, timed from the
-  cancel request to the CANCELED result.
+  cancel request to the CANCELED result;
+- ``responsive``: one full action plan of ``--cancel-goals`` goals, with the longest gap
+  between two ``/diagnostics`` messages of the node and between two feedback messages while
+  it plans (the executor's responsiveness end to end).
 
 Prints one line per path with median and p95 (seconds) and writes them as JSON to ``--out``.
 """
@@ -49,14 +52,15 @@ def run(args: argparse.Namespace) -> dict:
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PolygonStamped, PoseArray
     from nav_msgs.msg import Path as PathMsg
     from tsp_mds_planner_interfaces.srv import PlanTour
 
     from ..ros.client import TourPlannerClient
     from ..ros.demo import node_command
-    from ..ros.messages import (encode_polygon_map, GOALS_QOS, MAP_QOS, SERVICE_QOS,
-                                TOUR_QOS, xy_to_pose_array)
+    from ..ros.messages import (DIAGNOSTICS_QOS, encode_polygon_map, GOALS_QOS, MAP_QOS,
+                                SERVICE_QOS, TOUR_QOS, xy_to_pose_array)
 
     mapfile = load_map(args.map)
     free = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles).free_space
@@ -75,6 +79,9 @@ def run(args: argparse.Namespace) -> dict:
     node.create_subscription(
         PathMsg, 'tour', lambda m: tours.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec),
                                                      time.perf_counter()), TOUR_QOS)
+    diagnostics: list[float] = []
+    node.create_subscription(DiagnosticArray, '/diagnostics',
+                             lambda m: diagnostics.append(time.perf_counter()), DIAGNOSTICS_QOS)
     map_pub = node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
     goals_pub = node.create_publisher(PoseArray, 'goals', GOALS_QOS)
     service = node.create_client(PlanTour, 'plan_tour', qos_profile=SERVICE_QOS)
@@ -137,6 +144,24 @@ def run(args: argparse.Namespace) -> dict:
             print(f'cancel   {args.cancel_goals:5d} goals: median {s["median"]:.4f} s, p95 '
                   f'{s["p95"]:.4f} s, max {s["max"]:.4f} s ({s["count"]} cancels while '
                   f'refining)')
+            arrivals: list[float] = []
+            t0 = time.perf_counter()
+            future = planner.plan_async(goals, feedback=lambda f: arrivals.append(
+                time.perf_counter()))
+            spin_until(future.done, 600)
+            t1 = time.perf_counter()
+            during = [t for t in diagnostics if t0 <= t <= t1]
+
+            def gap(times: list[float]) -> float:
+                return float(np.diff([t0, *times, t1]).max())
+            s = out['results']['responsive'] = {
+                'goals': args.cancel_goals, 'plan_seconds': t1 - t0,
+                'diagnostics': len(during), 'longest_diagnostics_gap': gap(during),
+                'feedback': len(arrivals), 'longest_feedback_gap': gap(arrivals)}
+            print(f'plan     {args.cancel_goals:5d} goals by the action: {t1 - t0:.2f} s, '
+                  f'{len(during)} diagnostics (longest gap {s["longest_diagnostics_gap"]:.3f}'
+                  f' s), {len(arrivals)} feedback (longest gap '
+                  f'{s["longest_feedback_gap"]:.3f} s)')
     finally:
         node.destroy_node()
         executor.shutdown()

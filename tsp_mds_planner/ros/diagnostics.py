@@ -35,6 +35,8 @@ def diagnostic_status(status: PlannerStatus, name: str, map_source: str) -> Diag
         'goals': status.last_goals, 'skipped goals': status.last_skipped,
         'tour length': status.last_length, 'plan seconds': status.last_plan_seconds,
         'plan timings': _timings(status.last_plan_timings),
+        'planning': status.planning or 'idle',
+        'planning best length': status.planning_best_length,
         'pending requests': status.pending_requests,
         'answered requests': status.answered_requests,
         'rejected requests': status.rejected_requests,
