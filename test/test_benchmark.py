@@ -373,3 +373,51 @@ def test_ablation_compares_smacof_on_every_refine_mode(tmp_path):
         assert 0 < variant['stress'] < 1
     text = bench_report.ablation_markdown(result)
     assert 'SMACOF' in text and 'Normalized stress' in text
+
+
+def test_ablation_init_curves(tmp_path):
+    """--ablation-init --quick writes the JSON, table and plot: every start of every row has a
+    curve over the kick budgets whose PDM never rises and whose time never falls."""
+    pytest.importorskip('matplotlib')
+    out = tmp_path / 'init'
+    code = cli.main(['--ablation-init', '--quick', '--init-sizes', '40', '--init-seeds', '2',
+                     '--no-peers', '--maps-dir', str(MAPS), '--out', str(out)])
+    assert code == 0
+    data = json.loads((out / 'ablation_init.json').read_text())
+    assert data['starts'] == list(runner.INIT_STARTS)
+    assert data['budgets_per_goal'] == list(runner.INIT_BUDGETS)
+    (row,) = data['rows']
+    assert row['n'] == 40 and row['seeds'] == 2 and row['reference'] > 0
+    assert row['kicks'] == [b * 40 for b in runner.INIT_BUDGETS]
+    for curve in row['starts'].values():
+        pdm, seconds = np.array(curve['pdm']), np.array(curve['seconds'])
+        assert len(pdm) == len(seconds) == len(runner.INIT_BUDGETS)
+        assert pdm.min() >= -1e-9 and np.all(np.diff(pdm) <= 1e-9)
+        assert np.all(np.diff(seconds) >= 0)
+        for lengths in curve['runs']['lengths']:
+            assert np.all(np.diff(lengths) <= 1e-9)
+        assert curve['start_pdm'] >= pdm[0] - 1e-9  # the local search never lengthens it
+    # The best tour of the row is the reference (no LKH-3 here): some curve reaches 0.
+    best = min(min(min(r) for r in c['runs']['lengths']) for c in row['starts'].values())
+    assert best == pytest.approx(row['reference'])
+    text = (out / 'ablation_init.md').read_text()
+    assert text.count('| corridors | 40 |') == len(runner.INIT_STARTS)
+    assert (out / 'ablation_init.png').stat().st_size > 0
+
+
+def test_initial_tours_are_permutations():
+    """Every start of --ablation-init is a permutation of the goals; greedy edge and nearest
+    neighbour beat a random order by far on a uniform point set."""
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(0, 10, size=(120, 2))
+    dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    neigh = runner.nearest_neighbours(dist, 8)
+    lengths = {}
+    for start in runner.INIT_STARTS:
+        if start == 'som':
+            continue
+        order = runner.start_tour(start, None, pts, dist, neigh, seed=1)
+        assert sorted(order.tolist()) == list(range(len(pts)))
+        lengths[start] = tour_length(dist, order)
+    for start in ('nearest neighbour', 'greedy edge', 'hilbert'):
+        assert lengths[start] < 0.5 * lengths['random']

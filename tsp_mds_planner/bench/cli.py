@@ -26,6 +26,11 @@ their YAML files. Outputs go to ``--out`` (default ``doc/benchmark``): ``results
 figures), ``results.md`` (tables), ``scaling.png`` and ``tour_*.png`` (``ablation.json`` and
 ``ablation.md`` with ``--ablation``). One progress line per instance is printed on stderr.
 
+``--ablation-init`` runs instead of the suite and compares initial tours (the SOM's, a random
+permutation, nearest neighbour, greedy edge, a Hilbert-curve order) under the same geodesic
+iterated local search: PDM and wall time at 0, n, 3n, 10n and 30n kicks on h2, ta, warehouse and
+two synthetic families with ``--init-sizes`` goals (``ablation_init.json``, ``.md``, ``.png``).
+
 ``--real-maps`` (the map_server maps of ``--real-dir``, default ``../shared/maps/real``) and
 ``--scaling`` (precompute time and peak memory of ``dense_grid(k)`` up to about 4 GiB, and the
 ready-time targets) run instead of the suite, every map in a fresh process
@@ -46,15 +51,17 @@ import time
 from typing import Any, Sequence
 
 from ..tools.cli import CliArgumentParser
-from .plots import plot_precompute_memory, plot_scaling, plot_tours, TOUR_FIGURES
-from .report import (ablation_markdown, markdown, readiness_lines, summarize, write_json,
-                     write_report)
+from .plots import (plot_ablation_init, plot_precompute_memory, plot_scaling, plot_tours,
+                    TOUR_FIGURES)
+from .report import (ablation_init_markdown, ablation_markdown, markdown, readiness_lines,
+                     summarize, write_json, write_report)
 from .results import InstanceResult, Report
-from .runner import Options, progress, run_ablation, run_suite, warm_up
+from .runner import (INIT_MAPS, INIT_SIZES, init_seeds, Options, progress, QUICK_INIT_MAPS,
+                     QUICK_INIT_SIZES, run_ablation, run_ablation_init, run_suite, warm_up)
 from .suite import (build_suite, CTU_MAPS_ENV, FULL_SUITE, Instance, MapLocations, QUICK_SUITE,
                     SuiteError)
 
-__all__ = ['benchmark', 'build_parser', 'main', 'readiness', 'render']
+__all__ = ['ablation_init', 'benchmark', 'build_parser', 'main', 'readiness', 'render']
 
 #: Defaults that differ with --quick: (full, quick).
 SEEDS = (20, 3)
@@ -93,6 +100,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--ablation', action='store_true',
                    help='instead of the suite, compare the embedding options (dimension, '
                         'SMACOF weights, CDT Steiner points) on the (quick) instances')
+    p.add_argument('--ablation-init', action='store_true',
+                   help='instead of the suite, compare initial tours (SOM, random, nearest '
+                        'neighbour, greedy edge, Hilbert curve) under the same geodesic ILS: '
+                        'PDM and wall time at 0, n, 3n, 10n, 30n kicks, on h2, ta, warehouse, '
+                        'rooms_doors and dense_grid (--quick: corridors, 30 and 60 goals); '
+                        'writes ablation_init.json/.md/.png')
+    p.add_argument('--init-sizes', default=None,
+                   help='goal counts of --ablation-init, comma-separated '
+                        f'(default {",".join(map(str, INIT_SIZES))})')
+    p.add_argument('--init-seeds', default=None,
+                   help='seeds of --ablation-init: one number for every goal count, or one per '
+                        '--init-sizes entry (default 3 up to 500 goals, 2 above)')
+    p.add_argument('--init-maps', default=None,
+                   help='maps of --ablation-init, comma-separated labels (default '
+                        f'{",".join(m for m, _ in INIT_MAPS)})')
     p.add_argument('--real-maps', action='store_true',
                    help='instead of the suite, the real-map table: every map_server map of '
                         '--real-dir with robot_radius 0 and 0.2, each in a fresh process '
@@ -189,6 +211,64 @@ def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, A
     return sections
 
 
+def _int_list(text: str, what: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(',') if v.strip()]
+    except ValueError:
+        raise ValueError(f'{what} must be comma-separated integers, got {text!r}') from None
+    if not values or min(values) < 1:
+        raise ValueError(f'{what} must be integers >= 1, got {text!r}')
+    return values
+
+
+def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
+                  command: str = '') -> dict[str, Any]:
+    """Run ``--ablation-init``; write ``ablation_init.json``, ``.md`` and ``.png`` into ``out``.
+
+    Raises
+    ------
+    ValueError
+        For unusable ``--init-*`` options.
+    SuiteError
+        For a missing map.
+    """
+    t0 = time.perf_counter()
+    known = dict(INIT_MAPS + QUICK_INIT_MAPS)
+    if args.init_maps:
+        labels = [m.strip() for m in args.init_maps.split(',') if m.strip()]
+        unknown = [m for m in labels if m not in known]
+        if unknown:
+            raise ValueError(f'unknown --init-maps {", ".join(unknown)} (known: '
+                             f'{", ".join(known)})')
+        maps = [(m, known[m]) for m in labels]
+    else:
+        maps = list(QUICK_INIT_MAPS if args.quick else INIT_MAPS)
+    sizes = (_int_list(args.init_sizes, '--init-sizes') if args.init_sizes
+             else list(QUICK_INIT_SIZES if args.quick else INIT_SIZES))
+    if args.init_seeds:
+        seeds = _int_list(args.init_seeds, '--init-seeds')
+        if len(seeds) == 1:
+            seeds = seeds * len(sizes)
+        if len(seeds) != len(sizes):
+            raise ValueError(f'--init-seeds needs 1 or {len(sizes)} values, got {len(seeds)}')
+    else:
+        seeds = [init_seeds(n) for n in sizes]
+    for _, map_file in maps:
+        locations.path(map_file)
+    warm_up()
+    out.mkdir(parents=True, exist_ok=True)
+    result = run_ablation_init(maps, sizes, seeds, opts, locations)
+    result.command = command
+    result.total_seconds = time.perf_counter() - t0
+    data = result.to_dict()
+    write_json(out / 'ablation_init.json', data)
+    (out / 'ablation_init.md').write_text(ablation_init_markdown(result), encoding='utf-8')
+    if opts.plots:
+        plot_ablation_init(result, out)
+    progress(f'wrote {out / "ablation_init.md"} ({result.total_seconds:.0f} s in all)')
+    return data
+
+
 def _options(args: argparse.Namespace) -> Options:
     pick = 1 if args.quick else 0
     return Options(
@@ -229,6 +309,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     names = [s.strip() for s in args.instances.split(',') if s.strip()]
     locations = MapLocations.default(args.maps_dir, args.ctu_dir)
+    command = 'tsp_mds_benchmark ' + ' '.join(sys.argv[1:] if argv is None else argv)
+    if args.ablation_init:
+        try:
+            ablation_init(args, opts, locations, out, command=command.strip())
+        except (SuiteError, ValueError) as exc:
+            parser.error(str(exc))
+        return 0
     try:
         instances = build_suite(names, locations, quick=args.quick)
         if args.ablation:
@@ -239,7 +326,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             (out / 'ablation.md').write_text(ablation_markdown(ablation), encoding='utf-8')
             progress(f'wrote {out / "ablation.md"}')
             return 0
-        command = 'tsp_mds_benchmark ' + ' '.join(sys.argv[1:] if argv is None else argv)
         benchmark(instances, opts, locations, out, command=command.strip())
     except SuiteError as exc:
         parser.error(str(exc))

@@ -8,9 +8,10 @@ from typing import Sequence
 from ..params import REFINE_MODES
 from ..planner import Tour, TourPlanner
 from .report import fmt
-from .results import InstanceResult, percent_above, Scaling
+from .results import InitAblationResult, InstanceResult, percent_above, Scaling
 
-__all__ = ['TOUR_FIGURES', 'plot_precompute_memory', 'plot_scaling', 'plot_tours']
+__all__ = ['TOUR_FIGURES', 'plot_ablation_init', 'plot_precompute_memory', 'plot_scaling',
+           'plot_tours']
 
 DPI = 110
 #: Instances whose seed-0 tours are drawn (when they are in the run).
@@ -144,6 +145,49 @@ def plot_precompute_memory(data: dict, out: Path,
         ax.grid(True, which='both', alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
+    fig.savefig(out / name, dpi=DPI)
+    plt.close(fig)
+    return name
+
+
+def plot_ablation_init(result: InitAblationResult, out: Path,
+                       name: str = 'ablation_init.png') -> str:
+    """PDM against wall time per start, one panel per map (rows) and goal count (columns).
+
+    The markers are the kick budgets; PDM is drawn on a symmetric-log axis (it reaches 0 for
+    the best start). Returns the file name written into ``out``.
+    """
+    plt = _pyplot()
+    maps = list(dict.fromkeys(r.map for r in result.rows))
+    sizes = sorted({r.n for r in result.rows})
+    fig, axes = plt.subplots(len(maps), len(sizes), squeeze=False,
+                             figsize=(3.2 * len(sizes) + 0.8, 2.6 * len(maps) + 0.6))
+    cells = {(r.map, r.n): r for r in result.rows}
+    for i, m in enumerate(maps):
+        for j, n in enumerate(sizes):
+            ax = axes[i][j]
+            row = cells.get((m, n))
+            if row is None:
+                ax.set_axis_off()
+                continue
+            for start, c in row.starts.items():
+                ax.plot(c.mean_seconds, c.pdm, 'o-', ms=3, lw=1, label=start)
+            ax.set_xscale('log')
+            ax.set_yscale('symlog', linthresh=0.1)
+            top = max(max(c.pdm) for c in row.starts.values())
+            ax.set_ylim(0.0, max(1.0, 1.5 * top))
+            ax.set_title(f'{m}, n = {n} (matrix {row.matrix_seconds:.2f} s)', fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(True, which='both', alpha=0.3)
+            if j == 0:
+                ax.set_ylabel('PDM [%]', fontsize=8)
+            if i == len(maps) - 1:
+                ax.set_xlabel('wall time [s]', fontsize=8)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc='lower center', ncol=len(labels), fontsize=8)
+    fig.suptitle('Initial tour + the same ILS: PDM vs wall time (markers: 0, n, 3n, 10n, 30n '
+                 'kicks; goal matrix not included)', fontsize=9)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
     fig.savefig(out / name, dpi=DPI)
     plt.close(fig)
     return name

@@ -13,11 +13,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..params import REFINE_MODES
-from .results import (AblationResult, InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES, Report,
+from .results import (AblationResult, InitAblationResult, InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES, Report,
                       Summary)
 from .suite import PAPER_TABLE, PAPER_TBA_MEAN_PDM, REAL_INSTANCES
 
-__all__ = ['ablation_markdown', 'machine_info', 'markdown', 'readiness_lines', 'summarize',
+__all__ = ['ablation_init_markdown', 'ablation_markdown', 'machine_info', 'markdown', 'readiness_lines', 'summarize',
            'write_json', 'write_report']
 
 #: Targets of the planner against its peers and the seed paper.
@@ -346,6 +346,47 @@ def ablation_markdown(ablation: AblationResult) -> str:
         lines.append(f'| {name} | {n} | ' + ' | '.join(
             f'{v["stress"]:.4f} ({v["precompute_seconds"]:.2f} s)'
             for v in (variants[k] for k in labels)) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def ablation_init_markdown(result: InitAblationResult) -> str:
+    """Markdown of ``--ablation-init``: mean PDM per goal count, then every curve."""
+    budgets = ['0' if b == 0 else ('n' if b == 1 else f'{b}n') for b in result.budgets]
+    seeds = sorted({(r.n, r.seeds) for r in result.rows})
+    lines = ['## Initial tours (ablation)', '',
+             'Every start is refined alike: the exact geodesic goal matrix, its '
+             '`geodesic_neighbours` nearest candidates and the iterated local search of '
+             '`ordering/local_search.py`, continued from kick budget to kick budget (0: the '
+             'plain 2-opt + Or-opt local search). PDM (%): mean tour over the seeds against the '
+             'best tour any start reached on that instance (or LKH-3 where shorter, up to '
+             f'{max([r.n for r in result.rows if r.lkh_length is not None], default=0)} '
+             'goals). Times (s): mean wall time to reach the budget, the start\'s '
+             'construction included (the SOM start: lifting + SOM); the goal matrix and the '
+             'neighbour lists, common to every start, are listed apart. Seeds: '
+             + ', '.join(f'{s} for n = {n}' for n, s in seeds) + '.', '',
+             '### Mean PDM over the maps', '',
+             '| n | start | start tour | ' + ' | '.join(f'PDM {b}' for b in budgets) + ' |',
+             '|---:|---|---:|' + '---:|' * len(budgets)]
+    for n, starts in result.means().items():
+        rows = [r for r in result.rows if r.n == n]
+        for start, pdm in starts.items():
+            first = float(np.mean([r.starts[start].start_pdm for r in rows]))
+            lines.append(f'| {n} | {start} | {fmt(first)} | '
+                         + ' | '.join(fmt(v) for v in pdm) + ' |')
+    lines += ['', '### Every instance', '',
+              '| map | n | goal matrix (s) | start | ' + ' | '.join(f'PDM {b}' for b in budgets)
+              + ' | ' + ' | '.join(f't {b}' for b in budgets) + ' |',
+              '|---|---:|---:|---|' + '---:|' * (2 * len(budgets))]
+    for r in result.rows:
+        for start, c in r.starts.items():
+            lines.append(f'| {r.map} | {r.n} | {fmt(r.matrix_seconds)} | {start} | '
+                         + ' | '.join(fmt(v) for v in c.pdm) + ' | '
+                         + ' | '.join(fmt(v, 3) for v in c.mean_seconds) + ' |')
+    lines += ['', 'Reference per instance: '
+              + ', '.join(f'{r.map} {r.n}: {r.reference:.1f} ({r.reference_source})'
+                          for r in result.rows) + '.']
+    if result.command:
+        lines += ['', f'Command: `{result.command}` ({result.total_seconds:.0f} s in all).']
     return '\n'.join(lines) + '\n'
 
 

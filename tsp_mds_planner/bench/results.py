@@ -15,10 +15,10 @@ import numpy as np
 
 __all__ = [
     'PLAN_STAGES', 'PRECOMPUTE_STAGES', 'READINESS_SECTIONS', 'AblationResult', 'AblationRow',
-    'CtuPrecompute', 'GoalScaling', 'GoalScalingRow', 'InstanceResult', 'ModeResult',
-    'PeerResult', 'PlanRun',
+    'CtuPrecompute', 'GoalScaling', 'GoalScalingRow', 'InitAblationResult', 'InitAblationRow',
+    'InstanceResult', 'ModeResult', 'PeerResult', 'PlanRun',
     'PrecomputeScaling', 'PrecomputeScalingRow', 'Reference', 'Report', 'Scaling', 'Summary',
-    'TimedTour', 'percent_above',
+    'StartCurve', 'TimedTour', 'percent_above',
 ]
 
 #: Keys of ``results.json`` written by ``--real-maps`` / ``--scaling`` (fresh processes).
@@ -455,3 +455,106 @@ class AblationResult:
         """JSON object of ``ablation.json``."""
         return {'seeds': self.seeds, 'rows': [r.to_dict() for r in self.rows],
                 'means': {k: dict(v) for k, v in self.means.items()}}
+
+
+@dataclass
+class StartCurve:
+    """One initial tour of ``--ablation-init`` on one instance: its refinement curve per seed.
+
+    ``lengths[s][b]`` is seed ``s``'s tour length after kick budget ``b`` (budget 0: the plain
+    local search), ``seconds[s][b]`` the wall time to get there, the start's construction
+    included (the goal matrix and the neighbour lists, common to every start, are not).
+    """
+
+    start_lengths: list[float]
+    construction_seconds: list[float]
+    lengths: list[list[float]]
+    seconds: list[list[float]]
+    #: Statistics against the instance's reference (:meth:`score`): mean over the seeds.
+    start_pdm: float = math.nan
+    pdm: list[float] = field(default_factory=list)
+    mean_seconds: list[float] = field(default_factory=list)
+
+    def score(self, ref: float) -> None:
+        """Fill the mean PDMs and times against the reference length ``ref``."""
+        self.start_pdm = percent_above(float(np.mean(self.start_lengths)), ref)
+        self.pdm = [percent_above(float(v), ref) for v in np.mean(self.lengths, axis=0)]
+        self.mean_seconds = [float(v) for v in np.mean(self.seconds, axis=0)]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON object of this curve."""
+        return {'start_pdm': self.start_pdm, 'pdm': list(self.pdm),
+                'seconds': list(self.mean_seconds),
+                'runs': {'start_lengths': list(self.start_lengths),
+                         'construction_seconds': list(self.construction_seconds),
+                         'lengths': [list(r) for r in self.lengths],
+                         'seconds': [list(r) for r in self.seconds]}}
+
+
+@dataclass
+class InitAblationRow:
+    """One map and goal count of ``--ablation-init``: every start's curve, one reference."""
+
+    map: str
+    map_file: str
+    n: int
+    goal_source: str
+    seeds: int
+    kicks: list[int]
+    matrix_seconds: float
+    neighbours_seconds: float
+    starts: dict[str, StartCurve]
+    reference: float = math.nan
+    reference_source: str = ''
+    lkh_length: float | None = None
+    lkh_seconds: float | None = None
+
+    def score(self, lkh: tuple[float, float] | None = None) -> None:
+        """Set the reference (best tour of the row, or LKH-3's ``(length, seconds)`` if
+        shorter) and score every curve against it."""
+        seen = min(min(min(r) for r in c.lengths) for c in self.starts.values())
+        self.reference, self.reference_source = seen, 'best seen'
+        if lkh is not None:
+            self.lkh_length, self.lkh_seconds = lkh
+            if lkh[0] < seen:
+                self.reference, self.reference_source = lkh[0], 'lkh'
+        for curve in self.starts.values():
+            curve.score(self.reference)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON object of this row."""
+        return {'map': self.map, 'map_file': self.map_file, 'n': self.n,
+                'goal_source': self.goal_source, 'seeds': self.seeds, 'kicks': list(self.kicks),
+                'matrix_seconds': self.matrix_seconds,
+                'neighbours_seconds': self.neighbours_seconds, 'reference': self.reference,
+                'reference_source': self.reference_source, 'lkh_length': self.lkh_length,
+                'lkh_seconds': self.lkh_seconds,
+                'starts': {k: v.to_dict() for k, v in self.starts.items()}}
+
+
+@dataclass
+class InitAblationResult:
+    """The initial-tour ablation: a row per map and goal count, and PDM means per start."""
+
+    budgets: list[int]
+    starts: list[str]
+    rows: list[InitAblationRow]
+    machine: dict[str, Any] = field(default_factory=dict)
+    command: str = ''
+    total_seconds: float = math.nan
+
+    def means(self) -> dict[int, dict[str, list[float]]]:
+        """Goal count -> start -> PDM per budget, averaged over the maps of that count."""
+        out: dict[int, dict[str, list[float]]] = {}
+        for n in sorted({r.n for r in self.rows}):
+            rows = [r for r in self.rows if r.n == n]
+            out[n] = {s: [float(v) for v in np.mean([r.starts[s].pdm for r in rows], axis=0)]
+                      for s in self.starts}
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON object of ``ablation_init.json``."""
+        return {'command': self.command, 'machine': dict(self.machine),
+                'total_seconds': self.total_seconds, 'budgets_per_goal': list(self.budgets),
+                'starts': list(self.starts), 'rows': [r.to_dict() for r in self.rows],
+                'mean_pdm': {str(n): v for n, v in self.means().items()}}

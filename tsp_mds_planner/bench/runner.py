@@ -12,6 +12,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..geometry.polygon_map import PolygonMap
+from ..ordering.construction import greedy_edge_tour, hilbert_order, nearest_neighbour_tour
+from ..ordering.local_search import improve_tour, nearest_neighbours
+from ..ordering.som import som_order
 from ..ordering.tours import tour_length
 from ..params import MapParams, REFINE_MODES, SolverParams
 from ..planner import Tour, TourPlanner
@@ -19,16 +22,18 @@ from ..tools.synthetic_maps import dense_grid, sample_goals
 from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
 from .report import machine_info, summarize
 from .results import (AblationResult, AblationRow, CtuPrecompute, GoalScaling, GoalScalingRow,
-                      InstanceResult, ModeResult, PLAN_STAGES, PlanRun, PRECOMPUTE_STAGES,
-                      PrecomputeScaling, PrecomputeScalingRow, Reference, Report, Scaling,
-                      TimedTour, percent_above)
-from .suite import (CTU_PREFIX, GOAL_CLEARANCE, Instance, load_suite_map, MapLocations,
-                    REAL_INSTANCES)
+                      InitAblationResult, InitAblationRow, InstanceResult, ModeResult,
+                      PLAN_STAGES, PlanRun, PRECOMPUTE_STAGES, PrecomputeScaling,
+                      PrecomputeScalingRow, Reference, Report, Scaling, StartCurve, TimedTour,
+                      percent_above)
+from .suite import (CTU_PREFIX, GOAL_CLEARANCE, GOAL_SEED_BASE, Instance, load_suite_map,
+                    MapLocations, REAL_INSTANCES)
 
 __all__ = [
-    'ABLATION_VARIANTS', 'Options', 'SuiteRun',
-    'precompute', 'run_ablation', 'run_instance', 'run_suite', 'scaling_goals',
-    'scaling_precompute', 'warm_up',
+    'ABLATION_VARIANTS', 'INIT_BUDGETS', 'INIT_MAPS', 'INIT_SIZES', 'INIT_STARTS', 'Options',
+    'QUICK_INIT_MAPS', 'QUICK_INIT_SIZES', 'SuiteRun',
+    'init_seeds', 'precompute', 'run_ablation', 'run_ablation_init', 'run_instance',
+    'run_suite', 'scaling_goals', 'scaling_precompute', 'start_tour', 'warm_up',
 ]
 
 #: Scaling curves: dense_grid sizes k (4 k^2 + 4 vertices) and goal counts on the h2 map.
@@ -123,7 +128,9 @@ def warm_up() -> None:
     goals = sample_goals(pmap.components[0], 12, 0, clearance=GOAL_CLEARANCE)
     for mode in REFINE_MODES:
         planner.plan(goals, SolverParams(refine=mode, seed=0))
-    planner.metric.distance_matrix(planner.metric.point_set(goals))
+    dist = planner.metric.distance_matrix(planner.metric.point_set(goals))
+    for start in INIT_STARTS:
+        start_tour(start, planner, goals, dist, nearest_neighbours(dist, 5), 0)
     progress(f'warm-up (numba JIT / cache load): {time.perf_counter() - t0:.1f} s')
 
 
@@ -324,3 +331,141 @@ def run_ablation(instances: Sequence[Instance], opts: Options,
                      for key in (*REFINE_MODES, 'stress', 'precompute_seconds')}
              for label in ABLATION_VARIANTS}
     return AblationResult(seeds=opts.seeds, rows=rows, means=means)
+
+
+# --------------------------------------------------------------------- --ablation-init
+#: Initial tours of ``--ablation-init``, each refined by the same iterated local search.
+INIT_STARTS = ('som', 'random', 'nearest neighbour', 'greedy edge', 'hilbert')
+#: Kick budgets of the refinement curves, in kicks per goal (0: the plain local search).
+INIT_BUDGETS = (0, 1, 3, 10, 30)
+#: (label, suite map name) of ``--ablation-init``: three CTU maps, then a rooms-and-doors and
+#: a dense-obstacle synthetic family.
+INIT_MAPS = (('h2', 'ctu/h2.yaml'), ('ta', 'ctu/ta.yaml'), ('warehouse', 'ctu/warehouse.yaml'),
+             ('rooms_doors', 'rooms_doors.yaml'), ('dense_grid', 'dense_grid.yaml'))
+INIT_SIZES = (100, 500, 2000, 5000)
+QUICK_INIT_MAPS = (('corridors', 'corridors.yaml'),)
+QUICK_INIT_SIZES = (30, 60)
+#: Seeds per goal count by default: 3 up to this many goals, 2 above.
+INIT_SEEDS_SMALL_N = 500
+#: LKH-3 (``opts.lkh_runs`` runs) joins the reference up to this many goals (cheap there).
+INIT_LKH_MAX = 500
+
+
+def init_seeds(n: int) -> int:
+    """Default seeds of ``--ablation-init`` for ``n`` goals."""
+    return 3 if n <= INIT_SEEDS_SMALL_N else 2
+
+
+def start_tour(start: str, planner: TourPlanner, goals: np.ndarray, dist: np.ndarray,
+               neighbours: np.ndarray, seed: int) -> np.ndarray:
+    """The initial tour ``start`` (one of :data:`INIT_STARTS`) of the goals.
+
+    ``som`` is the planner's ordering (lifting, then the ring SOM with the default solver
+    parameters); nearest neighbour (from a seeded random city) and greedy edge (on the
+    candidate ``neighbours``) use the exact goal matrix ``dist``; ``hilbert`` orders the 2-D
+    goal positions along a Hilbert curve.
+    """
+    rng = np.random.default_rng(seed)
+    if start == 'som':
+        p = SolverParams(seed=seed)
+        order, _ = som_order(planner.lift(goals), seed=seed,
+                             neurons_per_goal=p.som_neurons_per_goal,
+                             learning_rate=p.som_learning_rate, gain_decay=p.som_gain_decay,
+                             max_epochs=p.som_max_epochs)
+        return order
+    if start == 'random':
+        return rng.permutation(len(goals))
+    if start == 'nearest neighbour':
+        return nearest_neighbour_tour(dist, int(rng.integers(len(goals))))
+    if start == 'greedy edge':
+        return greedy_edge_tour(dist, neighbours)
+    if start == 'hilbert':
+        return hilbert_order(goals)
+    raise ValueError(f'unknown start {start!r} (known: {", ".join(INIT_STARTS)})')
+
+
+def _refinement_curve(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray,
+                      kicks: Sequence[int], seed: int,
+                      elapsed: float) -> tuple[list[float], list[float]]:
+    """Lengths and cumulative wall times of the iterated local search at each kick budget.
+
+    One search, continued budget by budget (each continuation with its own seed), so the
+    whole curve costs one run of the largest budget; ``elapsed`` is the time already spent
+    (the start's construction).
+    """
+    tour, done = order, 0
+    lengths, seconds = [], []
+    for i, k in enumerate(kicks):
+        t0 = time.perf_counter()
+        tour = improve_tour(tour, neighbours, dist, kicks=k - done,
+                            seed=seed * len(kicks) + i)
+        elapsed += time.perf_counter() - t0
+        done = k
+        lengths.append(tour_length(dist, tour))
+        seconds.append(elapsed)
+    return lengths, seconds
+
+
+def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
+                      seeds: Sequence[int], opts: Options,
+                      locations: MapLocations) -> InitAblationResult:
+    """Refinement curves (PDM against kicks and wall time) of every start of
+    :data:`INIT_STARTS` on every map and goal count.
+
+    Goals: ``sample_goals`` in the map's largest free-space component with the suite's seed
+    ``1000 + n``; ``seeds[i]`` seeds (0, 1, ...) for ``sizes[i]`` goals, each start and the
+    refinement seeded alike. The refinement is the planner's geodesic one: the exact goal
+    matrix, ``geodesic_neighbours`` candidates, :func:`improve_tour`. The reference of a row is
+    its best tour, or LKH-3's where shorter (up to :data:`INIT_LKH_MAX` goals with peers).
+    """
+    rows = []
+    k = SolverParams().geodesic_neighbours
+    total = len(maps) * len(sizes)
+    for label, map_file in maps:
+        pmap, _ = load_suite_map(locations.path(map_file))
+        planner = precompute(pmap, opts)
+        for n, n_seeds in zip(sizes, seeds):
+            t_row = time.perf_counter()
+            goals = sample_goals(pmap.components[0], n, GOAL_SEED_BASE + n,
+                                 clearance=GOAL_CLEARANCE)
+            t0 = time.perf_counter()
+            dist = planner.metric.distance_matrix(planner.metric.point_set(goals))
+            t1 = time.perf_counter()
+            neigh = nearest_neighbours(dist, k)
+            t2 = time.perf_counter()
+            kicks = [b * n for b in INIT_BUDGETS]
+            curves = {}
+            for start in INIT_STARTS:
+                runs: dict[str, list] = {'start': [], 'build': [], 'lengths': [], 'seconds': []}
+                for seed in range(n_seeds):
+                    t_start = time.perf_counter()
+                    order = start_tour(start, planner, goals, dist, neigh, seed)
+                    build = time.perf_counter() - t_start
+                    lengths, seconds = _refinement_curve(order, neigh, dist, kicks, seed, build)
+                    runs['start'].append(tour_length(dist, order))
+                    runs['build'].append(build)
+                    runs['lengths'].append(lengths)
+                    runs['seconds'].append(seconds)
+                curves[start] = StartCurve(start_lengths=runs['start'],
+                                           construction_seconds=runs['build'],
+                                           lengths=runs['lengths'], seconds=runs['seconds'])
+            lkh = None
+            if opts.peers and n <= INIT_LKH_MAX:
+                t_lkh = time.perf_counter()
+                lkh = (tour_length(dist, solve_lkh(dist, opts.lkh_runs)),
+                       time.perf_counter() - t_lkh)
+            row = InitAblationRow(
+                map=label, map_file=map_file, n=n,
+                goal_source=f'sample_goals(largest component, n={n}, seed={GOAL_SEED_BASE + n},'
+                            f' clearance={GOAL_CLEARANCE})',
+                seeds=n_seeds, kicks=kicks, matrix_seconds=t1 - t0, neighbours_seconds=t2 - t1,
+                starts=curves)
+            row.score(lkh)
+            rows.append(row)
+            progress(f'[ablation-init {len(rows)}/{total}] {label} n={n}: matrix '
+                     f'{row.matrix_seconds:.1f} s, ' + ', '.join(
+                         f'{s} {c.pdm[0]:.2f}->{c.pdm[-1]:.2f} % {c.mean_seconds[-1]:.1f} s'
+                         for s, c in curves.items())
+                     + f' ({time.perf_counter() - t_row:.0f} s)')
+    return InitAblationResult(budgets=list(INIT_BUDGETS), starts=list(INIT_STARTS), rows=rows,
+                              machine=machine_info())

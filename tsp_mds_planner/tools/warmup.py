@@ -36,6 +36,8 @@ import numpy as np
 from ..cache import PrecomputeCache
 from ..errors import PrecomputeCancelled
 from ..io.occupancy_grid import grid_to_polygons
+from ..ordering.construction import greedy_edge_tour, nearest_neighbour_tour
+from ..ordering.local_search import nearest_neighbours
 from ..params import MapParams, MDS_METHODS, REFINE_MODES, SolverParams
 from ..planner import build_map, TourPlanner
 
@@ -186,6 +188,11 @@ def _exercise(cancelled: Callable[[], bool] | None) -> None:
     for mode in modes:
         planner.plan(WARM_UP_GOALS, SolverParams(refine=mode, seed=0), cancelled=cancelled)
         _check(cancelled)
+    # The initial tours the benchmark compares with the SOM's.
+    dist = planner.metric.distance_matrix(planner.metric.point_set(WARM_UP_GOALS))
+    nearest_neighbour_tour(dist)
+    greedy_edge_tour(dist, nearest_neighbours(dist, SolverParams().geodesic_neighbours))
+    _check(cancelled)
     # A planner loaded from the precompute cache rebuilds parts of the metric from the file.
     with tempfile.TemporaryDirectory(prefix='tsp_mds_warmup_') as tmp:
         cache = PrecomputeCache(tmp)
