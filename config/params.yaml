@@ -33,6 +33,7 @@
     som_max_epochs: 200        # upper bound on SOM epochs
     geodesic_neighbours: 10    # candidate neighbours per goal of the geodesic local search, 2..50
     refine_kicks: -1           # geodesic iterated local search rounds; -1 automatic, 0 none
+    refine_time_limit: 0.0     # s; > 0 stops the kicks then (faster, not reproducible); 0 none
     # --- node behaviour ----------------------------------------------------------------------
     return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
     max_pending_requests: 16   # requests waiting for a map; overflow drops the oldest

@@ -5,7 +5,8 @@ import pytest
 from scipy.spatial.distance import cdist
 
 from tsp_mds_planner.errors import PlanCancelled
-from tsp_mds_planner.ordering.local_search import improve_tour, nearest_neighbours
+from tsp_mds_planner.ordering import local_search
+from tsp_mds_planner.ordering.local_search import improve_tour, KICKS_PER_CALL, nearest_neighbours
 from tsp_mds_planner.ordering.som import som_order
 from tsp_mds_planner.ordering.tours import tour_length
 
@@ -102,3 +103,30 @@ def test_kicks_are_chunked_without_changing_the_result():
     assert len(calls) >= 2000 // 256
     with pytest.raises(PlanCancelled):
         improve_tour(np.arange(120), neigh, dist, kicks=2000, cancelled=lambda: True)
+
+
+def test_deadline_stops_the_kicks_between_chunks(monkeypatch):
+    """Past the deadline no chunk of kicks starts: the search returns the tour of the chunks
+    done (the same as a smaller budget), a permutation no longer than the start."""
+    pts = np.random.default_rng(5).uniform(size=(150, 2))
+    dist = cdist(pts, pts)
+    neigh = nearest_neighbours(dist, 8)
+    start = np.random.default_rng(6).permutation(150)
+    chunks = 3
+    small = improve_tour(start, neigh, dist, kicks=chunks * KICKS_PER_CALL, seed=2)
+
+    class Clock:  # one second per reading: the deadline passes before chunk ``chunks + 1``
+        now = -1.0
+
+        def perf_counter(self):
+            self.now += 1.0
+            return self.now
+    monkeypatch.setattr(local_search, 'time', Clock())
+    fractions = []
+    stopped = improve_tour(start, neigh, dist, kicks=100 * KICKS_PER_CALL, seed=2,
+                           deadline=float(chunks),
+                           progress=lambda f, best: fractions.append(f))
+    assert len(fractions) == chunks and fractions[-1] < 1.0
+    np.testing.assert_array_equal(stopped, small)
+    assert sorted(stopped.tolist()) == list(range(150))
+    assert tour_length(dist, stopped) <= tour_length(dist, start) + 1e-9

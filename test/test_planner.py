@@ -69,6 +69,23 @@ def test_same_seed_same_tour(planner):
     assert sorted(c.order.tolist()) == list(range(40))
 
 
+def test_refine_time_limit_bounds_the_kicks(planner):
+    """A limit already used up by the goal matrix leaves the plain local search (a valid tour
+    no longer than the embedding-refined start); limit 0 keeps every kick, reproducibly."""
+    goals = random_free_points(planner.map, 50, 8)
+    plain = planner.plan(goals, SolverParams(seed=2, refine_kicks=0))
+    start = planner.plan(goals, SolverParams(seed=2, refine='embedding'))
+    limited = planner.plan(goals, SolverParams(seed=2, refine_kicks=10**6,
+                                               refine_time_limit=1e-9))
+    assert np.array_equal(limited.order, plain.order)
+    assert sorted(limited.order.tolist()) == list(range(50))
+    assert limited.length <= start.length + 1e-9
+    kicked = [planner.plan(goals, SolverParams(seed=2, refine_kicks=2000, refine_time_limit=t))
+              for t in (0.0, 0.0)]
+    assert np.array_equal(kicked[0].order, kicked[1].order)
+    assert kicked[0].length <= plain.length + 1e-9
+
+
 @pytest.mark.parametrize('goals, expected', [
     ([[1, 1]], 0.0),
     ([[1, 1], [4, 5]], 10.0),

@@ -258,6 +258,13 @@ class SolverParams(ParamSet):
     refine_kicks: int = param(
         -1, 'Perturbation rounds of the geodesic iterated local search; -1 automatic (10 per '
         'goal, at most 50000), 0 plain local search.', low=-1, high=1_000_000)
+    refine_time_limit: float = param(
+        0.0, 'Wall-time budget (s) of the refinement step, counted from its start (goal '
+        'matrix included): no further kicks of the geodesic iterated local search start after '
+        'it (checked every 256 kicks; the plain local search always completes). 0: no limit, '
+        'the kicks run to refine_kicks and the same inputs give the same tour; a limit > 0 '
+        'bounds the time, but the tour then depends on the machine\'s speed and load.',
+        low=0.0, high=1e6)
 
 
 @dataclass(frozen=True)

@@ -328,8 +328,10 @@ class TourPlanner:
                 goal_dist = self.metric.distance_matrix(ps)
                 timings['goal_distances'] = time.perf_counter() - t1
                 kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
+                deadline = (t0 + params.refine_time_limit if params.refine_time_limit > 0
+                            else None)
                 order = _improve(order, goal_dist, first, last, end_mode, k, kicks=kicks,
-                                 seed=params.seed, cancelled=cancelled,
+                                 seed=params.seed, deadline=deadline, cancelled=cancelled,
                                  progress=lambda f, best: report('refining', f, best))
         timings['refinement'] = time.perf_counter() - t0 - timings.get('goal_distances', 0.0)
 

@@ -10,6 +10,7 @@ re-optimizes around the changed edges and keeps the result unless it got longer.
 
 from __future__ import annotations
 
+import time
 from typing import Callable, NamedTuple
 
 import numba as nb
@@ -258,7 +259,7 @@ KICKS_PER_CALL = 256
 
 
 def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
-                 kicks: int = 0, seed: int = 0,
+                 kicks: int = 0, seed: int = 0, deadline: float | None = None,
                  cancelled: Callable[[], bool] | None = None,
                  progress: Callable[[float, float], None] | None = None) -> np.ndarray:
     """Improve a closed tour by 2-opt + Or-opt, then ``kicks`` rounds of iterated local search.
@@ -267,7 +268,9 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
     distance (-1 padded); ``dist`` the (n, n) symmetric distance matrix. The result starts
     where ``order`` starts. ``cancelled()`` is polled between chunks of kicks and raises
     :class:`~tsp_mds_planner.errors.PlanCancelled`; ``progress(fraction, best_length)`` is
-    called after each chunk.
+    called after each chunk. With a ``deadline`` (a :func:`time.perf_counter` value) no chunk
+    of kicks starts after it: the kicks done so far are kept (the plain local search always
+    completes), and the result then depends on the machine's speed.
     """
     tour = np.ascontiguousarray(order, dtype=np.int64).copy()
     n = len(tour)
@@ -287,6 +290,8 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
         for k0 in range(0, kicks, KICKS_PER_CALL):
             if cancelled is not None and cancelled():
                 raise PlanCancelled('refinement cancelled')
+            if deadline is not None and time.perf_counter() >= deadline:
+                break
             k1 = min(kicks, k0 + KICKS_PER_CALL)
             _kick_rounds(state, neigh, dist, rand, k0, k1, max_seg)
             if progress is not None:
