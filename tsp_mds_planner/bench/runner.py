@@ -418,6 +418,7 @@ def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
     matrix, ``geodesic_neighbours`` candidates, :func:`improve_tour`. The reference of a row is
     its best tour, or LKH-3's where shorter (up to :data:`INIT_LKH_MAX` goals with peers).
     """
+    machine = machine_info()  # before the run: the git revision of the code that ran
     rows = []
     k = SolverParams().geodesic_neighbours
     total = len(maps) * len(sizes)
@@ -468,4 +469,4 @@ def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
                          for s, c in curves.items())
                      + f' ({time.perf_counter() - t_row:.0f} s)')
     return InitAblationResult(budgets=list(INIT_BUDGETS), starts=list(INIT_STARTS), rows=rows,
-                              machine=machine_info())
+                              machine=machine)
