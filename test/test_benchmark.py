@@ -421,3 +421,13 @@ def test_initial_tours_are_permutations():
         lengths[start] = tour_length(dist, order)
     for start in ('nearest neighbour', 'greedy edge', 'hilbert'):
         assert lengths[start] < 0.5 * lengths['random']
+
+
+def test_kicks_to_reach_interpolates_the_curve():
+    """The kicks a curve needs for a PDM: at a budget, between two (from 0 linearly), never."""
+    budgets, pdm = [0, 1, 3, 10, 30], [5.0, 1.0, 0.5, 0.2, 0.1]
+    assert bench_report.kicks_to_reach(budgets, pdm, 0.5) == pytest.approx(3.0)
+    assert bench_report.kicks_to_reach(budgets, pdm, 6.0) == 0.0
+    assert bench_report.kicks_to_reach(budgets, pdm, 3.0) == pytest.approx(0.5)
+    assert 3.0 < bench_report.kicks_to_reach(budgets, pdm, 0.3) < 10.0
+    assert bench_report.kicks_to_reach(budgets, pdm, 0.05) == float('inf')

@@ -152,7 +152,8 @@ def plot_precompute_memory(data: dict, out: Path,
 
 def plot_ablation_init(result: InitAblationResult, out: Path,
                        name: str = 'ablation_init.png') -> str:
-    """PDM against wall time per start, one panel per map (rows) and goal count (columns).
+    """PDM against wall time per start, one panel per map (rows) and goal count (columns),
+    and a last row of PDM against kicks per goal, averaged over the maps of each goal count.
 
     The markers are the kick budgets; PDM is drawn on a symmetric-log axis (it reaches 0 for
     the best start). Returns the file name written into ``out``.
@@ -160,9 +161,16 @@ def plot_ablation_init(result: InitAblationResult, out: Path,
     plt = _pyplot()
     maps = list(dict.fromkeys(r.map for r in result.rows))
     sizes = sorted({r.n for r in result.rows})
-    fig, axes = plt.subplots(len(maps), len(sizes), squeeze=False,
-                             figsize=(3.2 * len(sizes) + 0.8, 2.6 * len(maps) + 0.6))
+    fig, axes = plt.subplots(len(maps) + 1, len(sizes), squeeze=False,
+                             figsize=(3.2 * len(sizes) + 0.8, 2.6 * (len(maps) + 1) + 0.6))
     cells = {(r.map, r.n): r for r in result.rows}
+
+    def pdm_axis(ax, top: float) -> None:
+        ax.set_yscale('symlog', linthresh=0.1)
+        ax.set_ylim(0.0, max(1.0, 1.5 * top))
+        ax.tick_params(labelsize=7)
+        ax.grid(True, which='both', alpha=0.3)
+
     for i, m in enumerate(maps):
         for j, n in enumerate(sizes):
             ax = axes[i][j]
@@ -173,21 +181,31 @@ def plot_ablation_init(result: InitAblationResult, out: Path,
             for start, c in row.starts.items():
                 ax.plot(c.mean_seconds, c.pdm, 'o-', ms=3, lw=1, label=start)
             ax.set_xscale('log')
-            ax.set_yscale('symlog', linthresh=0.1)
-            top = max(max(c.pdm) for c in row.starts.values())
-            ax.set_ylim(0.0, max(1.0, 1.5 * top))
+            pdm_axis(ax, max(max(c.pdm) for c in row.starts.values()))
             ax.set_title(f'{m}, n = {n} (matrix {row.matrix_seconds:.2f} s)', fontsize=8)
-            ax.tick_params(labelsize=7)
-            ax.grid(True, which='both', alpha=0.3)
             if j == 0:
                 ax.set_ylabel('PDM [%]', fontsize=8)
-            if i == len(maps) - 1:
-                ax.set_xlabel('wall time [s]', fontsize=8)
+            ax.set_xlabel('wall time [s]', fontsize=7)
+    means = result.means()
+    # Budget 0 drawn at a third of a kick per goal: a log axis has no 0.
+    x = [b if b > 0 else 1.0 / 3.0 for b in result.budgets]
+    for j, n in enumerate(sizes):
+        ax = axes[len(maps)][j]
+        for start, pdm in means[n].items():
+            ax.plot(x, pdm, 'o-', ms=3, lw=1, label=start)
+        ax.set_xscale('log')
+        ax.set_xticks(x, ['0' if b == 0 else f'{b}n' for b in result.budgets])
+        ax.minorticks_off()
+        pdm_axis(ax, max(max(v) for v in means[n].values()))
+        ax.set_title(f'mean over the maps, n = {n}', fontsize=8)
+        ax.set_xlabel('kicks', fontsize=8)
+        if j == 0:
+            ax.set_ylabel('PDM [%]', fontsize=8)
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc='lower center', ncol=len(labels), fontsize=8)
     fig.suptitle('Initial tour + the same ILS: PDM vs wall time (markers: 0, n, 3n, 10n, 30n '
-                 'kicks; goal matrix not included)', fontsize=9)
-    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
+                 'kicks; goal matrix not included), last row PDM vs kicks', fontsize=9)
+    fig.tight_layout(rect=(0, 0.03, 1, 0.98))
     fig.savefig(out / name, dpi=DPI)
     plt.close(fig)
     return name

@@ -349,9 +349,36 @@ def ablation_markdown(ablation: AblationResult) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def kicks_to_reach(budgets: Sequence[int], pdm: Sequence[float], target: float) -> float:
+    """Kicks per goal at which the curve ``pdm`` over ``budgets`` first reaches ``target``.
+
+    Interpolated between the two budgets around it (linearly in the number of kicks from
+    budget 0, else in its logarithm); ``inf`` if the curve never gets there.
+    """
+    for j, (b, v) in enumerate(zip(budgets, pdm)):
+        if v <= target + 1e-12:
+            if j == 0:
+                return float(b)
+            b0, v0 = budgets[j - 1], pdm[j - 1]
+            f = (v0 - target) / (v0 - v)
+            if b0 == 0:
+                return float(f * b)
+            return float(math.exp(math.log(b0) + f * (math.log(b) - math.log(b0))))
+    return math.inf
+
+
+def _kicks_text(kicks: float) -> str:
+    return 'not reached' if math.isinf(kicks) else f'{kicks:.1f} n'
+
+
+#: Budgets of the SOM start (kicks per goal) whose PDM the other starts are asked to reach.
+INIT_MATCH_BUDGETS = (1, 3, 10)
+
+
 def ablation_init_markdown(result: InitAblationResult) -> str:
     """Markdown of ``--ablation-init``: mean PDM per goal count, then every curve."""
     budgets = ['0' if b == 0 else ('n' if b == 1 else f'{b}n') for b in result.budgets]
+    means = result.means()
     seeds = sorted({(r.n, r.seeds) for r in result.rows})
     lines = ['## Initial tours (ablation)', '',
              'Every start is refined alike: the exact geodesic goal matrix, its '
@@ -367,12 +394,28 @@ def ablation_init_markdown(result: InitAblationResult) -> str:
              '### Mean PDM over the maps', '',
              '| n | start | start tour | ' + ' | '.join(f'PDM {b}' for b in budgets) + ' |',
              '|---:|---|---:|' + '---:|' * len(budgets)]
-    for n, starts in result.means().items():
+    for n, starts in means.items():
         rows = [r for r in result.rows if r.n == n]
         for start, pdm in starts.items():
             first = float(np.mean([r.starts[start].start_pdm for r in rows]))
             lines.append(f'| {n} | {start} | {fmt(first)} | '
                          + ' | '.join(fmt(v) for v in pdm) + ' |')
+    if 'som' in result.starts:
+        match = [b for b in INIT_MATCH_BUDGETS if b in result.budgets]
+        lines += ['', '### Kicks the other starts need to match the SOM start', '',
+                  'Kicks per goal at which a start\'s mean PDM (above) reaches the SOM '
+                  'start\'s mean PDM at the budget of the column (interpolated; fewer than '
+                  'the column\'s budget: that start needs fewer kicks than the SOM start).', '',
+                  '| n | start | ' + ' | '.join(f'SOM at {b}n' for b in match) + ' |',
+                  '|---:|---|' + '---:|' * len(match)]
+        for n, starts in means.items():
+            for start, pdm in starts.items():
+                if start == 'som':
+                    continue
+                lines.append(f'| {n} | {start} | ' + ' | '.join(
+                    _kicks_text(kicks_to_reach(result.budgets, pdm,
+                                               starts['som'][result.budgets.index(b)]))
+                    for b in match) + ' |')
     lines += ['', '### Every instance', '',
               '| map | n | goal matrix (s) | start | ' + ' | '.join(f'PDM {b}' for b in budgets)
               + ' | ' + ' | '.join(f't {b}' for b in budgets) + ' |',

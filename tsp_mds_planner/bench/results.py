@@ -490,6 +490,17 @@ class StartCurve:
                          'lengths': [list(r) for r in self.lengths],
                          'seconds': [list(r) for r in self.seconds]}}
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> StartCurve:
+        """Inverse of :meth:`to_dict`."""
+        runs = data['runs']
+        return cls(start_lengths=[float(v) for v in runs['start_lengths']],
+                   construction_seconds=[float(v) for v in runs['construction_seconds']],
+                   lengths=[[float(v) for v in r] for r in runs['lengths']],
+                   seconds=[[float(v) for v in r] for r in runs['seconds']],
+                   start_pdm=float(data['start_pdm']), pdm=[float(v) for v in data['pdm']],
+                   mean_seconds=[float(v) for v in data['seconds']])
+
 
 @dataclass
 class InitAblationRow:
@@ -531,6 +542,19 @@ class InitAblationRow:
                 'lkh_seconds': self.lkh_seconds,
                 'starts': {k: v.to_dict() for k, v in self.starts.items()}}
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> InitAblationRow:
+        """Inverse of :meth:`to_dict`."""
+        return cls(map=data['map'], map_file=data['map_file'], n=int(data['n']),
+                   goal_source=data['goal_source'], seeds=int(data['seeds']),
+                   kicks=[int(k) for k in data['kicks']],
+                   matrix_seconds=float(data['matrix_seconds']),
+                   neighbours_seconds=float(data['neighbours_seconds']),
+                   starts={k: StartCurve.from_dict(v) for k, v in data['starts'].items()},
+                   reference=float(data['reference']),
+                   reference_source=data['reference_source'], lkh_length=data['lkh_length'],
+                   lkh_seconds=data['lkh_seconds'])
+
 
 @dataclass
 class InitAblationResult:
@@ -558,3 +582,12 @@ class InitAblationResult:
                 'total_seconds': self.total_seconds, 'budgets_per_goal': list(self.budgets),
                 'starts': list(self.starts), 'rows': [r.to_dict() for r in self.rows],
                 'mean_pdm': {str(n): v for n, v in self.means().items()}}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> InitAblationResult:
+        """Inverse of :meth:`to_dict`."""
+        return cls(budgets=[int(b) for b in data['budgets_per_goal']],
+                   starts=list(data['starts']),
+                   rows=[InitAblationRow.from_dict(r) for r in data['rows']],
+                   machine=dict(data['machine']), command=data['command'],
+                   total_seconds=float(data['total_seconds']))
