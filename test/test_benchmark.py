@@ -17,6 +17,7 @@ from tsp_mds_planner.bench.results import (InstanceResult, PLAN_STAGES, PRECOMPU
 from tsp_mds_planner.bench.report import summarize
 from tsp_mds_planner.bench.suite import (build_suite, CTU_MAPS_ENV, default_ctu_dir,
                                          MapLocations, SuiteError)
+from tsp_mds_planner.ordering.local_search import nearest_neighbours
 from tsp_mds_planner.ordering.tours import tour_length
 from tsp_mds_planner.params import REFINE_MODES
 from tsp_mds_planner.tools import synthetic_maps
@@ -411,7 +412,7 @@ def test_initial_tours_are_permutations():
     rng = np.random.default_rng(4)
     pts = rng.uniform(0, 10, size=(120, 2))
     dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-    neigh = runner.nearest_neighbours(dist, 8)
+    neigh = nearest_neighbours(dist, 8)
     lengths = {}
     for start in runner.INIT_STARTS:
         if start == 'som':

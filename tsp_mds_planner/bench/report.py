@@ -13,12 +13,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..params import REFINE_MODES
-from .results import (AblationResult, InitAblationResult, InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES, Report,
-                      Summary)
+from .results import (AblationResult, InitAblationResult, InstanceResult, PLAN_STAGES,
+                      PRECOMPUTE_STAGES, Report, Summary)
 from .suite import PAPER_TABLE, PAPER_TBA_MEAN_PDM, REAL_INSTANCES
 
-__all__ = ['ablation_init_markdown', 'ablation_markdown', 'machine_info', 'markdown', 'readiness_lines', 'summarize',
-           'write_json', 'write_report']
+__all__ = ['ablation_init_markdown', 'ablation_markdown', 'kicks_to_reach', 'machine_info',
+           'markdown', 'readiness_lines', 'summarize', 'write_json', 'write_report']
 
 #: Targets of the planner against its peers and the seed paper.
 TARGET_GEODESIC_PDM = 1.0       # mean PDM (%) of the default mode over the suite
