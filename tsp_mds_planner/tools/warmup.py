@@ -188,11 +188,6 @@ def _exercise(cancelled: Callable[[], bool] | None) -> None:
     for mode in modes:
         planner.plan(WARM_UP_GOALS, SolverParams(refine=mode, seed=0), cancelled=cancelled)
         _check(cancelled)
-    # The initial tours the benchmark compares with the SOM's.
-    dist = planner.metric.distance_matrix(planner.metric.point_set(WARM_UP_GOALS))
-    nearest_neighbour_tour(dist)
-    greedy_edge_tour(dist, nearest_neighbours(dist, SolverParams().geodesic_neighbours))
-    _check(cancelled)
     # A planner loaded from the precompute cache rebuilds parts of the metric from the file.
     with tempfile.TemporaryDirectory(prefix='tsp_mds_warmup_') as tmp:
         cache = PrecomputeCache(tmp)
@@ -204,6 +199,11 @@ def _exercise(cancelled: Callable[[], bool] | None) -> None:
     polygons = grid_to_polygons(WARM_UP_GRID, WARM_UP_GRID_RESOLUTION,
                                 min_obstacle_area=WARM_UP_MIN_OBSTACLE_AREA, cancelled=cancelled)
     build_map(polygons.boundary, polygons.obstacles, cancelled=cancelled)
+    _check(cancelled)
+    # The initial tours the benchmark compares with the SOM's.
+    dist = planner.metric.distance_matrix(planner.metric.point_set(WARM_UP_GOALS))
+    nearest_neighbour_tour(dist)
+    greedy_edge_tour(dist, nearest_neighbours(dist, SolverParams().geodesic_neighbours))
     _check(cancelled)
     for method in methods[1:]:
         _precompute(method, cancelled)
