@@ -33,6 +33,7 @@
     som_max_epochs: 200        # upper bound on SOM epochs
     geodesic_neighbours: 10    # candidate neighbours per goal of the geodesic local search, 2..50
     refine_kicks: -1           # geodesic iterated local search rounds; -1 automatic, 0 none
+    refine_time_limit: 0.0     # s; > 0 stops the kicks then (faster, not reproducible); 0 none
     # --- node behaviour ----------------------------------------------------------------------
     return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
     map_wait_timeout: 30.0     # s a plan_tour call/goal with timeout 0 waits for a ready map
