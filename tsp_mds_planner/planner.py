@@ -314,7 +314,8 @@ class TourPlanner:
                                   neurons_per_goal=params.som_neurons_per_goal,
                                   learning_rate=params.som_learning_rate,
                                   gain_decay=params.som_gain_decay,
-                                  max_epochs=params.som_max_epochs, cancelled=cancelled)
+                                  max_epochs=params.som_max_epochs, cancelled=cancelled,
+                                  progress=lambda f: report('ordering', f))
         if end_mode == 'closed':
             order = np.roll(order, -int(np.flatnonzero(order == first)[0]))
         else:

@@ -277,7 +277,8 @@ def _decimation(gain: float) -> int:
 def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.5,
               learning_rate: float = 0.6, gain_decay: float = 0.1, max_epochs: int = 200,
               delta: float = 1e-3,
-              cancelled: Callable[[], bool] | None = None) -> tuple[np.ndarray, int]:
+              cancelled: Callable[[], bool] | None = None,
+              progress: Callable[[float], None] | None = None) -> tuple[np.ndarray, int]:
     """Order points (n, m) by a ring SOM; returns ``(order, epochs)``, order starting at 0.
 
     Parameters
@@ -291,6 +292,9 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
         the goals) of the SOM described in the module docstring.
     cancelled:
         Polled between epochs; raises :class:`~tsp_mds_planner.errors.PlanCancelled`.
+    progress:
+        Called after each epoch with the share of ``max_epochs`` done (training usually
+        converges, and stops, well before the last).
     """
     pts = np.asarray(points, dtype=float)
     n = len(pts)
@@ -351,6 +355,8 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
             retry_gain = 0.5 * gain
         work[:] = 0
         epochs = ep + 1
+        if progress is not None:
+            progress(epochs / max_epochs)
         gain = max(gain * (1.0 - gain_decay), _MIN_GAIN)
         if s == 1 and math.sqrt(worst) < delta:
             break
