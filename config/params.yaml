@@ -22,17 +22,18 @@
     cdt_max_area: 0.0          # m^2; > 0 refines the CDT to triangles no larger (map-dependent)
     cdt_min_angle: 0.0         # degrees, 0..34; > 0 quality refinement (map-dependent)
     # --- per-request solver ------------------------------------------------------------------
-    refine: geodesic           # none (SOM order only) | embedding (2-opt/Or-opt in R^m) | geodesic
+    refine: auto               # none (SOM order only) | embedding (2-opt/Or-opt in R^m) | geodesic
+                               # (n x n goal matrix) | sparse (no matrix) | auto (by goal count)
     seed: 0                    # seed of every random choice, 0..2^31-1
     snap_tolerance: 0.0        # m: goals this close outside the free space are snapped onto it
-    max_goals: 5000            # requests with more goals are rejected
+    max_goals: 50000           # requests with more goals are rejected
     unreachable_goals: reject  # reject | skip: goals not reachable from pose 0 (skip lists them)
     som_neurons_per_goal: 2.5  # SOM ring size as a multiple of the number of goals, 1..10
     som_learning_rate: 0.6     # SOM learning rate mu, (0, 1]
     som_gain_decay: 0.1        # SOM neighbourhood gain decay alpha per epoch, (0, 1)
     som_max_epochs: 200        # upper bound on SOM epochs
     geodesic_neighbours: 10    # candidate neighbours per goal of the geodesic local search, 2..50
-    refine_kicks: -1           # geodesic iterated local search rounds; -1 automatic, 0 none
+    refine_kicks: -1           # iterated local search rounds (geodesic, sparse); -1 auto, 0 none
     # --- node behaviour ----------------------------------------------------------------------
     return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
     max_pending_requests: 16   # requests waiting for a map; overflow drops the oldest

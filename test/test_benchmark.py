@@ -18,7 +18,7 @@ from tsp_mds_planner.bench.report import summarize
 from tsp_mds_planner.bench.suite import (build_suite, CTU_MAPS_ENV, default_ctu_dir,
                                          MapLocations, SuiteError)
 from tsp_mds_planner.ordering.tours import tour_length
-from tsp_mds_planner.params import REFINE_MODES
+from tsp_mds_planner.bench.results import COMPARED_MODES
 from tsp_mds_planner.tools import synthetic_maps
 
 MAPS = REPO / 'config' / 'maps'
@@ -51,7 +51,7 @@ def test_json_structure(report_dir):
         ref = r['reference']['length']
         assert ref > 0
         assert set(r['precompute']) == set(PRECOMPUTE_STAGES)
-        for mode in REFINE_MODES:
+        for mode in COMPARED_MODES:
             m = r['modes'][mode]
             assert len(m['runs']) == 2
             assert m['pdb'] >= -1e-9 and m['pdm'] >= m['pdb'] - 1e-9
@@ -104,8 +104,8 @@ def test_scaling_curves_and_plot(tmp_path):
     planner = TourPlanner.precompute(PolygonMap.from_rings(smap.boundary, smap.obstacles))
     goals = runner.scaling_goals(planner, (10, 20, 40), opts, 'corridors')
     assert [r.n for r in goals.rows] == [10, 20, 40]
-    assert all(set(r.solvers) == set(REFINE_MODES) for r in goals.rows)
-    assert set(goals.exponents) == {*REFINE_MODES, 'lkh'}
+    assert all(set(r.solvers) == set(COMPARED_MODES) for r in goals.rows)
+    assert set(goals.exponents) == {*COMPARED_MODES, 'lkh'}
     plot_scaling(Scaling(precompute=pre, goals=goals), tmp_path)
     assert (tmp_path / 'scaling.png').stat().st_size > 1000
 
@@ -286,7 +286,7 @@ def test_real_map_rows_hold_conversion_stages_memory_and_quality(real_small):
     assert plan['n'] == 12 and plan['ref'] <= plan['ref_lkh'] + 1e-9
     assert set(plan['methods']) == {'sgd', 'smacof'}
     for method in plan['methods'].values():
-        assert set(method) == set(REFINE_MODES)
+        assert set(method) == set(COMPARED_MODES)
         for mode in method.values():
             assert mode['pdm'] >= mode['pdb'] >= -1e-9
     assert set(row['stress']) == {'sgd', 'smacof'}
@@ -369,7 +369,7 @@ def test_ablation_compares_smacof_on_every_refine_mode(tmp_path):
     result = runner.run_ablation(instances, runner.Options(seeds=1, ref_runs=1), locations)
     (row,) = result.rows
     for variant in row.variants.values():
-        assert {*REFINE_MODES, 'stress', 'precompute_seconds'} <= set(variant)
+        assert {*COMPARED_MODES, 'stress', 'precompute_seconds'} <= set(variant)
         assert 0 < variant['stress'] < 1
     text = bench_report.ablation_markdown(result)
     assert 'SMACOF' in text and 'Normalized stress' in text

@@ -27,7 +27,7 @@ def test_parameter_types_are_checked():
     (MapParams, {'robot_radius': -1.0}, r'robot_radius must be in \[0, 1000\], got -1.0'),
     (MapParams, {'cdt_min_angle': 40.0}, r'cdt_min_angle must be in \[0, 34\], got 40.0'),
     (SolverParams, {'refine': 'fast'},
-     r"refine must be one of none, embedding, geodesic, got 'fast'"),
+     r"refine must be one of none, embedding, geodesic, sparse, auto, got 'fast'"),
     (SolverParams, {'refine_kicks': -2}, r'refine_kicks must be in \[-1, 1000000\], got -2'),
     (SolverParams, {'som_gain_decay': 1.0}, r'som_gain_decay must be in \(0, 1\), got 1.0'),
 ])

@@ -58,11 +58,32 @@ def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
         hi = min(total, lo + size)
         t0 = time.perf_counter()
         work(lo, hi)
-        seconds = time.perf_counter() - t0
-        factor = CHUNK_SECONDS / seconds if seconds > 0 else MAX_CHUNK_GROWTH
-        factor = min(max(factor, 1.0 / MAX_CHUNK_GROWTH), MAX_CHUNK_GROWTH)
-        size = max(1, int((hi - lo) * factor))
+        size = _next_size(hi - lo, time.perf_counter() - t0)
         lo = hi
         if progress is not None:
             progress(lo / total)
     check_cancelled(cancelled, what)
+
+
+def run_until_done(work: Callable[[int], bool], *, what: str,
+                   cancelled: Cancelled | None = None, first_chunk: int = 1024) -> None:
+    """Call ``work(steps)`` until it returns True (done), for a loop of unknown length.
+
+    ``work`` runs at most ``steps`` steps of the loop; the steps per call are sized like the
+    rows of :func:`run_chunked`, and ``cancelled`` is polled before every call (raising
+    :class:`~.errors.PrecomputeCancelled`).
+    """
+    size = max(1, int(first_chunk))
+    while True:
+        check_cancelled(cancelled, what)
+        t0 = time.perf_counter()
+        if work(size):
+            return
+        size = _next_size(size, time.perf_counter() - t0)
+
+
+def _next_size(size: int, seconds: float) -> int:
+    """Rows or steps of the next chunk after ``size`` of them took ``seconds``."""
+    factor = CHUNK_SECONDS / seconds if seconds > 0 else MAX_CHUNK_GROWTH
+    factor = min(max(factor, 1.0 / MAX_CHUNK_GROWTH), MAX_CHUNK_GROWTH)
+    return max(1, int(size * factor))

@@ -24,7 +24,11 @@ from typing import Any, Mapping, TypeVar
 
 from .errors import InvalidParameterError
 
-REFINE_MODES = ('none', 'embedding', 'geodesic')
+#: Values of ``refine``: ``auto`` is ``geodesic`` up to :data:`SPARSE_ABOVE_GOALS` goals and
+#: ``sparse`` above (see :func:`refine_method`).
+REFINE_MODES = ('none', 'embedding', 'geodesic', 'sparse', 'auto')
+#: ``refine: auto`` runs the sparse refinement above this many goals. MEASURED-THRESHOLD
+SPARSE_ABOVE_GOALS = 2000
 #: Values of ``unreachable_goals``.
 UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.
@@ -232,14 +236,16 @@ class SolverParams(ParamSet):
     """Parameters of one goal-ordering request."""
 
     refine: str = param(
-        'geodesic', "Tour refinement after the SOM: none (the paper's method), embedding "
-        '(2-opt/Or-opt in R^m) or geodesic (then iterated local search on exact geodesics).',
-        choices=REFINE_MODES)
+        'auto', "Tour refinement after the SOM: none (the paper's method), embedding "
+        '(2-opt/Or-opt in R^m), geodesic (then iterated local search on the exact n x n '
+        'geodesic goal matrix), sparse (the same search on exact geodesics computed only for '
+        'the pairs it needs, memoized: no n x n matrix, for large goal sets) or auto (geodesic '
+        f'up to {SPARSE_ABOVE_GOALS} goals, sparse above).', choices=REFINE_MODES)
     seed: int = param(0, 'Seed of every random choice of a request.', low=0, high=2**31 - 1)
     snap_tolerance: float = param(
         0.0, 'Goals outside the free space but within this distance (m) are moved onto it; 0 '
         'rejects them.', low=0.0, high=1e6)
-    max_goals: int = param(5000, 'Requests with more goals are rejected.', low=1,
+    max_goals: int = param(50000, 'Requests with more goals are rejected.', low=1,
                            high=1_000_000)
     unreachable_goals: str = param(
         'reject', 'Goals outside the free space or not reachable from goal 0: reject the '
@@ -256,8 +262,8 @@ class SolverParams(ParamSet):
     geodesic_neighbours: int = param(
         10, 'Candidate neighbours per goal of the local searches.', low=2, high=50)
     refine_kicks: int = param(
-        -1, 'Perturbation rounds of the geodesic iterated local search; -1 automatic (10 per '
-        'goal, at most 50000), 0 plain local search.', low=-1, high=1_000_000)
+        -1, 'Perturbation rounds of the iterated local search on exact geodesics (geodesic and '
+        'sparse); -1 automatic (10 per goal, at most 50000), 0 plain local search.', low=-1, high=1_000_000)
 
 
 @dataclass(frozen=True)
@@ -290,6 +296,13 @@ class NodeParams(ParamSet):
         'polygon', 'Map input: polygon (geometry_msgs/PolygonStamped on polygon_map) or '
         'occupancy_grid (nav_msgs/OccupancyGrid on map, as map_server publishes it).',
         choices=MAP_TOPIC_TYPES, read_only=True)
+
+
+def refine_method(refine: str, goals: int) -> str:
+    """The refinement a request of ``goals`` goals runs: ``refine``, with ``auto`` resolved."""
+    if refine != 'auto':
+        return refine
+    return 'sparse' if goals > SPARSE_ABOVE_GOALS else 'geodesic'
 
 
 #: Every parameter set, in the order the node declares them.

@@ -18,10 +18,12 @@ from scipy.spatial.distance import cdist
 
 from .embedding import embed, Embedding
 from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
-                     InvalidParameterError, PrecomputeCancelled, UnreachableGoalError)
+                     InvalidParameterError, PlanCancelled, PrecomputeCancelled,
+                     UnreachableGoalError)
 from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
-from .params import MapParams, SolverParams
+from .ordering.sparse_metric import sparse_metric, sparse_neighbours
+from .params import MapParams, refine_method, SolverParams
 from .geometry.polygon_map import PolygonMap
 from .ordering.som import som_order
 from .ordering.tours import tour_length
@@ -73,12 +75,15 @@ class Tour:
         in ``order`` with the intermediate vertices, ending at the start, the last goal or
         ``end``.
     timings:
-        Seconds per planning step: ``lifting``, ``som``, ``goal_distances`` (the exact goal
-        matrix, geodesic mode only), ``refinement`` and ``evaluation`` (exact length and path).
+        Seconds per planning step: ``lifting``, ``som``, ``goal_distances`` (geodesic mode:
+        the exact goal matrix; sparse mode: the goals' distances to the reflex vertices and
+        the candidate neighbours), ``refinement`` and ``evaluation`` (exact length and path).
     end_mode:
         ``'closed'``, ``'open'`` or ``'fixed'``.
     start, end:
         (2,) start and end points as used (snapped), or None where not given.
+    refine:
+        The refinement that ran (``refine='auto'`` resolved to ``geodesic`` or ``sparse``).
     """
 
     order: np.ndarray
@@ -91,6 +96,7 @@ class Tour:
     end_mode: str = 'closed'
     start: np.ndarray | None = None
     end: np.ndarray | None = None
+    refine: str = 'none'
 
     @property
     def plan_seconds(self) -> float:
@@ -314,20 +320,34 @@ class TourPlanner:
         report('refining', 0.0)
 
         t0 = time.perf_counter()
-        goal_dist = None
-        if params.refine != 'none' and len(cities) > 3:
-            k = params.geodesic_neighbours
+        refine = refine_method(params.refine, n)
+        goal_dist = ps = None
+        k = params.geodesic_neighbours
+        kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
+        if len(cities) <= 3:
+            pass
+        elif refine == 'sparse':
+            # No n x n matrix: exact geodesics of the pairs the search asks for, memoized.
+            t1 = time.perf_counter()
+            ps = self._point_set(cities, cancelled)
+            sm = sparse_metric(self.metric, ps, first=first, last=last, end_mode=end_mode,
+                               neighbours=k)
+            neighbours = sparse_neighbours(sm, lifted, k, cancelled=cancelled)
+            timings['goal_distances'] = time.perf_counter() - t1
+            order = _search(order, neighbours, sm, last, end_mode, kicks=kicks,
+                            seed=params.seed, cancelled=cancelled,
+                            progress=lambda f, best: report('refining', f, best))
+        elif refine != 'none':
             emb_dist = cdist(lifted, lifted)
             order = _improve(order, emb_dist, first, last, end_mode, k, seed=params.seed,
                              cancelled=cancelled)
-            if params.refine == 'geodesic':
+            if refine == 'geodesic':
                 # The exact goal matrix is cheaper than evaluating pairs lazily in the search
                 # (see local_search); it also gives exact candidate neighbours.
                 t1 = time.perf_counter()
                 ps = self.metric.point_set(cities)
                 goal_dist = self.metric.distance_matrix(ps)
                 timings['goal_distances'] = time.perf_counter() - t1
-                kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
                 order = _improve(order, goal_dist, first, last, end_mode, k, kicks=kicks,
                                  seed=params.seed, cancelled=cancelled,
                                  progress=lambda f, best: report('refining', f, best))
@@ -339,7 +359,10 @@ class TourPlanner:
         if goal_dist is not None:
             length = (tour_length(goal_dist, order) if closed
                       else float(goal_dist[order[:-1], order[1:]].sum()))
-            path = self.metric.tour_path(ps, order.tolist(), closed=closed)
+            path = self.metric.tour_path(ps, order, closed=closed)
+        elif ps is not None:
+            legs, path = self.metric.tour(ps, order, closed=closed)
+            length = float(legs.sum())
         else:
             legs, path = self.metric.closed_tour(cities, order, closed=closed)
             length = float(legs.sum())
@@ -349,7 +372,15 @@ class TourPlanner:
                     length=length, path=path, timings=timings, som_epochs=epochs,
                     skipped=tuple(int(i) for i in checked.skipped), end_mode=end_mode,
                     start=None if start is None else cities[first].copy(),
-                    end=None if end is None else cities[last].copy())
+                    end=None if end is None else cities[last].copy(),
+                    refine=refine if len(cities) > 3 else 'none')
+
+    def _point_set(self, points: np.ndarray, cancelled: Callable[[], bool] | None):
+        """``metric.point_set`` of the points, raising PlanCancelled when cancelled."""
+        try:
+            return self.metric.point_set(points, cancelled=cancelled)
+        except PrecomputeCancelled:
+            raise PlanCancelled('refinement cancelled') from None
 
     def _check_point(self, name: str, point, params: SolverParams,
                      component: int) -> np.ndarray:
@@ -448,11 +479,20 @@ def end_matrix(dist: np.ndarray, first: int, last: int) -> np.ndarray:
 def _improve(order: np.ndarray, dist: np.ndarray, first: int, last: int, end_mode: str,
              k: int, **search) -> np.ndarray:
     """Local search on the tour or path ``order`` (starting at ``first``) for its objective."""
+    if end_mode != 'closed':
+        dist = end_matrix(dist, first, last)
+    return _search(order, nearest_neighbours(dist, k), dist, last, end_mode, **search)
+
+
+def _search(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode: str,
+            **search) -> np.ndarray:
+    """:func:`improve_tour` of the tour or path ``order`` under ``dist`` (a matrix or a
+    sparse metric); unless closed, the last city of ``neighbours`` is the dummy of
+    :func:`end_matrix`, added to the tour and taken out of the result."""
     if end_mode == 'closed':
-        return improve_tour(order, nearest_neighbours(dist, k), dist, **search)
-    dummy = len(dist)
-    aug = end_matrix(dist, first, last)
-    tour = improve_tour(np.append(order, dummy), nearest_neighbours(aug, k), aug, **search)
+        return improve_tour(order, neighbours, dist, **search)
+    dummy = len(neighbours) - 1
+    tour = improve_tour(np.append(order, dummy), neighbours, dist, **search)
     if tour[-1] != dummy:  # the dummy is next to the start: run the ring the other way
         tour = np.concatenate([tour[:1], tour[1:][::-1]])
     if tour[-1] != dummy or (last >= 0 and tour[-2] != last):

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-from ..params import REFINE_MODES
 from ..planner import Tour, TourPlanner
 from .report import fmt
-from .results import InstanceResult, percent_above, Scaling
+from .results import COMPARED_MODES, InstanceResult, percent_above, Scaling
 
 __all__ = ['TOUR_FIGURES', 'plot_precompute_memory', 'plot_scaling', 'plot_tours']
 
@@ -91,7 +90,7 @@ def plot_scaling(scaling: Scaling, out: Path) -> str:
         axes[0].grid(True, which='both', alpha=0.3)
     goals = scaling.goals
     if goals:
-        for key in (*REFINE_MODES, 'lkh'):
+        for key in (*COMPARED_MODES, 'lkh'):
             pts = [(r.n, r.solvers[key].seconds) for r in goals.rows if key in r.solvers]
             label = 'LKH-3 peer (a)' if key == 'lkh' else f'refine={key}'
             axes[1].loglog([p[0] for p in pts], [p[1] for p in pts], 'o-',

@@ -106,7 +106,8 @@ def _precompute(pmap, params) -> tuple[Any, dict[str, float]]:
 def _plan_goals(planners: dict[str, Any], n: int, job: dict[str, Any]) -> dict[str, Any]:
     """Plan ``n`` seeded goals with every planner and mode; LKH-3 peer and reference."""
     from ..ordering.tours import tour_length
-    from ..params import REFINE_MODES, SolverParams
+    from ..params import SolverParams
+    from .results import COMPARED_MODES
     from ..tools.synthetic_maps import sample_goals
     from .peers import run_peer, solve_lkh
     from .results import percent_above
@@ -118,7 +119,7 @@ def _plan_goals(planners: dict[str, Any], n: int, job: dict[str, Any]) -> dict[s
     methods: dict[str, dict[str, Any]] = {}
     for label, planner in planners.items():
         methods[label] = {}
-        for mode in job.get('modes', REFINE_MODES):
+        for mode in job.get('modes', COMPARED_MODES):
             runs = [planner.plan(goals, SolverParams(refine=mode, seed=s))
                     for s in range(int(job.get('seeds', 3)))]
             methods[label][mode] = {'lengths': [t.length for t in runs],

@@ -23,8 +23,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..params import REFINE_MODES
 from .probe import run_probe
+from .results import COMPARED_MODES
 from .suite import _source_root
 
 __all__ = [
@@ -237,21 +237,21 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
               f'LKH-3 ({data["ref_runs"]} runs) on the exact geodesic goal matrix and every tour '
               f'seen; LKH-3 column: peer (a), {data["lkh_runs"]} run, time including its goal '
               f'matrix and path. Plan time T = mean per request (s).', '',
-              '| map | r | n | ' + ' | '.join(f'{m} PDM / T' for m in REFINE_MODES)
+              '| map | r | n | ' + ' | '.join(f'{m} PDM / T' for m in COMPARED_MODES)
               + ' | LKH-3 PD / T | '
-              + ' | '.join(f'{m} PDM {k}' for k in methods[1:] for m in REFINE_MODES)
+              + ' | '.join(f'{m} PDM {k}' for k in methods[1:] for m in COMPARED_MODES)
               + ' |',
-              '|---|---:|---:|' + '---:|' * (len(REFINE_MODES) * len(methods) + 1)]
+              '|---|---:|---:|' + '---:|' * (len(COMPARED_MODES) * len(methods) + 1)]
     for r in rows:
         for p in r['plans']:
             base = p['methods'][methods[0]]
             lines.append(
                 f'| {r["map"]} | {r["robot_radius"]:g} | {p["n"]} | '
                 + ' | '.join(f'{base[m]["pdm"]:.2f} / {base[m]["plan_s"]:.3f}'
-                             for m in REFINE_MODES)
+                             for m in COMPARED_MODES)
                 + f' | {p["lkh"]["pd"]:.2f} / {p["lkh"]["seconds"]:.2f} | '
                 + ' | '.join(f'{p["methods"][k][m]["pdm"]:.2f}' for k in methods[1:]
-                             for m in REFINE_MODES) + ' |')
+                             for m in COMPARED_MODES) + ' |')
     if len(methods) > 1:
         lines += ['', '| map | r | ' + ' | '.join(f'stress {k}' for k in methods)
                   + ' | ' + ' | '.join(f'precompute {k}' for k in methods[1:]) + ' |',
@@ -264,7 +264,7 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
         for k in methods[1:]:
             d = {m: float(np.mean([p['methods'][methods[0]][m]['pdm']
                                    - p['methods'][k][m]['pdm']
-                                   for r in rows for p in r['plans']])) for m in REFINE_MODES}
+                                   for r in rows for p in r['plans']])) for m in COMPARED_MODES}
             lines += ['', f'Mean PDM {methods[0]} − {k} (percentage points, negative: '
                       f'{methods[0]} better): ' + ', '.join(f'{m} {v:+.2f}'
                                                           for m, v in d.items()) + '.']

@@ -12,9 +12,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..params import REFINE_MODES
-from .results import (AblationResult, InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES, Report,
-                      Summary)
+from .results import (AblationResult, COMPARED_MODES, InstanceResult, PLAN_STAGES,
+                      PRECOMPUTE_STAGES, Report, Summary)
 from .suite import PAPER_TABLE, PAPER_TBA_MEAN_PDM, REAL_INSTANCES
 
 __all__ = ['ablation_markdown', 'machine_info', 'markdown', 'readiness_lines', 'summarize',
@@ -40,8 +39,8 @@ def summarize(results: Sequence[InstanceResult]) -> Summary:
     """
     if not results:
         raise ValueError('no instance results to summarize')
-    mean_pdm = {m: float(np.mean([r.modes[m].pdm for r in results])) for m in REFINE_MODES}
-    mean_pdb = {m: float(np.mean([r.modes[m].pdb for r in results])) for m in REFINE_MODES}
+    mean_pdm = {m: float(np.mean([r.modes[m].pdm for r in results])) for m in COMPARED_MODES}
+    mean_pdb = {m: float(np.mean([r.modes[m].pdb for r in results])) for m in COMPARED_MODES}
     peers = [r for r in results if r.peers]
     for peer in ('lkh', 'ortools'):
         if peers:
@@ -197,7 +196,7 @@ def _table2(res: Sequence[InstanceResult]) -> list[str]:
              '|---|---:|---:|' + '---:|' * 16]
     for r in res:
         cells = [r.name, str(r.n), fmt(r.reference.length, 1)]
-        for mode in REFINE_MODES:
+        for mode in COMPARED_MODES:
             m = r.modes[mode]
             cells += [fmt(m.pdm), fmt(m.pdb), _t(m.plan_seconds)]
         if r.peers:
@@ -232,7 +231,7 @@ def _summary_lines(report: Report) -> list[str]:
              '| | none | embedding | geodesic | (a) LKH | (b) OR-Tools |',
              '|---|---:|---:|---:|---:|---:|',
              '| mean PDM over the suite (%) | ' + ' | '.join(
-                 fmt(summ.mean_pdm.get(k)) for k in (*REFINE_MODES, 'lkh', 'ortools')) + ' |', '',
+                 fmt(summ.mean_pdm.get(k)) for k in (*COMPARED_MODES, 'lkh', 'ortools')) + ' |', '',
              f'Seed paper (TBA) mean PDM over its whole Table: {PAPER_TBA_MEAN_PDM} %.', '',
              '### Targets', '']
     for name, t in summ.targets.items():
@@ -264,7 +263,7 @@ def _scaling_lines(report: Report) -> list[str]:
                          f'{k} {fmt(v)}' for k, v in pre.stage_exponents.items()) + '.')
     goals = sc.goals
     if goals:
-        keys = (*REFINE_MODES, 'lkh')
+        keys = (*COMPARED_MODES, 'lkh')
         lines.append(f'- Plan time vs goals ({goals.map}, n = {goals.rows[0].n}–'
                      f'{goals.rows[-1].n}): fitted exponents ' + ', '.join(
                          f'{k} {fmt(v)}' for k, v in goals.exponents.items()) + '.')
@@ -329,7 +328,7 @@ def ablation_markdown(ablation: AblationResult) -> str:
     """Markdown tables of an ablation: PDM of every refine mode, then stress and precompute."""
     labels = list(ablation.means)
     lines = ['## Embedding options (ablation)', '',
-             'PDM (%) of refine=' + ' / '.join(REFINE_MODES) + f' over {ablation.seeds} '
+             'PDM (%) of refine=' + ' / '.join(COMPARED_MODES) + f' over {ablation.seeds} '
              'seeds, against LKH-3.', '',
              '| Problem | n | ' + ' | '.join(labels) + ' |',
              '|---|---:|' + '---|' * len(labels)]
@@ -337,7 +336,7 @@ def ablation_markdown(ablation: AblationResult) -> str:
     rows.append(('**mean**', '', ablation.means))
     for name, n, variants in rows:
         lines.append(f'| {name} | {n} | ' + ' | '.join(
-            ' / '.join(f'{v[m]:.2f}' for m in REFINE_MODES)
+            ' / '.join(f'{v[m]:.2f}' for m in COMPARED_MODES)
             for v in (variants[k] for k in labels)) + ' |')
     lines += ['', 'Normalized stress of the embedding (precompute in seconds).', '',
               '| Problem | n | ' + ' | '.join(labels) + ' |',

@@ -26,6 +26,9 @@ READINESS_SECTIONS = ('real_maps', 'precompute_memory', 'readiness_targets')
 #: Timed stages of a precompute (``TourPlanner.timings``) and of a request (``Tour.timings``).
 PRECOMPUTE_STAGES = ('visibility_graph', 'shortest_paths', 'CDT', 'vertex_distances', 'MDS')
 PLAN_STAGES = ('lifting', 'som', 'goal_distances', 'refinement', 'evaluation')
+#: Refinement modes the benchmark compares on every instance (``auto`` runs ``geodesic`` at
+#: these sizes; ``sparse`` is for goal sets beyond them).
+COMPARED_MODES = ('none', 'embedding', 'geodesic')
 
 
 def percent_above(length: float, ref: float) -> float:

@@ -13,14 +13,14 @@ import numpy as np
 
 from ..geometry.polygon_map import PolygonMap
 from ..ordering.tours import tour_length
-from ..params import MapParams, REFINE_MODES, SolverParams
+from ..params import MapParams, SolverParams
 from ..planner import Tour, TourPlanner
 from ..tools.synthetic_maps import dense_grid, sample_goals
 from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
 from .report import machine_info, summarize
-from .results import (AblationResult, AblationRow, CtuPrecompute, GoalScaling, GoalScalingRow,
-                      InstanceResult, ModeResult, PLAN_STAGES, PlanRun, PRECOMPUTE_STAGES,
-                      PrecomputeScaling, PrecomputeScalingRow, Reference, Report, Scaling,
+from .results import (AblationResult, AblationRow, COMPARED_MODES, CtuPrecompute, GoalScaling,
+                      GoalScalingRow, InstanceResult, ModeResult, PLAN_STAGES, PlanRun,
+                      PRECOMPUTE_STAGES, PrecomputeScaling, PrecomputeScalingRow, Reference, Report, Scaling,
                       TimedTour, percent_above)
 from .suite import (CTU_PREFIX, GOAL_CLEARANCE, Instance, load_suite_map, MapLocations,
                     REAL_INSTANCES)
@@ -121,7 +121,7 @@ def warm_up() -> None:
     pmap = PolygonMap.from_rings(smap.boundary, smap.obstacles)
     planner = TourPlanner.precompute(pmap)
     goals = sample_goals(pmap.components[0], 12, 0, clearance=GOAL_CLEARANCE)
-    for mode in REFINE_MODES:
+    for mode in COMPARED_MODES:
         planner.plan(goals, SolverParams(refine=mode, seed=0))
     planner.metric.distance_matrix(planner.metric.point_set(goals))
     progress(f'warm-up (numba JIT / cache load): {time.perf_counter() - t0:.1f} s')
@@ -155,7 +155,7 @@ def run_instance(inst: Instance, planner: TourPlanner,
     load_start = _load_average()
     modes: dict[str, ModeResult] = {}
     tours: dict[str, Tour] = {}
-    for mode in REFINE_MODES:
+    for mode in COMPARED_MODES:
         runs = []
         for seed in range(opts.seeds):
             tour = planner.plan(inst.goals, SolverParams(refine=mode, seed=seed))
@@ -230,7 +230,7 @@ def scaling_goals(planner: TourPlanner, counts: Sequence[int], opts: Options,
         goals = sample_goals(planner.map.components[0], n, SCALING_GOAL_SEED_BASE + n,
                              clearance=GOAL_CLEARANCE)
         solvers = {}
-        for mode in REFINE_MODES:
+        for mode in COMPARED_MODES:
             tour = planner.plan(goals, SolverParams(refine=mode, seed=0))
             solvers[mode] = TimedTour(seconds=tour.plan_seconds, length=tour.length,
                                       timings=dict(tour.timings))
@@ -241,7 +241,7 @@ def scaling_goals(planner: TourPlanner, counts: Sequence[int], opts: Options,
         progress(f'scaling goals on {map_name}: n={n}: ' + ', '.join(
             f'{k} {v.seconds:.2f} s' for k, v in solvers.items()))
     exponents = {}
-    for key in (*REFINE_MODES, 'lkh'):
+    for key in (*COMPARED_MODES, 'lkh'):
         pts = [(r.n, r.solvers[key].seconds) for r in rows if key in r.solvers]
         exponents[key] = _fit([p[0] for p in pts], [p[1] for p in pts])
     return GoalScaling(map=map_name, rows=rows, exponents=exponents)
@@ -255,7 +255,7 @@ def _instance_line(i: int, total: int, r: InstanceResult, seconds: float) -> str
     return (f'[{i}/{total}] {r.name} n={r.n} V={r.map_vertices}: '
             f'L_ref {r.reference.length:.2f}, precompute {r.precompute_seconds:.2f} s, '
             + ', '.join(f'{m} {r.modes[m].pdm:.2f} % {r.modes[m].plan_seconds:.3f} s'
-                        for m in REFINE_MODES) + peer + f' ({seconds:.1f} s)')
+                        for m in COMPARED_MODES) + peer + f' ({seconds:.1f} s)')
 
 
 def run_suite(instances: Sequence[Instance], opts: Options, locations: MapLocations,
@@ -310,7 +310,7 @@ def run_ablation(instances: Sequence[Instance], opts: Options,
         for label, overrides in ABLATION_VARIANTS.items():
             planner = TourPlanner.precompute(pmap, MapParams(**overrides))
             out = {'precompute_seconds': planner.precompute_seconds, 'stress': planner.stress}
-            for mode in REFINE_MODES:
+            for mode in COMPARED_MODES:
                 lengths = [planner.plan(inst.goals, SolverParams(refine=mode, seed=s)).length
                            for s in range(opts.seeds)]
                 out[mode] = percent_above(float(np.mean(lengths)), ref)
@@ -318,9 +318,9 @@ def run_ablation(instances: Sequence[Instance], opts: Options,
         rows.append(row)
         progress(f'[ablation {i}/{len(instances)}] {inst.name}: ' + ', '.join(
             f'{k} stress {v["stress"]:.4f} ' + ' '.join(f'{m} {v[m]:.2f} %'
-                                                        for m in REFINE_MODES)
+                                                        for m in COMPARED_MODES)
             for k, v in row.variants.items()))
     means = {label: {key: float(np.mean([r.variants[label][key] for r in rows]))
-                     for key in (*REFINE_MODES, 'stress', 'precompute_seconds')}
+                     for key in (*COMPARED_MODES, 'stress', 'precompute_seconds')}
              for label in ABLATION_VARIANTS}
     return AblationResult(seeds=opts.seeds, rows=rows, means=means)

@@ -299,6 +299,80 @@ def _matrix_rows(a, table, grid, lo, hi, out):
 
 
 @nb.njit(cache=True, nogil=True)
+def _leg_bends(pa, reflex_dist, ii, jj, dist, first, last):
+    """First and last reflex vertex of the shortest path of every leg ``ii[k] -> jj[k]`` of
+    length ``dist[k]``, or -1 and -1 where it is the straight segment.
+
+    The path is bent exactly when the distance is the bent sum (the same sums as
+    :func:`pair_distance`); its last vertex is the best one ``jj[k]`` sees, its first the
+    best one ``ii[k]`` sees on the way to the last.
+    """
+    for k in range(ii.shape[0]):
+        i, j = ii[k], jj[k]
+        row = pa.dist_to_reflex[i]
+        best = np.inf
+        arg = -1
+        for t in range(pa.vis_ptr[j], pa.vis_ptr[j + 1]):
+            d = row[pa.vis_idx[t]] + pa.vis_len[t]
+            if d < best:
+                best = d
+                arg = pa.vis_idx[t]
+        first[k] = last[k] = -1
+        if arg < 0 or dist[k] != best:
+            continue
+        last[k] = arg
+        best = np.inf
+        for t in range(pa.vis_ptr[i], pa.vis_ptr[i + 1]):
+            d = pa.vis_len[t] + reflex_dist[pa.vis_idx[t], arg]
+            if d < best:
+                best = d
+                first[k] = pa.vis_idx[t]
+
+
+@nb.njit(cache=True, nogil=True)
+def _legs_polyline(a, b, first, last, reflex_xy, reflex_pred, out):
+    """Write the legs ``a[k] -> b[k]`` one after another into ``out``, each without its start:
+    the chain of reflex vertices from ``first[k]`` to ``last[k]`` (none if -1), then ``b[k]``;
+    a point equal to the one before it in its leg is left out.
+
+    Returns the number of points written (with ``out`` too short: counted only), or -1 for
+    broken predecessors, -2 for a cycle.
+    """
+    r = reflex_pred.shape[0]
+    chain = np.empty(r, dtype=np.int64)
+    w = 0
+    for k in range(a.shape[0]):
+        m = 0
+        if last[k] >= 0:
+            s = first[k]
+            chain[0] = last[k]
+            m = 1
+            # A shortest path visits each reflex vertex at most once: the bound keeps corrupt
+            # predecessors from looping forever.
+            while chain[m - 1] != s:
+                if m == r:
+                    return -2
+                p = reflex_pred[s, chain[m - 1]]
+                if p < 0 or p >= r:
+                    return -1
+                chain[m] = p
+                m += 1
+        px, py = a[k, 0], a[k, 1]
+        for t in range(m, -1, -1):
+            if t > 0:
+                qx, qy = reflex_xy[chain[t - 1], 0], reflex_xy[chain[t - 1], 1]
+            else:
+                qx, qy = b[k, 0], b[k, 1]
+            if qx != px or qy != py:
+                if w < out.shape[0]:
+                    out[w, 0] = qx
+                    out[w, 1] = qy
+                w += 1
+            px, py = qx, qy
+    return w
+
+
+@nb.njit(cache=True, nogil=True)
 def _mirror_rows(out, lo, hi):
     """Copy the upper triangle of rows lo..hi-1 to the lower one, tile by tile."""
     n = out.shape[0]
@@ -669,40 +743,46 @@ class GeodesicMetric:
 
     def path(self, ps: PointSet, i: int, j: int) -> np.ndarray:
         """Shortest collision-free polyline from point i to point j of ``ps``, (k, 2)."""
-        d = self.distances(ps, [i], [j])[0]
-        if not np.isfinite(d):
-            raise ValueError(f'point {j} is not reachable from point {i}')
-        a, b = ps.points[i], ps.points[j]
-        lo, hi = ps.vis_ptr[j], ps.vis_ptr[j + 1]
-        # The same sums as the distance kernel: the bent path is taken exactly when the
-        # distance is its length.
-        bent = ps.dist_to_reflex[i, ps.vis_idx[lo:hi]] + ps.vis_len[lo:hi]
-        if not len(bent) or d != bent.min():
-            return np.array([a, b])
-        last = int(ps.vis_idx[lo + int(np.argmin(bent))])
-        first = self._first_hop(ps, i, last)
-        chain = [last]
-        # A shortest path visits each reflex vertex at most once: the bound keeps corrupt
-        # predecessors from looping forever.
-        for _ in range(len(self.reflex)):
-            if chain[-1] == first:
-                break
-            p = int(self.reflex_pred[first, chain[-1]])
-            if not 0 <= p < len(self.reflex):
-                raise InvalidArraysError(f'broken shortest path from reflex vertex {first}')
-            chain.append(p)
-        else:
-            raise InvalidArraysError(f'cyclic shortest path from reflex vertex {first}')
-        pts = np.vstack([a, self.map.vertices[self.reflex[chain[::-1]]], b])
-        # A point sitting on a reflex vertex would repeat it.
-        keep = np.concatenate([[True], np.any(pts[1:] != pts[:-1], axis=1)])
-        return pts[keep]
+        return self.tour(ps, [i, j], closed=False)[1]
 
-    def _first_hop(self, ps: PointSet, i: int, last: int) -> int:
-        """The reflex vertex through which point i's shortest path to ``last`` starts."""
-        lo, hi = ps.vis_ptr[i], ps.vis_ptr[i + 1]
-        via = ps.vis_len[lo:hi] + self.reflex_dist[ps.vis_idx[lo:hi], last]
-        return int(ps.vis_idx[lo + int(np.argmin(via))])
+    def tour(self, ps: PointSet, order, *,
+             closed: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Exact leg lengths and the full collision-free path visiting the points of ``ps``
+        in ``order`` and returning to the first (with ``closed=False``: ending at the last).
+
+        Raises ValueError if a leg is not reachable.
+        """
+        order = np.asarray(order, dtype=np.int64).ravel()
+        if len(order) < 2:
+            return np.zeros(0), ps.points[order[:1]].copy()
+        nxt = np.roll(order, -1)
+        if not closed:
+            order, nxt = order[:-1], nxt[:-1]
+        legs = self.distances(ps, order, nxt)
+        bad = np.flatnonzero(~np.isfinite(legs))
+        if len(bad):
+            raise ValueError(f'point {nxt[bad[0]]} is not reachable from point '
+                             f'{order[bad[0]]}')
+        first = np.empty(len(order), dtype=np.int64)
+        last = np.empty(len(order), dtype=np.int64)
+        _leg_bends(ps.arrays, self.reflex_dist, order, nxt, legs, first, last)
+        pts = ps.points
+        return legs, self._polyline(pts[order[:1]], pts[order], pts[nxt], first, last)
+
+    def _polyline(self, start: np.ndarray, a: np.ndarray, b: np.ndarray, first: np.ndarray,
+                  last: np.ndarray) -> np.ndarray:
+        """``start`` followed by the legs ``a[k] -> b[k]`` bent from reflex vertex
+        ``first[k]`` to ``last[k]`` (straight where -1); see :func:`_legs_polyline`."""
+        args = (np.ascontiguousarray(a), np.ascontiguousarray(b), first, last,
+                np.ascontiguousarray(self.map.vertices[self.reflex]), self.reflex_pred)
+        count = _legs_polyline(*args, np.empty((0, 2)))
+        out = np.empty((max(count, 0), 2))
+        if count >= 0:
+            count = _legs_polyline(*args, out)
+        if count < 0:
+            what = 'broken' if count == -1 else 'cyclic'
+            raise InvalidArraysError(f'{what} shortest path between reflex vertices')
+        return np.vstack([start, out])
 
     def closed_tour(self, points: np.ndarray, order, *,
                     closed: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -720,36 +800,37 @@ class GeodesicMetric:
             order, nxt = order[:-1], nxt[:-1]
             if not len(order):
                 return np.zeros(0), pts[first].copy()
+        if closed and len(order) == 1:
+            return np.zeros(1), pts[first].copy()
         cones = self.index.point_cones(pts)
         direct = self.index.segments_free(pts[order], pts[nxt], cones[order], cones[nxt])
         legs = np.linalg.norm(pts[order] - pts[nxt], axis=1)
-        need = np.unique(np.concatenate([order[~direct], nxt[~direct]]))
-        local = np.full(len(pts), -1, dtype=np.int64)
-        local[need] = np.arange(len(need))
-        sub = self.point_set(pts[need]) if len(need) else None
-        if sub is not None:
-            bent = np.flatnonzero(~direct)
-            legs[bent] = self.distances(sub, local[order[bent]], local[nxt[bent]])
-        parts = [pts[first]]
-        for k, (a, b) in enumerate(zip(order, nxt)):
-            if closed and len(order) == 1:
-                break
-            if direct[k]:
-                parts.append(pts[[b]])
-            else:
-                parts.append(self.path(sub, int(local[a]), int(local[b]))[1:])
-        return legs, np.vstack(parts)
+        first_bend = np.full(len(order), -1, dtype=np.int64)
+        last_bend = first_bend.copy()
+        bent = np.flatnonzero(~direct)
+        if len(bent):
+            need = np.unique(np.concatenate([order[bent], nxt[bent]]))
+            local = np.full(len(pts), -1, dtype=np.int64)
+            local[need] = np.arange(len(need))
+            sub = self.point_set(pts[need])
+            ii, jj = local[order[bent]], local[nxt[bent]]
+            legs[bent] = self.distances(sub, ii, jj)
+            if not np.all(np.isfinite(legs[bent])):
+                raise ValueError('the tour has a leg between unreachable points')
+            f, la = np.empty(len(bent), dtype=np.int64), np.empty(len(bent), dtype=np.int64)
+            _leg_bends(sub.arrays, self.reflex_dist, ii, jj, legs[bent], f, la)
+            first_bend[bent], last_bend[bent] = f, la
+        return legs, self._polyline(pts[first], pts[order], pts[nxt], first_bend, last_bend)
 
     def tour_path(self, ps: PointSet, order, *, closed: bool = True) -> np.ndarray:
         """Closed polyline visiting the points in ``order`` and returning to the first
         (with ``closed=False``: the open polyline ending at the last point)."""
-        order = list(order)
-        if len(order) == 1:
-            return ps.points[order[:1]].copy()
-        parts = [ps.points[order[:1]]]
-        for a, b in zip(order, order[1:] + (order[:1] if closed else [])):
-            parts.append(self.path(ps, a, b)[1:])
-        return np.vstack(parts)
+        return self.tour(ps, order, closed=closed)[1]
+
+    def kernel_view(self, ps: PointSet) -> PointArrays:
+        """The arrays of ``ps`` for the distance kernels (:func:`pair_distance`), checked to
+        belong to this metric (the kernels index without bounds checks)."""
+        return self._checked(ps)
 
 
 def _csr_graph(r: int, a: np.ndarray, b: np.ndarray, length: np.ndarray) -> ReflexGraph:

@@ -1,9 +1,13 @@
 """Tour improvement: 2-opt and Or-opt with neighbour lists, and an iterated local search.
 
-The kernels read distances from a dense matrix (distances in R^m between lifted goals, or exact
-geodesics). A dense matrix is deliberate: with distances computed lazily inside the kernel, the
-cold path alone made every lookup several times slower, which cost more than the exact goal
-matrix itself (e.g. 48 ms for 568 goals on h2). The iterated local search perturbs the tour by
+The kernels read distances through :func:`city_distance`, resolved at compile time by the type
+of the distance argument: a dense matrix (distances in R^m between lifted goals, or exact
+geodesics), or another metric that registers its own implementation with
+:func:`numba.extending.overload` (the memoized exact geodesics of
+:mod:`~tsp_mds_planner.ordering.sparse_metric`, for goal sets too large for a matrix). Up to
+a few thousand goals the matrix is deliberate: with distances computed lazily inside the
+kernel, every lookup was several times slower, which cost more than the exact goal matrix
+itself (e.g. 48 ms for 568 goals on h2). The iterated local search perturbs the tour by
 swapping two adjacent segments (a double bridge, which 2-opt and Or-opt cannot undo in one step),
 re-optimizes around the changed edges and keeps the result unless it got longer.
 """
@@ -13,16 +17,33 @@ from __future__ import annotations
 from typing import Callable, NamedTuple
 
 import numba as nb
+from numba import types
+from numba.extending import overload
 import numpy as np
 
-from ..errors import PlanCancelled
+from ..chunked import run_until_done
+from ..errors import PlanCancelled, PrecomputeCancelled
 
 _EPS = 1e-10
 
 
-@nb.njit(cache=True, nogil=True, inline='always')
-def _dist(a, b, dist):
+def city_distance(a, b, dist):
+    """Distance from city ``a`` to city ``b`` under ``dist``, inside the kernels.
+
+    Only its numba implementations run: ``dist[a, b]`` for a 2-D array here; other metrics
+    add theirs with ``numba.extending.overload(city_distance)``.
+    """
     return dist[a, b]
+
+
+@overload(city_distance, inline='always')
+def _matrix_distance(a, b, dist):
+    if isinstance(dist, types.Array) and dist.ndim == 2:
+        return lambda a, b, dist: dist[a, b]
+    return None
+
+
+_dist = city_distance  # the kernels' short name
 
 
 @nb.njit(cache=True, nogil=True)
@@ -96,27 +117,34 @@ def _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht):
 
 @nb.njit(cache=True, nogil=True)
 def _move_segment(tour, pos, i, seg_len, u, reverse):
-    """Move the run of seg_len positions from i to just after city u, reversed if asked."""
+    """Move the run of seg_len positions from i to just after city u, reversed if asked.
+
+    In place: the shorter stretch of the tour between the run and u shifts by seg_len, so a
+    move costs O(that stretch), not O(n) (at 20,000 goals a whole-tour copy per move made the
+    kicks several times slower).
+    """
     n = tour.shape[0]
     seg = np.empty(seg_len, dtype=tour.dtype)
     for k in range(seg_len):
-        seg[k] = tour[(i + k) % n]
-    if reverse:
-        seg = seg[::-1].copy()
-    out = np.empty(n, dtype=tour.dtype)
-    w = 0
-    start = (i + seg_len) % n
-    for k in range(n - seg_len):
-        c = tour[(start + k) % n]
-        out[w] = c
-        w += 1
-        if c == u:
-            for s in range(seg_len):
-                out[w] = seg[s]
-                w += 1
-    for k in range(n):
-        tour[k] = out[k]
-        pos[out[k]] = k
+        seg[k] = tour[(i + (seg_len - 1 - k if reverse else k)) % n]
+    ahead = (pos[u] - i - seg_len) % n + 1  # cities from the run's end up to u
+    behind = n - seg_len - ahead            # cities after u up to the run's start
+    if ahead <= behind:
+        for k in range(ahead):  # back by seg_len, first to last
+            c = tour[(i + seg_len + k) % n]
+            tour[(i + k) % n] = c
+            pos[c] = (i + k) % n
+        base = i + ahead
+    else:
+        for k in range(behind):  # forward by seg_len, last to first
+            src = (i - 1 - k) % n
+            c = tour[src]
+            tour[(src + seg_len) % n] = c
+            pos[c] = (src + seg_len) % n
+        base = pos[u] + 1
+    for k in range(seg_len):
+        tour[(base + k) % n] = seg[k]
+        pos[seg[k]] = (base + k) % n
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
@@ -167,11 +195,14 @@ def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
 
 
 @nb.njit(cache=True, nogil=True)
-def _local_search(tour, pos, neigh, dist, queue, inq, ht):
-    """Run 2-opt + Or-opt from the queued cities until no move improves; return the gain."""
+def _local_search(tour, pos, neigh, dist, queue, inq, ht, max_steps=-1):
+    """Run 2-opt + Or-opt from the queued cities until no move improves (or after
+    ``max_steps`` cities, if >= 0); return the gain."""
     n = tour.shape[0]
     gain = 0.0
-    while ht[0] < ht[1]:
+    steps = 0
+    while ht[0] < ht[1] and steps != max_steps:
+        steps += 1
         a = queue[ht[0] % n]
         ht[0] += 1
         inq[a] = False
@@ -197,8 +228,8 @@ class SearchState(NamedTuple):
 
 
 @nb.njit(cache=True, nogil=True)
-def _start(tour, neigh, dist):
-    """Run the plain local search on ``tour`` (in place); return the search state arrays."""
+def _start(tour):
+    """The search state arrays of ``tour`` with every city queued."""
     n = tour.shape[0]
     pos = np.empty(n, dtype=np.int64)
     for i in range(n):
@@ -208,9 +239,7 @@ def _start(tour, neigh, dist):
     ht = np.zeros(2, dtype=np.int64)
     for i in range(n):
         _push(queue, inq, ht, tour[i])
-    _local_search(tour, pos, neigh, dist, queue, inq, ht)
-    length = np.array([_tour_length(tour, dist)])
-    return pos, queue, inq, ht, length
+    return pos, queue, inq, ht
 
 
 @nb.njit(cache=True, nogil=True)
@@ -245,9 +274,12 @@ def _kick_rounds(state, neigh, dist, rand, k0, k1, max_seg):
             length = new_length
             best[:] = tour
         else:
-            tour[:] = best
+            # Only the positions the kick and its repair changed (a scan, not n scattered
+            # position writes).
             for j in range(n):
-                pos[tour[j]] = j
+                if tour[j] != best[j]:
+                    tour[j] = best[j]
+                    pos[best[j]] = j
     state.length[0] = length
 
 
@@ -264,8 +296,9 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
     """Improve a closed tour by 2-opt + Or-opt, then ``kicks`` rounds of iterated local search.
 
     ``neighbours`` is an (n, K) array of candidate cities per city sorted by increasing
-    distance (-1 padded); ``dist`` the (n, n) symmetric distance matrix. The result starts
-    where ``order`` starts. ``cancelled()`` is polled between chunks of kicks and raises
+    distance (-1 padded); ``dist`` the (n, n) symmetric distance matrix, or another metric
+    with an implementation of :func:`city_distance`. The result starts where ``order``
+    starts. ``cancelled()`` is polled between chunks of the search and of kicks and raises
     :class:`~tsp_mds_planner.errors.PlanCancelled`; ``progress(fraction, best_length)`` is
     called after each chunk.
     """
@@ -279,8 +312,20 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
     # Segments up to half the tour (at most 200): measured better than short local kicks.
     max_seg = max(1, min(200, n // 2))
     neigh = np.ascontiguousarray(neighbours, dtype=np.int64)
-    dist = np.ascontiguousarray(dist, dtype=float)
-    pos, queue, inq, ht, length = _start(tour, neigh, dist)
+    if isinstance(dist, np.ndarray):
+        dist = np.ascontiguousarray(dist, dtype=float)
+    pos, queue, inq, ht = _start(tour)
+
+    def search(steps: int) -> bool:
+        _local_search(tour, pos, neigh, dist, queue, inq, ht, steps)
+        return ht[0] == ht[1]
+
+    # In chunks: from a poor start at tens of thousands of cities this takes seconds.
+    try:
+        run_until_done(search, what='refinement', cancelled=cancelled)
+    except PrecomputeCancelled:
+        raise PlanCancelled('refinement cancelled') from None
+    length = np.array([_tour_length(tour, dist)])
     if n >= 8:
         state = SearchState(tour=tour, best=tour.copy(), pos=pos, queue=queue, inq=inq,
                             head_tail=ht, length=length)

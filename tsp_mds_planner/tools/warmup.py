@@ -156,7 +156,11 @@ def record_compilations() -> Iterator[list[str]]:
         def on_start(self, ev: event.Event) -> None:
             dispatcher = ev.data['dispatcher']
             func = dispatcher.py_func
-            if not func.__module__.startswith(_PACKAGE + '.'):
+            # numba's generated functions (a StructRef's constructor) have no module; the
+            # implementations an ``overload`` returns are local functions, compiled with the
+            # kernel that calls them.
+            if (not (func.__module__ or '').startswith(_PACKAGE + '.')
+                    or '<locals>' in func.__qualname__):
                 return
             types = ', '.join(str(t) for t in ev.data['args'])
             compiled.append(f'{func.__module__}.{func.__qualname__}({types})')
