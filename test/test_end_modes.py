@@ -49,15 +49,17 @@ def _check_tour(planner, tour, goals, start, end_mode, end):
         assert shapely.covers(planner.map.free_space.buffer(1e-6), LineString(tour.path))
 
 
+@pytest.mark.parametrize('refine', ['auto', 'sparse'])
 @pytest.mark.parametrize('seed', range(6))
 @pytest.mark.parametrize('end_mode, start', [('open', False), ('open', True),
                                              ('fixed', False), ('fixed', True)])
-def test_open_and_fixed_near_brute_force_optimum(planner, seed, end_mode, start):
-    """On n <= 9 goals open and fixed-end paths are within 2 % of the brute-force optimum."""
+def test_open_and_fixed_near_brute_force_optimum(planner, seed, end_mode, start, refine):
+    """On n <= 9 goals open and fixed-end paths are within 2 % of the brute-force optimum
+    (the default refinement, and the sparse one with its rule-based dummy city)."""
     n = 5 + seed % 4 + (not start)
     fixed = end_mode == 'fixed'
     goals, s, e, d = _points(planner, n, 300 + seed, start, fixed)
-    tour = planner.plan(goals, start=s, end_mode=end_mode, end=e)
+    tour = planner.plan(goals, SolverParams(refine=refine), start=s, end_mode=end_mode, end=e)
     _check_tour(planner, tour, goals, s, end_mode, e)
     assert tour.length <= 1.02 * _brute_force_path(d, n, start, fixed) + 1e-9
 
@@ -78,7 +80,7 @@ def test_open_saves_at_least_the_longer_leg_at_the_start(planner, seed, start):
     assert opened.length <= closed.length - longer + 1e-9
 
 
-@pytest.mark.parametrize('refine', ['none', 'embedding', 'geodesic'])
+@pytest.mark.parametrize('refine', ['none', 'embedding', 'geodesic', 'sparse'])
 def test_start_and_end_honoured(planner, refine):
     """The path begins at the start and ends at the end; every goal is visited once."""
     goals, s, e, _ = _points(planner, 30, 11, True, True)

@@ -35,7 +35,7 @@ def test_default_mode_near_brute_force_optimum(planner, seed):
     assert tour.length <= 1.02 * _brute_force(d) + 1e-9
 
 
-@pytest.mark.parametrize('refine', ['none', 'embedding', 'geodesic'])
+@pytest.mark.parametrize('refine', ['none', 'embedding', 'geodesic', 'sparse'])
 def test_tours_are_valid_and_lengths_exact(planner, refine):
     """Every mode returns a permutation starting at 0 whose length is its true geodesic."""
     goals = random_free_points(planner.map, 60, 5)

@@ -7,7 +7,7 @@ import shapely
 from shapely.geometry import LineString
 
 from conftest import ctu_map, random_free_points
-from test_end_modes import _brute_force_path, _check_tour, _points
+from test_end_modes import _points
 from tsp_mds_planner import MapParams, SolverParams, TourPlanner
 from tsp_mds_planner.io.map_files import load_map
 from tsp_mds_planner.ordering.sparse_metric import (_pair_rows, sparse_metric,
@@ -67,20 +67,6 @@ def test_sparse_matches_geodesic_on_a_ctu_map(h2_planner, seed):
         assert tour.refine == mode and sorted(tour.order.tolist()) == list(range(400))
         lengths[mode] = tour.length
     assert abs(lengths['sparse'] - lengths['geodesic']) <= 0.02 * lengths['geodesic']
-
-
-@pytest.mark.parametrize('seed', range(3))
-@pytest.mark.parametrize('end_mode, start', [('open', False), ('open', True),
-                                             ('fixed', False), ('fixed', True)])
-def test_sparse_open_and_fixed_near_brute_force_optimum(planner, seed, end_mode, start):
-    """On n <= 9 goals sparse open and fixed-end paths are within 2 % of the optimum."""
-    n = 5 + seed % 4 + (not start)
-    fixed = end_mode == 'fixed'
-    goals, s, e, d = _points(planner, n, 400 + seed, start, fixed)
-    tour = planner.plan(goals, SolverParams(refine='sparse'), start=s, end_mode=end_mode,
-                        end=e)
-    _check_tour(planner, tour, goals, s, end_mode, e)
-    assert tour.length <= 1.02 * _brute_force_path(d, n, start, fixed) + 1e-9
 
 
 def test_sparse_same_seed_same_tour(planner):

@@ -27,8 +27,12 @@ from .errors import InvalidParameterError
 #: Values of ``refine``: ``auto`` is ``geodesic`` up to :data:`SPARSE_ABOVE_GOALS` goals and
 #: ``sparse`` above (see :func:`refine_method`).
 REFINE_MODES = ('none', 'embedding', 'geodesic', 'sparse', 'auto')
-#: ``refine: auto`` runs the sparse refinement above this many goals. MEASURED-THRESHOLD
-SPARSE_ABOVE_GOALS = 2000
+#: ``refine: auto`` runs the sparse refinement above this many goals. Measured on h2 (597
+#: reflex vertices), the same SOM tour and kick budget (10 per goal), 3 seeds, median plan time
+#: without the SOM, geodesic / sparse: 500 goals 0.30 / 0.58 s, 1000: 0.76 / 1.90 s,
+#: 2000: 3.47 / 5.79 s, 3000: 6.56 / 5.51 s, 5000: 14.0 / 8.7 s (the goal matrix alone 6.1 s
+#: and 1 GB); tour lengths within -0.11..+0.26 %. Loaded shared 2-core machine.
+SPARSE_ABOVE_GOALS = 2500
 #: Values of ``unreachable_goals``.
 UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.
@@ -263,7 +267,8 @@ class SolverParams(ParamSet):
         10, 'Candidate neighbours per goal of the local searches.', low=2, high=50)
     refine_kicks: int = param(
         -1, 'Perturbation rounds of the iterated local search on exact geodesics (geodesic and '
-        'sparse); -1 automatic (10 per goal, at most 50000), 0 plain local search.', low=-1, high=1_000_000)
+        'sparse); -1 automatic (10 per goal, at most 50000), 0 plain local search.',
+        low=-1, high=1_000_000)
 
 
 @dataclass(frozen=True)

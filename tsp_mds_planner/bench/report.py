@@ -231,7 +231,8 @@ def _summary_lines(report: Report) -> list[str]:
              '| | none | embedding | geodesic | (a) LKH | (b) OR-Tools |',
              '|---|---:|---:|---:|---:|---:|',
              '| mean PDM over the suite (%) | ' + ' | '.join(
-                 fmt(summ.mean_pdm.get(k)) for k in (*COMPARED_MODES, 'lkh', 'ortools')) + ' |', '',
+                 fmt(summ.mean_pdm.get(k)) for k in (*COMPARED_MODES, 'lkh', 'ortools'))
+             + ' |', '',
              f'Seed paper (TBA) mean PDM over its whole Table: {PAPER_TBA_MEAN_PDM} %.', '',
              '### Targets', '']
     for name, t in summ.targets.items():

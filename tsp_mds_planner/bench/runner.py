@@ -20,8 +20,8 @@ from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
 from .report import machine_info, summarize
 from .results import (AblationResult, AblationRow, COMPARED_MODES, CtuPrecompute, GoalScaling,
                       GoalScalingRow, InstanceResult, ModeResult, PLAN_STAGES, PlanRun,
-                      PRECOMPUTE_STAGES, PrecomputeScaling, PrecomputeScalingRow, Reference, Report, Scaling,
-                      TimedTour, percent_above)
+                      PRECOMPUTE_STAGES, PrecomputeScaling, PrecomputeScalingRow, Reference,
+                      Report, Scaling, TimedTour, percent_above)
 from .suite import (CTU_PREFIX, GOAL_CLEARANCE, Instance, load_suite_map, MapLocations,
                     REAL_INSTANCES)
 

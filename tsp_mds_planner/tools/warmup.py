@@ -34,7 +34,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from ..cache import PrecomputeCache
-from ..errors import PrecomputeCancelled
+from ..errors import Cancelled, PrecomputeCancelled
 from ..io.occupancy_grid import grid_to_polygons
 from ..params import MapParams, MDS_METHODS, REFINE_MODES, SolverParams
 from ..planner import build_map, TourPlanner
@@ -263,7 +263,7 @@ def start_warm_up(on_done: Callable[[WarmUpReport], None] | None = None,
     def run() -> None:
         try:
             report = warm_up(cancelled=cancelled)
-        except PrecomputeCancelled:
+        except Cancelled:  # between steps, or inside a warm-up plan (PlanCancelled)
             return
         except Exception as err:  # noqa: B902 - reported; the first request compiles instead
             if on_error is not None:
