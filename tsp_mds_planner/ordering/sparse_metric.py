@@ -22,7 +22,6 @@ matrix row.
 
 from __future__ import annotations
 
-import math
 from typing import Callable
 
 import numba as nb
@@ -34,7 +33,6 @@ from scipy.spatial import cKDTree
 
 from ..chunked import run_chunked
 from ..errors import PlanCancelled, PrecomputeCancelled
-from ..geometry.visibility import EdgeGrid
 from ..metric.geodesic import GeodesicMetric, pair_distance, PointArrays, PointSet
 from .local_search import city_distance
 
@@ -68,16 +66,15 @@ class SparseMetric(structref.StructRefProxy):
 
     - ``points``: the cities' point set (:class:`~tsp_mds_planner.metric.geodesic.PointArrays`);
     - ``grid``: the map's edge grid (segment tests);
-    - ``partner``, ``values``: (cities, :data:`SLOTS_PER_CITY`) the hash table: a pair is
-      kept in the row of one of its cities as the other (int32, -1 empty) and its distance;
+    - ``table``: (cities, :data:`SLOTS_PER_CITY`, 2) the hash table: a pair is kept in the
+      row of one of its cities as the other (-1 empty) and its distance;
     - ``counts``: (2,) int64 evaluations, overwritten slots;
     - ``cities``, ``first``, ``last``, ``end`` (:data:`CLOSED`, :data:`OPEN` or :data:`FIXED`)
       and ``big`` (the penalty of the dummy's rule).
     """
 
-    def __new__(cls, points, grid, partner, values, counts, cities, first, last, end, big):
-        return _new_sparse_metric(points, grid, partner, values, counts, cities, first, last,
-                                  end, big)
+    def __new__(cls, points, grid, table, counts, cities, first, last, end, big):
+        return _new_sparse_metric(points, grid, table, counts, cities, first, last, end, big)
 
     @property
     def counts(self) -> np.ndarray:
@@ -90,14 +87,13 @@ class SparseMetric(structref.StructRefProxy):
         return _ends(self)
 
 
-_FIELDS = ('points', 'grid', 'partner', 'values', 'counts', 'cities', 'first', 'last', 'end',
-           'big')
+_FIELDS = ('points', 'grid', 'table', 'counts', 'cities', 'first', 'last', 'end', 'big')
 structref.define_proxy(SparseMetric, SparseMetricType, list(_FIELDS))
 
 
 @nb.njit(cache=True)
-def _new_sparse_metric(points, grid, partner, values, counts, cities, first, last, end, big):
-    return SparseMetric(points, grid, partner, values, counts, cities, first, last, end, big)
+def _new_sparse_metric(points, grid, table, counts, cities, first, last, end, big):
+    return SparseMetric(points, grid, table, counts, cities, first, last, end, big)
 
 
 @nb.njit(cache=True)
@@ -115,59 +111,64 @@ def _set_big(sm, big):
     sm.big = big
 
 
-@nb.njit(cache=True, nogil=True, inline='always')
-def _exact(a, b, sm):
-    """Exact geodesic distance between real cities a and b (memoized)."""
+def sparse_distance(a, b, dist):
+    """The search's distance between cities a and b: exact (memoized), plus the dummy city's
+    rule. The implementation of :func:`~.local_search.city_distance` for a
+    :class:`SparseMetric`: one function body, so a lookup pays for passing the metric once
+    (each further call level cost another reference count on every lookup)."""
     if a == b:
         return 0.0
+    end = dist.end
+    if end != CLOSED:
+        dummy = dist.cities
+        if a == dummy or b == dummy:
+            other = b if a == dummy else a
+            if end == OPEN or other == dist.first or other == dist.last:
+                return 0.0
+            return dist.big
     lo, hi = (a, b) if a < b else (b, a)
     # The row of one city of the pair, by parity: every city holds about half of its pairs.
-    a, b = (lo, hi) if (lo + hi) & 1 else (hi, lo)
-    partner = sm.partner
-    mask = partner.shape[1] - 1
-    home = ((b * _HASH_MULTIPLIER) >> 32) & mask
+    row, key = (lo, hi) if (lo + hi) & 1 else (hi, lo)
+    table = dist.table
+    mask = table.shape[1] - 1
+    home = ((key * _HASH_MULTIPLIER) >> 32) & mask
     slot = home
+    d = -1.0
     for _ in range(MAX_PROBES):
-        k = partner[a, slot]
-        if k == b:
-            return sm.values[a, slot]
+        k = table[row, slot, 0]
+        if k == key:
+            d = table[row, slot, 1]
+            break
         if k < 0:
             break
         slot = (slot + 1) & mask
     else:
         slot = home
-        sm.counts[1] += 1
-    # The upper-triangle pair, as the full matrix computes it: the same value in both modes.
-    d = pair_distance(lo, hi, sm.points, sm.points, sm.grid)
-    sm.counts[0] += 1
-    partner[a, slot] = b
-    sm.values[a, slot] = d
+    if d < 0.0:
+        d = _evaluate(lo, hi, row, key, slot, dist)
+    if end == OPEN and (a == dist.first or b == dist.first):
+        d += dist.big
     return d
 
 
 @nb.njit(cache=True, nogil=True)
-def sparse_distance(a, b, sm):
-    """The search's distance between cities a and b: exact, plus the dummy city's rule."""
-    if sm.end == CLOSED:
-        return _exact(a, b, sm)
-    if a == b:
-        return 0.0
-    dummy = sm.cities
-    if a == dummy or b == dummy:
-        other = b if a == dummy else a
-        if sm.end == OPEN or other == sm.first or other == sm.last:
-            return 0.0
-        return sm.big
-    d = _exact(a, b, sm)
-    if sm.end == OPEN and (a == sm.first or b == sm.first):
-        d += sm.big
+def _evaluate(lo, hi, row, key, slot, sm):
+    """Exact distance of cities lo < hi, stored at ``slot`` of ``row`` under ``key``."""
+    # The upper-triangle pair, as the full matrix computes it: the same value in both modes.
+    d = pair_distance(lo, hi, sm.points, sm.points, sm.grid)
+    table = sm.table
+    sm.counts[0] += 1
+    if table[row, slot, 0] >= 0:
+        sm.counts[1] += 1
+    table[row, slot, 0] = key
+    table[row, slot, 1] = d
     return d
 
 
 @overload(city_distance)
 def _sparse_city_distance(a, b, dist):
     if isinstance(dist, SparseMetricType):
-        return lambda a, b, dist: sparse_distance(a, b, dist)
+        return sparse_distance
     return None
 
 
@@ -177,7 +178,7 @@ def _pair_rows(sm, pairs, lo, hi, out):
     for i in range(lo, hi):
         for k in range(pairs.shape[1]):
             j = pairs[i, k]
-            out[i, k] = np.inf if j < 0 else sparse_distance(i, j, sm)
+            out[i, k] = np.inf if j < 0 else city_distance(i, j, sm)
 
 
 def sparse_metric(metric: GeodesicMetric, ps: PointSet, *, first: int = 0, last: int = -1,
@@ -191,9 +192,10 @@ def sparse_metric(metric: GeodesicMetric, ps: PointSet, *, first: int = 0, last:
     n = len(ps.points)
     pa = metric.kernel_view(ps)
     end = {'closed': CLOSED, 'open': OPEN, 'fixed': FIXED}[end_mode]
-    sm = SparseMetric(pa, metric.index.grid, np.full((n, SLOTS_PER_CITY), -1, dtype=np.int32),
-                      np.zeros((n, SLOTS_PER_CITY)), np.zeros(2, dtype=np.int64), n,
-                      int(first), int(last), end, 0.0)
+    table = np.zeros((n, SLOTS_PER_CITY, 2))
+    table[:, :, 0] = -1.0
+    sm = SparseMetric(pa, metric.index.grid, table, np.zeros(2, dtype=np.int64), n, int(first),
+                      int(last), end, 0.0)
     if end == CLOSED:
         return sm
     # The rule of end_matrix needs big above (cities + 1) times the longest leg: twice the
