@@ -34,7 +34,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from ..cache import PrecomputeCache
-from ..errors import PrecomputeCancelled
+from ..errors import Cancelled, PrecomputeCancelled
 from ..io.occupancy_grid import grid_to_polygons
 from ..ordering.construction import greedy_edge_tour, nearest_neighbour_tour
 from ..ordering.local_search import nearest_neighbours
@@ -158,7 +158,11 @@ def record_compilations() -> Iterator[list[str]]:
         def on_start(self, ev: event.Event) -> None:
             dispatcher = ev.data['dispatcher']
             func = dispatcher.py_func
-            if not func.__module__.startswith(_PACKAGE + '.'):
+            # numba's generated functions (a StructRef's constructor) have no module; the
+            # implementations an ``overload`` returns are local functions, compiled with the
+            # kernel that calls them.
+            if (not (func.__module__ or '').startswith(_PACKAGE + '.')
+                    or '<locals>' in func.__qualname__):
                 return
             types = ', '.join(str(t) for t in ev.data['args'])
             compiled.append(f'{func.__module__}.{func.__qualname__}({types})')
@@ -266,7 +270,7 @@ def start_warm_up(on_done: Callable[[WarmUpReport], None] | None = None,
     def run() -> None:
         try:
             report = warm_up(cancelled=cancelled)
-        except PrecomputeCancelled:
+        except Cancelled:  # between steps, or inside a warm-up plan (PlanCancelled)
             return
         except Exception as err:  # noqa: B902 - reported; the first request compiles instead
             if on_error is not None:
