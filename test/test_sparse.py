@@ -100,13 +100,12 @@ def test_sparse_tour_of_20000_goals_is_valid_and_exact():
     """20,000 goals on a small map: a permutation, its length the sum of its exact legs, and a
     collision-free path through the goals in order (no n x n matrix: 3.2 GB at this size)."""
     smap = convex_clutter(count=6, size=60.0, seed=2)
-    # A cheap SOM (2-D embedding, one neuron per goal, one epoch): this checks the refinement
-    # and the evaluation at scale, not the quality of the start.
-    planner = TourPlanner.from_rings(smap.boundary, smap.obstacles, MapParams(embedding_dim=2))
+    # The default pipeline (SOM included) with a small kick budget: this checks the
+    # refinement and the evaluation at scale, not the quality.
+    planner = TourPlanner.from_rings(smap.boundary, smap.obstacles)
     n = 20000
     goals = sample_goals(planner.map.components[0], n, 5)
-    tour = planner.plan(goals, SolverParams(seed=1, refine_kicks=1000, som_max_epochs=1,
-                                            som_neurons_per_goal=1.0))
+    tour = planner.plan(goals, SolverParams(seed=1, refine_kicks=1000))
     assert tour.refine == 'sparse'
     order = tour.order
     assert order[0] == 0 and np.array_equal(np.sort(order), np.arange(n))
