@@ -376,23 +376,28 @@ def test_ablation_compares_smacof_on_every_refine_mode(tmp_path):
     assert 'SMACOF' in text and 'Normalized stress' in text
 
 
-def test_ablation_init_curves(tmp_path):
-    """--ablation-init --quick writes the JSON, table and plot: every start of every row has a
-    curve over the kick budgets whose PDM never rises and whose time never falls."""
+@pytest.mark.parametrize('refine, name, starts, budgets', [
+    ('geodesic', 'ablation_init', runner.INIT_STARTS, runner.INIT_BUDGETS),
+    ('sparse', 'ablation_init_sparse', runner.SPARSE_INIT_STARTS, runner.SPARSE_INIT_BUDGETS)])
+def test_ablation_init_curves(tmp_path, refine, name, starts, budgets):
+    """--ablation-init --quick writes the JSON, table and plot (per refinement): every start
+    of every row has a curve over the kick budgets whose PDM never rises and whose time never
+    falls."""
     pytest.importorskip('matplotlib')
     out = tmp_path / 'init'
     code = cli.main(['--ablation-init', '--quick', '--init-sizes', '40', '--init-seeds', '2',
+                     '--init-refine', refine,
                      '--no-peers', '--maps-dir', str(MAPS), '--out', str(out)])
     assert code == 0
-    data = json.loads((out / 'ablation_init.json').read_text())
-    assert data['starts'] == list(runner.INIT_STARTS)
-    assert data['budgets_per_goal'] == list(runner.INIT_BUDGETS)
+    data = json.loads((out / f'{name}.json').read_text())
+    assert data['starts'] == list(starts) and data['refine'] == refine
+    assert data['budgets_per_goal'] == list(budgets)
     (row,) = data['rows']
     assert row['n'] == 40 and row['seeds'] == 2 and row['reference'] > 0
-    assert row['kicks'] == [b * 40 for b in runner.INIT_BUDGETS]
+    assert row['kicks'] == [b * 40 for b in budgets]
     for curve in row['starts'].values():
         pdm, seconds = np.array(curve['pdm']), np.array(curve['seconds'])
-        assert len(pdm) == len(seconds) == len(runner.INIT_BUDGETS)
+        assert len(pdm) == len(seconds) == len(budgets)
         assert pdm.min() >= -1e-9 and np.all(np.diff(pdm) <= 1e-9)
         assert np.all(np.diff(seconds) >= 0)
         for lengths in curve['runs']['lengths']:
@@ -401,9 +406,9 @@ def test_ablation_init_curves(tmp_path):
     # The best tour of the row is the reference (no LKH-3 here): some curve reaches 0.
     best = min(min(min(r) for r in c['runs']['lengths']) for c in row['starts'].values())
     assert best == pytest.approx(row['reference'])
-    text = (out / 'ablation_init.md').read_text()
-    assert text.count('| corridors | 40 |') == len(runner.INIT_STARTS)
-    assert (out / 'ablation_init.png').stat().st_size > 0
+    text = (out / f'{name}.md').read_text()
+    assert text.count('| corridors | 40 |') == len(starts)
+    assert (out / f'{name}.png').stat().st_size > 0
 
 
 def test_initial_tours_are_permutations():

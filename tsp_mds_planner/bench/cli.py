@@ -112,6 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--init-seeds', default=None,
                    help='seeds of --ablation-init: one number for every goal count, or one per '
                         '--init-sizes entry (default 3 up to 500 goals, 2 above)')
+    p.add_argument('--init-refine', choices=('geodesic', 'sparse'), default='geodesic',
+                   help='refinement of --ablation-init: geodesic (the goal matrix, all five '
+                        'starts) or sparse (no matrix, for large n: SOM, random and Hilbert '
+                        'starts; writes ablation_init_sparse.json/.md/.png)')
     p.add_argument('--init-maps', default=None,
                    help='maps of --ablation-init, comma-separated labels (default '
                         f'{",".join(m for m, _ in INIT_MAPS)})')
@@ -257,15 +261,16 @@ def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocatio
         locations.path(map_file)
     warm_up()
     out.mkdir(parents=True, exist_ok=True)
-    result = run_ablation_init(maps, sizes, seeds, opts, locations)
+    result = run_ablation_init(maps, sizes, seeds, opts, locations, refine=args.init_refine)
     result.command = command
     result.total_seconds = time.perf_counter() - t0
     data = result.to_dict()
-    write_json(out / 'ablation_init.json', data)
-    (out / 'ablation_init.md').write_text(ablation_init_markdown(result), encoding='utf-8')
+    name = 'ablation_init' if args.init_refine == 'geodesic' else 'ablation_init_sparse'
+    write_json(out / f'{name}.json', data)
+    (out / f'{name}.md').write_text(ablation_init_markdown(result), encoding='utf-8')
     if opts.plots:
-        plot_ablation_init(result, out)
-    progress(f'wrote {out / "ablation_init.md"} ({result.total_seconds:.0f} s in all)')
+        plot_ablation_init(result, out, name=f'{name}.png')
+    progress(f'wrote {out / f"{name}.md"} ({result.total_seconds:.0f} s in all)')
     return data
 
 

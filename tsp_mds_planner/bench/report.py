@@ -371,6 +371,12 @@ def _kicks_text(kicks: float) -> str:
     return 'not reached' if math.isinf(kicks) else f'{kicks:.1f} n'
 
 
+#: What the refinement of an initial-tour ablation works on, by its ``refine``.
+_INIT_REFINEMENT = {
+    'geodesic': 'the exact geodesic goal matrix, its `geodesic_neighbours` nearest candidates',
+    'sparse': 'the sparse mode (no goal matrix: the `geodesic_neighbours` + 5 nearest goals in '
+              'R^m by a KD-tree, re-ranked by exact geodesics, every exact distance computed '
+              'when the search needs it)'}
 #: Budgets of the SOM start (kicks per goal) whose PDM the other starts are asked to reach.
 INIT_MATCH_BUDGETS = (1, 3, 10)
 
@@ -381,9 +387,8 @@ def ablation_init_markdown(result: InitAblationResult) -> str:
     means = result.means()
     seeds = sorted({(r.n, r.seeds) for r in result.rows})
     lines = ['## Initial tours (ablation)', '',
-             'Every start is refined alike: the exact geodesic goal matrix, its '
-             '`geodesic_neighbours` nearest candidates and the iterated local search of '
-             '`ordering/local_search.py`, continued from kick budget to kick budget (0: the '
+             f'Every start is refined alike: {_INIT_REFINEMENT[result.refine]} and the '
+             'iterated local search of `ordering/local_search.py`, continued from kick budget to kick budget (0: the '
              'plain 2-opt + Or-opt local search). PDM (%): mean tour over the seeds against the '
              'best tour any start reached on that instance (or LKH-3 where shorter, up to '
              f'{max([r.n for r in result.rows if r.lkh_length is not None], default=0)} '

@@ -569,6 +569,7 @@ class InitAblationResult:
     machine: dict[str, Any] = field(default_factory=dict)
     command: str = ''
     total_seconds: float = math.nan
+    refine: str = 'geodesic'  # the refinement: 'geodesic' (goal matrix) or 'sparse'
 
     def means(self) -> dict[int, dict[str, list[float]]]:
         """Goal count -> start -> PDM per budget, averaged over the maps of that count."""
@@ -582,7 +583,8 @@ class InitAblationResult:
     def to_dict(self) -> dict[str, Any]:
         """JSON object of ``ablation_init.json``."""
         return {'command': self.command, 'machine': dict(self.machine),
-                'total_seconds': self.total_seconds, 'budgets_per_goal': list(self.budgets),
+                'total_seconds': self.total_seconds, 'refine': self.refine,
+                'budgets_per_goal': list(self.budgets),
                 'starts': list(self.starts), 'rows': [r.to_dict() for r in self.rows],
                 'mean_pdm': {str(n): v for n, v in self.means().items()}}
 
@@ -593,4 +595,5 @@ class InitAblationResult:
                    starts=list(data['starts']),
                    rows=[InitAblationRow.from_dict(r) for r in data['rows']],
                    machine=dict(data['machine']), command=data['command'],
-                   total_seconds=float(data['total_seconds']))
+                   total_seconds=float(data['total_seconds']),
+                   refine=data.get('refine', 'geodesic'))

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import functools
 import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -15,6 +16,7 @@ from ..geometry.polygon_map import PolygonMap
 from ..ordering.construction import greedy_edge_tour, hilbert_order, nearest_neighbour_tour
 from ..ordering.local_search import improve_tour, nearest_neighbours
 from ..ordering.som import som_order
+from ..ordering.sparse_metric import sparse_metric, sparse_neighbours
 from ..ordering.tours import tour_length
 from ..params import MapParams, SolverParams
 from ..planner import Tour, TourPlanner
@@ -336,8 +338,14 @@ def run_ablation(instances: Sequence[Instance], opts: Options,
 # --------------------------------------------------------------------- --ablation-init
 #: Initial tours of ``--ablation-init``, each refined by the same iterated local search.
 INIT_STARTS = ('som', 'random', 'nearest neighbour', 'greedy edge', 'hilbert')
+#: Starts of ``--init-refine sparse`` (no goal matrix: nearest neighbour and greedy edge need
+#: one).
+SPARSE_INIT_STARTS = ('som', 'random', 'hilbert')
 #: Kick budgets of the refinement curves, in kicks per goal (0: the plain local search).
 INIT_BUDGETS = (0, 1, 3, 10, 30)
+#: Those of ``--init-refine sparse`` (large n: the default budget is capped at 50,000 kicks,
+#: 2.5 per goal at 20,000 goals).
+SPARSE_INIT_BUDGETS = (0, 1, 3)
 #: (label, suite map name) of ``--ablation-init``: three CTU maps, then a rooms-and-doors and
 #: a dense-obstacle synthetic family.
 INIT_MAPS = (('h2', 'ctu/h2.yaml'), ('ta', 'ctu/ta.yaml'), ('warehouse', 'ctu/warehouse.yaml'),
@@ -384,14 +392,15 @@ def start_tour(start: str, planner: TourPlanner, goals: np.ndarray, dist: np.nda
     raise ValueError(f'unknown start {start!r} (known: {", ".join(INIT_STARTS)})')
 
 
-def _refinement_curve(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray,
-                      kicks: Sequence[int], seed: int,
-                      elapsed: float) -> tuple[list[float], list[float]]:
+def _refinement_curve(order: np.ndarray, neighbours: np.ndarray, dist: Any,
+                      kicks: Sequence[int], seed: int, elapsed: float,
+                      length: Callable[[np.ndarray], float]) -> tuple[list[float], list[float]]:
     """Lengths and cumulative wall times of the iterated local search at each kick budget.
 
     One search, continued budget by budget (each continuation with its own seed), so the
     whole curve costs one run of the largest budget; ``elapsed`` is the time already spent
-    (the start's construction).
+    (the start's construction); ``dist`` is a matrix or a sparse metric, ``length(tour)`` the
+    exact length of a closed tour.
     """
     tour, done = order, 0
     lengths, seconds = [], []
@@ -401,14 +410,14 @@ def _refinement_curve(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarra
                             seed=seed * len(kicks) + i)
         elapsed += time.perf_counter() - t0
         done = k
-        lengths.append(tour_length(dist, tour))
+        lengths.append(length(tour))
         seconds.append(elapsed)
     return lengths, seconds
 
 
 def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
                       seeds: Sequence[int], opts: Options,
-                      locations: MapLocations) -> InitAblationResult:
+                      locations: MapLocations, refine: str = 'geodesic') -> InitAblationResult:
     """Refinement curves (PDM against kicks and wall time) of every start of
     :data:`INIT_STARTS` on every map and goal count.
 
@@ -417,11 +426,17 @@ def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
     refinement seeded alike. The refinement is the planner's geodesic one: the exact goal
     matrix, ``geodesic_neighbours`` candidates, :func:`improve_tour`. The reference of a row is
     its best tour, or LKH-3's where shorter (up to :data:`INIT_LKH_MAX` goals with peers).
+    With ``refine='sparse'`` it is the planner's sparse one instead (no matrix: KD-tree
+    candidates in R^m re-ranked by exact geodesics, distances on demand), with the starts of
+    :data:`SPARSE_INIT_STARTS` and the budgets of :data:`SPARSE_INIT_BUDGETS`, for large n.
     """
     machine = machine_info()  # before the run: the git revision of the code that ran
     rows = []
     k = SolverParams().geodesic_neighbours
     total = len(maps) * len(sizes)
+    sparse = refine == 'sparse'
+    starts = SPARSE_INIT_STARTS if sparse else INIT_STARTS
+    budgets = SPARSE_INIT_BUDGETS if sparse else INIT_BUDGETS
     for label, map_file in maps:
         pmap, _ = load_suite_map(locations.path(map_file))
         planner = precompute(pmap, opts)
@@ -430,20 +445,31 @@ def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
             goals = sample_goals(pmap.components[0], n, GOAL_SEED_BASE + n,
                                  clearance=GOAL_CLEARANCE)
             t0 = time.perf_counter()
-            dist = planner.metric.distance_matrix(planner.metric.point_set(goals))
-            t1 = time.perf_counter()
-            neigh = nearest_neighbours(dist, k)
+            ps = planner.metric.point_set(goals)
+            if sparse:
+                dist = sparse_metric(planner.metric, ps, neighbours=k)
+                t1 = time.perf_counter()
+                neigh = sparse_neighbours(dist, planner.lift(goals), k)
+
+                def length(tour, ps=ps):
+                    return float(planner.metric.distances(ps, tour, np.roll(tour, -1)).sum())
+            else:
+                dist = planner.metric.distance_matrix(ps)
+                t1 = time.perf_counter()
+                neigh = nearest_neighbours(dist, k)
+                length = functools.partial(tour_length, dist)
             t2 = time.perf_counter()
-            kicks = [b * n for b in INIT_BUDGETS]
+            kicks = [b * n for b in budgets]
             curves = {}
-            for start in INIT_STARTS:
+            for start in starts:
                 runs: dict[str, list] = {'start': [], 'build': [], 'lengths': [], 'seconds': []}
                 for seed in range(n_seeds):
                     t_start = time.perf_counter()
                     order = start_tour(start, planner, goals, dist, neigh, seed)
                     build = time.perf_counter() - t_start
-                    lengths, seconds = _refinement_curve(order, neigh, dist, kicks, seed, build)
-                    runs['start'].append(tour_length(dist, order))
+                    lengths, seconds = _refinement_curve(order, neigh, dist, kicks, seed, build,
+                                                         length)
+                    runs['start'].append(length(order))
                     runs['build'].append(build)
                     runs['lengths'].append(lengths)
                     runs['seconds'].append(seconds)
@@ -451,7 +477,7 @@ def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
                                            construction_seconds=runs['build'],
                                            lengths=runs['lengths'], seconds=runs['seconds'])
             lkh = None
-            if opts.peers and n <= INIT_LKH_MAX:
+            if opts.peers and n <= INIT_LKH_MAX and not sparse:
                 t_lkh = time.perf_counter()
                 lkh = (tour_length(dist, solve_lkh(dist, opts.lkh_runs)),
                        time.perf_counter() - t_lkh)
@@ -468,5 +494,5 @@ def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
                          f'{s} {c.pdm[0]:.2f}->{c.pdm[-1]:.2f} % {c.mean_seconds[-1]:.1f} s'
                          for s, c in curves.items())
                      + f' ({time.perf_counter() - t_row:.0f} s)')
-    return InitAblationResult(budgets=list(INIT_BUDGETS), starts=list(INIT_STARTS), rows=rows,
-                              machine=machine)
+    return InitAblationResult(budgets=list(budgets), starts=list(starts), rows=rows,
+                              machine=machine, refine=refine)
