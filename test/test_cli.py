@@ -28,7 +28,8 @@ def test_json_output_schema():
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert set(data) == {'order', 'skipped', 'length', 'start', 'end_mode', 'end', 'path',
-                         'precompute_s', 'plan_s', 'map', 'embedding'}
+                         'refine', 'precompute_s', 'plan_s', 'map', 'embedding'}
+    assert data['refine'] == 'geodesic'  # auto, 17 goals
     assert data['start'] is None and data['end_mode'] == 'closed' and data['end'] is None
     assert data['skipped'] == []
     assert data['order'][0] == 0 and sorted(data['order']) == list(range(17))

@@ -131,9 +131,10 @@ def run(args: argparse.Namespace) -> dict:
         from .plotting import plot_tour
         plot_tour(args.plot, pmap, tour.goals, tour.path, tour.order,
                   title=f'{args.map}: {len(tour.order)} goals, length {tour.length:.2f} m '
-                        f'(refine={args.refine})')
+                        f'(refine={tour.refine})')
     return {
         'order': tour.order.tolist(),
+        'refine': tour.refine,
         'skipped': list(tour.skipped),
         'length': tour.length,
         'start': None if tour.start is None else tour.start.tolist(),
@@ -154,12 +155,18 @@ def _summary(result: dict, args: argparse.Namespace) -> str:
         f'map {args.map}: {result["map"]["vertices"]} vertices, '
         f'{result["map"]["obstacles"]} obstacles',
         f'embedding: dim {result["embedding"]["dim"]}, stress {result["embedding"]["stress"]:.4f}',
-        f'tour ({len(order)} goals, refine={args.refine}): {shown}',
-        *([f'skipped (not reachable from goal 0): {result["skipped"]}'] if result['skipped']
+        f'tour ({len(order)} goals, refine={_refine_text(result, args)}): {shown}',
+        *([f'skipped (not reachable from the start): {result["skipped"]}'] if result['skipped']
           else []),
         f'length {result["length"]:.3f} m (exact geodesic, {_driven(result)})',
         f'precompute {result["precompute_s"]:.3f} s, plan {result["plan_s"]:.3f} s',
     ])
+
+
+def _refine_text(result: dict, args: argparse.Namespace) -> str:
+    """The refinement that ran, e.g. ``geodesic`` or ``auto: sparse``."""
+    ran = result['refine']
+    return ran if args.refine == ran else f'{args.refine}: {ran}'
 
 
 def _driven(result: dict) -> str:
