@@ -38,6 +38,12 @@ ready-time targets) run instead of the suite, every map in a fresh process
 ``results.json`` / ``results.md`` (else written to ``readiness.json`` / ``readiness.md``), the
 memory curve into ``precompute_scaling.png``.
 
+``--large-n`` runs instead of the suite: plan time (per stage) and peak RSS of the h2 map with
+100 to 50,000 goals under the default ``refine=auto``, ``sparse`` against ``geodesic`` at 5000
+goals, and an obstacle-free 100 m square with 10,000 goals against LKH-3, every plan in a fresh
+process (:mod:`tsp_mds_planner.bench.large_n`; ``large_n.json``, ``large_n.md``,
+``goal_scaling.png``).
+
 Exit codes: 0 success, 2 bad arguments or missing maps (one ``error: ...`` line on stderr).
 """
 
@@ -61,7 +67,8 @@ from .runner import (INIT_MAPS, INIT_SIZES, init_seeds, Options, progress, QUICK
 from .suite import (build_suite, CTU_MAPS_ENV, FULL_SUITE, Instance, MapLocations, QUICK_SUITE,
                     SuiteError)
 
-__all__ = ['ablation_init', 'benchmark', 'build_parser', 'main', 'readiness', 'render']
+__all__ = ['ablation_init', 'benchmark', 'build_parser', 'large_n', 'main', 'readiness',
+           'render']
 
 #: Defaults that differ with --quick: (full, quick).
 SEEDS = (20, 3)
@@ -127,6 +134,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help='instead of the suite, precompute time and peak RSS of dense_grid(k) '
                         'in fresh processes up to about 4 GiB, and the ready-time targets '
                         '(h2, dense_grid(35), a speckled 4000x4000 grid)')
+    p.add_argument('--large-n', action='store_true',
+                   help='instead of the suite, large goal sets, every plan in a fresh process: '
+                        'plan time and peak RSS on h2 against n (refine=auto), sparse vs '
+                        'geodesic at 5000 goals (3 seeds each), a 100 m square with 10,000 goals '
+                        'against LKH-3 (--quick: tiny sizes); writes large_n.json/.md and '
+                        'goal_scaling.png')
+    p.add_argument('--large-n-sizes', default=None,
+                   help='goal counts of the --large-n curve, comma-separated (default '
+                        '100,200,500,1000,2000,5000,10000,20000,50000)')
+    p.add_argument('--large-n-seeds', type=int, default=1,
+                   help='SOM seeds per goal count of the --large-n curve (default 1)')
+    p.add_argument('--compare-n', type=int, default=None,
+                   help='goals of the --large-n sparse / geodesic comparison (default 5000)')
+    p.add_argument('--compare-seeds', type=int, default=None,
+                   help='seeds per mode of that comparison (default 3; 0 skips it)')
+    p.add_argument('--square-goals', type=int, default=None,
+                   help='goals in the --large-n square against LKH-3 (default 10000; 0 skips)')
+    p.add_argument('--lkh-trials', type=int, default=None,
+                   help='LKH-3 trials per run on the square (default 100)')
     p.add_argument('--render', metavar='JSON', default=None,
                    help='only re-write results.md (into --out) from an existing results.json')
     return p
@@ -269,6 +295,48 @@ def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocatio
     return data
 
 
+def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
+            command: str = '') -> dict[str, Any]:
+    """Run ``--large-n``; write ``large_n.json``, ``large_n.md`` and ``goal_scaling.png``.
+
+    Raises
+    ------
+    ValueError
+        For unusable ``--large-n-*`` options.
+    SuiteError
+        If the h2 map is missing.
+    """
+    from .large_n import large_n_markdown, LargeNSettings, run_large_n, TARGET_PEAK_MB
+    from .plots import plot_goal_scaling
+
+    h2 = locations.path('ctu/h2.yaml')
+    given = {'seeds': args.large_n_seeds, 'compare_n': args.compare_n,
+             'compare_seeds': args.compare_seeds, 'square_goals': args.square_goals,
+             'lkh_runs': args.lkh_runs, 'lkh_trials': args.lkh_trials,
+             'peers': not args.no_peers}
+    if args.large_n_sizes:
+        given['sizes'] = _int_list(args.large_n_sizes, '--large-n-sizes')
+    given = {k: v for k, v in given.items() if v is not None}
+    for key in ('seeds', 'compare_n', 'lkh_trials'):
+        if key in given and given[key] < 1:
+            raise ValueError(f'--{key.replace("_", "-")} must be >= 1, got {given[key]}')
+    for key in ('compare_seeds', 'square_goals'):
+        if key in given and given[key] < 0:
+            raise ValueError(f'--{key.replace("_", "-")} must be >= 0, got {given[key]}')
+    settings = (LargeNSettings.quick(h2, **given) if args.quick
+                else LargeNSettings(h2_path=h2, **given))
+    out.mkdir(parents=True, exist_ok=True)
+    result = run_large_n(settings, progress=progress)
+    result.command = command
+    data = result.to_dict()
+    write_json(out / 'large_n.json', data)
+    (out / 'large_n.md').write_text(large_n_markdown(result), encoding='utf-8')
+    if opts.plots:
+        plot_goal_scaling(result.scaling, out, memory_budget_mb=TARGET_PEAK_MB)
+    progress(f'wrote {out / "large_n.md"} ({result.total_seconds:.0f} s in all)')
+    return data
+
+
 def _options(args: argparse.Namespace) -> Options:
     pick = 1 if args.quick else 0
     return Options(
@@ -310,6 +378,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = [s.strip() for s in args.instances.split(',') if s.strip()]
     locations = MapLocations.default(args.maps_dir, args.ctu_dir)
     command = 'tsp_mds_benchmark ' + ' '.join(sys.argv[1:] if argv is None else argv)
+    if args.large_n:
+        try:
+            large_n(args, opts, locations, out, command=command.strip())
+        except (SuiteError, ValueError) as exc:
+            parser.error(str(exc))
+        return 0
     if args.ablation_init:
         try:
             ablation_init(args, opts, locations, out, command=command.strip())

@@ -11,11 +11,19 @@ from ..ordering.tours import tour_length
 from ..planner import TourPlanner
 from .results import PeerResult
 
-__all__ = ['INTEGER_SCALE', 'ortools_limit', 'run_peer', 'solve_lkh', 'solve_ortools']
+__all__ = ['COORDINATE_SCALE', 'INTEGER_SCALE', 'LKH_POINT_PARAMETERS', 'ortools_limit',
+           'run_peer', 'solve_lkh', 'solve_lkh_points', 'solve_ortools']
 
 #: Both solvers take integer costs: the largest finite goal distance becomes this integer, which
 #: keeps five significant digits of every leg while sums stay far from integer overflow.
 INTEGER_SCALE = 1.0e5
+#: LKH-3's EUC_2D distances are rounded to integers: coordinates in metres are scaled by this
+#: (millimetres), so the rounding is far below the legs of a tour.
+COORDINATE_SCALE = 1000.0
+#: LKH-3 parameters of :func:`solve_lkh_points` besides RUNS / MAX_TRIALS / SEED: POPMUSIC
+#: candidate sets, because the default alpha-nearness candidates need a subgradient ascent that
+#: is quadratic in the number of points, and a short initial ascent period.
+LKH_POINT_PARAMETERS = {'CANDIDATE_SET_TYPE': 'POPMUSIC', 'INITIAL_PERIOD': 100}
 #: Below this many points every order is optimal (one cycle up to direction).
 _TRIVIAL = 3
 
@@ -57,6 +65,29 @@ def solve_lkh(dist: np.ndarray, runs: int) -> list[int]:
     if n <= _TRIVIAL:
         return list(range(n))
     return _rotate(elkai.DistanceMatrix(ints.tolist()).solve_tsp(runs=max(1, int(runs))))
+
+
+def solve_lkh_points(points: np.ndarray, runs: int, max_trials: int, seed: int = 1) -> list[int]:
+    """Tour through 2-D ``points`` (Euclidean) by LKH-3 with bounded runs and trials, from 0.
+
+    The coordinates go to LKH-3 as a TSPLIB ``EUC_2D`` problem scaled by
+    :data:`COORDINATE_SCALE`, so no n x n matrix is built. elkai's public ``Coordinates2D``
+    sets only RUNS (and MAX_TRIALS defaults to n, minutes per trial batch at 10,000 points), so
+    the problem and the parameters (:data:`LKH_POINT_PARAMETERS`) are handed to elkai's solver
+    entry point directly.
+    """
+    from elkai import _elkai
+
+    pts = np.round(np.asarray(points, dtype=float) * COORDINATE_SCALE).astype(np.int64)
+    n = len(pts)
+    if n <= _TRIVIAL:
+        return list(range(n))
+    settings = {'RUNS': max(1, int(runs)), 'MAX_TRIALS': max(1, int(max_trials)),
+                'SEED': int(seed), **LKH_POINT_PARAMETERS}
+    params = ''.join(f'{k} = {v}\n' for k, v in settings.items()) + 'PROBLEM_FILE = :stdin:\n'
+    problem = (f'TYPE : TSP\nDIMENSION : {n}\nEDGE_WEIGHT_TYPE : EUC_2D\nNODE_COORD_SECTION\n'
+               + ''.join(f'{i + 1} {x} {y}\n' for i, (x, y) in enumerate(pts.tolist())))
+    return _rotate([i - 1 for i in _elkai.solve_problem(params, problem)])
 
 
 def solve_ortools(dist: np.ndarray, seconds: float) -> list[int]:

@@ -7,11 +7,11 @@ from typing import Sequence
 
 from ..planner import Tour, TourPlanner
 from .report import fmt
-from .results import (COMPARED_MODES, InitAblationResult, InstanceResult, percent_above,
-                      Scaling)
+from .results import (COMPARED_MODES, GoalScaling, InitAblationResult, InstanceResult,
+                      percent_above, Scaling)
 
-__all__ = ['TOUR_FIGURES', 'plot_ablation_init', 'plot_precompute_memory', 'plot_scaling',
-           'plot_tours']
+__all__ = ['TOUR_FIGURES', 'plot_ablation_init', 'plot_goal_scaling', 'plot_precompute_memory',
+           'plot_scaling', 'plot_tours']
 
 DPI = 110
 #: Instances whose seed-0 tours are drawn (when they are in the run).
@@ -20,6 +20,8 @@ TOUR_FIGURES = ('potholes17', 'dense53', 'h2_168', 'rooms_doors_150', 'default_6
 TOUR_MODES = ('none', 'geodesic')
 #: Precompute stages drawn on the scaling plot besides the total.
 SCALING_STAGES = ('vertex_distances', 'MDS', 'visibility_graph')
+#: Plan stages drawn on the goal-scaling plot besides the total.
+GOAL_STAGES = ('som', 'goal_distances', 'refinement')
 #: Log axes cannot show 0 s: stage times are drawn at least at this value.
 MIN_PLOTTED_SECONDS = 1e-4
 
@@ -206,6 +208,43 @@ def plot_ablation_init(result: InitAblationResult, out: Path,
     fig.suptitle('Initial tour + the same ILS: PDM vs wall time (markers: 0, n, 3n, 10n, 30n '
                  'kicks; goal matrix not included), last row PDM vs kicks', fontsize=9)
     fig.tight_layout(rect=(0, 0.03, 1, 0.98))
+    fig.savefig(out / name, dpi=DPI)
+    plt.close(fig)
+    return name
+
+
+def plot_goal_scaling(goals: GoalScaling, out: Path, solver: str = 'auto',
+                      memory_budget_mb: float | None = None,
+                      name: str = 'goal_scaling.png') -> str:
+    """Log-log plan time (total and per stage) and process memory against the goal count.
+
+    ``goals`` is a curve with memory figures (``--large-n``); the markers of the total say which
+    refinement ran. Returns the file name written into ``out``.
+    """
+    plt = _pyplot()
+    rows = goals.rows
+    n = [r.n for r in rows]
+    tours = [r.solvers[solver] for r in rows]
+    fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax_t.loglog(n, [t.seconds for t in tours], '-', color='k',
+                label=f'plan (exp {fmt(goals.exponents.get(solver))})')
+    for mode, marker in (('geodesic', 'o'), ('sparse', 's')):
+        pts = [(x, t.seconds) for x, t in zip(n, tours) if t.refine == mode]
+        if pts:
+            ax_t.loglog(*zip(*pts), marker, color='k', ls='none', label=f'refine={mode}')
+    for stage in GOAL_STAGES:
+        ax_t.loglog(n, [max((t.timings or {}).get(stage, 0.0), MIN_PLOTTED_SECONDS)
+                        for t in tours], '.--', label=stage)
+    ax_m.loglog(n, [t.peak_rss_mb for t in tours], 'o-', label='peak RSS (whole process)')
+    ax_m.loglog(n, [t.precompute_rss_mb for t in tours], '.--', label='RSS after precompute')
+    if memory_budget_mb is not None:
+        ax_m.axhline(memory_budget_mb, color='red', lw=0.8, label=f'{memory_budget_mb:.0f} MiB')
+    ax_t.set(xlabel='goals', ylabel='seconds', title=f'plan time vs goals ({goals.map})')
+    ax_m.set(xlabel='goals', ylabel='MiB', title=f'process memory vs goals ({goals.map})')
+    for ax in (ax_t, ax_m):
+        ax.grid(True, which='both', alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
     fig.savefig(out / name, dpi=DPI)
     plt.close(fig)
     return name

@@ -15,7 +15,13 @@ operating system gives the parent when it is reaped) right after the precompute
 * ``{'kind': 'dense_grid', 'k': k, 'max_map_vertices': v}``: precompute ``dense_grid(k)``;
 * ``{'kind': 'noisy_grid', 'size': s, 'speckle': p, 'seed': seed, 'min_obstacle_area': a}``: an
   ``s`` x ``s`` free grid with a fraction ``p`` of occupied cells (seeded), converted or
-  rejected with the default ``max_map_vertices``.
+  rejected with the default ``max_map_vertices``;
+* ``{'kind': 'plan', 'path': ... or 'square': side, 'n': n, 'goal_seed': s, 'refine': r,
+  'seed': k}``: precompute a map file (or an obstacle-free ``side`` x ``side`` square), draw
+  ``n`` goals in its largest free-space component and plan them once (``'solver': 'lkh'``:
+  solve them with LKH-3 on their coordinates instead, ``'lkh_runs'`` / ``'lkh_trials'``); the
+  peak RSS is taken right after the plan, before the optional reference (``'reference_runs'``:
+  LKH-3 on the exact goal matrix).
 
 Every child first loads the numba kernels from their cache on a tiny map (``warm_up``), so no
 figure includes compilation; the RSS after it is reported as ``baseline_rss_mb``.
@@ -237,8 +243,57 @@ def _noisy_grid(job: dict[str, Any]) -> dict[str, Any]:
             'precompute_rss_mb': _rss_mb()}
 
 
+def _plan(job: dict[str, Any]) -> dict[str, Any]:
+    """One plan (or LKH-3 tour) of seeded goals in a fresh process; see the module docstring."""
+    from ..geometry.polygon_map import PolygonMap
+    from ..ordering.tours import tour_length
+    from ..params import SolverParams
+    from ..planner import TourPlanner
+    from ..tools.synthetic_maps import sample_goals
+    from .peers import solve_lkh, solve_lkh_points
+    from .suite import GOAL_CLEARANCE, load_suite_map
+
+    if 'square' in job:
+        side = float(job['square'])
+        pmap = PolygonMap.from_rings([(0.0, 0.0), (side, 0.0), (side, side), (0.0, side)], [])
+    else:
+        pmap, _ = load_suite_map(job['path'])
+    planner = TourPlanner.precompute(pmap)
+    out: dict[str, Any] = {'vertices': pmap.num_vertices, 'reflex': int(pmap.is_reflex.sum()),
+                           'precompute_s': planner.precompute_seconds,
+                           'precompute_rss_mb': _rss_mb()}
+    n = int(job['n'])
+    goals = sample_goals(pmap.components[0], n, int(job['goal_seed']), clearance=GOAL_CLEARANCE)
+    t0 = time.perf_counter()
+    if job.get('solver', 'planner') == 'lkh':
+        if pmap.is_reflex.any() or len(pmap.components[0].interiors):
+            raise ValueError('the LKH-3 coordinate peer needs an obstacle-free convex map')
+        order = np.asarray(solve_lkh_points(goals, int(job.get('lkh_runs', 1)),
+                                            int(job.get('lkh_trials', 100))))
+        legs = goals[np.roll(order, -1)] - goals[order]
+        seconds = time.perf_counter() - t0
+        out.update({'length': float(np.hypot(legs[:, 0], legs[:, 1]).sum()),
+                    'plan_s': seconds, 'timings': {'lkh': seconds}, 'refine': 'lkh',
+                    'som_epochs': 0})
+    else:
+        tour = planner.plan(goals, SolverParams(refine=job.get('refine', 'auto'),
+                                                seed=int(job.get('seed', 0))))
+        out.update({'length': float(tour.length), 'plan_s': tour.plan_seconds,
+                    'timings': dict(tour.timings), 'refine': tour.refine,
+                    'som_epochs': int(tour.som_epochs)})
+    out['plan_wall_s'] = time.perf_counter() - t0
+    out['peak_rss_mb'] = _rss_mb()
+    runs = int(job.get('reference_runs', 0))
+    if runs > 0:
+        t1 = time.perf_counter()
+        dist = planner.metric.distance_matrix(planner.metric.point_set(goals))
+        out['reference_lkh'] = {'length': tour_length(dist, solve_lkh(dist, runs)),
+                                'runs': runs, 'seconds': time.perf_counter() - t1}
+    return out
+
+
 _KINDS = {'map_server': _map, 'map_file': _map, 'dense_grid': _dense_grid,
-          'noisy_grid': _noisy_grid}
+          'noisy_grid': _noisy_grid, 'plan': _plan}
 
 
 def probe(job: dict[str, Any]) -> dict[str, Any]:
@@ -248,7 +303,8 @@ def probe(job: dict[str, Any]) -> dict[str, Any]:
     baseline = _warm()
     result = _KINDS[job['kind']](job)
     result['baseline_rss_mb'] = baseline
-    result['peak_rss_mb'] = _rss_mb()
+    # A plan job takes its peak before its reference computation.
+    result.setdefault('peak_rss_mb', _rss_mb())
     return result
 
 

@@ -16,7 +16,7 @@ import numpy as np
 __all__ = [
     'PLAN_STAGES', 'PRECOMPUTE_STAGES', 'READINESS_SECTIONS', 'AblationResult', 'AblationRow',
     'CtuPrecompute', 'GoalScaling', 'GoalScalingRow', 'InitAblationResult', 'InitAblationRow',
-    'InstanceResult', 'ModeResult', 'PeerResult', 'PlanRun',
+    'InstanceResult', 'LargeNResult', 'ModeResult', 'PeerResult', 'PlanRun', 'ProcessPlan',
     'PrecomputeScaling', 'PrecomputeScalingRow', 'Reference', 'Report', 'Scaling', 'Summary',
     'StartCurve', 'TimedTour', 'percent_above',
 ]
@@ -271,17 +271,28 @@ class PrecomputeScaling:
 
 @dataclass
 class TimedTour:
-    """Time and length of one request on the goal-scaling curve (timings: planner stages)."""
+    """Time and length of one request on the goal-scaling curve (timings: planner stages).
+
+    The ``--large-n`` curve, measured in fresh processes, also sets the refinement that ran
+    (``refine``) and the process's resident-set peaks after the precompute and after the plan
+    (MiB).
+    """
 
     seconds: float
     length: float
     timings: dict[str, float] | None = None
+    refine: str | None = None
+    precompute_rss_mb: float | None = None
+    peak_rss_mb: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON object (``timings`` only when set)."""
+        """JSON object (the optional fields only when set)."""
         out: dict[str, Any] = {'seconds': self.seconds, 'length': self.length}
         if self.timings is not None:
             out['timings'] = dict(self.timings)
+        for key in ('refine', 'precompute_rss_mb', 'peak_rss_mb'):
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
         return out
 
     @classmethod
@@ -289,7 +300,9 @@ class TimedTour:
         """Inverse of :meth:`to_dict`."""
         timings = data.get('timings')
         return cls(seconds=float(data['seconds']), length=float(data['length']),
-                   timings=_floats(timings) if timings is not None else None)
+                   timings=_floats(timings) if timings is not None else None,
+                   refine=data.get('refine'), precompute_rss_mb=data.get('precompute_rss_mb'),
+                   peak_rss_mb=data.get('peak_rss_mb'))
 
 
 @dataclass
@@ -312,22 +325,31 @@ class GoalScalingRow:
 
 @dataclass
 class GoalScaling:
-    """Plan time against the number of goals on one map, with fitted exponents per solver."""
+    """Plan time against the number of goals on one map, with fitted exponents per solver.
+
+    ``memory_exponents``: the same fit of the peak RSS above the process baseline, where the
+    curve has memory figures (``--large-n``).
+    """
 
     map: str
     rows: list[GoalScalingRow]
     exponents: dict[str, float | None]
+    memory_exponents: dict[str, float | None] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON object of this curve."""
-        return {'map': self.map, 'rows': [r.to_dict() for r in self.rows],
-                'exponents': dict(self.exponents)}
+        """JSON object of this curve (``memory_exponents`` only when set)."""
+        out: dict[str, Any] = {'map': self.map, 'rows': [r.to_dict() for r in self.rows],
+                               'exponents': dict(self.exponents)}
+        if self.memory_exponents:
+            out['memory_exponents'] = dict(self.memory_exponents)
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GoalScaling:
         """Inverse of :meth:`to_dict`."""
         return cls(map=data['map'], rows=[GoalScalingRow.from_dict(r) for r in data['rows']],
-                   exponents=dict(data['exponents']))
+                   exponents=dict(data['exponents']),
+                   memory_exponents=dict(data.get('memory_exponents', {})))
 
 
 @dataclass
@@ -592,5 +614,94 @@ class InitAblationResult:
         return cls(budgets=[int(b) for b in data['budgets_per_goal']],
                    starts=list(data['starts']),
                    rows=[InitAblationRow.from_dict(r) for r in data['rows']],
+                   machine=dict(data['machine']), command=data['command'],
+                   total_seconds=float(data['total_seconds']))
+
+
+@dataclass
+class ProcessPlan:
+    """One request of ``--large-n``, planned in a fresh process.
+
+    ``case`` is the part of the run it belongs to (``scaling``, ``compare``, ``square``);
+    ``solver`` ``planner`` or ``lkh`` (LKH-3 on the goal coordinates); ``refine`` the requested
+    mode and ``refine_used`` the one that ran. ``seconds`` is the plan time (the sum of
+    ``Tour.timings``; LKH-3: its solve), ``timings`` its split. Memory (MiB) is the process's
+    ``ru_maxrss`` after the warm-up (``baseline``), after the precompute and after the plan
+    (``peak``, nothing subtracted). ``shared``: the same job as an earlier row (same map, goals,
+    resolved mode and seed), whose figures it repeats instead of planning again.
+    """
+
+    case: str
+    map: str
+    n: int
+    goal_seed: int
+    solver: str
+    refine: str
+    refine_used: str
+    seed: int
+    length: float
+    seconds: float
+    timings: dict[str, float]
+    som_epochs: int
+    precompute_seconds: float
+    baseline_rss_mb: float
+    precompute_rss_mb: float
+    peak_rss_mb: float
+    process_seconds: float
+    load_average: list[float | None]
+    shared: bool = False
+    pdm: float = math.nan
+
+    @property
+    def group(self) -> str:
+        """Key of the goal set: plans of one group share their reference."""
+        return f'{self.map}/{self.n}/{self.goal_seed}'
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON object of this plan."""
+        return {k: (dict(v) if isinstance(v, dict) else list(v) if isinstance(v, list) else v)
+                for k, v in self.__dict__.items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ProcessPlan:
+        """Inverse of :meth:`to_dict`."""
+        out = cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
+        out.timings = _floats(out.timings)
+        return out
+
+
+@dataclass
+class LargeNResult:
+    """``--large-n``: every fresh-process plan, the references, the curve and the targets.
+
+    ``references`` maps a plan group (:attr:`ProcessPlan.group`) to its reference: ``length``,
+    ``source`` (``lkh`` for LKH-3 on the exact goal matrix, else ``best seen``: the best tour of
+    any method in the run) and the LKH-3 figures where it ran. ``targets`` maps a target's name
+    to its figures and ``met``.
+    """
+
+    plans: list[ProcessPlan]
+    references: dict[str, dict[str, Any]]
+    scaling: GoalScaling
+    targets: dict[str, dict[str, Any]]
+    options: dict[str, Any]
+    machine: dict[str, Any] = field(default_factory=dict)
+    command: str = ''
+    total_seconds: float = math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON object of ``large_n.json``."""
+        return {'command': self.command, 'machine': dict(self.machine),
+                'options': dict(self.options), 'total_seconds': self.total_seconds,
+                'targets': self.targets, 'scaling': self.scaling.to_dict(),
+                'references': self.references, 'plans': [p.to_dict() for p in self.plans]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LargeNResult:
+        """Inverse of :meth:`to_dict`."""
+        return cls(plans=[ProcessPlan.from_dict(p) for p in data['plans']],
+                   references=dict(data['references']),
+                   scaling=GoalScaling.from_dict(data['scaling']),
+                   targets=dict(data['targets']), options=dict(data['options']),
                    machine=dict(data['machine']), command=data['command'],
                    total_seconds=float(data['total_seconds']))

@@ -32,8 +32,9 @@ from .suite import (CTU_PREFIX, GOAL_CLEARANCE, GOAL_SEED_BASE, Instance, load_s
 __all__ = [
     'ABLATION_VARIANTS', 'INIT_BUDGETS', 'INIT_MAPS', 'INIT_SIZES', 'INIT_STARTS', 'Options',
     'QUICK_INIT_MAPS', 'QUICK_INIT_SIZES', 'SuiteRun',
-    'init_seeds', 'precompute', 'run_ablation', 'run_ablation_init', 'run_instance',
-    'run_suite', 'scaling_goals', 'scaling_precompute', 'start_tour', 'warm_up',
+    'fit_exponent', 'init_seeds', 'load_average', 'precompute', 'run_ablation',
+    'run_ablation_init', 'run_instance', 'run_suite', 'scaling_goals', 'scaling_precompute',
+    'start_tour', 'warm_up',
 ]
 
 #: Scaling curves: dense_grid sizes k (4 k^2 + 4 vertices) and goal counts on the h2 map.
@@ -111,7 +112,7 @@ def progress(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def _load_average() -> float | None:
+def load_average() -> float | None:
     """1-minute load average of the machine (None where the OS has none)."""
     try:
         return float(os.getloadavg()[0])
@@ -126,7 +127,7 @@ def warm_up() -> None:
     pmap = PolygonMap.from_rings(smap.boundary, smap.obstacles)
     planner = TourPlanner.precompute(pmap)
     goals = sample_goals(pmap.components[0], 12, 0, clearance=GOAL_CLEARANCE)
-    for mode in COMPARED_MODES:
+    for mode in (*COMPARED_MODES, 'sparse'):
         planner.plan(goals, SolverParams(refine=mode, seed=0))
     dist = planner.metric.distance_matrix(planner.metric.point_set(goals))
     for start in INIT_STARTS:
@@ -159,7 +160,7 @@ def run_instance(inst: Instance, planner: TourPlanner,
 
     Returns the result and the seed-0 tour of every mode.
     """
-    load_start = _load_average()
+    load_start = load_average()
     modes: dict[str, ModeResult] = {}
     tours: dict[str, Tour] = {}
     for mode in COMPARED_MODES:
@@ -198,11 +199,11 @@ def run_instance(inst: Instance, planner: TourPlanner,
         reflex_vertices=int(planner.map.is_reflex.sum()),
         cdt_vertices=len(planner.triangulation.vertices), precompute=dict(planner.timings),
         precompute_seconds=planner.precompute_seconds, stress=planner.stress, modes=modes,
-        peers=peers, reference=reference, load_average=[load_start, _load_average()])
+        peers=peers, reference=reference, load_average=[load_start, load_average()])
     return result, tours
 
 
-def _fit(x: Sequence[float], y: Sequence[float]) -> float | None:
+def fit_exponent(x: Sequence[float], y: Sequence[float]) -> float | None:
     """Slope of log y against log x over the points with y >= FIT_FLOOR_SECONDS (None: < 3)."""
     pts = [(a, b) for a, b in zip(x, y) if b >= FIT_FLOOR_SECONDS]
     if len(pts) < 3:
@@ -224,9 +225,10 @@ def scaling_precompute(sizes: Sequence[int], opts: Options) -> PrecomputeScaling
         progress(f'scaling precompute: dense_grid k={k}: {pmap.num_vertices} vertices, '
                  f'{planner.precompute_seconds:.2f} s')
     v = [r.vertices for r in rows]
-    return PrecomputeScaling(rows=rows, exponent=_fit(v, [r.seconds for r in rows]),
-                             stage_exponents={s: _fit(v, [r.timings[s] for r in rows])
-                                              for s in PRECOMPUTE_STAGES})
+    return PrecomputeScaling(
+        rows=rows, exponent=fit_exponent(v, [r.seconds for r in rows]),
+        stage_exponents={s: fit_exponent(v, [r.timings[s] for r in rows])
+                         for s in PRECOMPUTE_STAGES})
 
 
 def scaling_goals(planner: TourPlanner, counts: Sequence[int], opts: Options,
@@ -250,7 +252,7 @@ def scaling_goals(planner: TourPlanner, counts: Sequence[int], opts: Options,
     exponents = {}
     for key in (*COMPARED_MODES, 'lkh'):
         pts = [(r.n, r.solvers[key].seconds) for r in rows if key in r.solvers]
-        exponents[key] = _fit([p[0] for p in pts], [p[1] for p in pts])
+        exponents[key] = fit_exponent([p[0] for p in pts], [p[1] for p in pts])
     return GoalScaling(map=map_name, rows=rows, exponents=exponents)
 
 
