@@ -432,3 +432,59 @@ def test_kicks_to_reach_interpolates_the_curve():
     assert bench_report.kicks_to_reach(budgets, pdm, 3.0) == pytest.approx(0.5)
     assert 3.0 < bench_report.kicks_to_reach(budgets, pdm, 0.3) < 10.0
     assert bench_report.kicks_to_reach(budgets, pdm, 0.05) == float('inf')
+
+
+def test_large_n_quick_outputs(tmp_path):
+    """--large-n --quick writes the JSON, table and plot: every plan ran in its own process
+    with memory figures that only grow, the scaling rows resolve refine=auto, a repeated job
+    is shared rather than re-planned, and PDM is against the best tour of the goal set."""
+    pytest.importorskip('elkai')
+    pytest.importorskip('matplotlib')
+    if not CTU_DIR.is_dir():
+        pytest.skip(CTU_SKIP_REASON)
+    from tsp_mds_planner.bench import large_n
+    from tsp_mds_planner.bench.results import LargeNResult
+    from tsp_mds_planner.params import refine_method
+
+    out = tmp_path / 'large'
+    code = cli.main(['--large-n', '--quick', '--ctu-dir', str(CTU_DIR), '--out', str(out)])
+    assert code == 0
+    data = json.loads((out / 'large_n.json').read_text())
+    assert LargeNResult.from_dict(data).to_dict() == data
+    plans = data['plans']
+    scaling = [p for p in plans if p['case'] == 'scaling']
+    assert [p['n'] for p in scaling] == list(large_n.QUICK_LARGE_N_SIZES)
+    for p in plans:
+        assert p['baseline_rss_mb'] <= p['precompute_rss_mb'] <= p['peak_rss_mb']
+        assert p['seconds'] == pytest.approx(sum(p['timings'].values()))
+        assert p['pdm'] >= -1e-9
+        assert p['length'] >= data['references'][f'{p["map"]}/{p["n"]}/{p["goal_seed"]}'][
+            'length'] - 1e-9
+    for p in scaling:
+        assert p['refine'] == 'auto' and p['refine_used'] == refine_method('auto', p['n'])
+    compare = {p['refine']: p for p in plans if p['case'] == 'compare'}
+    assert set(compare) == set(large_n.COMPARE_MODES)
+    # At this size auto is geodesic: that comparison row repeats the scaling row's run.
+    assert compare['geodesic']['shared'] and not compare['sparse']['shared']
+    assert compare['geodesic']['length'] == scaling[-1]['length']
+    square = {p['solver']: p for p in plans if p['case'] == 'square'}
+    assert set(square) == {'planner', 'lkh'}
+    assert all(p['n'] == large_n.QUICK_SQUARE_GOALS for p in square.values())
+    assert [t[:3] for t in data['targets']] == ['(b)', '(c)']  # no 20,000-goal row here
+    assert all(isinstance(t['met'], bool) for t in data['targets'].values())
+    assert data['scaling']['rows'][0]['auto']['peak_rss_mb'] > 0
+    text = (out / 'large_n.md').read_text()
+    assert '## Scaling on h2' in text and '## Targets' in text
+    assert text.count('| square | square100 |') == 2
+    assert 'load average' in text
+    assert (out / 'goal_scaling.png').stat().st_size > 0
+
+
+def test_lkh_on_coordinates_solves_a_lattice():
+    """LKH-3 on the coordinates tours a 4 x 4 lattice of 0.5 m spacing optimally (8 m)."""
+    pytest.importorskip('elkai')
+    xy = np.array([(0.5 * i, 0.5 * j) for i in range(4) for j in range(4)])
+    order = peers.solve_lkh_points(xy[::-1], runs=1, max_trials=10)
+    assert sorted(order) == list(range(16)) and order[0] == 0
+    legs = xy[::-1][np.roll(order, -1)] - xy[::-1][order]
+    assert np.hypot(legs[:, 0], legs[:, 1]).sum() == pytest.approx(8.0)

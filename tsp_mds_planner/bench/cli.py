@@ -317,12 +317,13 @@ def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, ou
     if args.large_n_sizes:
         given['sizes'] = _int_list(args.large_n_sizes, '--large-n-sizes')
     given = {k: v for k, v in given.items() if v is not None}
-    for key in ('seeds', 'compare_n', 'lkh_trials'):
-        if key in given and given[key] < 1:
-            raise ValueError(f'--{key.replace("_", "-")} must be >= 1, got {given[key]}')
-    for key in ('compare_seeds', 'square_goals'):
-        if key in given and given[key] < 0:
-            raise ValueError(f'--{key.replace("_", "-")} must be >= 0, got {given[key]}')
+    # 0 skips the comparison / the square; the others need at least 1.
+    lowest = {'seeds': ('--large-n-seeds', 1), 'compare_n': ('--compare-n', 1),
+              'lkh_trials': ('--lkh-trials', 1), 'compare_seeds': ('--compare-seeds', 0),
+              'square_goals': ('--square-goals', 0)}
+    for key, (option, low) in lowest.items():
+        if key in given and given[key] < low:
+            raise ValueError(f'{option} must be >= {low}, got {given[key]}')
     settings = (LargeNSettings.quick(h2, **given) if args.quick
                 else LargeNSettings(h2_path=h2, **given))
     out.mkdir(parents=True, exist_ok=True)
@@ -378,15 +379,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = [s.strip() for s in args.instances.split(',') if s.strip()]
     locations = MapLocations.default(args.maps_dir, args.ctu_dir)
     command = 'tsp_mds_benchmark ' + ' '.join(sys.argv[1:] if argv is None else argv)
-    if args.large_n:
+    study = large_n if args.large_n else ablation_init if args.ablation_init else None
+    if study is not None:
         try:
-            large_n(args, opts, locations, out, command=command.strip())
-        except (SuiteError, ValueError) as exc:
-            parser.error(str(exc))
-        return 0
-    if args.ablation_init:
-        try:
-            ablation_init(args, opts, locations, out, command=command.strip())
+            study(args, opts, locations, out, command=command.strip())
         except (SuiteError, ValueError) as exc:
             parser.error(str(exc))
         return 0

@@ -167,8 +167,10 @@ def _references(plans: Sequence[ProcessPlan],
     """Reference per goal set: the best tour seen, or LKH-3 on the exact matrix if shorter."""
     out: dict[str, dict[str, Any]] = {}
     for group in dict.fromkeys(p.group for p in plans):
-        seen = min(p.length for p in plans if p.group == group)
-        ref = {'length': seen, 'source': 'best seen'}
+        mine = [p for p in plans if p.group == group]
+        seen = min(p.length for p in mine)
+        ref = {'length': seen, 'source': 'best seen',
+               'tours': sum(not p.shared for p in mine)}
         if group in lkh:
             ref['lkh'] = lkh[group]
             if lkh[group]['length'] <= seen + 1e-9:
@@ -327,8 +329,8 @@ def large_n_markdown(result: LargeNResult) -> str:
         f'## Scaling on h2 (`refine=auto`: geodesic up to {opt["sparse_above_goals"]} goals, '
         f'sparse above; {opt["seeds"]} seed(s) per size)', '',
         '| n | refine | plan | ' + ' | '.join(PLAN_STAGES)
-        + ' | RSS after precompute MiB | peak RSS MiB | PDM | reference |',
-        '|---:|---|---:|' + '---:|' * len(PLAN_STAGES) + '---:|---:|---:|---|']
+        + ' | RSS after precompute MiB | peak RSS MiB | PDM | reference | tours |',
+        '|---:|---|---:|' + '---:|' * len(PLAN_STAGES) + '---:|---:|---:|---|---:|']
     for row in result.scaling.rows:
         t = row.solvers['auto']
         plans = [p for p in result.plans if p.case == 'scaling' and p.n == row.n]
@@ -337,9 +339,13 @@ def large_n_markdown(result: LargeNResult) -> str:
         lines.append(f'| {row.n} | {t.refine} | {t.seconds:.2f} | '
                      + ' | '.join(fmt(t.timings[s], 3) for s in PLAN_STAGES)
                      + f' | {t.precompute_rss_mb:.0f} | {t.peak_rss_mb:.0f} | {fmt(pdm)} '
-                       f'| {ref["source"]} |')
+                       f'| {ref["source"]} | {ref["tours"]} |')
     exp, mem = result.scaling.exponents, result.scaling.memory_exponents
-    lines += ['', f'Fitted log-log exponents: plan time {fmt(exp.get("auto"))} over the curve, '
+    lines += ['', 'Tours: the distinct tours of that goal set in the run (LKH-3 on the exact '
+              'matrix not counted); a goal set planned once has PDM 0 by construction. The '
+              'default kick budget is 10 per goal up to 50,000 kicks (`refine_kicks: -1`): from '
+              '5000 goals on it stays 50,000, fewer kicks per goal as n grows.',
+              '', f'Fitted log-log exponents: plan time {fmt(exp.get("auto"))} over the curve, '
               f'{fmt(exp.get("sparse rows"))} over the sparse rows; peak RSS above the baseline '
               f'{fmt(mem.get("sparse rows"))} over the sparse rows.', '']
     lines += _target_lines(result.targets)

@@ -22,7 +22,8 @@ INTEGER_SCALE = 1.0e5
 COORDINATE_SCALE = 1000.0
 #: LKH-3 parameters of :func:`solve_lkh_points` besides RUNS / MAX_TRIALS / SEED: POPMUSIC
 #: candidate sets, because the default alpha-nearness candidates need a subgradient ascent that
-#: is quadratic in the number of points, and a short initial ascent period.
+#: is quadratic in the number of points, and a short initial ascent period (the default n / 2
+#: took 131 s instead of 54 s for the same tour on 10,000 random points in a square).
 LKH_POINT_PARAMETERS = {'CANDIDATE_SET_TYPE': 'POPMUSIC', 'INITIAL_PERIOD': 100}
 #: Below this many points every order is optimal (one cycle up to direction).
 _TRIVIAL = 3

@@ -143,7 +143,12 @@ def plot_precompute_memory(data: dict, out: Path,
                      label=f'{data["vertices_at_budget"]:.0f} vertices')
     ax_t.set(xlabel='map vertices', ylabel='seconds', title='precompute time (dense_grid)')
     ax_m.set(xlabel='map vertices', ylabel='MiB', title='peak RSS of the process')
-    for ax in (ax_t, ax_m):
+    return _save_time_memory(plt, fig, (ax_t, ax_m), out, name)
+
+
+def _save_time_memory(plt, fig, axes, out: Path, name: str) -> str:
+    """Grid and legend on both panels of a time / memory figure; write it as ``out/name``."""
+    for ax in axes:
         ax.grid(True, which='both', alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
@@ -241,10 +246,4 @@ def plot_goal_scaling(goals: GoalScaling, out: Path, solver: str = 'auto',
         ax_m.axhline(memory_budget_mb, color='red', lw=0.8, label=f'{memory_budget_mb:.0f} MiB')
     ax_t.set(xlabel='goals', ylabel='seconds', title=f'plan time vs goals ({goals.map})')
     ax_m.set(xlabel='goals', ylabel='MiB', title=f'process memory vs goals ({goals.map})')
-    for ax in (ax_t, ax_m):
-        ax.grid(True, which='both', alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / name, dpi=DPI)
-    plt.close(fig)
-    return name
+    return _save_time_memory(plt, fig, (ax_t, ax_m), out, name)

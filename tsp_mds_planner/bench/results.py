@@ -676,7 +676,8 @@ class LargeNResult:
 
     ``references`` maps a plan group (:attr:`ProcessPlan.group`) to its reference: ``length``,
     ``source`` (``lkh`` for LKH-3 on the exact goal matrix, else ``best seen``: the best tour of
-    any method in the run) and the LKH-3 figures where it ran. ``targets`` maps a target's name
+    any method in the run), ``tours`` (how many distinct tours of the goal set the run planned)
+    and the LKH-3 figures where it ran. ``targets`` maps a target's name
     to its figures and ``met``.
     """
 
