@@ -130,3 +130,15 @@ def test_deadline_stops_the_kicks_between_chunks(monkeypatch):
     np.testing.assert_array_equal(stopped, small)
     assert sorted(stopped.tolist()) == list(range(150))
     assert tour_length(dist, stopped) <= tour_length(dist, start) + 1e-9
+
+
+@pytest.mark.parametrize('n, k', [(2, 5), (7, 6), (7, 3), (200, 10)])
+def test_nearest_neighbours_are_the_k_nearest_others_in_order(n, k):
+    """Each row: the k nearest other cities by increasing distance, ties by increasing index
+    (a full stable sort of the row, without the city itself)."""
+    pts = np.random.default_rng(n).integers(0, 6, size=(n, 2)).astype(float)  # many ties
+    dist = cdist(pts, pts)
+    got = nearest_neighbours(dist, k)
+    masked = dist + np.diag(np.full(n, np.inf))
+    expected = np.argsort(masked, axis=1, kind='stable')[:, :min(k, n - 1)]
+    np.testing.assert_array_equal(got, expected)

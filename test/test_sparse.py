@@ -1,6 +1,7 @@
 """refine=sparse: exact memoized geodesics without a goal matrix, the same tours at small n, and a
 valid, exact, collision-free tour at 20,000 goals."""
 
+import numba as nb
 import numpy as np
 import pytest
 import shapely
@@ -10,9 +11,12 @@ from conftest import ctu_map, random_free_points
 from test_end_modes import _points
 from tsp_mds_planner import MapParams, SolverParams, TourPlanner
 from tsp_mds_planner.io.map_files import load_map
+from tsp_mds_planner.errors import InvalidParameterError
+from tsp_mds_planner.ordering.local_search import city_lower_bound, improve_tour
 from tsp_mds_planner.ordering.sparse_metric import (_pair_rows, sparse_metric,
                                                     sparse_neighbours)
-from tsp_mds_planner.params import refine_method, SPARSE_ABOVE_GOALS
+from tsp_mds_planner.params import MATRIX_MAX_GOALS, refine_method, SPARSE_ABOVE_GOALS
+from tsp_mds_planner.planner import end_matrix
 from tsp_mds_planner.tools.synthetic_maps import convex_clutter, sample_goals
 
 
@@ -31,6 +35,71 @@ def test_memoized_distances_are_the_matrix_entries(planner):
     evaluations, _ = sm.counts
     assert evaluations == len({(min(i, j), max(i, j)) for i, row in enumerate(pairs)
                                for j in row if i != j})  # each pair once
+
+
+@nb.njit
+def _lower_bounds(sm, pairs):
+    out = np.empty(pairs.shape)
+    for i in range(pairs.shape[0]):
+        for k in range(pairs.shape[1]):
+            out[i, k] = city_lower_bound(i, pairs[i, k], sm)
+    return out
+
+
+@pytest.mark.parametrize('end_mode', ['closed', 'open', 'fixed'])
+def test_lower_bounds_never_exceed_the_distances(planner, end_mode):
+    """The bound the moves test first is at most the exact distance, dummy city included."""
+    goals = random_free_points(planner.map, 60, 5)
+    ps = planner.metric.point_set(goals)
+    sm = sparse_metric(planner.metric, ps, first=3, last=7 if end_mode == 'fixed' else -1,
+                       end_mode=end_mode)
+    cities = 60 + (end_mode != 'closed')
+    pairs = np.tile(np.arange(cities), (cities, 1))
+    exact = np.empty(pairs.shape)
+    _pair_rows(sm, pairs, 0, cities, exact)
+    bound = _lower_bounds(sm, pairs)
+    assert np.all(bound <= exact)
+    # A bound, not a constant: the straight line, within the margin, where that is the path.
+    assert np.mean(bound >= exact * (1 - 1e-6)) > 0.3
+
+
+@pytest.mark.parametrize('end_mode', ['closed', 'open', 'fixed'])
+def test_sparse_search_makes_the_moves_of_the_matrix_search(planner, end_mode):
+    """With the same candidates and kicks, the search on the sparse metric (which skips pairs
+    by their lower bounds) returns exactly the tour of the search on the full matrix."""
+    n = 120
+    goals = random_free_points(planner.map, n, 6)
+    ps = planner.metric.point_set(goals)
+    last = 9 if end_mode == 'fixed' else -1
+    sm = sparse_metric(planner.metric, ps, first=0, last=last, end_mode=end_mode)
+    neigh = sparse_neighbours(sm, planner.lift(goals), 8)
+    full = planner.metric.distance_matrix(ps)
+    dense = full if end_mode == 'closed' else end_matrix(full, 0, last)
+    cities = len(dense)
+    start = np.random.default_rng(1).permutation(cities)
+    a = improve_tour(start, neigh, sm, kicks=3000, seed=2)
+    b = improve_tour(start, neigh, dense, kicks=3000, seed=2)
+    assert np.array_equal(a, b)
+
+
+def test_matrix_modes_are_refused_above_their_limit(planner, monkeypatch):
+    """geodesic and embedding refuse more goals than MATRIX_MAX_GOALS, with a message naming
+    the way out; sparse plans them."""
+    import tsp_mds_planner.planner as planner_module
+
+    planner_module.check_matrix_size('geodesic', MATRIX_MAX_GOALS)  # the limit itself is fine
+    with pytest.raises(InvalidParameterError, match=r'50000 x 50000 .* \(20\.0 GB each\)'):
+        planner_module.check_matrix_size('embedding', 50000)
+    monkeypatch.setattr(planner_module, 'MATRIX_MAX_GOALS', 40)
+    goals = random_free_points(planner.map, 41, 7)
+    for mode in ('geodesic', 'embedding'):
+        with pytest.raises(InvalidParameterError) as err:
+            planner.plan(goals, SolverParams(refine=mode))
+        assert str(err.value) == (
+            f"refine '{mode}' needs 41 x 41 distance matrices (0.0 GB each) and is limited to "
+            f"40 goals: use refine 'sparse' or 'auto' (exact geodesics without a matrix)")
+    assert planner.plan(goals, SolverParams(refine='sparse')).refine == 'sparse'
+    assert planner.plan(goals[:40], SolverParams(refine='geodesic')).refine == 'geodesic'
 
 
 def test_candidate_neighbours_are_sorted_by_exact_distance(planner):

@@ -33,6 +33,12 @@ REFINE_MODES = ('none', 'embedding', 'geodesic', 'sparse', 'auto')
 #: 2000: 3.47 / 5.79 s, 3000: 6.56 / 5.51 s, 5000: 14.0 / 8.7 s (the goal matrix alone 6.1 s
 #: and 1 GB); tour lengths within -0.11..+0.26 %. Loaded shared 2-core machine.
 SPARSE_ABOVE_GOALS = 2500
+#: ``refine: geodesic`` and ``embedding`` are refused above this many goals: they hold n x n
+#: float64 matrices, at most two at a time (the embedding or geodesic goal matrix and, for an
+#: open or fixed end, its copy with the dummy city), 2 * 8 n^2 bytes: 1.6 GB at 10,000 goals,
+#: 20 GB at 50,000, which would kill the process instead of planning. ``sparse`` needs no
+#: such matrix.
+MATRIX_MAX_GOALS = 10000
 #: Values of ``unreachable_goals``.
 UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.

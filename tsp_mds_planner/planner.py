@@ -23,7 +23,7 @@ from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
 from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
 from .ordering.sparse_metric import sparse_metric, sparse_neighbours
-from .params import MapParams, refine_method, SolverParams
+from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
 from .geometry.polygon_map import PolygonMap
 from .ordering.som import som_order
 from .ordering.tours import tour_length
@@ -277,7 +277,9 @@ class TourPlanner:
         Raises
         ------
         InvalidParameterError
-            For an unknown ``end_mode`` or an ``end`` that does not fit it.
+            For an unknown ``end_mode`` or an ``end`` that does not fit it, or ``refine``
+            ``geodesic`` or ``embedding`` with more than :data:`~.params.MATRIX_MAX_GOALS`
+            goals (see :func:`check_matrix_size`).
         InvalidGoalsError
             For goals, start or end that cannot be used (its subclass
             :class:`~.errors.UnreachableGoalError` for ones in another part of the free space).
@@ -299,6 +301,8 @@ class TourPlanner:
         kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
         pts = checked.points[kept]
         n = len(pts)
+        refine = refine_method(params.refine, n)
+        check_matrix_size(refine, n)
         extra = [] if start_xy is None else [start_xy]
         if end is not None:
             end_xy, end_comp = self._check_point('end', end, params)
@@ -331,7 +335,6 @@ class TourPlanner:
         report('refining', 0.0)
 
         t0 = time.perf_counter()
-        refine = refine_method(params.refine, n)
         goal_dist = ps = None
         k = params.geodesic_neighbours
         kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
@@ -354,6 +357,7 @@ class TourPlanner:
             emb_dist = cdist(lifted, lifted)
             order = _improve(order, emb_dist, first, last, end_mode, k, seed=params.seed,
                              cancelled=cancelled)
+            del emb_dist  # at most two n x n matrices alive (see MATRIX_MAX_GOALS)
             if refine == 'geodesic':
                 # The exact goal matrix is cheaper than evaluating pairs lazily in the search
                 # (see local_search); it also gives exact candidate neighbours.
@@ -427,6 +431,16 @@ def check_end_mode(end_mode: str, end) -> None:
         raise InvalidParameterError("end_mode 'fixed' needs an end point")
     if end_mode != 'fixed' and end is not None:
         raise InvalidParameterError(f"an end point needs end_mode 'fixed', not {end_mode!r}")
+
+
+def check_matrix_size(refine: str, goals: int) -> None:
+    """Refuse a refinement with n x n matrices (``geodesic``, ``embedding``) above
+    :data:`~.params.MATRIX_MAX_GOALS` goals, before it runs out of memory."""
+    if refine in ('geodesic', 'embedding') and goals > MATRIX_MAX_GOALS:
+        raise InvalidParameterError(
+            f'refine {refine!r} needs {goals} x {goals} distance matrices '
+            f'({8e-9 * goals**2:.1f} GB each) and is limited to {MATRIX_MAX_GOALS} goals: use '
+            f'refine \'sparse\' or \'auto\' (exact geodesics without a matrix)')
 
 
 def cut_ring(ring: np.ndarray, first: int, last: int,

@@ -44,7 +44,27 @@ def _matrix_distance(a, b, dist):
     return None
 
 
-_dist = city_distance  # the kernels' short name
+def city_lower_bound(a, b, dist):
+    """A lower bound of :func:`city_distance` ``(a, b, dist)``, inside the kernels.
+
+    The moves test it before they read a distance that can only make a move worse: where the
+    bound already rules the move out, the exact distance is not needed (a lookup, or a pair
+    evaluation, saved). A matrix's bound is its entry; other metrics overload it with a cheap
+    bound. The bound never decides a move the exact distance would not: it rules a move out
+    only where the exact test fails too (floating-point sums are monotonic in each term).
+    """
+    return dist[a, b]
+
+
+@overload(city_lower_bound, inline='always')
+def _matrix_lower_bound(a, b, dist):
+    if isinstance(dist, types.Array) and dist.ndim == 2:
+        return lambda a, b, dist: dist[a, b]
+    return None
+
+
+_dist = city_distance  # the kernels' short names
+_bound = city_lower_bound
 
 
 @nb.njit(cache=True, nogil=True)
@@ -86,7 +106,7 @@ def _push(queue, inq, head_tail, c):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht):
+def _try_2opt(a, tour, pos, neigh, ndist, dist, queue, inq, ht):
     n = tour.shape[0]
     for direction in range(2):
         pa = pos[a]
@@ -96,15 +116,17 @@ def _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht):
             c = neigh[a, k]
             if c < 0:
                 break
-            dac = _dist(a, c, dist)
-            g1 = dab - dac
+            g1 = dab - ndist[a, k]
             if g1 <= _EPS:
                 break
             pc = pos[c]
             d = tour[(pc + 1) % n] if direction == 0 else tour[(pc - 1) % n]
             if c == b or d == a:
                 continue
-            delta = g1 + _dist(c, d, dist) - _dist(b, d, dist)
+            gcd = g1 + _dist(c, d, dist)
+            if gcd - _bound(b, d, dist) <= _EPS:
+                continue
+            delta = gcd - _dist(b, d, dist)
             if delta > _EPS:
                 if direction == 0:
                     _reverse(tour, pos, (pa + 1) % n, pc)
@@ -149,7 +171,7 @@ def _move_segment(tour, pos, i, seg_len, u, reverse):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
+def _try_oropt(a, tour, pos, neigh, ndist, dist, queue, inq, ht):
     n = tour.shape[0]
     for seg_len in range(1, 4):
         if n < seg_len + 3:
@@ -168,7 +190,7 @@ def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
                 c = neigh[x, k]
                 if c < 0:
                     break
-                if _dist(x, c, dist) >= removal:
+                if ndist[x, k] >= removal:
                     break
                 # c must lie outside the segment
                 off = (pos[c] - i) % n
@@ -184,8 +206,13 @@ def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
                     if ((pos[u] - i) % n) < seg_len or ((pos[w] - i) % n) < seg_len:
                         continue
                     duw = _dist(u, w, dist)
-                    fwd = _dist(u, s1, dist) + _dist(s2, w, dist) - duw
-                    rev = _dist(u, s2, dist) + _dist(s1, w, dist) - duw
+                    # A direction whose bound already fails is left out (+inf): the choice
+                    # between the two is the same as with both exact (see city_lower_bound).
+                    fwd = rev = np.inf
+                    if removal - (_bound(u, s1, dist) + _bound(s2, w, dist) - duw) > _EPS:
+                        fwd = _dist(u, s1, dist) + _dist(s2, w, dist) - duw
+                    if removal - (_bound(u, s2, dist) + _bound(s1, w, dist) - duw) > _EPS:
+                        rev = _dist(u, s2, dist) + _dist(s1, w, dist) - duw
                     add = min(fwd, rev)
                     if removal - add > _EPS:
                         _move_segment(tour, pos, i, seg_len, u, rev < fwd)
@@ -196,7 +223,7 @@ def _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht):
 
 
 @nb.njit(cache=True, nogil=True)
-def _local_search(tour, pos, neigh, dist, queue, inq, ht, max_steps=-1):
+def _local_search(tour, pos, neigh, ndist, dist, queue, inq, ht, max_steps=-1):
     """Run 2-opt + Or-opt from the queued cities until no move improves (or after
     ``max_steps`` cities, if >= 0); return the gain."""
     n = tour.shape[0]
@@ -207,9 +234,9 @@ def _local_search(tour, pos, neigh, dist, queue, inq, ht, max_steps=-1):
         a = queue[ht[0] % n]
         ht[0] += 1
         inq[a] = False
-        g = _try_2opt(a, tour, pos, neigh, dist, queue, inq, ht)
+        g = _try_2opt(a, tour, pos, neigh, ndist, dist, queue, inq, ht)
         if g == 0.0:
-            g = _try_oropt(a, tour, pos, neigh, dist, queue, inq, ht)
+            g = _try_oropt(a, tour, pos, neigh, ndist, dist, queue, inq, ht)
         if g > 0.0:
             gain += g
             _push(queue, inq, ht, a)
@@ -229,6 +256,17 @@ class SearchState(NamedTuple):
 
 
 @nb.njit(cache=True, nogil=True)
+def _neighbour_distances(neigh, dist):
+    """``out[a, k]`` = distance from city a to its candidate ``neigh[a, k]`` (inf for -1)."""
+    out = np.empty(neigh.shape)
+    for a in range(neigh.shape[0]):
+        for k in range(neigh.shape[1]):
+            c = neigh[a, k]
+            out[a, k] = np.inf if c < 0 else _dist(a, c, dist)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
 def _start(tour):
     """The search state arrays of ``tour`` with every city queued."""
     n = tour.shape[0]
@@ -244,7 +282,7 @@ def _start(tour):
 
 
 @nb.njit(cache=True, nogil=True)
-def _kick_rounds(state, neigh, dist, rand, k0, k1, max_seg):
+def _kick_rounds(state, neigh, ndist, dist, rand, k0, k1, max_seg):
     """Kicks ``k0..k1-1`` of the iterated local search (``rand`` rows), updating ``state``."""
     tour, best, pos = state.tour, state.best, state.pos
     queue, inq, ht = state.queue, state.inq, state.head_tail
@@ -268,7 +306,7 @@ def _kick_rounds(state, neigh, dist, rand, k0, k1, max_seg):
         _move_segment(tour, pos, (i + 1) % n, lb, c1, False)
         for y in (p, b0, b1, c0, c1, q):
             _push(queue, inq, ht, y)
-        gain = _local_search(tour, pos, neigh, dist, queue, inq, ht)
+        gain = _local_search(tour, pos, neigh, ndist, dist, queue, inq, ht)
         new_length = length + delta - gain
         # Equal-length results are kept too: moving along plateaus helps the next kicks.
         if new_length <= length + _EPS:
@@ -317,10 +355,13 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
     neigh = np.ascontiguousarray(neighbours, dtype=np.int64)
     if isinstance(dist, np.ndarray):
         dist = np.ascontiguousarray(dist, dtype=float)
+    # The candidates' distances, read by every move tried: one contiguous row per city
+    # instead of a matrix entry (or a memo lookup) per candidate.
+    ndist = _neighbour_distances(neigh, dist)
     pos, queue, inq, ht = _start(tour)
 
     def search(steps: int) -> bool:
-        _local_search(tour, pos, neigh, dist, queue, inq, ht, steps)
+        _local_search(tour, pos, neigh, ndist, dist, queue, inq, ht, steps)
         return ht[0] == ht[1]
 
     # In chunks: from a poor start at tens of thousands of cities this takes seconds.
@@ -338,7 +379,7 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
             if deadline is not None and time.perf_counter() >= deadline:
                 break
             k1 = min(kicks, k0 + KICKS_PER_CALL)
-            _kick_rounds(state, neigh, dist, rand, k0, k1, max_seg)
+            _kick_rounds(state, neigh, ndist, dist, rand, k0, k1, max_seg)
             if progress is not None:
                 progress(k1 / kicks, float(state.length[0]))
         tour = state.best
@@ -347,12 +388,42 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
 
 
 def nearest_neighbours(dist: np.ndarray, k: int) -> np.ndarray:
-    """(n, k) indices of the k nearest other cities of each city, by increasing distance."""
-    n = len(dist)
+    """(n, k) indices of the k nearest other cities of each city, by increasing distance
+    (equal distances by increasing index)."""
+    d = np.ascontiguousarray(dist, dtype=float)
+    n = len(d)
     k = min(k, n - 1)
-    d = np.array(dist, dtype=float)
-    np.fill_diagonal(d, np.inf)
-    part = np.argpartition(d, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(d, axis=1)[:, :k]
-    rows = np.arange(n)[:, None]
-    order = np.argsort(d[rows, part], axis=1, kind='stable')
-    return part[rows, order]
+    out = np.empty((n, max(k, 0)), dtype=np.int64)
+    if k > 0:
+        _nearest_rows(d, k, out)
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _nearest_rows(dist, k, out):
+    """``out[i]`` = the k nearest cities j != i of row i of ``dist``, nearest first.
+
+    One pass over each row keeping the k best in an insertion-sorted buffer: no copy of the
+    matrix and no partition of every row (at 5000 cities the numpy version, a partition of a
+    copy, took about 2 s; this reads the matrix once).
+    """
+    n = dist.shape[0]
+    best = np.empty(k)
+    for i in range(n):
+        row = dist[i]
+        m = 0
+        for j in range(n):
+            if j == i:
+                continue
+            d = row[j]
+            if m == k and not d < best[k - 1]:
+                continue  # ties keep the earlier (lower) index
+            t = m if m < k else k - 1
+            while t > 0 and best[t - 1] > d:
+                best[t] = best[t - 1]
+                out[i, t] = out[i, t - 1]
+                t -= 1
+            best[t] = d
+            out[i, t] = j
+            if m < k:
+                m += 1

@@ -22,6 +22,7 @@ matrix row.
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numba as nb
@@ -34,7 +35,7 @@ from scipy.spatial import cKDTree
 from ..chunked import run_chunked
 from ..errors import PlanCancelled, PrecomputeCancelled
 from ..metric.geodesic import GeodesicMetric, pair_distance, PointArrays, PointSet
-from .local_search import city_distance
+from .local_search import city_distance, city_lower_bound
 
 #: End rules of :class:`SparseMetric` (``end`` field): no dummy city, an open end, a fixed end.
 CLOSED, OPEN, FIXED = 0, 1, 2
@@ -45,6 +46,11 @@ SLOTS_PER_CITY = 128
 #: Slots probed for a pair before an occupied one is overwritten (the table is a cache: an
 #: overwritten pair is computed again when asked for, with the same result).
 MAX_PROBES = 8
+#: Factor of the straight-line distance in :func:`sparse_lower_bound`: a geodesic is never
+#: shorter than the straight line, but a bent one is a float sum of many segment lengths
+#: that can round a few ulps below it (for a path grazing a vertex on the segment): this
+#: margin is far above that rounding and costs the bound nothing that matters.
+LOWER_BOUND_FACTOR = 1.0 - 1e-9
 #: Odd 64-bit multiplier of the multiplicative hash (Knuth's MMIX LCG constant).
 _HASH_MULTIPLIER = 6364136223846793005
 
@@ -65,6 +71,8 @@ class SparseMetric(structref.StructRefProxy):
     ``last`` and ``big`` define its rule. Build with :func:`sparse_metric`. Fields:
 
     - ``points``: the cities' point set (:class:`~tsp_mds_planner.metric.geodesic.PointArrays`);
+    - ``xy``: (cities, 2) the cities' positions (``points.xy``; the lower bounds read it
+      without touching the other arrays of ``points``);
     - ``grid``: the map's edge grid (segment tests);
     - ``table``: (cities, :data:`SLOTS_PER_CITY`, 2) the hash table: a pair is kept in the
       row of one of its cities as the other (-1 empty) and its distance;
@@ -73,8 +81,9 @@ class SparseMetric(structref.StructRefProxy):
       and ``big`` (the penalty of the dummy's rule).
     """
 
-    def __new__(cls, points, grid, table, counts, cities, first, last, end, big):
-        return _new_sparse_metric(points, grid, table, counts, cities, first, last, end, big)
+    def __new__(cls, points, xy, grid, table, counts, cities, first, last, end, big):
+        return _new_sparse_metric(points, xy, grid, table, counts, cities, first, last, end,
+                                  big)
 
     @property
     def counts(self) -> np.ndarray:
@@ -87,13 +96,13 @@ class SparseMetric(structref.StructRefProxy):
         return _ends(self)
 
 
-_FIELDS = ('points', 'grid', 'table', 'counts', 'cities', 'first', 'last', 'end', 'big')
+_FIELDS = ('points', 'xy', 'grid', 'table', 'counts', 'cities', 'first', 'last', 'end', 'big')
 structref.define_proxy(SparseMetric, SparseMetricType, list(_FIELDS))
 
 
 @nb.njit(cache=True)
-def _new_sparse_metric(points, grid, table, counts, cities, first, last, end, big):
-    return SparseMetric(points, grid, table, counts, cities, first, last, end, big)
+def _new_sparse_metric(points, xy, grid, table, counts, cities, first, last, end, big):
+    return SparseMetric(points, xy, grid, table, counts, cities, first, last, end, big)
 
 
 @nb.njit(cache=True)
@@ -172,6 +181,34 @@ def _sparse_city_distance(a, b, dist):
     return None
 
 
+def sparse_lower_bound(a, b, dist):
+    """A lower bound of :func:`sparse_distance`: the straight line (times
+    :data:`LOWER_BOUND_FACTOR`), with the dummy city's rule; no lookup, no evaluation. The
+    implementation of :func:`~.local_search.city_lower_bound` for a :class:`SparseMetric`."""
+    if a == b:
+        return 0.0
+    end = dist.end
+    if end != CLOSED:
+        dummy = dist.cities
+        if a == dummy or b == dummy:
+            other = b if a == dummy else a
+            if end == OPEN or other == dist.first or other == dist.last:
+                return 0.0
+            return dist.big
+    xy = dist.xy
+    d = math.hypot(xy[a, 0] - xy[b, 0], xy[a, 1] - xy[b, 1]) * LOWER_BOUND_FACTOR
+    if end == OPEN and (a == dist.first or b == dist.first):
+        d += dist.big
+    return d
+
+
+@overload(city_lower_bound)
+def _sparse_city_lower_bound(a, b, dist):
+    if isinstance(dist, SparseMetricType):
+        return sparse_lower_bound
+    return None
+
+
 @nb.njit(cache=True, nogil=True)
 def _pair_rows(sm, pairs, lo, hi, out):
     """``out[i, k]`` = search distance of ``(i, pairs[i, k])`` for rows lo..hi-1 (inf for -1)."""
@@ -194,8 +231,8 @@ def sparse_metric(metric: GeodesicMetric, ps: PointSet, *, first: int = 0, last:
     end = {'closed': CLOSED, 'open': OPEN, 'fixed': FIXED}[end_mode]
     table = np.zeros((n, SLOTS_PER_CITY, 2))
     table[:, :, 0] = -1.0
-    sm = SparseMetric(pa, metric.index.grid, table, np.zeros(2, dtype=np.int64), n, int(first),
-                      int(last), end, 0.0)
+    sm = SparseMetric(pa, pa.xy, metric.index.grid, table, np.zeros(2, dtype=np.int64), n,
+                      int(first), int(last), end, 0.0)
     if end == CLOSED:
         return sm
     # The rule of end_matrix needs big above (cities + 1) times the longest leg: twice the
