@@ -337,7 +337,7 @@ class TourPlanner:
         t0 = time.perf_counter()
         goal_dist = ps = None
         k = params.geodesic_neighbours
-        kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
+        kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n, refine)
         # refine_time_limit counts from here, the goal distances included.
         deadline = t0 + params.refine_time_limit if params.refine_time_limit > 0 else None
         if len(cities) <= 3:
@@ -539,8 +539,20 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
                               f'max_map_vertices={params.max_map_vertices}')
 
 
-def _auto_kicks(n: int) -> int:
-    return int(min(50000, max(100, 10 * n)))
+#: Kicks per goal of the automatic budget (``refine_kicks: -1``) of the geodesic mode.
+GEODESIC_KICKS_PER_GOAL = 10
+#: ... and of the sparse mode, whose kicks cost more (its distances are memo lookups and,
+#: for new pairs, evaluations). On h2 with 5000 goals (3 seeds, the same SOM tours) 4 per
+#: goal gave tours 0.1-0.25 % longer than the geodesic mode's 10 per goal, in 1.7-1.9 s
+#: instead of 3.4-5.3 s (without the SOM; 10 per goal: -0.07..+0.16 %; 2 per goal: +0.4-0.5 %).
+SPARSE_KICKS_PER_GOAL = 4
+#: Bounds of the automatic budget.
+AUTO_MIN_KICKS, AUTO_MAX_KICKS = 100, 50000
+
+
+def _auto_kicks(n: int, refine: str) -> int:
+    per_goal = SPARSE_KICKS_PER_GOAL if refine == 'sparse' else GEODESIC_KICKS_PER_GOAL
+    return int(min(AUTO_MAX_KICKS, max(AUTO_MIN_KICKS, per_goal * n)))
 
 
 def _mean_stress(embeddings, pmap: PolygonMap) -> float:
