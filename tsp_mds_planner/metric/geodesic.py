@@ -237,13 +237,15 @@ def _decided_blocked(i, j, a, b, dx, dy, ci, cj):
     return a.on_reflex[i] >= 0 and tangent_at(ci, -dx, -dy)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline='always')
 def pair_distance(i, j, a, b, grid):
     """Geodesic distance from point i of set ``a`` to point j of set ``b``.
 
     ``a``, ``b`` are :class:`PointArrays`; ``grid`` the map's :class:`EdgeGrid`. The result
     is the direct length when the straight segment is free and shorter, else the bent
-    distance through the reflex vertices j sees (inf if there is none).
+    distance through the reflex vertices j sees (inf if there is none). Inlined into its
+    callers: as a call, passing the two point sets and the grid (a dozen arrays) cost more
+    than the pair itself on the sparse metric's evaluations (about 10 % of its kicks).
     """
     best = _bent_distance(a.dist_to_reflex[i], j, b)
     px, py = a.xy[i, 0], a.xy[i, 1]

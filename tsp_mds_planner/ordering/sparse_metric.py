@@ -164,7 +164,8 @@ def sparse_distance(a, b, dist):
 def _evaluate(lo, hi, row, key, slot, sm):
     """Exact distance of cities lo < hi, stored at ``slot`` of ``row`` under ``key``."""
     # The upper-triangle pair, as the full matrix computes it: the same value in both modes.
-    d = pair_distance(lo, hi, sm.points, sm.points, sm.grid)
+    points = sm.points  # one reference to the point arrays, not one per argument
+    d = pair_distance(lo, hi, points, points, sm.grid)
     table = sm.table
     sm.counts[0] += 1
     if table[row, slot, 0] >= 0:
