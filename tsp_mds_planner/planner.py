@@ -543,8 +543,9 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
 GEODESIC_KICKS_PER_GOAL = 10
 #: ... and of the sparse mode, whose kicks cost more (its distances are memo lookups and,
 #: for new pairs, evaluations). On h2 with 5000 goals (3 seeds, the same SOM tours) 4 per
-#: goal gave tours 0.12-0.23 % longer than the geodesic mode's 10 per goal, its refinement
-#: 1.1-1.3 s instead of 2.7-3.2 s (10 per goal: -0.07..+0.16 %; 2 per goal: +0.4-0.5 %).
+#: goal gave tours 0.12-0.23 % longer than the geodesic mode's 10 per goal, the sparse
+#: refinement taking 1.1-1.3 s instead of 2.7-3.2 s with 10 per goal (whose tours were
+#: -0.07..+0.16 % off the geodesic mode's; 2 per goal: +0.4-0.5 %).
 SPARSE_KICKS_PER_GOAL = 4
 #: Bounds of the automatic budget.
 AUTO_MIN_KICKS, AUTO_MAX_KICKS = 100, 50000
