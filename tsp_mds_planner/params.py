@@ -273,8 +273,7 @@ class SolverParams(ParamSet):
         10, 'Candidate neighbours per goal of the local searches.', low=2, high=50)
     refine_kicks: int = param(
         -1, 'Perturbation rounds of the iterated local search on exact geodesics (geodesic and '
-        'sparse); -1 automatic (10 per goal for geodesic, 4 for sparse, at most 50000), 0 '
-        'plain local search.',
+        'sparse); -1 automatic (10 per goal, at most 50000), 0 plain local search.',
         low=-1, high=1_000_000)
     refine_time_limit: float = param(
         0.0, 'Wall-time budget (s) of the refinement step, counted from its start (goal '

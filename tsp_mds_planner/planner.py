@@ -337,7 +337,7 @@ class TourPlanner:
         t0 = time.perf_counter()
         goal_dist = ps = None
         k = params.geodesic_neighbours
-        kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n, refine)
+        kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
         # refine_time_limit counts from here, the goal distances included.
         deadline = t0 + params.refine_time_limit if params.refine_time_limit > 0 else None
         if len(cities) <= 3:
@@ -539,21 +539,18 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
                               f'max_map_vertices={params.max_map_vertices}')
 
 
-#: Kicks per goal of the automatic budget (``refine_kicks: -1``) of the geodesic mode.
-GEODESIC_KICKS_PER_GOAL = 10
-#: ... and of the sparse mode, whose kicks cost more (its distances are memo lookups and,
-#: for new pairs, evaluations). On h2 with 5000 goals (3 seeds, the same SOM tours) 4 per
-#: goal gave tours 0.12-0.23 % longer than the geodesic mode's 10 per goal, the sparse
-#: refinement taking 1.1-1.3 s instead of 2.7-3.2 s with 10 per goal (whose tours were
-#: -0.07..+0.16 % off the geodesic mode's; 2 per goal: +0.4-0.5 %).
-SPARSE_KICKS_PER_GOAL = 4
+#: Kicks per goal of the automatic budget (``refine_kicks: -1``), the same in the geodesic and
+#: the sparse mode. (4 per goal in the sparse mode, measured on h2 with 5000 goals, gave tours
+#: 0.12-0.23 % longer than the geodesic mode's in about a third of its refinement time; the
+#: modes keep one budget so that switching between them at SPARSE_ABOVE_GOALS changes how
+#: distances are found, not how hard the search works.)
+KICKS_PER_GOAL = 10
 #: Bounds of the automatic budget.
 AUTO_MIN_KICKS, AUTO_MAX_KICKS = 100, 50000
 
 
-def _auto_kicks(n: int, refine: str) -> int:
-    per_goal = SPARSE_KICKS_PER_GOAL if refine == 'sparse' else GEODESIC_KICKS_PER_GOAL
-    return int(min(AUTO_MAX_KICKS, max(AUTO_MIN_KICKS, per_goal * n)))
+def _auto_kicks(n: int) -> int:
+    return int(min(AUTO_MAX_KICKS, max(AUTO_MIN_KICKS, KICKS_PER_GOAL * n)))
 
 
 def _mean_stress(embeddings, pmap: PolygonMap) -> float:
