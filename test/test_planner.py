@@ -149,3 +149,24 @@ def test_min_component_area_drops_small_free_components():
     assert len(only.map.components) == 1
     with pytest.raises(InvalidParameterError, match='min_component_area'):
         TourPlanner.precompute(both.map, MapParams(min_component_area=41.0))
+
+
+@pytest.mark.parametrize('refine', ['geodesic', 'sparse'])
+def test_goal_distances_report_progress_and_can_be_cancelled(planner, refine):
+    """The goal distances report 'refining' progress below the kicks' share, and a
+    cancellation there ends the plan with PlanCancelled before any kick."""
+    from tsp_mds_planner.errors import PlanCancelled
+    from tsp_mds_planner.planner import DISTANCES_PROGRESS_SHARE
+    seen = []
+
+    def progress(step, fraction, best):
+        seen.append((step, fraction))
+
+    def cancelled():
+        return any(s == 'refining' and 0 < f <= DISTANCES_PROGRESS_SHARE for s, f in seen)
+    goals = random_free_points(planner.map, 300, 4)
+    with pytest.raises(PlanCancelled):
+        planner.plan(goals, SolverParams(refine=refine, refine_kicks=10**6),
+                     progress=progress, cancelled=cancelled)
+    refining = [f for s, f in seen if s == 'refining']
+    assert max(refining) <= DISTANCES_PROGRESS_SHARE, refining

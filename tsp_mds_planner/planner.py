@@ -36,6 +36,9 @@ STAGES = ('visibility graph', 'shortest paths', 'CDT', 'vertex distances', 'MDS'
 #: Planning steps in order, as reported to ``plan``'s ``progress`` callback.
 PLAN_STEPS = ('ordering', 'refining', 'evaluating')
 
+#: Share of the ``refining`` step's progress given to the goal distances (the point set and,
+#: in the geodesic mode, the goal matrix); the kicks get the rest.
+DISTANCES_PROGRESS_SHARE = 0.3
 #: ``progress(step, fraction, best_length)`` of :meth:`TourPlanner.plan`.
 PlanProgress = Callable[[str, float, float], None]
 
@@ -340,19 +343,27 @@ class TourPlanner:
         kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
         # refine_time_limit counts from here, the goal distances included.
         deadline = t0 + params.refine_time_limit if params.refine_time_limit > 0 else None
+
+        # 'refining' progress: the goal distances first, then the kicks.
+        def distances_progress(f: float) -> None:
+            report('refining', DISTANCES_PROGRESS_SHARE * f)
+
+        def search_progress(f: float, best: float) -> None:
+            report('refining', DISTANCES_PROGRESS_SHARE + (1 - DISTANCES_PROGRESS_SHARE) * f,
+                   best)
         if len(cities) <= 3:
             pass
         elif refine == 'sparse':
             # No n x n matrix: exact geodesics of the pairs the search asks for, memoized.
             t1 = time.perf_counter()
-            ps = self._point_set(cities, cancelled)
+            ps = self._point_set(cities, cancelled, distances_progress)
             sm = sparse_metric(self.metric, ps, first=first, last=last, end_mode=end_mode,
                                neighbours=k)
             neighbours = sparse_neighbours(sm, lifted, k, cancelled=cancelled)
             timings['goal_distances'] = time.perf_counter() - t1
             order = _search(order, neighbours, sm, last, end_mode, kicks=kicks,
                             seed=params.seed, deadline=deadline, cancelled=cancelled,
-                            progress=lambda f, best: report('refining', f, best))
+                            progress=search_progress)
         elif refine != 'none':
             emb_dist = cdist(lifted, lifted)
             order = _improve(order, emb_dist, first, last, end_mode, k, seed=params.seed,
@@ -362,12 +373,18 @@ class TourPlanner:
                 # The exact goal matrix is cheaper than evaluating pairs lazily in the search
                 # (see local_search); it also gives exact candidate neighbours.
                 t1 = time.perf_counter()
-                ps = self.metric.point_set(cities)
-                goal_dist = self.metric.distance_matrix(ps)
+                ps = self._point_set(cities, cancelled,
+                                     lambda f: distances_progress(0.5 * f))
+                try:
+                    goal_dist = self.metric.distance_matrix(
+                        ps, cancelled=cancelled,
+                        progress=lambda f: distances_progress(0.5 + 0.5 * f))
+                except PrecomputeCancelled:
+                    raise PlanCancelled('refinement cancelled') from None
                 timings['goal_distances'] = time.perf_counter() - t1
                 order = _improve(order, goal_dist, first, last, end_mode, k, kicks=kicks,
                                  seed=params.seed, deadline=deadline, cancelled=cancelled,
-                                 progress=lambda f, best: report('refining', f, best))
+                                 progress=search_progress)
         timings['refinement'] = time.perf_counter() - t0 - timings.get('goal_distances', 0.0)
 
         t0 = time.perf_counter()
@@ -392,10 +409,11 @@ class TourPlanner:
                     end=None if end is None else cities[last].copy(),
                     refine=refine if len(cities) > 3 else 'none')
 
-    def _point_set(self, points: np.ndarray, cancelled: Callable[[], bool] | None):
+    def _point_set(self, points: np.ndarray, cancelled: Callable[[], bool] | None,
+                   progress: Callable[[float], None] | None = None):
         """``metric.point_set`` of the points, raising PlanCancelled when cancelled."""
         try:
-            return self.metric.point_set(points, cancelled=cancelled)
+            return self.metric.point_set(points, cancelled=cancelled, progress=progress)
         except PrecomputeCancelled:
             raise PlanCancelled('refinement cancelled') from None
 
