@@ -244,11 +244,13 @@ def test_twenty_concurrent_calls_are_all_answered(ready):
 def test_action_cancel_during_a_long_refinement(ready):
     """A goal cancelled while refining returns CANCELED promptly (generous bound here; the
     README gives the measured latency)."""
-    goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 1500, seed=1)
+    # 3000 goals: the sparse refinement, 30,000 kicks (seconds), cancelled early in them.
+    goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 3000, seed=1)
     feedback = []
     future = ready.planner.plan_async(goals, feedback=feedback.append)
-    wait_for(lambda: any(f.state == 'refining' and f.progress > 0 for f in feedback),
-             FIRST_DEADLINE, 'refining feedback')
+    # Cancel once the kicks run (the goal distances report progress with no length yet).
+    wait_for(lambda: any(f.state == 'refining' and math.isfinite(f.best_length)
+                         for f in feedback), FIRST_DEADLINE, 'refining feedback')
     t0 = time.monotonic()
     ready.planner.cancel()
     wait_for(future.done, DEADLINE, 'the cancelled result')
@@ -256,7 +258,6 @@ def test_action_cancel_during_a_long_refinement(ready):
     result = future.result()
     assert result.error_code == Response.CANCELED
     assert latency < 5.0
-    assert any(math.isfinite(f.best_length) for f in feedback if f.state == 'refining')
     # The node serves the next request normally.
     assert ready.call(_request(GOALS)).error_code == Response.NONE
 
