@@ -185,7 +185,9 @@ def _sparse_city_distance(a, b, dist):
 def sparse_lower_bound(a, b, dist):
     """A lower bound of :func:`sparse_distance`: the straight line (times
     :data:`LOWER_BOUND_FACTOR`), with the dummy city's rule; no lookup, no evaluation. The
-    implementation of :func:`~.local_search.city_lower_bound` for a :class:`SparseMetric`."""
+    implementation of :func:`~.local_search.city_lower_bound` for a :class:`SparseMetric`.
+    The dummy city's rule is repeated from :func:`sparse_distance` on purpose: a shared helper
+    is one more call level, which costs a reference count on the metric per lookup."""
     if a == b:
         return 0.0
     end = dist.end
