@@ -217,7 +217,10 @@ class TspMdsPlannerNode(Node):
             self._service.status(), self.get_fully_qualified_name(),
             self._node_params.map_topic_type)])
         msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        try:
+            self._diag_pub.publish(msg)
+        except Exception:  # noqa: B902 - a status trigger can race the context's shutdown
+            self._report_publish_error('diagnostics')
 
     def destroy_node(self) -> None:
         """Stop the service (a running precompute or plan is cancelled), then the node."""
