@@ -190,6 +190,24 @@ class PlanResult:
         return self.error_code == ErrorCode.NONE
 
 
+class StepThrottle:
+    """Lets a progress report through on a new step, else at most every ``period`` seconds."""
+
+    def __init__(self, period: float) -> None:
+        """Throttle to one report per ``period`` seconds within a step."""
+        self.period = period
+        self._step = None
+        self._time = -math.inf
+
+    def due(self, step: str) -> bool:
+        """True if a report of ``step`` should go out now (and count it as sent)."""
+        now = time.monotonic()
+        if step == self._step and now - self._time < self.period:
+            return False
+        self._step, self._time = step, now
+        return True
+
+
 class RequestHandle:
     """A submitted request: cancel it, wait for its result, or get called when it is done."""
 
@@ -689,13 +707,11 @@ class PlannerService:
     def _plan_progress(self, handle: RequestHandle) -> PlanProgress:
         """The request's progress callback, also shown in the status (at most every
         :data:`STATUS_PROGRESS_PERIOD` s, or on a new step)."""
-        last = {'step': '', 'time': 0.0}
+        throttle = StepThrottle(STATUS_PROGRESS_PERIOD)
         label = _tag_text(handle) or 'request'
 
         def progress(step: str, fraction: float, best: float) -> None:
-            now = time.monotonic()
-            if step != last['step'] or now - last['time'] >= STATUS_PROGRESS_PERIOD:
-                last.update(step=step, time=now)
+            if throttle.due(step):
                 with self._lock:
                     self._status = replace(
                         self._status, planning=f'{label}: {step} {100 * fraction:.0f} %',

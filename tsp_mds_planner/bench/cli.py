@@ -54,7 +54,7 @@ import json
 from pathlib import Path
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from ..tools.cli import CliArgumentParser
 from .plots import (plot_ablation_init, plot_precompute_memory, plot_scaling, plot_tours,
@@ -290,14 +290,10 @@ def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocatio
     result = run_ablation_init(maps, sizes, seeds, opts, locations, refine=args.init_refine)
     result.command = command
     result.total_seconds = time.perf_counter() - t0
-    data = result.to_dict()
     name = 'ablation_init' if args.init_refine == 'geodesic' else 'ablation_init_sparse'
-    write_json(out / f'{name}.json', data)
-    (out / f'{name}.md').write_text(ablation_init_markdown(result), encoding='utf-8')
-    if opts.plots:
-        plot_ablation_init(result, out, name=f'{name}.png')
-    progress(f'wrote {out / f"{name}.md"} ({result.total_seconds:.0f} s in all)')
-    return data
+    return _write_study(out, name, result, ablation_init_markdown(result),
+                        (lambda: plot_ablation_init(result, out, name=f'{name}.png'))
+                        if opts.plots else None)
 
 
 def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
@@ -334,12 +330,22 @@ def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, ou
     out.mkdir(parents=True, exist_ok=True)
     result = run_large_n(settings, progress=progress)
     result.command = command
+    return _write_study(out, 'large_n', result, large_n_markdown(result),
+                        (lambda: plot_goal_scaling(result.scaling, out,
+                                                   memory_budget_mb=TARGET_PEAK_MB))
+                        if opts.plots else None)
+
+
+def _write_study(out: Path, name: str, result: Any, text: str,
+                 plot: Callable[[], Any] | None) -> dict[str, Any]:
+    """Write a study's ``<name>.json`` (``result.to_dict()``), ``<name>.md`` (``text``) and
+    its plot (``plot()``, if given) into ``out``; return the JSON object."""
     data = result.to_dict()
-    write_json(out / 'large_n.json', data)
-    (out / 'large_n.md').write_text(large_n_markdown(result), encoding='utf-8')
-    if opts.plots:
-        plot_goal_scaling(result.scaling, out, memory_budget_mb=TARGET_PEAK_MB)
-    progress(f'wrote {out / "large_n.md"} ({result.total_seconds:.0f} s in all)')
+    write_json(out / f'{name}.json', data)
+    (out / f'{name}.md').write_text(text, encoding='utf-8')
+    if plot is not None:
+        plot()
+    progress(f'wrote {out / f"{name}.md"} ({result.total_seconds:.0f} s in all)')
     return data
 
 

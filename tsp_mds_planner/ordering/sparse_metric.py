@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from ..chunked import run_chunked
 from ..errors import PlanCancelled, PrecomputeCancelled
-from ..metric.geodesic import GeodesicMetric, pair_distance, PointArrays, PointSet
+from ..metric.geodesic import GeodesicMetric, pair_distance, PointSet
 from .local_search import city_distance, city_lower_bound
 
 #: End rules of :class:`SparseMetric` (``end`` field): no dummy city, an open end, a fixed end.

@@ -30,7 +30,8 @@ from rclpy.task import Future
 from .messages import (make_header, polyline_to_path, pose_array_to_xy, pose_to_xy,
                        poses_to_path, SERVICE_QOS, tour_poses)
 from ..params import REFINE_MODES
-from ..service import ErrorCode, Overflow, PlannerService, PlanRequest, PlanResult
+from ..service import (ErrorCode, Overflow, PlannerService, PlanRequest, PlanResult,
+                       StepThrottle)
 
 try:
     from tsp_mds_planner_interfaces.action import PlanTour as PlanTourAction
@@ -179,13 +180,11 @@ class PlanTourServer:
         goal = goal_handle.request
         key = bytes(goal_handle.goal_id.uuid)
         future, on_done = self._future()
-        last = {'state': '', 'time': 0.0}
+        throttle = StepThrottle(FEEDBACK_PERIOD)
 
         def progress(state: str, fraction: float, best: float) -> None:
-            now = time.monotonic()
-            if state == last['state'] and now - last['time'] < FEEDBACK_PERIOD:
+            if not throttle.due(state):
                 return
-            last.update(state=state, time=now)
             feedback = PlanTourAction.Feedback(state=state, progress=float(fraction),
                                                best_length=float(best))
             try:
