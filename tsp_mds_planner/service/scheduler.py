@@ -1,21 +1,22 @@
-"""The ROS-free scheduler: maps in, requests in, results out, one worker thread.
+"""PlannerService: maps in, requests in, results out, one worker thread and a watchdog.
 
 :class:`PlannerService` owns everything between a map message and a published tour that is
-not message conversion:
+not message conversion or map preparation (:mod:`.maps`):
 
-- **Maps.** :meth:`PlannerService.submit_map` takes a :class:`PolygonSource` or a
-  :class:`GridSource`. The worker validates it (a grid is converted first), loads its
-  precompute from the cache or computes it, and puts it in service. A newer map supersedes one
-  in precompute (the running precompute is cancelled, its result is never used). A map that
-  fails validation is reported and the previous map stays in service; the map in service is
-  always a validated one, and a change of the map or grid parameters re-applies to it (or to the
-  newer map in precompute) so the map in service converges to the current parameters.
-- **Requests.** :meth:`PlannerService.submit` queues a :class:`PlanRequest` and returns a
-  :class:`RequestHandle` (cancel, progress, result). Requests are answered in arrival order by
-  the worker once a map is ready; while none is (no map yet, or a precompute running) at most
-  ``max_pending_requests`` wait: a full queue drops the oldest droppable request or refuses
-  the new one with :attr:`ErrorCode.BUSY`, as the request asks. A request may bound its wait
-  for a ready map (``map_timeout``), and may ask to be re-planned when a new map becomes ready.
+- **Maps.** :meth:`PlannerService.submit_map` takes a :class:`~.maps.PolygonSource` or a
+  :class:`~.maps.GridSource`. The worker prepares it (:func:`~.maps.prepare_map`) and puts it
+  in service. A newer map supersedes one in precompute (the running precompute is cancelled,
+  its result is never used). A map that fails validation is reported and the previous map
+  stays in service; the map in service is always a validated one, and a change of the map or
+  grid parameters re-applies to it (or to the newer map in precompute) so the map in service
+  converges to the current parameters.
+- **Requests.** :meth:`PlannerService.submit` queues a :class:`~.requests.PlanRequest` and
+  returns a :class:`~.requests.RequestHandle` (cancel, progress, result). Requests are answered
+  in arrival order by the worker once a map is ready; while none is (no map yet, or a
+  precompute running) at most ``max_pending_requests`` wait: a full queue drops the oldest
+  droppable request or refuses the new one with :attr:`~.requests.ErrorCode.BUSY`, as the
+  request asks. A request may bound its wait for a ready map (``map_timeout``), and may ask to
+  be re-planned when a new map becomes ready.
 - **Status.** :meth:`PlannerService.status` returns a :class:`PlannerStatus` snapshot;
   ``on_status`` is called after every change.
 
@@ -35,29 +36,20 @@ import math
 import threading
 import time
 import traceback
-from typing import Any, Callable, Mapping
+from typing import Any, Callable
 
-import numpy as np
-
-from .cache import PrecomputeCache
-from .errors import (Cancelled, InvalidGoalsError, PlannerInputError,
-                     PrecomputeCancelled, UnreachableGoalError)
-from .io.occupancy_grid import grid_to_polygons
-from .params import GridParams, MapParams, MAX_QUEUED_REQUESTS, ServiceParams, SolverParams
-from .planner import build_map, PlanProgress, STAGES, Tour, TourPlanner
-from .geometry.polygon_map import PolygonMap
+from ..errors import (Cancelled, InvalidGoalsError, PlannerInputError,
+                      PrecomputeCancelled, UnreachableGoalError)
+from ..params import GridParams, MapParams, MAX_QUEUED_REQUESTS, ServiceParams, SolverParams
+from ..planner import PlanProgress, STAGES, TourPlanner
+from .maps import EventSink, GridSource, MapJob, MapSource, Precompute, prepare_map
+from .requests import (ErrorCode, Overflow, PlanRequest, PlanResult, RequestHandle,
+                       StepThrottle)
 
 _LOG = logging.getLogger(__name__)
 
-#: One precompute at a time per process (several services may share one, as in the tests): the
-#: CPU goes to one map at a time.
-_PRECOMPUTE_LOCK = threading.Lock()
-#: Seconds between cancellation polls while waiting for :data:`_PRECOMPUTE_LOCK`.
-_LOCK_POLL_SECONDS = 0.05
 #: Seconds between two status updates of a running plan's progress within one step.
 STATUS_PROGRESS_PERIOD = 0.5
-#: Name of the grid-conversion stage, before :data:`~tsp_mds_planner.planner.STAGES`.
-GRID_STAGE = 'occupancy grid'
 
 
 class MapState(enum.Enum):
@@ -67,188 +59,6 @@ class MapState(enum.Enum):
     PRECOMPUTING = 'precomputing'  # being validated, converted or precomputed
     READY = 'ready'                # in service
     INVALID = 'invalid'            # rejected (an older map may still be in service)
-
-
-class ErrorCode(enum.IntEnum):
-    """Outcome of a request (the values of the ``PlanTour`` interface's constants)."""
-
-    NONE = 0
-    NO_MAP = 1         # no map was received before the request's map timeout
-    INVALID_GOALS = 2  # goals outside the free space, not finite, too many, wrong frame...
-    UNREACHABLE = 3    # goals in another free-space component than the start
-    TIMEOUT = 4        # a map was received but was not ready before the map timeout
-    CANCELED = 5       # cancelled by the caller or by the service's stop
-    BUSY = 6           # the queue was full (refused, or dropped later as the oldest)
-    INTERNAL = 9       # a bug; the message has the exception
-
-
-class Overflow(enum.Enum):
-    """What a request wants when it arrives at a full queue."""
-
-    DROP_OLDEST = 'drop_oldest'  # make room by dropping the oldest such request (topics)
-    REJECT = 'reject'            # be answered BUSY at once (services, actions)
-
-
-@dataclass(frozen=True, eq=False)
-class PolygonSource:
-    """A map as rings: boundary, obstacles and frame ('' = the service's default frame)."""
-
-    boundary: Any
-    obstacles: tuple = ()
-    frame_id: str = ''
-
-
-@dataclass(frozen=True, eq=False)
-class GridSource:
-    """A map as an occupancy grid: (height, width) int8 cells (0..100, -1 unknown; row 0 at
-    the origin), cell size (m), origin ``(x, y, yaw)`` and frame ('' = default frame)."""
-
-    cells: np.ndarray
-    resolution: float
-    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    frame_id: str = ''
-
-
-MapSource = PolygonSource | GridSource
-
-
-@dataclass(frozen=True, eq=False)
-class PlanRequest:
-    """One goal-ordering request.
-
-    Attributes
-    ----------
-    goals:
-        (n, 2) goal positions; goal 0 is the start unless ``start`` is given.
-    start:
-        ``[x, y]`` where the tour begins (not a goal), or None (see ``TourPlanner.plan``).
-    end_mode:
-        ``'closed'`` (back to the start), ``'open'`` (ends at the best last goal) or
-        ``'fixed'`` (ends at ``end``); an invalid one is INVALID_GOALS.
-    end:
-        ``[x, y]`` where a ``'fixed'`` tour ends, or None.
-    tag:
-        Anything the caller wants back with the result (e.g. the request message).
-    solver:
-        Solver parameters of this request; None uses the service's current ones.
-    overrides:
-        ``SolverParams`` fields set for this request on top of ``solver`` (e.g.
-        ``{'refine': 'none', 'unreachable_goals': 'skip'}``); an invalid value is INVALID_GOALS.
-    frame_id:
-        Frame of the goals; '' means the map frame. Another frame is INVALID_GOALS.
-    map_timeout:
-        Seconds the request may wait for a ready map (counting a precompute in progress); None
-        waits as long as it takes.
-    overflow:
-        What to do when the queue is full (:class:`Overflow`).
-    replan:
-        Re-plan this request when a new map becomes ready (if it was the last answered one
-        and the service's ``replan_on_map_change`` is set); its ``on_done`` is called again.
-    on_done:
-        Called with the :class:`PlanResult` (in the worker thread, or in the thread that
-        cancelled or stopped).
-    progress:
-        ``progress(state, fraction, best_length)``: ``waiting for map``, a precompute stage's
-        name, then ``ordering``, ``refining`` and ``evaluating`` (see ``TourPlanner.plan``).
-    """
-
-    goals: Any
-    tag: Any = None
-    solver: SolverParams | None = None
-    frame_id: str = ''
-    map_timeout: float | None = None
-    overflow: Overflow = Overflow.REJECT
-    replan: bool = False
-    on_done: Callable[['PlanResult'], None] | None = None
-    progress: PlanProgress | None = None
-    start: Any = None
-    end_mode: str = 'closed'
-    end: Any = None
-    overrides: Mapping[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True, eq=False)
-class PlanResult:
-    """The answer to a :class:`PlanRequest`.
-
-    ``tour`` is set when ``error_code`` is NONE; ``planner`` is the map it was planned on;
-    ``replanned`` marks the answer of a re-plan on a new map.
-    """
-
-    request: PlanRequest
-    error_code: ErrorCode
-    message: str = ''
-    tour: Tour | None = None
-    planner: TourPlanner | None = None
-    skipped: tuple[int, ...] = ()
-    planning_time: float = 0.0
-    replanned: bool = False
-
-    @property
-    def ok(self) -> bool:
-        """True when the request was planned."""
-        return self.error_code == ErrorCode.NONE
-
-
-class StepThrottle:
-    """Lets a progress report through on a new step, else at most every ``period`` seconds."""
-
-    def __init__(self, period: float) -> None:
-        """Throttle to one report per ``period`` seconds within a step."""
-        self.period = period
-        self._step = None
-        self._time = -math.inf
-
-    def due(self, step: str) -> bool:
-        """True if a report of ``step`` should go out now (and count it as sent)."""
-        now = time.monotonic()
-        if step == self._step and now - self._time < self.period:
-            return False
-        self._step, self._time = step, now
-        return True
-
-
-class RequestHandle:
-    """A submitted request: cancel it, wait for its result, or get called when it is done."""
-
-    def __init__(self, request: PlanRequest, deadline: float | None) -> None:
-        """Create the handle of ``request``; ``deadline`` bounds its wait for a ready map."""
-        self.request = request
-        self.deadline = deadline
-        self._done = threading.Event()
-        self._result: PlanResult | None = None
-        self._cancel_requested = False
-        self._cancel: Callable[['RequestHandle'], None] | None = None
-
-    def cancel(self) -> None:
-        """Cancel the request: a queued one is answered CANCELED at once, a running one as
-        soon as its planning notices (within a fraction of a second)."""
-        self._cancel_requested = True
-        if self._cancel is not None:
-            self._cancel(self)
-
-    @property
-    def cancel_requested(self) -> bool:
-        """True once :meth:`cancel` was called."""
-        return self._cancel_requested
-
-    def done(self) -> bool:
-        """True when the result is there."""
-        return self._done.is_set()
-
-    def result(self, timeout: float | None = None) -> PlanResult | None:
-        """Wait up to ``timeout`` seconds (None: forever) and return the result (None if not
-        done yet)."""
-        self._done.wait(timeout)
-        return self._result
-
-    def _resolve(self, result: PlanResult) -> bool:
-        # Called under the service lock: only the first result counts.
-        if self._result is not None:
-            return False
-        self._result = result
-        self._done.set()
-        return True
 
 
 @dataclass(frozen=True)
@@ -287,18 +97,6 @@ class PlannerStatus:
     def healthy(self) -> bool:
         """False when the newest map or the last request was rejected."""
         return self.map_state != MapState.INVALID and self.last_request in ('none', 'ok')
-
-
-@dataclass(frozen=True)
-class _MapJob:
-    generation: int
-    source: MapSource
-    map_params: MapParams
-    grid_params: GridParams
-
-
-EventSink = Callable[[str, str], None]
-Precompute = Callable[..., TourPlanner]
 
 
 def _log_event(level: str, message: str) -> None:
@@ -350,11 +148,11 @@ class PlannerService:
         self._wake = threading.Condition(self._lock)
         self._stop = False
         self._generation = 0               # of the newest submitted map
-        self._job: _MapJob | None = None   # the newest map, not started yet
+        self._job: MapJob | None = None   # the newest map, not started yet
         self._running: int | None = None   # generation of the precompute in progress
         self._latest_source: MapSource | None = None
         self._planner: TourPlanner | None = None
-        self._served: _MapJob | None = None  # how the map in service was built
+        self._served: MapJob | None = None  # how the map in service was built
         self._queue: collections.deque[RequestHandle] = collections.deque()
         self._current: RequestHandle | None = None
         self._replan: PlanRequest | None = None
@@ -488,10 +286,9 @@ class PlannerService:
 
     def _submit_locked(self, source: MapSource) -> None:
         self._generation += 1
-        self._job = _MapJob(self._generation, source, self._map_params, self._grid_params)
-        first = GRID_STAGE if isinstance(source, GridSource) else STAGES[0]
-        self._status = replace(self._status, map_state=MapState.PRECOMPUTING, stage=first,
-                               map_error='')
+        self._job = MapJob(self._generation, source, self._map_params, self._grid_params)
+        self._status = replace(self._status, map_state=MapState.PRECOMPUTING,
+                               stage=self._job.first_stage, map_error='')
         self._wake.notify_all()
 
     def _source_to_rebuild(self, map_change: bool, grid_change: bool) -> MapSource | None:
@@ -510,30 +307,8 @@ class PlannerService:
     def _stale(self, generation: int) -> bool:
         return self._stop or generation != self._generation
 
-    def _build_map(self, job: _MapJob, cancelled: Callable[[], bool]) -> PolygonMap:
-        source = job.source
-        frame = source.frame_id or self._default_frame
-        if isinstance(source, PolygonSource):
-            return build_map(source.boundary, source.obstacles, job.map_params, frame_id=frame,
-                             cancelled=cancelled)
-        t0 = time.perf_counter()
-        polygons = grid_to_polygons(source.cells, source.resolution, source.origin,
-                                    **job.grid_params.as_dict(),
-                                    max_map_vertices=job.map_params.max_map_vertices,
-                                    cancelled=cancelled)
-        pmap = build_map(polygons.boundary, polygons.obstacles, job.map_params, frame_id=frame,
-                         cancelled=cancelled)
-        height, width = source.cells.shape
-        summary = (f'occupancy grid {width}x{height} at {source.resolution:g} m converted in '
-                   f'{time.perf_counter() - t0:.3f} s: {polygons.summary()}')
-        with self._lock:
-            if not self._stale(job.generation):
-                self._status = replace(self._status, grid_summary=summary)
-        self._event('info', summary)
-        return pmap
-
-    def _run_precompute(self, job: _MapJob) -> None:
-        """Validate, convert, load or precompute a map and put it in service."""
+    def _run_precompute(self, job: MapJob) -> None:
+        """Prepare a map (:func:`~.maps.prepare_map`) and put it in service."""
         def cancelled() -> bool:
             return self._stale(job.generation)
 
@@ -545,22 +320,20 @@ class PlannerService:
             following = STAGES[i + 1] if 0 <= i < len(STAGES) - 1 else ''
             self._set_stage(job.generation, following)
 
+        def grid_summary(summary: str) -> None:
+            with self._lock:
+                if not self._stale(job.generation):
+                    self._status = replace(self._status, grid_summary=summary)
+
         failure, planner, cache_state = None, None, 'disabled'
         try:
-            while not _PRECOMPUTE_LOCK.acquire(timeout=_LOCK_POLL_SECONDS):
-                if cancelled():
-                    raise PrecomputeCancelled('superseded before it started')
-            try:
-                if cancelled():
-                    raise PrecomputeCancelled('superseded before it started')
-                pmap = self._build_map(job, cancelled)
-                self._set_stage(job.generation, STAGES[0])
-                self._event('info', f'map: {pmap.num_vertices} free-space vertices, '
-                                    f'{pmap.num_obstacles} obstacles, frame "{pmap.frame_id}": '
-                                    f'precomputing')
-                planner, cache_state = self._load_or_precompute(pmap, job, progress, cancelled)
-            finally:
-                _PRECOMPUTE_LOCK.release()
+            prepared = prepare_map(
+                job, default_frame=self._default_frame,
+                cache_dir=self._service_params.cache_dir, precompute=self._precompute_fn,
+                event=self._event, progress=progress,
+                on_stage=lambda stage: self._set_stage(job.generation, stage),
+                on_grid_summary=grid_summary, cancelled=cancelled)
+            planner, cache_state = prepared.planner, prepared.cache_state
         except PrecomputeCancelled as err:
             self._event('info', f'precompute of a superseded map abandoned ({err})')
             return
@@ -609,25 +382,7 @@ class PlannerService:
             if replan is not None:
                 self._run_request(RequestHandle(replan, None), replanned=True)
 
-    def _load_or_precompute(self, pmap: PolygonMap, job: _MapJob, progress,
-                            cancelled) -> tuple[TourPlanner, str]:
-        cache_dir = self._service_params.cache_dir
-        cache = (PrecomputeCache(cache_dir, warn=lambda msg: self._event('warning', msg))
-                 if cache_dir else None)
-        planner = cache.load(pmap, job.map_params) if cache is not None else None
-        if planner is not None:
-            path = cache.path(pmap, job.map_params)
-            self._event('info', f'precompute loaded from the cache {path} in '
-                                f'{planner.precompute_seconds:.3f} s')
-            return planner, f'loaded {path.name}'
-        planner = self._precompute_fn(pmap, job.map_params, progress=progress,
-                                      cancelled=cancelled)
-        if cache is None:
-            return planner, 'disabled'
-        saved = cache.save(planner)
-        return planner, f'saved {saved.name}' if saved else 'write failed'
-
-    def _install(self, planner: TourPlanner, job: _MapJob, cache_state: str) -> None:
+    def _install(self, planner: TourPlanner, job: MapJob, cache_state: str) -> None:
         pmap = planner.map
         self._planner = planner
         self._served = job
