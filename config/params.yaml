@@ -37,9 +37,12 @@
     refine_time_limit: 0.0     # s; > 0 stops the kicks then (faster, not reproducible); 0 none
     # --- node behaviour ----------------------------------------------------------------------
     return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
-    map_wait_timeout: 30.0     # s a plan_tour call/goal with timeout 0 waits for a ready map
+    map_update_policy: serve_current  # serve_current (plan at once on the map in service) |
+                               # wait_for_newest (wait for the newest map received before)
+    map_wait_timeout: 30.0     # s a plan_tour call/goal with timeout 0 may wait for a map
+    result_timeout: 10.0       # s the action keeps a finished goal's result; read-only
     max_pending_requests: 16   # requests waiting for a map; overflow drops the oldest
-    replan_on_map_change: true # re-plan the last answered request when a new map is ready
+    replan_on_map_change: true # re-plan the last topic request when a new map is in service
     # --- robot-stack integration (see README "Using it with Nav2/map_server") ----------------
     map_topic_type: polygon    # polygon (PolygonStamped on polygon_map) | occupancy_grid
                                # (OccupancyGrid on map, as map_server publishes it); read-only

@@ -97,9 +97,10 @@ class Probe:
         """The latest diagnostics of the node under test (empty before the first)."""
         return self.statuses[-1] if self.statuses else {}
 
-    def publish_map(self, boundary, obstacles=(), frame_id='map') -> None:
-        """Publish a map (latched) in the package's encoding."""
-        self.map_pub.publish(encode_polygon_map(boundary, obstacles, frame_id))
+    def publish_map(self, boundary, obstacles=(), frame_id='map', stamp_sec=0) -> None:
+        """Publish a map (latched) in the package's encoding, stamped ``stamp_sec``."""
+        self.map_pub.publish(encode_polygon_map(boundary, obstacles, frame_id,
+                                                Time(seconds=stamp_sec).to_msg()))
 
     def request(self, goals, frame_id='map', yaws=None):
         """Publish one request with a fresh unique stamp and return the stamp."""
@@ -459,34 +460,141 @@ def _circle(n: int, cx=10.0, cy=10.0, r=5.0):
     return np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)]).tolist()
 
 
-def test_superseded_precompute_never_leaks(ros, capfd):
-    """A map arriving during a precompute supersedes it: its result is never used."""
+def test_newer_map_waits_for_the_running_precompute(ros, capfd):
+    """A map arriving during a precompute does not abandon it: the slow map goes into service,
+    then the newer one; a request meanwhile is answered at once on the map in service."""
     probe = ros.probe()
     ros.planner()
     # Warm up with a tiny map so the slow map's stages are not JIT time.
     probe.publish_map(SQUARE, OBSTACLES)
     wait_ready(probe)
+    tiny = PolygonMap.from_rings(SQUARE, OBSTACLES)
     big = [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]
     slow = PolygonMap.from_rings(big, [_circle(500)])
     fast_obstacles = [[[16.0, 16.0], [18.0, 16.0], [18.0, 18.0], [16.0, 18.0]]]
     fast = PolygonMap.from_rings(big, fast_obstacles)
-    probe.publish_map(big, [_circle(500)])
+    probe.publish_map(big, [_circle(500)], stamp_sec=2)
     wait_for(lambda: probe.status.get('map state') == 'precomputing MDS', DEADLINE,
              f'the slow map in its MDS stage (last status: {probe.status})')
-    first_seen = len(probe.statuses)
-    probe.publish_map(big, fast_obstacles)
-    # Goal 1 lies inside the slow map's obstacle: only the new map can serve it.
-    stamp = probe.request([[1.0, 1.0], [10.0, 10.0], [19.0, 1.0]])
+    stamp = probe.request([[1.0, 1.0], [9.0, 1.0], [1.0, 9.0], [3.0, 5.0]])  # valid on all
+    probe.publish_map(big, fast_obstacles, stamp_sec=3)
     _, path, _ = wait_answer(probe, stamp, timeout=FIRST_DEADLINE)
-    assert covered(fast, path_to_xy(path))
-    time.sleep(0.3)
-    later = probe.statuses[first_seen:]
-    assert not any(s['map state'] == 'ready' and s['map vertices'] == str(slow.num_vertices)
-                   for s in later), 'the superseded map was put in service'
+    assert covered(tiny, path_to_xy(path))
+    wait_for(lambda: probe.status.get('map stamp') == '3.000000000'
+             and probe.status.get('map state') == 'ready', FIRST_DEADLINE, 'the newest map')
     assert probe.status['map vertices'] == str(fast.num_vertices)
-    assert probe.status['rejected requests'] == '0'
+    assert probe.status['preparations'] == '3' and probe.status['rejected requests'] == '0'
     log = capfd.readouterr().err
-    assert 'superseded map' in log
+    assert f'map ready: {slow.num_vertices} vertices' in log, 'the slow map was abandoned'
+    assert log.index(f'map ready: {slow.num_vertices} vertices') < log.index(
+        f'map ready: {fast.num_vertices} vertices')
+    assert 'superseded' not in log
+
+
+def test_unchanged_map_at_10_hz_is_not_prepared_again(ros):
+    """The same map republished at 10 Hz with new stamps is prepared once; diagnostics count
+    the copies and show the newest stamp and a small map age."""
+    probe = ros.probe()
+    ros.planner()
+    probe.publish_map(SQUARE, OBSTACLES, stamp_sec=100)
+    wait_ready(probe)
+    for k in range(1, 21):
+        time.sleep(0.1)  # paces the publisher at 10 Hz
+        probe.publish_map(SQUARE, OBSTACLES, stamp_sec=100 + k)
+    status = wait_for(lambda: probe.status.get('map stamp') == '120.000000000' and probe.status,
+                      DEADLINE, f'the newest stamp in diagnostics (last: {probe.status})')
+    assert status['preparations'] == '1' and int(status['unchanged maps']) >= 1
+    assert status['map state'] == 'ready' and float(status['map age']) < DEADLINE
+    stamp = probe.request(GOALS)
+    wait_answer(probe, stamp)
+    assert probe.status['preparations'] == '1'
+
+
+def test_changing_map_does_not_starve_requests(ros):
+    """A map that changes at 10 Hz, faster than it can be prepared, never starves requests:
+    every request is answered with a tour, and the last map ends up in service."""
+    probe = ros.probe()
+    ros.planner()
+    big = [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]
+    probe.publish_map(big, [_circle(300)], stamp_sec=1)
+    wait_ready(probe, FIRST_DEADLINE)
+    wait_matched(probe)
+    goals = [[1.0, 1.0], [19.0, 1.0], [19.0, 19.0], [1.0, 19.0], [10.0, 19.0]]
+    stamps = []
+    for k in range(40):
+        # A blob moving along the bottom edge: every message is a new map.
+        blob = [[[2.0 + 0.3 * k, 2.0], [2.5 + 0.3 * k, 2.0], [2.5 + 0.3 * k, 2.5],
+                 [2.0 + 0.3 * k, 2.5]]]
+        probe.publish_map(big, [_circle(300)] + blob, stamp_sec=2 + k)
+        if k % 4 == 0:
+            stamps.append(probe.request(goals))
+        time.sleep(0.1)  # paces the publisher at 10 Hz
+    for stamp in stamps:
+        wait_answer(probe, stamp)
+    wait_for(lambda: probe.status.get('map stamp') == '41.000000000'
+             and probe.status.get('map state') == 'ready', FIRST_DEADLINE,
+             f'the last map in service (last status: {probe.status})')
+    assert probe.status['rejected requests'] == '0'
+    assert int(probe.status['preparations']) + int(probe.status['coalesced maps']) >= 40
+
+
+def _costmap_msg(shift: int):
+    """A 10 m Nav2-like costmap at 0.05 m: a lethal box (100) with its inscribed ring (99), a
+    decaying inflation (98..1), unknown cells (-1) in a corner, and a lethal blob moved by
+    ``shift`` cells."""
+    from nav_msgs.msg import OccupancyGrid
+
+    n = 200
+    y, x = np.mgrid[0:n, 0:n]
+    lethal = (abs(x - 100) <= 20) & (abs(y - 100) <= 20)
+    lethal |= (abs(x - 40 - shift) <= 3) & (abs(y - 160) <= 3)
+    lethal[0, :] = lethal[-1, :] = lethal[:, 0] = lethal[:, -1] = True
+    from scipy.ndimage import distance_transform_edt
+    d = distance_transform_edt(~lethal) * 0.05
+    inscribed, inflation = 0.2, 0.6
+    cost = np.where(d <= 0.0, 100, np.where(d <= inscribed, 99, np.where(
+        d <= inflation, np.round(98 * np.exp(-4.0 * (d - inscribed))), 0))).astype(np.int8)
+    cost[:20, :20] = -1
+    msg = OccupancyGrid()
+    msg.header.frame_id = 'map'
+    msg.header.stamp.sec = 1000 + shift
+    msg.info.resolution = 0.05
+    msg.info.width = msg.info.height = n
+    msg.info.origin.orientation.w = 1.0
+    msg.data = cost.ravel().tobytes()
+    return msg, cost
+
+
+def test_costmap_republished_at_2_hz_serves_requests(ros):
+    """A Nav2-like costmap on map at 2 Hz, with the README's settings (free_threshold 98:
+    inscribed, lethal and unknown cells are the obstacles; robot_radius = simplify_tolerance,
+    no second inflation), answers every request with tours that keep out of those cells."""
+    from nav_msgs.msg import OccupancyGrid
+
+    from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
+
+    probe = ros.probe()
+    grid_pub = probe.node.create_publisher(OccupancyGrid, 'map', MAP_QOS)
+    ros.planner(map_topic_type='occupancy_grid', free_threshold=98, robot_radius=0.05)
+    grid_pub.publish(_costmap_msg(0)[0])
+    wait_ready(probe, FIRST_DEADLINE)
+    wait_matched(probe)
+    goals = [[1.0, 1.5], [8.5, 1.0], [8.5, 8.5], [1.5, 8.5], [5.0, 2.0], [2.0, 5.0]]
+    stamps = []
+    for k in range(8):
+        grid_pub.publish(_costmap_msg(k % 3)[0])  # a moving blob; every third is a copy
+        stamps.append(probe.request(goals))
+        time.sleep(0.5)  # paces the costmap at 2 Hz
+    # The free cells exactly (no simplification) of each blob position: the tour was planned
+    # on one of them, whichever was in service when the request arrived.
+    exact = [PolygonMap.from_rings(g.boundary, g.obstacles) for g in (
+        grid_to_polygons(_costmap_msg(shift)[1], 0.05, free_threshold=98,
+                         simplify_tolerance=0.0) for shift in range(3))]
+    for stamp in stamps:
+        _, path, order = wait_answer(probe, stamp)
+        assert sorted(order) == list(range(len(goals)))
+        assert any(covered(m, path_to_xy(path)) for m in exact), 'the tour crosses obstacles'
+    assert int(probe.status['unchanged maps']) >= 1
 
 
 def test_parameters_are_validated_and_applied(ros):

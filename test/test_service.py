@@ -1,4 +1,5 @@
-"""PlannerService, the ROS-free scheduler: supersede, queue bounds, replan, timeouts, cancel, stop.
+"""PlannerService, the ROS-free scheduler: the map life cycle, lanes, queue bounds, replan,
+timeouts, cancel, stop.
 
 The precompute is injected: it walks through the real stage names, can be held at any stage by
 an event, polls the service's cancellation while held, and returns a real (tiny) precompute.
@@ -15,7 +16,7 @@ from tsp_mds_planner.errors import PrecomputeCancelled
 from tsp_mds_planner.params import ServiceParams
 from tsp_mds_planner.planner import STAGES
 from tsp_mds_planner.service import (ErrorCode, GridSource, MapState, Overflow, PlannerService,
-                                     PlanRequest, PolygonSource)
+                                     PlanRequest, PolygonSource, SMALL_REQUEST_GOALS)
 
 WAIT = 20.0
 SQUARE = [[0, 0], [10, 0], [10, 10], [0, 10]]
@@ -100,13 +101,23 @@ def make_service():
 
 
 def wait_ready(service, count=1):
-    """Wait until ``count`` maps have been put in service."""
+    """Wait until ``count`` maps have been put in service (the last one still is)."""
     deadline = threading.Event()
     for _ in range(int(WAIT / 0.01)):
-        if len(service.ready) >= count:
+        if len(service.ready) >= count and service.planner is service.ready[-1]:
             return service.ready[-1]
         deadline.wait(0.01)
     raise AssertionError(f'{len(service.ready)} of {count} maps became ready')
+
+
+def wait_for(condition):
+    """Poll ``condition`` (bounded) until it holds."""
+    pause = threading.Event()
+    for _ in range(int(WAIT / 0.01)):
+        if condition():
+            return
+        pause.wait(0.01)
+    raise AssertionError('condition not reached')
 
 
 def request(goals=GOALS, **kwargs):
@@ -114,8 +125,9 @@ def request(goals=GOALS, **kwargs):
 
 
 @pytest.mark.parametrize('stage', STAGES)
-def test_newer_map_supersedes_a_precompute_in_each_stage(make_service, stage):
-    """A map submitted during any stage of the previous one replaces it; the old is never used."""
+def test_newer_map_waits_for_the_running_preparation_in_each_stage(make_service, stage):
+    """A map submitted during any stage of the previous one does not abandon it: the first
+    goes into service, then the newer one."""
     service = make_service()
     gate = service.stepped.hold(stage)
     service.submit_map(PolygonSource(SQUARE, BOX))
@@ -123,29 +135,277 @@ def test_newer_map_supersedes_a_precompute_in_each_stage(make_service, stage):
     assert service.status().map_state == MapState.PRECOMPUTING
     service.submit_map(PolygonSource(SQUARE))  # no obstacle
     gate.set()
+    wait_ready(service, 2)
+    assert [p.map.num_obstacles for p in service.ready] == [1, 0]
+    status = service.status()
+    assert status.map_state == MapState.READY and status.preparations == 2
+    assert status.coalesced_maps == 0
+
+
+@pytest.mark.parametrize('stage', STAGES)
+def test_parameter_change_supersedes_a_preparation_in_each_stage(make_service, stage):
+    """A map parameter change during any stage stops that preparation; its result is never
+    used, and the map is prepared again with the new parameters."""
+    service = make_service()
+    gate = service.stepped.hold(stage)
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    assert service.stepped.entered[stage].wait(WAIT)
+    service.configure(map_params=MapParams(robot_radius=0.25))
+    gate.set()
     planner = wait_ready(service)
-    assert planner.map.num_obstacles == 0
-    assert len(service.ready) == 1 and service.status().map_state == MapState.READY
+    assert len(service.ready) == 1 and planner.params.robot_radius == 0.25
+    assert service.status().preparations == 2
 
 
-def test_result_finished_after_supersede_is_discarded(make_service):
-    """A precompute that completes after a newer map arrived is never put in service."""
+def test_result_finished_after_a_parameter_change_is_discarded(make_service):
+    """A preparation that completes after a parameter change is never put in service."""
     service = make_service()
     gate = service.stepped.hold('done')
     service.submit_map(PolygonSource(SQUARE, BOX))
     assert service.stepped.entered['done'].wait(WAIT)
-    service.submit_map(PolygonSource(SQUARE))
+    service.configure(map_params=MapParams(robot_radius=0.25))
     gate.set()
     planner = wait_ready(service)
-    assert [p.map.num_obstacles for p in service.ready] == [0]
+    assert [p.params.robot_radius for p in service.ready] == [0.25]
     assert planner is service.planner
 
 
-def test_requests_wait_for_the_map_and_are_answered_in_order(make_service):
-    """Requests queued before a map is ready are answered in arrival order once it is."""
+def test_maps_arriving_during_a_preparation_are_coalesced(make_service):
+    """Three new maps during a preparation: the newest is prepared next, the others never."""
+    service = make_service()
+    gate = service.stepped.hold('MDS')
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    assert service.stepped.entered['MDS'].wait(WAIT)
+    for dx in (1.0, 2.0, 3.0):
+        service.submit_map(PolygonSource(SQUARE, ((np.asarray(BOX[0]) + [dx, 0.0]),)))
+    gate.set()
+    wait_ready(service, 2)
+    assert service.ready[1].map.vertices[:, 0].max() == 10.0
+    assert np.isclose(service.ready[1].map.input_obstacles[0][:, 0].min(), 7.0)
+    status = service.status()
+    assert status.preparations == 2 and status.coalesced_maps == 2
+
+
+def test_unchanged_map_at_a_high_rate_is_not_prepared_again(make_service):
+    """Copies of the map in service (new stamps) are counted, never prepared, and the newest
+    stamp is what results report."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX), stamp=1_000_000_007)
+    wait_ready(service)
+    for k in range(20):
+        service.submit_map(PolygonSource([list(p) for p in SQUARE], (BOX[0],)),
+                           stamp=2_000_000_000 + k)
+    status = service.status()
+    assert status.preparations == 1 and status.unchanged_maps == 20
+    assert status.map_stamp == 2_000_000_019 and status.map_state == MapState.READY
+    result = service.submit(request()).result(WAIT)
+    assert result.ok and result.map_stamp == 2_000_000_019
+    bad = service.submit(request([[1, 1], [5, 5]])).result(WAIT)
+    assert bad.error_code == ErrorCode.INVALID_GOALS and bad.map_stamp == 0
+
+
+def test_copy_of_the_map_in_service_cancels_the_map_being_prepared(make_service):
+    """A, B, A: the copy of A stops B's preparation; B never goes into service."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    gate = service.stepped.hold('MDS')
+    service.submit_map(PolygonSource(SQUARE))
+    assert service.stepped.entered['MDS'].wait(WAIT)
+    service.submit_map(PolygonSource(SQUARE, BOX), stamp=5)
+    status = service.status()
+    assert status.map_state == MapState.READY and status.map_stamp == 5
+    gate.set()
+    # A third map proves the order: B would have gone into service before it.
+    service.submit_map(PolygonSource(SQUARE, ((np.asarray(BOX[0]) + [1.0, 0.0]),)))
+    wait_ready(service, 2)
+    assert [p.map.num_obstacles for p in service.ready] == [1, 1]
+    assert service.status().coalesced_maps == 1
+
+
+def test_copy_of_a_rejected_map_is_not_examined_again(make_service):
+    """A rejected map republished is not prepared again; the map in service stays."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    service.submit_map(PolygonSource(BOWTIE))
+    wait_for(lambda: service.status().map_state == MapState.INVALID)
+    for _ in range(5):
+        service.submit_map(PolygonSource(BOWTIE))
+    status = service.status()
+    assert status.preparations == 2 and status.unchanged_maps == 5
+    assert status.map_state == MapState.INVALID and 'self-intersect' in status.map_error
+
+
+def test_requests_are_planned_on_the_map_in_service_during_a_preparation(make_service):
+    """serve_current: while a newer map is held in its preparation, requests are answered at
+    once on the map in service."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX), stamp=7)
+    wait_ready(service)
+    gate = service.stepped.hold('MDS')
+    service.submit_map(PolygonSource(SQUARE), stamp=8)
+    assert service.stepped.entered['MDS'].wait(WAIT)
+    results = [service.submit(request(map_timeout=60.0)).result(WAIT) for _ in range(3)]
+    assert all(r.ok and r.planner.map.num_obstacles == 1 and r.map_stamp == 7
+               for r in results), results
+    assert not gate.is_set()
+    gate.set()
+    wait_ready(service, 2)
+
+
+def test_wait_for_newest_plans_on_the_newest_map_or_times_out_naming_the_policy(
+        make_service):
+    """wait_for_newest: a request waits for the map received before it (or a newer one); a
+    short timeout gives TIMEOUT naming the policy."""
+    service = make_service(service_params=ServiceParams(map_update_policy='wait_for_newest',
+                                                        cache_dir=''))
+    service.submit_map(PolygonSource(SQUARE, BOX), stamp=7)
+    wait_ready(service)
+    assert service.submit(request()).result(WAIT).map_stamp == 7
+    gate = service.stepped.hold('MDS')
+    service.submit_map(PolygonSource(SQUARE), stamp=8)
+    assert service.stepped.entered['MDS'].wait(WAIT)
+    waiting = service.submit(request(map_timeout=60.0))
+    late = service.submit(request(map_timeout=0.05)).result(WAIT)
+    assert late.error_code == ErrorCode.TIMEOUT
+    assert late.message == ('the newest map was not in service within 0.05 s '
+                            '(map_update_policy: wait_for_newest)')
+    assert not waiting.done()
+    gate.set()
+    result = waiting.result(WAIT)
+    assert result.ok and result.planner.map.num_obstacles == 0 and result.map_stamp == 8
+
+
+def test_no_request_starts_on_a_map_built_with_old_parameters(make_service):
+    """After a map parameter change, a request waits for the map built with it, even though
+    the old one is in service."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    gate = service.stepped.hold('MDS')
+    service.configure(map_params=MapParams(robot_radius=0.25))
+    assert service.stepped.entered['MDS'].wait(WAIT)
+    handle = service.submit(request(map_timeout=60.0))
+    gate.set()
+    result = handle.result(WAIT)
+    assert result.ok and result.planner.params.robot_radius == 0.25
+
+
+def test_waiting_request_gets_the_rejection_reason_at_once(make_service):
+    """With no map in service, a rejected map answers the waiting requests with its reason
+    instead of letting them wait for their timeout."""
+    service = make_service()
+    handles = [service.submit(request(map_timeout=600.0)) for _ in range(2)]
+    service.submit_map(PolygonSource(BOWTIE))
+    for handle in handles:
+        result = handle.result(WAIT)
+        assert result is not None and result.error_code == ErrorCode.NO_MAP, result
+        assert result.message.startswith('no map to plan on: the map was rejected: ')
+        assert 'self-intersect' in result.message
+    assert service.status().rejected_requests == 2
+
+
+def test_a_small_request_runs_beside_a_large_one(make_service):
+    """A small request is answered while a large one is still refining (two lanes)."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    refining = threading.Event()
+
+    def progress(state, fraction, best):
+        if state == 'refining' and fraction > 0:
+            refining.set()
+    goals = np.random.default_rng(0).uniform(0.5, 3.5, size=(SMALL_REQUEST_GOALS + 100, 2))
+    large = service.submit(request(goals, progress=progress, tag='large',
+                                   solver=SolverParams(refine_kicks=10**6)))
+    assert refining.wait(WAIT)
+    small = service.submit(request(tag='small')).result(WAIT)
+    assert small is not None and small.ok
+    assert not large.done(), 'the large request (a million kicks) was still refining'
+    large.cancel()
+    assert large.result(WAIT).error_code == ErrorCode.CANCELED
+
+
+def test_ordered_requests_are_answered_in_arrival_order_across_lanes(make_service):
+    """A small ordered request after a large ordered one is answered after it; an unordered
+    small one overtakes both."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    done = Recorder()
+    refining = threading.Event()
+
+    def progress(state, fraction, best):
+        if state == 'refining' and fraction > 0:
+            refining.set()
+    goals = np.random.default_rng(1).uniform(0.5, 3.5, size=(SMALL_REQUEST_GOALS + 100, 2))
+    large = service.submit(request(goals, tag='large', ordered=True, on_done=done,
+                                   progress=progress,
+                                   solver=SolverParams(refine_kicks=3000)))
+    assert refining.wait(WAIT)
+    service.submit(request(tag='small ordered', ordered=True, on_done=done))
+    quick = service.submit(request(tag='small', on_done=done)).result(WAIT)
+    assert quick.ok and not large.done()
+    assert [r.request.tag for r in done.wait(3)] == ['small', 'large', 'small ordered']
+
+
+def test_replan_only_when_the_content_changed(make_service):
+    """Unchanged copies re-plan nothing; a new map re-plans the last request exactly once."""
     service = make_service()
     done = Recorder()
-    handles = [service.submit(request(GOALS[:k], tag=k, on_done=done)) for k in (3, 4, 5)]
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    service.submit(request(replan=True, ordered=True, on_done=done))
+    done.wait(1)
+    for _ in range(5):
+        service.submit_map(PolygonSource(SQUARE, BOX))
+    service.submit_map(PolygonSource(SQUARE))
+    second = done.wait(2)[1]
+    assert second.replanned and second.planner.map.num_obstacles == 0
+    marker = service.submit(request(tag='marker', ordered=True, on_done=done)).result(WAIT)
+    assert marker.ok
+    assert [r.request.tag for r in done.wait(3)] == [None, None, 'marker']
+
+
+def test_oversized_grid_is_refused_unread_and_not_kept(make_service):
+    """A grid beyond the cell limit is rejected without reading it, and the service keeps no
+    reference to it; the map in service stays."""
+    import gc
+    import weakref
+    from tsp_mds_planner.io.occupancy_grid import MAX_GRID_CELLS
+
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    side = int(MAX_GRID_CELLS ** 0.5) + 1
+    huge = np.zeros((side, side), dtype=np.int8)  # calloc'd: untouched pages cost nothing
+    ref = weakref.ref(huge)
+    service.submit_map(GridSource(huge, 0.05))
+    del huge
+    gc.collect()
+    assert ref() is None, 'the refused grid is still referenced'
+    status = service.status()
+    assert status.map_state == MapState.INVALID
+    assert status.map_error == f'occupancy grid {side}x{side}: more than {MAX_GRID_CELLS} cells'
+    assert status.preparations == 1 and service.submit(request()).result(WAIT).ok
+
+
+def test_map_age_counts_from_the_newest_equal_message(make_service):
+    """The map age restarts with each unchanged copy."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    old = service.status().map_age
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    assert 0.0 <= service.status().map_age <= old + 1e-9
+
+
+def test_requests_wait_for_the_map_and_are_answered_in_order(make_service):
+    """Ordered requests queued before a map is ready are answered in arrival order once it is."""
+    service = make_service()
+    done = Recorder()
+    handles = [service.submit(request(GOALS[:k], tag=k, on_done=done, ordered=True))
+               for k in (3, 4, 5)]
     assert service.status().pending_requests == 3
     service.submit_map(PolygonSource(SQUARE, BOX))
     results = done.wait(3)
@@ -159,7 +419,8 @@ def test_full_queue_drops_the_oldest_droppable_request(make_service):
     """With no map, a full queue drops its oldest topic request as BUSY and keeps the newest."""
     service = make_service(service_params=ServiceParams(max_pending_requests=3, cache_dir=''))
     done = Recorder()
-    handles = [service.submit(request(tag=i, overflow=Overflow.DROP_OLDEST, on_done=done))
+    handles = [service.submit(request(tag=i, overflow=Overflow.DROP_OLDEST, on_done=done,
+                                      ordered=True))
                for i in range(5)]
     assert [h.done() for h in handles] == [True, True, False, False, False]
     assert [h.result(0).error_code for h in handles[:2]] == [ErrorCode.BUSY] * 2
@@ -235,6 +496,31 @@ def test_stop_during_a_precompute_ends_the_threads(make_service):
     assert service.ready == []
 
 
+def test_stop_ends_a_preparation_and_plans_in_both_lanes(make_service):
+    """stop() while a map is prepared and both lanes plan: every thread ends within 1 s and
+    the running requests are CANCELED."""
+    service = make_service()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    wait_ready(service)
+    service.stepped.hold('MDS')
+    service.submit_map(PolygonSource(SQUARE))
+    assert service.stepped.entered['MDS'].wait(WAIT)
+    started = threading.Semaphore(0)
+
+    def progress(state, fraction, best):
+        if state == 'refining' and fraction > 0:
+            started.release()
+    rng = np.random.default_rng(4)
+    solver = SolverParams(refine_kicks=10**6)
+    handles = [service.submit(request(rng.uniform(0.5, 3.5, size=(n, 2)), solver=solver,
+                                      progress=progress))
+               for n in (SMALL_REQUEST_GOALS + 50, 100)]
+    for _ in handles:
+        assert started.acquire(timeout=WAIT)
+    assert service.stop(1.0)
+    assert [h.result(0).error_code for h in handles] == [ErrorCode.CANCELED] * 2
+
+
 def test_new_map_replans_the_last_answered_request(make_service):
     """A request that asks for it is answered again, marked replanned, on each new map."""
     service = make_service()
@@ -254,6 +540,7 @@ def test_invalid_map_keeps_the_map_in_service(make_service):
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
     service.submit_map(PolygonSource(BOWTIE))
+    wait_for(lambda: service.status().map_state == MapState.INVALID)
     result = service.submit(request()).result(WAIT)
     status = service.status()
     assert status.map_state == MapState.INVALID and 'self-intersect' in status.map_error
@@ -306,8 +593,9 @@ def test_request_start_and_end_reach_the_planner(make_service):
     service = make_service()
     done = Recorder()
     service.submit_map(PolygonSource(SQUARE, BOX))
-    service.submit(request(start=[2, 5], end_mode='fixed', end=[8, 5], on_done=done))
-    service.submit(request(end_mode='loop', on_done=done))
+    service.submit(request(start=[2, 5], end_mode='fixed', end=[8, 5], on_done=done,
+                           ordered=True))
+    service.submit(request(end_mode='loop', on_done=done, ordered=True))
     fixed, bad = done.wait(2)
     assert fixed.ok and fixed.tour.end_mode == 'fixed'
     np.testing.assert_allclose(fixed.tour.path[[0, -1]], [[2, 5], [8, 5]])
@@ -320,9 +608,9 @@ def test_overrides_apply_to_one_request_and_bad_ones_are_invalid_goals(make_serv
     done = Recorder()
     service.submit_map(PolygonSource(SQUARE, BOX))
     goals = np.random.default_rng(2).uniform(0.5, 3.5, size=(40, 2))
-    service.submit(request(goals, overrides={'refine': 'none'}, on_done=done))
-    service.submit(request(goals, on_done=done))
-    service.submit(request(goals, overrides={'refine': 'best'}, on_done=done))
+    service.submit(request(goals, overrides={'refine': 'none'}, on_done=done, ordered=True))
+    service.submit(request(goals, on_done=done, ordered=True))
+    service.submit(request(goals, overrides={'refine': 'best'}, on_done=done, ordered=True))
     plain, refined, bad = done.wait(3)
     assert 'goal_distances' not in plain.tour.timings
     assert 'goal_distances' in refined.tour.timings

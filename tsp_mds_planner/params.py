@@ -44,6 +44,9 @@ UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.
 MDS_METHODS = ('sgd', 'smacof')
 MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
+#: Values of ``map_update_policy``: plan on the map in service at once, or wait for a map at
+#: least as new as the newest map message received before the request.
+MAP_UPDATE_POLICIES = ('serve_current', 'wait_for_newest')
 #: Words that mean "empty" (off) for string parameters that allow it: an empty string cannot be
 #: given on a ROS command line (``-p cache_dir:=`` fails in rcl's argument parser).
 EMPTY_WORDS = ('', 'none')
@@ -288,12 +291,22 @@ class SolverParams(ParamSet):
 class ServiceParams(ParamSet):
     """Parameters of the request scheduler."""
 
+    map_update_policy: str = param(
+        'serve_current', 'Which map a request is planned on while a newer map message is being '
+        'prepared: serve_current plans at once on the map in service (a tour on a map a few '
+        'seconds old is still a good order, and the local planner handles new obstacles); '
+        "wait_for_newest waits (bounded by the request's timeout) for the newest map message "
+        'received before the request, or a newer one. After a change of a map parameter every '
+        'request waits for the map built with it.', choices=MAP_UPDATE_POLICIES)
     max_pending_requests: int = param(
-        16, 'Requests waiting for a map (none ready, or a precompute running) are bounded by '
-        'this; overflow drops the oldest.', low=1, high=MAX_QUEUED_REQUESTS)
+        16, 'Requests waiting for a map (none in service with the current map parameters, or '
+        'under wait_for_newest a newer one being prepared) are bounded by this; overflow drops '
+        'the oldest topic request, or refuses a plan_tour call or goal with BUSY.',
+        low=1, high=MAX_QUEUED_REQUESTS)
     replan_on_map_change: bool = param(
-        True, 'When a new map becomes ready, re-plan the last answered request on it and '
-        'publish the new tour.')
+        True, 'When a map with new content (or new map parameters) goes into service, re-plan '
+        'the last answered goals-topic request on it and publish the new tour, at most once per '
+        'preparation; an unchanged map message re-plans nothing.')
     cache_dir: str = param(
         '~/.cache/tsp_mds_planner', 'Directory of the persistent precompute cache (~ expanded; '
         'default $TSP_MDS_PLANNER_CACHE_DIR if set); empty or none disables the cache.',
@@ -315,9 +328,15 @@ class NodeParams(ParamSet):
         'occupancy_grid (nav_msgs/OccupancyGrid on map, as map_server publishes it).',
         choices=MAP_TOPIC_TYPES, read_only=True)
     map_wait_timeout: float = param(
-        30.0, 'Seconds a plan_tour service call or action goal waits for a ready map (a '
-        'precompute in progress included) when its timeout is 0; then NO_MAP or TIMEOUT.',
-        low=0.0, high=1e6, low_open=True)
+        30.0, 'Seconds a plan_tour service call or action goal with timeout 0 may wait for a map '
+        'to plan on (only while there is none: no map in service yet, a change of a map '
+        'parameter being applied, or under wait_for_newest a newer map being prepared); then '
+        'NO_MAP or TIMEOUT.', low=0.0, high=1e6, low_open=True)
+    result_timeout: float = param(
+        10.0, "Seconds the plan_tour action server keeps a finished goal's result for late "
+        "result requests (rclpy's default is 900 s, which holds the memory of every result "
+        'for 15 minutes); a finished goal keeps its result only, not its goal poses.',
+        low=0.0, high=1e6, low_open=True, read_only=True)
 
 
 def refine_method(refine: str, goals: int) -> str:

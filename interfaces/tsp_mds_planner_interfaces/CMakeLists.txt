@@ -17,13 +17,14 @@ endif()
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(action_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(nav_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/PlanTour.srv"
   "action/PlanTour.action"
-  DEPENDENCIES action_msgs geometry_msgs nav_msgs
+  DEPENDENCIES action_msgs builtin_interfaces geometry_msgs nav_msgs
 )
 
 # The PyPI wheels' exported *__rosidl_generator_py targets carry the include directories of the

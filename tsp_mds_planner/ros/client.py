@@ -145,7 +145,7 @@ class TourPlannerClient:
         unreachable:
             ``'default'`` (the node's parameter), ``'reject'`` or ``'skip'``.
         timeout:
-            Seconds the request may wait for a ready map (0 = the node's map_wait_timeout).
+            Seconds the request may wait for a map to plan on (0 = the node's map_wait_timeout).
         frame_id:
             Frame of goals given as rows ('' = the map frame).
         feedback:

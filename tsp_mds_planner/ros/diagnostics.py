@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-from ..service import MapState, PlannerStatus
+from ..service import MapState, PlannerStatus, stamp_text
 
 
 def map_state_text(status: PlannerStatus) -> str:
@@ -31,6 +31,9 @@ def diagnostic_status(status: PlannerStatus, name: str, map_source: str) -> Diag
         'precompute seconds': status.precompute_seconds,
         'precompute timings': _timings(status.precompute_timings),
         'precompute cache': status.cache_state, 'occupancy grid': status.grid_summary,
+        'map stamp': stamp_text(status.map_stamp), 'map age': status.map_age,
+        'unchanged maps': status.unchanged_maps, 'coalesced maps': status.coalesced_maps,
+        'preparations': status.preparations,
         'last request': status.last_request, 'last error code': status.last_error.name,
         'goals': status.last_goals, 'skipped goals': status.last_skipped,
         'tour length': status.last_length, 'plan seconds': status.last_plan_seconds,

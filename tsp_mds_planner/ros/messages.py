@@ -11,13 +11,15 @@ the outer boundary, every further ring an obstacle; an unclosed last ring is clo
 from __future__ import annotations
 
 import math
+import struct
 from typing import Iterable, Sequence
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Pose, PoseArray, PoseStamped, Quaternion
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension
 
 from ..geometry.rings import open_ring
@@ -30,6 +32,7 @@ __all__ = [
     'MARKERS_QOS',
     'SERVICE_QOS',
     'TOUR_QOS',
+    'decode_grid_message',
     'decode_polygon_map',
     'encode_polygon_map',
     'make_header',
@@ -40,6 +43,8 @@ __all__ = [
     'pose_to_xy',
     'poses_to_path',
     'quaternion_to_yaw',
+    'stamp_nanoseconds',
+    'stamp_time',
     'tour_poses',
     'xy_to_pose_array',
     'yaw_to_quaternion',
@@ -125,6 +130,60 @@ def decode_polygon_map(msg: PolygonStamped) -> tuple[np.ndarray, list[np.ndarray
     return boundary, rings[1:], msg.header.frame_id
 
 
+def decode_grid_message(data: bytes) -> tuple[OccupancyGrid, np.ndarray]:
+    """Decode a serialized ``OccupancyGrid`` into the message without its cells and the cells.
+
+    The cells are a read-only int8 view of ``data`` (no copy): only the header and the map
+    info are deserialized by rclpy, from a copy of the message's first bytes with an empty
+    ``data`` (rclpy would otherwise convert every cell into an ``array.array``: 0.1 s per 16
+    million cells, in the executor's thread). The offset of ``data`` follows from the CDR
+    layout of the fields before it (plain CDR, either byte order); where it does not fit the
+    buffer, the whole message is deserialized instead. Raises what
+    ``rclpy.serialization.deserialize_message`` raises for a malformed message.
+    """
+    start = _grid_data_offset(data)
+    if start is not None:
+        head = data[:start - 4] + bytes(4)  # the same message with an empty data sequence
+        msg = deserialize_message(head, OccupancyGrid)
+        count = struct.unpack_from('<I' if data[1] == 1 else '>I', data, start - 4)[0]
+        return msg, np.frombuffer(data, dtype=np.int8, count=count, offset=start)
+    msg = deserialize_message(data, OccupancyGrid)
+    cells = np.frombuffer(msg.data, dtype=np.int8)
+    msg.data = []
+    return msg, cells
+
+
+#: Bytes of ``nav_msgs/MapMetaData`` before its 8-byte-aligned ``origin``: ``map_load_time``
+#: (8), ``resolution`` (4), ``width`` and ``height`` (4 each); the pose is 7 float64.
+_INFO_HEAD, _POSE_BYTES = 20, 56
+
+
+def _grid_data_offset(data: bytes) -> int | None:
+    """Offset of the first cell of a serialized OccupancyGrid (None if the layout does not fit
+    the buffer: an encapsulation other than plain CDR, or a truncated message)."""
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = '<' if data[1] == 1 else '>'
+
+    def align(offset: int, size: int) -> int:
+        # CDR aligns relative to the end of the 4-byte encapsulation header.
+        return 4 + -(-(offset - 4) // size) * size
+
+    offset = 4 + 8  # header.stamp
+    frame_bytes = struct.unpack_from(order + 'I', data, offset)[0]
+    offset = align(offset + 4 + frame_bytes, 4) + _INFO_HEAD
+    offset = align(offset, 8) + _POSE_BYTES
+    offset = align(offset, 4)
+    if offset + 4 > len(data):
+        return None
+    count = struct.unpack_from(order + 'I', data, offset)[0]
+    start = offset + 4
+    # The cells end the message (plain CDR pads it to at most 8 bytes beyond them).
+    if not 0 <= len(data) - (start + count) < 8:
+        return None
+    return start
+
+
 def yaw_to_quaternion(yaw: float) -> Quaternion:
     """Return the quaternion of a rotation by ``yaw`` about z."""
     return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
@@ -133,6 +192,17 @@ def yaw_to_quaternion(yaw: float) -> Quaternion:
 def quaternion_to_yaw(q: Quaternion) -> float:
     """Return the rotation about z of a quaternion (its yaw)."""
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def stamp_nanoseconds(stamp: Time) -> int:
+    """A ``builtin_interfaces/Time`` as integer nanoseconds (exact)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def stamp_time(nanoseconds: int) -> Time:
+    """Integer nanoseconds as a ``builtin_interfaces/Time``."""
+    sec, nanosec = divmod(int(nanoseconds), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def make_header(frame_id: str, stamp: Time | None = None) -> Header:

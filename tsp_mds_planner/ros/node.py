@@ -1,12 +1,13 @@
 """ROS 2 node ``tsp_mds_planner``: polygon map in, ordered multi-goal tours out.
 
 Wiring only: parameters go to a :class:`~tsp_mds_planner.service.PlannerService` (the ROS-free
-scheduler that owns the worker, supersede, queueing, replanning and the cache), messages become
-its map sources and requests, its results become messages.
+scheduler that owns the map life cycle, the threads, queueing, replanning and the cache),
+messages become its map sources and requests, its results become messages.
 
 - ``polygon_map`` (``geometry_msgs/msg/PolygonStamped``, reliable + transient_local, depth 1),
-  or ``map`` (``nav_msgs/msg/OccupancyGrid``, as map_server publishes it) when
-  ``map_topic_type`` is ``occupancy_grid``: each message is a new map.
+  or ``map`` (``nav_msgs/msg/OccupancyGrid``, as map_server publishes it, or a costmap) when
+  ``map_topic_type`` is ``occupancy_grid``: each message goes to the service's map life cycle
+  (an unchanged map is not prepared again).
 - ``goals`` (``geometry_msgs/msg/PoseArray``): each message is one request, pose 0 is the start.
 - ``plan_tour`` (service and action ``tsp_mds_planner_interfaces/PlanTour``, see
   :mod:`.plan_tour`): a request with a reply (error codes), start pose, end mode, per-request
@@ -37,9 +38,10 @@ from visualization_msgs.msg import MarkerArray
 from . import parameters
 from .diagnostics import diagnostic_status
 from .markers import build_markers
-from .messages import (decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS, make_header, MAP_QOS,
-                       MARKERS_QOS, order_to_msg, polyline_to_path, pose_array_to_xy,
-                       poses_to_path, quaternion_to_yaw, TOUR_QOS, tour_poses)
+from .messages import (decode_grid_message, decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS,
+                       make_header, MAP_QOS, MARKERS_QOS, order_to_msg, polyline_to_path,
+                       pose_array_to_xy, poses_to_path, quaternion_to_yaw, stamp_nanoseconds,
+                       TOUR_QOS, tour_poses)
 from .plan_tour import INTERFACES_AVAILABLE, PLAN_TOUR, PlanTourServer
 from ..cache import default_cache_dir
 from ..geometry.rings import exterior, interiors
@@ -47,7 +49,7 @@ from ..params import GridParams, MapParams, NodeParams, PARAMETER_SETS, ServiceP
 from ..params import SolverParams
 from ..planner import Tour, TourPlanner
 from ..service import (GridSource, Overflow, PlannerService, PlanRequest, PlanResult,
-                       PolygonSource)
+                       PolygonSource, stamp_text)
 from ..tools.warmup import start_warm_up
 
 NODE_NAME = 'tsp_mds_planner'
@@ -56,8 +58,7 @@ STOP_SECONDS = 1.0
 
 
 def _stamp_text(msg: Any) -> str:
-    stamp = msg.header.stamp
-    return f'{stamp.sec}.{stamp.nanosec:09d}'
+    return stamp_text(stamp_nanoseconds(msg.header.stamp))
 
 
 class TspMdsPlannerNode(Node):
@@ -97,7 +98,8 @@ class TspMdsPlannerNode(Node):
             on_event=self._log)
         if self._node_params.map_topic_type == 'occupancy_grid':
             map_topic = 'map'
-            self.create_subscription(OccupancyGrid, map_topic, self._on_grid, MAP_QOS)
+            # Serialized: the cells are read in place (decode_grid_message), not converted.
+            self.create_subscription(OccupancyGrid, map_topic, self._on_grid, MAP_QOS, raw=True)
         else:
             map_topic = 'polygon_map'
             self.create_subscription(PolygonStamped, map_topic, self._on_map, MAP_QOS)
@@ -106,7 +108,8 @@ class TspMdsPlannerNode(Node):
         requests = self.resolve_topic_name('goals')
         if INTERFACES_AVAILABLE:
             self._plan_tour = PlanTourServer(
-                self, self._service, lambda: self._node_params.map_wait_timeout)
+                self, self._service, lambda: self._node_params.map_wait_timeout,
+                result_timeout=self._node_params.result_timeout)
             requests += (f', service and action '
                          f'{self.resolve_service_name(PLAN_TOUR)}')
         else:
@@ -147,11 +150,16 @@ class TspMdsPlannerNode(Node):
     # ------------------------------------------------------------------ inputs
     def _on_map(self, msg: PolygonStamped) -> None:
         boundary, obstacles, frame = decode_polygon_map(msg)
-        self._service.submit_map(PolygonSource(boundary, tuple(obstacles), frame))
+        self._service.submit_map(PolygonSource(boundary, tuple(obstacles), frame),
+                                 stamp=stamp_nanoseconds(msg.header.stamp))
 
-    def _on_grid(self, msg: OccupancyGrid) -> None:
+    def _on_grid(self, data: bytes) -> None:
+        try:
+            msg, cells = decode_grid_message(data)
+        except Exception as err:  # noqa: B902 - rclpy raises plain exceptions for bad CDR
+            self._service.report_invalid_map(f'new occupancy grid could not be read: {err}')
+            return
         info = msg.info
-        cells = np.asarray(msg.data, dtype=np.int8)
         if info.width * info.height != cells.size or cells.size == 0:
             self._service.report_invalid_map(
                 f'new occupancy grid: {cells.size} cells in data, but info says '
@@ -162,19 +170,21 @@ class TspMdsPlannerNode(Node):
             cells=cells.reshape(info.height, info.width), resolution=float(info.resolution),
             origin=(float(origin.position.x), float(origin.position.y),
                     quaternion_to_yaw(origin.orientation)),
-            frame_id=msg.header.frame_id))
+            frame_id=msg.header.frame_id), stamp=stamp_nanoseconds(msg.header.stamp))
 
     def _on_goals(self, msg: PoseArray) -> None:
-        # Only queue here, so a burst is drained quickly; the service's worker plans.
+        # Only queue here, so a burst is drained quickly; the service's lanes plan (ordered: the
+        # answers are published in arrival order).
         self._service.submit(PlanRequest(
             goals=pose_array_to_xy(msg), tag=f'stamped {_stamp_text(msg)}',
             frame_id=msg.header.frame_id, overflow=Overflow.DROP_OLDEST, replan=True,
+            ordered=True,
             end_mode='closed' if self._node_params.return_to_start else 'open',
             on_done=lambda result: self._publish_result(msg, result)))
 
     # ------------------------------------------------------------------ outputs
     def _publish_result(self, request: PoseArray, result: PlanResult) -> None:
-        """Publish tour, tour_path and tour_order of a planned request (worker thread)."""
+        """Publish tour, tour_path and tour_order of a planned request (a lane's thread)."""
         if not result.ok:
             return  # the service logged why; diagnostics show it
         tour, planner = result.tour, result.planner
@@ -225,7 +235,7 @@ class TspMdsPlannerNode(Node):
     def destroy_node(self) -> None:
         """Stop the service (a running precompute or plan is cancelled), then the node."""
         if not self._service.stop(STOP_SECONDS):
-            self.get_logger().warning('worker still busy at shutdown; not waiting for it')
+            self.get_logger().warning('planner threads still busy at shutdown; not waiting')
         if self._plan_tour is not None:
             self._plan_tour.destroy()
         super().destroy_node()

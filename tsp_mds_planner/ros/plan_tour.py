@@ -1,14 +1,16 @@
 """The node's ``plan_tour`` service and action (``tsp_mds_planner_interfaces/PlanTour``).
 
 Both feed the node's :class:`~tsp_mds_planner.service.PlannerService`, like the ``goals``
-topic: the same waiting for a map, superseding and arrival order. A request that meets a full
-queue is answered BUSY (the topic path drops its oldest request instead), and neither is
-re-planned on a new map (a reply cannot be sent twice).
+topic: the same map life cycle and waiting for a map. A request that meets a full queue is
+answered BUSY (the topic path drops its oldest request instead), neither is re-planned on a
+new map (a reply cannot be sent twice), and neither is ordered: a small call is answered
+beside a large one. Every reply carries ``map_stamp``, the stamp of the newest map message
+whose content equals the map used.
 
 The callbacks never block the executor: they are coroutines in a reentrant callback group
-that submit the request and await an :class:`rclpy.task.Future` which the service's worker
+that submit the request and await an :class:`rclpy.task.Future` which the service's lane
 completes (and then wakes the executor). So any number of calls and goals are in flight at
-once, each answered when the worker gets to it, and the executor keeps serving topics, timers
+once, each answered when a lane gets to it, and the executor keeps serving topics, timers
 and cancel requests meanwhile.
 
 The interfaces package is optional: without it (a plain ``pip install`` of this package) the
@@ -28,7 +30,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from .messages import (make_header, polyline_to_path, pose_array_to_xy, pose_to_xy,
-                       poses_to_path, SERVICE_QOS, tour_poses)
+                       poses_to_path, SERVICE_QOS, stamp_time, tour_poses)
 from ..params import REFINE_MODES
 from ..service import (ErrorCode, Overflow, PlannerService, PlanRequest, PlanResult,
                        StepThrottle)
@@ -110,6 +112,7 @@ def fill_reply(reply: Any, msg: Any, result: PlanResult | None, arrived: float,
                                               msg.end), header)
         reply.tour_path = polyline_to_path(tour.path, header)
         reply.length = float(tour.length)
+        reply.map_stamp = stamp_time(result.map_stamp)
     reply.planning_time = time.monotonic() - arrived
     return reply
 
@@ -117,11 +120,13 @@ def fill_reply(reply: Any, msg: Any, result: PlanResult | None, arrived: float,
 class PlanTourServer:
     """The ``plan_tour`` service and action of ``node``, answered by ``service``.
 
-    ``map_wait_timeout()`` gives the node's current ``map_wait_timeout`` parameter.
+    ``map_wait_timeout()`` gives the node's current ``map_wait_timeout`` parameter;
+    ``result_timeout`` is how long (s) the action server keeps a finished goal's result.
     """
 
     def __init__(self, node: Node, service: PlannerService,
-                 map_wait_timeout: Callable[[], float]) -> None:
+                 map_wait_timeout: Callable[[], float], *,
+                 result_timeout: float = 10.0) -> None:
         """Create the service and the action server on ``node`` (needs the interfaces)."""
         if not INTERFACES_AVAILABLE:
             raise RuntimeError('tsp_mds_planner_interfaces is not installed')
@@ -136,7 +141,7 @@ class PlanTourServer:
         self._action = ActionServer(
             node, PlanTourAction, PLAN_TOUR, execute_callback=self._execute,
             goal_callback=lambda goal: GoalResponse.ACCEPT, cancel_callback=self._on_cancel,
-            callback_group=group, **action_qos())
+            callback_group=group, result_timeout=result_timeout, **action_qos())
 
     def destroy(self) -> None:
         """Destroy the action server (the service goes with the node)."""
@@ -218,4 +223,8 @@ class PlanTourServer:
             goal_handle.succeed()
         else:
             goal_handle.abort()
-        return fill_reply(result_msg, goal, result, arrived)
+        fill_reply(result_msg, goal, result, arrived)
+        # rclpy keeps the goal handle, with its request, until result_timeout after the end:
+        # keep only the result (3000 goal poses are about 2 MB of Python objects).
+        goal.goals.poses = []
+        return result_msg

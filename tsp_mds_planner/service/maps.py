@@ -64,13 +64,28 @@ StageProgress = Callable[[str, float, dict], None]
 class MapJob:
     """One map to prepare: its source and the parameters it is prepared with.
 
-    ``generation`` numbers the jobs of one scheduler, newest highest.
+    ``generation`` numbers the jobs of one scheduler, newest highest; ``default_frame`` is the
+    frame of a source whose frame is empty.
     """
 
     generation: int
     source: MapSource
     map_params: MapParams
     grid_params: GridParams
+    default_frame: str = 'map'
+
+    @property
+    def frame_id(self) -> str:
+        """The frame the map is prepared in."""
+        return self.source.frame_id or self.default_frame
+
+    def same_parameters(self, map_params: MapParams, grid_params: GridParams,
+                        default_frame: str) -> bool:
+        """True if this job prepares its source as these parameters would (the grid parameters
+        count for a grid only, the default frame for a source without a frame)."""
+        return (self.map_params == map_params
+                and (not isinstance(self.source, GridSource) or self.grid_params == grid_params)
+                and self.frame_id == (self.source.frame_id or default_frame))
 
     @property
     def first_stage(self) -> str:
@@ -87,13 +102,14 @@ class PreparedMap:
     cache_state: str
 
 
-def prepare_map(job: MapJob, *, default_frame: str, cache_dir: str, precompute: Precompute,
+def prepare_map(job: MapJob, *, cache_dir: str, precompute: Precompute,
                 event: EventSink, progress: StageProgress,
                 on_stage: Callable[[str], None], on_grid_summary: Callable[[str], None],
                 cancelled: Callable[[], bool]) -> PreparedMap:
     """Validate, convert and load or precompute the map of ``job``.
 
-    Runs under the process-wide precompute lock (waiting for it polls ``cancelled``).
+    Runs under the process-wide precompute lock (waiting for it polls ``cancelled``), and warms
+    the map up for concurrent requests (:func:`warm_up`).
     ``on_stage(stage)`` announces the first precompute stage once the map is built;
     ``on_grid_summary(text)`` receives the grid conversion's summary. Raises
     :class:`PrecomputeCancelled` when ``cancelled()`` says so, and the
@@ -105,21 +121,37 @@ def prepare_map(job: MapJob, *, default_frame: str, cache_dir: str, precompute: 
     try:
         if cancelled():
             raise PrecomputeCancelled('superseded before it started')
-        pmap = _build_map(job, default_frame, event, on_grid_summary, cancelled)
+        pmap = _build_map(job, event, on_grid_summary, cancelled)
         on_stage(STAGES[0])
         event('info', f'map: {pmap.num_vertices} free-space vertices, '
                       f'{pmap.num_obstacles} obstacles, frame "{pmap.frame_id}": precomputing')
-        return _load_or_precompute(pmap, job, cache_dir, precompute, event, progress,
-                                   cancelled)
+        prepared = _load_or_precompute(pmap, job, cache_dir, precompute, event, progress,
+                                       cancelled)
+        warm_up(prepared.planner)
+        return prepared
     finally:
         _PRECOMPUTE_LOCK.release()
 
 
-def _build_map(job: MapJob, default_frame: str, event: EventSink,
-               on_grid_summary: Callable[[str], None],
+def warm_up(planner: TourPlanner) -> None:
+    """Build the map's lazily built GEOS structures (prepared geometries, the edge tree) now.
+
+    Requests are planned in two lanes at once on one map, and GEOS builds the internals of a
+    prepared geometry on first use without a lock (libgeos/geos#825): so the first use happens
+    here, in the preparation thread, before the map goes into service. One interior point per
+    free-space component goes through every geometric query a request makes.
+    """
+    pmap = planner.map
+    points = np.array([c.representative_point().coords[0] for c in pmap.components],
+                      dtype=float).reshape(-1, 2)
+    pmap.component_of(points)
+    planner.metric.point_set(points)
+
+
+def _build_map(job: MapJob, event: EventSink, on_grid_summary: Callable[[str], None],
                cancelled: Callable[[], bool]) -> PolygonMap:
     source = job.source
-    frame = source.frame_id or default_frame
+    frame = job.frame_id
     if isinstance(source, PolygonSource):
         return build_map(source.boundary, source.obstacles, job.map_params, frame_id=frame,
                          cancelled=cancelled)

@@ -23,7 +23,9 @@ class ErrorCode(enum.IntEnum):
     """Outcome of a request (the values of the ``PlanTour`` interface's constants)."""
 
     NONE = 0
-    NO_MAP = 1         # no map was received before the request's map timeout
+    # no map before the request's map timeout, or the map it waited for was rejected (the
+    # message gives the reason)
+    NO_MAP = 1
     INVALID_GOALS = 2  # goals outside the free space, not finite, too many, wrong frame...
     UNREACHABLE = 3    # goals in another free-space component than the start
     TIMEOUT = 4        # a map was received but was not ready before the map timeout
@@ -69,8 +71,13 @@ class PlanRequest:
     overflow:
         What to do when the queue is full (:class:`Overflow`).
     replan:
-        Re-plan this request when a new map becomes ready (if it was the last answered one
-        and the service's ``replan_on_map_change`` is set); its ``on_done`` is called again.
+        Re-plan this request when a map with new content (or new map parameters) goes into
+        service (if it was the last answered one and the service's ``replan_on_map_change`` is
+        set); its ``on_done`` is called again.
+    ordered:
+        Answer this request after every ordered request submitted before it (the topic path:
+        its answers are published in arrival order). Other requests may overtake each other:
+        a small one runs beside a large one.
     on_done:
         Called with the :class:`PlanResult` (in the worker thread, or in the thread that
         cancelled or stopped).
@@ -92,14 +99,16 @@ class PlanRequest:
     end_mode: str = 'closed'
     end: Any = None
     overrides: Mapping[str, Any] = field(default_factory=dict)
+    ordered: bool = False
 
 
 @dataclass(frozen=True, eq=False)
 class PlanResult:
     """The answer to a :class:`PlanRequest`.
 
-    ``tour`` is set when ``error_code`` is NONE; ``planner`` is the map it was planned on;
-    ``replanned`` marks the answer of a re-plan on a new map.
+    ``tour`` is set when ``error_code`` is NONE; ``planner`` is the map it was planned on and
+    ``map_stamp`` (integer nanoseconds) the stamp of the newest map message whose content
+    equals that map (0 on an error); ``replanned`` marks the answer of a re-plan on a new map.
     """
 
     request: PlanRequest
@@ -110,6 +119,7 @@ class PlanResult:
     skipped: tuple[int, ...] = ()
     planning_time: float = 0.0
     replanned: bool = False
+    map_stamp: int = 0
 
     @property
     def ok(self) -> bool:
@@ -138,10 +148,18 @@ class StepThrottle:
 class RequestHandle:
     """A submitted request: cancel it, wait for its result, or get called when it is done."""
 
-    def __init__(self, request: PlanRequest, deadline: float | None) -> None:
-        """Create the handle of ``request``; ``deadline`` bounds its wait for a ready map."""
+    def __init__(self, request: PlanRequest, deadline: float | None, *, needs_map: int = 0,
+                 replanned: bool = False) -> None:
+        """Create the handle of ``request``.
+
+        ``deadline`` (monotonic seconds) bounds its wait for a map to plan on; ``needs_map`` is
+        the sequence number of the oldest map message it may be planned on (0: any map in
+        service, see ``map_update_policy``); ``replanned`` marks a re-plan on a new map.
+        """
         self.request = request
         self.deadline = deadline
+        self.needs_map = needs_map
+        self.replanned = replanned
         self._done = threading.Event()
         self._result: PlanResult | None = None
         self._cancel_requested = False

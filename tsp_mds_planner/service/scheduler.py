@@ -1,36 +1,42 @@
-"""PlannerService: maps in, requests in, results out, one worker thread and a watchdog.
+"""PlannerService: maps in, requests in, results out; a preparation thread, two request lanes.
 
 :class:`PlannerService` owns everything between a map message and a published tour that is
-not message conversion or map preparation (:mod:`.maps`):
+not message conversion (the node) or map preparation (:mod:`.maps`):
 
 - **Maps.** :meth:`PlannerService.submit_map` takes a :class:`~.maps.PolygonSource` or a
-  :class:`~.maps.GridSource`. The worker prepares it (:func:`~.maps.prepare_map`) and puts it
-  in service. A newer map supersedes one in precompute (the running precompute is cancelled,
-  its result is never used). A map that fails validation is reported and the previous map
-  stays in service; the map in service is always a validated one, and a change of the map or
-  grid parameters re-applies to it (or to the newer map in precompute) so the map in service
-  converges to the current parameters.
+  :class:`~.maps.GridSource` with its stamp. Its life cycle (received, unchanged, coalesced,
+  preparing, in service) is :class:`~.lifecycle.MapLifecycle`'s: an unchanged map message is
+  not prepared again, at most one preparation runs and at most one newer map waits (the
+  newest), and a running preparation is not abandoned for a newer map message. A map that is
+  rejected is reported and the previous map stays in service. A change of the map or grid
+  parameters supersedes the running preparation at once and re-applies to the newest map, and
+  no request starts on a map built with other parameters.
 - **Requests.** :meth:`PlannerService.submit` queues a :class:`~.requests.PlanRequest` and
-  returns a :class:`~.requests.RequestHandle` (cancel, progress, result). Requests are answered
-  in arrival order by the worker once a map is ready; while none is (no map yet, or a
-  precompute running) at most ``max_pending_requests`` wait: a full queue drops the oldest
-  droppable request or refuses the new one with :attr:`~.requests.ErrorCode.BUSY`, as the
-  request asks. A request may bound its wait for a ready map (``map_timeout``), and may ask to
-  be re-planned when a new map becomes ready.
+  returns a :class:`~.requests.RequestHandle` (cancel, progress, result). Requests are planned
+  on the map in service at once, while a newer map is being prepared beside them
+  (``map_update_policy: serve_current``), or on the newest map message received before them
+  or a newer one (``wait_for_newest``). Only a request without such a map waits: at most
+  ``max_pending_requests`` of them, a full queue drops the oldest droppable request or refuses
+  the new one with :attr:`~.requests.ErrorCode.BUSY`, as the request asks, and a request may
+  bound its wait (``map_timeout``). When the map they wait for is rejected and no other is
+  coming, waiting requests are answered with the reason at once. A request may ask to be
+  re-planned when a map with new content goes into service.
 - **Status.** :meth:`PlannerService.status` returns a :class:`PlannerStatus` snapshot;
   ``on_status`` is called after every change.
 
-Threads: the worker runs precomputes and plans; a watchdog expires requests whose wait for a
-map timed out. The heavy kernels release the GIL, so callers' threads (a ROS executor) keep
-running, and cancellation is polled inside the long stages, so :meth:`stop` and supersede take
-effect within a fraction of a second.
+Threads: one preparation thread; two request lanes, ``main`` (any request) and ``small``
+(requests of at most :data:`SMALL_REQUEST_GOALS` goals), so a small request does not wait
+behind a large one; ordered requests (the topic path) are answered in arrival order whatever
+their lane; a watchdog expires requests whose wait for a map timed out. The heavy kernels
+release the GIL, so the lanes, the preparation and the callers' threads (a ROS executor) run
+side by side, and cancellation is polled inside the long stages, so :meth:`stop`, a parameter
+change and a cancel take effect within a fraction of a second.
 """
 
 from __future__ import annotations
 
 import collections
 from dataclasses import dataclass, field, replace
-import enum
 import logging
 import math
 import threading
@@ -40,9 +46,12 @@ from typing import Any, Callable
 
 from ..errors import (Cancelled, InvalidGoalsError, PlannerInputError,
                       PrecomputeCancelled, UnreachableGoalError)
-from ..params import GridParams, MapParams, MAX_QUEUED_REQUESTS, ServiceParams, SolverParams
+from ..params import (GridParams, MAP_UPDATE_POLICIES, MapParams, MAX_QUEUED_REQUESTS,
+                      ServiceParams, SolverParams)
 from ..planner import PlanProgress, STAGES, TourPlanner
-from .maps import EventSink, GridSource, MapJob, MapSource, Precompute, prepare_map
+from .lifecycle import (content_digest, MapEntry, MapLifecycle, MapState, oversized_grid,
+                        stamp_text)
+from .maps import EventSink, MapSource, Precompute, prepare_map
 from .requests import (ErrorCode, Overflow, PlanRequest, PlanResult, RequestHandle,
                        StepThrottle)
 
@@ -50,15 +59,12 @@ _LOG = logging.getLogger(__name__)
 
 #: Seconds between two status updates of a running plan's progress within one step.
 STATUS_PROGRESS_PERIOD = 0.5
-
-
-class MapState(enum.Enum):
-    """State of the newest map submitted to the service."""
-
-    NONE = 'none'                  # no map received yet
-    PRECOMPUTING = 'precomputing'  # being validated, converted or precomputed
-    READY = 'ready'                # in service
-    INVALID = 'invalid'            # rejected (an older map may still be in service)
+#: Requests of at most this many goals may run in the ``small`` lane, beside a large one. They
+#: plan in about 0.1 s or less on building-scale maps (h2: 0.05 s at 200 goals; diag_basement:
+#: 0.09 s), so a small request waits behind another small one for about that long at most.
+SMALL_REQUEST_GOALS = 200
+#: The values of ``map_update_policy`` (:data:`~tsp_mds_planner.params.MAP_UPDATE_POLICIES`).
+SERVE_CURRENT, WAIT_FOR_NEWEST = MAP_UPDATE_POLICIES
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,11 @@ class PlannerStatus:
     precompute_timings: dict = field(default_factory=dict)
     cache_state: str = 'none'
     grid_summary: str = ''
+    map_stamp: int = 0              # newest message equal to the map in service (ns)
+    map_age: float = math.nan       # seconds since that message arrived
+    unchanged_maps: int = 0         # map messages equal to an accepted or rejected map
+    coalesced_maps: int = 0         # maps replaced before they were prepared or served
+    preparations: int = 0           # map preparations started
     pending_requests: int = 0
     answered_requests: int = 0
     rejected_requests: int = 0
@@ -90,8 +101,8 @@ class PlannerStatus:
     last_length: float = math.nan
     last_plan_seconds: float = math.nan
     last_plan_timings: dict = field(default_factory=dict)
-    planning: str = ''              # the running request: '<tag>: <step> <percent>'
-    planning_best_length: float = math.nan  # best length so far while it refines
+    planning: str = ''              # the running requests: '<tag>: <step> <percent>; ...'
+    planning_best_length: float = math.nan  # best length so far while one refines
 
     @property
     def healthy(self) -> bool:
@@ -103,8 +114,23 @@ def _log_event(level: str, message: str) -> None:
     _LOG.log(logging.getLevelName(level.upper()), message)
 
 
+class _Lane:
+    """A request lane: its thread, the largest request it takes, what it runs."""
+
+    def __init__(self, name: str, max_goals: int | None) -> None:
+        self.name = name
+        self.max_goals = max_goals
+        self.running: RequestHandle | None = None
+        self.planning = ''
+        self.best_length = math.nan
+        self.thread: threading.Thread | None = None
+
+    def takes(self, handle: RequestHandle) -> bool:
+        return self.max_goals is None or _count(handle.request.goals) <= self.max_goals
+
+
 class PlannerService:
-    """Schedules map precomputes and requests on one worker thread (see the module docstring).
+    """Schedules map preparations and requests (see the module docstring).
 
     Parameters
     ----------
@@ -115,7 +141,8 @@ class PlannerService:
     on_status:
         Called (without arguments) after every change of :meth:`status`.
     on_map_ready:
-        Called with the :class:`TourPlanner` of each map put in service (worker thread).
+        Called with the :class:`TourPlanner` of each map about to go into service, before any
+        request is planned on it (preparation thread).
     on_event:
         ``on_event(level, message)`` for log lines (``debug``/``info``/``warning``/``error``);
         default: this module's logger.
@@ -134,11 +161,8 @@ class PlannerService:
                  on_event: EventSink | None = None,
                  precompute: Precompute = TourPlanner.precompute) -> None:
         """Create the service and start its threads."""
-        self._map_params = map_params
-        self._grid_params = grid_params
         self._solver_params = solver_params
         self._service_params = service_params
-        self._default_frame = default_frame
         self._on_status = on_status
         self._on_map_ready = on_map_ready
         self._event = on_event or _log_event
@@ -147,30 +171,31 @@ class PlannerService:
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._stop = False
-        self._generation = 0               # of the newest submitted map
-        self._job: MapJob | None = None   # the newest map, not started yet
-        self._running: int | None = None   # generation of the precompute in progress
-        self._latest_source: MapSource | None = None
-        self._planner: TourPlanner | None = None
-        self._served: MapJob | None = None  # how the map in service was built
+        self._maps = MapLifecycle(map_params, grid_params, default_frame)
         self._queue: collections.deque[RequestHandle] = collections.deque()
-        self._current: RequestHandle | None = None
-        self._replan: PlanRequest | None = None
+        self._lanes = (_Lane('main', None), _Lane('small', SMALL_REQUEST_GOALS))
+        self._replan: PlanRequest | None = None  # the last answered request to re-plan
+        self._replan_queued = False
         self._status = PlannerStatus(embedding_dim=map_params.embedding_dim)
 
-        self._worker = threading.Thread(target=self._work, name='tsp_mds_planner worker',
-                                        daemon=True)
-        self._watchdog = threading.Thread(target=self._expire, name='tsp_mds_planner watchdog',
-                                          daemon=True)
-        self._worker.start()
-        self._watchdog.start()
+        self._threads = [threading.Thread(target=self._prepare_maps, daemon=True,
+                                          name='tsp_mds_planner preparation'),
+                         threading.Thread(target=self._expire, daemon=True,
+                                          name='tsp_mds_planner watchdog')]
+        for lane in self._lanes:
+            lane.thread = threading.Thread(target=self._serve, args=(lane,), daemon=True,
+                                           name=f'tsp_mds_planner {lane.name} lane')
+            self._threads.append(lane.thread)
+        for thread in self._threads:
+            thread.start()
 
     # ------------------------------------------------------------------ public API
     @property
     def planner(self) -> TourPlanner | None:
         """The map in service (None before the first map is ready)."""
         with self._lock:
-            return self._planner
+            entry = self._maps.in_service
+            return entry.planner if entry is not None else None
 
     @property
     def solver_params(self) -> SolverParams:
@@ -181,13 +206,46 @@ class PlannerService:
     def status(self) -> PlannerStatus:
         """Return a snapshot of the service's state."""
         with self._lock:
-            return replace(self._status, pending_requests=len(self._queue))
+            maps = self._maps
+            planning = [lane for lane in self._lanes if lane.planning]
+            best = next((lane.best_length for lane in planning
+                         if not math.isnan(lane.best_length)), math.nan)
+            entry = maps.in_service
+            return replace(
+                self._status, map_state=maps.state, map_error=maps.error,
+                stage=self._status.stage if maps.busy else '',
+                map_stamp=entry.stamp if entry is not None else 0,
+                map_age=maps.age(time.monotonic()), unchanged_maps=maps.unchanged,
+                coalesced_maps=maps.coalesced, preparations=maps.preparations,
+                pending_requests=len(self._queue),
+                planning='; '.join(lane.planning for lane in planning),
+                planning_best_length=best)
 
-    def submit_map(self, source: MapSource) -> None:
-        """Hand a new map to the worker; it supersedes any map not yet in service."""
+    def submit_map(self, source: MapSource, *, stamp: int = 0) -> None:
+        """Hand a map message to the service (``stamp``: its header stamp in nanoseconds).
+
+        An unchanged copy of an accepted or rejected map only refreshes its stamp; a new
+        content waits for the preparation thread (replacing an older map still waiting).
+        """
+        problem = oversized_grid(source)
+        if problem:
+            self.report_invalid_map(problem)
+            return
+        digest = content_digest(source)
+        now = time.monotonic()
         with self._lock:
-            self._latest_source = source
-            self._submit_locked(source)
+            if self._stop:
+                return
+            new = self._maps.receive(source, digest, stamp, now)
+            if new and self._maps.preparing is None:
+                self._status = replace(self._status, stage=self._maps.pending.job.first_stage)
+            preparing = self._maps.preparing is not None
+            self._wake.notify_all()
+        if new:
+            after = ' after the running preparation' if preparing else ''
+            self._event('debug', f'map stamped {stamp_text(stamp)}: new content, prepared{after}')
+        else:
+            self._event('debug', f'map stamped {stamp_text(stamp)}: unchanged')
         self._changed()
 
     def configure(self, *, map_params: MapParams | None = None,
@@ -195,28 +253,25 @@ class PlannerService:
                   solver_params: SolverParams | None = None,
                   service_params: ServiceParams | None = None,
                   default_frame: str | None = None) -> None:
-        """Change parameters; a map or grid parameter (or default frame) change re-runs the
-        precompute on the current map."""
+        """Change parameters; a change of how the newest map is prepared (map or grid
+        parameters, default frame) prepares it again at once, superseding a preparation."""
         with self._lock:
-            map_change = ((map_params is not None and map_params != self._map_params)
-                          or (default_frame is not None
-                              and default_frame != self._default_frame))
-            self._default_frame = default_frame or self._default_frame
-            grid_change = grid_params is not None and grid_params != self._grid_params
-            self._map_params = map_params or self._map_params
-            self._grid_params = grid_params or self._grid_params
+            maps = self._maps
             self._solver_params = solver_params or self._solver_params
             self._service_params = service_params or self._service_params
-            source = self._source_to_rebuild(map_change, grid_change)
-            if source is not None:
-                self._submit_locked(source)
+            if maps.configure(map_params or maps.map_params, grid_params or maps.grid_params,
+                              default_frame or maps.default_frame):
+                self._status = replace(self._status, stage=maps.pending.job.first_stage)
+            self._wake.notify_all()
         self._changed()
 
     def report_invalid_map(self, reason: str) -> None:
-        """Record a map message that could not even be decoded (the map in service stays)."""
+        """Record a map message that could not be read or is refused unread (the map in
+        service stays)."""
         with self._lock:
-            self._status = replace(self._status, map_state=MapState.INVALID, map_error=reason)
-            serving = self._planner is not None
+            self._maps.note_undecodable(reason)
+            serving = self._maps.in_service is not None
+            self._wake.notify_all()
         keep = 'the previous map stays in service' if serving else 'no map in service'
         self._event('error', f'map rejected: {reason} ({keep})')
         self._changed()
@@ -225,15 +280,17 @@ class PlannerService:
         """Queue a request; return its handle (already done if the queue refused it)."""
         now = time.monotonic()
         deadline = None if request.map_timeout is None else now + max(request.map_timeout, 0.0)
-        handle = RequestHandle(request, deadline)
-        handle._cancel = self._cancel
         finished: list[tuple[RequestHandle, PlanResult]] = []
         with self._lock:
+            newest = self._service_params.map_update_policy == WAIT_FOR_NEWEST
+            handle = RequestHandle(request, deadline,
+                                   needs_map=self._maps.received if newest else 0)
+            handle._cancel = self._cancel
             if self._stop:
                 finished.append((handle, self._result(handle, ErrorCode.CANCELED,
                                                       'the planner is shutting down')))
             else:
-                waiting = self._planner is None or self._precomputing()
+                waiting = self._maps.serving(handle.needs_map) is None
                 limit = (self._service_params.max_pending_requests if waiting
                          else MAX_QUEUED_REQUESTS)
                 if len(self._queue) >= limit:
@@ -252,7 +309,7 @@ class PlannerService:
                 else:
                     self._queue.append(handle)
                 self._wake.notify_all()
-            waiting_state = self._waiting_state()
+            waiting_state = self._waiting_state(handle)
         self._finish(finished)
         if not handle.done() and request.progress is not None and waiting_state:
             request.progress(waiting_state, 0.0, math.nan)
@@ -270,47 +327,37 @@ class PlannerService:
             self._wake.notify_all()
         self._finish(finished)
         deadline = time.monotonic() + timeout
-        for thread in (self._worker, self._watchdog):
+        for thread in self._threads:
             if thread is not threading.current_thread():
                 thread.join(max(deadline - time.monotonic(), 0.0))
-        return not (self._worker.is_alive() or self._watchdog.is_alive())
+        return not any(thread.is_alive() for thread in self._threads)
 
     # ------------------------------------------------------------------ maps
-    def _precomputing(self) -> bool:
-        return self._job is not None or self._running is not None
-
-    def _waiting_state(self) -> str:
-        if self._planner is not None and not self._precomputing():
+    def _waiting_state(self, handle: RequestHandle) -> str:
+        """What a request waits for ('' if it can be planned now)."""
+        if self._maps.serving(handle.needs_map) is not None:
             return ''
-        return self._status.stage or 'waiting for map'
+        return (self._status.stage if self._maps.busy else '') or 'waiting for map'
 
-    def _submit_locked(self, source: MapSource) -> None:
-        self._generation += 1
-        self._job = MapJob(self._generation, source, self._map_params, self._grid_params)
-        self._status = replace(self._status, map_state=MapState.PRECOMPUTING,
-                               stage=self._job.first_stage, map_error='')
-        self._wake.notify_all()
+    def _prepare_maps(self) -> None:
+        """Preparation thread: prepare the pending map, one at a time."""
+        while True:
+            with self._lock:
+                while not self._stop and self._maps.pending is None:
+                    self._wake.wait()
+                if self._stop:
+                    return
+                entry = self._maps.take()
+                self._status = replace(self._status, stage=entry.job.first_stage)
+            self._changed()
+            self._prepare(entry)
 
-    def _source_to_rebuild(self, map_change: bool, grid_change: bool) -> MapSource | None:
-        """The map a parameter change applies to: the newest one if it is not in service yet,
-        else the one in service (never a rejected one)."""
-        if self._precomputing():
-            source = self._latest_source
-        elif self._served is not None:
-            source = self._served.source
-        else:
-            return None
-        if map_change or (grid_change and isinstance(source, GridSource)):
-            return source
-        return None
-
-    def _stale(self, generation: int) -> bool:
-        return self._stop or generation != self._generation
-
-    def _run_precompute(self, job: MapJob) -> None:
+    def _prepare(self, entry: MapEntry) -> None:
         """Prepare a map (:func:`~.maps.prepare_map`) and put it in service."""
+        job = entry.job
+
         def cancelled() -> bool:
-            return self._stale(job.generation)
+            return self._stop or not self._maps.is_preparing(entry)
 
         def progress(stage: str, seconds: float, info: dict) -> None:
             details = ', '.join(f'{k}={v:.4g}' if isinstance(v, float) else f'{k}={v}'
@@ -318,99 +365,151 @@ class PlannerService:
             self._event('info', f'precompute {stage}: {seconds:.3f} s ({details})')
             i = STAGES.index(stage) if stage in STAGES else -1
             following = STAGES[i + 1] if 0 <= i < len(STAGES) - 1 else ''
-            self._set_stage(job.generation, following)
+            self._set_stage(entry, following)
 
         def grid_summary(summary: str) -> None:
             with self._lock:
-                if not self._stale(job.generation):
+                if self._maps.is_preparing(entry):
                     self._status = replace(self._status, grid_summary=summary)
 
-        failure, planner, cache_state = None, None, 'disabled'
+        failure, internal, planner, cache_state = '', False, None, 'disabled'
         try:
             prepared = prepare_map(
-                job, default_frame=self._default_frame,
-                cache_dir=self._service_params.cache_dir, precompute=self._precompute_fn,
+                job, cache_dir=self._service_params.cache_dir, precompute=self._precompute_fn,
                 event=self._event, progress=progress,
-                on_stage=lambda stage: self._set_stage(job.generation, stage),
+                on_stage=lambda stage: self._set_stage(entry, stage),
                 on_grid_summary=grid_summary, cancelled=cancelled)
             planner, cache_state = prepared.planner, prepared.cache_state
         except PrecomputeCancelled as err:
-            self._event('info', f'precompute of a superseded map abandoned ({err})')
+            self._event('info', f'preparation of a superseded map stopped ({err})')
+            self._changed()
             return
         except PlannerInputError as err:
             failure = str(err)
         except Exception as err:  # noqa: B902 - report, keep the old map
             self._event('error', f'precompute failed:\n{traceback.format_exc()}')
-            failure = f'internal error: {err!r}'
+            failure, internal = f'internal error: {err!r}', True
 
+        if planner is not None and self._on_map_ready is not None and not cancelled():
+            # Before any request can use it: the picture of the map comes before its tours.
+            self._on_map_ready(planner)
+        finished: list[tuple[RequestHandle, PlanResult]] = []
         with self._lock:
-            if self._stale(job.generation):
-                planner = None  # a newer map arrived after the last poll: never use this one
-                stale = True
-            else:
-                stale = False
-                self._running = None
-                if failure is not None:
-                    self._status = replace(self._status, map_state=MapState.INVALID, stage='',
-                                           map_error=failure)
-                    # The map in service must follow the current parameters even if the map
-                    # they were meant for was rejected.
-                    served = self._served
-                    if served is not None and (served.map_params != self._map_params
-                                               or served.grid_params != self._grid_params):
-                        self._submit_locked(served.source)
-                        self._status = replace(self._status, map_error=failure)
-                else:
-                    self._install(planner, job, cache_state)
-            replan = (self._replan if planner is not None
-                      and self._service_params.replan_on_map_change else None)
-            serving = self._planner is not None
+            done = self._maps.finish(entry, planner, cache_state, failure, internal)
+            if done.installed:
+                self._install_status(planner, cache_state)
+                self._queue_replan()
+            elif done.failure and not self._maps.busy and self._maps.serving() is None:
+                finished = self._fail_waiting(done.failure, done.internal)
+            serving = self._maps.in_service is not None
             self._wake.notify_all()
-        self._changed()
-        if stale:
+        self._finish(finished)
+        if done.superseded:
             self._event('info', 'precompute result of a superseded map discarded')
-        elif failure is not None:
+        elif done.failure:
             keep = 'the previous map stays in service' if serving else 'no map in service'
-            self._event('error', f'map rejected: {failure} ({keep})')
+            self._event('error', f'map rejected: {done.failure} ({keep})')
         else:
             self._event('info', f'map ready: {planner.map.num_vertices} vertices, '
                                 f'{planner.map.num_obstacles} obstacles, embedding dim '
                                 f'{planner.params.embedding_dim}, stress {planner.stress:.4f}, '
-                                f'precompute {planner.precompute_seconds:.3f} s')
-            if self._on_map_ready is not None:
-                self._on_map_ready(planner)
-            if replan is not None:
-                self._run_request(RequestHandle(replan, None), replanned=True)
+                                f'precompute {planner.precompute_seconds:.3f} s, stamped '
+                                f'{stamp_text(entry.stamp)}')
+        self._changed()
 
-    def _install(self, planner: TourPlanner, job: MapJob, cache_state: str) -> None:
+    def _install_status(self, planner: TourPlanner, cache_state: str) -> None:
         pmap = planner.map
-        self._planner = planner
-        self._served = job
         self._status = replace(
-            self._status, map_state=MapState.READY, stage='', map_error='', serving=True,
-            map_frame=pmap.frame_id, map_vertices=pmap.num_vertices,
-            map_obstacles=pmap.num_obstacles, embedding_dim=planner.params.embedding_dim,
-            stress=planner.stress, precompute_seconds=planner.precompute_seconds,
+            self._status, serving=True, map_frame=pmap.frame_id,
+            map_vertices=pmap.num_vertices, map_obstacles=pmap.num_obstacles,
+            embedding_dim=planner.params.embedding_dim, stress=planner.stress,
+            precompute_seconds=planner.precompute_seconds,
             precompute_timings=dict(planner.timings), cache_state=cache_state)
 
-    def _set_stage(self, generation: int, stage: str) -> None:
+    def _queue_replan(self) -> None:
+        """Queue the re-plan of the last answered request on the new map (once: a re-plan
+        that has not started yet will run on the newest map anyway)."""
+        if (self._replan is None or self._replan_queued
+                or not self._service_params.replan_on_map_change):
+            return
+        handle = RequestHandle(self._replan, None, replanned=True)
+        handle._cancel = self._cancel
+        self._queue.appendleft(handle)
+        self._replan_queued = True
+
+    def _fail_waiting(self, failure: str,
+                      internal: bool) -> list[tuple[RequestHandle, PlanResult]]:
+        """Answer every queued request: the map they waited for was rejected and no other
+        map is in service or coming."""
+        code = ErrorCode.INTERNAL if internal else ErrorCode.NO_MAP
+        finished = [(h, self._result(h, code, f'no map to plan on: the map was rejected: '
+                                              f'{failure}')) for h in self._queue]
+        self._queue.clear()
+        self._replan_queued = False
+        self._bump(rejected_requests=len(finished))
+        return finished
+
+    def _set_stage(self, entry: MapEntry, stage: str) -> None:
         with self._lock:
-            if self._stale(generation):
+            if not self._maps.is_preparing(entry):
                 return
             self._status = replace(self._status, stage=stage)
-            waiting = [h.request.progress for h in self._queue if h.request.progress]
+            waiting = [h.request.progress for h in self._queue if h.request.progress
+                       and self._maps.serving(h.needs_map) is None]
         fraction = (STAGES.index(stage) / len(STAGES)) if stage in STAGES else 0.0
         for callback in waiting:
             callback(stage, fraction, math.nan)
         self._changed()
 
     # ------------------------------------------------------------------ requests
-    def _run_request(self, handle: RequestHandle, replanned: bool = False) -> None:
+    def _serve(self, lane: _Lane) -> None:
+        """Lane thread: plan the first queued request this lane may take."""
+        while True:
+            with self._lock:
+                picked = None
+                while not self._stop and picked is None:
+                    picked = self._next_request(lane)
+                    if picked is None:
+                        self._wake.wait()
+                if self._stop:
+                    return
+                handle, entry = picked
+                self._queue.remove(handle)
+                lane.running = handle
+                if handle.replanned:
+                    self._replan_queued = False
+            try:
+                self._run_request(handle, entry, lane)
+            finally:
+                with self._lock:
+                    lane.running = None
+                    self._wake.notify_all()
+
+    def _next_request(self, lane: _Lane) -> tuple[RequestHandle, MapEntry] | None:
+        """The first queued request ``lane`` may start, and the map to plan it on.
+
+        An ordered request starts only when no other ordered request runs and none is queued
+        before it, so ordered requests are answered in arrival order whatever their lane.
+        """
+        ordered_free = not any(other.running is not None and other.running.request.ordered
+                               for other in self._lanes)
+        for handle in self._queue:
+            if handle.request.ordered:
+                if not ordered_free:
+                    continue
+                ordered_free = False
+            if not lane.takes(handle):
+                continue
+            entry = self._maps.serving(handle.needs_map)
+            if entry is not None:
+                return handle, entry
+        return None
+
+    def _run_request(self, handle: RequestHandle, entry: MapEntry, lane: _Lane) -> None:
         request = handle.request
+        planner = entry.planner
         with self._lock:
-            planner = self._planner
             solver = request.solver or self._solver_params
-            self._current = handle
         t0 = time.perf_counter()
         tour = None
         try:
@@ -424,7 +523,7 @@ class PlannerService:
                 solver = replace(solver, **request.overrides)
             tour = planner.plan(request.goals, solver, start=request.start,
                                 end_mode=request.end_mode, end=request.end,
-                                progress=self._plan_progress(handle),
+                                progress=self._plan_progress(handle, lane),
                                 cancelled=lambda: handle.cancel_requested or self._stop)
             code, message = ErrorCode.NONE, ''
         except Cancelled as err:
@@ -433,15 +532,16 @@ class PlannerService:
             code, message = ErrorCode.UNREACHABLE, str(err)
         except PlannerInputError as err:
             code, message = ErrorCode.INVALID_GOALS, str(err)
-        except Exception as err:  # noqa: B902 - a bug must not stop the worker
+        except Exception as err:  # noqa: B902 - a bug must not stop the lane
             code, message = ErrorCode.INTERNAL, f'internal error: {err!r}'
             self._event('error', f'planning failed:\n{traceback.format_exc()}')
-        result = PlanResult(request=request, error_code=code, message=message, tour=tour,
-                            planner=planner, skipped=tour.skipped if tour is not None else (),
-                            planning_time=time.perf_counter() - t0, replanned=replanned)
         with self._lock:
-            self._current = None
-            self._status = replace(self._status, planning='', planning_best_length=math.nan)
+            result = PlanResult(request=request, error_code=code, message=message, tour=tour,
+                                planner=planner, skipped=tour.skipped if tour is not None else (),
+                                planning_time=time.perf_counter() - t0,
+                                replanned=handle.replanned,
+                                map_stamp=entry.stamp if code == ErrorCode.NONE else 0)
+            lane.planning, lane.best_length = '', math.nan
             if result.ok and request.replan:
                 self._replan = request
             counts = {'answered_requests': 1} if result.ok else (
@@ -459,7 +559,7 @@ class PlannerService:
         self._finish([(handle, result)])
         self._changed()
 
-    def _plan_progress(self, handle: RequestHandle) -> PlanProgress:
+    def _plan_progress(self, handle: RequestHandle, lane: _Lane) -> PlanProgress:
         """The request's progress callback, also shown in the status (at most every
         :data:`STATUS_PROGRESS_PERIOD` s, or on a new step)."""
         throttle = StepThrottle(STATUS_PROGRESS_PERIOD)
@@ -468,9 +568,8 @@ class PlannerService:
         def progress(step: str, fraction: float, best: float) -> None:
             if throttle.due(step):
                 with self._lock:
-                    self._status = replace(
-                        self._status, planning=f'{label}: {step} {100 * fraction:.0f} %',
-                        planning_best_length=best)
+                    lane.planning = f'{label}: {step} {100 * fraction:.0f} %'
+                    lane.best_length = best
                 self._changed()
             if handle.request.progress is not None:
                 handle.request.progress(step, fraction, best)
@@ -481,13 +580,17 @@ class PlannerService:
             if handle not in self._queue:
                 return  # running (its planning polls the flag) or done
             self._queue.remove(handle)
+            if handle.replanned:
+                self._replan_queued = False
             result = self._result(handle, ErrorCode.CANCELED, 'cancelled while queued')
             self._bump(cancelled_requests=1)
+            self._wake.notify_all()
         self._finish([(handle, result)])
         self._changed()
 
     def _result(self, handle: RequestHandle, code: ErrorCode, message: str) -> PlanResult:
-        return PlanResult(request=handle.request, error_code=code, message=message)
+        return PlanResult(request=handle.request, error_code=code, message=message,
+                          replanned=handle.replanned)
 
     def _finish(self, finished: list[tuple[RequestHandle, PlanResult]]) -> None:
         for handle, result in finished:
@@ -503,7 +606,8 @@ class PlannerService:
                 skipped = (f' (goals {list(tour.skipped)} skipped: not reachable from goal 0)'
                            if tour.skipped else '')
                 self._event('info', f'{label}: {len(tour.order)} goals, tour length '
-                                    f'{tour.length:.3f}, planned in {tour.plan_seconds:.3f} s'
+                                    f'{tour.length:.3f}, planned in {tour.plan_seconds:.3f} s '
+                                    f'on the map stamped {stamp_text(result.map_stamp)}'
                                     f'{skipped}')
             elif result.error_code == ErrorCode.BUSY:
                 self._event('warning', f'{label} {result.message}')
@@ -514,7 +618,7 @@ class PlannerService:
             if handle.request.on_done is not None:
                 try:
                     handle.request.on_done(result)
-                except Exception:  # noqa: B902 - a caller's bug must not stop the worker
+                except Exception:  # noqa: B902 - a caller's bug must not stop the lane
                     self._event('error', f'on_done callback failed:\n{traceback.format_exc()}')
 
     def _bump(self, **counts: int) -> None:
@@ -525,58 +629,44 @@ class PlannerService:
         if self._on_status is not None:
             self._on_status()
 
-    # ------------------------------------------------------------------ threads
-    def _work(self) -> None:
-        """Worker loop: the newest map's precompute first, else the oldest request."""
-        while True:
-            with self._lock:
-                while not self._stop and self._job is None and not (
-                        self._queue and self._planner is not None):
-                    self._wake.wait()
-                if self._stop:
-                    return
-                job, handle = self._job, None
-                if job is not None:
-                    self._job = None
-                    self._running = job.generation
-                else:
-                    handle = self._queue.popleft()
-            if job is not None:
-                self._run_precompute(job)
-                with self._lock:
-                    if self._running == job.generation:
-                        self._running = None
-            else:
-                self._run_request(handle)
-
+    # ------------------------------------------------------------------ watchdog
     def _expire(self) -> None:
-        """Watchdog loop: answer requests whose wait for a ready map timed out."""
+        """Watchdog loop: answer requests whose wait for a map to plan on timed out."""
         while True:
             with self._lock:
                 if self._stop:
                     return
                 now = time.monotonic()
-                expired = []
-                if self._planner is None or self._precomputing():
-                    expired = [h for h in self._queue
-                               if h.deadline is not None and h.deadline <= now]
+                waiting = [h for h in self._queue if h.deadline is not None
+                           and self._maps.serving(h.needs_map) is None]
                 finished = []
-                for handle in expired:
-                    self._queue.remove(handle)
-                    if self._generation == 0:
-                        code, why = ErrorCode.NO_MAP, 'no map was received'
-                    else:
-                        code, why = ErrorCode.TIMEOUT, 'the map was not ready'
-                    finished.append((handle, self._result(
-                        handle, code, f'{why} within {handle.request.map_timeout:g} s')))
-                    self._bump(rejected_requests=1)
-                deadlines = [h.deadline for h in self._queue if h.deadline is not None]
+                for handle in waiting:
+                    if handle.deadline <= now:
+                        self._queue.remove(handle)
+                        finished.append((handle, self._expired(handle)))
+                        self._bump(rejected_requests=1)
                 if not finished:
-                    wait = max(min(deadlines) - now, 0.001) if deadlines else None
-                    self._wake.wait(wait)
+                    deadlines = [h.deadline for h in waiting]
+                    self._wake.wait(max(min(deadlines) - now, 0.001) if deadlines else None)
             if finished:
                 self._finish(finished)
                 self._changed()
+
+    def _expired(self, handle: RequestHandle) -> PlanResult:
+        """The answer of a request whose wait for a map timed out."""
+        timeout = handle.request.map_timeout
+        maps = self._maps
+        if maps.received == 0:
+            code, text = ErrorCode.NO_MAP, f'no map was received within {timeout:g} s'
+        elif maps.serving() is not None:  # only an older map than the request waits for
+            code, text = ErrorCode.TIMEOUT, (
+                f'the newest map was not in service within {timeout:g} s (map_update_policy: '
+                f'{WAIT_FOR_NEWEST})')
+        else:
+            code, text = ErrorCode.TIMEOUT, f'the map was not ready within {timeout:g} s'
+        if maps.state == MapState.INVALID and maps.error:
+            text += f'; the newest map was rejected: {maps.error}'
+        return self._result(handle, code, text)
 
 
 def _count(goals: Any) -> int:
