@@ -295,3 +295,103 @@ def test_executable_serves_the_service_across_processes(ros, tmp_path):
         code, _ = _stop(process)
     output = (tmp_path / 'node.log').read_text()
     assert code == 0 and 'Traceback' not in output, output
+
+
+def _publish_stamped(ros, boundary, obstacles=(), sec=0):
+    from geometry_msgs.msg import PolygonStamped
+    from tsp_mds_planner.ros.messages import encode_polygon_map, MAP_QOS, stamp_time
+    node = ros.nodes[-1]
+    if not hasattr(ros, 'map_pub'):
+        ros.map_pub = node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
+    ros.map_pub.publish(encode_polygon_map(boundary, obstacles, 'map',
+                                           stamp_time(sec * 1_000_000_000)))
+
+
+def test_results_carry_the_map_stamp(ros):
+    """Service and action results carry the stamp of the newest map message equal to the map
+    used (an unchanged copy's stamp once it arrived), zero on an error."""
+    node = ros.planner(cache_dir='none')
+    caller = Caller(ros)
+    _publish_stamped(ros, SQUARE, OBSTACLES, sec=77)
+    caller.wait_servers()
+    reply = caller.call(_request(GOALS))
+    assert reply.error_code == Response.NONE and reply.map_stamp.sec == 77
+    _publish_stamped(ros, SQUARE, OBSTACLES, sec=78)
+    wait_for(lambda: node.service.status().map_stamp == 78_000_000_000, DEADLINE,
+             'the copy of the map')
+    assert caller.call(_request(GOALS)).map_stamp.sec == 78
+    result = caller.planner.plan(GOALS, start=(0.5, 0.5), wait=DEADLINE)
+    assert result.error_code == Response.NONE and result.map_stamp.sec == 78
+    bad = caller.call(_request([[1, 1], [3, 3]]))
+    assert bad.error_code == Response.INVALID_GOALS
+    assert (bad.map_stamp.sec, bad.map_stamp.nanosec) == (0, 0)
+    assert node.service.status().preparations == 1
+
+
+@pytest.mark.parametrize('policy', ['serve_current', 'wait_for_newest'])
+def test_map_update_policy_chooses_the_map_a_call_waits_for(ros, policy):
+    """While a newer map is prepared, serve_current answers at once on the map in service;
+    wait_for_newest answers on the newer map, or TIMEOUT naming the policy."""
+    node = ros.planner(cache_dir='none', map_update_policy=policy)
+    caller = Caller(ros)
+    _publish_stamped(ros, SQUARE, OBSTACLES, sec=1)
+    caller.wait_servers()
+    assert caller.call(_request(GOALS)).map_stamp.sec == 1
+    slow = dense_grid(20)
+    _publish_stamped(ros, slow.boundary, slow.obstacles, sec=2)
+    wait_for(lambda: node.service.status().map_state.value == 'precomputing', DEADLINE,
+             'the slow map received')
+    goals = [[0.5, 0.5], [1.5, 0.5], [0.5, 1.5]]  # free on both maps
+    short = caller.call(_request(goals, timeout=0.3), timeout=DEADLINE)
+    reply = caller.call(_request(goals, timeout=60.0))
+    assert reply.error_code == Response.NONE, reply.error_msg
+    if policy == 'serve_current':
+        assert short.error_code == Response.NONE and short.map_stamp.sec == 1
+        assert reply.map_stamp.sec == 1
+    else:
+        assert short.error_code == Response.TIMEOUT
+        assert short.error_msg == ('the newest map was not in service within 0.3 s '
+                                   '(map_update_policy: wait_for_newest)')
+        assert reply.map_stamp.sec == 2
+
+
+def test_small_call_is_answered_while_a_large_goal_refines(ready):
+    """A 5-goal call sent while a 3000-goal action goal refines is answered before it ends."""
+    goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 3000, seed=2)
+    feedback = []
+    future = ready.planner.plan_async(goals, feedback=feedback.append)
+    wait_for(lambda: any(f.state == 'refining' and math.isfinite(f.best_length)
+                         for f in feedback), FIRST_DEADLINE, 'refining feedback')
+    reply = ready.call(_request(GOALS[:5]), timeout=DEADLINE)
+    assert reply.error_code == Response.NONE
+    assert not future.done(), 'the 3000-goal goal (30,000 kicks) was still refining'
+    ready.planner.cancel()
+    wait_for(future.done, DEADLINE, 'the cancelled result')
+
+
+def test_finished_goals_expire_after_result_timeout_and_keep_no_goal_poses(ros):
+    """With result_timeout 1 s a finished goal's result is dropped after about 1 s (a late
+    result request gets STATUS_UNKNOWN), and meanwhile the server keeps no goal poses."""
+    from action_msgs.msg import GoalStatus
+
+    node = ros.planner(cache_dir='none', result_timeout=1.0)
+    caller = Caller(ros)
+    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    caller.wait_servers()
+    client = ActionClient(caller.node, PlanTourAction, 'plan_tour')
+    assert client.wait_for_server(DEADLINE)
+    goal = PlanTourAction.Goal(goals=xy_to_pose_array(GOALS, 'map'))
+    sent = client.send_goal_async(goal)
+    wait_for(sent.done, DEADLINE, 'goal acceptance')
+    handle = sent.result()
+    result = handle.get_result_async()
+    wait_for(result.done, FIRST_DEADLINE, 'the result')
+    assert result.result().status == GoalStatus.STATUS_SUCCEEDED
+    kept = list(node._plan_tour._action._goal_handles.values())
+    assert kept and all(len(h.request.goals.poses) == 0 for h in kept)
+
+    def expired():
+        late = handle.get_result_async()
+        wait_for(late.done, DEADLINE, 'a late result reply')
+        return late.result().status == GoalStatus.STATUS_UNKNOWN
+    wait_for(expired, DEADLINE, 'the result to expire')

@@ -111,3 +111,51 @@ def test_order_message_is_one_dimensional():
     msg = order_to_msg(np.array([0, 2, 1]))
     assert list(msg.data) == [0, 2, 1]
     assert msg.layout.dim[0].label == 'order' and msg.layout.dim[0].size == 3
+
+
+@pytest.mark.parametrize('frame_id', ['', 'm', 'ma', 'map', 'odom', 'a_frame', 'abcdefgh'])
+@pytest.mark.parametrize('shape', [(1, 1), (3, 5), (7, 9), (64, 33)])
+def test_serialized_grid_is_decoded_in_place(frame_id, shape):
+    """decode_grid_message gives the header, info and cells of a serialized OccupancyGrid, the
+    cells as a view of the buffer, for every alignment of the frame name and the data."""
+    from array import array
+
+    from nav_msgs.msg import OccupancyGrid
+    from tsp_mds_planner.ros.messages import decode_grid_message, _grid_data_offset
+
+    rng = np.random.default_rng(len(frame_id) * 100 + shape[0])
+    cells = rng.integers(-1, 101, size=shape).astype(np.int8)
+    msg = OccupancyGrid()
+    msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345
+    msg.info.map_load_time.sec = 7
+    msg.info.resolution = 0.05
+    msg.info.height, msg.info.width = shape
+    msg.info.origin.position.x, msg.info.origin.position.y = -3.5, 2.25
+    msg.info.origin.orientation.z, msg.info.origin.orientation.w = 0.6, 0.8
+    msg.data = array('b', cells.tobytes())
+    data = serialize_message(msg)
+    assert _grid_data_offset(data) is not None, 'the in-place path was not taken'
+    decoded, got = decode_grid_message(data)
+    full = deserialize_message(data, OccupancyGrid)
+    full.data = []
+    assert decoded == full
+    np.testing.assert_array_equal(got.reshape(shape), cells)
+    assert not got.flags.writeable and got.base is not None
+
+
+def test_grid_with_an_unknown_layout_is_deserialized_whole():
+    """A buffer whose layout does not fit (here a trailing extra byte run) is deserialized by
+    rclpy instead, and a malformed one raises."""
+    from nav_msgs.msg import OccupancyGrid
+    from tsp_mds_planner.ros.messages import decode_grid_message, _grid_data_offset
+
+    msg = OccupancyGrid()
+    msg.info.width, msg.info.height = 2, 2
+    msg.data = [0, 100, -1, 50]
+    data = serialize_message(msg) + bytes(16)
+    assert _grid_data_offset(data) is None
+    decoded, cells = decode_grid_message(data)
+    assert cells.tolist() == [0, 100, -1, 50] and decoded.info.width == 2
+    with pytest.raises(RuntimeError, match='failed to deserialize'):
+        decode_grid_message(data[:20])

@@ -106,9 +106,7 @@ class TourPlannerClient:
         server refused the goal.
         """
         done = Future()
-        sent = self._client.send_goal_async(
-            self.goal(goals, **options),
-            feedback_callback=None if feedback is None else (lambda m: feedback(m.feedback)))
+        goal = self.goal(goals, **options)
 
         def on_result(future: Future) -> None:
             done.set_result(future.result().result)
@@ -121,7 +119,21 @@ class TourPlannerClient:
             self._goal_handle = handle
             handle.get_result_async().add_done_callback(on_result)
 
-        sent.add_done_callback(on_goal)
+        def send() -> None:
+            sent = self._client.send_goal_async(
+                goal, feedback_callback=None if feedback is None else (
+                    lambda m: feedback(m.feedback)))
+            sent.add_done_callback(on_goal)
+
+        executor = self._node.executor
+        if executor is None:
+            send()
+        else:
+            # rclpy's ActionClient records a goal only after sending it, without a lock: an
+            # executor spinning in another thread may take the response in between and drop
+            # it ("Ignoring unexpected goal response"), and the goal would never complete. So
+            # the goal is sent from the executor's thread.
+            executor.create_task(send)
         return done
 
     def plan(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,

@@ -156,7 +156,7 @@ class TspMdsPlannerNode(Node):
     def _on_grid(self, data: bytes) -> None:
         try:
             msg, cells = decode_grid_message(data)
-        except Exception as err:  # noqa: B902 - rclpy raises plain exceptions for bad CDR
+        except RuntimeError as err:  # rclpy's RMWError for a malformed message
             self._service.report_invalid_map(f'new occupancy grid could not be read: {err}')
             return
         info = msg.info
