@@ -120,6 +120,16 @@ def wait_for(condition):
     raise AssertionError('condition not reached')
 
 
+def refining_signal():
+    """An event set once a request refines, and the progress callback that sets it."""
+    event = threading.Event()
+
+    def progress(state, fraction, best):
+        if state == 'refining' and fraction > 0:
+            event.set()
+    return event, progress
+
+
 def request(goals=GOALS, **kwargs):
     return PlanRequest(goals=np.asarray(goals, dtype=float), **kwargs)
 
@@ -311,11 +321,7 @@ def test_a_small_request_runs_beside_a_large_one(make_service):
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
-    refining = threading.Event()
-
-    def progress(state, fraction, best):
-        if state == 'refining' and fraction > 0:
-            refining.set()
+    refining, progress = refining_signal()
     goals = np.random.default_rng(0).uniform(0.5, 3.5, size=(SMALL_REQUEST_GOALS + 100, 2))
     large = service.submit(request(goals, progress=progress, tag='large',
                                    solver=SolverParams(refine_kicks=10**6)))
@@ -334,11 +340,7 @@ def test_ordered_requests_are_answered_in_arrival_order_across_lanes(make_servic
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
     done = Recorder()
-    refining = threading.Event()
-
-    def progress(state, fraction, best):
-        if state == 'refining' and fraction > 0:
-            refining.set()
+    refining, progress = refining_signal()
     goals = np.random.default_rng(1).uniform(0.5, 3.5, size=(SMALL_REQUEST_GOALS + 100, 2))
     large = service.submit(request(goals, tag='large', ordered=True, on_done=done,
                                    progress=progress,
@@ -466,11 +468,7 @@ def test_cancel_reaches_a_running_refinement(make_service):
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
-    refining = threading.Event()
-
-    def progress(state, fraction, best):
-        if state == 'refining' and fraction > 0:
-            refining.set()
+    refining, progress = refining_signal()
     goals = np.random.default_rng(0).uniform(0.5, 3.5, size=(300, 2))
     handle = service.submit(request(goals, progress=progress, tag='long',
                                     solver=SolverParams(refine_kicks=10**6)))
@@ -615,3 +613,28 @@ def test_overrides_apply_to_one_request_and_bad_ones_are_invalid_goals(make_serv
     assert 'goal_distances' not in plain.tour.timings
     assert 'goal_distances' in refined.tour.timings
     assert bad.error_code == ErrorCode.INVALID_GOALS and 'refine' in bad.message
+
+
+def test_concurrent_plans_in_both_lanes_equal_sequential_ones(make_service):
+    """Requests planned two at a time on one map (both lanes) give exactly the tours that the
+    same requests give one at a time: planning shares no mutable state."""
+    service = make_service()
+    # Two rooms (two components), so several prepared geometries are queried at once.
+    service.submit_map(PolygonSource(SQUARE, (BOX[0], [[4.8, -1], [5.2, -1], [5.2, 11],
+                                                       [4.8, 11]])))
+    planner = wait_ready(service)
+    rng = np.random.default_rng(9)
+    requests = []
+    for k in range(24):
+        n = int(rng.integers(5, 40)) if k % 2 else int(rng.integers(SMALL_REQUEST_GOALS + 1,
+                                                                    SMALL_REQUEST_GOALS + 60))
+        goals = np.column_stack([rng.uniform(0.2, 4.6, n), rng.uniform(0.2, 9.8, n)])
+        goals = goals[planner.map.component_of(goals) == planner.map.component_of(goals[:1])[0]]
+        requests.append(request(goals, solver=SolverParams(refine_kicks=200, seed=k)))
+    handles = [service.submit(r) for r in requests]
+    results = [h.result(WAIT) for h in handles]
+    for r, result in zip(requests, results):
+        assert result is not None and result.ok, result
+        alone = planner.plan(r.goals, r.solver)
+        np.testing.assert_array_equal(result.tour.order, alone.order)
+        assert result.tour.length == alone.length

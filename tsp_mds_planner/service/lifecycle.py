@@ -115,6 +115,7 @@ class MapEntry:
     seq: int
     planner: TourPlanner | None = None
     cache_state: str = 'disabled'
+    grid_summary: str = ''   # the grid conversion's summary (a grid only)
 
     def refresh(self, stamp: int, received: float, seq: int) -> None:
         """Record a newer message with the same content."""
@@ -277,7 +278,7 @@ class MapLifecycle:
 
     def _rebuilt(self, entry: MapEntry) -> MapEntry:
         return replace(entry, job=self._job(entry.job.source), planner=None,
-                       cache_state='disabled')
+                       cache_state='disabled', grid_summary='')
 
     def _drop_pending(self) -> None:
         if self.pending is not None:

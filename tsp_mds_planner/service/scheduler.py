@@ -83,7 +83,7 @@ class PlannerStatus:
     precompute_seconds: float = math.nan
     precompute_timings: dict = field(default_factory=dict)
     cache_state: str = 'none'
-    grid_summary: str = ''
+    grid_summary: str = ''          # the grid conversion of the map in service
     map_stamp: int = 0              # newest message equal to the map in service (ns)
     map_age: float = math.nan       # seconds since that message arrived
     unchanged_maps: int = 0         # map messages equal to an accepted or rejected map
@@ -368,9 +368,7 @@ class PlannerService:
             self._set_stage(entry, following)
 
         def grid_summary(summary: str) -> None:
-            with self._lock:
-                if self._maps.is_preparing(entry):
-                    self._status = replace(self._status, grid_summary=summary)
+            entry.grid_summary = summary  # shown once the map is in service
 
         failure, internal, planner, cache_state = '', False, None, 'disabled'
         try:
@@ -397,7 +395,7 @@ class PlannerService:
         with self._lock:
             done = self._maps.finish(entry, planner, cache_state, failure, internal)
             if done.installed:
-                self._install_status(planner, cache_state)
+                self._install_status(entry)
                 self._queue_replan()
             elif done.failure and not self._maps.busy and self._maps.serving() is None:
                 finished = self._fail_waiting(done.failure, done.internal)
@@ -417,14 +415,17 @@ class PlannerService:
                                 f'{stamp_text(entry.stamp)}')
         self._changed()
 
-    def _install_status(self, planner: TourPlanner, cache_state: str) -> None:
+    def _install_status(self, entry: MapEntry) -> None:
+        """Show the figures of the map now in service."""
+        planner = entry.planner
         pmap = planner.map
         self._status = replace(
             self._status, serving=True, map_frame=pmap.frame_id,
             map_vertices=pmap.num_vertices, map_obstacles=pmap.num_obstacles,
             embedding_dim=planner.params.embedding_dim, stress=planner.stress,
             precompute_seconds=planner.precompute_seconds,
-            precompute_timings=dict(planner.timings), cache_state=cache_state)
+            precompute_timings=dict(planner.timings), cache_state=entry.cache_state,
+            grid_summary=entry.grid_summary)
 
     def _queue_replan(self) -> None:
         """Queue the re-plan of the last answered request on the new map (once: a re-plan
