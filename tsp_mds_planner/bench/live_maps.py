@@ -10,6 +10,9 @@ gives an explicit start (``use_start: true``). Map scenarios publish a map_serve
 calls have 30 goals and a start drawn in the free space (seeded) and ``timeout`` 10 s, one
 after the other, every ``--call-period`` s, once the first map is in service.
 
+- ``identity``: in this process, no node: the content check of a 2000 x 2000 grid
+  (:func:`~tsp_mds_planner.service.content_digest`) and the in-place decoding of its
+  serialized message (:func:`~tsp_mds_planner.ros.messages.decode_grid_message`), median of 20.
 - ``unchanged``: diag_basement, robot_radius 0.2, the same grid republished at 2 Hz with new
   stamps; 12 calls. Reports the answers with a tour, ``preparations``, p95 ``planning_time``.
 - ``toggled``: as ``unchanged``, with a 5 x 5-cell blob far from the goals toggled every
@@ -60,7 +63,7 @@ from ..tools.synthetic_maps import sample_goals
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MAP = ROOT / 'config' / 'maps' / 'default.yaml'
 DEFAULT_REAL_DIR = ROOT.parent / 'shared' / 'maps' / 'real'
-SCENARIOS = ('unchanged', 'toggled', 'changing', 'wait_for_newest', 'ubremen',
+SCENARIOS = ('identity', 'unchanged', 'toggled', 'changing', 'wait_for_newest', 'ubremen',
              'small_beside_large', 'mixed')
 #: Side of the blob (cells) that the map scenarios toggle or move.
 BLOB_CELLS = 5
@@ -224,27 +227,33 @@ class LiveGrid:
         far = np.min(np.linalg.norm(centres[:, None] - points[None], axis=2), axis=1)
         order = np.argsort(-far, kind='stable')
         self.places = [(int(rows[i]), int(cols[i])) for i in order[:2000:20]]
-        self._k = 0
 
     def message(self, stamp_ns: int, blob: int | None) -> Any:
         """The grid stamped ``stamp_ns``, with the blob at place ``blob`` (None: no blob)."""
-        from ..ros.messages import make_header, stamp_time, yaw_to_quaternion
-        from nav_msgs.msg import OccupancyGrid
-
         cells = self.cells
         if blob is not None:
             cells = cells.copy()
             r, c = self.places[blob % len(self.places)]
             cells[r:r + BLOB_CELLS, c:c + BLOB_CELLS] = 100
-        stamp = stamp_time(stamp_ns)
-        msg = OccupancyGrid(header=make_header('map', stamp))
-        msg.info.map_load_time = stamp
-        msg.info.resolution = float(self.grid.resolution)
-        msg.info.height, msg.info.width = cells.shape
-        msg.info.origin.position.x, msg.info.origin.position.y = map(float, self.grid.origin[:2])
-        msg.info.origin.orientation = yaw_to_quaternion(float(self.grid.origin[2]))
-        msg.data = array('b', cells.tobytes())
-        return msg
+        return grid_message(cells, self.grid.resolution, self.grid.origin, stamp_ns)
+
+
+def grid_message(cells: np.ndarray, resolution: float, origin: Sequence[float],
+                 stamp_ns: int) -> Any:
+    """An ``OccupancyGrid`` of ``cells`` in frame ``map``, stamped ``stamp_ns``."""
+    from nav_msgs.msg import OccupancyGrid
+
+    from ..ros.messages import make_header, stamp_time, yaw_to_quaternion
+
+    stamp = stamp_time(stamp_ns)
+    msg = OccupancyGrid(header=make_header('map', stamp))
+    msg.info.map_load_time = stamp
+    msg.info.resolution = float(resolution)
+    msg.info.height, msg.info.width = cells.shape
+    msg.info.origin.position.x, msg.info.origin.position.y = map(float, origin[:2])
+    msg.info.origin.orientation = yaw_to_quaternion(float(origin[2]))
+    msg.data = array('b', cells.tobytes())
+    return msg
 
 
 def _rotation(yaw: float) -> np.ndarray:
@@ -360,7 +369,7 @@ def _map_scenario(args: argparse.Namespace, name: str) -> dict:
         stack.close()
     ok = [c for c in calls if c['error_code'] == 0]
     out.update({
-        'calls': len(calls), 'answered_with_tour': len(ok),
+        'calls': len(calls), 'answered_with_tour': len(ok), 'call_seconds': t_end - t_begin,
         'errors': sorted({f"{c['error_code']}: {c['error_msg']}" for c in calls
                           if c['error_code']}),
         'planning_time': _summary([c['planning_time'] for c in ok]),
@@ -442,6 +451,29 @@ def _polygon_stack(args: argparse.Namespace, params: dict[str, Any]) -> tuple[St
     if reply.error_code != 0:
         raise RuntimeError(f'the map did not become ready: {reply.error_msg}')
     return stack, free
+
+
+def _identity(args: argparse.Namespace) -> dict:
+    from rclpy.serialization import serialize_message
+
+    from ..ros.messages import decode_grid_message
+    from ..service import content_digest, GridSource
+
+    cells = np.random.default_rng(0).integers(-1, 101, size=(2000, 2000)).astype(np.int8)
+    data = serialize_message(grid_message(cells, 0.05, (0.0, 0.0, 0.0), 0))
+
+    def median_ms(fn: Callable[[], Any]) -> float:
+        times = []
+        for _ in range(20):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return 1e3 * float(np.median(times))
+    decode = median_ms(lambda: decode_grid_message(data))
+    _, view = decode_grid_message(data)
+    source = GridSource(view.reshape(2000, 2000), 0.05)
+    return {'cells': cells.size, 'decode_ms': decode,
+            'digest_ms': median_ms(lambda: content_digest(source))}
 
 
 def _small_beside_large(args: argparse.Namespace) -> dict:
@@ -547,21 +579,88 @@ def _mixed(args: argparse.Namespace) -> dict:
             'rss_growth_after_warm_mib': rss['end'] - rss['after_warm']}
 
 
+def target_rows(scenarios: dict) -> list[tuple[str, str, str, bool]]:
+    """(scenario, target, result, met) of each scenario that ran, as in issue 17's table."""
+    rows = []
+    for name, r in scenarios.items():
+        if name == 'identity':
+            rows.append(('content check of a 2000 x 2000 grid (in process)', 'milliseconds',
+                         f'{r["digest_ms"]:.1f} ms (SHA-256 in place), after '
+                         f'{r["decode_ms"]:.2f} ms to read the serialized message in place',
+                         r['digest_ms'] < 100))
+        if name in ('unchanged', 'toggled', 'changing', 'wait_for_newest', 'ubremen'):
+            answered = f'{r["answered_with_tour"]}/{r["calls"]} answered with a tour'
+            p95 = r['planning_time'].get('p95', float('nan'))
+            every = r['answered_with_tour'] == r['calls']
+        if name == 'unchanged':
+            rows.append(('diag_basement, r 0.2, `cache_dir:=none`: unchanged grid at 2 Hz, '
+                         f'{r["calls"]} calls', 'all answered with a tour; `preparations` '
+                         'stays at 1; p95 `planning_time` <= 1.0 s',
+                         f'{answered}; `preparations` {r["preparations"]} '
+                         f'({r["unchanged_maps"]} unchanged maps); p95 {p95:.3f} s',
+                         every and r['preparations'] == 1 and p95 <= 1.0))
+        elif name in ('toggled', 'changing'):
+            how = ('a blob toggled far from the goals every second (A, B, A...)'
+                   if name == 'toggled' else 'changed every second (a blob moved)')
+            age, bound = r['map_age_reported_max'], 2 * r['P'] + 1.0
+            rows.append((f'diag_basement, r 0.2: {how}, {r["calls"]} calls',
+                         'all answered with a tour, on the map in service; p95 '
+                         '`planning_time` <= 1.0 s; `map age` <= 2P + 1 s',
+                         f'{answered}; p95 {p95:.3f} s; `map age` <= {age:.2f} s, P = '
+                         f'{r["P"]:.2f} s (2P + 1 = {bound:.2f} s); {r["preparations"]} '
+                         f'preparations for {r["maps_published"]} maps',
+                         every and p95 <= 1.0 and age <= bound))
+        elif name == 'ubremen':
+            rows.append((f'`ubremen`, r {r["robot_radius"]:g}, changed every 5 s for '
+                         f'{r["call_seconds"] / 60:.0f} min, a call every 2 s',
+                         'every request answered; map age reported',
+                         f'{answered}; `map age` <= {r["map_age_reported_max"]:.1f} s; '
+                         f'preparations {", ".join(f"{x:.1f}" for x in r["preparation_seconds"])}'
+                         f' s (first map ready {r["first_ready_s"]:.1f} s)', every))
+        elif name == 'wait_for_newest':
+            good = r['planned_on_newest'] + r['timeout_naming_policy']
+            rows.append(('`wait_for_newest`, diag_basement changed every second, '
+                         f'{r["calls"]} calls',
+                         'every request planned on the newest map message received before it, '
+                         'or a newer one, or TIMEOUT naming the policy',
+                         f'{r["planned_on_newest"]} on the newest map or a newer one, '
+                         f'{r["timeout_naming_policy"]} TIMEOUT naming the policy; median '
+                         f'wait + plan {r["planning_time"].get("median", float("nan")):.2f} s',
+                         good == r['calls']))
+        elif name == 'small_beside_large':
+            t = r['round_trip']
+            rows.append((f'a 5-goal call while a 3000-goal action goal is refining '
+                         f'({t["count"]} times)', 'answered within 0.3 s (p95)',
+                         f'p95 {t["p95"]:.3f} s (median {t["median"]:.3f}, max '
+                         f'{t["max"]:.3f}); {r["while_large_still_running"]} while the large '
+                         'goal still ran', t['p95'] <= 0.3))
+        elif name == 'mixed':
+            total = sum(r['answered'].values())
+            rows.append((f'{r["requests"]} mixed service/action/topic requests of 10-300 '
+                         'goals', 'all answered; RSS growth <= 50 MB after the first 200',
+                         f'{total}/{r["requests"]} answered in {r["seconds"]:.0f} s; RSS '
+                         f'{r["rss_mib"]["after_warm"]:.0f} -> {r["rss_mib"]["end"]:.0f} MiB '
+                         f'(+{r["rss_growth_after_warm_mib"]:.1f})',
+                         total == r['requests'] and r['rss_growth_after_warm_mib'] <= 50))
+    return rows
+
+
 def _markdown(results: dict) -> str:
     lines = ['# Live maps and the scheduler under load', '',
-             f'`python -m tsp_mds_planner.bench.live_maps` ({results["when"]}; load average '
-             f'before: {results["load_before"]}, after: {results["load_after"]}).', '']
-    for name, r in results['scenarios'].items():
-        lines.append(f'## {name}')
-        lines.append('')
-        lines.append('```json')
-        lines.append(json.dumps(r, indent=1))
-        lines.append('```')
-        lines.append('')
+             f'`python -m tsp_mds_planner.bench.live_maps` ({results["when"]}; 1/5/15-minute '
+             f'load average before: {results["load_before"]}, after: {results["load_after"]}). '
+             'The node executable over real DDS; see the module docstring for the scenarios.',
+             '', '| scenario | target | result | met |', '|---|---|---|---|']
+    for scenario, target, result, met in target_rows(results['scenarios']):
+        lines.append(f'| {scenario} | {target} | {result} | {"yes" if met else "**no**"} |')
+    lines += ['', 'Raw figures: `live_maps.json`.']
     return '\n'.join(lines)
 
 
 def _line(name: str, r: dict) -> str:
+    if name == 'identity':
+        return (f'{name}: 2000 x 2000 grid: decoded in place in {r["decode_ms"]:.2f} ms, '
+                f'content digest {r["digest_ms"]:.1f} ms (medians of 20)')
     if name in ('small_beside_large',):
         s = r['round_trip']
         return (f'{name}: 5-goal call beside a 3000-goal goal: median {s["median"]:.3f} s, p95 '
@@ -594,7 +693,9 @@ def run(args: argparse.Namespace) -> dict:
     results: dict[str, Any] = {'when': time.strftime('%Y-%m-%d %H:%M'),
                                'load_before': _load(), 'scenarios': {}}
     for name in args.only or SCENARIOS:
-        if name in ('small_beside_large',):
+        if name == 'identity':
+            r = _identity(args)
+        elif name == 'small_beside_large':
             r = _small_beside_large(args)
         elif name == 'mixed':
             r = _mixed(args)
