@@ -638,3 +638,29 @@ def test_concurrent_plans_in_both_lanes_equal_sequential_ones(make_service):
         alone = planner.plan(r.goals, r.solver)
         np.testing.assert_array_equal(result.tour.order, alone.order)
         assert result.tour.length == alone.length
+
+
+def test_a_bug_in_the_preparation_is_internal_with_its_message():
+    """A preparation that raises a non-input error answers waiting requests INTERNAL with the
+    error's text; the service keeps serving the next map."""
+    calls = []
+
+    def broken(pmap, params, *, progress, cancelled):
+        calls.append(pmap)
+        if len(calls) == 1:
+            raise RuntimeError('boom')
+        return TourPlanner.precompute(pmap, params)
+    service = PlannerService(service_params=ServiceParams(cache_dir=''), precompute=broken,
+                             on_event=lambda level, text: None)
+    try:
+        waiting = service.submit(request(map_timeout=600.0))
+        service.submit_map(PolygonSource(SQUARE, BOX))
+        result = waiting.result(WAIT)
+        assert result is not None and result.error_code == ErrorCode.INTERNAL
+        assert result.message == ("no map to plan on: the map was rejected: internal error: "
+                                  "RuntimeError('boom')")
+        assert service.status().map_state == MapState.INVALID
+        service.submit_map(PolygonSource(SQUARE))
+        assert service.submit(request(map_timeout=600.0)).result(WAIT).ok
+    finally:
+        assert service.stop(1.0)

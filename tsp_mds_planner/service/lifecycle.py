@@ -55,7 +55,7 @@ def content_digest(source: MapSource) -> bytes:
     """SHA-256 of what the planner uses of a map: cells, size, resolution, origin and frame of
     a grid, or the rings and frame of a polygon map (never the stamp).
 
-    Hashes the grid's buffer in place (no copy for a C-contiguous array): about 10 ms for
+    Hashes the grid's buffer in place (no copy for a C-contiguous array): 3-11 ms for
     2000 x 2000 cells. A source whose arrays cannot be read gets a digest of its own (so it is
     examined, and rejected, by the preparation).
     """
