@@ -174,11 +174,6 @@ class MapLifecycle:
             return entry
         return None
 
-    @property
-    def rejection(self) -> str:
-        """Why the newest examined map was rejected ('' if it was not)."""
-        return self._rejected[1] if self._rejected is not None else ''
-
     # ------------------------------------------------------------------ transitions
     def receive(self, source: MapSource, digest: bytes, stamp: int, now: float) -> bool:
         """Take a map message; return True if it is new content (then pending), False if it is
