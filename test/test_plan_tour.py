@@ -18,6 +18,7 @@ pytest.importorskip('tsp_mds_planner_interfaces',
 
 from geometry_msgs.msg import Pose  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
+from rclpy.node import Node  # noqa: E402
 from test_node import (_local_discovery, _start_node, _stop, covered, DEADLINE,  # noqa: E402,F401
                        FIRST_DEADLINE, GOALS, OBSTACLES, ros, SQUARE, wait_for, WALL)
 from tsp_mds_planner import PolygonMap  # noqa: E402
@@ -260,6 +261,34 @@ def test_action_cancel_during_a_long_refinement(ready):
     assert latency < 5.0
     # The node serves the next request normally.
     assert ready.call(_request(GOALS)).error_code == Response.NONE
+
+
+def test_client_plans_again_and_again_on_a_node_without_an_executor(ready, ros):
+    """The plain use of TourPlannerClient, a node no executor holds, plans three times in a row
+    (rclpy leaves ``node.executor`` set after the first call's spin)."""
+    node = Node('plain_caller', namespace=ros.namespace, context=ros.context)
+    ros.nodes.append(node)  # destroyed at teardown; never added to an executor
+    client = TourPlannerClient(node)
+    assert client.wait_for_server(DEADLINE)
+    lengths = []
+    for call in range(3):
+        result = client.plan(GOALS, start=(0.5, 0.5), wait=DEADLINE)
+        assert result is not None, f'call {call + 1} got no result'
+        assert result.error_code == Response.NONE and sorted(result.order) == list(
+            range(len(GOALS)))
+        lengths.append(result.length)
+    assert lengths[0] == lengths[1] == lengths[2]  # same request, same tour
+
+
+@pytest.mark.parametrize('spun', [False, True], ids=['no executor', 'background executor'])
+def test_client_wait_bounds_a_call_nobody_answers(ready, ros, spun):
+    """plan(wait=...) returns None when no server answers, with or without an executor."""
+    node = ready.node if spun else Node('lonely_caller', namespace=ros.namespace,
+                                        context=ros.context)
+    if not spun:
+        ros.nodes.append(node)
+    client = TourPlannerClient(node, 'no_such_planner')
+    assert client.plan(GOALS, start=(0.5, 0.5), wait=0.5) is None
 
 
 def test_raw_action_client_gets_result_and_goal_status(ready):

@@ -15,12 +15,14 @@ Needs ``tsp_mds_planner_interfaces`` (built by the README's set-up).
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any, Callable
 
 from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import rclpy
 from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -31,6 +33,8 @@ from .plan_tour import action_qos, END_MODES, PLAN_TOUR, PlanTourAction
 END_MODE_CODES = {name: code for code, name in END_MODES.items()}
 #: ``unreachable`` names and their constants ('default' = the node's parameter).
 UNREACHABLE_CODES = {'default': 0, 'reject': 1, 'skip': 2}
+#: Seconds between checks for a shutdown while plan() waits for another thread's executor.
+WAIT_SLICE = 0.1
 
 
 def as_pose(value: Any) -> Pose:
@@ -67,6 +71,8 @@ class TourPlannerClient:
         self._node = node
         self._client = ActionClient(node, PlanTourAction, name, **action_qos())
         self._goal_handle: Any = None
+        # Spins the node in plan() when no executor holds it (see _wait).
+        self._executor = SingleThreadedExecutor(context=node.context)
 
     def wait_for_server(self, timeout: float | None = None) -> bool:
         """Wait until the planner's action server is there; False on timeout."""
@@ -153,18 +159,42 @@ class TourPlannerClient:
         wait:
             Seconds to wait for the result (None: until it comes).
 
-        If ``node`` is not spun by an executor elsewhere, this spins it until the result is
-        there; otherwise it waits for the other thread's executor.
+        If no executor holds ``node`` (the plain use: a node created and never added to an
+        executor, as after ``rclpy.spin_until_future_complete``), this spins it until the
+        result is there; if one does, that executor must be spinning in another thread, and
+        this waits for it. Either way ``wait`` bounds the call, and a shutdown of the context
+        ends it (returning None). Do not call it from a callback of a single-threaded executor
+        that holds ``node``: use :meth:`plan_async` there.
         """
         future = self.plan_async(goals, start=start, end_mode=end_mode, end=end,
                                  refine=refine, unreachable=unreachable, timeout=timeout,
                                  frame_id=frame_id, feedback=feedback)
-        if self._node.executor is None:
-            rclpy.spin_until_future_complete(self._node, future, timeout_sec=wait)
+        return self._wait(future, wait)
+
+    def _wait(self, future: Future, wait: float | None) -> Any:
+        """The future's result once done, or None after ``wait`` s or a shutdown.
+
+        ``node.executor`` alone does not tell whether an executor serves the node: rclpy's
+        ``spin_until_future_complete`` removes the node from the executor when it returns but
+        leaves ``node.executor`` set. So this asks the executor whether it holds the node: if
+        it does, that executor (spinning in another thread) delivers the result and this only
+        waits; if not, this spins the node in a private executor until the result is there.
+        """
+        executor = self._node.executor
+        if executor is None or self._node not in executor.get_nodes():
+            rclpy.spin_until_future_complete(self._node, future, executor=self._executor,
+                                             timeout_sec=wait)
         else:
+            # Short slices, so a shutdown of the context (SIGINT, SIGTERM) ends the wait too.
+            deadline = None if wait is None else time.monotonic() + max(wait, 0.0)
             finished = threading.Event()
             future.add_done_callback(lambda _: finished.set())
-            finished.wait(None if wait is None else max(wait, 0.0))
+            while not finished.is_set() and self._node.context.ok():
+                left = WAIT_SLICE if deadline is None else min(
+                    WAIT_SLICE, deadline - time.monotonic())
+                if left <= 0.0:
+                    break
+                finished.wait(left)
         return future.result() if future.done() else None
 
     def cancel(self) -> None:
