@@ -23,15 +23,26 @@
   <exec_depend>action_msgs</exec_depend>
   <!-- The PlanTour service and action (interfaces/ of this repository); optional at run time. -->
   <exec_depend>tsp_mds_planner_interfaces</exec_depend>
+  <!-- Python dependencies by their rosdep keys (ros/rosdistro rosdep/python.yaml). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pil</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <!-- `triangle` and `numba` have no rosdep key: pip install them (see README.md). -->
+  <!-- triangle wraps J. R. Shewchuk's Triangle, which is not free for commercial use (README). -->
+  <exec_depend>python3-triangle-pip</exec_depend>
+  <!-- numba is needed too, but not declared: rosdistro's python3-numba key resolves only on
+       Ubuntu bionic and focal, so on Jazzy's Ubuntu noble it would make `rosdep install` fail.
+       Install it with pip (README, Installing). matplotlib is not a run-time dependency: only
+       the demo's tour.png, the CLI's plot option and the benchmark's plots use it, and they
+       say so when it is missing. -->
 
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-matplotlib</test_depend>
+  <!-- The test-only oracle extremitypathfinder has no rosdep key: pip install it (setup.py's
+       'test' extra). -->
 
   <export>
     <build_type>ament_python</build_type>

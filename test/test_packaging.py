@@ -1,6 +1,9 @@
-"""Packaging test: `colcon build` of both packages (the node's and the interfaces') installs the
-executables, data files and the PlanTour service and action, importable from the install."""
+"""Packaging tests: `colcon build` of both packages (the node's and the interfaces') with the
+README's command installs the executables, data files and the PlanTour service and action,
+importable from the install; package.xml declares the run-time dependencies by rosdep key; the
+README's rosdep paths find both packages; the LICENSE matches package.xml."""
 
+import ast
 import os
 from pathlib import Path
 import re
@@ -13,10 +16,18 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = 'tsp_mds_planner'
 # What a colcon workspace needs of the repository (tests, scripts and the venv are left out).
-PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'README.md']
-PACKAGE_DIRS = ['resource', PACKAGE, 'config']
+PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'README.md', 'LICENSE']
+PACKAGE_DIRS = ['resource', PACKAGE, 'config', 'interfaces']
 INTERFACES = 'tsp_mds_planner_interfaces'
 INTERFACES_SOURCE = REPO / 'interfaces' / INTERFACES
+#: The package paths that the README gives colcon and rosdep, relative to the workspace: colcon
+#: and rosdep do not look for packages inside another package's folder.
+README_PATHS = [f'src/{PACKAGE}', f'src/{PACKAGE}/interfaces']
+#: rosdep keys (ros/rosdistro rosdep/python.yaml) of setup.py's install_requires; None: no key
+#: that resolves on Jazzy's Ubuntu noble, so it is pip-installed (package.xml says why).
+ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy',
+               'shapely': 'python3-shapely', 'triangle': 'python3-triangle-pip',
+               'pyyaml': 'python3-yaml', 'Pillow': 'python3-pil', 'numba': None}
 
 
 def find_colcon() -> str | None:
@@ -36,6 +47,7 @@ def test_colcon_build_installs_package(tmp_path):
                     '(pip install colcon-common-extensions to run this test)')
     if not (shutil.which('cmake') and (shutil.which('c++') or shutil.which('g++'))):
         pytest.skip('cmake or a C++ compiler is missing (apt-get install cmake g++)')
+    # The repository cloned into src/ of a workspace, the interfaces nested as in the repository.
     source = tmp_path / 'src' / PACKAGE
     source.mkdir(parents=True)
     for name in PACKAGE_FILES:
@@ -44,7 +56,6 @@ def test_colcon_build_installs_package(tmp_path):
     for name in PACKAGE_DIRS:
         shutil.copytree(REPO / name, source / name,
                         ignore=shutil.ignore_patterns('__pycache__', '*.pyc'))
-    shutil.copytree(INTERFACES_SOURCE, tmp_path / 'src' / INTERFACES)
     env = dict(os.environ)
     env['PATH'] = str(Path(colcon).parent) + os.pathsep + env.get('PATH', '')
     env['COLCON_HOME'] = str(tmp_path / 'colcon_home')  # ignore the user's colcon defaults
@@ -52,8 +63,9 @@ def test_colcon_build_installs_package(tmp_path):
     # this interpreter's, where the PyPI wheels are.
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('CMAKE_PREFIX_PATH', env['AMENT_PREFIX_PATH'])
+    # The README's command (Installing, colcon): both packages' paths.
     result = subprocess.run(
-        [colcon, 'build', '--base-paths', 'src',
+        [colcon, 'build', '--base-paths', *README_PATHS,
          '--cmake-args', f'-DPython3_EXECUTABLE={sys.executable}'], cwd=tmp_path, env=env,
         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -106,3 +118,57 @@ def test_colcon_build_installs_package(tmp_path):
                          text=True, timeout=120)
     assert run.returncode == 0, run.stdout + run.stderr
     assert run.stdout.strip().startswith(str(site)), run.stdout
+
+
+def _install_requires() -> list[str]:
+    """The distribution names of setup.py's install_requires (version specifiers dropped)."""
+    tree = ast.parse((REPO / 'setup.py').read_text())
+    call = next(node for node in ast.walk(tree) if isinstance(node, ast.Call)
+                and getattr(node.func, 'id', '') == 'setup')
+    value = next(k.value for k in call.keywords if k.arg == 'install_requires')
+    return [re.split(r'[<>=!~ \[]', ast.literal_eval(v))[0] for v in value.elts]
+
+
+def test_package_xml_declares_the_run_time_dependencies_by_rosdep_key():
+    """Every install_requires entry of setup.py is an exec_depend of package.xml by its rosdep
+    key, or, without a key that resolves on noble, named in a package.xml comment."""
+    catkin_pkg = pytest.importorskip('catkin_pkg.package', reason='catkin_pkg (colcon) missing')
+    manifest = catkin_pkg.parse_package(str(REPO / 'package.xml'))
+    manifest.validate()
+    declared = {d.name for d in manifest.exec_depends}
+    text = (REPO / 'package.xml').read_text()
+    requires = _install_requires()
+    assert set(requires) == set(ROSDEP_KEYS), 'update ROSDEP_KEYS with setup.py'
+    for name in requires:
+        key = ROSDEP_KEYS[name]
+        if key is None:
+            assert name in text and name not in declared, name
+        else:
+            assert key in declared, f'{name}: <exec_depend>{key}</exec_depend> is missing'
+    assert 'python3-matplotlib' not in declared  # only the demo's PNG and the plots need it
+
+
+def test_readme_paths_find_both_packages_for_rosdep_and_colcon(tmp_path):
+    """The README's package paths find both packages (catkin_pkg's crawl, which rosdep and
+    colcon use, stops at a package's folder, so the workspace's src/ alone finds one)."""
+    packages = pytest.importorskip('catkin_pkg.packages', reason='catkin_pkg (colcon) missing')
+    workspace = tmp_path / 'ws'
+    source = workspace / 'src' / PACKAGE
+    shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(
+        '.venv', '.git', '__pycache__', 'build', 'install', 'log'))
+    readme = (REPO / 'README.md').read_text()
+    assert ' '.join(README_PATHS) in readme
+    found = {}
+    for path in README_PATHS:
+        found.update(packages.find_packages(str(workspace / path)))
+    assert sorted(p.name for p in found.values()) == [PACKAGE, INTERFACES]
+    assert [p.name for p in packages.find_packages(str(workspace / 'src')).values()] == [
+        PACKAGE]
+
+
+def test_license_file_matches_package_xml():
+    """LICENSE is the Apache License 2.0 that package.xml and setup.py name."""
+    text = (REPO / 'LICENSE').read_text()
+    assert 'Apache License' in text and 'Version 2.0, January 2004' in text
+    assert '<license>Apache-2.0</license>' in (REPO / 'package.xml').read_text()
+    assert "license='Apache-2.0'" in (REPO / 'setup.py').read_text()

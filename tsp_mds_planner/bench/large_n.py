@@ -100,7 +100,8 @@ class LargeNSettings:
 
     def to_dict(self) -> dict[str, Any]:
         """The settings recorded in ``large_n.json``."""
-        return {'h2_path': str(self.h2_path), 'sizes': [int(n) for n in self.sizes],
+        # The map's file name only: a path of the machine that ran it tells a reader nothing.
+        return {'h2_map': Path(self.h2_path).name, 'sizes': [int(n) for n in self.sizes],
                 'seeds': self.seeds, 'compare_n': self.compare_n,
                 'compare_seeds': self.compare_seeds, 'square_goals': self.square_goals,
                 'square_side': SQUARE_SIDE, 'lkh_runs': self.lkh_runs,

@@ -67,7 +67,7 @@ def node_command() -> list[str]:
     found = shutil.which(NODE_EXECUTABLE)
     if found:
         return [found]
-    return [sys.executable, '-m', f'{PACKAGE}.node']
+    return [sys.executable, '-m', f'{PACKAGE}.ros.node']
 
 
 def build_parser() -> argparse.ArgumentParser:

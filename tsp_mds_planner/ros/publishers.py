@@ -17,7 +17,7 @@ last good map stays latched); a file that loads but is not a valid map (the rule
 :class:`~tsp_mds_planner.geometry.polygon_map.PolygonMap`) is not published either.
 
 ``goals_publisher`` (node ``goals_publisher``) loads a goals file (``goals_file``: YAML with
-``goals:``, a map file with goals, or ``x y`` lines; see :func:`~.map_io.load_goals`), waits
+``goals:``, a map file with goals, or ``x y`` lines; see :func:`~tsp_mds_planner.io.map_files.load_goals`), waits
 until a subscriber to ``goals`` appears (at most ``wait_timeout`` seconds, 0 = forever),
 publishes it once as a ``geometry_msgs/msg/PoseArray`` and exits (exit code 0; 2 for a bad file
 or parameter; 1 if nobody subscribed in time). With ``period`` > 0 it keeps republishing.
