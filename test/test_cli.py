@@ -13,6 +13,8 @@ from conftest import CTU_DIR, needs_ctu, random_free_points
 
 ROOT = Path(__file__).resolve().parents[1]
 MAP = CTU_DIR / 'yaml' / 'potholes17.yaml'
+#: A map the repository owns (with goals), for tests whose point is not the CTU instance.
+OWN_MAP = ROOT / 'config' / 'maps' / 'default.yaml'
 
 
 def _run(*args, cwd=ROOT):
@@ -167,7 +169,7 @@ def test_plot_into_a_forbidden_directory():
 def test_plot_is_written_under_the_exact_name(tmp_path):
     """A --plot name without .png is written as given (no extension appended)."""
     target = tmp_path / 'tour'
-    out = _run('--map', MAP, '--plot', target, '--refine', 'none')
+    out = _run('--map', OWN_MAP, '--plot', target, '--refine', 'none')
     assert out.returncode == 0, out.stderr
     assert target.read_bytes()[:4] == b'\x89PNG' and not Path(f'{target}.png').exists()
 
@@ -180,7 +182,7 @@ def test_endless_map_file_is_capped():
 
 def test_grid_options_are_refused_for_polygon_maps():
     """A grid conversion option with a polygon map is an error, not silently ignored."""
-    line = _one_error_line(_run('--map', MAP, '--min-obstacle-area', '0.1'))
+    line = _one_error_line(_run('--map', OWN_MAP, '--min-obstacle-area', '0.1'))
     assert line.startswith('error: --min-obstacle-area applies to map_server maps only')
 
 
