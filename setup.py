@@ -27,6 +27,7 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (SHARE, ['package.xml']),
         (f'{SHARE}/config', glob('config/*.yaml') + glob('config/*.rviz')),
+        (f'{SHARE}/launch', glob('launch/*.launch.py')),
         # The generated synthetic maps only: the CTU maps are external data (see the README).
         (f'{SHARE}/config/maps', glob('config/maps/*.yaml')),
     ],

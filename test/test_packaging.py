@@ -17,7 +17,7 @@ REPO = Path(__file__).resolve().parents[1]
 PACKAGE = 'tsp_mds_planner'
 # What a colcon workspace needs of the repository (tests, scripts and the venv are left out).
 PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'README.md', 'LICENSE']
-PACKAGE_DIRS = ['resource', PACKAGE, 'config', 'interfaces']
+PACKAGE_DIRS = ['resource', PACKAGE, 'config', 'launch', 'interfaces']
 INTERFACES = 'tsp_mds_planner_interfaces'
 INTERFACES_SOURCE = REPO / 'interfaces' / INTERFACES
 #: The package paths that the README gives colcon and rosdep, relative to the workspace: colcon
@@ -83,6 +83,7 @@ def test_colcon_build_installs_package(tmp_path):
         share / 'package.xml',
         share / 'config' / 'params.yaml',
         share / 'config' / 'maps' / 'default.yaml',
+        share / 'launch' / 'tsp_mds_planner.launch.py',
     ]
     # Every (synthetic) map of the repository is installed, including those added later.
     expected += [share / path.relative_to(REPO) for path in REPO.glob('config/maps/*.yaml')]
