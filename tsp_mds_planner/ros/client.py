@@ -131,9 +131,9 @@ class TourPlannerClient:
                     lambda m: feedback(m.feedback)))
             sent.add_done_callback(on_goal)
 
-        executor = self._node.executor
+        executor = self._holding_executor()
         if executor is None:
-            send()
+            send()  # nothing spins the node meanwhile: plan() spins it after this
         else:
             # rclpy's ActionClient records a goal only after sending it, without a lock: an
             # executor spinning in another thread may take the response in between and drop
@@ -141,6 +141,18 @@ class TourPlannerClient:
             # the goal is sent from the executor's thread.
             executor.create_task(send)
         return done
+
+    def _holding_executor(self) -> Any:
+        """The executor that holds the node, or None.
+
+        ``node.executor`` alone does not tell: rclpy's ``spin_until_future_complete`` removes
+        the node from the executor when it returns but leaves ``node.executor`` set, so the
+        executor is asked whether it still holds the node.
+        """
+        executor = self._node.executor
+        if executor is None or self._node not in executor.get_nodes():
+            return None
+        return executor
 
     def plan(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,
              refine: str = '', unreachable: str = 'default', timeout: float = 0.0,
@@ -186,14 +198,11 @@ class TourPlannerClient:
     def _wait(self, future: Future, wait: float | None) -> Any:
         """The future's result once done, or None after ``wait`` s or a shutdown.
 
-        ``node.executor`` alone does not tell whether an executor serves the node: rclpy's
-        ``spin_until_future_complete`` removes the node from the executor when it returns but
-        leaves ``node.executor`` set. So this asks the executor whether it holds the node: if
-        it does, that executor (spinning in another thread) delivers the result and this only
-        waits; if not, this spins the node in a private executor until the result is there.
+        If an executor holds the node (spinning in another thread), it delivers the result and
+        this only waits; if none does, this spins the node in a private executor until the
+        result is there.
         """
-        executor = self._node.executor
-        if executor is None or self._node not in executor.get_nodes():
+        if self._holding_executor() is None:
             rclpy.spin_until_future_complete(self._node, future, executor=self._executor,
                                              timeout_sec=wait)
         else:
