@@ -11,7 +11,7 @@ import pytest
 from tsp_mds_planner.params import GridParams, MapParams
 from tsp_mds_planner.service import content_digest, GridSource, MapLifecycle, MapState
 from tsp_mds_planner.service import PolygonSource
-from tsp_mds_planner.service.lifecycle import oversized_grid
+from tsp_mds_planner.service.map_lifecycle import oversized_grid
 
 SQUARE = [[0, 0], [10, 0], [10, 10], [0, 10]]
 BOX = [[4, 4], [6, 4], [6, 6], [4, 6]]

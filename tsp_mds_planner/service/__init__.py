@@ -4,12 +4,12 @@
   :class:`ErrorCode`, :class:`RequestHandle`, :class:`StepThrottle`);
 - :mod:`.maps`: the map pipeline (a :class:`PolygonSource` or :class:`GridSource` becomes a
   :class:`~tsp_mds_planner.planner.TourPlanner`, through the cache or the precompute);
-- :mod:`.lifecycle`: a map message's life cycle (received, unchanged, coalesced, preparing,
+- :mod:`.map_lifecycle`: a map message's life cycle (received, unchanged, coalesced, preparing,
   in service) and its content identity (:class:`MapLifecycle`, :func:`content_digest`);
 - :mod:`.scheduler`: :class:`PlannerService`, the queue and the threads.
 """
 
-from .lifecycle import content_digest, MapLifecycle, MapState, stamp_text
+from .map_lifecycle import content_digest, MapLifecycle, MapState, stamp_text
 from .maps import GRID_STAGE, GridSource, MapJob, MapSource, PolygonSource, prepare_map
 from .requests import (ErrorCode, Overflow, PlanRequest, PlanResult, RequestHandle,
                        StepThrottle)

@@ -5,7 +5,7 @@ not message conversion (the node) or map preparation (:mod:`.maps`):
 
 - **Maps.** :meth:`PlannerService.submit_map` takes a :class:`~.maps.PolygonSource` or a
   :class:`~.maps.GridSource` with its stamp. Its life cycle (received, unchanged, coalesced,
-  preparing, in service) is :class:`~.lifecycle.MapLifecycle`'s: an unchanged map message is
+  preparing, in service) is :class:`~.map_lifecycle.MapLifecycle`'s: an unchanged map message is
   not prepared again, at most one preparation runs and at most one newer map waits (the
   newest), and a running preparation is not abandoned for a newer map message. A map that is
   rejected is reported and the previous map stays in service. A change of the map or grid
@@ -49,7 +49,7 @@ from ..errors import (Cancelled, InvalidGoalsError, PlannerInputError,
 from ..params import (GridParams, MAP_UPDATE_POLICIES, MapParams, MAX_QUEUED_REQUESTS,
                       ServiceParams, SolverParams)
 from ..planner import PlanProgress, STAGES, TourPlanner
-from .lifecycle import (content_digest, MapEntry, MapLifecycle, MapState, oversized_grid,
+from .map_lifecycle import (content_digest, MapEntry, MapLifecycle, MapState, oversized_grid,
                         stamp_text)
 from .maps import EventSink, MapSource, Precompute, prepare_map
 from .requests import (ErrorCode, Overflow, PlanRequest, PlanResult, RequestHandle,
