@@ -1,4 +1,5 @@
-"""Shared fixtures: small named maps, random maps with holes, the CTU maps (when present)."""
+"""Shared fixtures: small named maps, random maps with holes, the CTU maps (when present), and
+the ROS harness's (``ros``: a private context; discovery kept on this host)."""
 
 from __future__ import annotations
 
@@ -46,6 +47,22 @@ def l_corridor() -> PolygonMap:
 def two_rooms() -> PolygonMap:
     """Two rooms with a door (walls touch the boundary: they are clipped and merged)."""
     return PolygonMap.from_rings(TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS)
+
+
+@pytest.fixture(autouse=True)
+def _local_discovery(monkeypatch):
+    """Keep DDS discovery on this host (read when a context is initialised)."""
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+@pytest.fixture
+def ros():
+    """A private ROS context for one test (torn down afterwards; see ``ros_harness.Ros``)."""
+    from ros_harness import Ros  # rclpy only for the tests that use it
+
+    harness = Ros()
+    yield harness
+    harness.close()
 
 
 @pytest.fixture(autouse=True)

@@ -15,27 +15,13 @@ import pytest
 from rclpy.parameter import Parameter
 
 from conftest import ctu_map
-from test_node import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
-                       SQUARE, wait_answer, wait_for, wait_ready)
+from ros_harness import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
+                         SQUARE, wait_answer, wait_for, wait_ready)
 from tsp_mds_planner import load_map, PolygonMap
 from tsp_mds_planner.ros.publishers import PolygonMapPublisher
 from tsp_mds_planner.ros.messages import decode_polygon_map, MAP_QOS, path_to_xy
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(autouse=True)
-def _local_discovery(monkeypatch):
-    """Keep DDS discovery on this host (read when a context is initialised)."""
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-
-
-@pytest.fixture
-def ros():
-    """A private ROS context for one test (torn down afterwards)."""
-    harness = Ros()
-    yield harness
-    harness.close()
 
 
 def _yaml_map(boundary, obstacles, frame='map') -> str:

@@ -1,222 +1,30 @@
 """Integration tests of the tsp_mds_planner node over real rclpy and DDS (no launch, no mocks).
 
 In-process tests run the node and a probe node in one executor of a private Context (spinning in
-a background thread, like a real process); every test has its own namespace and the module its
-own ROS_DOMAIN_ID, so tests cannot cross-talk. The out-of-process test starts the real
-executable with --params-file and stops it with SIGINT. All waits are bounded.
+a background thread, like a real process; the harness is test/ros_harness.py); every test has
+its own namespace, so tests cannot cross-talk. The out-of-process tests start the real
+executable with --params-file and stop it with SIGINT. All waits are bounded.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
-import random
-import shutil
 import signal
-import subprocess
 import sys
-import threading
 import time
 import uuid
 
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseArray
-from nav_msgs.msg import Path as PathMsg
 import numpy as np
 import pytest
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.time import Time
-from shapely.geometry import LineString
-from std_msgs.msg import Int32MultiArray
 
+from ros_harness import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, node_command,
+                         OBSTACLES, REPO, SQUARE, start_node, stop_process, wait_answer,
+                         wait_for, wait_matched, wait_ready, wait_rejected, WALL)
 from tsp_mds_planner import PolygonMap
-from tsp_mds_planner.ros.node import NODE_NAME, TspMdsPlannerNode
-from tsp_mds_planner.ros.messages import (DIAGNOSTICS_QOS, encode_polygon_map, MAP_QOS,
-                                          path_to_xy, quaternion_to_yaw, TOUR_QOS,
-                                          xy_to_pose_array)
-
-REPO = Path(__file__).resolve().parents[1]
-# One domain for this module (other processes on the host may use the default one).
-DOMAIN_ID = random.Random(os.getpid()).randint(120, 220)
-# The first precompute of a process may JIT-compile the numba kernels.
-FIRST_DEADLINE = 120.0
-DEADLINE = 30.0
-
-SQUARE = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]
-OBSTACLES = [[[2.0, 2.0], [4.0, 2.0], [4.0, 4.0], [2.0, 4.0]],
-             [[6.0, 6.0], [8.0, 6.0], [8.0, 8.0], [6.0, 8.0]]]
-GOALS = [[1.0, 1.0], [9.0, 1.0], [5.0, 5.0], [1.0, 9.0], [9.0, 9.0], [3.0, 5.0]]
-# A wall through the whole square: two rooms with no door (two free-space components).
-WALL = [[4.5, -1.0], [5.5, -1.0], [5.5, 11.0], [4.5, 11.0]]
-
-
-@pytest.fixture(autouse=True)
-def _local_discovery(monkeypatch):
-    """Keep DDS discovery on this host (read when a context is initialised)."""
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-
-
-class Probe:
-    """A node playing the robot stack: publishes maps and requests, records every answer."""
-
-    def __init__(self, context: Context, namespace: str) -> None:
-        self.node = Node('probe', namespace=namespace, context=context)
-        self.fqn = f'{namespace}/{NODE_NAME}'
-        self.tours: list[PathMsg] = []
-        self.paths: list[PathMsg] = []
-        self.orders: list[list[int]] = []
-        self.statuses: list[dict[str, str]] = []
-        self.map_pub = self.node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
-        # Deep writer history: a burst must not overwrite unsent requests on our side.
-        self.goals_pub = self.node.create_publisher(PoseArray, 'goals', 100)
-        self.node.create_subscription(PathMsg, 'tour', self.tours.append, TOUR_QOS)
-        self.node.create_subscription(PathMsg, 'tour_path', self.paths.append, TOUR_QOS)
-        self.node.create_subscription(Int32MultiArray, 'tour_order',
-                                      lambda m: self.orders.append(list(m.data)), TOUR_QOS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
-                                      DIAGNOSTICS_QOS)
-        self._stamp_ns = time.time_ns()
-
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.hardware_id == self.fqn:
-                values = {kv.key: kv.value for kv in status.values}
-                values['message'] = status.message
-                values['level'] = int.from_bytes(status.level, 'little') \
-                    if isinstance(status.level, bytes) else int(status.level)
-                self.statuses.append(values)
-
-    @property
-    def status(self) -> dict[str, str]:
-        """The latest diagnostics of the node under test (empty before the first)."""
-        return self.statuses[-1] if self.statuses else {}
-
-    def publish_map(self, boundary, obstacles=(), frame_id='map', stamp_sec=0) -> None:
-        """Publish a map (latched) in the package's encoding, stamped ``stamp_sec``."""
-        self.map_pub.publish(encode_polygon_map(boundary, obstacles, frame_id,
-                                                Time(seconds=stamp_sec).to_msg()))
-
-    def request(self, goals, frame_id='map', yaws=None):
-        """Publish one request with a fresh unique stamp and return the stamp."""
-        self._stamp_ns += 1_000_000
-        stamp = Time(nanoseconds=self._stamp_ns).to_msg()
-        self.goals_pub.publish(xy_to_pose_array(goals, frame_id, stamp, yaws))
-        return stamp
-
-    def answers(self, stamp) -> list[tuple[PathMsg, PathMsg, list[int]]]:
-        """Every (tour, tour_path, tour_order) answer received for a request stamp."""
-        out = []
-        for k, tour in enumerate(self.tours):
-            if tour.header.stamp == stamp and k < len(self.paths) and k < len(self.orders):
-                out.append((tour, self.paths[k], self.orders[k]))
-        return out
-
-
-class Ros:
-    """A private Context, an executor spinning in a background thread, and helpers."""
-
-    def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
-        self.namespace = f'/t{uuid.uuid4().hex[:10]}'
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.nodes: list[Node] = []
-        self._thread: threading.Thread | None = None
-
-    def add(self, node: Node) -> Node:
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._spin, daemon=True)
-            self._thread.start()
-        return node
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: B902 - the context was shut down under us
-            pass
-
-    def probe(self) -> Probe:
-        probe = Probe(self.context, self.namespace)
-        self.add(probe.node)
-        return probe
-
-    def planner(self, **params) -> TspMdsPlannerNode:
-        overrides = [Parameter(k, value=v) for k, v in params.items()]
-        return self.add(TspMdsPlannerNode(context=self.context, namespace=self.namespace,
-                                          parameter_overrides=overrides))
-
-    def close(self) -> None:
-        for node in self.nodes:
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown(timeout_sec=5.0)
-        rclpy.try_shutdown(context=self.context)
-        if self._thread is not None:
-            self._thread.join(10.0)
-
-
-def wait_for(condition, timeout: float, what: str):
-    """Poll ``condition`` until it returns a truthy value; fail with ``what`` at the deadline."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.01)
-    value = condition()
-    assert value, f'timed out after {timeout:g} s waiting for {what}'
-    return value
-
-
-@pytest.fixture
-def ros():
-    """A private ROS context for one test (torn down afterwards)."""
-    harness = Ros()
-    yield harness
-    harness.close()
-
-
-def wait_ready(probe: Probe, timeout: float = FIRST_DEADLINE, vertices: int | None = None):
-    """Wait until the node reports a ready map (with ``vertices`` vertices if given)."""
-    def ready():
-        s = probe.status
-        return s.get('map state') == 'ready' and (
-            vertices is None or s.get('map vertices') == str(vertices))
-    wait_for(ready, timeout, f'a ready map (last status: {probe.status})')
-
-
-def wait_matched(probe: Probe) -> None:
-    """Wait until the node's goals subscription sees the probe (goals are volatile)."""
-    wait_for(lambda: probe.goals_pub.get_subscription_count() > 0, DEADLINE,
-             'the node to subscribe to goals')
-
-
-def wait_answer(probe: Probe, stamp, count: int = 1, timeout: float = DEADLINE):
-    """Wait for ``count`` answers to the request with ``stamp``; return the last."""
-    answers = wait_for(lambda: len(probe.answers(stamp)) >= count and probe.answers(stamp),
-                       timeout, f'{count} answer(s) to request {stamp}')
-    return answers[-1]
-
-
-def wait_rejected(probe: Probe, text: str, count: int) -> dict:
-    """Wait until diagnostics show ``count`` rejections, the last mentioning ``text``."""
-    return wait_for(
-        lambda: next((s for s in reversed(probe.statuses)
-                      if s.get('rejected requests') == str(count)), None),
-        DEADLINE, f'rejection {count} ({text}); last status: {probe.status}')
-
-
-def covered(pmap: PolygonMap, xy) -> bool:
-    """True if the polyline stays in the map's free space (up to a float32 hair)."""
-    return pmap.free_space.buffer(1e-5).covers(LineString(xy)) if len(xy) > 1 else True
+from tsp_mds_planner.ros.messages import MAP_QOS, path_to_xy, quaternion_to_yaw
 
 
 def test_latched_map_before_node_gives_valid_tour(ros):
@@ -484,7 +292,12 @@ def test_newer_map_waits_for_the_running_precompute(ros, capfd):
              and probe.status.get('map state') == 'ready', FIRST_DEADLINE, 'the newest map')
     assert probe.status['map vertices'] == str(fast.num_vertices)
     assert probe.status['preparations'] == '3' and probe.status['rejected requests'] == '0'
-    log = capfd.readouterr().err
+    # The 1 Hz diagnostics may show the map in service just before its log line is written.
+    logged = []
+    wait_for(lambda: logged.append(capfd.readouterr().err) or
+             f'map ready: {fast.num_vertices} vertices' in ''.join(logged), DEADLINE,
+             'the log line of the newest map')
+    log = ''.join(logged)
     assert f'map ready: {slow.num_vertices} vertices' in log, 'the slow map was abandoned'
     assert log.index(f'map ready: {slow.num_vertices} vertices') < log.index(
         f'map ready: {fast.num_vertices} vertices')
@@ -643,42 +456,6 @@ def test_parameters_are_validated_and_applied(ros):
     wait_answer(probe, stamp, count=2)
 
 
-def _node_command() -> list[str]:
-    """Return the node executable: $TSP_MDS_NODE_EXECUTABLE, the console script, or -m."""
-    override = os.environ.get('TSP_MDS_NODE_EXECUTABLE')  # e.g. a colcon install/ executable
-    if override:
-        return [override]
-    beside = Path(sys.executable).parent / 'tsp_mds_planner_node'
-    if beside.is_file():
-        return [str(beside)]
-    found = shutil.which('tsp_mds_planner_node')
-    return [found] if found else [sys.executable, '-m', 'tsp_mds_planner.ros.node']
-
-
-def _start_node(ros, log_path, *ros_args):
-    """Start the node executable in the test's namespace and domain, output to ``log_path``."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
-    command = _node_command()
-    if command[0] == sys.executable:  # not installed: run the source tree's module
-        env['PYTHONPATH'] = os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])
-    command += ['--ros-args', *ros_args, '-r', f'__ns:={ros.namespace}']
-    with open(log_path, 'w') as log:
-        return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL)
-
-
-def _stop(process, sig=signal.SIGINT, timeout=30.0):
-    """Send ``sig`` and return ``(exit code, seconds until exit)``; kill it if it hangs."""
-    try:
-        t0 = time.monotonic()
-        process.send_signal(sig)
-        code = process.wait(timeout=timeout)
-        return code, time.monotonic() - t0
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
-
 
 def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
     """The real executable with --params-file answers a latched map and exits 0 on SIGINT."""
@@ -686,7 +463,7 @@ def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
     probe.publish_map(SQUARE, OBSTACLES)  # latched before the node exists
     log_path = tmp_path / 'node.log'
     # An integer for a float parameter is accepted, as users type it.
-    process = _start_node(ros, log_path, '--params-file', str(REPO / 'config/params.yaml'),
+    process = start_node(ros, log_path, '--params-file', str(REPO / 'config/params.yaml'),
                           '-p', 'robot_radius:=0', '-p', 'cache_dir:=none')
     try:
         wait_matched(probe)
@@ -695,7 +472,7 @@ def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
         assert sorted(order) == list(range(len(GOALS)))
         assert path_to_xy(tour)[-1].tolist() == GOALS[0]
     finally:
-        code, _ = _stop(process)
+        code, _ = stop_process(process)
     output = log_path.read_text()
     assert code == 0, f'exit code {code}; output:\n{output}'
     assert 'map ready' in output and 'precompute MDS' in output
@@ -710,7 +487,7 @@ def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
 def test_invalid_start_up_parameter_gives_one_line_and_exit_2(ros, tmp_path, value, expected):
     """A wrongly typed or out-of-range start-up parameter: one error line, exit code 2."""
     log_path = tmp_path / 'node.log'
-    process = _start_node(ros, log_path, '-p', value)
+    process = start_node(ros, log_path, '-p', value)
     try:
         code = process.wait(timeout=FIRST_DEADLINE)
     finally:
@@ -731,14 +508,14 @@ def test_signal_during_a_precompute_exits_cleanly_and_promptly(ros, tmp_path, si
     probe = ros.probe()
     probe.publish_map(big.boundary, big.obstacles)
     log_path = tmp_path / 'node.log'
-    process = _start_node(ros, log_path, '-p', 'cache_dir:=none', '-p', 'max_map_vertices:=5000')
+    process = start_node(ros, log_path, '-p', 'cache_dir:=none', '-p', 'max_map_vertices:=5000')
     try:
         wait_for(lambda: 'precompute visibility graph' in log_path.read_text(), FIRST_DEADLINE,
                  'the precompute to start')
     except AssertionError:
-        _stop(process)
+        stop_process(process)
         raise
-    code, seconds = _stop(process, sig)
+    code, seconds = stop_process(process, sig)
     output = log_path.read_text()
     assert code == 0, f'exit code {code}; output:\n{output}'
     assert 'map ready' not in output and 'Traceback' not in output, output
@@ -753,7 +530,7 @@ def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
     monkeypatch.chdir(REPO)
-    if _node_command()[0] == sys.executable:
+    if node_command()[0] == sys.executable:
         path = os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')])
         monkeypatch.setenv('PYTHONPATH', path)
     output = tmp_path / 'tour.png'

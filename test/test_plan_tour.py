@@ -19,10 +19,11 @@ pytest.importorskip('tsp_mds_planner_interfaces',
 from geometry_msgs.msg import Pose  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from test_node import (_local_discovery, _start_node, _stop, covered, DEADLINE,  # noqa: E402,F401
-                       FIRST_DEADLINE, GOALS, OBSTACLES, ros, SQUARE, wait_for, WALL)
+from ros_harness import (covered, DEADLINE, FIRST_DEADLINE, GOALS, OBSTACLES,  # noqa: E402
+                         SQUARE, start_node, stop_process, wait_for, WALL)
 from tsp_mds_planner import PolygonMap  # noqa: E402
 from tsp_mds_planner.ros.client import TourPlannerClient  # noqa: E402
+from tsp_mds_planner.ros.plan_tour import PlanTourServer  # noqa: E402
 from tsp_mds_planner.ros.messages import (path_to_xy, SERVICE_QOS,  # noqa: E402
                                           xy_to_pose_array)
 from tsp_mds_planner.tools.synthetic_maps import dense_grid, sample_goals  # noqa: E402
@@ -38,12 +39,15 @@ def _pose(x: float, y: float) -> Pose:
     return pose
 
 
-def _request(goals, *, frame_id='map', start=None, end_mode=0, end=None, refine='',
-             unreachable=0, timeout=0.0, stamp_sec=0):
+def _request(goals, *, frame_id='map', start=None, robot_start=False, end_mode=0, end=None,
+             refine='', unreachable=0, timeout=0.0, stamp_sec=0):
+    """A request that begins at ``start``, else at the robot's pose (``robot_start``), else at
+    the first goal."""
     req = PlanTour.Request()
     req.goals = xy_to_pose_array(goals, frame_id)
     req.goals.header.stamp.sec = stamp_sec
     req.use_start = start is not None
+    req.start_at_first_goal = start is None and not robot_start
     if start is not None:
         req.start = _pose(*start)
     req.end_mode = end_mode
@@ -96,7 +100,7 @@ def _path_length(xy) -> float:
     return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
 
 
-def test_service_plans_a_closed_tour_from_the_robot_pose(ready):
+def test_service_plans_a_closed_tour_from_a_start_pose(ready):
     """A start pose that is not a goal begins and ends the tour; the reply is consistent."""
     pmap = PolygonMap.from_rings(SQUARE, OBSTACLES)
     reply = ready.call(_request(GOALS, start=(0.5, 0.5), stamp_sec=42))
@@ -248,7 +252,7 @@ def test_action_cancel_during_a_long_refinement(ready):
     # 3000 goals: the sparse refinement, 30,000 kicks (seconds), cancelled early in them.
     goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 3000, seed=1)
     feedback = []
-    future = ready.planner.plan_async(goals, feedback=feedback.append)
+    future = ready.planner.plan_async(goals, start_at_first_goal=True, feedback=feedback.append)
     # Cancel once the kicks run (the goal distances report progress with no length yet).
     wait_for(lambda: any(f.state == 'refining' and math.isfinite(f.best_length)
                          for f in feedback), FIRST_DEADLINE, 'refining feedback')
@@ -296,7 +300,7 @@ def test_raw_action_client_gets_result_and_goal_status(ready):
     aborted goal with the error code in the result."""
     client = ActionClient(ready.node, PlanTourAction, 'plan_tour')
     assert client.wait_for_server(DEADLINE)
-    goal = PlanTourAction.Goal()
+    goal = PlanTourAction.Goal(start_at_first_goal=True)
     goal.goals = xy_to_pose_array([[1, 1], [3, 3]], 'map')
     sent = client.send_goal_async(goal)
     wait_for(sent.done, DEADLINE, 'goal acceptance')
@@ -313,7 +317,7 @@ def test_executable_serves_the_service_across_processes(ros, tmp_path):
     """The node executable answers a service call from another process."""
     caller = Caller(ros)
     caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
-    process = _start_node(ros, tmp_path / 'node.log', '-p', 'cache_dir:=none')
+    process = start_node(ros, tmp_path / 'node.log', '-p', 'cache_dir:=none')
     try:
         caller.wait_servers()
         reply = caller.call(_request(GOALS, start=(0.5, 0.5), end_mode=1))
@@ -321,7 +325,7 @@ def test_executable_serves_the_service_across_processes(ros, tmp_path):
         assert sorted(reply.order) == list(range(len(GOALS)))
         assert path_to_xy(reply.tour)[0].tolist() == [0.5, 0.5]
     finally:
-        code, _ = _stop(process)
+        code, _ = stop_process(process)
     output = (tmp_path / 'node.log').read_text()
     assert code == 0 and 'Traceback' not in output, output
 
@@ -388,7 +392,7 @@ def test_small_call_is_answered_while_a_large_goal_refines(ready):
     """A 5-goal call sent while a 3000-goal action goal refines is answered before it ends."""
     goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 3000, seed=2)
     feedback = []
-    future = ready.planner.plan_async(goals, feedback=feedback.append)
+    future = ready.planner.plan_async(goals, start_at_first_goal=True, feedback=feedback.append)
     wait_for(lambda: any(f.state == 'refining' and math.isfinite(f.best_length)
                          for f in feedback), FIRST_DEADLINE, 'refining feedback')
     reply = ready.call(_request(GOALS[:5]), timeout=DEADLINE)
@@ -409,14 +413,15 @@ def test_finished_goals_expire_after_result_timeout_and_keep_no_goal_poses(ros):
     caller.wait_servers()
     client = ActionClient(caller.node, PlanTourAction, 'plan_tour')
     assert client.wait_for_server(DEADLINE)
-    goal = PlanTourAction.Goal(goals=xy_to_pose_array(GOALS, 'map'))
+    goal = PlanTourAction.Goal(goals=xy_to_pose_array(GOALS, 'map'), start_at_first_goal=True)
     sent = client.send_goal_async(goal)
     wait_for(sent.done, DEADLINE, 'goal acceptance')
     handle = sent.result()
     result = handle.get_result_async()
     wait_for(result.done, FIRST_DEADLINE, 'the result')
     assert result.result().status == GoalStatus.STATUS_SUCCEEDED
-    kept = list(node._plan_tour._action._goal_handles.values())
+    (server,) = [s for s in node.servers if isinstance(s, PlanTourServer)]
+    kept = list(server._action._goal_handles.values())
     assert kept and all(len(h.request.goals.poses) == 0 for h in kept)
 
     def expired():

@@ -261,8 +261,9 @@ class SolverParams(ParamSet):
     max_goals: int = param(50000, 'Requests with more goals are rejected.', low=1,
                            high=1_000_000)
     unreachable_goals: str = param(
-        'reject', 'Goals outside the free space or not reachable from goal 0: reject the '
-        'request, or skip them (the tour covers the reachable goals and lists the skipped).',
+        'reject', 'Goals outside the free space or not reachable from the start (goal 0 or '
+        'the start pose): reject the request, or skip them (the tour covers the reachable goals '
+        'and lists the skipped).',
         choices=UNREACHABLE_MODES)
     som_neurons_per_goal: float = param(
         2.5, 'SOM ring size as a multiple of the number of goals.', low=1.0, high=10.0)
@@ -315,18 +316,38 @@ class ServiceParams(ParamSet):
 
 @dataclass(frozen=True)
 class NodeParams(ParamSet):
-    """Parameters of the ROS node's wiring (topics, frames, answers)."""
+    """Parameters of the ROS node's wiring (topics, frames, the robot's pose, answers)."""
 
     frame_id: str = param(
-        'map', 'Map frame used when a map message has an empty header.frame_id; goals must be '
-        'in the map frame (empty = map frame).')
+        'map', 'Map frame used when a map message has an empty header.frame_id. The robot\'s '
+        'pose and goals in other frames are looked up in TF into the map frame (the frame of '
+        'the map in service; before the first map, this).')
     return_to_start: bool = param(
-        True, 'The tour ends with pose 0 again (a closed tour); false plans an open tour, '
-        'optimized to end at whichever goal makes it shortest.')
+        True, 'A goals-topic tour returns to its start (pose 0, or the robot\'s pose with '
+        'start_from_robot); false plans an open tour, optimized to end at whichever goal makes '
+        'it shortest.')
+    start_from_robot: bool = param(
+        False, 'A goals-topic tour begins at the robot\'s pose (as a plan_tour request without '
+        'use_start and start_at_first_goal), pose 0 being a goal like the others; false: it '
+        'begins at pose 0.')
+    robot_base_frame: str = param(
+        'base_link', 'Frame of the robot: its pose is the TF transform from the map frame to '
+        'this frame (where tf2_ros is available), else the newest pose on robot_pose_topic.')
+    robot_pose_topic: str = param(
+        'amcl_pose', 'geometry_msgs/PoseWithCovarianceStamped topic (reliable, transient local, '
+        'as AMCL publishes it) whose newest pose is the robot\'s when TF has none.')
+    robot_pose_timeout: float = param(
+        0.0, 'Seconds: a robot pose older than this (by its stamp) is refused with '
+        'NO_ROBOT_POSE; 0 accepts any age, since AMCL publishes only after its filter updates '
+        'and a robot at rest has an old pose.', low=0.0, high=1e6)
     map_topic_type: str = param(
         'polygon', 'Map input: polygon (geometry_msgs/PolygonStamped on polygon_map) or '
         'occupancy_grid (nav_msgs/OccupancyGrid on map, as map_server publishes it).',
         choices=MAP_TOPIC_TYPES, read_only=True)
+    lifecycle: bool = param(
+        False, 'Run as a managed (rclpy.lifecycle) node: it starts unconfigured and is '
+        'configured and activated through its lifecycle services (nav2_lifecycle_manager, '
+        'bond_timeout 0); false: a plain node that serves at once.', read_only=True)
     map_wait_timeout: float = param(
         30.0, 'Seconds a plan_tour service call or action goal with timeout 0 may wait for a map '
         'to plan on (only while there is none: no map in service yet, a change of a map '

@@ -5,9 +5,9 @@ In the style of nav2_simple_commander: wrap a node you own, then ``plan`` (block
 
     node = rclpy.create_node('inspection')
     planner = TourPlannerClient(node)
-    result = planner.plan([[1, 1], [9, 1], [5, 5]], start=(0.5, 0.5, 0.0), end_mode='open')
+    result = planner.plan([[1, 1], [9, 1], [5, 5]], end_mode='open')   # from the robot's pose
     if result.error_code == result.NONE:
-        print(list(result.order), result.length)
+        print(list(result.order), result.length)   # result.waypoints: for FollowWaypoints
 
 Needs ``tsp_mds_planner_interfaces`` (built by the README's set-up).
 """
@@ -78,10 +78,13 @@ class TourPlannerClient:
         """Wait until the planner's action server is there; False on timeout."""
         return self._client.wait_for_server(timeout_sec=timeout)
 
-    def goal(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,
-             refine: str = '', unreachable: str = 'default', timeout: float = 0.0,
-             frame_id: str = '') -> Any:
+    def goal(self, goals: Any, *, start: Any = None, start_at_first_goal: bool = False,
+             end_mode: str = 'closed', end: Any = None, refine: str = '',
+             unreachable: str = 'default', timeout: float = 0.0, frame_id: str = '',
+             keep_goal_orientations: bool = False) -> Any:
         """The ``PlanTour`` goal message of the arguments (see :meth:`plan`)."""
+        if start is not None and start_at_first_goal:
+            raise ValueError('give start or start_at_first_goal=True, not both')
         if end_mode not in END_MODE_CODES:
             raise ValueError(f'end_mode must be one of {", ".join(END_MODE_CODES)}, '
                              f'got {end_mode!r}')
@@ -95,12 +98,14 @@ class TourPlannerClient:
         msg.use_start = start is not None
         if start is not None:
             msg.start = as_pose(start)
+        msg.start_at_first_goal = bool(start_at_first_goal)
         msg.end_mode = END_MODE_CODES[end_mode]
         if end is not None:
             msg.end = as_pose(end)
         msg.refine = refine
         msg.unreachable = UNREACHABLE_CODES[unreachable]
         msg.timeout = float(timeout)
+        msg.keep_goal_orientations = bool(keep_goal_orientations)
         return msg
 
     def plan_async(self, goals: Any, *, feedback: Callable[[Any], None] | None = None,
@@ -154,10 +159,11 @@ class TourPlannerClient:
             return None
         return executor
 
-    def plan(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,
-             refine: str = '', unreachable: str = 'default', timeout: float = 0.0,
-             frame_id: str = '', feedback: Callable[[Any], None] | None = None,
-             wait: float | None = None) -> Any:
+    def plan(self, goals: Any, *, start: Any = None, start_at_first_goal: bool = False,
+             end_mode: str = 'closed', end: Any = None, refine: str = '',
+             unreachable: str = 'default', timeout: float = 0.0, frame_id: str = '',
+             keep_goal_orientations: bool = False,
+             feedback: Callable[[Any], None] | None = None, wait: float | None = None) -> Any:
         """Plan a tour and return the ``PlanTour.Result`` (None if ``wait`` s passed first).
 
         Parameters
@@ -165,8 +171,11 @@ class TourPlannerClient:
         goals:
             A ``PoseArray``, ``Pose``s, or ``(x, y)`` / ``(x, y, yaw)`` rows.
         start:
-            The robot's pose (``Pose``, ``(x, y)`` or ``(x, y, yaw)``), or None to start at
-            the first goal.
+            Where the tour begins (``Pose``, ``(x, y)`` or ``(x, y, yaw)``, not a goal), or
+            None: at the robot's current pose, as the planner finds it (TF, else its
+            ``robot_pose_topic``; NO_ROBOT_POSE without one).
+        start_at_first_goal:
+            Begin at the first goal instead (not with ``start``).
         end_mode, end:
             ``'closed'`` (back to the start), ``'open'`` (end at the best goal) or
             ``'fixed'`` (end at ``end``).
@@ -177,7 +186,11 @@ class TourPlannerClient:
         timeout:
             Seconds the request may wait for a map to plan on (0 = the node's map_wait_timeout).
         frame_id:
-            Frame of goals given as rows ('' = the map frame).
+            Frame of goals given as rows ('' = the map frame); ``start`` and ``end`` are in the
+            goals' frame.
+        keep_goal_orientations:
+            The result's ``waypoints`` keep the goals' orientations instead of facing along
+            the path towards the next waypoint.
         feedback:
             Called with each ``PlanTour.Feedback``.
         wait:
@@ -190,9 +203,11 @@ class TourPlannerClient:
         ends it (returning None). Do not call it from a callback of a single-threaded executor
         that holds ``node``: use :meth:`plan_async` there.
         """
-        future = self.plan_async(goals, start=start, end_mode=end_mode, end=end,
-                                 refine=refine, unreachable=unreachable, timeout=timeout,
-                                 frame_id=frame_id, feedback=feedback)
+        future = self.plan_async(goals, start=start, start_at_first_goal=start_at_first_goal,
+                                 end_mode=end_mode, end=end, refine=refine,
+                                 unreachable=unreachable, timeout=timeout, frame_id=frame_id,
+                                 keep_goal_orientations=keep_goal_orientations,
+                                 feedback=feedback)
         return self._wait(future, wait)
 
     def _wait(self, future: Future, wait: float | None) -> Any:

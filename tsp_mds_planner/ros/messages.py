@@ -37,6 +37,7 @@ __all__ = [
     'encode_polygon_map',
     'make_header',
     'order_to_msg',
+    'path_headings',
     'path_to_xy',
     'polyline_to_path',
     'pose_array_to_xy',
@@ -46,6 +47,7 @@ __all__ = [
     'stamp_nanoseconds',
     'stamp_time',
     'tour_poses',
+    'waypoint_poses',
     'xy_to_pose_array',
     'yaw_to_quaternion',
 ]
@@ -241,59 +243,96 @@ def poses_to_path(poses: Sequence[Pose], header: Header) -> Path:
     return Path(header=header, poses=[PoseStamped(header=header, pose=p) for p in poses])
 
 
+def _stops(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None,
+           end: Pose | None) -> list[tuple[np.ndarray, Pose]]:
+    """Every stop of a tour in order as (position as used, the pose it came from): the start
+    (``start`` where given, else the first goal), the goals, and the start again for a closed
+    tour or ``end`` for a fixed one."""
+    stops = [(tour.goals[int(i)], goal_poses[int(i)]) for i in tour.order]
+    if start is not None and tour.start is not None:
+        stops.insert(0, (tour.start, start))
+    if tour.end_mode == 'closed' and stops:
+        stops.append(stops[0])
+    elif tour.end_mode == 'fixed' and end is not None and tour.end is not None:
+        stops.append((tour.end, end))
+    return stops
+
+
+def _moved(template: Pose, xy, yaw: float | None = None) -> Pose:
+    """``template`` at ``xy`` (as used: possibly snapped), with its z and its orientation, or
+    the heading ``yaw`` if given."""
+    pose = Pose()
+    pose.position.x, pose.position.y = (float(v) for v in xy)
+    pose.position.z = template.position.z
+    pose.orientation = template.orientation if yaw is None else yaw_to_quaternion(yaw)
+    return pose
+
+
 def tour_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = None,
                end: Pose | None = None) -> list[Pose]:
     """The poses of a tour in visiting order: the start (``start``, else the first goal), the
     goals at their used (snapped) positions with their own orientation and z, and the end (the
     start again for a closed tour, ``end`` for a fixed one)."""
-    def goal_pose(i: int) -> Pose:
-        pose = Pose()
-        pose.position.x, pose.position.y = (float(v) for v in tour.goals[i])
-        pose.position.z = goal_poses[i].position.z
-        pose.orientation = goal_poses[i].orientation
-        return pose
+    return [_moved(template, xy) for xy, template in _stops(tour, goal_poses, start, end)]
 
-    def moved(template: Pose, xy) -> Pose:
-        # The start and end as used (possibly snapped), with the caller's orientation and z.
-        pose = Pose()
-        pose.position.x, pose.position.y = (float(v) for v in xy)
-        pose.position.z = template.position.z
-        pose.orientation = template.orientation
-        return pose
 
-    poses = [goal_pose(int(i)) for i in tour.order]
+def waypoint_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = None,
+                   end: Pose | None = None, *, keep_orientations: bool = False) -> list[Pose]:
+    """The poses to drive through to follow a tour (Nav2's FollowWaypoints): the goals in
+    visiting order, then ``end`` for a fixed tour or the start again for a closed one (the
+    start itself is left out where it is not a goal: the robot is there already).
+
+    Each is oriented along ``tour.path`` where it leaves towards the next waypoint (the last
+    along its arrival), or with ``keep_orientations`` as its pose (goal, start or end) is.
+    """
+    stops = _stops(tour, goal_poses, start, end)
     if start is not None and tour.start is not None:
-        poses.insert(0, moved(start, tour.start))
-    if tour.end_mode == 'closed' and poses:
-        poses.append(poses[0])
-    elif tour.end_mode == 'fixed' and end is not None and tour.end is not None:
-        poses.append(moved(end, tour.end))
-    return poses
+        stops = stops[1:]
+    if keep_orientations:
+        return [_moved(template, xy) for xy, template in stops]
+    yaws = _headings_at(tour.path, [xy for xy, _ in stops])
+    return [_moved(template, xy, yaw) for (xy, template), yaw in zip(stops, yaws)]
+
+
+def path_headings(xy) -> np.ndarray:
+    """The heading of a polyline at each of its points: the direction of the first segment of
+    non-zero length that leaves it (at or after the point); the points after the last such
+    segment keep its direction (their arrival); all 0 for a polyline without one."""
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    steps = np.diff(pts, axis=0)
+    moving = np.flatnonzero(np.any(steps != 0.0, axis=1))
+    if not len(moving):
+        return np.zeros(len(pts))
+    angles = np.arctan2(steps[moving, 1], steps[moving, 0])
+    leaving = np.searchsorted(moving, np.arange(len(pts)))
+    return angles[np.minimum(leaving, len(moving) - 1)]
+
+
+def _headings_at(path, points) -> list[float]:
+    """:func:`path_headings` of ``path`` at ``points``, which lie on it in this order (the
+    stops of the tour it was built from: their positions are its points, exactly)."""
+    rows = np.asarray(path, dtype=float).reshape(-1, 2).tolist()
+    headings = path_headings(rows)
+    out, j = [], 0
+    for point in points:
+        target = [float(point[0]), float(point[1])]
+        while j < len(rows) and rows[j] != target:
+            j += 1
+        if j == len(rows):
+            raise ValueError(f'waypoint {target} is not on the tour path')
+        out.append(float(headings[j]))
+    return out
 
 
 def polyline_to_path(xy, header: Header) -> Path:
-    """Return a ``Path`` along a polyline, each pose oriented along the direction of travel.
-
-    A pose takes the direction of the segment leaving it; the last pose (and any pose whose
-    outgoing segment has zero length) keeps the previous direction.
-    """
+    """Return a ``Path`` along a polyline, each pose oriented along the direction of travel
+    (:func:`path_headings`: the segment leaving it; the last pose keeps its arrival)."""
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-    yaws = np.zeros(len(pts))
-    yaw = 0.0
-    # The first non-degenerate segment also orients the poses before it.
-    steps = np.diff(pts, axis=0)
-    moving = np.flatnonzero(np.any(steps != 0.0, axis=1))
-    if len(moving):
-        yaw = math.atan2(steps[moving[0], 1], steps[moving[0], 0])
-    for i in range(len(pts)):
-        if i < len(steps) and np.any(steps[i] != 0.0):
-            yaw = math.atan2(steps[i, 1], steps[i, 0])
-        yaws[i] = yaw
     poses = []
-    for (x, y), a in zip(pts, yaws):
+    for (x, y), yaw in zip(pts, path_headings(pts)):
         pose = Pose()
         pose.position.x, pose.position.y = float(x), float(y)
-        pose.orientation = yaw_to_quaternion(float(a))
+        pose.orientation = yaw_to_quaternion(float(yaw))
         poses.append(pose)
     return poses_to_path(poses, header)
 

@@ -8,116 +8,133 @@ messages become its map sources and requests, its results become messages.
   or ``map`` (``nav_msgs/msg/OccupancyGrid``, as map_server publishes it, or a costmap) when
   ``map_topic_type`` is ``occupancy_grid``: each message goes to the service's map life cycle
   (an unchanged map is not prepared again).
-- ``goals`` (``geometry_msgs/msg/PoseArray``): each message is one request, pose 0 is the start.
-- ``plan_tour`` (service and action ``tsp_mds_planner_interfaces/PlanTour``, see
-  :mod:`.plan_tour`): a request with a reply (error codes), start pose, end mode, per-request
-  refine and unreachable-goal handling; the action adds feedback and cancel.
-- ``tour`` / ``tour_path`` (``nav_msgs/msg/Path``, reliable + transient_local) and
-  ``tour_order`` (``std_msgs/msg/Int32MultiArray``): the answer, stamped with the request's
-  stamp, in the map frame.
+- The request servers (:mod:`.request_servers`): the ``goals`` topic with its answers on
+  ``tour``, ``tour_path``, ``tour_waypoints`` and ``tour_order`` (:mod:`.goals_topic`), and the
+  ``plan_tour`` service and action (:mod:`.plan_tour`).
+- The robot's pose (``robot_base_frame`` in TF, else ``robot_pose_topic``) and TF for goals in
+  other frames (:mod:`.robot_pose`).
 - ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``): on every change and at 1 Hz.
 - ``~/markers`` (``visualization_msgs/msg/MarkerArray``, reliable + transient_local): the free
   space outline, the last answered goals with their visit index, and the tour.
+
+With ``lifecycle: true`` it is a managed node (``rclpy.lifecycle``), as Nav2's servers are:
+*configure* reads and checks the parameters (a bad one fails the transition), starts the
+scheduler, the diagnostics and the robot's pose and subscribes to the map, so the first map is
+prepared before *activate*; *activate* starts the request servers and the published topics;
+*deactivate* stops them (requests in flight are cancelled, a ``plan_tour`` request then gets
+INACTIVE); *cleanup* and *shutdown* release everything. There is no bond (not on PyPI): use
+``bond_timeout: 0.0`` in ``nav2_lifecycle_manager``. The plain node (the default) runs the same
+steps, configure and activate, at once.
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 import traceback
 from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseArray
-from nav_msgs.msg import OccupancyGrid, Path
-import numpy as np
+from geometry_msgs.msg import PolygonStamped
+from nav_msgs.msg import OccupancyGrid
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle.node import LifecycleNodeMixin
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import Int32MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from . import parameters
 from .diagnostics import diagnostic_status
+from .goals_topic import GoalsTopicServer
 from .markers import build_markers
-from .messages import (decode_grid_message, decode_polygon_map, DIAGNOSTICS_QOS, GOALS_QOS,
-                       make_header, MAP_QOS, MARKERS_QOS, order_to_msg, polyline_to_path,
-                       pose_array_to_xy, poses_to_path, quaternion_to_yaw, stamp_nanoseconds,
-                       TOUR_QOS, tour_poses)
+from .messages import (decode_grid_message, decode_polygon_map, DIAGNOSTICS_QOS, MAP_QOS,
+                       MARKERS_QOS, quaternion_to_yaw, stamp_nanoseconds)
 from .plan_tour import INTERFACES_AVAILABLE, PLAN_TOUR, PlanTourServer
+from .request_servers import RequestContext, RequestServer
+from .robot_pose import RequestFrames, TF_AVAILABLE
 from ..cache import default_cache_dir
+from ..errors import InvalidParameterError
 from ..geometry.rings import exterior, interiors
 from ..params import GridParams, MapParams, NodeParams, PARAMETER_SETS, ServiceParams
-from ..params import SolverParams
+from ..params import SolverParams, specs
 from ..planner import Tour, TourPlanner
-from ..service import (GridSource, Overflow, PlannerService, PlanRequest, PlanResult,
-                       PolygonSource, stamp_text)
+from ..service import GridSource, PlannerService, PolygonSource
 from ..tools.warmup import start_warm_up
 
 NODE_NAME = 'tsp_mds_planner'
-#: Seconds ``destroy_node`` waits for the service's threads (stop is polled inside stages).
+#: Seconds ``destroy_node`` and cleanup wait for the service's threads (stop is polled inside
+#: stages).
 STOP_SECONDS = 1.0
 
+SUCCESS, FAILURE, ERROR = (TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE,
+                           TransitionCallbackReturn.ERROR)
 
-def _stamp_text(msg: Any) -> str:
-    return stamp_text(stamp_nanoseconds(msg.header.stamp))
+
+def request_servers(context: RequestContext) -> list[RequestServer]:
+    """The node's request servers (a further one, such as a fleet's, is added here)."""
+    servers: list[RequestServer] = [GoalsTopicServer(context)]
+    if INTERFACES_AVAILABLE:
+        servers.append(PlanTourServer(context))
+    return servers
 
 
-class TspMdsPlannerNode(Node):
-    """The ``tsp_mds_planner`` node (see the module docstring for topics and behaviour)."""
+def _lifecycle_requested(node: Node) -> bool:
+    """The ``lifecycle`` parameter as given at start-up (it decides how the node is built, so
+    it is read before the parameters are declared)."""
+    (spec,) = [s for s in specs(NodeParams) if s.name == 'lifecycle']
+    given = node._parameter_overrides.get(spec.name)
+    return spec.coerce(given.value) if given is not None else spec.default
+
+
+class TspMdsPlannerNode(LifecycleNode):
+    """The ``tsp_mds_planner`` node (see the module docstring for topics and behaviour).
+
+    A :class:`rclpy.lifecycle.LifecycleNode` whose lifecycle services exist only with
+    ``lifecycle: true``; without, it is configured and activated in the constructor.
+    """
 
     def __init__(self, **kwargs: Any) -> None:
         """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides...).
 
         Raises :class:`~tsp_mds_planner.errors.InvalidParameterError` for invalid start-up
-        parameters.
+        parameters of the plain node, and for an invalid ``lifecycle``.
         """
-        super().__init__(NODE_NAME, **kwargs)
-        # cache_dir's default honours $TSP_MDS_PLANNER_CACHE_DIR at construction time.
-        parameters.declare(self, PARAMETER_SETS, {'cache_dir': default_cache_dir()})
+        Node.__init__(self, NODE_NAME, **kwargs)
+        managed = _lifecycle_requested(self)
+        LifecycleNodeMixin.__init__(self, enable_communication_interface=managed)
+        self._managed = managed
+        # cache_dir's default honours $TSP_MDS_PLANNER_CACHE_DIR at construction time. A bad
+        # start-up value fails the plain node now, the lifecycle node's configure later.
+        self._refused = parameters.declare(self, PARAMETER_SETS,
+                                           {'cache_dir': default_cache_dir()}, strict=not managed)
         self._node_params = parameters.read(self, NodeParams)
         self.add_on_set_parameters_callback(parameters.validator(self, PARAMETER_SETS))
         self.add_post_set_parameters_callback(self._apply_parameters)
-
-        self._tour_pub = self.create_publisher(Path, 'tour', TOUR_QOS)
-        self._tour_path_pub = self.create_publisher(Path, 'tour_path', TOUR_QOS)
-        self._order_pub = self.create_publisher(Int32MultiArray, 'tour_order', TOUR_QOS)
-        self._markers_pub = self.create_publisher(MarkerArray, '~/markers', MARKERS_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
-        self._diag_trigger = self.create_guard_condition(self._publish_diagnostics)
-        self.create_timer(1.0, self._publish_diagnostics)
-
-        log = self.get_logger()
         # Load (or compile) the numba kernels now, beside the executor, not at the first map.
         start_warm_up(on_done=lambda report: self._log('info', report.summary()),
                       on_error=lambda err: self._log('warning', f'numba warm-up failed: {err}'),
                       cancelled=lambda: not self.context.ok())
-        self._service = PlannerService(
-            parameters.read(self, MapParams), parameters.read(self, GridParams),
-            parameters.read(self, SolverParams), parameters.read(self, ServiceParams),
-            default_frame=self._node_params.frame_id, on_status=self._diag_trigger.trigger,
-            on_map_ready=self._publish_markers,
-            on_event=self._log)
-        if self._node_params.map_topic_type == 'occupancy_grid':
-            map_topic = 'map'
-            # Serialized: the cells are read in place (decode_grid_message), not converted.
-            self.create_subscription(OccupancyGrid, map_topic, self._on_grid, MAP_QOS, raw=True)
-        else:
-            map_topic = 'polygon_map'
-            self.create_subscription(PolygonStamped, map_topic, self._on_map, MAP_QOS)
-        self.create_subscription(PoseArray, 'goals', self._on_goals, GOALS_QOS)
-        self._plan_tour = None
-        requests = self.resolve_topic_name('goals')
-        if INTERFACES_AVAILABLE:
-            self._plan_tour = PlanTourServer(
-                self, self._service, lambda: self._node_params.map_wait_timeout,
-                result_timeout=self._node_params.result_timeout)
-            requests += (f', service and action '
-                         f'{self.resolve_service_name(PLAN_TOUR)}')
-        else:
-            log.warning('tsp_mds_planner_interfaces is not installed: no plan_tour service '
-                        'or action (topics only; see the README, "Installing")')
-        log.info(f'ready: waiting for a map on {self.resolve_topic_name(map_topic)} and '
-                 f'requests on {requests}')
-        self._publish_diagnostics()
+
+        self._service: PlannerService | None = None
+        self._frames: RequestFrames | None = None
+        self._servers: list[RequestServer] = []
+        self._configured_entities: list[tuple[str, Any]] = []  # (kind, entity) to destroy
+        self._diag_pub: Any = None
+        self._diag_trigger: Any = None
+        self._map_topic = ''
+        # Guards the markers publisher, used from the service's threads.
+        self._markers_lock = threading.Lock()
+        self._markers_pub: Any = None
+        self._failure = ''
+        if managed:
+            self.get_logger().info('lifecycle node: unconfigured, waiting for configure')
+            return
+        configured = self.trigger_configure()
+        if configured == FAILURE:
+            raise InvalidParameterError(self._failure)
+        if configured != SUCCESS:
+            raise RuntimeError(self._failure)
+        self.trigger_activate()
 
     def _log(self, level: str, text: str) -> None:
         # One call site per severity: rclpy refuses to log with two severities from one line.
@@ -132,19 +149,163 @@ class TspMdsPlannerNode(Node):
             log.info(text)
 
     @property
-    def service(self) -> PlannerService:
-        """The scheduler behind the node."""
+    def service(self) -> PlannerService | None:
+        """The scheduler behind the node (None while unconfigured)."""
         return self._service
+
+    @property
+    def servers(self) -> list[RequestServer]:
+        """The request servers (empty while unconfigured)."""
+        return list(self._servers)
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read and check the parameters, start the scheduler, diagnostics, robot pose and map
+        subscription, and create the request servers (still inactive)."""
+        try:
+            self._configure()
+        except InvalidParameterError as err:
+            self._failure = f'configure failed: {err}' if self._managed else str(err)
+            if self._managed:
+                self.get_logger().error(self._failure)
+            self._release()
+            return FAILURE
+        except Exception:  # noqa: B902 - a bug: report it, release what was made
+            self.get_logger().error(f'configure failed:\n{traceback.format_exc()}')
+            self._failure = 'configure failed (see the log)'
+            self._release()
+            return ERROR
+        return SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start serving: the request servers and the published topics."""
+        with self._markers_lock:
+            self._markers_pub = self.create_publisher(MarkerArray, '~/markers', MARKERS_QOS)
+        for server in self._servers:
+            server.activate()
+        planner = self._service.planner
+        if planner is not None:
+            self._publish_markers(planner)
+        requests = self.resolve_topic_name('goals')
+        if INTERFACES_AVAILABLE:
+            requests += f', service and action {self.resolve_service_name(PLAN_TOUR)}'
+        else:
+            self.get_logger().warning(
+                'tsp_mds_planner_interfaces is not installed: no plan_tour service or action '
+                '(topics only; see the README, "Installing")')
+        pose = f'TF {self._node_params.robot_base_frame}' if TF_AVAILABLE else 'no TF'
+        self.get_logger().info(
+            f'ready: waiting for a map on {self.resolve_topic_name(self._map_topic)} and '
+            f'requests on {requests}; robot pose from {pose}, topic '
+            f'{self._frames.robot_pose_topic}')
+        self._publish_diagnostics()
+        return SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop serving (requests in flight are cancelled; plan_tour answers INACTIVE)."""
+        self._deactivate()
+        self.get_logger().info('deactivated: requests are answered INACTIVE')
+        return SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything configure made."""
+        self._release()
+        self.get_logger().info('cleaned up: unconfigured')
+        return SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything, from any state."""
+        self._deactivate()
+        self._release()
+        return SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything; the node goes back to unconfigured."""
+        self._deactivate()
+        self._release()
+        return SUCCESS
+
+    def _configure(self) -> None:
+        if self._refused:
+            raise InvalidParameterError('; '.join(self._refused.values()))
+        settings = self._node_params = parameters.read(self, NodeParams)
+        map_params = parameters.read(self, MapParams)
+        grid_params = parameters.read(self, GridParams)
+        solver_params = parameters.read(self, SolverParams)
+        service_params = parameters.read(self, ServiceParams)
+
+        diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diag_trigger = self.create_guard_condition(self._publish_diagnostics)
+        self._configured_entities += [
+            ('publisher', diag_pub), ('guard_condition', self._diag_trigger),
+            ('timer', self.create_timer(1.0, self._publish_diagnostics))]
+        self._diag_pub = diag_pub
+        self._service = PlannerService(
+            map_params, grid_params, solver_params, service_params,
+            default_frame=settings.frame_id, on_status=self._diag_trigger.trigger,
+            on_map_ready=self._publish_markers, on_event=self._log)
+        self._frames = RequestFrames(self, self._map_frame, settings.robot_pose_topic)
+        if settings.map_topic_type == 'occupancy_grid':
+            self._map_topic = 'map'
+            # Serialized: the cells are read in place (decode_grid_message), not converted.
+            subscription = self.create_subscription(OccupancyGrid, self._map_topic,
+                                                    self._on_grid, MAP_QOS, raw=True)
+        else:
+            self._map_topic = 'polygon_map'
+            subscription = self.create_subscription(PolygonStamped, self._map_topic,
+                                                    self._on_map, MAP_QOS)
+        self._configured_entities.append(('subscription', subscription))
+        self._servers = request_servers(RequestContext(
+            node=self, service=self._service, frames=self._frames,
+            settings=lambda: self._node_params,
+            show_tour=lambda planner, tour: self._publish_markers(planner, tour)))
+        if self._managed:
+            self.get_logger().info(f'configured: subscribed to '
+                                   f'{self.resolve_topic_name(self._map_topic)}; inactive')
+
+    def _deactivate(self) -> None:
+        for server in self._servers:
+            server.deactivate()
+        with self._markers_lock:
+            if self._markers_pub is not None:
+                self.destroy_publisher(self._markers_pub)
+            self._markers_pub = None
+
+    def _release(self) -> None:
+        """Destroy what configure made (in reverse order; safe to call twice)."""
+        for server in reversed(self._servers):
+            server.destroy()
+        self._servers = []
+        if self._service is not None and not self._service.stop(STOP_SECONDS):
+            self.get_logger().warning('planner threads still busy; not waiting')
+        self._service = None
+        if self._frames is not None:
+            self._frames.destroy()
+        self._frames = None
+        for kind, entity in reversed(self._configured_entities):
+            getattr(self, f'destroy_{kind}')(entity)
+        self._configured_entities = []
+        self._diag_trigger = None
+
+    def _map_frame(self) -> str:
+        """The map frame: that of the map in service, before the first one ``frame_id``."""
+        service = self._service
+        planner = service.planner if service is not None else None
+        return planner.map.frame_id if planner is not None else self._node_params.frame_id
 
     # ------------------------------------------------------------------ parameters
     def _apply_parameters(self, changes: list[Parameter]) -> None:
-        self._node_params = parameters.read(self, NodeParams)
-        self._service.configure(
-            map_params=parameters.read(self, MapParams),
-            grid_params=parameters.read(self, GridParams),
-            solver_params=parameters.read(self, SolverParams),
-            service_params=parameters.read(self, ServiceParams),
-            default_frame=self._node_params.frame_id)
+        for change in changes:
+            self._refused.pop(change.name, None)  # a bad start-up value set right since
+        self._node_params = settings = parameters.read(self, NodeParams)
+        if self._service is not None:
+            self._service.configure(
+                map_params=parameters.read(self, MapParams),
+                grid_params=parameters.read(self, GridParams),
+                solver_params=parameters.read(self, SolverParams),
+                service_params=parameters.read(self, ServiceParams),
+                default_frame=settings.frame_id)
+            self._frames.retarget(settings.robot_pose_topic)
         self.get_logger().info(f'parameters set: {", ".join(sorted(p.name for p in changes))}')
 
     # ------------------------------------------------------------------ inputs
@@ -172,48 +333,23 @@ class TspMdsPlannerNode(Node):
                     quaternion_to_yaw(origin.orientation)),
             frame_id=msg.header.frame_id), stamp=stamp_nanoseconds(msg.header.stamp))
 
-    def _on_goals(self, msg: PoseArray) -> None:
-        # Only queue here, so a burst is drained quickly; the service's lanes plan (ordered: the
-        # answers are published in arrival order).
-        self._service.submit(PlanRequest(
-            goals=pose_array_to_xy(msg), tag=f'stamped {_stamp_text(msg)}',
-            frame_id=msg.header.frame_id, overflow=Overflow.DROP_OLDEST, replan=True,
-            ordered=True,
-            end_mode='closed' if self._node_params.return_to_start else 'open',
-            on_done=lambda result: self._publish_result(msg, result)))
-
     # ------------------------------------------------------------------ outputs
-    def _publish_result(self, request: PoseArray, result: PlanResult) -> None:
-        """Publish tour, tour_path and tour_order of a planned request (a lane's thread)."""
-        if not result.ok:
-            return  # the service logged why; diagnostics show it
-        tour, planner = result.tour, result.planner
-        header = make_header(planner.map.frame_id, request.header.stamp)
-        order = [int(i) for i in tour.order]
-        poses = tour_poses(tour, request.poses)
-        path = tour.path
-        try:
-            # tour last: a caller waiting for ``tour`` then has the other two as well.
-            self._order_pub.publish(order_to_msg(order))
-            self._tour_path_pub.publish(polyline_to_path(path, header))
-            self._tour_pub.publish(poses_to_path(poses, header))
-        except Exception:  # noqa: B902 - report, unless the node is shutting down
-            self._report_publish_error('tour')
-            return
-        self._publish_markers(planner, tour, path)
-
-    def _publish_markers(self, planner: TourPlanner, tour: Tour | None = None,
-                         path: np.ndarray | None = None) -> None:
+    def _publish_markers(self, planner: TourPlanner, tour: Tour | None = None) -> None:
         """Publish the complete RViz picture: the map in service, and the tour if given."""
+        if self._markers_pub is None:
+            return  # not active: shown once activated
         pmap = planner.map
         try:
-            self._markers_pub.publish(build_markers(
+            msg = build_markers(
                 pmap.frame_id, self.get_clock().now().to_msg(),
                 boundaries=[exterior(c) for c in pmap.components],
                 obstacles=[h for c in pmap.components for h in interiors(c)],
                 goals=None if tour is None else tour.goals,
-                order=None if tour is None else tour.order, tour_path=path,
-                scale=pmap.scale))
+                order=None if tour is None else tour.order,
+                tour_path=None if tour is None else tour.path, scale=pmap.scale)
+            with self._markers_lock:
+                if self._markers_pub is not None:
+                    self._markers_pub.publish(msg)
         except Exception:  # noqa: B902 - a display problem must not lose the answer
             self._report_publish_error('markers')
 
@@ -223,8 +359,11 @@ class TspMdsPlannerNode(Node):
             self.get_logger().error(f'{what} not published:\n{traceback.format_exc()}')
 
     def _publish_diagnostics(self) -> None:
+        service = self._service
+        if service is None:
+            return  # cleaned up meanwhile
         msg = DiagnosticArray(status=[diagnostic_status(
-            self._service.status(), self.get_fully_qualified_name(),
+            service.status(), self.get_fully_qualified_name(),
             self._node_params.map_topic_type)])
         msg.header.stamp = self.get_clock().now().to_msg()
         try:
@@ -233,11 +372,10 @@ class TspMdsPlannerNode(Node):
             self._report_publish_error('diagnostics')
 
     def destroy_node(self) -> None:
-        """Stop the service (a running precompute or plan is cancelled), then the node."""
-        if not self._service.stop(STOP_SECONDS):
-            self.get_logger().warning('planner threads still busy at shutdown; not waiting')
-        if self._plan_tour is not None:
-            self._plan_tour.destroy()
+        """Stop serving and the service (a running precompute or plan is cancelled), then the
+        node."""
+        self._deactivate()
+        self._release()
         super().destroy_node()
 
 

@@ -45,22 +45,40 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     return desc
 
 
-def declare(node: Node, classes: Sequence[type],
-            defaults: dict[str, Any] | None = None) -> None:
-    """Declare every parameter of the dataclasses ``classes`` (``defaults`` overrides some)."""
+def declare(node: Node, classes: Sequence[type], defaults: dict[str, Any] | None = None, *,
+            strict: bool = True) -> dict[str, str]:
+    """Declare every parameter of the dataclasses ``classes`` (``defaults`` overrides some).
+
+    A command-line or params-file value outside the schema raises
+    :class:`~tsp_mds_planner.errors.InvalidParameterError` (``strict``), or, with ``strict``
+    False (a lifecycle node, whose configure reports it), is left out: the parameter keeps its
+    default, and the returned dict maps its name to the schema's message.
+    """
     defaults = defaults or {}
     all_specs = [s for cls in classes for s in specs(cls)]
     # Check the command-line and params-file overrides first, so that a bad one is reported in
     # the schema's words rather than as rclpy's range or type exception.
     overrides = getattr(node, '_parameter_overrides', {})
+    refused: dict[str, str] = {}
     for spec in all_specs:
         if spec.name in overrides:
-            spec.coerce(overrides[spec.name].value)
+            try:
+                spec.coerce(overrides[spec.name].value)
+            except InvalidParameterError as err:
+                if strict:
+                    raise
+                refused[spec.name] = str(err)
+
+    def entries(refused_ones: bool) -> list[tuple[str, Any, ParameterDescriptor]]:
+        return [(s.name, defaults.get(s.name, s.default), descriptor(s)) for s in all_specs
+                if (s.name in refused) == refused_ones]
     try:
-        node.declare_parameters('', [(s.name, defaults.get(s.name, s.default), descriptor(s))
-                                     for s in all_specs])
+        node.declare_parameters('', entries(False))
+        if refused:
+            node.declare_parameters('', entries(True), ignore_override=True)
     except InvalidParameterValueException as err:
         raise InvalidParameterError(str(err)) from None
+    return refused
 
 
 def values(node: Node, classes: Sequence[type],

@@ -31,6 +31,8 @@ class ErrorCode(enum.IntEnum):
     TIMEOUT = 4        # a map was received but was not ready before the map timeout
     CANCELED = 5       # cancelled by the caller or by the service's stop
     BUSY = 6           # the queue was full (refused, or dropped later as the oldest)
+    NO_ROBOT_POSE = 7  # the tour begins at the robot's pose and there is none (a front end's)
+    INACTIVE = 8       # the front end is not serving (a lifecycle node not active)
     INTERNAL = 9       # a bug; the message has the exception
 
 
@@ -51,6 +53,9 @@ class PlanRequest:
         (n, 2) goal positions; goal 0 is the start unless ``start`` is given.
     start:
         ``[x, y]`` where the tour begins (not a goal), or None (see ``TourPlanner.plan``).
+    start_source:
+        Where ``start`` came from when it is the robot's pose (e.g. ``'topic /amcl_pose'``):
+        an error about the start then names it as the robot's pose. '' otherwise.
     end_mode:
         ``'closed'`` (back to the start), ``'open'`` (ends at the best last goal) or
         ``'fixed'`` (ends at ``end``); an invalid one is INVALID_GOALS.
@@ -100,6 +105,7 @@ class PlanRequest:
     end: Any = None
     overrides: Mapping[str, Any] = field(default_factory=dict)
     ordered: bool = False
+    start_source: str = ''
 
 
 @dataclass(frozen=True, eq=False)

@@ -519,7 +519,7 @@ class PlannerService:
                 n = len(request.goals)
                 raise InvalidGoalsError(
                     f'poses 0..{n - 1} are in frame "{request.frame_id}", not in the map frame '
-                    f'"{frame}" (no tf here)')
+                    f'"{frame}"')
             if request.overrides:
                 solver = replace(solver, **request.overrides)
             tour = planner.plan(request.goals, solver, start=request.start,
@@ -532,7 +532,7 @@ class PlannerService:
         except UnreachableGoalError as err:
             code, message = ErrorCode.UNREACHABLE, str(err)
         except PlannerInputError as err:
-            code, message = ErrorCode.INVALID_GOALS, str(err)
+            code, message = ErrorCode.INVALID_GOALS, _start_named(request, str(err))
         except Exception as err:  # noqa: B902 - a bug must not stop the lane
             code, message = ErrorCode.INTERNAL, f'internal error: {err!r}'
             self._event('error', f'planning failed:\n{traceback.format_exc()}')
@@ -545,20 +545,37 @@ class PlannerService:
             lane.planning, lane.best_length = '', math.nan
             if result.ok and request.replan:
                 self._replan = request
-            counts = {'answered_requests': 1} if result.ok else (
-                {'cancelled_requests': 1} if code == ErrorCode.CANCELED
-                else {'rejected_requests': 1})
-            self._bump(**counts)
-            self._status = replace(
-                self._status, last_request='ok' if result.ok else f'rejected: {message}',
-                last_error=code,
-                last_goals=len(tour.order) if tour is not None else _count(request.goals),
-                last_skipped=len(tour.skipped) if tour is not None else 0,
-                last_length=tour.length if tour is not None else math.nan,
-                last_plan_seconds=tour.plan_seconds if tour is not None else math.nan,
-                last_plan_timings=dict(tour.timings) if tour is not None else {})
+            self._record(result)
         self._finish([(handle, result)])
         self._changed()
+
+    def refuse(self, request: PlanRequest, code: ErrorCode, message: str) -> RequestHandle:
+        """Answer a request that its front end could not submit (a field out of range, no
+        robot pose, not serving...) with ``code``: logged, counted and shown in the status like
+        a rejection by the service, and passed to ``request.on_done``; return its handle."""
+        handle = RequestHandle(request, None)
+        result = self._result(handle, code, message)
+        with self._lock:
+            self._record(result)
+        self._finish([(handle, result)])
+        self._changed()
+        return handle
+
+    def _record(self, result: PlanResult) -> None:
+        """Count an answered request and show it as the last one (under the lock)."""
+        code, tour = result.error_code, result.tour
+        counts = {'answered_requests': 1} if result.ok else (
+            {'cancelled_requests': 1} if code == ErrorCode.CANCELED
+            else {'rejected_requests': 1})
+        self._bump(**counts)
+        self._status = replace(
+            self._status, last_request='ok' if result.ok else f'rejected: {result.message}',
+            last_error=code,
+            last_goals=len(tour.order) if tour is not None else _count(result.request.goals),
+            last_skipped=len(tour.skipped) if tour is not None else 0,
+            last_length=tour.length if tour is not None else math.nan,
+            last_plan_seconds=tour.plan_seconds if tour is not None else math.nan,
+            last_plan_timings=dict(tour.timings) if tour is not None else {})
 
     def _plan_progress(self, handle: RequestHandle, lane: _Lane) -> PlanProgress:
         """The request's progress callback, also shown in the status (at most every
@@ -675,6 +692,18 @@ def _count(goals: Any) -> int:
         return len(goals)
     except TypeError:
         return 0
+
+
+def _start_named(request: PlanRequest, message: str) -> str:
+    """``message`` of a refused request, naming its start as the robot's pose where it is.
+
+    ``TourPlanner.plan`` checks the start before anything else and words its refusal
+    ``start (x, y) is ...``; this becomes ``the robot's pose (x, y) from <source> is ...``.
+    """
+    if request.start_source and message.startswith('start (') and ')' in message:
+        point, rest = message[len('start '):].split(')', 1)
+        return f"the robot's pose {point}) from {request.start_source}{rest}"
+    return message
 
 
 def _tag_text(handle: RequestHandle) -> str:
