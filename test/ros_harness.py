@@ -238,3 +238,64 @@ def stop_process(process, sig=signal.SIGINT, timeout=30.0):
             process.kill()
             process.wait()
 
+
+# --------------------------------------------------------------------------------------------
+# plan_tour (needs the interfaces package: import these only where it is built).
+
+
+def _pose(x: float, y: float):
+    from geometry_msgs.msg import Pose
+
+    pose = Pose()
+    pose.position.x, pose.position.y = float(x), float(y)
+    return pose
+
+
+def tour_request(goals, *, frame_id='map', start=None, robot_start=False, end_mode=0,
+                 end=None, refine='', unreachable=0, timeout=0.0, stamp_sec=0):
+    """A request that begins at ``start``, else at the robot's pose (``robot_start``), else at
+    the first goal (a ``PlanTour`` service request; the interfaces must be built)."""
+    from tsp_mds_planner_interfaces.srv import PlanTour
+
+    req = PlanTour.Request()
+    req.goals = xy_to_pose_array(goals, frame_id)
+    req.goals.header.stamp.sec = stamp_sec
+    req.use_start = start is not None
+    req.start_at_first_goal = start is None and not robot_start
+    if start is not None:
+        req.start = _pose(*start)
+    req.end_mode = end_mode
+    if end is not None:
+        req.end = _pose(*end)
+    req.refine, req.unreachable, req.timeout = refine, unreachable, float(timeout)
+    return req
+
+
+class PlanTourCaller:
+    """A plan_tour service client and action client on a probe node of ``ros``."""
+
+    def __init__(self, ros) -> None:
+        from tsp_mds_planner.ros.client import TourPlannerClient
+        from tsp_mds_planner.ros.messages import SERVICE_QOS
+        from tsp_mds_planner_interfaces.srv import PlanTour
+
+        self.node = ros.probe().node
+        self.service = self.node.create_client(PlanTour, 'plan_tour', qos_profile=SERVICE_QOS)
+        self.planner = TourPlannerClient(self.node)
+
+    def wait_servers(self) -> None:
+        wait_for(lambda: self.service.service_is_ready(), DEADLINE, 'the plan_tour service')
+        assert self.planner.wait_for_server(DEADLINE), 'no plan_tour action server'
+
+    def call(self, request, timeout=FIRST_DEADLINE):
+        future = self.service.call_async(request)
+        wait_for(future.done, timeout, 'the plan_tour reply')
+        return future.result()
+
+
+def publish_map(ros, boundary, obstacles=()):
+    """Publish a map latched from the newest node of ``ros``; return the publisher."""
+    node = ros.nodes[-1]
+    pub = node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
+    pub.publish(encode_polygon_map(boundary, obstacles, 'map'))
+    return pub

@@ -16,16 +16,15 @@ import pytest
 pytest.importorskip('tsp_mds_planner_interfaces',
                     reason='tsp_mds_planner_interfaces is not built (see README, Installing)')
 
-from geometry_msgs.msg import Pose  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from ros_harness import (covered, DEADLINE, FIRST_DEADLINE, GOALS, OBSTACLES,  # noqa: E402
-                         SQUARE, start_node, stop_process, wait_for, WALL)
+                         tour_request, PlanTourCaller, publish_map, SQUARE, start_node,
+                         stop_process, wait_for, WALL)
 from tsp_mds_planner import PolygonMap  # noqa: E402
 from tsp_mds_planner.ros.client import TourPlannerClient  # noqa: E402
 from tsp_mds_planner.ros.plan_tour import PlanTourServer  # noqa: E402
-from tsp_mds_planner.ros.messages import (path_to_xy, SERVICE_QOS,  # noqa: E402
-                                          xy_to_pose_array)
+from tsp_mds_planner.ros.messages import path_to_xy, xy_to_pose_array  # noqa: E402
 from tsp_mds_planner.tools.synthetic_maps import dense_grid, sample_goals  # noqa: E402
 from tsp_mds_planner_interfaces.action import PlanTour as PlanTourAction  # noqa: E402
 from tsp_mds_planner_interfaces.srv import PlanTour  # noqa: E402
@@ -33,66 +32,15 @@ from tsp_mds_planner_interfaces.srv import PlanTour  # noqa: E402
 Response = PlanTour.Response
 
 
-def _pose(x: float, y: float) -> Pose:
-    pose = Pose()
-    pose.position.x, pose.position.y = float(x), float(y)
-    return pose
-
-
-def _request(goals, *, frame_id='map', start=None, robot_start=False, end_mode=0, end=None,
-             refine='', unreachable=0, timeout=0.0, stamp_sec=0):
-    """A request that begins at ``start``, else at the robot's pose (``robot_start``), else at
-    the first goal."""
-    req = PlanTour.Request()
-    req.goals = xy_to_pose_array(goals, frame_id)
-    req.goals.header.stamp.sec = stamp_sec
-    req.use_start = start is not None
-    req.start_at_first_goal = start is None and not robot_start
-    if start is not None:
-        req.start = _pose(*start)
-    req.end_mode = end_mode
-    if end is not None:
-        req.end = _pose(*end)
-    req.refine, req.unreachable, req.timeout = refine, unreachable, float(timeout)
-    return req
-
-
-class Caller:
-    """A service client and an action client on the probe node of ``ros``."""
-
-    def __init__(self, ros) -> None:
-        self.node = ros.probe().node
-        self.service = self.node.create_client(PlanTour, 'plan_tour', qos_profile=SERVICE_QOS)
-        self.planner = TourPlannerClient(self.node)
-
-    def wait_servers(self) -> None:
-        wait_for(lambda: self.service.service_is_ready(), DEADLINE, 'the plan_tour service')
-        assert self.planner.wait_for_server(DEADLINE), 'no plan_tour action server'
-
-    def call(self, request, timeout=FIRST_DEADLINE):
-        future = self.service.call_async(request)
-        wait_for(future.done, timeout, 'the plan_tour reply')
-        return future.result()
-
-
-def _publish_map(ros, boundary, obstacles=()):
-    from geometry_msgs.msg import PolygonStamped
-    from tsp_mds_planner.ros.messages import encode_polygon_map, MAP_QOS
-    node = ros.nodes[-1]
-    pub = node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
-    pub.publish(encode_polygon_map(boundary, obstacles, 'map'))
-    return pub
-
-
 @pytest.fixture
 def ready(ros):
     """The node on the two-obstacle square, its map ready, and a caller."""
     ros.planner(cache_dir='none')
-    caller = Caller(ros)
-    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    caller = PlanTourCaller(ros)
+    caller.pub = publish_map(ros, SQUARE, OBSTACLES)
     caller.wait_servers()
     # The first call waits for the precompute (and maybe the kernels' compilation).
-    assert caller.call(_request(GOALS)).error_code == Response.NONE
+    assert caller.call(tour_request(GOALS)).error_code == Response.NONE
     return caller
 
 
@@ -103,7 +51,7 @@ def _path_length(xy) -> float:
 def test_service_plans_a_closed_tour_from_a_start_pose(ready):
     """A start pose that is not a goal begins and ends the tour; the reply is consistent."""
     pmap = PolygonMap.from_rings(SQUARE, OBSTACLES)
-    reply = ready.call(_request(GOALS, start=(0.5, 0.5), stamp_sec=42))
+    reply = ready.call(tour_request(GOALS, start=(0.5, 0.5), stamp_sec=42))
     assert reply.error_code == Response.NONE and reply.error_msg == ''
     assert sorted(reply.order) == list(range(len(GOALS)))
     tour = path_to_xy(reply.tour)
@@ -157,7 +105,7 @@ def test_action_open_and_fixed_end_with_feedback(ready):
 def test_bad_requests_get_invalid_goals(ready, request_kwargs, code, message):
     """Each bad request gets INVALID_GOALS with a message saying what is wrong."""
     import re
-    reply = ready.call(_request(**request_kwargs), timeout=DEADLINE)
+    reply = ready.call(tour_request(**request_kwargs), timeout=DEADLINE)
     assert reply.error_code == code
     assert re.search(message, reply.error_msg), reply.error_msg
     assert list(reply.order) == [] and reply.tour.poses == []
@@ -167,8 +115,8 @@ def test_refine_override_applies_to_the_request(ready):
     """refine 'none' in a request gives the SOM order only (it differs from geodesic's, or
     is not shorter)."""
     goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 60, seed=3)
-    none = ready.call(_request(goals, refine='none'))
-    full = ready.call(_request(goals))
+    none = ready.call(tour_request(goals, refine='none'))
+    full = ready.call(tour_request(goals))
     assert none.error_code == full.error_code == Response.NONE
     assert full.length <= none.length + 1e-9
 
@@ -177,17 +125,17 @@ def test_unreachable_goals_reject_and_skip(ros):
     """Goals behind a wall: UNREACHABLE by default, listed in skipped with UNREACHABLE_SKIP
     (measured from the start pose), and the node's parameter is the default."""
     ros.planner(cache_dir='none')
-    caller = Caller(ros)
-    caller.pub = _publish_map(ros, SQUARE, [WALL])
+    caller = PlanTourCaller(ros)
+    caller.pub = publish_map(ros, SQUARE, [WALL])
     caller.wait_servers()
     goals = [[1, 1], [9, 1], [2, 8], [8, 8]]
-    reply = caller.call(_request(goals))
+    reply = caller.call(tour_request(goals))
     assert reply.error_code == Response.UNREACHABLE
     assert reply.error_msg.startswith('goals [1, 3] are not reachable from goal 0')
-    skip = caller.call(_request(goals, start=(9, 5), unreachable=2))
+    skip = caller.call(tour_request(goals, start=(9, 5), unreachable=2))
     assert skip.error_code == Response.NONE
     assert list(skip.skipped) == [0, 2] and sorted(skip.order) == [1, 3]
-    reject = caller.call(_request(goals, start=(9, 5), unreachable=1))
+    reject = caller.call(tour_request(goals, start=(9, 5), unreachable=1))
     assert reject.error_code == Response.UNREACHABLE
     assert 'not reachable from the start' in reject.error_msg
 
@@ -196,20 +144,20 @@ def test_no_map_then_timeout_while_precomputing(ros):
     """Before any map: NO_MAP after the request's timeout; while a slow precompute runs:
     TIMEOUT; both after about the timeout, and the executor stays responsive meanwhile."""
     ros.planner(cache_dir='none')
-    caller = Caller(ros)
+    caller = PlanTourCaller(ros)
     caller.wait_servers()
     t0 = time.monotonic()
-    reply = caller.call(_request(GOALS, timeout=0.5), timeout=DEADLINE)
+    reply = caller.call(tour_request(GOALS, timeout=0.5), timeout=DEADLINE)
     assert reply.error_code == Response.NO_MAP
     assert reply.error_msg == 'no map was received within 0.5 s'
     assert time.monotonic() - t0 >= 0.5
     slow = dense_grid(20)
-    caller.pub = _publish_map(ros, slow.boundary, slow.obstacles)
+    caller.pub = publish_map(ros, slow.boundary, slow.obstacles)
     node = ros.nodes[0]
     wait_for(lambda: node.service.status().map_state.value == 'precomputing', DEADLINE,
              'the precompute to start')
     goals = sample_goals(PolygonMap.from_rings(slow.boundary, slow.obstacles).free_space, 5, 0)
-    reply = caller.call(_request(goals, timeout=0.3), timeout=DEADLINE)
+    reply = caller.call(tour_request(goals, timeout=0.3), timeout=DEADLINE)
     assert reply.error_code == Response.TIMEOUT, reply.error_msg
     assert reply.error_msg == 'the map was not ready within 0.3 s'
 
@@ -218,15 +166,15 @@ def test_busy_when_the_queue_is_full(ros):
     """With max_pending_requests=2 and no map, a third waiting call is answered BUSY at once,
     and the two waiting ones are answered once the map arrives."""
     ros.planner(cache_dir='none', max_pending_requests=2)
-    caller = Caller(ros)
+    caller = PlanTourCaller(ros)
     caller.wait_servers()
-    first = [caller.service.call_async(_request(GOALS, timeout=60)) for _ in range(2)]
+    first = [caller.service.call_async(tour_request(GOALS, timeout=60)) for _ in range(2)]
     wait_for(lambda: ros.nodes[0].service.status().pending_requests == 2, DEADLINE,
              'two waiting requests')
-    busy = caller.call(_request(GOALS, timeout=60), timeout=DEADLINE)
+    busy = caller.call(tour_request(GOALS, timeout=60), timeout=DEADLINE)
     assert busy.error_code == Response.BUSY
     assert 'max_pending_requests=2' in busy.error_msg
-    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    caller.pub = publish_map(ros, SQUARE, OBSTACLES)
     wait_for(lambda: all(f.done() for f in first), FIRST_DEADLINE, 'the waiting calls')
     assert [f.result().error_code for f in first] == [Response.NONE, Response.NONE]
 
@@ -236,7 +184,7 @@ def test_twenty_concurrent_calls_are_all_answered(ready):
     rng = np.random.default_rng(5)
     free = PolygonMap.from_rings(SQUARE, OBSTACLES).free_space
     goal_sets = [sample_goals(free, int(rng.integers(3, 40)), seed=i) for i in range(20)]
-    futures = [ready.service.call_async(_request(g, stamp_sec=i))
+    futures = [ready.service.call_async(tour_request(g, stamp_sec=i))
                for i, g in enumerate(goal_sets)]
     wait_for(lambda: all(f.done() for f in futures), 2 * DEADLINE, '20 replies')
     for i, (goals, future) in enumerate(zip(goal_sets, futures)):
@@ -264,7 +212,7 @@ def test_action_cancel_during_a_long_refinement(ready):
     assert result.error_code == Response.CANCELED
     assert latency < 5.0
     # The node serves the next request normally.
-    assert ready.call(_request(GOALS)).error_code == Response.NONE
+    assert ready.call(tour_request(GOALS)).error_code == Response.NONE
 
 
 def test_client_plans_again_and_again_on_a_node_without_an_executor(ready, ros):
@@ -315,12 +263,12 @@ def test_raw_action_client_gets_result_and_goal_status(ready):
 
 def test_executable_serves_the_service_across_processes(ros, tmp_path):
     """The node executable answers a service call from another process."""
-    caller = Caller(ros)
-    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    caller = PlanTourCaller(ros)
+    caller.pub = publish_map(ros, SQUARE, OBSTACLES)
     process = start_node(ros, tmp_path / 'node.log', '-p', 'cache_dir:=none')
     try:
         caller.wait_servers()
-        reply = caller.call(_request(GOALS, start=(0.5, 0.5), end_mode=1))
+        reply = caller.call(tour_request(GOALS, start=(0.5, 0.5), end_mode=1))
         assert reply.error_code == Response.NONE, reply.error_msg
         assert sorted(reply.order) == list(range(len(GOALS)))
         assert path_to_xy(reply.tour)[0].tolist() == [0.5, 0.5]
@@ -344,18 +292,18 @@ def test_results_carry_the_map_stamp(ros):
     """Service and action results carry the stamp of the newest map message equal to the map
     used (an unchanged copy's stamp once it arrived), zero on an error."""
     node = ros.planner(cache_dir='none')
-    caller = Caller(ros)
+    caller = PlanTourCaller(ros)
     _publish_stamped(ros, SQUARE, OBSTACLES, sec=77)
     caller.wait_servers()
-    reply = caller.call(_request(GOALS))
+    reply = caller.call(tour_request(GOALS))
     assert reply.error_code == Response.NONE and reply.map_stamp.sec == 77
     _publish_stamped(ros, SQUARE, OBSTACLES, sec=78)
     wait_for(lambda: node.service.status().map_stamp == 78_000_000_000, DEADLINE,
              'the copy of the map')
-    assert caller.call(_request(GOALS)).map_stamp.sec == 78
+    assert caller.call(tour_request(GOALS)).map_stamp.sec == 78
     result = caller.planner.plan(GOALS, start=(0.5, 0.5), wait=DEADLINE)
     assert result.error_code == Response.NONE and result.map_stamp.sec == 78
-    bad = caller.call(_request([[1, 1], [3, 3]]))
+    bad = caller.call(tour_request([[1, 1], [3, 3]]))
     assert bad.error_code == Response.INVALID_GOALS
     assert (bad.map_stamp.sec, bad.map_stamp.nanosec) == (0, 0)
     assert node.service.status().preparations == 1
@@ -366,17 +314,17 @@ def test_map_update_policy_chooses_the_map_a_call_waits_for(ros, policy):
     """While a newer map is prepared, serve_current answers at once on the map in service;
     wait_for_newest answers on the newer map, or TIMEOUT naming the policy."""
     node = ros.planner(cache_dir='none', map_update_policy=policy)
-    caller = Caller(ros)
+    caller = PlanTourCaller(ros)
     _publish_stamped(ros, SQUARE, OBSTACLES, sec=1)
     caller.wait_servers()
-    assert caller.call(_request(GOALS)).map_stamp.sec == 1
+    assert caller.call(tour_request(GOALS)).map_stamp.sec == 1
     slow = dense_grid(20)
     _publish_stamped(ros, slow.boundary, slow.obstacles, sec=2)
     wait_for(lambda: node.service.status().map_state.value == 'precomputing', DEADLINE,
              'the slow map received')
     goals = [[0.5, 0.5], [1.5, 0.5], [0.5, 1.5]]  # free on both maps
-    short = caller.call(_request(goals, timeout=0.3), timeout=DEADLINE)
-    reply = caller.call(_request(goals, timeout=60.0))
+    short = caller.call(tour_request(goals, timeout=0.3), timeout=DEADLINE)
+    reply = caller.call(tour_request(goals, timeout=60.0))
     assert reply.error_code == Response.NONE, reply.error_msg
     if policy == 'serve_current':
         assert short.error_code == Response.NONE and short.map_stamp.sec == 1
@@ -395,7 +343,7 @@ def test_small_call_is_answered_while_a_large_goal_refines(ready):
     future = ready.planner.plan_async(goals, start_at_first_goal=True, feedback=feedback.append)
     wait_for(lambda: any(f.state == 'refining' and math.isfinite(f.best_length)
                          for f in feedback), FIRST_DEADLINE, 'refining feedback')
-    reply = ready.call(_request(GOALS[:5]), timeout=DEADLINE)
+    reply = ready.call(tour_request(GOALS[:5]), timeout=DEADLINE)
     assert reply.error_code == Response.NONE
     assert not future.done(), 'the 3000-goal goal (30,000 kicks) was still refining'
     ready.planner.cancel()
@@ -408,8 +356,8 @@ def test_finished_goals_expire_after_result_timeout_and_keep_no_goal_poses(ros):
     from action_msgs.msg import GoalStatus
 
     node = ros.planner(cache_dir='none', result_timeout=1.0)
-    caller = Caller(ros)
-    caller.pub = _publish_map(ros, SQUARE, OBSTACLES)
+    caller = PlanTourCaller(ros)
+    caller.pub = publish_map(ros, SQUARE, OBSTACLES)
     caller.wait_servers()
     client = ActionClient(caller.node, PlanTourAction, 'plan_tour')
     assert client.wait_for_server(DEADLINE)

@@ -50,7 +50,7 @@ from ..params import (GridParams, MAP_UPDATE_POLICIES, MapParams, MAX_QUEUED_REQ
                       ServiceParams, SolverParams)
 from ..planner import PlanProgress, STAGES, TourPlanner
 from .map_lifecycle import (content_digest, MapEntry, MapLifecycle, MapState, oversized_grid,
-                        stamp_text)
+                            stamp_text)
 from .maps import EventSink, MapSource, Precompute, prepare_map
 from .requests import (ErrorCode, Overflow, PlanRequest, PlanResult, RequestHandle,
                        StepThrottle)
