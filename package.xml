@@ -21,6 +21,15 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>action_msgs</exec_depend>
+  <!-- The managed node (rclpy.lifecycle) and the launch file. -->
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <!-- The robot's pose and goals in other frames; without it (the PyPI wheels) the node takes
+       the pose topic and refuses other frames. The launch file's lifecycle case also runs
+       nav2_lifecycle_manager, and examples/follow_tour.py nav2_simple_commander: both from a
+       Nav2 install, not declared here. -->
+  <exec_depend>tf2_ros</exec_depend>
   <!-- The PlanTour service and action (interfaces/ of this repository); optional at run time. -->
   <exec_depend>tsp_mds_planner_interfaces</exec_depend>
   <!-- Python dependencies by their rosdep keys (ros/rosdistro rosdep/python.yaml). -->

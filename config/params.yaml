@@ -36,7 +36,9 @@
     refine_kicks: -1           # iterated local search rounds (geodesic, sparse); -1 auto, 0 none
     refine_time_limit: 0.0     # s; > 0 stops the kicks then (faster, not reproducible); 0 none
     # --- node behaviour ----------------------------------------------------------------------
-    return_to_start: true      # tour ends with pose 0 again; false: ends at the last goal
+    lifecycle: false           # true: a managed node (configure/activate); read-only
+    return_to_start: true      # goals topic: the tour returns to its start; false: open tour
+    start_from_robot: false    # goals topic: begin at the robot's pose, not at pose 0
     map_update_policy: serve_current  # serve_current (plan at once on the map in service) |
                                # wait_for_newest (wait for the newest map received before)
     map_wait_timeout: 30.0     # s a plan_tour call/goal with timeout 0 may wait for a map
@@ -44,6 +46,9 @@
     max_pending_requests: 16   # requests waiting for a map; overflow drops the oldest
     replan_on_map_change: true # re-plan the last topic request when a new map is in service
     # --- robot-stack integration (see README "Using it with Nav2/map_server") ----------------
+    robot_base_frame: base_link  # the robot's pose: TF from the map frame to this frame, else
+    robot_pose_topic: amcl_pose  # the newest PoseWithCovarianceStamped here (as AMCL's)
+    robot_pose_timeout: 0.0    # s; a robot pose older than this is NO_ROBOT_POSE; 0: any age
     map_topic_type: polygon    # polygon (PolygonStamped on polygon_map) | occupancy_grid
                                # (OccupancyGrid on map, as map_server publishes it); read-only
     free_threshold: 25         # occupancy grids: cells 0..free_threshold are free (map-dependent)

@@ -12,7 +12,11 @@ node in your own lifecycle manager's ``node_names`` instead by launching it with
 
 Arguments: ``namespace``, ``use_sim_time``, ``params_file`` (default: the installed
 ``config/params.yaml``), ``autostart``, ``lifecycle``, ``map_topic_type`` (``polygon`` or
-``occupancy_grid``).
+``occupancy_grid``). ``use_sim_time``, ``lifecycle`` and ``map_topic_type`` are given to the
+node after the params file, so they override its values.
+
+The launch packages have no wheels on PyPI, so the test suite does not run this file; it checks
+it against stand-ins of the launch classes (``test/test_launch.py``).
 """
 
 import os
