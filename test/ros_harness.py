@@ -20,7 +20,7 @@ import time
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseArray
+from geometry_msgs.msg import PolygonStamped, PoseArray, PoseWithCovarianceStamped
 from nav_msgs.msg import Path as PathMsg
 import rclpy
 from rclpy.context import Context
@@ -35,6 +35,8 @@ from tsp_mds_planner import PolygonMap
 from tsp_mds_planner.ros.messages import (DIAGNOSTICS_QOS, encode_polygon_map, MAP_QOS,
                                           TOUR_QOS, xy_to_pose_array)
 from tsp_mds_planner.ros.node import NODE_NAME, TspMdsPlannerNode
+from tsp_mds_planner.ros.robot_pose import planar_pose, ROBOT_POSE_QOS
+from tsp_mds_planner.service import ErrorCode
 
 REPO = Path(__file__).resolve().parents[1]
 # One domain for the test session (other processes on the host may use the default one).
@@ -239,6 +241,24 @@ def stop_process(process, sig=signal.SIGINT, timeout=30.0):
             process.wait()
 
 
+def _pose_msg(x, y, yaw=0.0, frame='map', stamp_sec=0.0):
+    msg = PoseWithCovarianceStamped()
+    msg.header.frame_id = frame
+    msg.header.stamp = Time(seconds=stamp_sec).to_msg()
+    msg.pose.pose = planar_pose(x, y, yaw)
+    return msg
+
+
+class Robot:
+    """A localizer on a probe's node: publishes the robot's pose latched, as AMCL does."""
+
+    def __init__(self, node, topic='amcl_pose') -> None:
+        self.pub = node.create_publisher(PoseWithCovarianceStamped, topic, ROBOT_POSE_QOS)
+
+    def at(self, x, y, yaw=0.0, frame='map', stamp_sec=None) -> None:
+        self.pub.publish(_pose_msg(x, y, yaw, frame, 0.0 if stamp_sec is None else stamp_sec))
+
+
 # --------------------------------------------------------------------------------------------
 # plan_tour (needs the interfaces package: import these only where it is built).
 
@@ -299,3 +319,13 @@ def publish_map(ros, boundary, obstacles=()):
     pub = node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
     pub.publish(encode_polygon_map(boundary, obstacles, 'map'))
     return pub
+
+
+def until_robot_pose(caller, request):
+    """Call until the node has the robot's newest pose (the pose topic is latched but
+    discovery takes a moment), i.e. until the answer is not NO_ROBOT_POSE."""
+    replies = []
+    wait_for(lambda: replies.append(caller.call(request, timeout=DEADLINE)) or
+             replies[-1].error_code != ErrorCode.NO_ROBOT_POSE, DEADLINE,
+             f'the robot pose to arrive (last: {replies[-1].error_msg if replies else ""})')
+    return replies[-1]

@@ -456,7 +456,6 @@ def test_parameters_are_validated_and_applied(ros):
     wait_answer(probe, stamp, count=2)
 
 
-
 def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
     """The real executable with --params-file answers a latched map and exits 0 on SIGINT."""
     probe = ros.probe()
@@ -464,7 +463,7 @@ def test_executable_answers_over_dds_and_exits_cleanly_on_sigint(ros, tmp_path):
     log_path = tmp_path / 'node.log'
     # An integer for a float parameter is accepted, as users type it.
     process = start_node(ros, log_path, '--params-file', str(REPO / 'config/params.yaml'),
-                          '-p', 'robot_radius:=0', '-p', 'cache_dir:=none')
+                         '-p', 'robot_radius:=0', '-p', 'cache_dir:=none')
     try:
         wait_matched(probe)
         stamp = probe.request(GOALS)

@@ -16,38 +16,17 @@ import pytest
 pytest.importorskip('tsp_mds_planner_interfaces',
                     reason='tsp_mds_planner_interfaces is not built (see README, Installing)')
 
-from geometry_msgs.msg import PoseWithCovarianceStamped  # noqa: E402
-from rclpy.time import Time  # noqa: E402
-from ros_harness import (covered, DEADLINE, GOALS, OBSTACLES, SQUARE, wait_answer,  # noqa: E402
-                         wait_for, wait_matched, wait_ready, wait_rejected)
-from ros_harness import tour_request, PlanTourCaller, publish_map  # noqa: E402
+from ros_harness import (covered, DEADLINE, GOALS, OBSTACLES, PlanTourCaller,  # noqa: E402
+                         publish_map, Robot, SQUARE, tour_request, until_robot_pose,
+                         wait_answer, wait_for, wait_matched, wait_ready, wait_rejected)
 from tsp_mds_planner import PolygonMap  # noqa: E402
 from tsp_mds_planner.ros.messages import path_to_xy, quaternion_to_yaw  # noqa: E402
-from tsp_mds_planner.ros.robot_pose import (NO_TF, planar_pose, ROBOT_POSE_QOS,  # noqa: E402
-                                            TF_AVAILABLE)
+from tsp_mds_planner.ros.robot_pose import NO_TF, TF_AVAILABLE  # noqa: E402
 from tsp_mds_planner_interfaces.srv import PlanTour  # noqa: E402
 
 Response = PlanTour.Response
 needs_no_tf = pytest.mark.skipif(TF_AVAILABLE, reason='tf2_ros is importable here')
 needs_tf = pytest.mark.skipif(not TF_AVAILABLE, reason=NO_TF)
-
-
-def _pose_msg(x, y, yaw=0.0, frame='map', stamp_sec=0.0):
-    msg = PoseWithCovarianceStamped()
-    msg.header.frame_id = frame
-    msg.header.stamp = Time(seconds=stamp_sec).to_msg()
-    msg.pose.pose = planar_pose(x, y, yaw)
-    return msg
-
-
-class Robot:
-    """A localizer on the probe's node: publishes the robot's pose latched, as AMCL does."""
-
-    def __init__(self, node, topic='amcl_pose') -> None:
-        self.pub = node.create_publisher(PoseWithCovarianceStamped, topic, ROBOT_POSE_QOS)
-
-    def at(self, x, y, yaw=0.0, frame='map', stamp_sec=None) -> None:
-        self.pub.publish(_pose_msg(x, y, yaw, frame, 0.0 if stamp_sec is None else stamp_sec))
 
 
 @pytest.fixture
@@ -65,16 +44,6 @@ def served(ros):
     return caller
 
 
-def _until_pose(caller, request):
-    """Call until the node has the robot's newest pose (the pose topic is latched but
-    discovery takes a moment), i.e. until the answer is not NO_ROBOT_POSE."""
-    replies = []
-    wait_for(lambda: replies.append(caller.call(request, timeout=DEADLINE)) or
-             replies[-1].error_code != Response.NO_ROBOT_POSE, DEADLINE,
-             f'the robot pose to arrive (last: {replies[-1].error_msg if replies else ""})')
-    return replies[-1]
-
-
 def test_no_robot_pose_names_every_source_tried(served):
     """Without use_start and start_at_first_goal and with no pose anywhere: NO_ROBOT_POSE with
     a message naming TF and the pose topic, each with why it failed."""
@@ -90,7 +59,7 @@ def test_tour_begins_at_the_robot_pose_from_the_pose_topic(served):
     """With a pose on amcl_pose, a request without a start begins there: tour and path start
     at it, the waypoints are the goals in order and then the robot's pose again."""
     served.robot.at(0.5, 0.5, yaw=0.3)
-    reply = _until_pose(served, tour_request(GOALS, robot_start=True, stamp_sec=7))
+    reply = until_robot_pose(served, tour_request(GOALS, robot_start=True, stamp_sec=7))
     assert reply.error_code == Response.NONE, reply.error_msg
     tour = path_to_xy(reply.tour)
     assert tour[0].tolist() == [0.5, 0.5] and tour[-1].tolist() == [0.5, 0.5]
@@ -109,7 +78,7 @@ def test_robot_pose_is_snapped_like_a_goal_and_named_beyond_the_tolerance(served
     """A robot pose 0.2 m inside an obstacle is moved onto the free space (snap_tolerance
     0.5); 1 m inside it is INVALID_GOALS naming the robot's pose and where it came from."""
     served.robot.at(3.0, 2.2)
-    reply = _until_pose(served, tour_request(GOALS, robot_start=True))
+    reply = until_robot_pose(served, tour_request(GOALS, robot_start=True))
     assert reply.error_code == Response.NONE, reply.error_msg
     start = path_to_xy(reply.tour)[0]
     assert np.hypot(*(start - [3.0, 2.2])) <= 0.5 and start[1] < 2.0
@@ -126,7 +95,8 @@ def test_an_old_robot_pose_is_refused_only_with_robot_pose_timeout(served):
     with its age once robot_pose_timeout is set."""
     from rclpy.parameter import Parameter
     served.robot.at(0.5, 0.5, stamp_sec=1.0)  # 1970: very old
-    assert _until_pose(served, tour_request(GOALS, robot_start=True)).error_code == Response.NONE
+    reply = until_robot_pose(served, tour_request(GOALS, robot_start=True))
+    assert reply.error_code == Response.NONE, reply.error_msg
     node = served.planner_node
     (result,) = node.set_parameters([Parameter('robot_pose_timeout', value=5.0)])
     assert result.successful, result.reason
@@ -204,7 +174,7 @@ def test_client_plans_from_the_robot_pose_or_the_first_goal(served):
     """TourPlannerClient: start=None is the robot's pose, start_at_first_goal=True goal 0,
     both a ValueError; keep_goal_orientations keeps the goals' yaws in the waypoints."""
     served.robot.at(0.5, 0.5)
-    _until_pose(served, tour_request(GOALS, robot_start=True))
+    until_robot_pose(served, tour_request(GOALS, robot_start=True))
     result = served.planner.plan(GOALS, wait=DEADLINE)
     assert result.error_code == Response.NONE
     assert path_to_xy(result.tour)[0].tolist() == [0.5, 0.5]
