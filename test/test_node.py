@@ -542,6 +542,7 @@ def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
     order_line = next(line for line in printed.splitlines() if line.startswith('order'))
     assert sorted(int(i) for i in order_line.split(':')[1].split()) == list(range(n))
     assert 'tour length:' in printed and 'precompute:' in printed and 'plan:' in printed
+    assert f"waypoints (for Nav2's FollowWaypoints): {n} poses" in printed
     assert output.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 

@@ -100,13 +100,17 @@ def run(args: argparse.Namespace) -> dict:
         if not spin_until(lambda: service.service_is_ready()
                           and goals_pub.get_subscription_count() > 0, 120):
             raise RuntimeError('the node did not come up')
-        warm = PlanTour.Request(goals=xy_to_pose_array(sample_goals(free, 20, 0), 'map'))
+        # Every request begins at its first goal, as the topic path's do (not at the robot's
+        # pose: there is no robot here).
+        warm = PlanTour.Request(goals=xy_to_pose_array(sample_goals(free, 20, 0), 'map'),
+                                start_at_first_goal=True)
         future = service.call_async(warm)  # waits for the precompute
         if not spin_until(future.done, 300) or future.result().error_code != 0:
             raise RuntimeError('the map did not become ready')
         for n in args.goals:
             goals = sample_goals(free, n, seed=n)
-            request = PlanTour.Request(goals=xy_to_pose_array(goals, 'map'))
+            request = PlanTour.Request(goals=xy_to_pose_array(goals, 'map'),
+                                       start_at_first_goal=True)
             service_s, topic_s = [], []
             for _ in range(args.calls):
                 t0 = time.perf_counter()
@@ -131,7 +135,8 @@ def run(args: argparse.Namespace) -> dict:
             latencies = []
             for _ in range(args.cancel_repeats):
                 feedback = []
-                future = planner.plan_async(goals, feedback=feedback.append)
+                future = planner.plan_async(goals, start_at_first_goal=True,
+                                            feedback=feedback.append)
                 spin_until(lambda: any(f.state == 'refining' and f.progress > 0.05
                                        for f in feedback), 300)
                 t0 = time.perf_counter()
@@ -146,8 +151,8 @@ def run(args: argparse.Namespace) -> dict:
                   f'refining)')
             arrivals: list[float] = []
             t0 = time.perf_counter()
-            future = planner.plan_async(goals, feedback=lambda f: arrivals.append(
-                time.perf_counter()))
+            future = planner.plan_async(goals, start_at_first_goal=True,
+                                        feedback=lambda f: arrivals.append(time.perf_counter()))
             spin_until(future.done, 600)
             t1 = time.perf_counter()
             during = [t for t in diagnostics if t0 <= t <= t1]

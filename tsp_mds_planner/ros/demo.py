@@ -5,8 +5,9 @@ config/params.yaml``), publishes the map (latched) and its goals as a separate n
 for the answer on ``tour`` / ``tour_path`` / ``tour_order`` and the node's ``/diagnostics``,
 prints order, length and timings, writes a PNG of map, goals and ``tour_path``. Then, when the
 interfaces package is installed, it asks the ``plan_tour`` action for an open tour of the same
-goals from a start pose (``--start``, default a free point of the map), printing the action's
-feedback while it waits, and stops the node with SIGINT. Same code path as a robot's, not a
+goals from a start pose (``--start``, default a free point of the map; the demo has no robot
+whose pose the planner could use), printing the action's feedback while it waits and the
+waypoints a navigator would follow, and stops the node with SIGINT. Same code path as a robot's, not a
 shortcut into the core.
 
 Exit codes: 0 success, 2 bad input (map file without goals, missing file), 1 no answer in time
@@ -263,6 +264,8 @@ def _open_tour_by_action(node, executor, args, mapfile, goals, spin_until, *, de
         return 1
     path = path_to_xy(result.tour_path)
     print(f'open order ({len(result.order)} goals): {" ".join(map(str, result.order))}')
+    print(f'waypoints (for Nav2\'s FollowWaypoints): {len(result.waypoints.poses)} poses, '
+          f'the goals in visiting order, each facing along the path towards the next')
     print(f'open tour length: {result.length:.3f} m from the start pose to goal '
           f'{result.order[-1]} (closed tour from goal 0: {closed:.3f} m); {len(path)} path '
           f'poses; action round trip {time.monotonic() - t0:.3f} s')
