@@ -223,3 +223,21 @@ def test_goals_topic_starts_at_the_robot_with_start_from_robot(ros):
     np.testing.assert_array_equal(path_to_xy(waypoints),
                                   np.vstack([np.array(GOALS)[order], [0.5, 0.5]]))
     assert covered(PolygonMap.from_rings(SQUARE, OBSTACLES), path_to_xy(path))
+
+
+def test_a_robot_pose_topic_that_is_no_topic_name_is_refused(ros):
+    """robot_pose_topic is checked as a topic name, at run time (a refused set) and at
+    start-up (the node is not created)."""
+    from rclpy.parameter import Parameter
+    from tsp_mds_planner.errors import InvalidParameterError
+
+    node = ros.planner()
+    (result,) = node.set_parameters([Parameter('robot_pose_topic', value='amcl pose')])
+    assert not result.successful
+    assert result.reason == ("robot_pose_topic 'amcl pose' is not a topic name: topic name must "
+                             "not contain characters other than alphanumerics, '_', '~', '{', "
+                             "or '}'")
+    (result,) = node.set_parameters([Parameter('robot_pose_topic', value='/robot1/amcl_pose')])
+    assert result.successful, result.reason
+    with pytest.raises(InvalidParameterError, match='topic name must not be empty string'):
+        ros.planner(robot_pose_topic='')

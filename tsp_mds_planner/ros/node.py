@@ -108,7 +108,8 @@ class TspMdsPlannerNode(LifecycleNode):
         self._refused = parameters.declare(self, PARAMETER_SETS,
                                            {'cache_dir': default_cache_dir()}, strict=not managed)
         self._node_params = parameters.read(self, NodeParams)
-        self.add_on_set_parameters_callback(parameters.validator(self, PARAMETER_SETS))
+        self.add_on_set_parameters_callback(parameters.validator(
+            self, PARAMETER_SETS, lambda values: self._check_topic(values['robot_pose_topic'])))
         self.add_post_set_parameters_callback(self._apply_parameters)
         # Load (or compile) the numba kernels now, beside the executor, not at the first map.
         start_warm_up(on_done=lambda report: self._log('info', report.summary()),
@@ -193,11 +194,12 @@ class TspMdsPlannerNode(LifecycleNode):
             self.get_logger().warning(
                 'tsp_mds_planner_interfaces is not installed: no plan_tour service or action '
                 '(topics only; see the README, "Installing")')
-        pose = f'TF {self._node_params.robot_base_frame}' if TF_AVAILABLE else 'no TF'
+        topic = f'topic {self._frames.robot_pose_topic}'
+        pose = (f'TF {self._map_frame()} -> {self._node_params.robot_base_frame}, else {topic}'
+                if TF_AVAILABLE else f'{topic} (no TF here)')
         self.get_logger().info(
             f'ready: waiting for a map on {self.resolve_topic_name(self._map_topic)} and '
-            f'requests on {requests}; robot pose from {pose}, topic '
-            f'{self._frames.robot_pose_topic}')
+            f'requests on {requests}; the robot pose from {pose}')
         self._publish_diagnostics()
         return SUCCESS
 
@@ -229,6 +231,7 @@ class TspMdsPlannerNode(LifecycleNode):
         if self._refused:
             raise InvalidParameterError('; '.join(self._refused.values()))
         settings = self._node_params = parameters.read(self, NodeParams)
+        self._check_topic(settings.robot_pose_topic)
         map_params = parameters.read(self, MapParams)
         grid_params = parameters.read(self, GridParams)
         solver_params = parameters.read(self, SolverParams)
@@ -286,6 +289,15 @@ class TspMdsPlannerNode(LifecycleNode):
             getattr(self, f'destroy_{kind}')(entity)
         self._configured_entities = []
         self._diag_trigger = None
+
+    def _check_topic(self, name: str) -> None:
+        """Refuse a ``robot_pose_topic`` that is not a valid topic name."""
+        try:
+            self.resolve_topic_name(name)
+        except RuntimeError as err:  # rcl's RCLError
+            reason = str(err).removeprefix('failed to resolve name: ').split(', at ')[0]
+            raise InvalidParameterError(f'robot_pose_topic {name!r} is not a topic name: '
+                                        f'{reason}') from None
 
     def _map_frame(self) -> str:
         """The map frame: that of the map in service, before the first one ``frame_id``."""

@@ -241,10 +241,6 @@ class RequestFrames:
         self._robot.destroy()
         self._transforms.destroy()
 
-    def robot_pose(self, base_frame: str, timeout: float) -> RobotPose:
-        """The robot's pose in the map frame (raises :class:`NoRobotPose`)."""
-        return self._robot.pose(self._map_frame(), base_frame, timeout)
-
     def place(self, goals: PoseArray, *, start: Pose | None = None, end: Pose | None = None,
               robot_start: bool = False, base_frame: str = 'base_link',
               timeout: float = 0.0) -> MapPoses:
