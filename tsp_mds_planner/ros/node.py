@@ -288,7 +288,7 @@ class TspMdsPlannerNode(LifecycleNode):
         for kind, entity in reversed(self._configured_entities):
             getattr(self, f'destroy_{kind}')(entity)
         self._configured_entities = []
-        self._diag_trigger = None
+        self._diag_pub = self._diag_trigger = None
 
     def _check_topic(self, name: str) -> None:
         """Refuse a ``robot_pose_topic`` that is not a valid topic name."""
