@@ -90,12 +90,13 @@ def test_pose_array_round_trip_and_yaw():
 
 
 def test_polyline_path_orients_along_travel():
-    """Each path pose faces the next point; zero-length steps and the last pose keep it."""
+    """Each path pose faces the next point; a pose before a zero-length step faces the next
+    non-zero one (where the path goes on); the last pose keeps its arrival."""
     pts = [[0, 0], [1, 0], [1, 0], [1, 2], [0, 2]]
     path = polyline_to_path(pts, make_header('map'))
     np.testing.assert_array_equal(path_to_xy(path), pts)
     yaws = [quaternion_to_yaw(p.pose.orientation) for p in path.poses]
-    assert yaws == pytest.approx([0.0, 0.0, math.pi / 2, math.pi, math.pi])
+    assert yaws == pytest.approx([0.0, math.pi / 2, math.pi / 2, math.pi, math.pi])
     assert all(p.header.frame_id == 'map' for p in path.poses)
 
 
