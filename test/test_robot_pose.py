@@ -16,9 +16,10 @@ import pytest
 pytest.importorskip('tsp_mds_planner_interfaces',
                     reason='tsp_mds_planner_interfaces is not built (see README, Installing)')
 
-from ros_harness import (covered, DEADLINE, GOALS, OBSTACLES, PlanTourCaller,  # noqa: E402
-                         publish_map, Robot, SQUARE, tour_request, until_robot_pose,
-                         wait_answer, wait_for, wait_matched, wait_ready, wait_rejected)
+from ros_harness import (covered, DEADLINE, FIRST_DEADLINE, GOALS, OBSTACLES,  # noqa: E402
+                         PlanTourCaller, publish_map, Robot, SQUARE, tour_request,
+                         until_robot_pose, wait_answer, wait_for, wait_matched, wait_ready,
+                         wait_rejected)
 from tsp_mds_planner import PolygonMap  # noqa: E402
 from tsp_mds_planner.ros.messages import path_to_xy, quaternion_to_yaw  # noqa: E402
 from tsp_mds_planner.ros.robot_pose import NO_TF, TF_AVAILABLE  # noqa: E402
@@ -241,3 +242,23 @@ def test_a_robot_pose_topic_that_is_no_topic_name_is_refused(ros):
     assert result.successful, result.reason
     with pytest.raises(InvalidParameterError, match='topic name must not be empty string'):
         ros.planner(robot_pose_topic='')
+
+
+def test_goals_without_a_frame_are_in_the_frame_of_the_map_they_are_planned_on(ros):
+    """A request with an empty frame, sent before any map, is planned on a map in 'world'
+    (the frame_id parameter is 'map'), and answered in that frame."""
+    from geometry_msgs.msg import PolygonStamped
+    from tsp_mds_planner.ros.messages import encode_polygon_map, MAP_QOS
+
+    ros.planner(cache_dir='none')
+    caller = PlanTourCaller(ros)
+    caller.wait_servers()
+    future = caller.service.call_async(tour_request(GOALS, frame_id='', timeout=60.0))
+    wait_for(lambda: ros.nodes[0].service.status().pending_requests == 1, DEADLINE,
+             'the request waiting for a map')
+    caller.pub = caller.node.create_publisher(PolygonStamped, 'polygon_map', MAP_QOS)
+    caller.pub.publish(encode_polygon_map(SQUARE, OBSTACLES, 'world'))
+    wait_for(future.done, FIRST_DEADLINE, 'the reply')
+    reply = future.result()
+    assert reply.error_code == Response.NONE, reply.error_msg
+    assert reply.tour.header.frame_id == reply.waypoints.header.frame_id == 'world'

@@ -190,8 +190,9 @@ def _check_age(now: Time, stamp: Time, timeout: float) -> None:
 
 @dataclass(frozen=True)
 class MapPoses:
-    """A request's poses in the map frame: goals, start and end (None where not given), and
-    where the start came from when it is the robot's pose ('' otherwise)."""
+    """A request's poses in the map frame (``frame``; '' for the frame of whichever map the
+    request is planned on): goals, start and end (None where not given), and where the start
+    came from when it is the robot's pose ('' otherwise)."""
 
     frame: str
     goals: Sequence[Pose]
@@ -252,9 +253,10 @@ class RequestFrames:
         into the map frame, :class:`NoRobotPose` when the robot's pose is needed and missing.
         """
         map_frame = self._map_frame()
-        frame = goals.header.frame_id or map_frame
+        # An empty frame stays empty: the frame of whichever map the request is planned on.
+        frame = goals.header.frame_id
         poses: Sequence[Pose] = goals.poses
-        if frame != map_frame:
+        if frame not in ('', map_frame):
             try:
                 transform, _ = self._transforms.lookup(map_frame, frame)
             except TransformUnavailable as err:
@@ -265,11 +267,12 @@ class RequestFrames:
             poses = [transform.pose(p) for p in poses]
             start = None if start is None else transform.pose(start)
             end = None if end is None else transform.pose(end)
+            frame = map_frame
         source = ''
         if robot_start:
             robot = self._robot.pose(map_frame, base_frame, timeout)
             start, source = robot.pose, robot.source
-        return MapPoses(map_frame, poses, start, end, source)
+        return MapPoses(frame, poses, start, end, source)
 
 
 __all__ = ['FrameTransforms', 'MapPoses', 'NO_TF', 'NoRobotPose', 'PlanarTransform',
