@@ -11,6 +11,7 @@ import pytest
 pytest.importorskip('tsp_mds_planner_interfaces',
                     reason='tsp_mds_planner_interfaces is not built (see README, Installing)')
 
+from geometry_msgs.msg import PoseArray  # noqa: E402
 from lifecycle_msgs.msg import Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -18,6 +19,7 @@ from ros_harness import (DEADLINE, FIRST_DEADLINE, GOALS, OBSTACLES, PlanTourCal
                          publish_map, SQUARE, start_node, stop_process, tour_request,
                          wait_answer, wait_for, wait_matched, wait_ready)
 from tsp_mds_planner import PolygonMap  # noqa: E402
+from tsp_mds_planner.ros.messages import GOALS_QOS, xy_to_pose_array  # noqa: E402
 from tsp_mds_planner.ros.node import NODE_NAME  # noqa: E402
 from tsp_mds_planner.ros.request_servers import INACTIVE_TEXT  # noqa: E402
 from tsp_mds_planner.tools.synthetic_maps import sample_goals  # noqa: E402
@@ -57,9 +59,9 @@ class Manager:
 
 def test_transitions_configure_activate_deactivate_cleanup_shutdown(ros):
     """Unconfigured at start; configure prepares the map but plan_tour answers INACTIVE and
-    goals are not subscribed; activate serves; deactivate cancels a goal in flight (INACTIVE)
-    and answers INACTIVE; cleanup releases everything; configure and activate serve again;
-    shutdown ends in finalized."""
+    goals are not subscribed; activate serves; deactivate cancels a goal (INACTIVE) and a topic
+    request in flight and answers INACTIVE; cleanup releases everything; configure and activate
+    serve again; shutdown ends in finalized."""
     node = ros.planner(lifecycle=True, cache_dir='none')
     caller = PlanTourCaller(ros)
     manager = Manager(caller.node, f'{ros.namespace}/{NODE_NAME}')
@@ -87,10 +89,20 @@ def test_transitions_configure_activate_deactivate_cleanup_shutdown(ros):
                                        feedback=feedback.append)
     wait_for(lambda: any(f.state == 'refining' and math.isfinite(f.best_length)
                          for f in feedback), FIRST_DEADLINE, 'the large goal refining')
+    # A topic request waits behind it (3000 goals: the main lane only).
+    topic = caller.node.create_publisher(PoseArray, 'goals', GOALS_QOS)
+    wait_for(lambda: topic.get_subscription_count() > 0, DEADLINE, 'the goals subscription')
+    topic.publish(xy_to_pose_array(goals, 'map'))
+    wait_for(lambda: node.service.status().pending_requests == 1, DEADLINE,
+             'the topic request queued')
+    cancelled = node.service.status().cancelled_requests
     assert manager.transition(DEACTIVATE) == (True, 'inactive')
     wait_for(future.done, DEADLINE, 'the goal in flight to end')
     assert future.result().error_code == Response.INACTIVE
     assert future.result().error_msg.endswith('(deactivated while the request was planned)')
+    wait_for(lambda: node.service.status().cancelled_requests == cancelled + 2, DEADLINE,
+             'the goal and the topic request cancelled')
+    assert node.service.status().pending_requests == 0
     assert caller.call(tour_request(GOALS)).error_code == Response.INACTIVE
 
     assert manager.transition(CLEANUP) == (True, 'unconfigured')

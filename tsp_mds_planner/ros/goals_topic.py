@@ -32,7 +32,7 @@ from .messages import (GOALS_QOS, make_header, order_to_msg, polyline_to_path, p
                        stamp_nanoseconds, TOUR_QOS, tour_poses, waypoint_poses)
 from .request_servers import RequestContext, RequestRefused
 from .robot_pose import MapPoses
-from ..service import Overflow, PlanResult, stamp_text
+from ..service import Overflow, PlanRequest, PlanResult, RequestHandle, stamp_text
 
 #: Names of the answer topics, in the order they are published (``tour`` last).
 ANSWER_TOPICS = ('tour_order', 'tour_path', 'tour_waypoints', 'tour')
@@ -48,6 +48,9 @@ class GoalsTopicServer:
         self._lock = threading.Lock()
         self._subscription: Any = None
         self._publishers: dict[str, Any] = {}
+        # Submitted and not answered yet, cancelled on deactivate (a request's on_done comes
+        # after its handle is done, so one answered at once is never added).
+        self._in_flight: dict[PlanRequest, RequestHandle] = {}
 
     def activate(self) -> None:
         """Subscribe to ``goals`` and create the answer topics."""
@@ -61,8 +64,8 @@ class GoalsTopicServer:
                                                           GOALS_QOS)
 
     def deactivate(self) -> None:
-        """Unsubscribe from ``goals`` and destroy the answer topics (answers still coming are
-        dropped)."""
+        """Unsubscribe from ``goals``, destroy the answer topics and cancel the requests in
+        flight (answers still coming, such as a re-plan's, are dropped)."""
         node = self._context.node
         with self._lock:
             if self._subscription is not None:
@@ -70,6 +73,9 @@ class GoalsTopicServer:
             for publisher in self._publishers.values():
                 node.destroy_publisher(publisher)
             self._subscription, self._publishers = None, {}
+            in_flight, self._in_flight = self._in_flight, {}
+        for handle in in_flight.values():
+            handle.cancel()
 
     def destroy(self) -> None:
         """Deactivate (nothing else is held)."""
@@ -86,13 +92,18 @@ class GoalsTopicServer:
         except RequestRefused as refusal:
             context.refuse(msg, refusal, tag=tag)
             return
-        context.submit(poses, tag=tag, overflow=Overflow.DROP_OLDEST, replan=True,
-                       ordered=True,
-                       end_mode='closed' if settings.return_to_start else 'open',
-                       on_done=lambda result: self._publish(msg, poses, result))
+        handle = context.submit(poses, tag=tag, overflow=Overflow.DROP_OLDEST, replan=True,
+                                ordered=True,
+                                end_mode='closed' if settings.return_to_start else 'open',
+                                on_done=lambda result: self._publish(msg, poses, result))
+        with self._lock:
+            if not handle.done():
+                self._in_flight[handle.request] = handle
 
     def _publish(self, request: PoseArray, poses: MapPoses, result: PlanResult) -> None:
         """Publish the answer of a planned request (a lane's thread)."""
+        with self._lock:
+            self._in_flight.pop(result.request, None)
         if not result.ok:
             return  # the service logged why; diagnostics show it
         tour = result.tour
