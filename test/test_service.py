@@ -600,6 +600,37 @@ def test_request_start_and_end_reach_the_planner(make_service):
     assert bad.error_code == ErrorCode.INVALID_GOALS and 'end_mode' in bad.message
 
 
+def test_a_robot_start_outside_the_free_space_is_named_as_the_robots_pose(make_service):
+    """A start from the robot's pose (start_source) that cannot be used is named as the
+    robot's pose and its source; a plain start keeps the planner's words."""
+    service = make_service()
+    done = Recorder()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    service.submit(request(start=[5, 5], start_source='topic /amcl_pose', on_done=done,
+                           ordered=True))
+    service.submit(request(start=[5, 5], on_done=done, ordered=True))
+    robot, plain = done.wait(2)
+    assert robot.error_code == plain.error_code == ErrorCode.INVALID_GOALS
+    assert robot.message == ("the robot's pose (5, 5) from topic /amcl_pose is outside the "
+                             'free space')
+    assert plain.message == 'start (5, 5) is outside the free space'
+
+
+def test_a_refused_request_is_answered_counted_and_shown(make_service):
+    """refuse(): on_done gets the code and message at once, and the status counts and shows it
+    like a rejection by the service (no map needed)."""
+    service = make_service()
+    done = Recorder()
+    handle = service.refuse(request(on_done=done), ErrorCode.NO_ROBOT_POSE, 'no robot pose (x)')
+    (result,) = done.wait(1)
+    assert handle.done() and handle.result() is result
+    assert (result.error_code, result.message) == (ErrorCode.NO_ROBOT_POSE, 'no robot pose (x)')
+    status = service.status()
+    assert status.rejected_requests == 1 and status.last_error == ErrorCode.NO_ROBOT_POSE
+    assert status.last_request == 'rejected: no robot pose (x)' and not status.healthy
+    assert status.last_goals == len(GOALS)
+
+
 def test_overrides_apply_to_one_request_and_bad_ones_are_invalid_goals(make_service):
     """A request's overrides change its solver parameters only; a bad value is INVALID_GOALS."""
     service = make_service(solver_params=SolverParams(refine='geodesic'))
