@@ -13,7 +13,8 @@
     min_component_area: 0.0    # m^2: smaller free-space components are dropped (map-dependent)
     # --- embedding (multidimensional scaling of geodesic distances) ------------------------
     embedding_dim: 10          # dimension m of the embedding, 2..32 (map-dependent)
-    mds_method: sgd            # sgd (stochastic-gradient stress majorization) | smacof (map-dep.)
+    mds_method: sparse         # sparse (pivots + local pairs, no V x V) | sgd | smacof (map-dep.)
+    mds_pivots: 256            # pivots per component of the sparse embedding (map-dependent)
     mds_max_iter: 300          # maximum SGD epochs / SMACOF iterations (map-dependent)
     mds_tolerance: 1.0e-05     # stop at this relative stress decrease, in (0, 1) (map-dependent)
     mds_weight_exponent: 0.0   # weights d^-e: 0 plain stress, 1 Sammon-like, 0..4 (map-dependent)

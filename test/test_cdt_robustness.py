@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 import shapely
 from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
 
 from tsp_mds_planner import InvalidMapError, PolygonMap, Triangulation
+from tsp_mds_planner.geometry.pinches import FEATURE_TOLERANCE, PINCH_CUT, pinch_points
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, UNKNOWN
 from tsp_mds_planner.triangulation import free_space_pslg, hole_points, refinable_pslg
 
@@ -70,10 +72,30 @@ def check_pslg(pmap: PolygonMap) -> None:
     assert np.array_equal(v[pslg.vertex_of], pmap.vertices)
 
 
+def _map_of_components(polys: list[Polygon]) -> PolygonMap:
+    """A PolygonMap whose free space is exactly ``polys`` (rings kept as given, not noded or
+    separated where they touch, as ``from_rings`` would)."""
+    base = PolygonMap.from_rings(BOX)
+    polys = [orient(p, 1.0) for p in polys]
+    rings = [np.asarray(r.coords)[:-1] for p in polys for r in (p.exterior, *p.interiors)]
+    ring_comp = [c for c, p in enumerate(polys) for _ in range(1 + len(p.interiors))]
+    sizes = np.array([len(r) for r in rings])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    ring_of = np.repeat(np.arange(len(rings)), sizes)
+    local = np.arange(sizes.sum()) - starts[ring_of]
+    return dataclasses.replace(
+        base, components=tuple(polys), vertices=np.concatenate(rings),
+        next=starts[ring_of] + (local + 1) % sizes[ring_of],
+        prev=starts[ring_of] + (local - 1) % sizes[ring_of],
+        component_of_vertex=np.asarray(ring_comp)[ring_of],
+        is_reflex=np.zeros(sizes.sum(), dtype=bool), rings=tuple(rings))
+
+
 # ----------------------------------------------------------------- the crash case
 def test_obstacles_sharing_one_vertex_triangulate():
-    """Two obstacles sharing exactly one vertex: one PSLG vertex, and an exact CDT."""
-    pmap = PolygonMap.from_rings(BOX, CORNER_PAIR)
+    """Two holes sharing exactly one vertex (as a hand-built map has them): one PSLG vertex,
+    and an exact CDT."""
+    pmap = _map_of_components([Polygon(BOX, CORNER_PAIR)])
     assert len(np.unique(pmap.vertices, axis=0)) == pmap.num_vertices - 1
     check_pslg(pmap)
     assert len(free_space_pslg(pmap).vertices) == pmap.num_vertices - 1
@@ -82,6 +104,17 @@ def test_obstacles_sharing_one_vertex_triangulate():
     assert len(tri.steiner_points) == 0
     found, bary = tri.locate(np.array([[4.0, 4.0]]))
     assert found[0] >= 0 and np.isclose(bary.max(), 1.0)
+
+
+def test_polygon_maps_separate_obstacles_sharing_a_vertex():
+    """from_rings pulls rings sharing a vertex apart: no repeated vertex, the zero-width
+    passage between the holes closed by a 2e-5 m square (1e-6 of the map's size)."""
+    pmap = PolygonMap.from_rings(BOX, CORNER_PAIR)
+    assert len(np.unique(pmap.vertices, axis=0)) == pmap.num_vertices
+    assert pmap.num_obstacles == 1
+    assert 0 < 92.0 - pmap.free_space.area <= (2 * PINCH_CUT * 10) ** 2
+    assert len(pinch_points(list(pmap.components), FEATURE_TOLERANCE * 10)) == 0
+    check_triangulation(pmap, Triangulation.build(pmap), np.random.default_rng(7))
 
 
 def test_grid_with_cells_touching_at_a_corner_triangulates():
@@ -107,12 +140,17 @@ def test_refinement_with_shared_vertices():
 
 
 def test_refinement_refuses_features_near_coordinate_precision():
-    """Obstacles 1e-14 apart triangulate, but refining around them raises InvalidMapError."""
+    """Obstacles 1e-14 apart triangulate, but refining around them raises InvalidMapError;
+    from_rings never hands such a map to the CDT (it pulls the obstacles apart)."""
     gap = [[[2, 2], [3, 2], [2.5, 3]], [[3 + 1e-14, 2], [4, 2], [3.5, 3]]]
-    pmap = PolygonMap.from_rings(BOX, gap)
+    free = Polygon(BOX).difference(shapely.union_all([Polygon(r) for r in gap]))
+    pmap = _map_of_components([free])
     check_triangulation(pmap, Triangulation.build(pmap), np.random.default_rng(4))
     with pytest.raises(InvalidMapError, match='too small for CDT refinement'):
         Triangulation.build(pmap, min_angle=20)
+    cleaned = PolygonMap.from_rings(BOX, gap)
+    check_triangulation(cleaned, Triangulation.build(cleaned, min_angle=20),
+                        np.random.default_rng(5))
     wider = PolygonMap.from_rings(BOX, [gap[0], [[3 + 1e-9, 2], [4, 2], [3.5, 3]]])
     check_triangulation(wider, Triangulation.build(wider, min_angle=20),
                         np.random.default_rng(5))
@@ -127,22 +165,6 @@ def test_hole_points_lie_strictly_inside_their_triangles():
     pts = hole_points(tri_pts)
     assert pts.dtype == np.float64 and pts.flags.c_contiguous
     np.testing.assert_allclose(pts, [[1, 1], [16 / 3, 16 / 3]])
-
-
-def _map_of_components(polys: list[Polygon]) -> PolygonMap:
-    """A PolygonMap whose free space is exactly ``polys`` (rings kept as given, not noded)."""
-    base = PolygonMap.from_rings(BOX)
-    rings = [np.asarray(p.exterior.coords)[:-1] for p in polys]
-    sizes = np.array([len(r) for r in rings])
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    ring_of = np.repeat(np.arange(len(rings)), sizes)
-    local = np.arange(sizes.sum()) - starts[ring_of]
-    return dataclasses.replace(
-        base, components=tuple(polys), vertices=np.concatenate(rings),
-        next=starts[ring_of] + (local + 1) % sizes[ring_of],
-        prev=starts[ring_of] + (local - 1) % sizes[ring_of],
-        component_of_vertex=ring_of.copy(), is_reflex=np.zeros(sizes.sum(), dtype=bool),
-        rings=tuple(rings))
 
 
 def test_vertex_on_another_components_edge():
@@ -286,10 +308,11 @@ def test_random_maps_triangulate_or_raise_invalid_map(kind, count):
     assert counts['triangulated'] > count // 2, counts
 
 
-def test_soak_crash_case_is_refused():
-    """A soup that crashed a longer soak (refinement around 1e-19 features) is refused."""
-    assert run_random_cases('soup', 2, count=1, start=140) == {'triangulated': 0,
-                                                                'invalid_map': 1}
+def test_soak_crash_case_triangulates():
+    """A soup that crashed a longer soak (refinement around 1e-19 features) triangulates: its
+    rings 1e-19 apart are pulled apart before the CDT (it used to be refused there)."""
+    assert run_random_cases('soup', 2, count=1, start=140) == {'triangulated': 1,
+                                                                'invalid_map': 0}
 
 
 def test_vertex_a_hair_off_an_edge_is_put_on_it_for_refinement():

@@ -167,18 +167,23 @@ def holes_metric():
 
 
 def test_shortest_paths_equal_scipy_dijkstra(holes_metric):
-    """The all-pairs distances over the bitangent graph equal scipy's Dijkstra."""
+    """The all-pairs table equals scipy's Dijkstra to its precision (2^-39), in 6 bytes a pair."""
     g = holes_metric.graph
     r = len(holes_metric.reflex)
     rows = np.repeat(np.arange(r), np.diff(g.start))
     expected = shortest_path(csr_matrix((g.length, (rows, g.index)), shape=(r, r)),
                              method='D', directed=True)
-    np.testing.assert_allclose(holes_metric.reflex_dist, expected, rtol=1e-12)
-    assert holes_metric.reflex_pred.dtype == np.int32
+    np.testing.assert_allclose(holes_metric.reflex_distances(), expected, rtol=2.0**-38)
+    approx, correction = holes_metric.table
+    assert (approx.dtype, correction.dtype) == (np.float32, np.int16)
+    # float32 alone would be off by up to 6e-8: the correction is what makes it exact.
+    finite = np.isfinite(expected) & (expected > 0)
+    assert np.max(np.abs(approx[finite] - expected[finite]) / expected[finite]) > 1e-9
 
 
-def test_matrix_equals_pairwise_distances_with_and_without_the_graph(holes_metric):
-    """Vertex matrices agree with per-pair queries, and a restored metric (no graph) agrees."""
+def test_matrix_equals_pairwise_distances_lean_and_restored(holes_metric):
+    """Vertex matrices agree with per-pair queries, lean point sets, rows from sources and a
+    restored metric, bit for bit."""
     pmap = holes_metric.map
     pts = np.vstack([pmap.vertices, random_free_points(pmap, 20, 3)])
     ps = holes_metric.point_set(pts)
@@ -187,10 +192,15 @@ def test_matrix_equals_pairwise_distances_with_and_without_the_graph(holes_metri
     np.testing.assert_array_equal(dist[i, j], holes_metric.distances(ps, i, j))
     np.testing.assert_array_equal(dist, dist.T)
     np.testing.assert_array_equal(holes_metric.point_distance_matrix(pts), dist)
+    lean = holes_metric.point_set(pts, table=False)
+    assert lean.lean and not ps.lean
+    np.testing.assert_array_equal(holes_metric.distances(lean, i, j), dist[i, j])
+    sources = np.array([0, 5, len(pts) - 1])
+    np.testing.assert_array_equal(holes_metric.distances_from(lean, sources), dist[sources])
+    np.testing.assert_array_equal(holes_metric.distances_from(ps, sources, threads=2),
+                                  dist[sources])
     restored = GeodesicMetric.from_arrays(holes_metric.to_arrays(), pmap)
-    assert restored.graph is None
-    ps2 = restored.point_set(pts)
-    np.testing.assert_allclose(restored.distance_matrix(ps2), dist, rtol=1e-12)
+    np.testing.assert_array_equal(restored.distance_matrix(restored.point_set(pts)), dist)
 
 
 def test_arrays_round_trip_through_npz(holes_metric, tmp_path):
@@ -199,66 +209,82 @@ def test_arrays_round_trip_through_npz(holes_metric, tmp_path):
     np.savez(tmp_path / 'm.npz', **arrays)
     with np.load(tmp_path / 'm.npz', allow_pickle=False) as data:
         loaded = GeodesicMetric.from_arrays({k: data[k] for k in data.files}, holes_metric.map)
-    np.testing.assert_array_equal(loaded.reflex_dist, holes_metric.reflex_dist)
-    np.testing.assert_array_equal(loaded.reflex_pred, holes_metric.reflex_pred)
+    for a, b in zip((*loaded.table, *loaded.graph), (*holes_metric.table, *holes_metric.graph)):
+        np.testing.assert_array_equal(a, b)
     assert loaded.num_graph_edges == holes_metric.num_graph_edges
 
 
-def _reachable_pair(metric):
-    """A source and a target two or more hops apart."""
-    pred = metric.reflex_pred
-    s, t = np.nonzero((pred >= 0) & (pred != np.arange(len(pred))[:, None]))
-    for a, b in zip(s, t):
-        if pred[a, pred[a, b]] >= 0:
-            return int(a), int(b)
+def _two_hop_pair(metric):
+    """A source and a target that are not graph neighbours but joined by a finite path."""
+    g = metric.graph
+    d = metric.reflex_distances()
+    for s in range(len(d)):
+        near = set(g.index[g.start[s]:g.start[s + 1]].tolist())
+        for t in np.flatnonzero(np.isfinite(d[s])):
+            if t != s and t not in near:
+                return s, int(t)
     raise AssertionError('no path with two hops')
 
 
 def _corrupt(metric, how):
     arrays = {k: v.copy() for k, v in metric.to_arrays().items()}
-    d, p = arrays['reflex_dist'], arrays['reflex_pred']
-    s, t = _reachable_pair(metric)
+    a, c = arrays['table_approx'], arrays['table_correction']
+    s, t = _two_hop_pair(metric)
+    start, index, length = arrays['graph_start'], arrays['graph_index'], arrays['graph_length']
     if how == 'reflex':
         arrays['reflex'] = arrays['reflex'][:-1]
     elif how == 'shape':
-        arrays['reflex_dist'] = d[:-1]
+        arrays['table_approx'] = a[:-1]
     elif how == 'dtype':
-        arrays['reflex_pred'] = p.astype(np.float64)
+        arrays['table_approx'] = a.astype(np.float64)
     elif how == 'missing':
-        del arrays['reflex_pred']
+        del arrays['graph_index']
     elif how == 'nan':
-        d[s, t] = d[t, s] = np.nan
+        a[s, t] = a[t, s] = np.nan
     elif how == 'negative':
-        d[s, t] = d[t, s] = -1.0
+        a[s, t] = a[t, s] = -1.0
     elif how == 'asymmetric':
-        d[s, t] *= 1.5
+        a[s, t] *= np.float32(1.5)
     elif how == 'inf_within':
-        d[s, t] = d[t, s] = np.inf
+        a[s, t] = a[t, s] = np.inf
     elif how == 'diagonal':
-        d[s, s] = 1.0
-    elif how == 'pred_range':
-        p[s, t] = len(p)
-    elif how == 'pred_negative':
-        p[s, t] = -3
-    elif how == 'pred_source':
-        p[s, s] = t
-    elif how == 'pred_missing':
-        p[s, t] = -9999
-    elif how == 'cycle':
-        u = p[s, t]
-        p[s, u] = t  # t -> u -> t
-    elif how == 'length':
-        p[s, t] = next(u for u in range(len(p)) if u not in (s, t, p[s, t]))
+        a[s, s] = 1.0
+    elif how == 'longer':
+        # One part in a million longer both ways: no longer the shortest over the graph.
+        a[s, t] = a[t, s] = a[s, t] * np.float32(1 + 1e-6)
+    elif how == 'correction':
+        c[s, t] = c[t, s] = c[s, t] + 5000
+    elif how == 'edge_length':
+        length[:] = length * 1.01
+    elif how == 'graph_range':
+        index[0] = len(start)
+    elif how == 'graph_start':
+        start[1:] = start[1:][::-1]
+    elif how == 'graph_asymmetric':
+        index[0] = (index[0] + 1) % (len(start) - 1)
+    elif how == 'edge_blocked':
+        # The edge s - u and its reverse become s - t: symmetric, with the right length, but
+        # t is not a graph neighbour of s, so the segment is blocked or not tangent.
+        u = int(index[start[s]])
+        src = np.repeat(np.arange(len(start) - 1), np.diff(start))
+        back = np.flatnonzero((src == u) & (index == s))[0]
+        index[start[s]], src[back] = t, t
+        xy = metric.map.vertices[metric.reflex]
+        length[start[s]] = length[back] = np.linalg.norm(xy[s] - xy[t])
+        order = np.lexsort((index, src))
+        arrays['graph_index'], arrays['graph_length'] = index[order], length[order]
+        np.cumsum(np.bincount(src, minlength=len(start) - 1), out=start[1:])
     return arrays
 
 
 @pytest.mark.parametrize('how', ['reflex', 'shape', 'dtype', 'missing', 'nan', 'negative',
-                                 'asymmetric', 'inf_within', 'diagonal', 'pred_range',
-                                 'pred_negative', 'pred_source', 'pred_missing', 'cycle',
-                                 'length'])
+                                 'asymmetric', 'inf_within', 'diagonal', 'longer', 'correction',
+                                 'edge_length', 'graph_range', 'graph_start',
+                                 'graph_asymmetric', 'edge_blocked'])
 def test_corrupt_arrays_are_refused(holes_metric, how):
     """Each violated invariant raises InvalidArraysError instead of loading."""
-    with pytest.raises(InvalidArraysError):
+    match = 'not a free segment' if how == 'edge_blocked' else None
+    with pytest.raises(InvalidArraysError, match=match):
         GeodesicMetric.from_arrays(_corrupt(holes_metric, how), holes_metric.map)
 
 
@@ -269,34 +295,31 @@ def test_finite_distance_between_components_is_refused():
                                           [[7, 8], [8, 8], [8, 9], [7, 9]]])
     metric = GeodesicMetric.build(pmap)
     comp = pmap.component_of_vertex[metric.reflex]
-    assert np.array_equal(np.isinf(metric.reflex_dist), comp[:, None] != comp[None, :])
+    assert np.array_equal(np.isinf(metric.reflex_distances()), comp[:, None] != comp[None, :])
     GeodesicMetric.from_arrays(metric.to_arrays(), pmap)
     arrays = metric.to_arrays()
     a, b = np.flatnonzero(comp == comp[0])[0], np.flatnonzero(comp != comp[0])[0]
-    arrays['reflex_dist'][a, b] = arrays['reflex_dist'][b, a] = 3.0
+    arrays['table_approx'][a, b] = arrays['table_approx'][b, a] = 3.0
     with pytest.raises(InvalidArraysError):
         GeodesicMetric.from_arrays(arrays, pmap)
 
 
-def test_path_reconstruction_stops_on_a_cycle(holes_metric):
-    """Predecessors with a cycle (bypassing from_arrays) raise instead of looping forever."""
+def test_path_drawing_stops_on_an_inconsistent_table(holes_metric):
+    """A table that contradicts the graph (bypassing from_arrays) raises InvalidArraysError
+    when a path is drawn instead of looping or leaving the free space."""
     pmap = holes_metric.map
     pts = random_free_points(pmap, 30, 8)
     ps = holes_metric.point_set(pts)
-    dist = holes_metric.distance_matrix(ps)
-    pred = holes_metric.reflex_pred.copy()
     bent = [(i, j) for i in range(len(pts)) for j in range(len(pts))
             if i != j and len(holes_metric.path(ps, i, j)) > 3]
     assert bent, 'no path with two bends'
     i, j = bent[0]
     chain = holes_metric.path(ps, i, j)[1:-1]
     slot = {tuple(pmap.vertices[v]): k for k, v in enumerate(holes_metric.reflex)}
-    first, last = slot[tuple(chain[0])], slot[tuple(chain[-1])]
-    other = next(u for u in range(len(pred)) if u not in (first, last))
-    pred[first, last] = other  # last -> other -> last -> ..., never back to first
-    pred[first, other] = last
-    broken = dataclasses.replace(holes_metric, reflex_pred=pred)
-    assert np.isfinite(dist[i, j])
+    first = slot[tuple(chain[0])]
+    approx = holes_metric.table.approx.copy()
+    approx[first] = 0.0  # every vertex as near as the source: no way back to it
+    broken = dataclasses.replace(holes_metric, table=holes_metric.table._replace(approx=approx))
     with pytest.raises(InvalidArraysError):
         broken.path(ps, i, j)
 
@@ -340,3 +363,11 @@ def test_a_foreign_point_set_never_reaches_the_kernels(holes_metric, l_corridor)
         holes_metric.distance_matrix(ps)
     with pytest.raises(ValueError):
         holes_metric.distances(ps, [0], [1])
+
+
+def test_threads_give_the_same_metric(holes_metric):
+    """Building with one or two threads gives bit-identical graphs and tables."""
+    one = GeodesicMetric.build(holes_metric.map, threads=1)
+    two = GeodesicMetric.build(holes_metric.map, threads=2)
+    for a, b in zip((*one.table, *one.graph), (*two.table, *two.graph)):
+        np.testing.assert_array_equal(a, b)

@@ -41,7 +41,8 @@ def test_round_trip_plans_the_same_tours(planner, tmp_path):
     assert path is not None and path.parent == tmp_path / 'cache'
     loaded = cache.load(_same_map(planner), planner.params)
     assert loaded is not None and set(loaded.timings) == {'cache_load'}
-    np.testing.assert_array_equal(loaded.metric.reflex_dist, planner.metric.reflex_dist)
+    for a, b in zip(loaded.metric.table, planner.metric.table):
+        np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(loaded.vertex_coords, planner.vertex_coords)
     np.testing.assert_array_equal(loaded.triangulation.triangles,
                                   planner.triangulation.triangles)
@@ -61,7 +62,8 @@ def test_key_depends_on_every_map_parameter_and_the_map(planner):
     keys = {cache_key(pmap, base)}
     changed = {'robot_radius': 0.1, 'max_map_vertices': 4999, 'embedding_dim': 5,
                'mds_max_iter': 299, 'mds_tolerance': 2e-5, 'mds_weight_exponent': 1.0,
-               'mds_method': 'smacof', 'mds_seed': 1, 'min_component_area': 0.5,
+               'mds_method': 'smacof', 'mds_pivots': 100, 'mds_seed': 1,
+               'min_component_area': 0.5,
                'cdt_max_area': 1.0, 'cdt_min_angle': 20.0}
     assert set(changed) == {f.name for f in dataclasses.fields(MapParams)}, \
         'a new MapParams field: add it here'
@@ -188,18 +190,12 @@ def test_entries_of_other_planner_code_are_not_loaded(planner, tmp_path, monkeyp
     assert cache.load(planner.map, planner.params) is None
 
 
-def _cycle(pred):
-    """Predecessors with a cycle: two reflex vertices pointing at each other for source 0."""
-    pred = pred.copy()
-    pred[0, 1], pred[0, 2] = 2, 1
-    return pred
-
-
 # Crafted entries: each would hang, loop or raise at every request if it were trusted.
 CRAFTED = {
-    'a predecessor cycle': ('metric.reflex_pred', _cycle),
-    'predecessors out of range': ('metric.reflex_pred', lambda p: p + 10**6),
-    'infinite distances': ('metric.reflex_dist', lambda d: np.full_like(d, np.inf)),
+    'distances that are not the shortest': ('metric.table_approx',
+                                            lambda d: d * np.float32(1.5)),
+    'graph indices out of range': ('metric.graph_index', lambda i: i + 10**6),
+    'infinite distances': ('metric.table_approx', lambda d: np.full_like(d, np.inf)),
     'grid_h = 0': ('triangulation.grid_h', lambda h: np.zeros_like(h)),
     'non-monotonic grid starts': ('triangulation.cell_start', lambda s: s[::-1].copy()),
     'infinite coordinates': ('vertex_coords', lambda c: np.full_like(c, np.inf)),

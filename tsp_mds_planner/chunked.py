@@ -2,13 +2,19 @@
 
 The numba kernels release the GIL and know nothing of Python callbacks; :func:`run_chunked`
 calls a kernel over ``[lo, hi)`` slices of its rows, sized adaptively so that each slice takes
-about :data:`CHUNK_SECONDS`, and polls ``cancelled`` between slices.
+about :data:`CHUNK_SECONDS`, and polls ``cancelled`` between slices. With ``threads > 1`` the
+slices are shared among that many threads (the kernels release the GIL, so they run on as many
+cores); the calling thread polls ``cancelled`` and reports progress meanwhile. Rows must be
+independent: every slice writes only its own rows.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Callable
+
+import numba
 
 from .errors import PrecomputeCancelled
 
@@ -29,9 +35,15 @@ def check_cancelled(cancelled: Cancelled | None, what: str) -> None:
         raise PrecomputeCancelled(f'{what} cancelled')
 
 
+def worker_threads() -> int:
+    """Threads the precompute's row-parallel stages use: ``NUMBA_NUM_THREADS`` (default: the
+    CPUs this process may run on), so ``NUMBA_NUM_THREADS=1`` gives a single-core run."""
+    return max(1, int(numba.config.NUMBA_NUM_THREADS))
+
+
 def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
                 cancelled: Cancelled | None = None, progress: Progress | None = None,
-                first_chunk: int = 1) -> None:
+                first_chunk: int = 1, threads: int = 1) -> None:
     """Call ``work(lo, hi)`` on consecutive slices covering ``range(total)``.
 
     Parameters
@@ -50,7 +62,13 @@ def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
         Called with the fraction of rows done after every slice.
     first_chunk:
         Rows of the first slice.
+    threads:
+        Threads that run slices at the same time (1: all in the calling thread). ``work``
+        must then be safe to call from several threads on disjoint rows.
     """
+    if threads > 1 and total > 1:
+        _run_threads(total, work, what, cancelled, progress, first_chunk, threads)
+        return
     lo = 0
     size = max(1, int(first_chunk))
     while lo < total:
@@ -63,6 +81,59 @@ def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
         if progress is not None:
             progress(lo / total)
     check_cancelled(cancelled, what)
+
+
+def _run_threads(total: int, work: Callable[[int, int], None], what: str,
+                 cancelled: Cancelled | None, progress: Progress | None, first_chunk: int,
+                 threads: int) -> None:
+    """:func:`run_chunked` with ``threads`` workers taking slices from a shared cursor."""
+    lock = threading.Lock()
+    state = {'next': 0, 'done': 0}
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def worker() -> None:
+        size = max(1, int(first_chunk))
+        try:
+            while not stop.is_set():
+                with lock:
+                    lo = state['next']
+                    hi = min(total, lo + size)
+                    state['next'] = hi
+                if lo >= total:
+                    return
+                t0 = time.perf_counter()
+                work(lo, hi)
+                size = _next_size(hi - lo, time.perf_counter() - t0)
+                with lock:
+                    state['done'] += hi - lo
+        except BaseException as err:  # noqa: B902 - handed to the calling thread
+            errors.append(err)
+            stop.set()
+
+    pool = [threading.Thread(target=worker, name=f'{what} {i}', daemon=True)
+            for i in range(min(threads, total))]
+    for thread in pool:
+        thread.start()
+    try:
+        while True:
+            alive = [thread for thread in pool if thread.is_alive()]
+            if not alive:
+                break
+            alive[0].join(CHUNK_SECONDS)
+            if cancelled is not None and not stop.is_set() and cancelled():
+                stop.set()
+            if progress is not None and not stop.is_set():
+                progress(state['done'] / total)
+    finally:
+        stop.set()
+        for thread in pool:
+            thread.join()
+    if errors:
+        raise errors[0]
+    check_cancelled(cancelled, what)
+    if progress is not None:
+        progress(1.0)
 
 
 def run_until_done(work: Callable[[int], bool], *, what: str,

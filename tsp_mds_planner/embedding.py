@@ -362,6 +362,48 @@ def _sgd_pass(x, terms, start, stop, eta):
     return seen
 
 
+def _sgd_epochs(p: int, shuffle: Callable[[int, int, np.ndarray], None],
+                sgd_pass: Callable[[int, int, float], float], *, w_min: float,
+                load_max: float, max_iter: int, tolerance: float, seed: int,
+                cancelled: Callable[[], bool] | None, what: str, terms: int | None = None,
+                chunk: int = _CHUNK) -> int:
+    """Run SGD epochs over ``p`` units (terms, or points whose terms are applied together) of
+    ``terms`` terms (default ``p``; weights scaled so the largest is 1); return how many.
+
+    Each epoch shuffles the units (``shuffle(start, stop, rng)``, Fisher-Yates steps in
+    chunks of ``chunk``) and applies them (``sgd_pass(start, stop, eta)`` returns
+    ``sum w e^2`` seen). The
+    step ``eta`` falls geometrically over the annealing epochs from ``1 / w_min`` (every term
+    fully satisfied) to ``_SGD_EPS / load_max`` (a point's moves in one epoch add up to about
+    a tenth of its errors), then as ``1 / t``; see :func:`sgd_stress`.
+    """
+    eta_max = 1.0 / w_min
+    eta_min = _SGD_EPS / load_max
+    lo, hi = _SGD_ANNEAL_EPOCHS
+    lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
+    anneal = max(min(max(lo, min(_SGD_ANNEAL_BUDGET // (terms or p), hi)), max_iter), 2)
+    decay = math.log(eta_max / eta_min) / (anneal - 1)
+    # xorshift needs a non-zero state.
+    rng = np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
+    previous = math.inf
+    epoch = 0
+    for epoch in range(1, max_iter + 1):
+        t = epoch - 1
+        eta = (eta_max * math.exp(-decay * t) if t < anneal
+               else eta_min / (1.0 + decay * (t - anneal + 1)))
+        for start in range(p, 0, -_CHUNK):
+            shuffle(start, max(start - _CHUNK, 0), rng)
+            _poll(cancelled, what)
+        seen = 0.0
+        for start in range(0, p, chunk):
+            seen += sgd_pass(start, min(start + chunk, p), eta)
+            _poll(cancelled, what)
+        if epoch >= anneal and previous - seen < tolerance * previous:
+            break
+        previous = seen
+    return epoch
+
+
 def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
                max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
                init: np.ndarray | None = None,
@@ -436,34 +478,259 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     terms = _Terms(keys=keys[:p], d_unit=d_max / _SGD_LEVELS, weight_exponent=k,
                    w_scale=w_scale)
     w_min = (d_min / d_max)**k
-    # A point's moves in one epoch add up to about eta times its total weight.
-    eta_max = 1.0 / w_min
-    eta_min = _SGD_EPS / (w_scale * load.max())
-    lo, hi = _SGD_ANNEAL_EPOCHS
-    lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
-    anneal = max(min(max(lo, min(_SGD_ANNEAL_BUDGET // p, hi)), max_iter), 2)
-    decay = math.log(eta_max / eta_min) / (anneal - 1)
-    # xorshift needs a non-zero state.
-    rng = np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
-    previous = math.inf
-    epoch = 0
-    for epoch in range(1, max_iter + 1):
-        t = epoch - 1
-        eta = (eta_max * math.exp(-decay * t) if t < anneal
-               else eta_min / (1.0 + decay * (t - anneal + 1)))
-        for start in range(p, 0, -_CHUNK):
-            _shuffle(terms.keys, start, max(start - _CHUNK, 0), rng)
-            _poll(cancelled, 'SGD embedding')
-        seen = 0.0
-        for start in range(0, p, _CHUNK):
-            seen += _sgd_pass(x, terms, start, min(start + _CHUNK, p), eta)
-            _poll(cancelled, 'SGD embedding')
-        if epoch >= anneal and previous - seen < tolerance * previous:
-            break
-        previous = seen
+
+    def shuffle(start, stop, rng):
+        _shuffle(terms.keys, start, stop, rng)
+
+    def sgd_pass(start, stop, eta):
+        return _sgd_pass(x, terms, start, stop, eta)
+
+    epoch = _sgd_epochs(p, shuffle, sgd_pass, w_min=w_min, load_max=w_scale * load.max(),
+                        max_iter=max_iter, tolerance=tolerance, seed=seed, cancelled=cancelled,
+                        what='SGD embedding')
     del terms, keys
     stress = normalized_stress(x, dist, weight_exponent=weight_exponent)
     return Embedding(coords=x, stress=stress, iterations=epoch)
+
+
+# ---------------------------------------------------------------------- sparse stress (pivots)
+class SparseTerms(NamedTuple):
+    """Directed sparse-stress terms grouped by the point they move: point ``i`` has the terms
+    ``start[i]:start[i + 1]``, each towards distance ``d`` from point ``j`` with weight ``w``
+    (12 bytes a term)."""
+
+    start: np.ndarray  # (n + 1,) int64
+    j: np.ndarray      # (p,) int32
+    d: np.ndarray      # (p,) float32
+    w: np.ndarray      # (p,) float32, the largest 1
+
+
+def pivot_mds(rows: np.ndarray, dim: int) -> np.ndarray:
+    """Pivot MDS (Brandes & Pich, *Eigensolver Methods for Progressive Multidimensional
+    Scaling of Large Data*, Graph Drawing 2006): a layout of n points in R^dim from their
+    distances to k pivots.
+
+    The (k, n) squared distances are double-centred into C; the points are projected on the
+    top ``dim`` eigenvectors of ``C C^T`` (k x k), i.e. ``X = C^T U``, and the layout is scaled
+    to fit the pivot distances in the least-squares sense. With every point a pivot this is
+    classical MDS up to the scale. O(k^2 n) time, O(k n) memory.
+
+    Parameters
+    ----------
+    rows:
+        (k, n) finite distances from each pivot to every point (the pivots among them).
+    dim:
+        Target dimension.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    k, n = rows.shape
+    if not np.all(np.isfinite(rows)):
+        raise ValueError('pivot distances hold NaN or infinite values')
+    c = np.square(rows)
+    c -= c.mean(axis=1, keepdims=True)
+    c -= c.mean(axis=0, keepdims=True)
+    c *= -0.5
+    top = min(dim, k)
+    vals, vecs = eigh(c @ c.T, subset_by_index=[k - top, k - 1])
+    x = np.zeros((n, dim))
+    x[:, :top] = (c.T @ vecs)[:, ::-1]
+    return x
+
+
+def _fit_scale(x: np.ndarray, rows: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """``x`` scaled by the factor that best fits its pivot distances to ``rows``."""
+    num = den = 0.0
+    for a, p in enumerate(pivots):
+        e = np.linalg.norm(x - x[p], axis=1)
+        num += float(e @ rows[a])
+        den += float(e @ e)
+    return x * (num / den) if den > 0 else x
+
+
+def sparse_terms(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray,
+                 pair_d: np.ndarray, *, weight_exponent: float = 0.0) -> SparseTerms:
+    """The directed terms of sparse stress (Ortmann, Klimenta & Brandes, *A Sparse Stress
+    Model*, JGAA 2017), weights scaled so the largest is 1.
+
+    * Every local pair ``(pair_i, pair_j)`` at its exact distance, in both directions, weight
+      ``d ** -weight_exponent``.
+    * Every point i and pivot p that are not a local pair, at their exact distance
+      ``rows[a, i]`` (p = ``pivots[a]``), weight ``s_ip d ** -weight_exponent``: p stands for
+      the points of its region (those nearest to it among the pivots), and ``s_ip`` counts the
+      ones among them at most ``d_ip / 2`` from p, so that far regions weigh as many pairs as
+      they hold and near ones, whose points i already sees in detail, less.
+
+    With a positive exponent, pairs closer than :data:`COINCIDENT` of the largest distance get
+    no term (as in :func:`sgd_stress`).
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    k, n = rows.shape
+    pivots = np.asarray(pivots, dtype=np.int64)
+    region = rows.argmin(axis=0)
+    count = np.empty((k, n), dtype=np.float32)
+    for a in range(k):
+        near = np.sort(rows[a, region == a])
+        count[a] = np.searchsorted(near, 0.5 * rows[a], side='right')
+    # Pivot terms, point-major: (i, a) for every point i and pivot a, then the local pairs.
+    i = np.concatenate([np.repeat(np.arange(n), k), pair_i, pair_j]).astype(np.int64)
+    j = np.concatenate([np.tile(pivots, n), pair_j, pair_i]).astype(np.int64)
+    d = np.concatenate([rows.T.ravel(), pair_d, pair_d]).astype(np.float32)
+    w = np.concatenate([count.T.ravel(), np.ones(2 * len(pair_i), dtype=np.float32)])
+    keep = i != j
+    if len(pair_i):
+        # A local pair that is also a pivot pair keeps its local term only.
+        keys = i * n + j
+        local = np.sort(keys[k * n:])
+        pos = np.minimum(np.searchsorted(local, keys[:k * n]), len(local) - 1)
+        keep[:k * n] &= local[pos] != keys[:k * n]
+    if weight_exponent > 0:
+        keep &= d > COINCIDENT * float(d.max(initial=0.0))
+    i, j, d, w = i[keep], j[keep], d[keep], w[keep]
+    if weight_exponent > 0:
+        w = (w * d.astype(np.float64) ** -float(weight_exponent)).astype(np.float32)
+    if len(w):
+        w /= w.max()
+    order = np.argsort(i, kind='stable')
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(i, minlength=n), out=start[1:])
+    return SparseTerms(start=start, j=np.ascontiguousarray(j[order], dtype=np.int32),
+                       d=np.ascontiguousarray(d[order]), w=np.ascontiguousarray(w[order]))
+
+
+@nb.njit(cache=True, nogil=True)
+def _shuffle_points(order, offset, start, stop, rng, terms):
+    """Fisher-Yates steps k = start-1 .. stop of the point order, and for each point placed a
+    random first term (its terms are applied from there, wrapping around)."""
+    state = rng[0]
+    for k in range(start - 1, stop - 1, -1):
+        state, r = _xorshift(state)
+        s = np.int64(((r >> np.uint64(32)) * np.uint64(k + 1)) >> np.uint64(32))
+        order[k], order[s] = order[s], order[k]
+        i = order[k]
+        size = terms.start[i + 1] - terms.start[i]
+        state, r = _xorshift(state)
+        offset[i] = np.int64(((r >> np.uint64(32)) * np.uint64(max(size, 1))) >> np.uint64(32))
+    rng[0] = state
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True, inline='always')
+def _sparse_terms_of(x, terms, i, first, last, eta):
+    """Apply the terms ``first..last-1`` of point i; ``sum w e^2`` seen."""
+    m = x.shape[1]
+    seen = 0.0
+    for t in range(first, last):
+        j = terms.j[t]
+        d = np.float64(terms.d[t])
+        w = np.float64(terms.w[t])
+        s = 0.0
+        for k in range(m):
+            u = x[i, k] - x[j, k]
+            s += u * u
+        mag = math.sqrt(s)
+        e = mag - d
+        seen += w * e * e
+        mu = min(1.0, eta * w)
+        if mag == 0.0:
+            x[i, 0] -= 0.5 * mu * d
+            continue
+        r = 0.5 * mu * e / mag
+        for k in range(m):
+            x[i, k] -= r * (x[i, k] - x[j, k])
+    return seen
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def _sparse_pass(x, terms, order, offset, start, stop, eta):
+    """Zheng's update of point i only, for the terms of the points ``order[start:stop]``, each
+    point's from its ``offset`` on (wrapping around); returns ``sum w e^2`` seen."""
+    seen = 0.0
+    for q in range(start, stop):
+        i = order[q]
+        first, last = terms.start[i], terms.start[i + 1]
+        middle = first + offset[i]
+        seen += _sparse_terms_of(x, terms, i, middle, last, eta)
+        seen += _sparse_terms_of(x, terms, i, first, middle, eta)
+    return seen
+
+
+def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
+                  pair_j: np.ndarray, pair_d: np.ndarray, dim: int, *,
+                  weight_exponent: float = 0.0, max_iter: int = 300, tolerance: float = 1e-5,
+                  seed: int = 0, cancelled: Callable[[], bool] | None = None) -> Embedding:
+    """Embed n points into R^dim from their distances to k pivots and local pairs.
+
+    The start is :func:`pivot_mds`; SGD (the schedule of :func:`sgd_stress`, Zheng, Pawar &
+    Goodman's sparse approximation) then minimizes the sparse stress of
+    :func:`sparse_terms`, moving only the first point of each term. An epoch visits the
+    points in a fresh random order and applies each point's terms together, from a random
+    one on: the pivots' coordinates then stay in the cache, which makes an epoch several
+    times faster than visiting the terms one by one in random order. Memory and time per epoch
+    are O((k + l) n) for l local pairs per point: no (n, n) array.
+
+    Parameters
+    ----------
+    rows:
+        (k, n) distances from the pivots to every point.
+    pivots:
+        (k,) the pivots' point indices (distinct).
+    pair_i, pair_j, pair_d:
+        Local pairs (each pair once) and their distances.
+    dim, weight_exponent, max_iter, tolerance, seed, cancelled:
+        As in :func:`sgd_stress`.
+
+    Returns
+    -------
+    Embedding
+        Its ``stress`` is the normalized sparse stress (of the terms); the planner reports a
+        sampled full stress instead.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    k, n = rows.shape
+    if n <= 1 or not np.any(rows > 0):
+        return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
+    x = np.ascontiguousarray(_fit_scale(pivot_mds(rows, dim), rows, pivots))
+    _poll(cancelled, 'sparse stress embedding')
+    terms = sparse_terms(rows, pivots, pair_i, pair_j, pair_d, weight_exponent=weight_exponent)
+    p = len(terms.j)
+    if p == 0 or max_iter == 0:
+        return Embedding(coords=x, stress=0.0, iterations=0)
+    w = terms.w.astype(np.float64)
+    load = np.add.reduceat(w, terms.start[:-1]) if p else np.zeros(n)
+    load[np.diff(terms.start) == 0] = 0.0
+    order = np.arange(n, dtype=np.int64)
+    offset = np.zeros(n, dtype=np.int64)
+
+    def shuffle(start, stop, rng):
+        _shuffle_points(order, offset, start, stop, rng, terms)
+
+    def sgd_pass(start, stop, eta):
+        return _sparse_pass(x, terms, order, offset, start, stop, eta)
+
+    epoch = _sgd_epochs(n, shuffle, sgd_pass, w_min=float(w[w > 0].min()),
+                        load_max=float(load.max()), max_iter=max_iter, tolerance=tolerance,
+                        seed=seed, cancelled=cancelled, what='sparse stress embedding',
+                        terms=p, chunk=max(1, _CHUNK * n // p))
+    src = np.repeat(np.arange(n), np.diff(terms.start))
+    d = terms.d.astype(np.float64)
+    e = np.linalg.norm(x[src] - x[terms.j], axis=1) - d
+    den = float((w * d * d).sum())
+    stress = math.sqrt(float((w * e * e).sum()) / den) if den > 0 else 0.0
+    return Embedding(coords=x, stress=stress, iterations=epoch)
+
+
+def sampled_stress(coords: np.ndarray, i: np.ndarray, j: np.ndarray, d: np.ndarray, *,
+                   weight_exponent: float = 0.0) -> float:
+    """Normalized stress ``sqrt(sum w (|x_i - x_j| - d)^2 / sum w d^2)`` over the given pairs
+    (a sample of all pairs, see :data:`~tsp_mds_planner.planner.STRESS_SAMPLE_PAIRS`); 0 when
+    all distances are 0. Weights as in :func:`normalized_stress`."""
+    d = np.asarray(d, dtype=np.float64)
+    e = np.linalg.norm(coords[i] - coords[j], axis=1) - d
+    w = np.ones_like(d)
+    if weight_exponent > 0:
+        keep = d > COINCIDENT * float(d.max(initial=0.0))
+        w = np.where(keep, np.where(keep, d, 1.0) ** -float(weight_exponent), 0.0)
+    den = float((w * d * d).sum())
+    return math.sqrt(float((w * e * e).sum()) / den) if den > 0 else 0.0
 
 
 # ------------------------------------------------------------------------------------- SMACOF

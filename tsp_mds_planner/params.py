@@ -42,7 +42,7 @@ MATRIX_MAX_GOALS = 10000
 #: Values of ``unreachable_goals``.
 UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.
-MDS_METHODS = ('sgd', 'smacof')
+MDS_METHODS = ('sparse', 'sgd', 'smacof')
 MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
 #: Words that mean "empty" (off) for string parameters that allow it: an empty string cannot be
 #: given on a ROS command line (``-p cache_dir:=`` fails in rcl's argument parser).
@@ -205,8 +205,15 @@ class MapParams(ParamSet):
         10, 'Dimension m of the MDS embedding of the geodesic distances (the paper uses 5 or 10).',
         low=2, high=32)
     mds_method: str = param(
-        'sgd', 'Embedding method: sgd (stochastic-gradient stress majorization, Zheng et al. '
-        '2018) or smacof (Guttman transforms, as in the seed paper).', choices=MDS_METHODS)
+        'sparse', 'Embedding method: sparse (exact distances from mds_pivots pivots and '
+        'between vertices at most 2 CDT edges apart, Pivot MDS start, SGD on the sparse '
+        'stress: no V x V matrix), sgd (stochastic-gradient stress majorization of all vertex '
+        'pairs, Zheng et al. 2018) or smacof (Guttman transforms of all pairs, as in the seed '
+        'paper); sgd and smacof hold V x V matrices.', choices=MDS_METHODS)
+    mds_pivots: int = param(
+        256, 'Pivots of the sparse embedding per free-space component (max-min: each the '
+        'vertex farthest from those before); a component with fewer vertices uses them all.',
+        low=3, high=10000)
     mds_max_iter: int = param(
         300, 'Maximum SGD epochs or SMACOF iterations.', low=0, high=100_000)
     mds_tolerance: float = param(

@@ -16,7 +16,8 @@ from typing import Callable, Mapping
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from .embedding import embed, Embedding
+from .chunked import worker_threads
+from .embedding import Embedding
 from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
                      InvalidParameterError, PlanCancelled, PrecomputeCancelled,
                      UnreachableGoalError)
@@ -25,6 +26,7 @@ from .ordering.local_search import improve_tour, nearest_neighbours
 from .ordering.sparse_metric import sparse_metric, sparse_neighbours
 from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
 from .geometry.polygon_map import PolygonMap
+from .map_embedding import embed_components, vertex_distances
 from .ordering.som import som_order
 from .ordering.tours import tour_length
 from .triangulation import Triangulation
@@ -158,7 +160,8 @@ class TourPlanner:
         def done(stage, t0, **info):
             report(stage, time.perf_counter() - t0, info)
 
-        metric = GeodesicMetric.build(pmap, cancelled=cancelled)
+        threads = worker_threads()
+        metric = GeodesicMetric.build(pmap, cancelled=cancelled, threads=threads)
         graph = {'reflex_vertices': len(metric.reflex), 'graph_edges': metric.num_graph_edges}
         for stage in STAGES[:2]:
             report(stage, metric.timings[stage.replace(' ', '_')], graph)
@@ -168,27 +171,17 @@ class TourPlanner:
         done('CDT', t0, triangles=len(tri.triangles), steiner_points=len(tri.steiner_points))
 
         t0 = time.perf_counter()
-        dist = metric.point_distance_matrix(tri.vertices, cancelled=cancelled)
+        distances = vertex_distances(metric, tri, params, cancelled=cancelled, threads=threads)
         done('vertex distances', t0, vertices=len(tri.vertices))
 
         t0 = time.perf_counter()
-        comp = tri.vertex_component
-        coords = np.zeros((len(tri.vertices), params.embedding_dim))
-        embeddings = []
-        for c in range(len(pmap.components)):
-            idx = np.flatnonzero(comp == c)
-            # One component (the usual case) needs no copy of the V x V matrix.
-            sub = dist if len(idx) == len(dist) else dist[np.ix_(idx, idx)]
-            emb = embed(sub, params.embedding_dim, method=params.mds_method,
-                        weight_exponent=params.mds_weight_exponent,
-                        max_iter=params.mds_max_iter, tolerance=params.mds_tolerance,
-                        seed=params.mds_seed, cancelled=cancelled)
-            coords[idx] = emb.coords
-            embeddings.append(emb)
+        coords, embeddings = embed_components(distances, len(tri.vertices), params,
+                                              cancelled=cancelled)
+        del distances
         done('MDS', t0, stress=_mean_stress(embeddings, pmap),
              iterations=max(e.iterations for e in embeddings))
         return cls(map=pmap, params=params, metric=metric, triangulation=tri,
-                   vertex_coords=coords, embeddings=tuple(embeddings), timings=timings)
+                   vertex_coords=coords, embeddings=embeddings, timings=timings)
 
     # --------------------------------------------------------------------- save and load
     def to_arrays(self) -> dict[str, np.ndarray]:

@@ -16,11 +16,12 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 import shapely
 from shapely.geometry import LinearRing, MultiPolygon, Polygon
-from shapely.geometry.polygon import orient
 
 from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
 from ..params import MapParams
 from .inflation import erode_free_space
+from .limits import check_coordinates, check_extent
+from .pinches import separate_pinches
 from .rings import open_ring, polygon_parts
 
 # Relative tolerance of the turn test that classifies vertices as reflex.
@@ -38,6 +39,7 @@ def _ring_array(points, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
         raise InvalidMapError(f'{name}: point {bad} is not finite ({arr[bad].tolist()})')
+    check_coordinates(arr, name)
     arr = open_ring(arr)
     if len(arr):
         # Drop consecutive duplicates (including the wrap-around pair).
@@ -112,11 +114,14 @@ class PolygonMap:
         ------
         InvalidMapError
             With a message naming the ring and the problem: fewer than 3 distinct points,
-            NaN/inf, self-intersection, empty free space, too many vertices.
+            NaN/inf, a coordinate beyond the limits of :mod:`.limits` (magnitude 1e9 m, a
+            boundary at least 1 mm across and within 1e6 times its size of the origin),
+            self-intersection, empty free space, too many vertices.
         """
         if not np.isfinite(robot_radius) or robot_radius < 0:
             raise InvalidMapError(f'robot_radius must be a finite number >= 0, got {robot_radius}')
         outer = _ring_array(boundary, 'boundary')
+        check_extent(outer, 'boundary')
         holes = tuple(_ring_array(ring, f'obstacle {i}') for i, ring in enumerate(obstacles))
         region = Polygon(outer)
         blocked = shapely.union_all([Polygon(h) for h in holes]) if holes else Polygon()
@@ -125,9 +130,8 @@ class PolygonMap:
             pieces = erode_free_space(free, robot_radius, cancelled=cancelled)
         else:
             pieces = polygon_parts(free)
-        # Drop slivers that the boolean operations can leave behind.
-        scale = max(np.ptp(outer, axis=0).max(), 1e-9)
-        parts = [orient(p, 1.0) for p in pieces if p.area > 1e-12 * scale**2]
+        # Rings that touch (or nearly) are pulled apart, slivers dropped: see .pinches.
+        parts = separate_pinches(pieces, float(np.ptp(outer, axis=0).max()))
         if not parts:
             why = ' after inflating by robot_radius' if robot_radius > 0 else ''
             raise InvalidMapError(f'free space is empty{why}')

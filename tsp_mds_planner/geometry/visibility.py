@@ -248,7 +248,8 @@ NO_KNOWN_PAIRS = KnownPairs(np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.in
 
 @nb.njit(cache=True, nogil=True)
 def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, known):
-    """Fill rows ``lo..hi-1`` of the boolean (n, k) matrix ``out``: is ``src[i] - dst[j]`` free?
+    """Fill rows ``0..hi-lo-1`` of the boolean (hi - lo, k) array ``out``: is
+    ``src[lo + r] - dst[j]`` free?
 
     With ``tangent_at_target`` the line must also be tangent to the target's cone (only such
     segments can continue a shortest path around the target). With ``symmetric`` (src == dst)
@@ -259,6 +260,7 @@ def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, k
     use_known = known.source_target.shape[0] > 0
     joined = np.zeros(k, dtype=np.bool_)
     for i in range(lo, hi):
+        row = out[i - lo]
         px = src.xy[i, 0]
         py = src.xy[i, 1]
         pc = cone_of(src.cones, i)
@@ -279,9 +281,9 @@ def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, k
             if symmetric and not tangent_at(pc, -dx, -dy):
                 continue
             if a >= 0 and tangent_at_target and tangent_at(pc, -dx, -dy):
-                out[i, j] = joined[j]
+                row[j] = joined[j]
             else:
-                out[i, j] = segment_free(px, py, qx, qy, pc, qc, grid)
+                row[j] = segment_free(px, py, qx, qy, pc, qc, grid)
         if a >= 0:
             for m in range(known.start[a], known.start[a + 1]):
                 joined[known.index[m]] = False
@@ -293,6 +295,25 @@ def segments_free_kernel(p, q, grid, out):
     for i in range(out.shape[0]):
         out[i] = segment_free(p.xy[i, 0], p.xy[i, 1], q.xy[i, 0], q.xy[i, 1],
                               cone_of(p.cones, i), cone_of(q.cones, i), grid)
+
+
+def _chunked_pairs(n: int, fill, k: int, *, what: str, cancelled: Cancelled | None,
+                   progress: Progress | None, threads: int) -> tuple[np.ndarray, np.ndarray]:
+    """The True entries ``(rows, cols)`` of an (n, k) boolean matrix, row-major, computed a
+    chunk of rows at a time by ``fill(lo, hi, out)`` into a (hi - lo, k) buffer."""
+    found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def work(lo: int, hi: int) -> None:
+        out = np.zeros((hi - lo, k), dtype=np.bool_)
+        fill(lo, hi, out)
+        r, c = np.nonzero(out)
+        found[lo] = (r.astype(np.int64) + lo, c.astype(np.int64))
+
+    run_chunked(n, work, what=what, cancelled=cancelled, progress=progress, threads=threads)
+    if not found:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    parts = [found[lo] for lo in sorted(found)]
+    return np.concatenate([r for r, _ in parts]), np.concatenate([c for _, c in parts])
 
 
 def _points(points) -> np.ndarray:
@@ -408,12 +429,15 @@ class VisibilityIndex:
 
     def visible(self, points, cones, target_ids, *, tangent_at_target: bool,
                 known: KnownPairs | None = None, cancelled: Cancelled | None = None,
-                progress: Progress | None = None) -> np.ndarray:
-        """(n, k) free-segment matrix from points to the map vertices ``target_ids``.
+                progress: Progress | None = None,
+                threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Which map vertices ``target_ids`` each point sees, as CSR lists ``(ptr, idx)``:
+        point i sees ``target_ids[idx[ptr[i]:ptr[i + 1]]]`` (ascending).
 
         ``known`` gives pairs already decided (see :class:`KnownPairs`; with
         ``tangent_at_target`` only). ``cancelled`` is polled between row chunks (raises
-        :class:`~tsp_mds_planner.errors.PrecomputeCancelled`).
+        :class:`~tsp_mds_planner.errors.PrecomputeCancelled`); ``threads`` run chunks at the
+        same time. No (n, k) array is held: each chunk's rows are turned into lists at once.
         """
         pts = _points(points)
         cones = _cones(cones, len(pts))
@@ -425,30 +449,30 @@ class VisibilityIndex:
         known = NO_KNOWN_PAIRS if known is None else known
         if len(known.source_target):
             _check_known(known, len(pts), len(target_ids))
-        out = np.zeros((len(pts), len(target_ids)), dtype=np.bool_)
-        run_chunked(len(pts), lambda lo, hi: visibility_rows(
+        rows, cols = _chunked_pairs(len(pts), lambda lo, hi, out: visibility_rows(
             src, dst, tangent_at_target, False, self.grid, lo, hi, out, known),
-            what='visibility', cancelled=cancelled, progress=progress)
-        return out
+            len(target_ids), what='visibility', cancelled=cancelled, progress=progress,
+            threads=threads)
+        ptr = np.zeros(len(pts) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=len(pts)), out=ptr[1:])
+        return ptr, cols
 
     def bitangent_edges(self, vertex_ids, *, cancelled: Cancelled | None = None,
-                        progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
+                        progress: Progress | None = None,
+                        threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Pairs ``(a, b)``, ``a < b`` (positions in ``vertex_ids``), of vertices joined by a
-        free segment that is tangent at both ends."""
+        free segment that is tangent at both ends, sorted by ``a`` then ``b``."""
         vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
         pts = ConePoints(np.ascontiguousarray(self.vertices[vertex_ids]),
                          np.ascontiguousarray(self.vertex_cones[vertex_ids]))
         k = len(vertex_ids)
-        out = np.zeros((k, k), dtype=np.bool_)
         # Row i tests k - i - 1 pairs: weight the progress by pairs, not rows.
         done = np.concatenate([[0.0], np.cumsum(np.arange(k - 1, -1, -1, dtype=np.float64))])
         report = None if progress is None else (
             lambda f: progress(done[round(f * k)] / max(done[-1], 1.0)))
-        run_chunked(k, lambda lo, hi: visibility_rows(
-            pts, pts, True, True, self.grid, lo, hi, out, NO_KNOWN_PAIRS),
-            what='visibility graph', cancelled=cancelled, progress=report)
-        a, b = np.nonzero(out)
-        return a.astype(np.int64), b.astype(np.int64)
+        return _chunked_pairs(k, lambda lo, hi, out: visibility_rows(
+            pts, pts, True, True, self.grid, lo, hi, out, NO_KNOWN_PAIRS), k,
+            what='visibility graph', cancelled=cancelled, progress=report, threads=threads)
 
     def segments_free(self, p, q, p_cones, q_cones) -> np.ndarray:
         """(n,) is each segment p[i] - q[i] free?"""

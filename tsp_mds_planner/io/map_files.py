@@ -60,6 +60,7 @@ import numpy as np
 import yaml
 
 from ..errors import InvalidGoalsError, InvalidMapError
+from ..geometry.limits import MAX_ABS_COORDINATE
 from ..geometry.rings import open_ring
 from .map_server import grid_from_yaml_data, is_map_server_yaml, OccupancyGridMap
 from .occupancy_grid import (DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE, grid_to_polygons,
@@ -86,9 +87,6 @@ INDEXED_FORMAT_SCALE = 0.01
 
 #: Largest map or goals text file read (bytes); the largest published CTU maps are below 2 MB.
 MAX_TEXT_BYTES = 64 * 2**20
-#: Largest coordinate magnitude accepted (m). Far beyond any map, and small enough that squares
-#: and cross products of differences stay finite and exact enough in double precision.
-MAX_ABS_COORDINATE = 1e9
 #: Longest integer literal read (characters): no map needs more, and Python refuses to convert
 #: integers of over 4300 digits.
 _MAX_INT_CHARS = 40

@@ -35,6 +35,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
 from ..errors import InvalidMapError, PrecomputeCancelled
+from ..geometry.limits import check_extent
 from ..geometry.rings import polygon_parts
 from ..params import GridParams
 
@@ -439,8 +440,12 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
         raise InvalidMapError(f'simplify_tolerance must be >= 0, got {simplify_tolerance}')
     if len(origin) != 3 or not all(math.isfinite(float(v)) for v in origin):
         raise InvalidMapError(f'occupancy grid: origin must be finite (x, y, yaw), got {origin}')
-    poll = _poller(cancelled)
     height, width = cells.shape
+    # The limits every map source gets (magnitude, extent), applied to the grid's corners.
+    corners = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float64)
+    check_extent(_to_world(corners, resolution, origin),
+                 f'occupancy grid {width}x{height} at {resolution:g} m')
+    poll = _poller(cancelled)
     # An outside frame of obstacle cells: every ring then lies inside the padded array.
     free = np.zeros((height + 2, width + 2), dtype=np.uint8)
     free[1:-1, 1:-1] = (cells >= 0) & (cells <= free_threshold)

@@ -10,9 +10,17 @@ from ``p`` arriving at ``v`` tangentially, and the distance between two points i
 segment if free, else ``min_v D_pt[p, v] + |v - q|`` over the tangent-visible vertices ``v`` of
 ``q``.
 
+The all-pairs table of the reflex vertices is the only array that grows with the square of
+the map (:class:`ReflexTable`): 6 bytes a pair, a float32 distance and an int16 correction that
+restores it to 2^-39 relative, so every distance derived from it is exact to far below the
+1e-9 the oracle tests ask. Predecessors are not stored: the shortest path from ``s`` reaches
+``t`` from the graph neighbour ``u`` of ``t`` that minimizes ``D[s, u] + |u t|`` (Bellman's
+equation), found when a path is drawn.
+
 Every long loop is a numba kernel compiled without the GIL and called in row chunks, so the
 stages can be cancelled (``cancelled`` callbacks raise
-:class:`~tsp_mds_planner.errors.PrecomputeCancelled`) and report progress.
+:class:`~tsp_mds_planner.errors.PrecomputeCancelled`), report progress and run on several
+threads (:func:`~tsp_mds_planner.chunked.worker_threads`).
 """
 
 from __future__ import annotations
@@ -25,26 +33,27 @@ from typing import Mapping, NamedTuple, NoReturn
 import numba as nb
 import numpy as np
 
-from ..chunked import Cancelled, check_cancelled, Progress, run_chunked
+from ..chunked import Cancelled, check_cancelled, Progress, run_chunked, worker_threads
 from ..errors import InvalidArraysError
 from ..geometry.polygon_map import PolygonMap
-from ..geometry.visibility import cone_of, KnownPairs, segment_free, tangent_at, VisibilityIndex
+from ..geometry.visibility import (ConePoints, cone_of, KnownPairs, segment_free, tangent_at,
+                                   VisibilityIndex)
 
-#: Predecessor of a vertex without one (the source itself, or unreachable), as
-#: :func:`scipy.sparse.csgraph.shortest_path` writes it.
-NO_PREDECESSOR = -9999
 #: A path through a vertex lying exactly on the straight segment is as long as the segment up
 #: to rounding; within this relative margin the bent path is taken without a segment test.
 DIRECT_TIE = 1e-12
-#: Relative tolerance of the checks of loaded arrays (sums of the same float64 lengths taken in
-#: another order differ by far less).
-ARRAY_RTOL = 1e-9
+#: Unit of the reflex table's int16 correction, relative to the float32 distance: a float32
+#: is within 2^-24 of the distance, so the correction spans at most 2^14 units and restores
+#: the distance to half a unit, 2^-39 relative (float32 alone: 6e-8).
+TABLE_UNIT = 2.0**-38
+#: Relative tolerance of the checks of loaded tables (Bellman's equation, symmetry): four times
+#: what two stored distances and a float64 sum can differ by.
+TABLE_RTOL = 2.0**-36
+#: Relative tolerance of the check that a loaded graph's edge lengths are the vertex distances.
+LENGTH_RTOL = 1e-12
 #: Share of :meth:`GeodesicMetric.build`'s progress given to the visibility graph (it takes
 #: roughly this share of the time on dense maps); shortest paths get the rest.
 VISIBILITY_PROGRESS_SHARE = 0.2
-#: Rows of the distance matrix checked at once by :meth:`GeodesicMetric.from_arrays` (bounds
-#: its temporaries to a few MB).
-_CHECK_ROWS = 256
 #: Children per node of Dijkstra's heap: a 4-ary heap is half as deep as a binary one and a
 #: node's children share a cache line of keys (with int32 neighbour indices 1.3x faster than a
 #: binary heap on dense grids).
@@ -61,6 +70,17 @@ class ReflexGraph(NamedTuple):
     start: np.ndarray
     index: np.ndarray
     length: np.ndarray
+
+
+class ReflexTable(NamedTuple):
+    """All-pairs shortest distances of the reflex vertices, 6 bytes a pair.
+
+    ``D[u, t] = approx[u, t] * (1 + correction[u, t] * TABLE_UNIT)`` (see
+    :func:`table_distance`); ``inf`` between vertices not joined in the graph.
+    """
+
+    approx: np.ndarray      # (R, R) float32
+    correction: np.ndarray  # (R, R) int16
 
 
 class PointArrays(NamedTuple):
@@ -92,7 +112,9 @@ class PointSet:
         CSR lists of the reflex vertices (indices into ``GeodesicMetric.reflex``) each point
         sees along a line tangent at the vertex, and the segment lengths.
     dist_to_reflex:
-        (n, R) geodesic distance from each point to each reflex vertex, arriving tangentially.
+        (n, R) geodesic distance from each point to each reflex vertex, arriving tangentially;
+        (0, R) for a *lean* set (``point_set(..., table=False)``), whose distances are
+        computed from the visibility lists alone.
     """
 
     points: np.ndarray
@@ -109,8 +131,34 @@ class PointSet:
         return PointArrays(self.points, self.cones, self.on_reflex, self.vis_ptr, self.vis_idx,
                            self.vis_len, self.dist_to_reflex)
 
+    @property
+    def lean(self) -> bool:
+        """True if the set holds no table of distances to the reflex vertices."""
+        return len(self.dist_to_reflex) == 0 and len(self.points) > 0
+
 
 # ---------------------------------------------------------------------------------- kernels
+@nb.njit(cache=True, nogil=True, inline='always')
+def table_distance(table, u, t):
+    """Distance from reflex vertex ``u`` to ``t`` in a :class:`ReflexTable` (``inf`` times 1
+    stays ``inf``, 0 stays 0)."""
+    return np.float64(table.approx[u, t]) * (1.0 + table.correction[u, t] * TABLE_UNIT)
+
+
+@nb.njit(cache=True, nogil=True)
+def _encode_row(key, approx, correction):
+    """Store the float64 distances ``key`` as a table row (float32 plus int16 correction)."""
+    for t in range(key.shape[0]):
+        d = key[t]
+        a = np.float32(d)
+        approx[t] = a
+        af = np.float64(a)
+        if 0.0 < af < np.inf:
+            correction[t] = np.int16(round((d - af) / (af * TABLE_UNIT)))
+        else:
+            correction[t] = 0
+
+
 @nb.njit(cache=True, nogil=True, inline='always')
 def _heap_up(heap, hkey, pos, i, node, k):
     """Place ``node`` with key ``k`` at heap slot i or above (min-heap of arity
@@ -155,22 +203,21 @@ def _heap_down(heap, hkey, pos, size, node, k):
 
 
 @nb.njit(cache=True, nogil=True)
-def dijkstra_rows(graph, lo, hi, dist, pred):
-    """Single-source shortest paths from every source ``lo..hi-1``, into rows of dist / pred.
+def dijkstra_rows(graph, lo, hi, table):
+    """Single-source shortest distances from every source ``lo..hi-1`` into rows of the
+    :class:`ReflexTable` ``table``.
 
     Dijkstra with an indexed :data:`HEAP_ARITY`-ary heap (decrease-key, so the heap never
-    holds more than the R nodes). Unreached nodes keep ``inf`` and :data:`NO_PREDECESSOR`.
+    holds more than the R nodes), in float64; unreached nodes get ``inf``.
     """
-    r = dist.shape[1]
+    r = table.approx.shape[1]
     heap = np.empty(r, dtype=np.int32)
     hkey = np.empty(r, dtype=np.float64)
+    key = np.empty(r, dtype=np.float64)
     # pos[v]: slot of v in the heap; -1 not yet reached, -2 settled.
     pos = np.empty(r, dtype=np.int32)
     for s in range(lo, hi):
-        key = dist[s]
-        prow = pred[s]
         key[:] = np.inf
-        prow[:] = NO_PREDECESSOR
         pos[:] = -1
         key[s] = 0.0
         heap[0] = s
@@ -190,25 +237,29 @@ def dijkstra_rows(graph, lo, hi, dist, pred):
                 if nd < key[v]:
                     # Settled nodes never improve (non-negative lengths).
                     key[v] = nd
-                    prow[v] = u
                     slot = pos[v]
                     if slot == -1:
                         slot = size
                         size += 1
                     _heap_up(heap, hkey, pos, slot, v, nd)
+        _encode_row(key, table.approx[s], table.correction[s])
 
 
 @nb.njit(cache=True, nogil=True)
-def _min_plus_rows(pa, reflex_dist, lo, hi, table):
-    """``table[p - lo, t]`` = min over visible u of len(p, u) + D[u, t], for p in lo..hi-1."""
-    for p in range(lo, hi):
-        row = table[p - lo]
+def _min_plus_rows(pa, table, points, out):
+    """``out[k, t]`` = min over the u that point ``points[k]`` sees of len(p, u) + D[u, t]."""
+    for m in range(points.shape[0]):
+        p = points[m]
+        row = out[m]
         row[:] = np.inf
         for k in range(pa.vis_ptr[p], pa.vis_ptr[p + 1]):
             base = pa.vis_len[k]
-            via = reflex_dist[pa.vis_idx[k]]
+            u = pa.vis_idx[k]
+            approx = table.approx[u]
+            correction = table.correction[u]
             for t in range(row.shape[0]):
-                row[t] = min(row[t], base + via[t])
+                row[t] = min(row[t], base + np.float64(approx[t])
+                             * (1.0 + correction[t] * TABLE_UNIT))
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
@@ -221,6 +272,22 @@ def _bent_distance(row, j, b):
         d = row[b.vis_idx[k]] + b.vis_len[k]
         if d < best:
             best = d
+    return best
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _lean_bent_distance(i, j, a, b, table):
+    """:func:`_bent_distance` of point i of ``a`` without its table row: the minimum over the
+    reflex vertices u seen by i and v seen by j of ``(|i u| + D[u, v]) + |v j|`` (the same
+    sums, added in the same order, as the row's)."""
+    best = np.inf
+    for k in range(a.vis_ptr[i], a.vis_ptr[i + 1]):
+        base = a.vis_len[k]
+        u = a.vis_idx[k]
+        for m in range(b.vis_ptr[j], b.vis_ptr[j + 1]):
+            d = (base + table_distance(table, u, b.vis_idx[m])) + b.vis_len[m]
+            if d < best:
+                best = d
     return best
 
 
@@ -238,16 +305,9 @@ def _decided_blocked(i, j, a, b, dx, dy, ci, cj):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def pair_distance(i, j, a, b, grid):
-    """Geodesic distance from point i of set ``a`` to point j of set ``b``.
-
-    ``a``, ``b`` are :class:`PointArrays`; ``grid`` the map's :class:`EdgeGrid`. The result
-    is the direct length when the straight segment is free and shorter, else the bent
-    distance through the reflex vertices j sees (inf if there is none). Inlined into its
-    callers: as a call, passing the two point sets and the grid (a dozen arrays) cost more
-    than the pair itself on the sparse metric's evaluations (about 10 % of its kicks).
-    """
-    best = _bent_distance(a.dist_to_reflex[i], j, b)
+def _direct_or_bent(best, i, j, a, b, grid):
+    """The distance from point i of ``a`` to point j of ``b`` given their bent distance
+    ``best``: the straight segment's length when it is free and shorter, else ``best``."""
     px, py = a.xy[i, 0], a.xy[i, 1]
     qx, qy = b.xy[j, 0], b.xy[j, 1]
     dx = qx - px
@@ -264,10 +324,31 @@ def pair_distance(i, j, a, b, grid):
     return best
 
 
+@nb.njit(cache=True, nogil=True, inline='always')
+def pair_distance(i, j, a, b, grid):
+    """Geodesic distance from point i of set ``a`` to point j of set ``b``.
+
+    ``a``, ``b`` are :class:`PointArrays`; ``grid`` the map's :class:`EdgeGrid`. The result
+    is the direct length when the straight segment is free and shorter, else the bent
+    distance through the reflex vertices j sees (inf if there is none). Inlined into its
+    callers: as a call, passing the two point sets and the grid (a dozen arrays) cost more
+    than the pair itself on the sparse metric's evaluations (about 10 % of its kicks).
+    """
+    return _direct_or_bent(_bent_distance(a.dist_to_reflex[i], j, b), i, j, a, b, grid)
+
+
 @nb.njit(cache=True, nogil=True)
 def _pairs(ii, jj, a, b, grid, out):
     for k in range(ii.shape[0]):
         out[k] = pair_distance(ii[k], jj[k], a, b, grid)
+
+
+@nb.njit(cache=True, nogil=True)
+def _lean_pairs(ii, jj, a, table, grid, lo, hi, out):
+    """Distances of the pairs ``lo..hi-1`` of a lean point set (no table rows)."""
+    for k in range(lo, hi):
+        i, j = ii[k], jj[k]
+        out[k] = _direct_or_bent(_lean_bent_distance(i, j, a, a, table), i, j, a, a, grid)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -301,7 +382,41 @@ def _matrix_rows(a, table, grid, lo, hi, out):
 
 
 @nb.njit(cache=True, nogil=True)
-def _leg_bends(pa, reflex_dist, ii, jj, dist, first, last):
+def _source_rows(a, sources, table, grid, targets, lo, hi, out):
+    """``out[s, c]`` = distance from point ``sources[s]`` to point ``targets[c]``, for the
+    columns c in lo..hi-1; ``table[s]`` holds source s's distances to the reflex vertices."""
+    for s in range(sources.shape[0]):
+        i = sources[s]
+        row = table[s]
+        for c in range(lo, hi):
+            j = targets[c]
+            if j == i:
+                out[s, c] = 0.0
+            else:
+                out[s, c] = _direct_or_bent(_bent_distance(row, j, a), i, j, a, a, grid)
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _predecessor(table, graph, s, v):
+    """The graph neighbour u of reflex vertex v before it on a shortest path from s: the one
+    minimizing ``D[s, u] + |u v|`` among those with ``D[s, u] < D[s, v]`` (so a walk back
+    always ends at s); -1 if there is none or the best sum is not ``D[s, v]``."""
+    dv = table_distance(table, s, v)
+    best = np.inf
+    arg = -1
+    for k in range(graph.start[v], graph.start[v + 1]):
+        u = graph.index[k]
+        du = table_distance(table, s, u)
+        if du < dv and du + graph.length[k] < best:
+            best = du + graph.length[k]
+            arg = u
+    if arg < 0 or not abs(best - dv) <= TABLE_RTOL * dv:
+        return -1
+    return arg
+
+
+@nb.njit(cache=True, nogil=True)
+def _leg_bends(pa, table, ii, jj, dist, first, last):
     """First and last reflex vertex of the shortest path of every leg ``ii[k] -> jj[k]`` of
     length ``dist[k]``, or -1 and -1 where it is the straight segment.
 
@@ -325,22 +440,22 @@ def _leg_bends(pa, reflex_dist, ii, jj, dist, first, last):
         last[k] = arg
         best = np.inf
         for t in range(pa.vis_ptr[i], pa.vis_ptr[i + 1]):
-            d = pa.vis_len[t] + reflex_dist[pa.vis_idx[t], arg]
+            d = pa.vis_len[t] + table_distance(table, pa.vis_idx[t], arg)
             if d < best:
                 best = d
                 first[k] = pa.vis_idx[t]
 
 
 @nb.njit(cache=True, nogil=True)
-def _legs_polyline(a, b, first, last, reflex_xy, reflex_pred, out):
+def _legs_polyline(a, b, first, last, reflex_xy, table, graph, out):
     """Write the legs ``a[k] -> b[k]`` one after another into ``out``, each without its start:
     the chain of reflex vertices from ``first[k]`` to ``last[k]`` (none if -1), then ``b[k]``;
     a point equal to the one before it in its leg is left out.
 
     Returns the number of points written (with ``out`` too short: counted only), or -1 for
-    broken predecessors, -2 for a cycle.
+    a chain that does not lead back to its first vertex (an inconsistent table or graph).
     """
-    r = reflex_pred.shape[0]
+    r = reflex_xy.shape[0]
     chain = np.empty(r, dtype=np.int64)
     w = 0
     for k in range(a.shape[0]):
@@ -349,13 +464,10 @@ def _legs_polyline(a, b, first, last, reflex_xy, reflex_pred, out):
             s = first[k]
             chain[0] = last[k]
             m = 1
-            # A shortest path visits each reflex vertex at most once: the bound keeps corrupt
-            # predecessors from looping forever.
+            # Distances from s fall strictly along the walk: at most r steps.
             while chain[m - 1] != s:
-                if m == r:
-                    return -2
-                p = reflex_pred[s, chain[m - 1]]
-                if p < 0 or p >= r:
+                p = _predecessor(table, graph, s, chain[m - 1])
+                if p < 0 or m == r:
                     return -1
                 chain[m] = p
                 m += 1
@@ -385,57 +497,44 @@ def _mirror_rows(out, lo, hi):
 
 
 @nb.njit(cache=True, nogil=True)
-def _check_trees(dist, pred, xy, lo, hi):
-    """First violation ``(source, target, code)`` of the shortest-path trees of rows lo..hi-1,
-    or ``(-1, -1, 0)``.
+def _check_table(table, graph, lo, hi):
+    """First violation ``(source, target, code)`` of the table rows lo..hi-1, or
+    ``(-1, -1, 0)``.
 
-    Codes: 1 predecessor out of range, 2 a predecessor exactly where the distance is infinite
-    or on the diagonal (and none elsewhere), 3 a cycle, 4 ``dist[s, t]`` is not
-    ``dist[s, pred] + |pred - t|``.
+    Codes: 1 a negative or NaN distance, 2 a non-zero distance from a vertex to itself, 3 a
+    distance that is not the smallest ``D[s, u] + |u t|`` over the graph neighbours u of t
+    (Bellman's equation, which only the true shortest distances satisfy), 4 ``D[s, t]`` and
+    ``D[t, s]`` differ.
     """
-    r = dist.shape[1]
-    state = np.zeros(r, dtype=np.int8)
-    chain = np.empty(r, dtype=np.int64)
+    r = table.approx.shape[1]
     for s in range(lo, hi):
         for t in range(r):
-            p = pred[s, t]
-            if p == NO_PREDECESSOR:
-                if t != s and np.isfinite(dist[s, t]):
+            d = table_distance(table, s, t)
+            if not d >= 0.0:
+                return s, t, 1
+            if t == s:
+                if d != 0.0:
                     return s, t, 2
                 continue
-            if p < 0 or p >= r:
-                return s, t, 1
-            if t == s or not np.isfinite(dist[s, t]):
-                return s, t, 2
-            step = math.hypot(xy[t, 0] - xy[p, 0], xy[t, 1] - xy[p, 1])
-            if not abs(dist[s, p] + step - dist[s, t]) <= ARRAY_RTOL * dist[s, t]:
+            best = np.inf
+            for k in range(graph.start[t], graph.start[t + 1]):
+                best = min(best, table_distance(table, s, graph.index[k]) + graph.length[k])
+            if best == np.inf or d == np.inf:
+                if best != d:
+                    return s, t, 3
+            elif not abs(best - d) <= TABLE_RTOL * d:
+                return s, t, 3
+            back = table_distance(table, t, s)
+            if d != back and not abs(d - back) <= TABLE_RTOL * d:
                 return s, t, 4
-        # 0 unknown, 1 on the chain being followed, 2 leads to s.
-        state[:] = 0
-        state[s] = 2
-        for t in range(r):
-            if state[t] != 0 or pred[s, t] == NO_PREDECESSOR:
-                continue
-            n = 0
-            u = t
-            while state[u] == 0 and pred[s, u] != NO_PREDECESSOR:
-                state[u] = 1
-                chain[n] = u
-                n += 1
-                u = pred[s, u]
-            if state[u] == 1:
-                return s, u, 3
-            for m in range(n):
-                state[chain[m]] = 2
     return -1, -1, 0
 
 
-#: Messages of :func:`_check_trees`' violation codes.
-_TREE_PROBLEMS = {1: 'a predecessor is out of range',
-                  2: 'predecessors must be given exactly for reachable vertices other than the '
-                     'source',
-                  3: 'the predecessors contain a cycle',
-                  4: 'a distance is not its predecessor\'s distance plus the last step'}
+#: Messages of :func:`_check_table`'s violation codes.
+_TABLE_PROBLEMS = {1: 'distances must be non-negative numbers',
+                   2: 'distances from a vertex to itself must be 0',
+                   3: 'a distance is not the shortest over the graph (Bellman\'s equation)',
+                   4: 'distances are not symmetric'}
 
 
 def _fail(problem: str) -> NoReturn:
@@ -448,41 +547,40 @@ class GeodesicMetric:
     """Exact geodesic metric of a :class:`PolygonMap`.
 
     Build it with :meth:`build` (or restore it with :meth:`from_arrays`); query with
-    :meth:`point_set`, :meth:`distance_matrix`, :meth:`distances` and :meth:`path`, or get a
-    whole matrix with the leaner :meth:`point_distance_matrix`.
+    :meth:`point_set`, :meth:`distance_matrix`, :meth:`distances`, :meth:`distances_from` and
+    :meth:`path`, or get a whole matrix with the leaner :meth:`point_distance_matrix`.
 
     Attributes
     ----------
     reflex:
         (R,) map vertex indices of the reflex vertices.
-    reflex_dist:
-        (R, R) float64 shortest distances between reflex vertices over paths tangent at
-        every vertex (the bitangent graph's; inf between components). These are the
-        geodesics wherever the queries use them: between interior bends of a path.
-    reflex_pred:
-        (R, R) int32: ``reflex_pred[s, t]`` is the vertex before ``t`` on the shortest path
-        from ``s`` (:data:`NO_PREDECESSOR` for ``t == s`` and unreachable ``t``).
-    num_graph_edges:
-        Edges of the bitangent visibility graph.
+    table:
+        The :class:`ReflexTable` of shortest distances between reflex vertices over paths
+        tangent at every vertex (the bitangent graph's; inf between components). These are
+        the geodesics wherever the queries use them: between interior bends of a path.
+    graph:
+        The bitangent visibility graph (positions in ``reflex``): shortest paths are drawn
+        from it and the table, and it spares point sets on reflex vertices most of their
+        segment tests.
     timings:
         Seconds of the ``visibility_graph`` and ``shortest_paths`` stages.
-    graph:
-        The bitangent visibility graph (positions in ``reflex``) when built here, None when
-        restored; it spares point sets on reflex vertices most of their segment tests.
     """
 
     map: PolygonMap
     index: VisibilityIndex
     reflex: np.ndarray
-    reflex_dist: np.ndarray
-    reflex_pred: np.ndarray
-    num_graph_edges: int
+    table: ReflexTable
+    graph: ReflexGraph
     timings: dict = field(default_factory=dict)
-    graph: ReflexGraph | None = None
+
+    @property
+    def num_graph_edges(self) -> int:
+        """Edges of the bitangent visibility graph."""
+        return len(self.graph.index) // 2
 
     @classmethod
     def build(cls, pmap: PolygonMap, *, cancelled: Cancelled | None = None,
-              progress: Progress | None = None) -> 'GeodesicMetric':
+              progress: Progress | None = None, threads: int | None = None) -> 'GeodesicMetric':
         """Visibility graph over reflex vertices plus all-pairs shortest paths.
 
         Parameters
@@ -495,7 +593,11 @@ class GeodesicMetric:
         progress:
             Called with the fraction of the build done (the visibility graph is the first
             :data:`VISIBILITY_PROGRESS_SHARE` of it).
+        threads:
+            Threads of both stages (default :func:`~tsp_mds_planner.chunked.worker_threads`).
         """
+        threads = worker_threads() if threads is None else threads
+
         def scaled(lo, hi):
             return None if progress is None else (lambda f: progress(lo + (hi - lo) * f))
 
@@ -503,21 +605,24 @@ class GeodesicMetric:
         index = VisibilityIndex.build(pmap)
         reflex = np.flatnonzero(pmap.is_reflex).astype(np.int64)
         a, b = index.bitangent_edges(reflex, cancelled=cancelled,
-                                     progress=scaled(0.0, VISIBILITY_PROGRESS_SHARE))
+                                     progress=scaled(0.0, VISIBILITY_PROGRESS_SHARE),
+                                     threads=threads)
         t1 = time.perf_counter()
         pts = pmap.vertices[reflex]
         graph = _csr_graph(len(reflex), a, b, np.linalg.norm(pts[a] - pts[b], axis=1))
         r = len(reflex)
-        dist = np.empty((r, r), dtype=np.float64)
-        pred = np.empty((r, r), dtype=np.int32)
-        run_chunked(r, lambda lo, hi: dijkstra_rows(graph, lo, hi, dist, pred),
+        table = ReflexTable(np.empty((r, r), dtype=np.float32), np.empty((r, r), dtype=np.int16))
+        run_chunked(r, lambda lo, hi: dijkstra_rows(graph, lo, hi, table),
                     what='shortest paths', cancelled=cancelled,
-                    progress=scaled(VISIBILITY_PROGRESS_SHARE, 1.0))
+                    progress=scaled(VISIBILITY_PROGRESS_SHARE, 1.0), threads=threads)
         t2 = time.perf_counter()
-        return cls(map=pmap, index=index, reflex=reflex, reflex_dist=dist, reflex_pred=pred,
-                   num_graph_edges=len(a),
-                   timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1},
-                   graph=graph)
+        return cls(map=pmap, index=index, reflex=reflex, table=table, graph=graph,
+                   timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1})
+
+    def reflex_distances(self) -> np.ndarray:
+        """The table as an (R, R) float64 matrix (8 bytes a pair: for tests and inspection)."""
+        approx, correction = self.table
+        return approx.astype(np.float64) * (1.0 + correction * TABLE_UNIT)
 
     # ------------------------------------------------------------------- save and load
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -526,110 +631,108 @@ class GeodesicMetric:
         :meth:`from_arrays` restores the metric from them and the same map.
         """
         return {'reflex': np.asarray(self.reflex, dtype=np.int64),
-                'reflex_dist': np.asarray(self.reflex_dist, dtype=np.float64),
-                'reflex_pred': np.asarray(self.reflex_pred, dtype=np.int32),
-                'num_graph_edges': np.array(self.num_graph_edges, dtype=np.int64)}
+                'table_approx': self.table.approx, 'table_correction': self.table.correction,
+                'graph_start': self.graph.start, 'graph_index': self.graph.index,
+                'graph_length': self.graph.length}
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray], pmap: PolygonMap, *,
                     cancelled: Cancelled | None = None) -> 'GeodesicMetric':
         """Restore a metric saved with :meth:`to_arrays` for the map ``pmap``.
 
-        Every invariant the queries rely on is checked: the reflex vertices are the map's,
-        shapes and dtypes, distances non-negative, symmetric, zero on the diagonal, finite
-        exactly between the vertices of one connected part of the bitangent graph (never
-        between free-space components), predecessors in range (or :data:`NO_PREDECESSOR`
-        exactly where there is none) forming a shortest-path tree (acyclic, lengths adding
-        up) from every source.
+        Every invariant the queries rely on is checked: the reflex vertices are the map's;
+        shapes and dtypes; the graph is symmetric, its edge lengths are the vertex distances
+        and every edge is a free segment tangent at both ends (so drawn paths are
+        collision-free) within one free-space component; the distances are non-negative,
+        zero on the diagonal, symmetric and satisfy Bellman's equation over the graph, which
+        only its true shortest distances do (so they are finite exactly within a connected
+        part of the graph, never between components, and the path walks end).
 
         Raises
         ------
         InvalidArraysError
             Naming the first violated invariant.
         """
-        missing = {'reflex', 'reflex_dist', 'reflex_pred', 'num_graph_edges'} - set(arrays)
+        names = ('reflex', 'table_approx', 'table_correction', 'graph_start', 'graph_index',
+                 'graph_length')
+        missing = sorted(set(names) - set(arrays))
         if missing:
-            _fail(f'missing {sorted(missing)}')
-        reflex = np.asarray(arrays['reflex'])
-        dist = np.asarray(arrays['reflex_dist'])
-        pred = np.asarray(arrays['reflex_pred'])
-        edges = np.asarray(arrays['num_graph_edges'])
+            _fail(f'missing {missing}')
+        reflex, approx, correction, start, index, length = (np.asarray(arrays[k])
+                                                              for k in names)
         expected = np.flatnonzero(pmap.is_reflex)
         if reflex.dtype.kind not in 'iu' or reflex.shape != expected.shape \
                 or not np.array_equal(reflex, expected):
             _fail('reflex vertices differ from the map\'s')
         r = len(expected)
-        if dist.dtype != np.float64 or dist.shape != (r, r):
-            _fail(f'reflex_dist must be float64 of shape {(r, r)}, got {dist.dtype} '
-                  f'{dist.shape}')
-        if pred.dtype.kind not in 'iu' or pred.shape != (r, r):
-            _fail(f'reflex_pred must be integer of shape {(r, r)}, got {pred.dtype} '
-                  f'{pred.shape}')
-        if edges.shape != () or edges.dtype.kind not in 'iu' or not 0 <= int(edges) <= r * r:
-            _fail('num_graph_edges must be an integer in [0, R^2]')
-        if r and (np.any(pred >= r) or np.any((pred < 0) & (pred != NO_PREDECESSOR))):
-            _fail(f'predecessors must be in [0, {r}) or {NO_PREDECESSOR}')
-        dist = np.ascontiguousarray(dist)
-        pred = np.ascontiguousarray(pred, dtype=np.int32)
-        comp = pmap.component_of_vertex[expected]
-        # Reflex vertices are joined by finite distances exactly when they are in the same
-        # connected part of the graph, which lies within one free-space component (a very
-        # flat reflex corner may see no other vertex along its few tangent directions and
-        # form a part of its own). Label every vertex by its part's first vertex.
-        label = np.empty(r, dtype=np.int64)
-        for lo in range(0, r, _CHECK_ROWS):
-            label[lo:lo + _CHECK_ROWS] = np.argmax(np.isfinite(dist[lo:lo + _CHECK_ROWS]), axis=1)
-        if r and np.any(comp[label] != comp):
-            _fail('a finite distance joins two free-space components')
-        for lo in range(0, r, _CHECK_ROWS):
-            check_cancelled(cancelled, 'loading the geodesic metric')
-            block = dist[lo:lo + _CHECK_ROWS]
-            if np.isnan(block).any() or (block < 0).any():
-                _fail('distances must be non-negative numbers')
-            same = label[lo:lo + _CHECK_ROWS, None] == label[None, :]
-            if not np.array_equal(np.isfinite(block), same):
-                _fail('finite distances must join exactly the vertices of one connected part '
-                      'of the graph')
-            mirror = dist[:, lo:lo + _CHECK_ROWS].T
-            if not np.allclose(block, mirror, rtol=ARRAY_RTOL, atol=0.0):
-                _fail('distances are not symmetric')
-        if r and np.any(np.diagonal(dist) != 0):
-            _fail('distances from a vertex to itself must be 0')
+        for name, arr, dtype in (('table_approx', approx, np.float32),
+                                 ('table_correction', correction, np.int16)):
+            if arr.dtype != dtype or arr.shape != (r, r):
+                _fail(f'{name} must be {np.dtype(dtype)} of shape {(r, r)}, got {arr.dtype} '
+                      f'{arr.shape}')
+        if start.dtype != np.int64 or start.shape != (r + 1,) or index.dtype != np.int32 \
+                or length.dtype != np.float64 or index.ndim != 1 or length.shape != index.shape:
+            _fail('graph arrays must be int64 starts (R + 1), int32 indices and float64 '
+                  'lengths of one length')
+        if start[0] != 0 or np.any(np.diff(start) < 0) or start[-1] != len(index):
+            _fail('graph starts must rise from 0 to the number of edges')
+        if len(index) and (index.min() < 0 or index.max() >= r):
+            _fail(f'graph indices must be in [0, {r})')
+        graph = ReflexGraph(start, index, length)
         xy = np.ascontiguousarray(pmap.vertices[expected])
+        _check_graph(graph, xy, pmap.component_of_vertex[expected])
+        vis = VisibilityIndex.build(pmap)
+        cones = np.ascontiguousarray(vis.vertex_cones[expected])
+        src = np.repeat(np.arange(r), np.diff(start))
+        bad = _first_bad_edge(ConePoints(xy, cones), src, index.astype(np.int64), vis.grid)
+        if bad >= 0:
+            _fail(f'graph edge {src[bad]} - {index[bad]} is not a free segment tangent at '
+                  f'both ends')
+        table = ReflexTable(np.ascontiguousarray(approx), np.ascontiguousarray(correction))
 
         def check(lo, hi):
-            s, t, code = _check_trees(dist, pred, xy, lo, hi)
+            s, t, code = _check_table(table, graph, lo, hi)
             if code:
-                _fail(f'{_TREE_PROBLEMS[code]} (source {s}, target {t})')
+                _fail(f'{_TABLE_PROBLEMS[code]} (source {s}, target {t})')
 
-        run_chunked(r, check, what='loading the geodesic metric', cancelled=cancelled)
-        return cls(map=pmap, index=VisibilityIndex.build(pmap), reflex=expected.astype(np.int64),
-                   reflex_dist=dist, reflex_pred=pred, num_graph_edges=int(edges), timings={})
+        run_chunked(r, check, what='loading the geodesic metric', cancelled=cancelled,
+                    threads=worker_threads())
+        return cls(map=pmap, index=vis, reflex=expected.astype(np.int64), table=table,
+                   graph=graph, timings={})
 
     # ------------------------------------------------------------------------- queries
-    def point_set(self, points: np.ndarray, *, cancelled: Cancelled | None = None,
-                  progress: Progress | None = None) -> PointSet:
+    def point_set(self, points: np.ndarray, *, table: bool = True,
+                  cancelled: Cancelled | None = None, progress: Progress | None = None,
+                  threads: int = 1) -> PointSet:
         """Prepare free points for distance queries (visibility to reflex vertices).
 
-        ``cancelled`` and ``progress`` as in :meth:`build`; the visibility rows are the first
-        half of the progress, the distances to the reflex vertices the second.
+        With ``table=False`` the set is *lean*: it holds no (n, R) table of distances to the
+        reflex vertices, so :meth:`distances` computes each pair from the two points'
+        visibility lists (cheap where both see few reflex vertices, as map vertices do) and
+        :meth:`distances_from` the rows of a few sources; matrices, tours and paths need the
+        table. ``cancelled`` and ``progress`` as in :meth:`build`; the visibility rows are
+        the first half of the progress, the distances to the reflex vertices the second.
         """
-        half = None if progress is None else (lambda f: progress(0.5 * f))
-        ps = self._prepare(points, np.empty((len(np.reshape(points, (-1, 2))),
-                                             len(self.reflex))), cancelled, half)
-        n, r = ps.dist_to_reflex.shape
+        n = len(np.reshape(points, (-1, 2)))
+        r = len(self.reflex)
+        half = None if progress is None or not table else (lambda f: progress(0.5 * f))
+        ps = self._prepare(points, np.empty((n if table else 0, r)), cancelled,
+                           half if table else progress, threads)
+        if not table:
+            return ps
         if n and r:
             pa = self._checked(ps)
             rest = None if progress is None else (lambda f: progress(0.5 + 0.5 * f))
-            run_chunked(n, lambda lo, hi: _min_plus_rows(pa, self.reflex_dist, lo, hi,
+            run_chunked(n, lambda lo, hi: _min_plus_rows(pa, self.table, np.arange(lo, hi),
                                                          ps.dist_to_reflex[lo:hi]),
                         what='distances to reflex vertices', cancelled=cancelled,
-                        progress=rest)
+                        progress=rest, threads=threads)
         elif n:
             ps.dist_to_reflex[:] = np.inf
         return ps
 
-    def _prepare(self, points, table: np.ndarray, cancelled, progress) -> PointSet:
+    def _prepare(self, points, table: np.ndarray, cancelled, progress,
+                 threads: int = 1) -> PointSet:
         """A point set with its visibility lists; ``table`` becomes its ``dist_to_reflex``
         (left unfilled)."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
@@ -644,15 +747,18 @@ class GeodesicMetric:
             nearest, gap = self.index.nearest_vertex(pts)
             on_reflex = np.where(gap == 0.0, slot[nearest], -1)
             known = None
-            if self.graph is not None and np.any(on_reflex >= 0):
+            if np.any(on_reflex >= 0):
                 known = KnownPairs(on_reflex, self.graph.start, self.graph.index)
-            vis = self.index.visible(pts, cones, self.reflex, tangent_at_target=True,
-                                     known=known, cancelled=cancelled, progress=progress)
+            ptr, cols = self.index.visible(pts, cones, self.reflex, tangent_at_target=True,
+                                           known=known, cancelled=cancelled,
+                                           progress=progress, threads=threads)
+            rows = np.repeat(np.arange(n), np.diff(ptr))
             # A point sitting on a reflex vertex reaches it at (nearly) distance 0.
             near = np.flatnonzero((gap <= self.index.tolerance) & (slot[nearest] >= 0))
-            vis[near, slot[nearest[near]]] = True
-            rows, cols = np.nonzero(vis)
-            del vis
+            if len(near):
+                pairs = np.unique(np.concatenate([rows * r + cols, near * r
+                                                  + slot[nearest[near]]]))
+                rows, cols = pairs // r, pairs % r
         else:
             rows = cols = np.zeros(0, dtype=np.int64)
         ptr = np.zeros(n + 1, dtype=np.int64)
@@ -673,7 +779,8 @@ class GeodesicMetric:
         return self._matrix(pa, lambda lo, hi: pa.dist_to_reflex[lo:hi], cancelled, progress)
 
     def point_distance_matrix(self, points: np.ndarray, *, cancelled: Cancelled | None = None,
-                              progress: Progress | None = None) -> np.ndarray:
+                              progress: Progress | None = None,
+                              threads: int = 1) -> np.ndarray:
         """(n, n) exact geodesic distances between ``points``, as
         ``distance_matrix(point_set(points))`` but without holding the (n, R) table of
         distances to the reflex vertices: it is computed a chunk of rows at a time. For the
@@ -682,24 +789,47 @@ class GeodesicMetric:
         ``cancelled`` and ``progress`` as in :meth:`build` (visibility is the first half).
         """
         half = None if progress is None else (lambda f: progress(0.5 * f))
-        r = len(self.reflex)
-        ps = self._prepare(points, np.empty((0, r)), cancelled, half)
-        pa = self._checked(ps, table=False)
-
-        def table(lo, hi):
-            rows = np.empty((hi - lo, r))
-            if r:
-                _min_plus_rows(pa, self.reflex_dist, lo, hi, rows)
-            else:
-                rows[:] = np.inf
-            return rows
-
+        ps = self.point_set(points, table=False, cancelled=cancelled, progress=half,
+                            threads=threads)
+        pa = self._checked(ps, lean=True)
         rest = None if progress is None else (lambda f: progress(0.5 + 0.5 * f))
-        return self._matrix(pa, table, cancelled, rest)
+        return self._matrix(pa, lambda lo, hi: self._table_rows(pa, np.arange(lo, hi)),
+                            cancelled, rest, threads)
 
-    def _checked(self, ps: PointSet, table: bool = True) -> PointArrays:
+    def _table_rows(self, pa: PointArrays, rows: np.ndarray) -> np.ndarray:
+        """(len(rows), R) distances from the points ``rows`` of ``pa`` to the reflex vertices."""
+        out = np.empty((len(rows), len(self.reflex)))
+        if len(self.reflex):
+            _min_plus_rows(pa, self.table, np.ascontiguousarray(rows, dtype=np.int64), out)
+        else:
+            out[:] = np.inf
+        return out
+
+    def distances_from(self, ps: PointSet, sources, targets=None, *,
+                       cancelled: Cancelled | None = None, threads: int = 1) -> np.ndarray:
+        """(k, m) exact geodesic distances from the points ``sources`` of ``ps`` to its points
+        ``targets`` (default: all). A lean set will do: only the sources' rows of distances to
+        the reflex vertices are computed, (k, R) at a time."""
+        n = len(ps.points)
+        sources = np.ascontiguousarray(sources, dtype=np.int64).ravel()
+        targets = (np.arange(n) if targets is None
+                   else np.ascontiguousarray(targets, dtype=np.int64).ravel())
+        for name, idx in (('source', sources), ('target', targets)):
+            if len(idx) and (idx.min() < 0 or idx.max() >= n):
+                raise IndexError(f'{name} indices must be in [0, {n})')
+        pa = self._checked(ps, lean=ps.lean)
+        rows = (pa.dist_to_reflex[sources] if not ps.lean
+                else self._table_rows(pa, sources))
+        out = np.empty((len(sources), len(targets)))
+        run_chunked(len(targets), lambda lo, hi: _source_rows(pa, sources, rows,
+                                                              self.index.grid, targets, lo,
+                                                              hi, out),
+                    what='distances from sources', cancelled=cancelled, threads=threads)
+        return out
+
+    def _checked(self, ps: PointSet, lean: bool = False) -> PointArrays:
         """The kernels' view of ``ps`` after checking that it fits this metric (the kernels
-        index without bounds checks)."""
+        index without bounds checks); ``lean``: a set without its table."""
         pa = ps.arrays
         n, r = len(pa.xy), len(self.reflex)
         ptr, idx = pa.vis_ptr, pa.vis_idx
@@ -708,12 +838,13 @@ class GeodesicMetric:
               and idx.shape == (ptr[-1],) and pa.vis_len.shape == idx.shape
               and (not len(idx) or (idx.min() >= 0 and idx.max() < r))
               and (not n or (pa.on_reflex.min() >= -1 and pa.on_reflex.max() < r))
-              and pa.dist_to_reflex.shape == ((n, r) if table else (0, r)))
+              and pa.dist_to_reflex.shape == ((0, r) if lean else (n, r)))
         if not ok:
             raise ValueError('the point set does not belong to this metric')
         return pa
 
-    def _matrix(self, pa: PointArrays, table, cancelled, progress) -> np.ndarray:
+    def _matrix(self, pa: PointArrays, table, cancelled, progress,
+                threads: int = 1) -> np.ndarray:
         """The distance matrix of ``pa``; ``table(lo, hi)`` gives rows lo..hi-1 of the
         distances to the reflex vertices."""
         n = len(pa.xy)
@@ -724,13 +855,17 @@ class GeodesicMetric:
             lambda f: progress(done[round(f * n)] / max(done[-1], 1.0)))
         run_chunked(n, lambda lo, hi: _matrix_rows(pa, table(lo, hi), self.index.grid, lo, hi,
                                                    out),
-                    what='distance matrix', cancelled=cancelled, progress=report)
+                    what='distance matrix', cancelled=cancelled, progress=report,
+                    threads=threads)
         run_chunked(n, lambda lo, hi: _mirror_rows(out, lo, hi), what='distance matrix',
                     cancelled=cancelled, first_chunk=MIRROR_TILE)
         return out
 
-    def distances(self, ps: PointSet, i, j) -> np.ndarray:
-        """Exact geodesic distances of the point pairs ``(i[k], j[k])`` of ``ps``."""
+    def distances(self, ps: PointSet, i, j, *, cancelled: Cancelled | None = None,
+                  threads: int = 1) -> np.ndarray:
+        """Exact geodesic distances of the point pairs ``(i[k], j[k])`` of ``ps`` (a lean set
+        computes each pair from both points' visibility lists, in chunks that poll
+        ``cancelled``)."""
         i = np.ascontiguousarray(i, dtype=np.int64).ravel()
         j = np.ascontiguousarray(j, dtype=np.int64).ravel()
         n = len(ps.points)
@@ -739,6 +874,13 @@ class GeodesicMetric:
         if len(i) and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
             raise IndexError(f'point indices must be in [0, {n})')
         out = np.empty(len(i), dtype=np.float64)
+        if ps.lean:
+            pa = self._checked(ps, lean=True)
+            run_chunked(len(i), lambda lo, hi: _lean_pairs(i, j, pa, self.table,
+                                                           self.index.grid, lo, hi, out),
+                        what='distances', cancelled=cancelled, first_chunk=256,
+                        threads=threads)
+            return out
         pa = self._checked(ps)
         _pairs(i, j, pa, pa, self.index.grid, out)
         return out
@@ -767,7 +909,7 @@ class GeodesicMetric:
                              f'{order[bad[0]]}')
         first = np.empty(len(order), dtype=np.int64)
         last = np.empty(len(order), dtype=np.int64)
-        _leg_bends(ps.arrays, self.reflex_dist, order, nxt, legs, first, last)
+        _leg_bends(self._checked(ps), self.table, order, nxt, legs, first, last)
         pts = ps.points
         return legs, self._polyline(pts[order[:1]], pts[order], pts[nxt], first, last)
 
@@ -776,14 +918,13 @@ class GeodesicMetric:
         """``start`` followed by the legs ``a[k] -> b[k]`` bent from reflex vertex
         ``first[k]`` to ``last[k]`` (straight where -1); see :func:`_legs_polyline`."""
         args = (np.ascontiguousarray(a), np.ascontiguousarray(b), first, last,
-                np.ascontiguousarray(self.map.vertices[self.reflex]), self.reflex_pred)
+                np.ascontiguousarray(self.map.vertices[self.reflex]), self.table, self.graph)
         count = _legs_polyline(*args, np.empty((0, 2)))
         out = np.empty((max(count, 0), 2))
         if count >= 0:
             count = _legs_polyline(*args, out)
         if count < 0:
-            what = 'broken' if count == -1 else 'cyclic'
-            raise InvalidArraysError(f'{what} shortest path between reflex vertices')
+            raise InvalidArraysError('broken shortest path between reflex vertices')
         return np.vstack([start, out])
 
     def closed_tour(self, points: np.ndarray, order, *,
@@ -820,7 +961,7 @@ class GeodesicMetric:
             if not np.all(np.isfinite(legs[bent])):
                 raise ValueError('the tour has a leg between unreachable points')
             f, la = np.empty(len(bent), dtype=np.int64), np.empty(len(bent), dtype=np.int64)
-            _leg_bends(sub.arrays, self.reflex_dist, ii, jj, legs[bent], f, la)
+            _leg_bends(sub.arrays, self.table, ii, jj, legs[bent], f, la)
             first_bend[bent], last_bend[bent] = f, la
         return legs, self._polyline(pts[first], pts[order], pts[nxt], first_bend, last_bend)
 
@@ -833,6 +974,44 @@ class GeodesicMetric:
         """The arrays of ``ps`` for the distance kernels (:func:`pair_distance`), checked to
         belong to this metric (the kernels index without bounds checks)."""
         return self._checked(ps)
+
+
+@nb.njit(cache=True, nogil=True)
+def _first_bad_edge(pts, src, dst, grid):
+    """Index of the first edge ``src[k] - dst[k]`` that is not a free segment tangent at both
+    ends, or -1."""
+    for k in range(src.shape[0]):
+        i, j = src[k], dst[k]
+        dx = pts.xy[j, 0] - pts.xy[i, 0]
+        dy = pts.xy[j, 1] - pts.xy[i, 1]
+        ci = cone_of(pts.cones, i)
+        cj = cone_of(pts.cones, j)
+        if (dx == 0.0 and dy == 0.0) or not tangent_at(cj, dx, dy) \
+                or not tangent_at(ci, -dx, -dy) \
+                or not segment_free(pts.xy[i, 0], pts.xy[i, 1], pts.xy[j, 0], pts.xy[j, 1],
+                                    ci, cj, grid):
+            return k
+    return -1
+
+
+def _check_graph(graph: ReflexGraph, xy: np.ndarray, component: np.ndarray) -> None:
+    """Refuse a graph that is not symmetric, whose lengths are not the vertex distances or
+    whose edges join two free-space components."""
+    src = np.repeat(np.arange(len(graph.start) - 1), np.diff(graph.start))
+    dst = graph.index.astype(np.int64)
+    if np.any(src == dst):
+        _fail('the graph has a loop')
+    if not np.allclose(graph.length, np.linalg.norm(xy[src] - xy[dst], axis=1),
+                       rtol=LENGTH_RTOL, atol=0.0):
+        _fail('graph edge lengths are not the distances of their vertices')
+    if np.any(component[src] != component[dst]):
+        _fail('a graph edge joins two free-space components')
+    forward = np.lexsort((dst, src))
+    backward = np.lexsort((src, dst))
+    if not (np.array_equal(src[forward], dst[backward])
+            and np.array_equal(dst[forward], src[backward])
+            and np.array_equal(graph.length[forward], graph.length[backward])):
+        _fail('the graph is not symmetric')
 
 
 def _csr_graph(r: int, a: np.ndarray, b: np.ndarray, length: np.ndarray) -> ReflexGraph:

@@ -253,6 +253,69 @@ def corridors(lanes: int = 6, length: float = 40.0, lane_width: float = 3.0, wal
                  f'{branches} side stubs per lane (seed {seed})')
 
 
+# ------------------------------------------------------------------------- occupancy grids
+#: Values of the cells :func:`soak_grid` draws: free, occupied, unknown (OccupancyGrid's).
+_FREE, _OCCUPIED, _UNKNOWN = 0, 100, -1
+
+
+def _line_cells(r0: int, c0: int, r1: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cells of the straight line from (r0, c0) to (r1, c1), one per step of the longer axis."""
+    steps = max(abs(r1 - r0), abs(c1 - c0), 1)
+    t = np.linspace(0.0, 1.0, steps + 1)
+    return (np.round(r0 + t * (r1 - r0)).astype(int), np.round(c0 + t * (c1 - c0)).astype(int))
+
+
+def soak_grid(seed: int, size: int = 80) -> np.ndarray:
+    """A random ``size`` x ``size`` occupancy grid with what SLAM maps hold (seeded).
+
+    A free room in unknown space with: walls one cell thick with doors of 1-6 cells, some of
+    them diagonal (staircases whose cells touch at corners); rays of free cells leaking from
+    the room into the unknown space through gaps in its outer wall, as laser scans through
+    windows do; checkerboard patches (free cells touching only at corners); speckle (single
+    occupied and unknown cells) and small blobs. Values are OccupancyGrid's: 0 free, 100
+    occupied, -1 unknown; row 0 at the origin.
+    """
+    rng = np.random.default_rng(seed)
+    grid = np.full((size, size), _UNKNOWN, dtype=np.int8)
+    lo, hi = size // 6, size - size // 6
+    grid[lo:hi, lo:hi] = _FREE
+    grid[lo - 1, lo - 1:hi + 1] = grid[hi, lo - 1:hi + 1] = _OCCUPIED
+    grid[lo - 1:hi + 1, lo - 1] = grid[lo - 1:hi + 1, hi] = _OCCUPIED
+    centre = (size // 2, size // 2)
+    for _ in range(int(rng.integers(2, 7))):  # rays through the outer wall
+        angle = rng.uniform(0, 2 * math.pi)
+        reach = rng.uniform(0.5, 0.7) * size
+        rr, cc = _line_cells(*centre, int(centre[0] + reach * math.sin(angle)),
+                             int(centre[1] + reach * math.cos(angle)))
+        ok = (rr >= 0) & (rr < size) & (cc >= 0) & (cc < size)
+        grid[rr[ok], cc[ok]] = _FREE
+    for _ in range(int(rng.integers(1, 6))):  # inner walls with a door
+        diagonal = rng.random() < 0.3
+        r0, c0, r1, c1 = rng.integers(lo, hi, 4)
+        if not diagonal:
+            if rng.random() < 0.5:
+                r1 = r0
+            else:
+                c1 = c0
+        rr, cc = _line_cells(r0, c0, r1, c1)
+        door = int(rng.integers(0, len(rr)))
+        keep = np.abs(np.arange(len(rr)) - door) >= int(rng.integers(1, 7)) // 2 + 1
+        grid[rr[keep], cc[keep]] = _OCCUPIED
+    for _ in range(int(rng.integers(0, 3))):  # checkerboard patches
+        r, c = rng.integers(lo, hi - 6, 2)
+        k = int(rng.integers(2, 6))
+        patch = np.indices((k, k)).sum(axis=0) % 2 == 1
+        grid[r:r + k, c:c + k][patch] = _OCCUPIED
+    for _ in range(int(rng.integers(0, 4))):  # blobs
+        r, c = rng.integers(lo, hi - 4, 2)
+        h, w = rng.integers(1, 5, 2)
+        grid[r:r + h, c:c + w] = _OCCUPIED if rng.random() < 0.7 else _UNKNOWN
+    inner = grid[lo:hi, lo:hi]
+    speckle = rng.random(inner.shape) < rng.uniform(0.0, 0.03)
+    inner[speckle] = np.where(rng.random(int(speckle.sum())) < 0.8, _OCCUPIED, _UNKNOWN)
+    return grid
+
+
 # ------------------------------------------------------------------------------- goals
 def sample_goals(free_space: shapely.Geometry, n: int, seed: int,
                  clearance: float = 0.0) -> np.ndarray:
