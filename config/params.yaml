@@ -14,7 +14,7 @@
     # --- embedding (multidimensional scaling of geodesic distances) ------------------------
     embedding_dim: 10          # dimension m of the embedding, 2..32 (map-dependent)
     mds_method: sparse         # sparse (pivots + local pairs, no V x V) | sgd | smacof (map-dep.)
-    mds_pivots: 256            # pivots per component of the sparse embedding (map-dependent)
+    mds_pivots: 128            # pivots per component of the sparse embedding (map-dependent)
     mds_max_iter: 300          # maximum SGD epochs / SMACOF iterations (map-dependent)
     mds_tolerance: 1.0e-05     # stop at this relative stress decrease, in (0, 1) (map-dependent)
     mds_weight_exponent: 0.0   # weights d^-e: 0 plain stress, 1 Sammon-like, 0..4 (map-dependent)

@@ -194,7 +194,9 @@ def test_matrix_equals_pairwise_distances_lean_and_restored(holes_metric):
     np.testing.assert_array_equal(holes_metric.point_distance_matrix(pts), dist)
     lean = holes_metric.point_set(pts, table=False)
     assert lean.lean and not ps.lean
-    np.testing.assert_array_equal(holes_metric.distances(lean, i, j), dist[i, j])
+    # Lean pairs take a free segment as such, where the table picks a bent tie as long as the
+    # segment (DIRECT_TIE) to the precision of the table: they agree to 2^-37.
+    np.testing.assert_allclose(holes_metric.distances(lean, i, j), dist[i, j], rtol=2.0**-37)
     sources = np.array([0, 5, len(pts) - 1])
     np.testing.assert_array_equal(holes_metric.distances_from(lean, sources), dist[sources])
     np.testing.assert_array_equal(holes_metric.distances_from(ps, sources, threads=2),

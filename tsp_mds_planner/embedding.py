@@ -18,6 +18,7 @@ weights ``w_ij = d_ij ** -weight_exponent`` (0: plain stress):
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 import math
 from typing import Any, Callable, Mapping, NamedTuple
@@ -27,6 +28,7 @@ import numpy as np
 from scipy.linalg import eigh
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh, LinearOperator
 
+from .chunked import worker_threads
 from .errors import InvalidArraysError, PrecomputeCancelled
 from .params import MDS_METHODS
 
@@ -259,7 +261,7 @@ _SGD_MAX_DECAY = 0.6
 #: Annealing epochs: at least 15, and small inputs (where an epoch costs little and more epochs
 #: still lower the stress) get more, up to 200, while epochs times pairs stays within the budget.
 _SGD_ANNEAL_EPOCHS = (15, 200)
-_SGD_ANNEAL_BUDGET = 5_000_000
+SGD_ANNEAL_BUDGET = 5_000_000
 #: Final step size relative to a point's total weight (Zheng's epsilon).
 _SGD_EPS = 0.1
 
@@ -362,43 +364,69 @@ def _sgd_pass(x, terms, start, stop, eta):
     return seen
 
 
-def _sgd_epochs(p: int, shuffle: Callable[[int, int, np.ndarray], None],
-                sgd_pass: Callable[[int, int, float], float], *, w_min: float,
-                load_max: float, max_iter: int, tolerance: float, seed: int,
-                cancelled: Callable[[], bool] | None, what: str, terms: int | None = None,
-                chunk: int = _CHUNK) -> int:
-    """Run SGD epochs over ``p`` units (terms, or points whose terms are applied together) of
-    ``terms`` terms (default ``p``; weights scaled so the largest is 1); return how many.
+class _Schedule(NamedTuple):
+    """SGD step sizes: ``eta`` falls geometrically from ``eta_max`` over ``anneal`` epochs to
+    ``eta_min``, then as ``1 / t`` (see :func:`_eta`)."""
 
-    Each epoch shuffles the units (``shuffle(start, stop, rng)``, Fisher-Yates steps in
-    chunks of ``chunk``) and applies them (``sgd_pass(start, stop, eta)`` returns
-    ``sum w e^2`` seen). The
-    step ``eta`` falls geometrically over the annealing epochs from ``1 / w_min`` (every term
-    fully satisfied) to ``_SGD_EPS / load_max`` (a point's moves in one epoch add up to about
-    a tenth of its errors), then as ``1 / t``; see :func:`sgd_stress`.
-    """
+    eta_max: float
+    eta_min: float
+    anneal: int
+    decay: float
+
+
+def _schedule(w_min: float, load_max: float, terms: int, max_iter: int,
+              budget: float) -> _Schedule:
+    """The step schedule of SGD over ``terms`` terms (weights scaled so the largest is 1):
+    from ``1 / w_min`` (every term fully satisfied) to ``_SGD_EPS / load_max`` (a point's moves
+    in one epoch add up to about a tenth of its errors); small inputs get more annealing
+    epochs while epochs times terms stays within ``budget``. See :func:`sgd_stress`."""
     eta_max = 1.0 / w_min
     eta_min = _SGD_EPS / load_max
     lo, hi = _SGD_ANNEAL_EPOCHS
     lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
-    anneal = max(min(max(lo, min(_SGD_ANNEAL_BUDGET // (terms or p), hi)), max_iter), 2)
-    decay = math.log(eta_max / eta_min) / (anneal - 1)
-    # xorshift needs a non-zero state.
-    rng = np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
+    anneal = max(min(max(lo, min(int(budget) // terms, hi)), max_iter), 2)
+    return _Schedule(eta_max, eta_min, anneal, math.log(eta_max / eta_min) / (anneal - 1))
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _eta(schedule, epoch):
+    """The step of (1-based) ``epoch``."""
+    t = epoch - 1
+    if t < schedule.anneal:
+        return schedule.eta_max * math.exp(-schedule.decay * t)
+    return schedule.eta_min / (1.0 + schedule.decay * (t - schedule.anneal + 1))
+
+
+def _rng_state(seed: int) -> np.ndarray:
+    """A (1,) xorshift state from ``seed`` (xorshift needs a non-zero state)."""
+    return np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
+
+
+def _sgd_epochs(p: int, shuffle: Callable[[int, int, np.ndarray], None],
+                sgd_pass: Callable[[int, int, float], float], *, schedule: _Schedule,
+                max_iter: int, tolerance: float, seed: int,
+                cancelled: Callable[[], bool] | None, what: str) -> int:
+    """Run SGD epochs over ``p`` terms; return how many.
+
+    Each epoch shuffles the terms (``shuffle(start, stop, rng)``, Fisher-Yates steps in
+    chunks) and applies them (``sgd_pass(start, stop, eta)`` returns ``sum w e^2`` seen).
+    After the annealing epochs it stops when an epoch lowers that sum by at most
+    ``tolerance``, relative.
+    """
+    rng = _rng_state(seed)
     previous = math.inf
     epoch = 0
     for epoch in range(1, max_iter + 1):
-        t = epoch - 1
-        eta = (eta_max * math.exp(-decay * t) if t < anneal
-               else eta_min / (1.0 + decay * (t - anneal + 1)))
+        eta = _eta(schedule, epoch)
         for start in range(p, 0, -_CHUNK):
             shuffle(start, max(start - _CHUNK, 0), rng)
             _poll(cancelled, what)
         seen = 0.0
-        for start in range(0, p, chunk):
-            seen += sgd_pass(start, min(start + chunk, p), eta)
+        for start in range(0, p, _CHUNK):
+            seen += sgd_pass(start, min(start + _CHUNK, p), eta)
             _poll(cancelled, what)
-        if epoch >= anneal and previous - seen < tolerance * previous:
+        # <=: an embedding that reached zero stress stops too.
+        if epoch >= schedule.anneal and previous - seen <= tolerance * previous:
             break
         previous = seen
     return epoch
@@ -406,8 +434,8 @@ def _sgd_epochs(p: int, shuffle: Callable[[int, int, np.ndarray], None],
 
 def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
                max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
-               init: np.ndarray | None = None,
-               cancelled: Callable[[], bool] | None = None) -> Embedding:
+               init: np.ndarray | None = None, cancelled: Callable[[], bool] | None = None,
+               anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
     """Embed a symmetric distance matrix into R^dim by stochastic-gradient stress majorization.
 
     Each epoch shuffles the pairs and applies, pair by pair, the move of both points along their
@@ -441,6 +469,9 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     cancelled:
         Polled every 2^20 pairs (about 0.05 s of work) and during classical MDS; when it
         returns True, :class:`PrecomputeCancelled` is raised.
+    anneal_budget:
+        Epochs times pairs up to which small inputs get more annealing epochs (a map's
+        components share one budget, so its specks do not each get the most).
 
     Raises
     ------
@@ -485,8 +516,9 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     def sgd_pass(start, stop, eta):
         return _sgd_pass(x, terms, start, stop, eta)
 
-    epoch = _sgd_epochs(p, shuffle, sgd_pass, w_min=w_min, load_max=w_scale * load.max(),
-                        max_iter=max_iter, tolerance=tolerance, seed=seed, cancelled=cancelled,
+    schedule = _schedule(w_min, w_scale * load.max(), p, max_iter, anneal_budget)
+    epoch = _sgd_epochs(p, shuffle, sgd_pass, schedule=schedule, max_iter=max_iter,
+                        tolerance=tolerance, seed=seed, cancelled=cancelled,
                         what='SGD embedding')
     del terms, keys
     stress = normalized_stress(x, dist, weight_exponent=weight_exponent)
@@ -597,12 +629,12 @@ def sparse_terms(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray, pair_
                        d=np.ascontiguousarray(d[order]), w=np.ascontiguousarray(w[order]))
 
 
-@nb.njit(cache=True, nogil=True)
-def _shuffle_points(order, offset, start, stop, rng, terms):
-    """Fisher-Yates steps k = start-1 .. stop of the point order, and for each point placed a
-    random first term (its terms are applied from there, wrapping around)."""
+@nb.njit(cache=True, nogil=True, inline='always')
+def _shuffle_points(order, offset, rng, terms):
+    """A fresh random order of the points (Fisher-Yates) and for each a random first term (its
+    terms are applied from there, wrapping around)."""
     state = rng[0]
-    for k in range(start - 1, stop - 1, -1):
+    for k in range(order.shape[0] - 1, -1, -1):
         state, r = _xorshift(state)
         s = np.int64(((r >> np.uint64(32)) * np.uint64(k + 1)) >> np.uint64(32))
         order[k], order[s] = order[s], order[k]
@@ -613,18 +645,30 @@ def _shuffle_points(order, offset, start, stop, rng, terms):
     rng[0] = state
 
 
+#: Groups of points that sparse SGD moves side by side (a thread each, when the work is worth
+#: it): a group reads the other group's positions as they were at the start of the epoch, so
+#: the result is the same whatever the number of threads.
+SPARSE_GROUPS = 2
+#: Terms of a component from which its sparse SGD runs an epoch per call, its groups in
+#: threads (below, a call runs many epochs: the per-epoch hand-over would cost more than it
+#: saves). The choice depends on the component only, never on the number of threads.
+SPARSE_THREADED_TERMS = 200_000
+
+
 @nb.njit(cache=True, nogil=True, fastmath=True, inline='always')
-def _sparse_terms_of(x, terms, i, first, last, eta):
-    """Apply the terms ``first..last-1`` of point i; ``sum w e^2`` seen."""
+def _sparse_terms_of(x, snap, group, g, terms, i, first, last, eta):
+    """Apply the terms ``first..last-1`` of point i of group g (positions of other groups'
+    points read from ``snap``); ``sum w e^2`` seen."""
     m = x.shape[1]
     seen = 0.0
     for t in range(first, last):
         j = terms.j[t]
+        xj = x if group[j] == g else snap
         d = np.float64(terms.d[t])
         w = np.float64(terms.w[t])
         s = 0.0
         for k in range(m):
-            u = x[i, k] - x[j, k]
+            u = x[i, k] - xj[j, k]
             s += u * u
         mag = math.sqrt(s)
         e = mag - d
@@ -635,28 +679,75 @@ def _sparse_terms_of(x, terms, i, first, last, eta):
             continue
         r = 0.5 * mu * e / mag
         for k in range(m):
-            x[i, k] -= r * (x[i, k] - x[j, k])
+            x[i, k] -= r * (x[i, k] - xj[j, k])
     return seen
 
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
-def _sparse_pass(x, terms, order, offset, start, stop, eta):
-    """Zheng's update of point i only, for the terms of the points ``order[start:stop]``, each
-    point's from its ``offset`` on (wrapping around); returns ``sum w e^2`` seen."""
+def _sparse_group_epoch(x, snap, group, g, terms, order, offset, rng, eta):
+    """One epoch of group g: its points (``order``) in a fresh random order, each point's terms
+    from a random one on (moving only the point); ``sum w e^2`` seen."""
+    _shuffle_points(order, offset, rng, terms)
     seen = 0.0
-    for q in range(start, stop):
+    for q in range(order.shape[0]):
         i = order[q]
-        first, last = terms.start[i], terms.start[i + 1]
-        middle = first + offset[i]
-        seen += _sparse_terms_of(x, terms, i, middle, last, eta)
-        seen += _sparse_terms_of(x, terms, i, first, middle, eta)
+        lo, hi = terms.start[i], terms.start[i + 1]
+        middle = lo + offset[i]
+        seen += _sparse_terms_of(x, snap, group, g, terms, i, middle, hi, eta)
+        seen += _sparse_terms_of(x, snap, group, g, terms, i, lo, middle, eta)
     return seen
+
+
+@nb.njit(cache=True, nogil=True)
+def _sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, schedule, first,
+                   last, previous, tolerance):
+    """Epochs ``first..last-1`` (1-based) of sparse SGD, the groups one after the other.
+    Returns the last epoch run and the ``sum w e^2`` seen in it, or -epoch if it met the
+    stopping rule of :func:`_sgd_epochs` (after the annealing epochs, a relative decrease of
+    at most ``tolerance``)."""
+    for epoch in range(first, last):
+        eta = _eta(schedule, epoch)
+        snap[:] = x
+        seen = 0.0
+        for g in range(group_start.shape[0] - 1):
+            seen += _sparse_group_epoch(x, snap, group, g, terms,
+                                        order[group_start[g]:group_start[g + 1]], offset,
+                                        rngs[g:g + 1], eta)
+        if epoch >= schedule.anneal and previous - seen <= tolerance * previous:
+            return -epoch, seen
+        previous = seen
+    return last - 1, previous
+
+
+def _threaded_sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, schedule,
+                            max_iter, tolerance, cancelled) -> int:
+    """:func:`_sparse_epochs` an epoch at a time, the groups of each in threads of their own
+    (:func:`~tsp_mds_planner.chunked.worker_threads` of them; a group writes only its points
+    and reads the others' from the epoch's snapshot, so any number of threads gives the same
+    result); returns the epochs run."""
+    groups = len(group_start) - 1
+    previous = math.inf
+    epoch = 0
+    with ThreadPoolExecutor(min(groups, worker_threads()),
+                            thread_name_prefix='sparse stress') as pool:
+        for epoch in range(1, max_iter + 1):
+            _poll(cancelled, 'sparse stress embedding')
+            eta = _eta(schedule, epoch)
+            snap[:] = x
+            seen = sum(pool.map(lambda g: _sparse_group_epoch(
+                x, snap, group, g, terms, order[group_start[g]:group_start[g + 1]], offset,
+                rngs[g:g + 1], eta), range(groups)))
+            if epoch >= schedule.anneal and previous - seen <= tolerance * previous:
+                break
+            previous = seen
+    return epoch
 
 
 def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
                   pair_j: np.ndarray, pair_d: np.ndarray, dim: int, *,
                   weight_exponent: float = 0.0, max_iter: int = 300, tolerance: float = 1e-5,
-                  seed: int = 0, cancelled: Callable[[], bool] | None = None) -> Embedding:
+                  seed: int = 0, cancelled: Callable[[], bool] | None = None,
+                  anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
     """Embed n points into R^dim from their distances to k pivots and local pairs.
 
     The start is :func:`pivot_mds`; SGD (the schedule of :func:`sgd_stress`, Zheng, Pawar &
@@ -675,7 +766,7 @@ def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
         (k,) the pivots' point indices (distinct).
     pair_i, pair_j, pair_d:
         Local pairs (each pair once) and their distances.
-    dim, weight_exponent, max_iter, tolerance, seed, cancelled:
+    dim, weight_exponent, max_iter, tolerance, seed, cancelled, anneal_budget:
         As in :func:`sgd_stress`.
 
     Returns
@@ -695,22 +786,33 @@ def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
     if p == 0 or max_iter == 0:
         return Embedding(coords=x, stress=0.0, iterations=0)
     w = terms.w.astype(np.float64)
-    load = np.add.reduceat(w, terms.start[:-1]) if p else np.zeros(n)
-    load[np.diff(terms.start) == 0] = 0.0
+    src = np.repeat(np.arange(n), np.diff(terms.start))
+    load = np.bincount(src, weights=w, minlength=n)
+    schedule = _schedule(float(w[w > 0].min()), float(load.max()), p, max_iter, anneal_budget)
+    group = (np.arange(n) * SPARSE_GROUPS // n).astype(np.int64)
+    group_start = np.searchsorted(group, np.arange(SPARSE_GROUPS + 1))
     order = np.arange(n, dtype=np.int64)
     offset = np.zeros(n, dtype=np.int64)
-
-    def shuffle(start, stop, rng):
-        _shuffle_points(order, offset, start, stop, rng, terms)
-
-    def sgd_pass(start, stop, eta):
-        return _sparse_pass(x, terms, order, offset, start, stop, eta)
-
-    epoch = _sgd_epochs(n, shuffle, sgd_pass, w_min=float(w[w > 0].min()),
-                        load_max=float(load.max()), max_iter=max_iter, tolerance=tolerance,
-                        seed=seed, cancelled=cancelled, what='sparse stress embedding',
-                        terms=p, chunk=max(1, _CHUNK * n // p))
-    src = np.repeat(np.arange(n), np.diff(terms.start))
+    rngs = np.concatenate([_rng_state(seed + g) for g in range(SPARSE_GROUPS)])
+    snap = np.empty_like(x)
+    if p >= SPARSE_THREADED_TERMS:
+        epoch = _threaded_sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs,
+                                        schedule, max_iter, tolerance, cancelled)
+    else:
+        # Epochs per kernel call: about _CHUNK term updates (a few hundredths of a second),
+        # so a small component runs all its epochs in one call and a large one polls often.
+        batch = max(1, _CHUNK // p)
+        epoch, previous = 0, math.inf
+        while epoch < max_iter:
+            _poll(cancelled, 'sparse stress embedding')
+            reached, previous = _sparse_epochs(x, snap, group, terms, order, group_start,
+                                               offset, rngs, schedule, epoch + 1,
+                                               min(epoch + 1 + batch, max_iter + 1), previous,
+                                               tolerance)
+            epoch = abs(reached)
+            if reached < 0:
+                break
+    _poll(cancelled, 'sparse stress embedding')
     d = terms.d.astype(np.float64)
     e = np.linalg.norm(x[src] - x[terms.j], axis=1) - d
     den = float((w * d * d).sum())
@@ -721,7 +823,7 @@ def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
 def sampled_stress(coords: np.ndarray, i: np.ndarray, j: np.ndarray, d: np.ndarray, *,
                    weight_exponent: float = 0.0) -> float:
     """Normalized stress ``sqrt(sum w (|x_i - x_j| - d)^2 / sum w d^2)`` over the given pairs
-    (a sample of all pairs, see :data:`~tsp_mds_planner.planner.STRESS_SAMPLE_PAIRS`); 0 when
+    (a sample of all pairs, see :func:`~tsp_mds_planner.map_embedding.stress_sample`); 0 when
     all distances are 0. Weights as in :func:`normalized_stress`."""
     d = np.asarray(d, dtype=np.float64)
     e = np.linalg.norm(coords[i] - coords[j], axis=1) - d
@@ -847,7 +949,8 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
 
 def embed(dist: np.ndarray, dim: int, *, method: str = 'sgd', weight_exponent: float = 0.0,
           max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
-          cancelled: Callable[[], bool] | None = None) -> Embedding:
+          cancelled: Callable[[], bool] | None = None,
+          anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
     """Embed a distance matrix with :func:`sgd_stress` (``'sgd'``) or :func:`smacof`.
 
     ``max_iter`` counts SGD epochs or Guttman transforms; ``seed`` only affects SGD. See the two
@@ -855,7 +958,8 @@ def embed(dist: np.ndarray, dim: int, *, method: str = 'sgd', weight_exponent: f
     """
     if method == 'sgd':
         return sgd_stress(dist, dim, weight_exponent=weight_exponent, max_iter=max_iter,
-                          tolerance=tolerance, seed=seed, cancelled=cancelled)
+                          tolerance=tolerance, seed=seed, cancelled=cancelled,
+                          anneal_budget=anneal_budget)
     if method == 'smacof':
         return smacof(dist, dim, weight_exponent=weight_exponent, max_iter=max_iter,
                       tolerance=tolerance, cancelled=cancelled)

@@ -12,7 +12,7 @@
   block of rows at a time) and the full stress, as the seed paper.
 
 Every component's reported ``stress`` is the normalized stress over a fixed sample of vertex
-pairs (:data:`STRESS_SAMPLE_PAIRS`, see :func:`stress_sample`), computed the same way for
+pairs (:data:`STRESS_SAMPLE_VERTICES`, see :func:`stress_sample`), computed the same way for
 every method. :func:`full_stress` computes it over all pairs, in blocks, for the benchmark.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse
 
 from .chunked import check_cancelled
-from .embedding import embed, Embedding, sampled_stress, sparse_stress
+from .embedding import embed, Embedding, SGD_ANNEAL_BUDGET, sampled_stress, sparse_stress
 from .errors import InvalidMapError
 from .metric.geodesic import GeodesicMetric, PointSet
 from .params import MapParams
@@ -34,11 +34,11 @@ from .triangulation import Triangulation
 #: Local pairs of the sparse stress: vertices at most this many CDT edges apart (about 18 per
 #: vertex at 2 hops), at their exact distance.
 LOCAL_HOPS = 2
-#: Vertex pairs per component of the reported stress: all pairs when there are at most this
-#: many, else this many drawn uniformly (with replacement) among pairs of distinct vertices by
-#: numpy's PCG64 seeded with :data:`STRESS_SAMPLE_SEED`. The estimate's relative standard
-#: error is about 1 / sqrt(pairs), 0.4 %.
-STRESS_SAMPLE_PAIRS = 1 << 16
+#: The reported stress of a component is over every pair of its vertices when it has at most
+#: this many, else over the pairs between this many source vertices and this many target
+#: vertices (distinct), both drawn without replacement by numpy's PCG64 seeded with
+#: :data:`STRESS_SAMPLE_SEED` (65,280 pairs; the rows of 256 sources cost what 256 pivots do).
+STRESS_SAMPLE_VERTICES = 256
 STRESS_SAMPLE_SEED = 0
 #: Source rows computed at once by the full-matrix methods and :func:`full_stress` (bounds
 #: their (rows, R) temporaries).
@@ -71,15 +71,30 @@ class ComponentDistances:
     sample: np.ndarray
 
 
-def stress_sample(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The fixed sample of vertex pairs ``(i, j)``, ``i != j``, of a component of n vertices
-    (see :data:`STRESS_SAMPLE_PAIRS`)."""
-    if n * (n - 1) // 2 <= STRESS_SAMPLE_PAIRS:
+def stress_sample(n: int) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, None]:
+    """The fixed sample of vertex pairs of a component of n vertices: ``(i, j)`` for all pairs
+    ``i < j`` when ``n <= STRESS_SAMPLE_VERTICES``, else ``(sources, targets)`` whose pairs
+    (but a vertex with itself) are the sample (see :data:`STRESS_SAMPLE_VERTICES`)."""
+    if n <= STRESS_SAMPLE_VERTICES:
         return np.triu_indices(n, 1)
     rng = np.random.default_rng(STRESS_SAMPLE_SEED)
-    i = rng.integers(0, n, STRESS_SAMPLE_PAIRS)
-    j = rng.integers(0, n - 1, STRESS_SAMPLE_PAIRS)
-    return i, j + (j >= i)
+    return (np.sort(rng.choice(n, STRESS_SAMPLE_VERTICES, replace=False)),
+            np.sort(rng.choice(n, STRESS_SAMPLE_VERTICES, replace=False)))
+
+
+def _sample_distances(metric: GeodesicMetric, ps: PointSet, vertices: np.ndarray,
+                      full: np.ndarray | None, cancelled, threads: int) -> np.ndarray:
+    """(3, s) the sample pairs ``i``, ``j`` (indices into ``vertices``) and their distances."""
+    a, b = stress_sample(len(vertices))
+    if len(a) and len(b) and len(vertices) > STRESS_SAMPLE_VERTICES:
+        d = (full[np.ix_(a, b)] if full is not None else metric.distances_from(
+            ps, vertices[a], vertices[b], cancelled=cancelled, threads=threads))
+        i, j = np.repeat(a, len(b)), np.tile(b, len(a))
+        keep = i != j
+        return np.vstack([i[keep], j[keep], d.ravel()[keep]])
+    d = (full[a, b] if full is not None else metric.distances(
+        ps, vertices[a], vertices[b], cancelled=cancelled, threads=threads))
+    return np.vstack([a, b, d])
 
 
 def local_pairs(tri: Triangulation, vertices: np.ndarray, hops: int = LOCAL_HOPS) -> np.ndarray:
@@ -146,7 +161,6 @@ def vertex_distances(metric: GeodesicMetric, tri: Triangulation, params: MapPara
         vertices = np.flatnonzero(tri.vertex_component == c)
         n = len(vertices)
         pivots = rows = pairs = full = None
-        si, sj = stress_sample(n)
         if params.mds_method == 'sparse':
             pivots, rows = _pivot_rows(metric, ps, vertices, min(params.mds_pivots, n),
                                        cancelled, threads)
@@ -155,8 +169,6 @@ def vertex_distances(metric: GeodesicMetric, tri: Triangulation, params: MapPara
             pairs = np.vstack([li, lj, metric.distances(ps, vertices[li], vertices[lj],
                                                         cancelled=cancelled,
                                                         threads=threads)])
-            sample_d = metric.distances(ps, vertices[si], vertices[sj], cancelled=cancelled,
-                                        threads=threads)
         else:
             full = np.empty((n, n))
             for lo in range(0, n, _ROW_BLOCK):
@@ -165,10 +177,10 @@ def vertex_distances(metric: GeodesicMetric, tri: Triangulation, params: MapPara
                     threads=threads)
             _check_finite(full.ravel(), vertices, tri)
             full = np.minimum(full, full.T)
-            sample_d = full[si, sj]
+        sample = _sample_distances(metric, ps, vertices, full, cancelled, threads)
         check_cancelled(cancelled, 'vertex distances')
         out.append(ComponentDistances(vertices=vertices, pivots=pivots, rows=rows, pairs=pairs,
-                                      full=full, sample=np.vstack([si, sj, sample_d])))
+                                      full=full, sample=sample))
     return out
 
 
@@ -179,19 +191,24 @@ def embed_components(distances: list[ComponentDistances], num_vertices: int,
     :class:`Embedding` per component whose ``stress`` is the sampled stress."""
     coords = np.zeros((num_vertices, params.embedding_dim))
     embeddings = []
-    for comp in distances:
+    # The components share one budget of extra annealing epochs, by their number of terms.
+    terms = np.array([len(c.vertices) ** 2 if c.full is not None
+                      else c.rows.size + 2 * c.pairs.shape[1] for c in distances], dtype=float)
+    budgets = SGD_ANNEAL_BUDGET * terms / terms.sum()
+    for comp, budget in zip(distances, budgets):
         if comp.full is None:
             pi, pj, pd = comp.pairs
             emb = sparse_stress(comp.rows, comp.pivots, pi.astype(np.int64),
                                 pj.astype(np.int64), pd, params.embedding_dim,
                                 weight_exponent=params.mds_weight_exponent,
                                 max_iter=params.mds_max_iter, tolerance=params.mds_tolerance,
-                                seed=params.mds_seed, cancelled=cancelled)
+                                seed=params.mds_seed, cancelled=cancelled,
+                                anneal_budget=budget)
         else:
             emb = embed(comp.full, params.embedding_dim, method=params.mds_method,
                         weight_exponent=params.mds_weight_exponent,
                         max_iter=params.mds_max_iter, tolerance=params.mds_tolerance,
-                        seed=params.mds_seed, cancelled=cancelled)
+                        seed=params.mds_seed, cancelled=cancelled, anneal_budget=budget)
         si, sj, sd = comp.sample
         stress = sampled_stress(emb.coords, si.astype(np.int64), sj.astype(np.int64), sd,
                                 weight_exponent=params.mds_weight_exponent)

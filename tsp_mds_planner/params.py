@@ -211,7 +211,7 @@ class MapParams(ParamSet):
         'pairs, Zheng et al. 2018) or smacof (Guttman transforms of all pairs, as in the seed '
         'paper); sgd and smacof hold V x V matrices.', choices=MDS_METHODS)
     mds_pivots: int = param(
-        256, 'Pivots of the sparse embedding per free-space component (max-min: each the '
+        128, 'Pivots of the sparse embedding per free-space component (max-min: each the '
         'vertex farthest from those before); a component with fewer vertices uses them all.',
         low=3, high=10000)
     mds_max_iter: int = param(

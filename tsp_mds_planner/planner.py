@@ -34,7 +34,7 @@ from .triangulation import Triangulation
 _LOG = logging.getLogger(__name__)
 
 #: Precompute stages in order, as reported to ``progress`` callbacks.
-STAGES = ('visibility graph', 'shortest paths', 'CDT', 'vertex distances', 'MDS')
+STAGES = ('CDT', 'visibility graph', 'shortest paths', 'vertex distances', 'MDS')
 #: Planning steps in order, as reported to ``plan``'s ``progress`` callback.
 PLAN_STEPS = ('ordering', 'refining', 'evaluating')
 
@@ -161,14 +161,15 @@ class TourPlanner:
             report(stage, time.perf_counter() - t0, info)
 
         threads = worker_threads()
-        metric = GeodesicMetric.build(pmap, cancelled=cancelled, threads=threads)
-        graph = {'reflex_vertices': len(metric.reflex), 'graph_edges': metric.num_graph_edges}
-        for stage in STAGES[:2]:
-            report(stage, metric.timings[stage.replace(' ', '_')], graph)
         t0 = time.perf_counter()
         tri = Triangulation.build(pmap, max_area=params.cdt_max_area,
                                   min_angle=params.cdt_min_angle)
         done('CDT', t0, triangles=len(tri.triangles), steiner_points=len(tri.steiner_points))
+        metric = GeodesicMetric.build(pmap, triangulation=tri, cancelled=cancelled,
+                                      threads=threads)
+        graph = {'reflex_vertices': len(metric.reflex), 'graph_edges': metric.num_graph_edges}
+        for stage in ('visibility graph', 'shortest paths'):
+            report(stage, metric.timings[stage.replace(' ', '_')], graph)
 
         t0 = time.perf_counter()
         distances = vertex_distances(metric, tri, params, cancelled=cancelled, threads=threads)
@@ -212,8 +213,8 @@ class TourPlanner:
             return {k[len(prefix) + 1:]: v for k, v in arrays.items()
                     if k.startswith(prefix + '.')}
 
-        metric = GeodesicMetric.from_arrays(part('metric'), pmap)
         tri = Triangulation.from_arrays(part('triangulation'), pmap)
+        metric = GeodesicMetric.from_arrays(part('metric'), pmap, triangulation=tri)
         embeddings = tuple(Embedding.from_arrays(part(f'embedding{c}'))
                            for c in range(len(pmap.components)))
         coords = arrays.get('vertex_coords')

@@ -36,6 +36,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
 from ..errors import PrecomputeCancelled
+from ..ordering.construction import hilbert_order
 from .rings import polygon_parts
 
 #: Largest turn spanned by one tangent segment of a corner's fan: two segments per quarter turn.
@@ -53,9 +54,9 @@ _MIN_TURN = 1e-9
 # Relative to the radius: the simplification tolerance that removes the collinear vertices where
 # an edge's rectangle meets a fan (the only change it makes to the shape).
 _CLEANUP = 1e-9
-# Pieces per union call: a chunk of edge rectangles and fans takes about 0.1 s (0.2 s on a busy
-# shared core), below the 0.3 s within which a cancel request must be seen.
-_CHUNK = 2048
+# Pieces per union call: a chunk of 512 neighbouring edge rectangles and fans takes a few
+# hundredths of a second, far below the 0.3 s within which a cancel request must be seen.
+_CHUNK = 512
 # Chunk unions merged per call: each is a large polygon, so few at a time.
 _MERGE_FAN_IN = 4
 
@@ -146,7 +147,11 @@ def erode_free_space(free: BaseGeometry, radius: float, *,
     rings = _oriented_rings(free)
     if not rings:
         return []
-    cut = list(_cut_pieces(rings, radius))
+    pieces = _cut_pieces(rings, radius)
+    # Neighbouring pieces in one chunk (along a Hilbert curve): each chunk's union is then a
+    # compact blob, and merging neighbouring blobs is cheap (3x faster than chunks in ring
+    # order, whose unions are scattered over the map).
+    cut = list(pieces[hilbert_order(shapely.get_coordinates(shapely.centroid(pieces)))])
     # A tree of unions, a bounded amount of work per call, polling the cancel flag in between.
     fan_in = _CHUNK
     while len(cut) > 1:

@@ -23,6 +23,8 @@ from scipy.spatial import cKDTree
 import shapely
 
 from ..chunked import Cancelled, Progress, run_chunked
+from ..triangulation import Triangulation
+from .expansion import expansion_candidates, triangle_mesh, TriangleMesh
 from .polygon_map import PolygonMap
 from .uniform_grid import bucket_items, grid_frame
 
@@ -290,30 +292,83 @@ def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, k
 
 
 @nb.njit(cache=True, nogil=True)
+def verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, grid, known, out):
+    """``out[m]``: is ``src[rows[m]] - dst[cols[m]]`` free (with the tangency rules of
+    :func:`visibility_rows`)? ``rows`` must be grouped by source."""
+    k = dst.xy.shape[0]
+    use_known = known.source_target.shape[0] > 0
+    joined = np.zeros(k, dtype=np.bool_)
+    m = 0
+    total = rows.shape[0]
+    while m < total:
+        i = rows[m]
+        end = m
+        while end < total and rows[end] == i:
+            end += 1
+        px = src.xy[i, 0]
+        py = src.xy[i, 1]
+        pc = cone_of(src.cones, i)
+        a = known.source_target[i] if use_known else -1
+        if a >= 0:
+            for q in range(known.start[a], known.start[a + 1]):
+                joined[known.index[q]] = True
+        for q in range(m, end):
+            j = cols[q]
+            out[q] = False
+            qx = dst.xy[j, 0]
+            qy = dst.xy[j, 1]
+            dx = qx - px
+            dy = qy - py
+            if dx == 0.0 and dy == 0.0:
+                continue
+            qc = cone_of(dst.cones, j)
+            if tangent_at_target and not tangent_at(qc, dx, dy):
+                continue
+            if symmetric and not tangent_at(pc, -dx, -dy):
+                continue
+            if a >= 0 and tangent_at_target and tangent_at(pc, -dx, -dy):
+                out[q] = joined[j]
+            else:
+                out[q] = segment_free(px, py, qx, qy, pc, qc, grid)
+        if a >= 0:
+            for q in range(known.start[a], known.start[a + 1]):
+                joined[known.index[q]] = False
+        m = end
+
+
+@nb.njit(cache=True, nogil=True)
+def candidate_pairs(mesh, xy, src_vertex, src_triangle, own_slot, slot, tol, lo, hi):
+    """``(rows, cols)``: for each source i in lo..hi-1 the target slots its triangular
+    expansion proposes (those above ``own_slot[i]``: pairs ``i < j`` of a symmetric query),
+    grouped by source."""
+    nv = mesh.xy.shape[0]
+    nt = mesh.corners.shape[0]
+    seen = np.zeros(nv, dtype=np.int64)
+    mark = np.zeros(nt, dtype=np.int64)
+    out = np.empty(64, dtype=np.int64)
+    rows = np.empty(64, dtype=np.int64)
+    starts = np.empty(16, dtype=np.int64)
+    stack = np.empty(96, dtype=np.float64)
+    count = 0
+    for i in range(lo, hi):
+        before = count
+        count, out, starts, stack = expansion_candidates(
+            mesh, xy[i, 0], xy[i, 1], src_vertex[i], src_triangle[i], slot, own_slot[i] + 1,
+            tol, out, count, seen, mark, i + 1, starts, stack)
+        if rows.shape[0] < count:
+            grown = np.empty(max(count, 2 * rows.shape[0]), dtype=np.int64)
+            grown[:before] = rows[:before]
+            rows = grown
+        rows[before:count] = i
+    return rows[:count].copy(), out[:count].copy()
+
+
+@nb.njit(cache=True, nogil=True)
 def segments_free_kernel(p, q, grid, out):
     """``out[i]``: is the segment ``p[i] - q[i]`` (two :class:`ConePoints`) free?"""
     for i in range(out.shape[0]):
         out[i] = segment_free(p.xy[i, 0], p.xy[i, 1], q.xy[i, 0], q.xy[i, 1],
                               cone_of(p.cones, i), cone_of(q.cones, i), grid)
-
-
-def _chunked_pairs(n: int, fill, k: int, *, what: str, cancelled: Cancelled | None,
-                   progress: Progress | None, threads: int) -> tuple[np.ndarray, np.ndarray]:
-    """The True entries ``(rows, cols)`` of an (n, k) boolean matrix, row-major, computed a
-    chunk of rows at a time by ``fill(lo, hi, out)`` into a (hi - lo, k) buffer."""
-    found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    def work(lo: int, hi: int) -> None:
-        out = np.zeros((hi - lo, k), dtype=np.bool_)
-        fill(lo, hi, out)
-        r, c = np.nonzero(out)
-        found[lo] = (r.astype(np.int64) + lo, c.astype(np.int64))
-
-    run_chunked(n, work, what=what, cancelled=cancelled, progress=progress, threads=threads)
-    if not found:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    parts = [found[lo] for lo in sorted(found)]
-    return np.concatenate([r for r, _ in parts]), np.concatenate([c for _, c in parts])
 
 
 def _points(points) -> np.ndarray:
@@ -344,12 +399,17 @@ def _check_known(known: KnownPairs, n: int, k: int) -> None:
 
 @dataclass(frozen=True, eq=False)
 class VisibilityIndex:
-    """The map's edges in a uniform grid, with vectorized visibility queries.
+    """The map's edges in a uniform grid and its CDT, with vectorized visibility queries.
 
     Attributes
     ----------
     grid:
-        The :class:`EdgeGrid` the kernels walk.
+        The :class:`EdgeGrid` the segment kernels walk.
+    mesh:
+        The CDT the triangular expansion (:mod:`.expansion`) walks to propose the vertices a
+        point may see.
+    triangulation:
+        That CDT (its point location finds a query point's triangle).
     vertices:
         (V, 2) map vertices.
     vertex_cones:
@@ -359,6 +419,8 @@ class VisibilityIndex:
     """
 
     grid: EdgeGrid
+    mesh: TriangleMesh
+    triangulation: Triangulation
     vertices: np.ndarray
     vertex_cones: np.ndarray
     boundary: object
@@ -367,8 +429,12 @@ class VisibilityIndex:
     _edge_tree: shapely.STRtree
 
     @classmethod
-    def build(cls, pmap: PolygonMap) -> 'VisibilityIndex':
-        """Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge)."""
+    def build(cls, pmap: PolygonMap,
+              triangulation: Triangulation | None = None) -> 'VisibilityIndex':
+        """Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge) and its CDT
+        (``triangulation``, default: the plain CDT of ``pmap``)."""
+        if triangulation is None:
+            triangulation = Triangulation.build(pmap)
         v = np.ascontiguousarray(pmap.vertices, dtype=np.float64)
         nxt = pmap.next.astype(np.int64)
         w = v[nxt]
@@ -383,8 +449,9 @@ class VisibilityIndex:
         boundary = shapely.boundary(pmap.free_space)
         shapely.prepare(boundary)
         edges = shapely.linestrings(np.stack([v, w], axis=1))
-        return cls(grid=grid, vertices=v, vertex_cones=cones, boundary=boundary,
-                   tolerance=tolerance, _vertex_tree=cKDTree(v),
+        return cls(grid=grid, mesh=triangle_mesh(triangulation.vertices, triangulation.triangles),
+                   triangulation=triangulation, vertices=v, vertex_cones=cones,
+                   boundary=boundary, tolerance=tolerance, _vertex_tree=cKDTree(v),
                    _edge_tree=shapely.STRtree(edges))
 
     def point_cones(self, points: np.ndarray) -> np.ndarray:
@@ -434,25 +501,24 @@ class VisibilityIndex:
         """Which map vertices ``target_ids`` each point sees, as CSR lists ``(ptr, idx)``:
         point i sees ``target_ids[idx[ptr[i]:ptr[i + 1]]]`` (ascending).
 
-        ``known`` gives pairs already decided (see :class:`KnownPairs`; with
-        ``tangent_at_target`` only). ``cancelled`` is polled between row chunks (raises
-        :class:`~tsp_mds_planner.errors.PrecomputeCancelled`); ``threads`` run chunks at the
-        same time. No (n, k) array is held: each chunk's rows are turned into lists at once.
+        The triangular expansion proposes the candidates, the segment predicates decide them
+        (see :mod:`.expansion`). ``known`` gives pairs already decided (see
+        :class:`KnownPairs`; with ``tangent_at_target`` only). ``cancelled`` is polled between
+        chunks of points (raises :class:`~tsp_mds_planner.errors.PrecomputeCancelled`);
+        ``threads`` run chunks at the same time.
         """
         pts = _points(points)
         cones = _cones(cones, len(pts))
         _require_finite(pts, cones)
         target_ids = np.asarray(target_ids, dtype=np.int64)
-        dst = ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
-                         np.ascontiguousarray(self.vertex_cones[target_ids]))
-        src = ConePoints(pts, cones)
         known = NO_KNOWN_PAIRS if known is None else known
         if len(known.source_target):
             _check_known(known, len(pts), len(target_ids))
-        rows, cols = _chunked_pairs(len(pts), lambda lo, hi, out: visibility_rows(
-            src, dst, tangent_at_target, False, self.grid, lo, hi, out, known),
-            len(target_ids), what='visibility', cancelled=cancelled, progress=progress,
-            threads=threads)
+        src_vertex, src_triangle = self._starts(pts)
+        rows, cols = self._pairs(ConePoints(pts, cones), src_vertex, src_triangle,
+                                 np.full(len(pts), -1, dtype=np.int64), target_ids,
+                                 tangent_at_target, False, known, 'visibility', cancelled,
+                                 progress, threads)
         ptr = np.zeros(len(pts) + 1, dtype=np.int64)
         np.cumsum(np.bincount(rows, minlength=len(pts)), out=ptr[1:])
         return ptr, cols
@@ -466,13 +532,53 @@ class VisibilityIndex:
         pts = ConePoints(np.ascontiguousarray(self.vertices[vertex_ids]),
                          np.ascontiguousarray(self.vertex_cones[vertex_ids]))
         k = len(vertex_ids)
-        # Row i tests k - i - 1 pairs: weight the progress by pairs, not rows.
-        done = np.concatenate([[0.0], np.cumsum(np.arange(k - 1, -1, -1, dtype=np.float64))])
-        report = None if progress is None else (
-            lambda f: progress(done[round(f * k)] / max(done[-1], 1.0)))
-        return _chunked_pairs(k, lambda lo, hi, out: visibility_rows(
-            pts, pts, True, True, self.grid, lo, hi, out, NO_KNOWN_PAIRS), k,
-            what='visibility graph', cancelled=cancelled, progress=report, threads=threads)
+        return self._pairs(pts, vertex_ids, np.full(k, -1, dtype=np.int64),
+                           np.arange(k, dtype=np.int64), vertex_ids, True, True,
+                           NO_KNOWN_PAIRS, 'visibility graph', cancelled, progress, threads)
+
+    def _starts(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where each point's expansion starts: the map vertex it lies on (within
+        :attr:`tolerance`) or -1, and else the CDT triangle holding it (-1: none)."""
+        dist, vertex = self._vertex_tree.query(pts) if len(pts) else (np.zeros(0),
+                                                                       np.zeros(0, np.int64))
+        src_vertex = np.where(dist <= self.tolerance, vertex, -1).astype(np.int64)
+        src_triangle = np.full(len(pts), -1, dtype=np.int64)
+        rest = np.flatnonzero(src_vertex < 0)
+        if len(rest):
+            src_triangle[rest] = self.triangulation.locate(pts[rest])[0]
+        return src_vertex, src_triangle
+
+    def _pairs(self, src: ConePoints, src_vertex: np.ndarray, src_triangle: np.ndarray,
+               own_slot: np.ndarray, target_ids: np.ndarray, tangent_at_target: bool,
+               symmetric: bool, known: KnownPairs, what: str, cancelled: Cancelled | None,
+               progress: Progress | None, threads: int) -> tuple[np.ndarray, np.ndarray]:
+        """The visible ``(source, target position)`` pairs, sorted, computed a chunk of
+        sources at a time: expansion candidates, then their exact test."""
+        slot = np.full(len(self.mesh.xy), -1, dtype=np.int64)
+        slot[target_ids] = np.arange(len(target_ids))
+        dst = ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
+                         np.ascontiguousarray(self.vertex_cones[target_ids]))
+        found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # A tolerance for the start triangles of points on an edge or a vertex: 10x the one of
+        # the predicates, so the expansion starts from every triangle a point may touch.
+        tol = 10.0 * self.tolerance
+
+        def work(lo: int, hi: int) -> None:
+            rows, cols = candidate_pairs(self.mesh, src.xy, src_vertex, src_triangle,
+                                         own_slot, slot, tol, lo, hi)
+            ok = np.empty(len(rows), dtype=np.bool_)
+            verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, self.grid, known,
+                         ok)
+            rows, cols = rows[ok], cols[ok]
+            order = np.lexsort((cols, rows))
+            found[lo] = (rows[order], cols[order])
+
+        run_chunked(len(src.xy), work, what=what, cancelled=cancelled, progress=progress,
+                    threads=threads)
+        if not found:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        parts = [found[lo] for lo in sorted(found)]
+        return np.concatenate([r for r, _ in parts]), np.concatenate([c for _, c in parts])
 
     def segments_free(self, p, q, p_cones, q_cones) -> np.ndarray:
         """(n,) is each segment p[i] - q[i] free?"""

@@ -36,6 +36,7 @@ import numpy as np
 from ..chunked import Cancelled, check_cancelled, Progress, run_chunked, worker_threads
 from ..errors import InvalidArraysError
 from ..geometry.polygon_map import PolygonMap
+from ..triangulation import Triangulation
 from ..geometry.visibility import (ConePoints, cone_of, KnownPairs, segment_free, tangent_at,
                                    VisibilityIndex)
 
@@ -203,8 +204,8 @@ def _heap_down(heap, hkey, pos, size, node, k):
 
 
 @nb.njit(cache=True, nogil=True)
-def dijkstra_rows(graph, lo, hi, table):
-    """Single-source shortest distances from every source ``lo..hi-1`` into rows of the
+def dijkstra_rows(graph, sources, lo, hi, table):
+    """Single-source shortest distances from ``sources[lo:hi]`` into rows of the
     :class:`ReflexTable` ``table``.
 
     Dijkstra with an indexed :data:`HEAP_ARITY`-ary heap (decrease-key, so the heap never
@@ -216,7 +217,8 @@ def dijkstra_rows(graph, lo, hi, table):
     key = np.empty(r, dtype=np.float64)
     # pos[v]: slot of v in the heap; -1 not yet reached, -2 settled.
     pos = np.empty(r, dtype=np.int32)
-    for s in range(lo, hi):
+    for m in range(lo, hi):
+        s = sources[m]
         key[:] = np.inf
         pos[:] = -1
         key[s] = 0.0
@@ -243,6 +245,43 @@ def dijkstra_rows(graph, lo, hi, table):
                         size += 1
                     _heap_up(heap, hkey, pos, slot, v, nd)
         _encode_row(key, table.approx[s], table.correction[s])
+
+
+@nb.njit(cache=True, nogil=True)
+def neighbour_rows(graph, sources, lo, hi, table):
+    """Rows of the sources ``sources[lo:hi]`` from their graph neighbours' finished rows:
+    ``D[s, t] = min over neighbours u of |s u| + D[u, t]`` (Bellman's equation), the vertex
+    itself at 0. The same distances as :func:`dijkstra_rows` (to the table's precision), in
+    deg(s) passes over a row instead of a graph search."""
+    r = table.approx.shape[1]
+    key = np.empty(r, dtype=np.float64)
+    for m in range(lo, hi):
+        s = sources[m]
+        key[:] = np.inf
+        for k in range(graph.start[s], graph.start[s + 1]):
+            base = graph.length[k]
+            approx = table.approx[graph.index[k]]
+            correction = table.correction[graph.index[k]]
+            for t in range(r):
+                key[t] = min(key[t], base + np.float64(approx[t])
+                             * (1.0 + correction[t] * TABLE_UNIT))
+        key[s] = 0.0
+        _encode_row(key, table.approx[s], table.correction[s])
+
+
+def independent_vertices(graph: ReflexGraph) -> np.ndarray:
+    """A maximal set of pairwise non-adjacent vertices, lowest degree first (ties by index):
+    their rows follow from their neighbours' (:func:`neighbour_rows`), and low-degree ones
+    most cheaply."""
+    r = len(graph.start) - 1
+    degree = np.diff(graph.start)
+    taken = np.zeros(r, dtype=bool)
+    blocked = np.zeros(r, dtype=bool)
+    for v in np.lexsort((np.arange(r), degree)):
+        if not blocked[v] and degree[v] > 0:
+            taken[v] = True
+            blocked[graph.index[graph.start[v]:graph.start[v + 1]]] = True
+    return np.flatnonzero(taken)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -345,10 +384,17 @@ def _pairs(ii, jj, a, b, grid, out):
 
 @nb.njit(cache=True, nogil=True)
 def _lean_pairs(ii, jj, a, table, grid, lo, hi, out):
-    """Distances of the pairs ``lo..hi-1`` of a lean point set (no table rows)."""
+    """Distances of the pairs ``lo..hi-1`` of a lean point set (no table rows): the straight
+    segment when it is free (tested first: then the bent sums are not needed), else the bent
+    distance from both points' visibility lists."""
     for k in range(lo, hi):
         i, j = ii[k], jj[k]
-        out[k] = _direct_or_bent(_lean_bent_distance(i, j, a, a, table), i, j, a, a, grid)
+        px, py = a.xy[i, 0], a.xy[i, 1]
+        qx, qy = a.xy[j, 0], a.xy[j, 1]
+        if segment_free(px, py, qx, qy, cone_of(a.cones, i), cone_of(a.cones, j), grid):
+            out[k] = math.hypot(qx - px, qy - py)
+        else:
+            out[k] = _lean_bent_distance(i, j, a, a, table)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -579,14 +625,17 @@ class GeodesicMetric:
         return len(self.graph.index) // 2
 
     @classmethod
-    def build(cls, pmap: PolygonMap, *, cancelled: Cancelled | None = None,
-              progress: Progress | None = None, threads: int | None = None) -> 'GeodesicMetric':
+    def build(cls, pmap: PolygonMap, *, triangulation: Triangulation | None = None,
+              cancelled: Cancelled | None = None, progress: Progress | None = None,
+              threads: int | None = None) -> 'GeodesicMetric':
         """Visibility graph over reflex vertices plus all-pairs shortest paths.
 
         Parameters
         ----------
         pmap:
             The map.
+        triangulation:
+            A CDT of ``pmap`` (the visibility queries walk it); default: its plain CDT.
         cancelled:
             Polled every few tens of milliseconds of work; when it returns True,
             :class:`~tsp_mds_planner.errors.PrecomputeCancelled` is raised.
@@ -602,19 +651,27 @@ class GeodesicMetric:
             return None if progress is None else (lambda f: progress(lo + (hi - lo) * f))
 
         t0 = time.perf_counter()
-        index = VisibilityIndex.build(pmap)
+        index = VisibilityIndex.build(pmap, triangulation)
         reflex = np.flatnonzero(pmap.is_reflex).astype(np.int64)
         a, b = index.bitangent_edges(reflex, cancelled=cancelled,
                                      progress=scaled(0.0, VISIBILITY_PROGRESS_SHARE),
                                      threads=threads)
         t1 = time.perf_counter()
-        pts = pmap.vertices[reflex]
+        pts = np.ascontiguousarray(pmap.vertices[reflex])
         graph = _csr_graph(len(reflex), a, b, np.linalg.norm(pts[a] - pts[b], axis=1))
         r = len(reflex)
         table = ReflexTable(np.empty((r, r), dtype=np.float32), np.empty((r, r), dtype=np.int16))
-        run_chunked(r, lambda lo, hi: dijkstra_rows(graph, lo, hi, table),
+        # Dijkstra from every vertex but an independent set, whose rows then follow from
+        # their neighbours' at a fraction of the cost.
+        cheap = independent_vertices(graph)
+        searched = np.setdiff1d(np.arange(r), cheap)
+        share = VISIBILITY_PROGRESS_SHARE + (1.0 - VISIBILITY_PROGRESS_SHARE) * 0.9
+        run_chunked(len(searched), lambda lo, hi: dijkstra_rows(graph, searched, lo, hi, table),
                     what='shortest paths', cancelled=cancelled,
-                    progress=scaled(VISIBILITY_PROGRESS_SHARE, 1.0), threads=threads)
+                    progress=scaled(VISIBILITY_PROGRESS_SHARE, share), threads=threads)
+        run_chunked(len(cheap), lambda lo, hi: neighbour_rows(graph, cheap, lo, hi, table),
+                    what='shortest paths', cancelled=cancelled, progress=scaled(share, 1.0),
+                    threads=threads)
         t2 = time.perf_counter()
         return cls(map=pmap, index=index, reflex=reflex, table=table, graph=graph,
                    timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1})
@@ -637,8 +694,10 @@ class GeodesicMetric:
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray], pmap: PolygonMap, *,
+                    triangulation: Triangulation | None = None,
                     cancelled: Cancelled | None = None) -> 'GeodesicMetric':
-        """Restore a metric saved with :meth:`to_arrays` for the map ``pmap``.
+        """Restore a metric saved with :meth:`to_arrays` for the map ``pmap`` (and
+        ``triangulation``, a CDT of it, as in :meth:`build`).
 
         Every invariant the queries rely on is checked: the reflex vertices are the map's;
         shapes and dtypes; the graph is symmetric, its edge lengths are the vertex distances
@@ -681,7 +740,7 @@ class GeodesicMetric:
         graph = ReflexGraph(start, index, length)
         xy = np.ascontiguousarray(pmap.vertices[expected])
         _check_graph(graph, xy, pmap.component_of_vertex[expected])
-        vis = VisibilityIndex.build(pmap)
+        vis = VisibilityIndex.build(pmap, triangulation)
         cones = np.ascontiguousarray(vis.vertex_cones[expected])
         src = np.repeat(np.arange(r), np.diff(start))
         bad = _first_bad_edge(ConePoints(xy, cones), src, index.astype(np.int64), vis.grid)
