@@ -9,7 +9,8 @@
     # --- map and frames -------------------------------------------------------------------
     frame_id: map              # map frame when a map's header.frame_id is empty (map-dependent)
     robot_radius: 0.0          # m, >= 0: obstacles inflated, boundary shrunk (map-dependent)
-    max_map_vertices: 11000    # maps with more free-space vertices are rejected (map-dependent)
+    max_map_vertices: 25000    # maps with more free-space vertices are rejected (map-dependent)
+    max_precompute_memory: 4096  # MiB by the precompute's estimate; 0 no limit (map-dependent)
     min_component_area: 0.0    # m^2: smaller free-space components are dropped (map-dependent)
     # --- embedding (multidimensional scaling of geodesic distances) ------------------------
     embedding_dim: 10          # dimension m of the embedding, 2..32 (map-dependent)
@@ -46,6 +47,6 @@
                                # (OccupancyGrid on map, as map_server publishes it); read-only
     free_threshold: 25         # occupancy grids: cells 0..free_threshold are free (map-dependent)
     min_obstacle_area: 0.0     # occupancy grids: drop obstacles below this area, m^2 (map-dep.)
-    simplify_tolerance: 0.05   # occupancy grids: outline simplification tolerance, m (map-dep.)
+    simplify_tolerance: -1.0   # m, grid outline simplification; < 0: one cell, >= 0.05 (map-dep.)
     # cache_dir: ~/.cache/tsp_mds_planner   # persistent precompute cache; '' disables it. Left
     #                            # unset here so $TSP_MDS_PLANNER_CACHE_DIR can override it.

@@ -245,3 +245,37 @@ def test_skip_unreachable_plans_the_reachable_goals(tmp_path):
     data = json.loads(out.stdout)
     assert data['skipped'] == [1, 4, 5]  # the other room, and a goal inside the wall
     assert sorted(data['order']) == [0, 2, 3]
+
+
+def test_precompute_memory_limit_is_one_error_line(tmp_path):
+    """--max-precompute-memory refuses a map over its estimate: exit 2, one line naming the
+    vertex counts, the estimate and the limit; 0 lifts the limit."""
+    from tsp_mds_planner.tools.synthetic_maps import dense_grid, map_yaml_text
+
+    smap = dense_grid(k=4, seed=0)
+    path = tmp_path / 'm.yaml'
+    path.write_text(map_yaml_text(smap, np.array([[1.0, 1.0], [19.0, 1.0], [10.0, 19.0]])))
+    line = _one_error_line(_run('--map', path, '--max-precompute-memory', '1'))
+    assert line.startswith('error: map has 68 free-space vertices, 64 of them reflex: its '
+                           'precompute needs an estimated '), line
+    assert line.endswith('more than max_precompute_memory=1 MiB'), line
+    assert _run('--map', path, '--max-precompute-memory', '0', '--json').returncode == 0
+
+
+def test_internal_error_is_one_line_with_exit_code_1(tmp_path, capsys, monkeypatch):
+    """A bug (any exception but an input error) is one 'error: internal error' line and exit
+    code 1, no traceback."""
+    from tsp_mds_planner.planner import TourPlanner
+    from tsp_mds_planner.tools.cli import main
+
+    path = tmp_path / 'm.yaml'
+    path.write_text('boundary: [[0, 0], [4, 0], [4, 4], [0, 4]]\n'
+                    'goals: [[1, 1], [3, 1], [3, 3]]\n')
+
+    def broken(*args, **kwargs):
+        raise RuntimeError('something\nbroke')
+
+    monkeypatch.setattr(TourPlanner, 'from_rings', broken)
+    assert main(['--map', str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err == 'error: internal error (RuntimeError: something broke); please report it\n'

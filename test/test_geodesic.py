@@ -367,8 +367,11 @@ def test_a_foreign_point_set_never_reaches_the_kernels(holes_metric, l_corridor)
         holes_metric.distances(ps, [0], [1])
 
 
-def test_threads_give_the_same_metric(holes_metric):
+def test_threads_give_the_same_metric(holes_metric, monkeypatch):
     """Building with one or two threads gives bit-identical graphs and tables."""
+    from tsp_mds_planner import chunked
+
+    monkeypatch.setattr(chunked, 'PARALLEL_AFTER_SECONDS', 0.0)  # threads from the start
     one = GeodesicMetric.build(holes_metric.map, threads=1)
     two = GeodesicMetric.build(holes_metric.map, threads=2)
     for a, b in zip((*one.table, *one.graph), (*two.table, *two.graph)):

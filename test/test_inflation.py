@@ -180,31 +180,35 @@ def _grid_clearance(free, res):
     return clearance[1:-1, 1:-1]
 
 
-@pytest.mark.parametrize('seed', range(8))
-def test_grid_cells_with_clearance_stay_connected_in_the_inflated_free_space(seed):
-    """Random grids: cells clear by (1 + DELTA) r + tolerance + res/2 are kept, regions unsplit."""
+@pytest.mark.parametrize('seed, res', [(seed, 0.05) for seed in range(8)]
+                         + [(8, 0.025), (9, 0.025), (10, 0.1), (11, 0.1)])
+def test_grid_cells_with_clearance_stay_connected_in_the_inflated_free_space(seed, res):
+    """Random grids with the default outline tolerance t (one cell, at least 5 cm): the
+    inflated free space keeps r - t from every blocked cell, and cells clear by
+    (1 + DELTA) r + t + res/2 are kept, regions unsplit."""
     rng = np.random.default_rng(100 + seed)
-    res = 0.05
-    r = float(rng.uniform(0.06, 0.25))
+    r = float(rng.uniform(0.06, 0.25)) * res / 0.05  # the same radii in cells
     grid = _blob_grid(seed)
     polygons = grid_to_polygons(grid, res)
+    t = polygons.tolerance
+    assert t == max(res, 0.05)
     given = PolygonMap.from_rings(polygons.boundary, polygons.obstacles)
     pmap = PolygonMap.from_rings(polygons.boundary, polygons.obstacles, robot_radius=r)
     _assert_conservative(_geometry(pmap), _geometry(given), r)
 
     free = grid == 0
-    # The outlines are within the tolerance (one cell) of the cells: r - res from blocked cells.
+    # The outlines are within t of the cells: the free space keeps r - t from blocked cells.
     rows, cols = np.nonzero(~np.pad(free, 1))
     blocked = shapely.union_all(shapely.box((cols - 1) * res, (rows - 1) * res, cols * res,
                                             rows * res))
-    assert shapely.distance(blocked, _geometry(pmap)) >= r - res - EPS * r
+    assert shapely.distance(blocked, _geometry(pmap)) >= r - t - EPS * r
 
     labels, _ = ndimage.label(free)  # 4-connected, as the boxes of free cells merge
     kept = labels == np.argmax(np.bincount(labels.ravel())[1:]) + 1
     clearance = _grid_clearance(free, res)
     # Half a cell more keeps the segment between two neighbouring centres clear, so the cells of
     # one 4-connected region must land in one component.
-    clear, count = ndimage.label(kept & (clearance > (1 + DELTA) * r + res + res / 2))
+    clear, count = ndimage.label(kept & (clearance > (1 + DELTA) * r + t + res / 2))
     assert count > 0, 'the random grid has no clear cells; pick another seed'
     rows, cols = np.nonzero(clear)
     comp = pmap.component_of(np.column_stack([(cols + 0.5) * res, (rows + 0.5) * res]))

@@ -316,7 +316,8 @@ def test_goals_errors(tmp_path, text, pattern):
 # map_server YAML + image
 
 SHARED_REAL = Path(__file__).resolve().parents[1] / '..' / 'shared' / 'maps' / 'real'
-REAL_MAPS = ('diag_basement', 'nav2_depot', 'nav2_tb3_sandbox', 'nav2_warehouse', 'tb3_world')
+REAL_MAPS = ('diag_basement', 'intel_lab', 'nav2_depot', 'nav2_tb3_sandbox', 'nav2_warehouse',
+             'tb3_world', 'ubremen')
 
 
 def _needs_shared_maps() -> Path:
@@ -465,17 +466,34 @@ def test_oversized_images_are_refused_before_decoding(tmp_path, monkeypatch):
         load_map(_map_server_yaml(tmp_path, 'm.pgm'))
 
 
+def test_images_beyond_pillows_own_limit_give_one_error_line(tmp_path, monkeypatch, recwarn):
+    """Pillow's decompression-bomb warning is not shown (our limit, lower, decides), and an
+    image it refuses outright is one error naming our limit."""
+    from PIL import Image
+
+    from tsp_mds_planner.io import map_server
+
+    (tmp_path / 'm.pgm').write_bytes(b'P5\n30 20\n255\n' + bytes([254]) * 600)
+    monkeypatch.setattr(Image, 'MAX_IMAGE_PIXELS', 400)  # warns above 400, refuses above 800
+    assert load_map(_map_server_yaml(tmp_path, 'm.pgm')).grid.cells.shape == (20, 30)
+    assert not [w for w in recwarn if issubclass(w.category, Image.DecompressionBombWarning)]
+    monkeypatch.setattr(Image, 'MAX_IMAGE_PIXELS', 250)
+    with pytest.raises(InvalidMapError,
+                       match=f'm.pgm: more pixels than the limit of {map_server.MAX_GRID_CELLS}$'):
+        load_map(_map_server_yaml(tmp_path, 'm.pgm'))
+
+
 @pytest.mark.parametrize('name', REAL_MAPS)
 def test_real_map_server_maps_load_and_build(name):
     """Each shared map_server map converts to a valid PolygonMap with radius 0 and 0.2."""
     from tsp_mds_planner import PolygonMap
 
-    mapfile = load_map(_needs_shared_maps() / f'{name}.yaml', max_map_vertices=5000)
+    mapfile = load_map(_needs_shared_maps() / f'{name}.yaml', max_map_vertices=10000)
     assert mapfile.goals is None and mapfile.frame_id == 'map'
     assert mapfile.conversion.num_vertices < mapfile.conversion.raw_vertices / 2
     for radius in (0.0, 0.2):
         pmap = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, robot_radius=radius)
-        assert 3 <= pmap.num_vertices <= 5000
+        assert 3 <= pmap.num_vertices <= 10000
 
 
 # ---------------------------------------------------------------------------------------------

@@ -243,6 +243,16 @@ def test_simplify_tolerance_is_in_metres(source):
         assert np.abs(d - distances[0]).max() <= 0.05
 
 
+@pytest.mark.parametrize('resolution, expected', [(0.025, 0.05), (0.05, 0.05), (0.1, 0.1),
+                                                  (0.2, 0.2)])
+def test_automatic_tolerance_is_one_cell_and_at_least_5_cm(resolution, expected):
+    """The default (negative) tolerance is the larger of one cell and 0.05 m; it is reported."""
+    grid = np.zeros((20, 20), dtype=np.int8)
+    grid[np.tril_indices(20, -1)] = 100
+    assert grid_to_polygons(grid, resolution).tolerance == pytest.approx(expected)
+    assert grid_to_polygons(grid, resolution, simplify_tolerance=0.03).tolerance == 0.03
+
+
 def test_zero_tolerance_keeps_the_staircase():
     """simplify_tolerance 0 keeps every corner of a diagonal staircase; the default removes it."""
     grid = np.zeros((20, 20), dtype=np.int8)
@@ -254,8 +264,7 @@ def test_zero_tolerance_keeps_the_staircase():
 
 
 @pytest.mark.parametrize('keyword, value, match', [
-    ('simplify_tolerance', -0.1, 'simplify_tolerance must be >= 0'),
-    ('simplify_tolerance', float('nan'), 'simplify_tolerance must be >= 0'),
+    ('simplify_tolerance', float('nan'), 'simplify_tolerance must be a finite number'),
     ('min_obstacle_area', -1.0, 'min_obstacle_area must be >= 0'),
     ('free_threshold', 101, r'free_threshold must be in \[0, 100\]'),
 ])

@@ -110,6 +110,37 @@ def test_precompute_reports_stages_and_can_be_cancelled(l_corridor):
         TourPlanner.precompute(l_corridor, cancelled=lambda: True)
 
 
+def test_every_stage_but_the_cdt_polls_for_cancellation():
+    """Within each precompute stage but the CDT (one call of triangle) the cancel flag is
+    polled again and again, so a cancel takes effect inside the stage, and a cancel raised in
+    the middle of the embedding stops it there."""
+    from tsp_mds_planner import PrecomputeCancelled
+    from tsp_mds_planner.planner import STAGES
+    from tsp_mds_planner.tools.synthetic_maps import dense_grid
+
+    smap = dense_grid(k=10, seed=3)
+    pmap = PolygonMap.from_rings(smap.boundary, smap.obstacles)
+    polls = {stage: 0 for stage in STAGES}
+    done = []
+
+    def progress(stage, seconds, info):
+        done.append(stage)
+
+    def cancelled():
+        running = STAGES[len(done)] if len(done) < len(STAGES) else None
+        if running is not None:
+            polls[running] += 1
+        return False
+
+    TourPlanner.precompute(pmap, progress=progress, cancelled=cancelled)
+    assert all(polls[stage] >= 2 for stage in STAGES if stage != 'CDT'), polls
+    done.clear()
+    with pytest.raises(PrecomputeCancelled):
+        TourPlanner.precompute(pmap, progress=progress,
+                               cancelled=lambda: len(done) == STAGES.index('MDS'))
+    assert done == list(STAGES[:-1])
+
+
 def test_outside_goal_rejected(planner):
     """A goal outside the free space is rejected naming its index."""
     goals = random_free_points(planner.map, 5, 8)

@@ -60,7 +60,8 @@ def test_key_depends_on_every_map_parameter_and_the_map(planner):
     """Changing any MapParams field, or the map, changes the key."""
     pmap, base = planner.map, planner.params
     keys = {cache_key(pmap, base)}
-    changed = {'robot_radius': 0.1, 'max_map_vertices': 4999, 'embedding_dim': 5,
+    changed = {'robot_radius': 0.1, 'max_map_vertices': 4999, 'max_precompute_memory': 100,
+               'embedding_dim': 5,
                'mds_max_iter': 299, 'mds_tolerance': 2e-5, 'mds_weight_exponent': 1.0,
                'mds_method': 'smacof', 'mds_pivots': 100, 'mds_seed': 1,
                'min_component_area': 0.5,
@@ -68,10 +69,13 @@ def test_key_depends_on_every_map_parameter_and_the_map(planner):
     assert set(changed) == {f.name for f in dataclasses.fields(MapParams)}, \
         'a new MapParams field: add it here'
     for name, value in changed.items():
-        keys.add(cache_key(pmap, dataclasses.replace(base, **{name: value})))
+        key = cache_key(pmap, dataclasses.replace(base, **{name: value}))
+        if name in precompute_cache.UNKEYED_PARAMS:
+            assert key == cache_key(pmap, base), f'{name} must not change the key'
+        keys.add(key)
     moved = [o + 0.01 for o in pmap.input_obstacles]
     keys.add(cache_key(PolygonMap.from_rings(pmap.input_boundary, moved), base))
-    assert len(keys) == len(changed) + 2
+    assert len(keys) == len(changed) - len(precompute_cache.UNKEYED_PARAMS) + 2
     assert cache_key(_same_map(planner), base) == cache_key(pmap, base)
 
 
@@ -273,3 +277,33 @@ def test_only_precompute_code_is_in_the_key(tmp_path):
                  "        report('evaluating', 0.0)  # edit\n")
     assert key_after('planner.py', plan_edit) == base
     assert key_after('triangulation.py', ('import math\n', 'import math  # edited\n')) != base
+
+
+def test_entry_over_the_size_cap_is_not_written(planner, tmp_path):
+    """An entry larger than max_bytes on its own is refused with a warning, nothing written."""
+    warnings = Warnings()
+    cache = PrecomputeCache(tmp_path, max_bytes=1000, warn=warnings)
+    assert cache.save(planner) is None
+    assert len(warnings) == 1 and 'not written' in warnings[0]
+    assert not tmp_path.exists() or not any(tmp_path.iterdir())
+
+
+def test_stale_temporary_files_are_removed_and_fresh_ones_counted(planner, tmp_path):
+    """A temporary file a killed writer left (old) is removed by the next save; a fresh one
+    (a concurrent writer's) is kept and counts towards max_bytes."""
+    probe = PrecomputeCache(tmp_path / 'probe')
+    size = probe.save(planner).stat().st_size
+    directory = tmp_path / 'c'
+    directory.mkdir()
+    stale, fresh = directory / '.0123456789abcdef-old.tmp', directory / '.fedcba987654-new.tmp'
+    for tmp in (stale, fresh):
+        tmp.write_bytes(b'\0' * size)
+    os.utime(stale, (0, 0))
+    cache = PrecomputeCache(directory, max_bytes=int(2.5 * size))
+    first = cache.save(planner)
+    os.utime(first, (1, 1))
+    params = dataclasses.replace(planner.params, embedding_dim=5)
+    second = cache.save(TourPlanner.precompute(planner.map, params))
+    assert not stale.exists() and fresh.exists()
+    # fresh + second fill the cap: the older entry goes.
+    assert not first.exists() and second.exists()

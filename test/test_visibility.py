@@ -1,12 +1,16 @@
 """Segment-in-free-space predicates: touching the boundary is free, entering an obstacle not."""
 
+import numba as nb
 import numpy as np
 import pytest
 import shapely
 
 from conftest import random_free_points, random_map, SQUARE
-from tsp_mds_planner import PolygonMap, PrecomputeCancelled
-from tsp_mds_planner.geometry.visibility import VisibilityIndex
+from tsp_mds_planner import GeodesicMetric, PolygonMap, PrecomputeCancelled
+from tsp_mds_planner.geometry.visibility import (cone_of, ConePoints, segment_free, tangent_at,
+                                                 VisibilityIndex)
+from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
+from tsp_mds_planner.tools.synthetic_maps import soak_grid
 
 BOX = [[4, 4], [6, 4], [6, 6], [4, 6]]
 
@@ -108,6 +112,70 @@ def test_bitangent_edges_are_the_free_tangent_pairs(box_index):
     sides = {frozenset([tuple(map(float, BOX[k])), tuple(map(float, BOX[(k + 1) % 4]))])
              for k in range(4)}
     assert pairs == sides
+
+
+@nb.njit(cache=True)
+def _every_pair(src, dst, symmetric, grid, out):
+    """The reference: ``out[i, j]`` = is src i - dst j free and tangent at the target (and at
+    the source when ``symmetric``, for j > i only), testing every pair."""
+    for i in range(src.xy.shape[0]):
+        pc = cone_of(src.cones, i)
+        for j in range(i + 1 if symmetric else 0, dst.xy.shape[0]):
+            dx = dst.xy[j, 0] - src.xy[i, 0]
+            dy = dst.xy[j, 1] - src.xy[i, 1]
+            qc = cone_of(dst.cones, j)
+            if (dx == 0.0 and dy == 0.0) or not tangent_at(qc, dx, dy) \
+                    or (symmetric and not tangent_at(pc, -dx, -dy)):
+                continue
+            out[i, j] = segment_free(src.xy[i, 0], src.xy[i, 1], dst.xy[j, 0], dst.xy[j, 1],
+                                     pc, qc, grid)
+
+
+def _expansion_test_map(case: int) -> PolygonMap:
+    """Random maps with holes, and soak grids (staircases, pinches, collinear lattice edges)
+    with and without inflation."""
+    if case % 2 == 0:
+        boundary, obstacles = random_map(300 + case, holes=3 + case % 5, concave=case % 4 != 0)
+        return PolygonMap.from_rings(boundary, obstacles)
+    grid = grid_to_polygons(soak_grid(case, 50), 0.05, (0.0, 0.0, 0.0),
+                            simplify_tolerance=[0.0, 0.05][case % 3 == 1])
+    return PolygonMap.from_rings(grid.boundary, grid.obstacles, robot_radius=[0.0, 0.1][case % 4 == 1])
+
+
+@pytest.mark.parametrize('case', range(12))
+def test_expansion_finds_what_testing_every_pair_finds(case):
+    """The visibility lists from the triangular expansion equal testing every (point, vertex)
+    pair: for the map's vertices, random free points, points on edges and a hair from
+    vertices; and the bitangent graph equals testing every reflex pair."""
+    pmap = _expansion_test_map(case)
+    index = VisibilityIndex.build(pmap)
+    v = pmap.vertices
+    reflex = np.flatnonzero(pmap.is_reflex)
+    rng = np.random.default_rng(case)
+    on_edges = v + rng.uniform(0, 1, (len(v), 1)) * (v[pmap.next] - v)
+    near = v + rng.normal(0, 1e-12 * pmap.scale, v.shape)
+    pts = np.vstack([v, random_free_points(pmap, 40, case), on_edges[:40], near[:40]])
+    pts = pts[pmap.component_of(pts) >= 0]
+    cones = index.point_cones(pts)
+    ptr, idx = index.visible(pts, cones, reflex, tangent_at_target=True)
+    expected = np.zeros((len(pts), len(reflex)), dtype=bool)
+    _every_pair(ConePoints(pts, cones), ConePoints(v[reflex], index.vertex_cones[reflex]), False,
+                index.grid, expected)
+    found = np.zeros_like(expected)
+    found[np.repeat(np.arange(len(pts)), np.diff(ptr)), idx] = True
+    assert np.array_equal(found, expected), np.argwhere(found != expected)[:5]
+    a, b = index.bitangent_edges(reflex)
+    pairs = np.zeros((len(reflex), len(reflex)), dtype=bool)
+    own = ConePoints(v[reflex], index.vertex_cones[reflex])
+    _every_pair(own, own, True, index.grid, pairs)
+    assert np.array_equal(np.argwhere(pairs), np.column_stack([a, b]))
+    # The metric's point sets look vertices' pairs up in the graph, and a point on a reflex
+    # vertex also reaches that vertex (at distance 0).
+    ps = GeodesicMetric.build(pmap).point_set(v, table=False)
+    lists = np.zeros((len(v), len(reflex)), dtype=bool)
+    lists[np.repeat(np.arange(len(v)), np.diff(ps.vis_ptr)), ps.vis_idx] = True
+    expected[reflex, np.arange(len(reflex))] = True
+    assert np.array_equal(lists, expected[:len(v)])
 
 
 def test_visibility_rows_can_be_cancelled(box_index):

@@ -15,7 +15,9 @@ stale entry. Writes are atomic (a temporary file in the same directory, then
 :func:`os.replace`), so a crash or a concurrent writer never leaves a half-written entry under
 the final name. An entry that cannot be read, does not belong to the requested map, or fails an
 invariant is reported through ``warn``, deleted and recomputed by the caller. The directory keeps
-at most ``max_entries`` entries and ``max_bytes`` bytes (least recently used go first).
+at most ``max_entries`` entries and ``max_bytes`` bytes (least recently used go first; the
+temporary files of writes in progress count, those of writes killed in the middle are removed
+after :data:`STALE_TMP_SECONDS`); an entry larger than ``max_bytes`` on its own is not written.
 
 Bump :data:`FORMAT_VERSION` whenever the stored arrays or their meaning change.
 """
@@ -42,15 +44,23 @@ from .planner import TourPlanner
 
 _LOG = logging.getLogger(__name__)
 
-#: Version of the file layout; part of the key.
-FORMAT_VERSION = 2
+#: Version of the file layout; part of the key (3: the 6-byte reflex table with the graph
+#: instead of float64 distances and int32 predecessors; the sparse embedding).
+FORMAT_VERSION = 3
+#: Map parameters that do not change what is stored (a limit on what may be computed), so
+#: they are not part of the key.
+UNKEYED_PARAMS = ('max_precompute_memory',)
 #: Default cache directory (``~`` is expanded); the node's ``cache_dir`` parameter.
 DEFAULT_CACHE_DIR = '~/.cache/tsp_mds_planner'
 #: Environment variable that overrides :data:`DEFAULT_CACHE_DIR` (tests point it at a tmp dir).
 CACHE_DIR_ENV = 'TSP_MDS_PLANNER_CACHE_DIR'
 #: Default bound on the directory's total size: entries grow with the square of the reflex
-#: vertices (about 0.3 GB at 5000), so a count alone does not bound the disk use.
+#: vertices (6 bytes a pair: 0.15 GB at 5000), so a count alone does not bound the disk use.
 DEFAULT_MAX_BYTES = 2 * 1024**3
+#: Age (s) after which a temporary file of an unfinished write is removed by the next save's
+#: pruning: a writer killed in the middle leaves one, and a live writer is far faster (a
+#: 2 GB entry is written in seconds).
+STALE_TMP_SECONDS = 600
 
 
 def default_cache_dir() -> str:
@@ -62,8 +72,9 @@ def default_cache_dir() -> str:
 #: to the package). The rings themselves are in the key, so the code that builds them (grid
 #: conversion, inflation) need not be.
 _PRECOMPUTE_FILES = ('geometry/polygon_map.py', 'geometry/visibility.py',
+                     'geometry/expansion.py', 'geometry/pinches.py', 'geometry/limits.py',
                      'geometry/uniform_grid.py', 'geometry/rings.py', 'metric/geodesic.py',
-                     'chunked.py', 'triangulation.py', 'embedding.py')
+                     'chunked.py', 'triangulation.py', 'embedding.py', 'map_embedding.py')
 #: Functions of the planner module that take part in the precompute (``plan`` does not).
 _PRECOMPUTE_FUNCTIONS = (TourPlanner.precompute, TourPlanner.to_arrays, TourPlanner.from_arrays,
                          planner_module.check_map_params)
@@ -81,11 +92,13 @@ def _code_digest() -> str:
 
 
 def cache_key(pmap: PolygonMap, params: MapParams) -> str:
-    """SHA-256 hex key of a map's precompute: format, schema, free-space rings, map params."""
+    """SHA-256 hex key of a map's precompute: format, schema, free-space rings, map params
+    (but :data:`UNKEYED_PARAMS`)."""
     digest = hashlib.sha256()
     digest.update(f'tsp_mds_planner precompute v{FORMAT_VERSION}\ncode {_code_digest()}\n'
                   .encode())
-    digest.update(json.dumps(params.as_dict(), sort_keys=True).encode())
+    digest.update(json.dumps({k: v for k, v in params.as_dict().items()
+                              if k not in UNKEYED_PARAMS}, sort_keys=True).encode())
     for ring in pmap.rings:
         arr = np.ascontiguousarray(ring, dtype='<f8')
         digest.update(f'\nring {arr.shape[0]}\n'.encode())
@@ -156,9 +169,16 @@ class PrecomputeCache:
 
     # ------------------------------------------------------------------ save
     def save(self, planner: TourPlanner) -> Path | None:
-        """Store a planner's precompute atomically; return its path (None if writing failed)."""
+        """Store a planner's precompute atomically; return its path (None if it was not
+        written: larger than ``max_bytes`` on its own, or the write failed)."""
         key = cache_key(planner.map, planner.params)
         path = self.directory / f'{key}.npz'
+        arrays = planner.to_arrays()
+        size = sum(a.nbytes for a in arrays.values())
+        if size > self.max_bytes:
+            self._warn(f'precompute cache entry of {size / 2**20:.0f} MiB not written: more '
+                       f'than the cache\'s {self.max_bytes / 2**20:.0f} MiB')
+            return None
         tmp_name = None
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -166,7 +186,7 @@ class PrecomputeCache:
                                             dir=self.directory)
             with os.fdopen(fd, 'wb') as out:
                 np.savez(out, format_version=np.array(FORMAT_VERSION), key=np.array(key),
-                         **planner.to_arrays())
+                         **arrays)
                 out.flush()
                 os.fsync(out.fileno())
             os.replace(tmp_name, path)
@@ -184,10 +204,24 @@ class PrecomputeCache:
         return path
 
     def _prune(self, keep: Path) -> None:
+        """Delete temporary files older than :data:`STALE_TMP_SECONDS` (a writer killed in the
+        middle of a save leaves one), then the least recently used entries beyond
+        ``max_entries`` or beyond ``max_bytes`` with the remaining temporary files counted."""
+        now = time.time()
         try:
             stats = {p: p.stat() for p in self.directory.glob('*.npz')}
+            pending = 0
+            for tmp in self.directory.glob('.*.tmp'):
+                try:
+                    info = tmp.stat()
+                    if now - info.st_mtime > STALE_TMP_SECONDS:
+                        tmp.unlink()
+                    else:
+                        pending += info.st_size  # a concurrent writer's: counted, kept
+                except FileNotFoundError:
+                    pass  # renamed or removed meanwhile
             others = sorted((p for p in stats if p != keep), key=lambda p: -stats[p].st_mtime)
-            total = stats[keep].st_size if keep in stats else 0
+            total = pending + (stats[keep].st_size if keep in stats else 0)
             for count, old in enumerate(others, start=2):
                 total += stats[old].st_size
                 if count > self.max_entries or total > self.max_bytes:

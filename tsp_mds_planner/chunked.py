@@ -24,6 +24,9 @@ CHUNK_SECONDS = 0.05
 #: Largest factor by which one chunk may be larger or smaller than the previous one (row costs
 #: change gradually; a single slow chunk, e.g. a kernel's first call, must not overshoot).
 MAX_CHUNK_GROWTH = 4.0
+#: A job runs in the calling thread until it has taken this long (s); only the rest of a
+#: longer one is shared among threads, whose start and hand-over cost about a millisecond.
+PARALLEL_AFTER_SECONDS = 0.02
 
 Cancelled = Callable[[], bool]
 Progress = Callable[[float], None]
@@ -66,13 +69,15 @@ def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
         Threads that run slices at the same time (1: all in the calling thread). ``work``
         must then be safe to call from several threads on disjoint rows.
     """
-    if threads > 1 and total > 1:
-        _run_threads(total, work, what, cancelled, progress, first_chunk, threads)
-        return
     lo = 0
     size = max(1, int(first_chunk))
+    start = time.perf_counter()
     while lo < total:
         check_cancelled(cancelled, what)
+        if threads > 1 and time.perf_counter() - start > PARALLEL_AFTER_SECONDS:
+            # Worth the threads: the rest is shared among them.
+            _run_threads(lo, total, work, what, cancelled, progress, size, threads)
+            return
         hi = min(total, lo + size)
         t0 = time.perf_counter()
         work(lo, hi)
@@ -83,12 +88,13 @@ def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
     check_cancelled(cancelled, what)
 
 
-def _run_threads(total: int, work: Callable[[int, int], None], what: str,
+def _run_threads(first: int, total: int, work: Callable[[int, int], None], what: str,
                  cancelled: Cancelled | None, progress: Progress | None, first_chunk: int,
                  threads: int) -> None:
-    """:func:`run_chunked` with ``threads`` workers taking slices from a shared cursor."""
+    """Rows ``first..total-1`` of :func:`run_chunked` by ``threads`` workers taking slices
+    from a shared cursor."""
     lock = threading.Lock()
-    state = {'next': 0, 'done': 0}
+    state = {'next': first, 'done': first}
     stop = threading.Event()
     errors: list[BaseException] = []
 
@@ -112,7 +118,7 @@ def _run_threads(total: int, work: Callable[[int, int], None], what: str,
             stop.set()
 
     pool = [threading.Thread(target=worker, name=f'{what} {i}', daemon=True)
-            for i in range(min(threads, total))]
+            for i in range(min(threads, total - first))]
     for thread in pool:
         thread.start()
     try:

@@ -364,28 +364,46 @@ def _sgd_pass(x, terms, start, stop, eta):
     return seen
 
 
+#: Normalized stress below which SGD stops after its annealing epochs, whatever the relative
+#: decrease: a component that embeds exactly (a few vertices) would otherwise run to
+#: ``mds_max_iter``, its stress falling by a constant fraction every epoch.
+SGD_STRESS_FLOOR = 1e-4
+
+
 class _Schedule(NamedTuple):
     """SGD step sizes: ``eta`` falls geometrically from ``eta_max`` over ``anneal`` epochs to
-    ``eta_min``, then as ``1 / t`` (see :func:`_eta`)."""
+    ``eta_min``, then as ``1 / t`` (see :func:`_eta`); ``floor`` is the ``sum w e^2`` of
+    :data:`SGD_STRESS_FLOOR`."""
 
     eta_max: float
     eta_min: float
     anneal: int
     decay: float
+    floor: float
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _converged(schedule, epoch, previous, seen, tolerance):
+    """Stop after the annealing epochs when an epoch lowered ``sum w e^2`` by at most
+    ``tolerance`` (relative; <=, so zero stress stops too) or it is below the floor."""
+    return epoch >= schedule.anneal and (previous - seen <= tolerance * previous
+                                         or seen <= schedule.floor)
 
 
 def _schedule(w_min: float, load_max: float, terms: int, max_iter: int,
-              budget: float) -> _Schedule:
+              budget: float, norm: float) -> _Schedule:
     """The step schedule of SGD over ``terms`` terms (weights scaled so the largest is 1):
     from ``1 / w_min`` (every term fully satisfied) to ``_SGD_EPS / load_max`` (a point's moves
     in one epoch add up to about a tenth of its errors); small inputs get more annealing
-    epochs while epochs times terms stays within ``budget``. See :func:`sgd_stress`."""
+    epochs while epochs times terms stays within ``budget``; ``norm`` is ``sum w d^2``. See
+    :func:`sgd_stress`."""
     eta_max = 1.0 / w_min
     eta_min = _SGD_EPS / load_max
     lo, hi = _SGD_ANNEAL_EPOCHS
     lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
     anneal = max(min(max(lo, min(int(budget) // terms, hi)), max_iter), 2)
-    return _Schedule(eta_max, eta_min, anneal, math.log(eta_max / eta_min) / (anneal - 1))
+    return _Schedule(eta_max, eta_min, anneal, math.log(eta_max / eta_min) / (anneal - 1),
+                     SGD_STRESS_FLOOR**2 * norm)
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
@@ -425,11 +443,20 @@ def _sgd_epochs(p: int, shuffle: Callable[[int, int, np.ndarray], None],
         for start in range(0, p, _CHUNK):
             seen += sgd_pass(start, min(start + _CHUNK, p), eta)
             _poll(cancelled, what)
-        # <=: an embedding that reached zero stress stops too.
-        if epoch >= schedule.anneal and previous - seen <= tolerance * previous:
+        if _converged(schedule, epoch, previous, seen, tolerance):
             break
         previous = seen
     return epoch
+
+
+@nb.njit(cache=True, nogil=True)
+def _term_norm(terms, p):
+    """``sum w d^2`` of the packed terms."""
+    total = 0.0
+    for t in range(p):
+        _, _, d, w = _unpack(terms, terms.keys[t])
+        total += w * d * d
+    return total
 
 
 def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
@@ -516,7 +543,8 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     def sgd_pass(start, stop, eta):
         return _sgd_pass(x, terms, start, stop, eta)
 
-    schedule = _schedule(w_min, w_scale * load.max(), p, max_iter, anneal_budget)
+    schedule = _schedule(w_min, w_scale * load.max(), p, max_iter, anneal_budget,
+                         _term_norm(terms, p))
     epoch = _sgd_epochs(p, shuffle, sgd_pass, schedule=schedule, max_iter=max_iter,
                         tolerance=tolerance, seed=seed, cancelled=cancelled,
                         what='SGD embedding')
@@ -603,30 +631,68 @@ def sparse_terms(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray, pair_
     for a in range(k):
         near = np.sort(rows[a, region == a])
         count[a] = np.searchsorted(near, 0.5 * rows[a], side='right')
-    # Pivot terms, point-major: (i, a) for every point i and pivot a, then the local pairs.
-    i = np.concatenate([np.repeat(np.arange(n), k), pair_i, pair_j]).astype(np.int64)
-    j = np.concatenate([np.tile(pivots, n), pair_j, pair_i]).astype(np.int64)
-    d = np.concatenate([rows.T.ravel(), pair_d, pair_d]).astype(np.float32)
-    w = np.concatenate([count.T.ravel(), np.ones(2 * len(pair_i), dtype=np.float32)])
-    keep = i != j
-    if len(pair_i):
-        # A local pair that is also a pivot pair keeps its local term only.
-        keys = i * n + j
-        local = np.sort(keys[k * n:])
-        pos = np.minimum(np.searchsorted(local, keys[:k * n]), len(local) - 1)
-        keep[:k * n] &= local[pos] != keys[:k * n]
-    if weight_exponent > 0:
-        keep &= d > COINCIDENT * float(d.max(initial=0.0))
-    i, j, d, w = i[keep], j[keep], d[keep], w[keep]
+    # The local pairs of each point (both directions), sorted.
+    li = np.concatenate([pair_i, pair_j]).astype(np.int64)
+    lj = np.concatenate([pair_j, pair_i]).astype(np.int64)
+    ld = np.concatenate([pair_d, pair_d]).astype(np.float64)
+    order = np.lexsort((lj, li))
+    local_start = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(li, minlength=n), out=local_start[1:])
+    floor = COINCIDENT * max(float(rows.max(initial=0.0)), float(ld.max(initial=0.0))) \
+        if weight_exponent > 0 else -1.0
+    args = (rows, pivots, count, local_start, np.ascontiguousarray(lj[order]),
+            np.ascontiguousarray(ld[order]), floor)
+    start = np.zeros(n + 1, dtype=np.int64)
+    _fill_sparse_terms(*args, start, np.zeros(0, np.int32), np.zeros(0, np.float32),
+                       np.zeros(0, np.float32))
+    p = int(start[-1])
+    j, d, w = np.empty(p, np.int32), np.empty(p, np.float32), np.empty(p, np.float32)
+    _fill_sparse_terms(*args, start, j, d, w)
     if weight_exponent > 0:
         w = (w * d.astype(np.float64) ** -float(weight_exponent)).astype(np.float32)
-    if len(w):
+    if p:
         w /= w.max()
-    order = np.argsort(i, kind='stable')
-    start = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(i, minlength=n), out=start[1:])
-    return SparseTerms(start=start, j=np.ascontiguousarray(j[order], dtype=np.int32),
-                       d=np.ascontiguousarray(d[order]), w=np.ascontiguousarray(w[order]))
+    return SparseTerms(start=start, j=j, d=d, w=w)
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill_sparse_terms(rows, pivots, count, local_start, local_j, local_d, floor, start, j, d, w):
+    """Each point's terms in order: its pivot terms (but itself and its local pairs), then its
+    local pairs; pairs at distance ``floor`` or less are left out. With empty ``j`` only
+    ``start`` (the CSR offsets) is filled, else the terms are written from it."""
+    k, n = rows.shape
+    fill = j.shape[0] > 0
+    used = 0
+    for i in range(n):
+        if fill:
+            used = start[i]
+        lo, hi = local_start[i], local_start[i + 1]
+        for a in range(k):
+            p = pivots[a]
+            dist = rows[a, i]
+            if p == i or dist <= floor:
+                continue
+            # Is p a local pair of i (sorted neighbours)? Then only that term stays.
+            left, right = lo, hi
+            while left < right:
+                mid = (left + right) // 2
+                if local_j[mid] < p:
+                    left = mid + 1
+                else:
+                    right = mid
+            if left < hi and local_j[left] == p:
+                continue
+            if fill:
+                j[used], d[used], w[used] = p, dist, count[a, i]
+            used += 1
+        for m in range(lo, hi):
+            if local_d[m] <= floor:
+                continue
+            if fill:
+                j[used], d[used], w[used] = local_j[m], local_d[m], 1.0
+            used += 1
+        if not fill:
+            start[i + 1] = used
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
@@ -713,7 +779,7 @@ def _sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, sche
             seen += _sparse_group_epoch(x, snap, group, g, terms,
                                         order[group_start[g]:group_start[g + 1]], offset,
                                         rngs[g:g + 1], eta)
-        if epoch >= schedule.anneal and previous - seen <= tolerance * previous:
+        if _converged(schedule, epoch, previous, seen, tolerance):
             return -epoch, seen
         previous = seen
     return last - 1, previous
@@ -737,10 +803,26 @@ def _threaded_sparse_epochs(x, snap, group, terms, order, group_start, offset, r
             seen = sum(pool.map(lambda g: _sparse_group_epoch(
                 x, snap, group, g, terms, order[group_start[g]:group_start[g + 1]], offset,
                 rngs[g:g + 1], eta), range(groups)))
-            if epoch >= schedule.anneal and previous - seen <= tolerance * previous:
+            if _converged(schedule, epoch, previous, seen, tolerance):
                 break
             previous = seen
     return epoch
+
+
+def warm_up_epoch_driver() -> None:
+    """Compile (or load) the kernels of the epoch-per-call driver of :func:`sparse_stress`,
+    which only components of :data:`SPARSE_THREADED_TERMS` terms or more use, on a toy
+    problem (for :mod:`tsp_mds_planner.tools.warmup`, whose map is far smaller)."""
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    pivots = np.array([0, 2])
+    rows = np.linalg.norm(points[pivots][:, None] - points[None], axis=2)
+    terms = sparse_terms(rows, pivots, np.array([0, 1]), np.array([1, 3]), np.array([1.0, 1.0]))
+    x = np.ascontiguousarray(points @ np.ones((2, 3)) * 0.5)
+    group = np.array([0, 0, 1, 1])
+    schedule = _schedule(float(terms.w.min()), 1.0, len(terms.j), 2, SGD_ANNEAL_BUDGET, 1.0)
+    rngs = np.concatenate([_rng_state(g) for g in range(SPARSE_GROUPS)])
+    _threaded_sparse_epochs(x, np.empty_like(x), group, terms, np.arange(4), np.array([0, 2, 4]),
+                            np.zeros(4, dtype=np.int64), rngs, schedule, 2, 1e-5, None)
 
 
 def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
@@ -788,7 +870,9 @@ def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
     w = terms.w.astype(np.float64)
     src = np.repeat(np.arange(n), np.diff(terms.start))
     load = np.bincount(src, weights=w, minlength=n)
-    schedule = _schedule(float(w[w > 0].min()), float(load.max()), p, max_iter, anneal_budget)
+    d = terms.d.astype(np.float64)
+    schedule = _schedule(float(w[w > 0].min()), float(load.max()), p, max_iter, anneal_budget,
+                         float(w @ (d * d)))
     group = (np.arange(n) * SPARSE_GROUPS // n).astype(np.int64)
     group_start = np.searchsorted(group, np.arange(SPARSE_GROUPS + 1))
     order = np.arange(n, dtype=np.int64)
@@ -813,11 +897,29 @@ def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
             if reached < 0:
                 break
     _poll(cancelled, 'sparse stress embedding')
-    d = terms.d.astype(np.float64)
-    e = np.linalg.norm(x[src] - x[terms.j], axis=1) - d
-    den = float((w * d * d).sum())
-    stress = math.sqrt(float((w * e * e).sum()) / den) if den > 0 else 0.0
+    num, den = _sparse_stress_sums(x, terms)
+    stress = math.sqrt(num / den) if den > 0 else 0.0
     return Embedding(coords=x, stress=stress, iterations=epoch)
+
+
+@nb.njit(cache=True, nogil=True)
+def _sparse_stress_sums(x, terms):
+    """``sum w e^2`` and ``sum w d^2`` over the sparse terms (no (p, m) temporaries)."""
+    num = den = 0.0
+    m = x.shape[1]
+    for i in range(terms.start.shape[0] - 1):
+        for t in range(terms.start[i], terms.start[i + 1]):
+            j = terms.j[t]
+            s = 0.0
+            for k in range(m):
+                u = x[i, k] - x[j, k]
+                s += u * u
+            d = np.float64(terms.d[t])
+            w = np.float64(terms.w[t])
+            e = math.sqrt(s) - d
+            num += w * e * e
+            den += w * d * d
+    return num, den
 
 
 def sampled_stress(coords: np.ndarray, i: np.ndarray, j: np.ndarray, d: np.ndarray, *,

@@ -194,10 +194,17 @@ class MapParams(ParamSet):
         'quarter turn): a door wider than 2.17 r stays open, one narrower than 2 r closes.',
         low=0.0, high=1000.0)
     max_map_vertices: int = param(
-        11000, 'Maps with more free-space vertices are rejected. Precompute time and peak '
-        'memory grow as V^2 on maps whose vertices are nearly all reflex: about 16 s and 0.9 GiB '
-        'at 5000 vertices, 150 s and 3.6 GiB at 11000 (a 4 GiB peak near 12000); maps with '
-        'fewer reflex vertices need less.', low=3, high=1_000_000)
+        25000, 'Maps with more free-space vertices are rejected (a coarse guard, checked as '
+        'soon as the vertices are known, for an occupancy grid before its polygons are '
+        'built): at 25000 vertices all reflex the precompute reaches the default '
+        'max_precompute_memory. Raise both for larger maps.', low=3, high=1_000_000)
+    max_precompute_memory: int = param(
+        4096, 'Maps whose precompute needs more memory (MiB) by the estimate 6 R^2 bytes + '
+        '(4000 + 64 mds_pivots) V bytes + 32 MiB (V free-space vertices, R of them reflex; plus '
+        '24 bytes per vertex pair of the largest component with mds_method sgd or smacof) are '
+        'rejected before the precompute starts, naming the estimate; 0: no limit. Per map: the '
+        'node holds the map in service and the one being prepared. Not part of the '
+        'precompute cache key.', low=0, high=1 << 30)
     min_component_area: float = param(
         0.0, 'Free-space components smaller than this (m^2) are dropped (the largest is always '
         'kept), so specks do not burden the embedding or reject goals.', low=0.0)
@@ -243,9 +250,11 @@ class GridParams(ParamSet):
         0.0, 'Obstacles of an occupancy grid smaller than this (m^2) are dropped as noise.',
         low=0.0)
     simplify_tolerance: float = param(
-        0.05, 'Tolerance (m) of the topology-preserving simplification of the traced cell '
-        "outlines: geodesics stay within about this of the grid's, whatever the cell size.",
-        low=0.0, high=1000.0)
+        -1.0, 'Tolerance t (m) of the topology-preserving simplification of the traced cell '
+        'outlines; negative (the default): one cell, but at least 0.05 m; 0 keeps the '
+        "staircases. No outline point moves farther than t, so geodesics stay within about t "
+        "of the grid's and the free space at robot_radius r stays at least r - t from every "
+        'occupied or unknown cell.', low=-1.0, high=1000.0)
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
 from .ordering.sparse_metric import sparse_metric, sparse_neighbours
 from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
+from .precompute_memory import check_precompute_memory
 from .geometry.polygon_map import PolygonMap
 from .map_embedding import embed_components, vertex_distances
 from .ordering.som import som_order
@@ -165,11 +166,10 @@ class TourPlanner:
         tri = Triangulation.build(pmap, max_area=params.cdt_max_area,
                                   min_angle=params.cdt_min_angle)
         done('CDT', t0, triangles=len(tri.triangles), steiner_points=len(tri.steiner_points))
+        reflex = {'reflex_vertices': int(np.count_nonzero(pmap.is_reflex))}
         metric = GeodesicMetric.build(pmap, triangulation=tri, cancelled=cancelled,
-                                      threads=threads)
-        graph = {'reflex_vertices': len(metric.reflex), 'graph_edges': metric.num_graph_edges}
-        for stage in ('visibility graph', 'shortest paths'):
-            report(stage, metric.timings[stage.replace(' ', '_')], graph)
+                                      threads=threads,
+                                      stage_done=lambda stage, s: report(stage, s, reflex))
 
         t0 = time.perf_counter()
         distances = vertex_distances(metric, tri, params, cancelled=cancelled, threads=threads)
@@ -535,7 +535,9 @@ def _search(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode
 
 
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
-    """Refuse a map that was not built with ``params``' geometric parameters."""
+    """Refuse a map that was not built with ``params``' geometric parameters, that has more
+    than ``max_map_vertices`` vertices or whose precompute would need more than
+    ``max_precompute_memory`` (:mod:`~tsp_mds_planner.precompute_memory`)."""
     if pmap.robot_radius != params.robot_radius:
         raise InvalidParameterError(
             f'the map was built with robot_radius={pmap.robot_radius:g}, but the parameters say '
@@ -549,6 +551,7 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
     if pmap.num_vertices > params.max_map_vertices:
         raise InvalidMapError(f'map has {pmap.num_vertices} free-space vertices, more than '
                               f'max_map_vertices={params.max_map_vertices}')
+    check_precompute_memory(pmap, params)
 
 
 #: Kicks per goal of the automatic budget (``refine_kicks: -1``), the same in the geodesic and

@@ -130,7 +130,6 @@ def expansion_candidates(mesh, px, py, src_vertex, src_triangle, slot, min_slot,
             starts = _grow(starts, nstart + 1)
             starts[nstart] = mesh.vertex_triangles[k]
             nstart += 1
-        seen[src_vertex] = stamp
     elif src_triangle >= 0:
         starts = _grow(starts, 1)
         starts[0] = src_triangle
@@ -142,7 +141,6 @@ def expansion_candidates(mesh, px, py, src_vertex, src_triangle, slot, min_slot,
                     starts = _grow(starts, nstart + 1)
                     starts[nstart] = mesh.vertex_triangles[k]
                     nstart += 1
-                seen[v] = stamp
         for e in range(3):
             a = corners[src_triangle, (e + 1) % 3]
             b = corners[src_triangle, (e + 2) % 3]

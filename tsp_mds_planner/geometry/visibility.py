@@ -249,52 +249,14 @@ NO_KNOWN_PAIRS = KnownPairs(np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.in
 
 
 @nb.njit(cache=True, nogil=True)
-def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, known):
-    """Fill rows ``0..hi-lo-1`` of the boolean (hi - lo, k) array ``out``: is
-    ``src[lo + r] - dst[j]`` free?
+def verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, grid, known, out):
+    """``out[m]``: is ``src[rows[m]] - dst[cols[m]]`` free? ``rows`` must be grouped by source.
 
     With ``tangent_at_target`` the line must also be tangent to the target's cone (only such
-    segments can continue a shortest path around the target). With ``symmetric`` (src == dst)
-    only ``j > i`` is computed (the rest stays False) and tangency is required at both ends.
-    Pairs covered by ``known`` (a :class:`KnownPairs`) are looked up instead of tested.
+    segments can continue a shortest path around the target). With ``symmetric`` (the same
+    points as sources and targets) tangency is required at both ends. Pairs covered by
+    ``known`` (a :class:`KnownPairs`) are looked up instead of tested.
     """
-    k = dst.xy.shape[0]
-    use_known = known.source_target.shape[0] > 0
-    joined = np.zeros(k, dtype=np.bool_)
-    for i in range(lo, hi):
-        row = out[i - lo]
-        px = src.xy[i, 0]
-        py = src.xy[i, 1]
-        pc = cone_of(src.cones, i)
-        a = known.source_target[i] if use_known else -1
-        if a >= 0:
-            for m in range(known.start[a], known.start[a + 1]):
-                joined[known.index[m]] = True
-        for j in range(i + 1 if symmetric else 0, k):
-            qx = dst.xy[j, 0]
-            qy = dst.xy[j, 1]
-            dx = qx - px
-            dy = qy - py
-            if dx == 0.0 and dy == 0.0:
-                continue
-            qc = cone_of(dst.cones, j)
-            if tangent_at_target and not tangent_at(qc, dx, dy):
-                continue
-            if symmetric and not tangent_at(pc, -dx, -dy):
-                continue
-            if a >= 0 and tangent_at_target and tangent_at(pc, -dx, -dy):
-                row[j] = joined[j]
-            else:
-                row[j] = segment_free(px, py, qx, qy, pc, qc, grid)
-        if a >= 0:
-            for m in range(known.start[a], known.start[a + 1]):
-                joined[known.index[m]] = False
-
-
-@nb.njit(cache=True, nogil=True)
-def verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, grid, known, out):
-    """``out[m]``: is ``src[rows[m]] - dst[cols[m]]`` free (with the tangency rules of
-    :func:`visibility_rows`)? ``rows`` must be grouped by source."""
     k = dst.xy.shape[0]
     use_known = known.source_target.shape[0] > 0
     joined = np.zeros(k, dtype=np.bool_)

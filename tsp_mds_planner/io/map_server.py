@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -240,8 +241,14 @@ def _read_image(path: str, source: str):
         _fail(source, 'image', f'{path}: {size} bytes, more than the limit of '
                                f'{MAX_IMAGE_BYTES} bytes')
     try:
-        image = Image.open(path)
-    except (UnidentifiedImageError, Image.DecompressionBombError) as exc:
+        # Pillow warns about images beyond its own pixel limit (and refuses twice as many):
+        # ours is lower and checked below, with one error line instead of a warning's two.
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', Image.DecompressionBombWarning)
+            image = Image.open(path)
+    except Image.DecompressionBombError:
+        _fail(source, 'image', f'{path}: more pixels than the limit of {MAX_GRID_CELLS}')
+    except UnidentifiedImageError as exc:
         _fail(source, 'image', f'{path}: not an image Pillow can read ({exc})')
     except OSError as exc:
         _fail(source, 'image', f'{path}: cannot read: {exc.strerror or exc}')
@@ -253,7 +260,9 @@ def _read_image(path: str, source: str):
         if width == 0 or height == 0:
             _fail(source, 'image', f'{path}: empty image ({width}x{height})')
         try:
-            image.load()
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore', Image.DecompressionBombWarning)
+                image.load()
         except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
             _fail(source, 'image', f'{path}: cannot decode: {exc}')
         return image.copy()

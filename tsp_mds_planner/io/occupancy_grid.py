@@ -46,6 +46,7 @@ __all__ = [
     'MAX_GRID_CELLS',
     'UNKNOWN',
     'grid_to_polygons',
+    'outline_tolerance',
     'rasterize',
 ]
 
@@ -53,10 +54,14 @@ __all__ = [
 UNKNOWN = -1
 #: Default largest occupancy value still treated as free (map_server publishes 0, 100 and -1).
 DEFAULT_FREE_THRESHOLD = GridParams.free_threshold
-#: Default outline simplification tolerance (m). Douglas-Peucker moves no outline point farther
-#: than this, so geodesics between goals stay within about this distance of the grid's; the
-#: default (0.05 m) also reaches the 0.05 m cells of typical SLAM maps, removing their staircases.
+#: Default outline simplification tolerance (m); negative: automatic (see
+#: :func:`outline_tolerance`). Douglas-Peucker moves no outline point farther than the
+#: tolerance, so geodesics between goals stay within about this distance of the grid's.
 DEFAULT_SIMPLIFY_TOLERANCE = GridParams.simplify_tolerance
+#: The automatic tolerance is one cell, but at least this (m): one cell removes the staircases
+#: of a grid, and below 5 cm nothing a robot can use is lost by simplifying (at 0.025 m cells
+#: the staircases of two cells go too).
+AUTO_SIMPLIFY_MIN = 0.05
 #: Largest grid accepted (cells): 8192 x 8192. The conversion holds a few arrays of this size
 #: (component parents and sizes are int32), so this bounds its memory to about 1.5 GB.
 MAX_GRID_CELLS = 8192 * 8192
@@ -93,6 +98,8 @@ class GridPolygons:
         Holes filled because their area was below ``min_obstacle_area``.
     dropped_components:
         Free-space components discarded because another one held more free area.
+    tolerance:
+        The simplification tolerance applied (m, see :func:`outline_tolerance`).
     """
 
     boundary: np.ndarray
@@ -102,11 +109,13 @@ class GridPolygons:
     free_cells: int
     dropped_obstacles: int
     dropped_components: int
+    tolerance: float = 0.0
 
     def summary(self) -> str:
         """One line describing the conversion (for the node's log)."""
-        return (f'{self.num_vertices} vertices after simplification ({self.raw_vertices} '
-                f'before), {len(self.obstacles)} obstacles, {self.free_cells} free cells; '
+        return (f'{self.num_vertices} vertices after simplification by {self.tolerance:g} m '
+                f'({self.raw_vertices} before), {len(self.obstacles)} obstacles, '
+                f'{self.free_cells} free cells; '
                 f'dropped {self.dropped_obstacles} obstacles below min_obstacle_area and '
                 f'{self.dropped_components} smaller free components')
 
@@ -350,6 +359,14 @@ def _check_grid(grid, resolution: float) -> np.ndarray:
     return cells
 
 
+def outline_tolerance(simplify_tolerance: float, resolution: float) -> float:
+    """The simplification tolerance applied (m): ``simplify_tolerance``, or when it is
+    negative (automatic, the default) the larger of one cell and :data:`AUTO_SIMPLIFY_MIN`."""
+    if simplify_tolerance < 0:
+        return max(float(resolution), AUTO_SIMPLIFY_MIN)
+    return float(simplify_tolerance)
+
+
 def _to_world(ring: np.ndarray, resolution: float, origin: Sequence[float]) -> np.ndarray:
     x0, y0, yaw = (float(v) for v in origin)
     c, s = math.cos(yaw), math.sin(yaw)
@@ -414,8 +431,9 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     min_obstacle_area:
         Holes of the free space with a smaller area (m^2) are filled (specks of noise).
     simplify_tolerance:
-        Outline simplification tolerance (m, >= 0; 0 keeps the staircase): no outline point
-        moves farther than this.
+        Outline simplification tolerance (m; 0 keeps the staircase; negative, the default:
+        the larger of one cell and :data:`AUTO_SIMPLIFY_MIN`, see :func:`outline_tolerance`):
+        no outline point moves farther than this.
     max_map_vertices:
         If given, reject the grid as soon as its obstacles alone need more vertices than this
         (each ring keeps at least 3), before the polygons are built.
@@ -436,8 +454,9 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
         raise InvalidMapError(f'free_threshold must be in [0, 100], got {free_threshold}')
     if not (math.isfinite(min_obstacle_area) and min_obstacle_area >= 0):
         raise InvalidMapError(f'min_obstacle_area must be >= 0, got {min_obstacle_area}')
-    if not (math.isfinite(simplify_tolerance) and simplify_tolerance >= 0):
-        raise InvalidMapError(f'simplify_tolerance must be >= 0, got {simplify_tolerance}')
+    if not math.isfinite(simplify_tolerance):
+        raise InvalidMapError(f'simplify_tolerance must be a finite number, got '
+                              f'{simplify_tolerance}')
     if len(origin) != 3 or not all(math.isfinite(float(v)) for v in origin):
         raise InvalidMapError(f'occupancy grid: origin must be finite (x, y, yaw), got {origin}')
     height, width = cells.shape
@@ -497,7 +516,8 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     shell_index = int(np.argmax(_signed_areas(xy, ends)))  # the only counter-clockwise ring
     poly = Polygon(rings[shell_index], rings[:shell_index] + rings[shell_index + 1:])
     poll()
-    tolerance_cells = float(simplify_tolerance) / resolution
+    tolerance = outline_tolerance(simplify_tolerance, resolution)
+    tolerance_cells = tolerance / resolution
     if tolerance_cells > 0:
         poly = poly.simplify(tolerance_cells, preserve_topology=True)
     if not poly.is_valid:  # the topology-preserving simplifier should not get here
@@ -512,7 +532,7 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     return GridPolygons(boundary=boundary, obstacles=obstacles, num_vertices=vertices,
                         raw_vertices=len(xy), free_cells=free_cells,
                         dropped_obstacles=small_holes,
-                        dropped_components=count - 1)
+                        dropped_components=count - 1, tolerance=tolerance)
 
 
 def rasterize(free_space: BaseGeometry, resolution: float, *, margin: int = 1,

@@ -28,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import time
-from typing import Mapping, NamedTuple, NoReturn
+from typing import Callable, Mapping, NamedTuple, NoReturn
 
 import numba as nb
 import numpy as np
@@ -627,7 +627,8 @@ class GeodesicMetric:
     @classmethod
     def build(cls, pmap: PolygonMap, *, triangulation: Triangulation | None = None,
               cancelled: Cancelled | None = None, progress: Progress | None = None,
-              threads: int | None = None) -> 'GeodesicMetric':
+              threads: int | None = None,
+              stage_done: Callable[[str, float], None] | None = None) -> 'GeodesicMetric':
         """Visibility graph over reflex vertices plus all-pairs shortest paths.
 
         Parameters
@@ -644,6 +645,9 @@ class GeodesicMetric:
             :data:`VISIBILITY_PROGRESS_SHARE` of it).
         threads:
             Threads of both stages (default :func:`~tsp_mds_planner.chunked.worker_threads`).
+        stage_done:
+            Called with ``('visibility graph', seconds)`` once the graph is built and
+            ``('shortest paths', seconds)`` at the end.
         """
         threads = worker_threads() if threads is None else threads
 
@@ -657,6 +661,8 @@ class GeodesicMetric:
                                      progress=scaled(0.0, VISIBILITY_PROGRESS_SHARE),
                                      threads=threads)
         t1 = time.perf_counter()
+        if stage_done is not None:
+            stage_done('visibility graph', t1 - t0)
         pts = np.ascontiguousarray(pmap.vertices[reflex])
         graph = _csr_graph(len(reflex), a, b, np.linalg.norm(pts[a] - pts[b], axis=1))
         r = len(reflex)
@@ -673,6 +679,8 @@ class GeodesicMetric:
                     what='shortest paths', cancelled=cancelled, progress=scaled(share, 1.0),
                     threads=threads)
         t2 = time.perf_counter()
+        if stage_done is not None:
+            stage_done('shortest paths', t2 - t1)
         return cls(map=pmap, index=index, reflex=reflex, table=table, graph=graph,
                    timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1})
 

@@ -4,7 +4,8 @@ The map is our map YAML, a CTU text format or a map_server YAML (image + resolut
 converted to polygons as the node converts an ``OccupancyGrid``; ``--free-threshold``,
 ``--min-obstacle-area`` and ``--simplify-tolerance`` control that conversion).
 
-Exit codes: 0 success, 2 bad input (one ``error: ...`` line on stderr), 1 internal error.
+Exit codes: 0 success, 2 bad input, a map the planner cannot handle included (one
+``error: ...`` line on stderr), 1 an internal error (one ``error: internal error ...`` line).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Sequence
 
 from ..errors import PlannerInputError
 from ..io.map_files import load_goals, load_map
-from ..io.occupancy_grid import DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE
+from ..io.occupancy_grid import AUTO_SIMPLIFY_MIN, DEFAULT_FREE_THRESHOLD
 from ..params import MapParams, REFINE_MODES, SolverParams
 from ..planner import TourPlanner
 
@@ -63,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--max-map-vertices', type=int, default=MapParams.max_map_vertices,
                    metavar='N', help='reject maps with more free-space vertices '
                                      '(default: %(default)s)')
+    p.add_argument('--max-precompute-memory', type=int,
+                   default=MapParams.max_precompute_memory, metavar='MIB',
+                   help='reject maps whose precompute needs more memory than this by its '
+                        'estimate (MiB; 0: no limit; default: %(default)s)')
     grid = p.add_argument_group('map_server maps (occupancy grid conversion)')
     # Defaults are filled in by run(): an option given for a polygon map is refused, not ignored.
     grid.add_argument('--free-threshold', type=int, metavar='T',
@@ -71,8 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     grid.add_argument('--min-obstacle-area', type=float, metavar='A',
                       help='drop obstacles smaller than A square metres (default: 0)')
     grid.add_argument('--simplify-tolerance', type=float, metavar='D',
-                      help='outline simplification tolerance in metres '
-                           f'(default: {DEFAULT_SIMPLIFY_TOLERANCE})')
+                      help='outline simplification tolerance in metres (default: one cell, '
+                           f'at least {AUTO_SIMPLIFY_MIN:g} m)')
     p.add_argument('--min-component-area', type=float, default=MapParams.min_component_area,
                    metavar='A', help='drop free-space components smaller than this (m^2; '
                                      'default: 0)')
@@ -107,6 +112,7 @@ def run(args: argparse.Namespace) -> dict:
         ('simplify_tolerance', args.simplify_tolerance)) if value is not None}
     map_params = MapParams(embedding_dim=args.embedding_dim, robot_radius=args.robot_radius,
                            max_map_vertices=args.max_map_vertices,
+                           max_precompute_memory=args.max_precompute_memory,
                            min_component_area=args.min_component_area)
     map_file = load_map(args.map, max_map_vertices=map_params.max_map_vertices, **grid_options)
     if map_file.grid is None and grid_options:
@@ -189,6 +195,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ImportError as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
+    except Exception as err:  # noqa: B902 - a bug: one line, not a traceback
+        text = ' '.join(str(err).split()) or 'no message'
+        print(f'error: internal error ({type(err).__name__}: {text}); please report it',
+              file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(result))
     else:

@@ -34,6 +34,7 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from ..cache import PrecomputeCache
+from ..embedding import warm_up_epoch_driver
 from ..errors import Cancelled, PrecomputeCancelled
 from ..io.occupancy_grid import grid_to_polygons
 from ..ordering.construction import greedy_edge_tour, nearest_neighbour_tour
@@ -211,6 +212,8 @@ def _exercise(cancelled: Callable[[], bool] | None) -> None:
     _check(cancelled)
     for method in methods[1:]:
         _precompute(method, cancelled)
+    # Large components' sparse SGD runs an epoch per call; the warm-up map is too small.
+    warm_up_epoch_driver()
 
 
 def _precompute(method: str, cancelled: Callable[[], bool] | None) -> TourPlanner:
