@@ -283,22 +283,25 @@ def test_real_map_rows_hold_conversion_stages_memory_and_quality(real_small):
     assert {'map_read', 'grid_conversion', 'inflation', *PRECOMPUTE_STAGES} == set(row['stages'])
     assert row['ready_s'] == pytest.approx(sum(row['stages'].values()))
     assert row['peak_rss_mb'] >= row['precompute_rss_mb'] >= row['baseline_rss_mb'] > 0
+    assert row['estimate_mb'] > 0
     (plan,) = row['plans']
     assert plan['n'] == 12 and plan['ref'] <= plan['ref_lkh'] + 1e-9
-    assert set(plan['methods']) == {'sgd', 'smacof'}
+    assert set(plan['methods']) == {'sparse', 'sgd'}
     for method in plan['methods'].values():
         assert set(method) == set(COMPARED_MODES)
         for mode in method.values():
             assert mode['pdm'] >= mode['pdb'] >= -1e-9
-    assert set(row['stress']) == {'sgd', 'smacof'}
+    assert set(row['stress']) == set(row['full_stress']) == {'sparse', 'sgd'}
+    assert all(0 < v < 1 for v in row['full_stress'].values())
 
 
 def test_real_map_markdown_has_tables_and_target_line(real_small):
     """The real-map section renders both tables and a met / NOT met target line."""
     text = '\n'.join(bench_report.readiness_lines({'real_maps': real_small}))
     assert '| tb3_world | 384x384 @ 0.05 m | 0.2 |' in text
-    assert 'LKH-3 PD / T' in text and 'stress smacof' in text
-    assert re.search(r'Target: every real map ready ≤ 3 s .*: (met|\*\*NOT met\*\*)', text)
+    assert 'LKH-3 PD / T' in text and 'sparse all pairs | sgd sampled' in text
+    assert re.search(r'Target: every real map ready ≤ 3 s, .*: (met|\*\*NOT met\*\*)', text)
+    assert re.search(r'Target: stress over all pairs ≤ 1.15 x .*: (met|\*\*NOT met\*\*)', text)
 
 
 def test_readiness_sections_merge_into_results_json(real_small, tmp_path, monkeypatch):
@@ -324,12 +327,26 @@ def test_missing_real_maps_give_a_one_line_error(tmp_path, capsys):
     assert 'real maps not found' in err[-1] and 'none' in err[-1]
 
 
-def test_precompute_scaling_stops_after_a_slow_run_and_plots(tmp_path):
-    """A run over the time bound stops the curve; the rest is listed as not run."""
-    data = readiness.run_precompute_scaling(sizes=(2, 3), stop_seconds=0.0)
+def test_precompute_scaling_stops_at_the_memory_budget_and_plots(tmp_path):
+    """A size whose memory estimate is over the budget is not run but listed; a size of the
+    single-core list is run on one core too."""
+    from tsp_mds_planner import MapParams
+    from tsp_mds_planner.planner import build_map
+    from tsp_mds_planner.precompute_memory import estimate_precompute_memory
+    from tsp_mds_planner.tools.synthetic_maps import dense_grid
+
+    def estimate(k):
+        smap = dense_grid(k=k, seed=0)
+        return estimate_precompute_memory(build_map(smap.boundary, smap.obstacles),
+                                          MapParams()).mib
+
+    budget = 0.5 * (estimate(2) + estimate(3))
+    data = readiness.run_precompute_scaling(sizes=(2, 3), single_core=(2,), budget_mb=budget)
     assert [r['k'] for r in data['rows']] == [2]
-    assert data['rows'][0]['vertices'] == 4 * 2 * 2 + 4
-    assert data['skipped'][0]['k'] == 3 and 'previous run' in data['skipped'][0]['why']
+    row = data['rows'][0]
+    assert row['vertices'] == 4 * 2 * 2 + 4 and row['estimate_mb'] == pytest.approx(estimate(2))
+    assert row['single_core']['seconds'] > 0
+    assert data['skipped'][0]['k'] == 3 and 'estimated' in data['skipped'][0]['why']
     text = '\n'.join(readiness.precompute_scaling_markdown(data))
     assert '| 2 | 20 |' in text and 'Not run: k=3' in text
     assert plot_precompute_memory(data, tmp_path) == 'precompute_scaling.png'

@@ -128,16 +128,23 @@ def build_parser() -> argparse.ArgumentParser:
                         f'{",".join(m for m, _ in INIT_MAPS)})')
     p.add_argument('--real-maps', action='store_true',
                    help='instead of the suite, the real-map table: every map_server map of '
-                        '--real-dir with robot_radius 0 and 0.2, each in a fresh process '
-                        '(ready time per stage, peak RSS, PDM against LKH-3 for 50 and 200 '
-                        'goals, SGD and SMACOF)')
+                        '--real-dir (and ubremen upsampled x2) with robot_radius 0 and 0.2, '
+                        'each in a fresh process (ready time per stage, peak RSS against the '
+                        'memory estimate, stress over all pairs, PDM against LKH-3 for 50 and '
+                        '200 goals, the sparse and the full-stress SGD embedding), and the plan '
+                        'time of 1000 goals on ubremen')
     p.add_argument('--real-dir', default=None,
                    help='map_server maps of --real-maps (default: ../shared/maps/real next to '
                         'the source tree)')
+    p.add_argument('--baseline-src', default=None, metavar='DIR',
+                   help='with --real-maps: also time the plans of 1000 goals on ubremen with '
+                        'the tsp_mds_planner package in DIR (another checkout, e.g. the last '
+                        'release), in the same run')
     p.add_argument('--scaling', action='store_true',
                    help='instead of the suite, precompute time and peak RSS of dense_grid(k) '
-                        'in fresh processes up to about 4 GiB, and the ready-time targets '
-                        '(h2, dense_grid(35), a speckled 4000x4000 grid)')
+                        'in fresh processes up to 19,604 vertices (4 GiB by the memory '
+                        'estimate), also on one core for 4904, 10,004 and 19,604 vertices, and '
+                        'the ready-time targets (h2, a speckled 4000x4000 grid)')
     p.add_argument('--large-n', action='store_true',
                    help='instead of the suite, large goal sets, every plan in a fresh process: '
                         'plan time and peak RSS on h2 against n (refine=auto), sparse vs '
@@ -203,12 +210,14 @@ def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, A
     SuiteError
         If ``--real-maps`` finds no map_server map in its folder.
     """
-    from .readiness import (default_real_dir, run_precompute_scaling, run_real_maps,
-                            run_targets)
+    from .readiness import (default_real_dir, run_plan_time, run_precompute_scaling,
+                            run_real_maps, run_targets)
 
     sections: dict[str, Any] = {}
+    real_dir = Path(args.real_dir) if args.real_dir else default_real_dir()
+    if args.baseline_src and not (Path(args.baseline_src) / 'tsp_mds_planner').is_dir():
+        raise SuiteError(f'--baseline-src {args.baseline_src}: no tsp_mds_planner package there')
     if args.real_maps:
-        real_dir = Path(args.real_dir) if args.real_dir else default_real_dir()
         if not real_dir.is_dir():
             raise SuiteError(f'real maps not found at {real_dir} (shared data beside the '
                              'repository; set --real-dir)')
@@ -218,11 +227,12 @@ def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, A
                                                   ref_runs=opts.ref_runs, progress=progress)
         except FileNotFoundError as exc:
             raise SuiteError(str(exc)) from None
+        sections['plan_time'] = run_plan_time(
+            real_dir, Path(args.baseline_src) if args.baseline_src else None, progress=progress)
     if args.scaling:
         sections['precompute_memory'] = run_precompute_scaling(progress=progress)
         ctu = Path(args.ctu_dir) if args.ctu_dir else MapLocations.default().ctu_dir
-        sections['readiness_targets'] = run_targets(ctu, sections['precompute_memory'],
-                                                    progress=progress)
+        sections['readiness_targets'] = run_targets(ctu, progress=progress)
         if opts.plots:
             plot_precompute_memory(sections['precompute_memory'], out)
     out.mkdir(parents=True, exist_ok=True)

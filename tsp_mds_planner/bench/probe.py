@@ -30,6 +30,7 @@ figure includes compilation; the RSS after it is reported as ``baseline_rss_mb``
 from __future__ import annotations
 
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -56,8 +57,12 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * _RSS_UNIT_MB
 
 
-def run_probe(job: dict[str, Any], timeout: float | None = None) -> dict[str, Any]:
+def run_probe(job: dict[str, Any], timeout: float | None = None,
+              env: dict[str, str] | None = None) -> dict[str, Any]:
     """Run ``job`` in a fresh Python process; its result plus ``peak_rss_mb`` and ``wall_s``.
+
+    ``env`` adds to the child's environment (``NUMBA_NUM_THREADS='1'`` for a single-core run,
+    ``PYTHONPATH`` to measure another source tree of the package).
 
     Raises
     ------
@@ -67,7 +72,8 @@ def run_probe(job: dict[str, Any], timeout: float | None = None) -> dict[str, An
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, '-m', 'tsp_mds_planner.bench.probe'],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            env=None if env is None else {**os.environ, **env})
     try:
         out, err = proc.communicate(json.dumps(job), timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -145,8 +151,26 @@ def _plan_goals(planners: dict[str, Any], n: int, job: dict[str, Any]) -> dict[s
                     'pd': percent_above(peer.length, ref)}}
 
 
+def _full_stress(planner) -> float:
+    """The embedding's normalized stress over every vertex pair (area-weighted over the
+    components, as ``TourPlanner.stress``), computed a block of rows at a time."""
+    from ..chunked import worker_threads
+    from ..map_embedding import full_stress
+
+    per = full_stress(planner.metric, planner.triangulation, planner.vertex_coords,
+                      threads=worker_threads())
+    areas = np.array([c.area for c in planner.map.components])
+    return float(np.dot(areas, per) / areas.sum())
+
+
 def _map(job: dict[str, Any]) -> dict[str, Any]:
-    """A map file (map_server maps: read, converted and timed apart) through the precompute."""
+    """A map file (map_server maps: read, converted and timed apart) through the precompute.
+
+    ``'upsample': f`` makes each cell of a map_server map f x f cells of 1/f its size (the same
+    map at a finer resolution); ``'compare'`` lists other ``mds_method`` s precomputed on the
+    same map, whose tours are planned too; ``'full_stress': True`` adds every method's stress
+    over all vertex pairs.
+    """
     import dataclasses
 
     from ..io.map_files import load_map
@@ -154,6 +178,7 @@ def _map(job: dict[str, Any]) -> dict[str, Any]:
     from ..io.occupancy_grid import grid_to_polygons
     from ..params import MapParams
     from ..planner import build_map
+    from ..precompute_memory import estimate_precompute_memory
 
     params = MapParams(robot_radius=float(job.get('robot_radius', 0.0)),
                        max_map_vertices=int(job.get('max_map_vertices',
@@ -162,11 +187,15 @@ def _map(job: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     if job['kind'] == 'map_server':
         grid = load_occupancy_grid(job['path'])
+        factor = int(job.get('upsample', 1))
+        cells = np.repeat(np.repeat(grid.cells, factor, axis=0), factor, axis=1) \
+            if factor > 1 else grid.cells
+        resolution = grid.resolution / factor
         t1 = time.perf_counter()
-        conv = grid_to_polygons(grid.cells, grid.resolution, grid.origin,
+        conv = grid_to_polygons(cells, resolution, grid.origin,
                                 max_map_vertices=params.max_map_vertices)
         boundary, obstacles = conv.boundary, conv.obstacles
-        out.update({'grid': list(grid.cells.shape), 'resolution': grid.resolution,
+        out.update({'grid': list(cells.shape), 'resolution': resolution,
                     'raw_vertices': conv.raw_vertices, 'grid_vertices': conv.num_vertices,
                     'obstacles': len(conv.obstacles), 'conversion': conv.summary()})
     else:
@@ -182,6 +211,7 @@ def _map(job: dict[str, Any]) -> dict[str, Any]:
                 'stages': {'map_read': t1 - t0, 'grid_conversion': t2 - t1,
                            'inflation': t3 - t2, **timings},
                 'stress': {params.mds_method: planner.stress},
+                'estimate_mb': estimate_precompute_memory(pmap, params).mib,
                 'precompute_rss_mb': _rss_mb()})
     out['ready_s'] = float(sum(out['stages'].values()))
     planners = {params.mds_method: planner}
@@ -191,6 +221,8 @@ def _map(job: dict[str, Any]) -> dict[str, Any]:
         planners[method], other_timings = _precompute(pmap, other)
         out['stress'][method] = planners[method].stress
         out['compare_precompute_s'][method] = float(sum(other_timings.values()))
+    if job.get('full_stress'):
+        out['full_stress'] = {method: _full_stress(p) for method, p in planners.items()}
     out['plans'] = [_plan_goals(planners, int(n), job) for n in job.get('goals', ())]
     return out
 
@@ -198,10 +230,12 @@ def _map(job: dict[str, Any]) -> dict[str, Any]:
 def _dense_grid(job: dict[str, Any]) -> dict[str, Any]:
     from ..params import MapParams
     from ..planner import build_map
+    from ..precompute_memory import estimate_precompute_memory
     from ..tools.synthetic_maps import dense_grid
 
     smap = dense_grid(k=int(job['k']), seed=0)
-    params = MapParams(max_map_vertices=int(job.get('max_map_vertices', 10**6)))
+    params = MapParams(max_map_vertices=int(job.get('max_map_vertices', 10**6)),
+                       max_precompute_memory=0)
     t0 = time.perf_counter()
     pmap = build_map(smap.boundary, smap.obstacles, params)
     build = time.perf_counter() - t0
@@ -209,8 +243,10 @@ def _dense_grid(job: dict[str, Any]) -> dict[str, Any]:
     return {'k': int(job['k']), 'vertices': pmap.num_vertices,
             'reflex': int(pmap.is_reflex.sum()),
             'cdt_vertices': len(planner.triangulation.vertices),
+            'graph_edges': planner.metric.num_graph_edges,
             'stages': {'map_build': build, **timings},
             'seconds': build + planner.precompute_seconds, 'stress': planner.stress,
+            'estimate_mb': estimate_precompute_memory(pmap, params).mib,
             'precompute_rss_mb': _rss_mb()}
 
 

@@ -281,11 +281,14 @@ def _scaling_lines(report: Report) -> list[str]:
 
 def readiness_lines(sections: dict[str, Any]) -> list[str]:
     """Markdown of the fresh-process sections present in ``sections``."""
-    from .readiness import precompute_scaling_markdown, real_maps_markdown, targets_markdown
+    from .readiness import (plan_time_markdown, precompute_scaling_markdown,
+                            real_maps_markdown, targets_markdown)
 
     lines: list[str] = []
     if sections.get('real_maps'):
         lines += real_maps_markdown(sections['real_maps'])
+    if sections.get('plan_time'):
+        lines += plan_time_markdown(sections['plan_time'])
     if sections.get('precompute_memory'):
         lines += precompute_scaling_markdown(sections['precompute_memory'])
     if sections.get('readiness_targets'):

@@ -15,7 +15,7 @@ from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 import shapely
-from shapely.geometry import LinearRing, MultiPolygon, Polygon
+from shapely.geometry import MultiPolygon, Polygon
 
 from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
 from ..params import MapParams
@@ -29,7 +29,8 @@ _TURN_EPS = 1e-12
 
 
 def _ring_array(points, name: str) -> np.ndarray:
-    """Validate one input ring and return it as an unclosed (k, 2) array."""
+    """Validate one input ring (but its simplicity, see :func:`_check_simple`) and return it
+    as an unclosed (k, 2) array."""
     try:
         arr = np.asarray(points, dtype=float)
     except (TypeError, ValueError):
@@ -45,13 +46,21 @@ def _ring_array(points, name: str) -> np.ndarray:
         # Drop consecutive duplicates (including the wrap-around pair).
         keep = np.any(arr != np.roll(arr, 1, axis=0), axis=1) if len(arr) > 1 else [True]
         arr = arr[np.asarray(keep)]
-    if len(np.unique(arr, axis=0)) < 3:
+    if len(arr) < 3 or len(np.unique(arr, axis=0)) < 3:
         raise InvalidMapError(f'{name}: fewer than 3 distinct points')
-    if np.linalg.matrix_rank(arr - arr.mean(axis=0), tol=1e-12 * np.ptp(arr).max()) < 2:
+    centred = arr - arr.mean(axis=0)
+    if np.linalg.matrix_rank(centred, tol=1e-12 * np.ptp(arr).max()) < 2:
         raise InvalidMapError(f'{name}: ring has zero area (all points collinear)')
-    if not LinearRing(arr).is_simple:
-        raise InvalidMapError(f'{name}: ring is self-intersecting')
     return arr
+
+
+def _check_simple(rings: Sequence[np.ndarray], names: Sequence[str]) -> None:
+    """Refuse the first self-intersecting ring (one vectorized GEOS call for all of them)."""
+    index = np.repeat(np.arange(len(rings)), [len(r) for r in rings])
+    simple = shapely.is_simple(shapely.linearrings(np.concatenate(rings), indices=index))
+    bad = np.flatnonzero(~simple)
+    if len(bad):
+        raise InvalidMapError(f'{names[bad[0]]}: ring is self-intersecting')
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,6 +132,7 @@ class PolygonMap:
         outer = _ring_array(boundary, 'boundary')
         check_extent(outer, 'boundary')
         holes = tuple(_ring_array(ring, f'obstacle {i}') for i, ring in enumerate(obstacles))
+        _check_simple([outer, *holes], ['boundary'] + [f'obstacle {i}' for i in range(len(holes))])
         region = Polygon(outer)
         blocked = shapely.union_all([Polygon(h) for h in holes]) if holes else Polygon()
         free = region.difference(blocked) if not blocked.is_empty else region

@@ -525,9 +525,13 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     poly = orient(poly, 1.0)
     poll()
 
-    boundary = _to_world(np.asarray(poly.exterior.coords)[:-1], resolution, origin)
-    obstacles = tuple(_to_world(np.asarray(h.coords)[:-1], resolution, origin)
-                      for h in poly.interiors)
+    # Every ring at once: (closed) coordinates in cell units to the world, split per ring.
+    ring_geoms = np.array([poly.exterior, *poly.interiors], dtype=object)
+    world = _to_world(shapely.get_coordinates(ring_geoms), resolution, origin)
+    ends = np.cumsum(shapely.get_num_coordinates(ring_geoms))
+    closed = np.split(world, ends[:-1])
+    boundary = closed[0][:-1]
+    obstacles = tuple(ring[:-1] for ring in closed[1:])
     vertices = len(boundary) + sum(len(o) for o in obstacles)
     return GridPolygons(boundary=boundary, obstacles=obstacles, num_vertices=vertices,
                         raw_vertices=len(xy), free_cells=free_cells,
