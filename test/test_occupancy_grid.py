@@ -317,3 +317,18 @@ def test_conversion_can_be_cancelled_at_every_poll():
         with pytest.raises(PrecomputeCancelled):
             grid_to_polygons(grid, 0.05, cancelled=cancelled)
         assert len(seen) == stop_at
+
+
+@pytest.mark.parametrize('resolution, origin, message', [
+    (1e30, (0.0, 0.0, 0.0), r'occupancy grid 10x10 at 1e\+30 m: point 1 \(1e\+31, 0\) is out of '
+                            r'range: \|x\|, \|y\| must be at most 1e\+09 m'),
+    (1e-30, (0.0, 0.0, 0.0), r'occupancy grid 10x10 at 1e-30 m: the map is 1e-29 m across, '
+                             r'less than 0.001 m'),
+    (0.05, (2e9, 0.0, 0.0), r'occupancy grid 10x10 at 0.05 m: point 0 \(2e\+09, 0\) is out of'),
+    (0.05, (1e8, 0.0, 0.0), r'the map is 0.5 m across but reaches 1e\+08 m from the origin'),
+])
+def test_grid_limits_are_the_rings_limits(resolution, origin, message):
+    """A grid whose corners break the coordinate limits of every map source (magnitude, extent)
+    is refused before conversion, naming the grid and the limit."""
+    with pytest.raises(InvalidMapError, match=message):
+        grid_to_polygons(np.zeros((10, 10), dtype=np.int8), resolution, origin)

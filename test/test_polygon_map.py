@@ -96,3 +96,39 @@ def test_goals_on_boundary_are_free(square_map):
     """Goals on the boundary and on vertices are in the (closed) free space."""
     pts, comp, _ = square_map.validate_goals([[0, 0], [5, 0], [10, 10]])
     assert comp == 0 and len(pts) == 3
+
+
+@pytest.mark.parametrize('boundary, message', [
+    ([[0, 0], [1e30, 0], [1e30, 1e30], [0, 1e30]],
+     r'^boundary: point 1 \(1e\+30, 0\) is out of range: \|x\|, \|y\| must be at most 1e\+09 m$'),
+    ([[0, 0], [1e-4, 0], [1e-4, 1e-4], [0, 1e-4]],
+     r'^boundary: the map is 0.0001 m across, less than 0.001 m$'),
+    ([[1e8, 0], [1e8 + 10, 0], [1e8 + 10, 10], [1e8, 10]],
+     r'^boundary: the map is 10 m across but reaches 1e\+08 m from the origin, more than '
+     r'1e\+06 times its size \(beyond the precision of the geometry\): move its origin closer$'),
+])
+def test_coordinate_limits(boundary, message):
+    """Coordinates beyond 1e9 m, a map under a millimetre, or one farther from the origin than
+    1e6 times its size are refused with the limit in the message."""
+    with pytest.raises(InvalidMapError, match=message):
+        PolygonMap.from_rings(boundary)
+
+
+def test_an_obstacle_beyond_the_limits_is_named():
+    """An obstacle ring out of range is refused naming the obstacle and the point."""
+    with pytest.raises(InvalidMapError, match=r'^obstacle 1: point 2 \(5, 1e\+12\) is out of'):
+        PolygonMap.from_rings(SQUARE, [[[1, 1], [2, 1], [2, 2]], [[5, 5], [6, 5], [5, 1e12]]])
+
+
+def test_a_map_at_the_magnitude_limit_plans():
+    """A 2e9 m square (coordinates +-1e9 m, the limit) with an obstacle precomputes and plans
+    a tour whose length scales with the map."""
+    from tsp_mds_planner import TourPlanner
+
+    s = 1e9
+    box = np.array([[-s, -s], [s, -s], [s, s], [-s, s]])
+    planner = TourPlanner.from_rings(box, [box * 0.1 + [0.3 * s, 0]])
+    goals = np.array([[-0.5, 0.1], [0.9, 0.1], [0.5, 0.5], [0.3, -0.5], [0.0, 0.0]]) * s
+    tour = planner.plan(goals)
+    small = TourPlanner.from_rings(box / s, [box / s * 0.1 + [0.3, 0]]).plan(goals / s)
+    assert tour.length == pytest.approx(small.length * s, rel=1e-9)

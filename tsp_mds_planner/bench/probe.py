@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import resource
 import subprocess
 import sys
@@ -39,7 +40,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['NOISY_GRID_RESOLUTION', 'ProbeError', 'noisy_grid', 'probe', 'run_probe']
+__all__ = ['NOISY_GRID_RESOLUTION', 'ProbeError', 'full_stress', 'noisy_grid', 'probe',
+           'run_probe']
 
 #: ``ru_maxrss`` is in KiB on Linux.
 _RSS_UNIT_MB = 1.0 / 1024.0
@@ -62,7 +64,8 @@ def run_probe(job: dict[str, Any], timeout: float | None = None,
     """Run ``job`` in a fresh Python process; its result plus ``peak_rss_mb`` and ``wall_s``.
 
     ``env`` adds to the child's environment (``NUMBA_NUM_THREADS='1'`` for a single-core run,
-    ``PYTHONPATH`` to measure another source tree of the package).
+    ``PYTHONPATH`` to measure another source tree of the package: the child then runs in that
+    directory, since ``python -m`` puts its working directory first on the path).
 
     Raises
     ------
@@ -70,9 +73,10 @@ def run_probe(job: dict[str, Any], timeout: float | None = None,
         If the child exits with an error or prints no result; on ``timeout`` (s) it is killed.
     """
     t0 = time.perf_counter()
+    source = (env or {}).get('PYTHONPATH') or str(Path(__file__).resolve().parents[2])
     proc = subprocess.Popen([sys.executable, '-m', 'tsp_mds_planner.bench.probe'],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
+                            stderr=subprocess.PIPE, text=True, cwd=source,
                             env=None if env is None else {**os.environ, **env})
     try:
         out, err = proc.communicate(json.dumps(job), timeout=timeout)
@@ -151,7 +155,7 @@ def _plan_goals(planners: dict[str, Any], n: int, job: dict[str, Any]) -> dict[s
                     'pd': percent_above(peer.length, ref)}}
 
 
-def _full_stress(planner) -> float:
+def full_stress(planner) -> float:
     """The embedding's normalized stress over every vertex pair (area-weighted over the
     components, as ``TourPlanner.stress``), computed a block of rows at a time."""
     from ..chunked import worker_threads
@@ -222,7 +226,7 @@ def _map(job: dict[str, Any]) -> dict[str, Any]:
         out['stress'][method] = planners[method].stress
         out['compare_precompute_s'][method] = float(sum(other_timings.values()))
     if job.get('full_stress'):
-        out['full_stress'] = {method: _full_stress(p) for method, p in planners.items()}
+        out['full_stress'] = {method: full_stress(p) for method, p in planners.items()}
     out['plans'] = [_plan_goals(planners, int(n), job) for n in job.get('goals', ())]
     return out
 

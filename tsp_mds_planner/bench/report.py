@@ -342,13 +342,14 @@ def ablation_markdown(ablation: AblationResult) -> str:
         lines.append(f'| {name} | {n} | ' + ' | '.join(
             ' / '.join(f'{v[m]:.2f}' for m in COMPARED_MODES)
             for v in (variants[k] for k in labels)) + ' |')
-    lines += ['', 'Normalized stress of the embedding (precompute in seconds).', '',
+    lines += ['', 'Normalized stress of the embedding over all vertex pairs (over the fixed '
+              'sample that diagnostics report, in brackets; precompute in seconds).', '',
               '| Problem | n | ' + ' | '.join(labels) + ' |',
               '|---|---:|' + '---|' * len(labels)]
     for name, n, variants in rows:
         lines.append(f'| {name} | {n} | ' + ' | '.join(
-            f'{v["stress"]:.4f} ({v["precompute_seconds"]:.2f} s)'
-            for v in (variants[k] for k in labels)) + ' |')
+            f'{v.get("full_stress", float("nan")):.4f} ({v["stress"]:.4f}; '
+            f'{v["precompute_seconds"]:.2f} s)' for v in (variants[k] for k in labels)) + ' |')
     return '\n'.join(lines) + '\n'
 
 

@@ -22,6 +22,7 @@ from ..params import MapParams, SolverParams
 from ..planner import Tour, TourPlanner
 from ..tools.synthetic_maps import dense_grid, sample_goals
 from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
+from .probe import full_stress
 from .report import machine_info, summarize
 from .results import (AblationResult, AblationRow, COMPARED_MODES, CtuPrecompute, GoalScaling,
                       GoalScalingRow, InitAblationResult, InitAblationRow, InstanceResult,
@@ -56,11 +57,14 @@ FIT_FLOOR_SECONDS = 2e-3
 PAPER_MATCH_RTOL = 1e-3
 PAPER_MATCH_ROUNDING = 0.05
 
-#: Map-parameter variants of ``--ablation``: embedding method and dimension, stress weights,
-#: Steiner points.
+#: Map-parameter variants of ``--ablation``: embedding method, pivots and dimension, stress
+#: weights, Steiner points.
 ABLATION_VARIANTS: dict[str, dict[str, Any]] = {
-    'default (SGD, m=10)': {},
+    'default (sparse, 128 pivots, m=10)': {},
+    'full-stress SGD': {'mds_method': 'sgd'},
     'SMACOF': {'mds_method': 'smacof'},
+    '64 pivots': {'mds_pivots': 64},
+    '256 pivots': {'mds_pivots': 256},
     'm=5': {'embedding_dim': 5},
     'weights d^-1': {'mds_weight_exponent': 1.0},
     'Steiner 25 deg': {'cdt_min_angle': 25.0},
@@ -320,7 +324,8 @@ def run_ablation(instances: Sequence[Instance], opts: Options,
         row = AblationRow(name=inst.name, n=len(inst.goals), ref=ref, variants={})
         for label, overrides in ABLATION_VARIANTS.items():
             planner = TourPlanner.precompute(pmap, MapParams(**overrides))
-            out = {'precompute_seconds': planner.precompute_seconds, 'stress': planner.stress}
+            out = {'precompute_seconds': planner.precompute_seconds, 'stress': planner.stress,
+                   'full_stress': full_stress(planner)}
             for mode in COMPARED_MODES:
                 lengths = [planner.plan(inst.goals, SolverParams(refine=mode, seed=s)).length
                            for s in range(opts.seeds)]
@@ -332,7 +337,8 @@ def run_ablation(instances: Sequence[Instance], opts: Options,
                                                         for m in COMPARED_MODES)
             for k, v in row.variants.items()))
     means = {label: {key: float(np.mean([r.variants[label][key] for r in rows]))
-                     for key in (*COMPARED_MODES, 'stress', 'precompute_seconds')}
+                     for key in (*COMPARED_MODES, 'stress', 'full_stress',
+                                 'precompute_seconds')}
              for label in ABLATION_VARIANTS}
     return AblationResult(seeds=opts.seeds, rows=rows, means=means)
 
