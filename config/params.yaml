@@ -17,7 +17,7 @@
     mds_method: sparse         # sparse (pivots + local pairs, no V x V) | sgd | smacof (map-dep.)
     mds_pivots: 128            # pivots per component of the sparse embedding (map-dependent)
     mds_max_iter: 300          # maximum SGD epochs / SMACOF iterations (map-dependent)
-    mds_tolerance: 1.0e-05     # stop at this relative stress decrease, in (0, 1) (map-dependent)
+    mds_tolerance: 0.0001      # stop at this relative stress decrease, in (0, 1) (map-dependent)
     mds_weight_exponent: 0.0   # weights d^-e: 0 plain stress, 1 Sammon-like, 0..4 (map-dependent)
     mds_seed: 0                # seed of the SGD pair order (map-dependent)
     # --- constrained Delaunay triangulation used to lift goals into the embedding ----------

@@ -311,8 +311,8 @@ def test_random_maps_triangulate_or_raise_invalid_map(kind, count):
 def test_soak_crash_case_triangulates():
     """A soup that crashed a longer soak (refinement around 1e-19 features) triangulates: its
     rings 1e-19 apart are pulled apart before the CDT (it used to be refused there)."""
-    assert run_random_cases('soup', 2, count=1, start=140) == {'triangulated': 1,
-                                                                'invalid_map': 0}
+    counts = run_random_cases('soup', 2, count=1, start=140)
+    assert counts == {'triangulated': 1, 'invalid_map': 0}
 
 
 def test_vertex_a_hair_off_an_edge_is_put_on_it_for_refinement():

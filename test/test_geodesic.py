@@ -205,6 +205,23 @@ def test_matrix_equals_pairwise_distances_lean_and_restored(holes_metric):
     np.testing.assert_array_equal(restored.distance_matrix(restored.point_set(pts)), dist)
 
 
+def test_rows_of_cdt_vertices_equal_the_matrix():
+    """Rows from sources over a set of CDT vertices (the segments they see found by the
+    triangular expansion) equal the distance matrix's, refined CDT included."""
+    from tsp_mds_planner.triangulation import Triangulation
+
+    boundary, obstacles = random_map(43, holes=5)
+    pmap = PolygonMap.from_rings(boundary, obstacles)
+    for tri in (Triangulation.build(pmap), Triangulation.build(pmap, min_angle=25)):
+        metric = GeodesicMetric.build(pmap, triangulation=tri)
+        ps = metric.point_set(tri.vertices, table=False)
+        dist = metric.distance_matrix(metric.point_set(tri.vertices))
+        sources = np.arange(0, len(tri.vertices), 3)
+        targets = np.arange(1, len(tri.vertices), 2)
+        rows = metric.distances_from(ps, sources, targets)
+        np.testing.assert_allclose(rows, dist[np.ix_(sources, targets)], rtol=2.0**-37)
+
+
 def test_arrays_round_trip_through_npz(holes_metric, tmp_path):
     """to_arrays is savez-able without pickle and from_arrays restores equal arrays."""
     arrays = holes_metric.to_arrays()

@@ -132,3 +132,25 @@ def test_a_map_at_the_magnitude_limit_plans():
     tour = planner.plan(goals)
     small = TourPlanner.from_rings(box / s, [box / s * 0.1 + [0.3, 0]]).plan(goals / s)
     assert tour.length == pytest.approx(small.length * s, rel=1e-9)
+
+
+def test_vectorized_ring_checks_equal_the_one_by_one_checks():
+    """All rings checked at once give the arrays (and the errors) of the checks ring by ring:
+    closing points and repeated points dropped, a collinear ring refused by name."""
+    from tsp_mds_planner.geometry.polygon_map import _ring_array, _ring_arrays
+
+    rng = np.random.default_rng(3)
+    rings = []
+    for k in range(40):
+        ring = rng.uniform(0, 10, (int(rng.integers(3, 9)), 2)).round(1)
+        if k % 3 == 0:
+            ring = np.vstack([ring, ring[:1]])  # closed
+        if k % 4 == 0:
+            ring = np.insert(ring, 1, ring[1], axis=0)  # a repeated point
+        rings.append(ring)
+    names = [f'obstacle {k}' for k in range(len(rings))]
+    for got, ring, name in zip(_ring_arrays(rings, names), rings, names):
+        np.testing.assert_array_equal(got, _ring_array(ring, name))
+    rings[7] = np.array([[0, 0], [1, 1], [2, 2], [3, 3.0]])
+    with pytest.raises(InvalidMapError, match=r'^obstacle 7: ring has zero area'):
+        _ring_arrays(rings, names)

@@ -20,7 +20,7 @@ from shapely.geometry import LineString
 from tsp_mds_planner import InvalidMapError, MapParams, SolverParams, TourPlanner
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
 from tsp_mds_planner.planner import build_map
-from tsp_mds_planner.tools.synthetic_maps import sample_goals, soak_grid
+from tsp_mds_planner.tools.synthetic_maps import soak_grid
 
 REAL = Path(__file__).resolve().parents[1] / '..' / 'shared' / 'maps' / 'real'
 RADII = (0.0, 0.1, 0.2, 0.3)
@@ -44,12 +44,18 @@ def precompute_case(grid: np.ndarray, radius: float, **params) -> str:
         return str(err)
     assert np.all(np.isfinite(planner.vertex_coords))
     assert all(np.isfinite(e.stress) for e in planner.embeddings)
-    largest = planner.map.components[0]
-    goals = sample_goals(largest, 6, seed=int(grid.size + 100 * radius))
+    # Goals at centroids of CDT triangles of the largest component (always free, however thin
+    # the component: rejection sampling could find none), spread over it.
+    tri = planner.triangulation
+    inside = np.flatnonzero(tri.vertex_component[tri.triangles[:, 0]] == 0)
+    pick = inside[np.linspace(0, len(inside) - 1, min(6, len(inside))).astype(int)]
+    goals = tri.vertices[tri.triangles[pick]].mean(axis=1)
     tour = planner.plan(goals, SolverParams(refine='geodesic'))
     assert sorted(tour.order.tolist()) == list(range(len(goals)))
     free = planner.map.free_space.buffer(1e-6)
-    assert shapely.covers(free, LineString(tour.path)), 'the tour leaves the free space'
+    path = np.asarray(tour.path)
+    walked = LineString(path) if len(path) > 1 else shapely.points(path[0])
+    assert shapely.covers(free, walked), 'the tour leaves the free space'
     return 'ready'
 
 

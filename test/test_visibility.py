@@ -115,16 +115,16 @@ def test_bitangent_edges_are_the_free_tangent_pairs(box_index):
 
 
 @nb.njit(cache=True)
-def _every_pair(src, dst, symmetric, grid, out):
-    """The reference: ``out[i, j]`` = is src i - dst j free and tangent at the target (and at
-    the source when ``symmetric``, for j > i only), testing every pair."""
+def _every_pair(src, dst, symmetric, grid, out, tangent=True):
+    """The reference: ``out[i, j]`` = is src i - dst j free and (with ``tangent``) tangent at
+    the target (and at the source when ``symmetric``, for j > i only), testing every pair."""
     for i in range(src.xy.shape[0]):
         pc = cone_of(src.cones, i)
         for j in range(i + 1 if symmetric else 0, dst.xy.shape[0]):
             dx = dst.xy[j, 0] - src.xy[i, 0]
             dy = dst.xy[j, 1] - src.xy[i, 1]
             qc = cone_of(dst.cones, j)
-            if (dx == 0.0 and dy == 0.0) or not tangent_at(qc, dx, dy) \
+            if (dx == 0.0 and dy == 0.0) or (tangent and not tangent_at(qc, dx, dy)) \
                     or (symmetric and not tangent_at(pc, -dx, -dy)):
                 continue
             out[i, j] = segment_free(src.xy[i, 0], src.xy[i, 1], dst.xy[j, 0], dst.xy[j, 1],
@@ -139,7 +139,8 @@ def _expansion_test_map(case: int) -> PolygonMap:
         return PolygonMap.from_rings(boundary, obstacles)
     grid = grid_to_polygons(soak_grid(case, 50), 0.05, (0.0, 0.0, 0.0),
                             simplify_tolerance=[0.0, 0.05][case % 3 == 1])
-    return PolygonMap.from_rings(grid.boundary, grid.obstacles, robot_radius=[0.0, 0.1][case % 4 == 1])
+    return PolygonMap.from_rings(grid.boundary, grid.obstacles,
+                                 robot_radius=[0.0, 0.1][case % 4 == 1])
 
 
 @pytest.mark.parametrize('case', range(12))
@@ -169,6 +170,15 @@ def test_expansion_finds_what_testing_every_pair_finds(case):
     own = ConePoints(v[reflex], index.vertex_cones[reflex])
     _every_pair(own, own, True, index.grid, pairs)
     assert np.array_equal(np.argwhere(pairs), np.column_stack([a, b]))
+    # Every free segment between CDT vertices (no tangency), as the metric's rows of CDT
+    # vertices use them.
+    mesh = index.mesh
+    everyone = ConePoints(mesh.xy, index.point_cones(mesh.xy))
+    ids = np.arange(len(mesh.xy))
+    a, b = index.mesh_vertex_pairs(everyone, ids, everyone, ids)
+    free = np.zeros((len(ids), len(ids)), dtype=bool)
+    _every_pair(everyone, everyone, False, index.grid, free, False)
+    assert np.array_equal(np.argwhere(free), np.column_stack([a, b]))
     # The metric's point sets look vertices' pairs up in the graph, and a point on a reflex
     # vertex also reaches that vertex (at distance 0).
     ps = GeodesicMetric.build(pmap).point_set(v, table=False)

@@ -548,7 +548,6 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     epoch = _sgd_epochs(p, shuffle, sgd_pass, schedule=schedule, max_iter=max_iter,
                         tolerance=tolerance, seed=seed, cancelled=cancelled,
                         what='SGD embedding')
-    del terms, keys
     stress = normalized_stress(x, dist, weight_exponent=weight_exponent)
     return Embedding(coords=x, stress=stress, iterations=epoch)
 

@@ -224,8 +224,10 @@ class MapParams(ParamSet):
     mds_max_iter: int = param(
         300, 'Maximum SGD epochs or SMACOF iterations.', low=0, high=100_000)
     mds_tolerance: float = param(
-        1e-5, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
-        'lowers the stress by less than this, relative.',
+        1e-4, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
+        'lowers the stress by less than this, relative (1e-4: the sparse embedding\'s stress '
+        'over all pairs as with 1e-5 to four digits on the benchmark maps, in a fifth fewer '
+        'epochs).',
         low=0.0, high=1.0, low_open=True, high_open=True)
     mds_weight_exponent: float = param(
         0.0, 'Stress weights d_ij^-exponent: 0 plain stress, 1 Sammon-like.',

@@ -159,8 +159,9 @@ def _check_no_crossings(verts: np.ndarray, seg: np.ndarray) -> None:
     a, b = a[~share], b[~share]
     bad = np.flatnonzero(shapely.intersects(lines[a], lines[b]))
     if len(bad):
-        where = shapely.get_coordinates(shapely.intersection(lines[a[bad[0]]],
-                                                              lines[b[bad[0]]]))[0]
+        first = bad[0]
+        where = shapely.get_coordinates(
+            shapely.intersection(lines[a[first]], lines[b[first]]))[0]
         raise InvalidMapError(f'free-space boundary edges cross near ({where[0]:.9g}, '
                               f'{where[1]:.9g}): the free space is not a valid polygon')
 

@@ -136,10 +136,15 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
             progress(f'real map {name} r={radius:g}: {row["vertices"]} vertices, ready '
                      f'{row["ready_s"]:.2f} s, peak {row["precompute_rss_mb"]:.0f} MiB, stress '
                      + ', '.join(f'{k} {v:.4f}' for k, v in row['full_stress'].items()) + '; '
-                     + ', '.join(f'n={p["n"]} geodesic {next(iter(p["methods"].values()))["geodesic"]["pdm"]:.2f} %'
+                     + ', '.join(f'n={p["n"]} geodesic {_first_geodesic_pdm(p):.2f} %'
                                  for p in row['plans']))
     return {'dir': str(real_dir), 'radii': list(radii), 'goals': list(goals), 'seeds': seeds,
             'lkh_runs': lkh_runs, 'ref_runs': ref_runs, 'rows': rows}
+
+
+def _first_geodesic_pdm(plan: dict[str, Any]) -> float:
+    """The geodesic PDM of a plan row's first method."""
+    return next(iter(plan['methods'].values()))['geodesic']['pdm']
 
 
 def _power_fit(x: Sequence[float], y: Sequence[float],

@@ -314,8 +314,9 @@ def markdown(report: Report) -> str:
         "map with different (random, seeded) goals, so the paper's figures are only indicative "
         'there; synthetic rows have no paper figures.', '']
     lines += _table1(res)
-    lines += ['', 'T = precompute + mean plan time; T_MDS = SMACOF stage; T_SOM = mean SOM time '
-              "(the paper's T_MDS/T_SOM are the same stages on its own machine and code).", '']
+    lines += ['', 'T = precompute + mean plan time; T_MDS = embedding (MDS) stage; T_SOM = mean '
+              "SOM time (the paper's T_MDS/T_SOM are the same stages on its own machine and "
+              'code).', '']
     lines += _table2(res)
     lines += ['']
     lines += _table3(res)
@@ -392,7 +393,8 @@ def ablation_init_markdown(result: InitAblationResult) -> str:
     seeds = sorted({(r.n, r.seeds) for r in result.rows})
     lines = ['## Initial tours (ablation)', '',
              f'Every start is refined alike: {_INIT_REFINEMENT[result.refine]} and the '
-             'iterated local search of `ordering/local_search.py`, continued from kick budget to kick budget (0: the '
+             'iterated local search of `ordering/local_search.py`, continued from kick budget '
+             'to kick budget (0: the '
              'plain 2-opt + Or-opt local search). PDM (%): mean tour over the seeds against the '
              'best tour any start reached on that instance (or LKH-3 where shorter, up to '
              f'{max([r.n for r in result.rows if r.lkh_length is not None], default=0)} '

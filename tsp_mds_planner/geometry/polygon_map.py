@@ -20,7 +20,7 @@ from shapely.geometry import MultiPolygon, Polygon
 from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
 from ..params import MapParams
 from .inflation import erode_free_space
-from .limits import check_coordinates, check_extent
+from .limits import check_coordinates, check_extent, MAX_ABS_COORDINATE
 from .pinches import separate_pinches
 from .rings import open_ring, polygon_parts
 
@@ -52,6 +52,63 @@ def _ring_array(points, name: str) -> np.ndarray:
     if np.linalg.matrix_rank(centred, tol=1e-12 * np.ptp(arr).max()) < 2:
         raise InvalidMapError(f'{name}: ring has zero area (all points collinear)')
     return arr
+
+
+def _ring_arrays(rings: Sequence, names: Sequence[str]) -> list[np.ndarray]:
+    """:func:`_ring_array` of every ring (the same arrays and errors), in one vectorized pass
+    over all of them: only rings it finds suspect (a non-finite or out-of-range point, fewer
+    than 3 points, nearly collinear) go through :func:`_ring_array`, which names the problem.
+    A grid map has about a thousand rings, which one by one cost a quarter of a second."""
+    arrays = []
+    for ring, name in zip(rings, names):
+        try:
+            arr = np.asarray(ring, dtype=float)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
+            return [_ring_array(r, n) for r, n in zip(rings, names)]
+        arrays.append(arr)
+    if not arrays:
+        return []
+    sizes = np.array([len(a) for a in arrays])
+    pts = np.concatenate(arrays)
+    with np.errstate(invalid='ignore'):
+        suspect_point = ~np.all(np.isfinite(pts) & (np.abs(pts) <= MAX_ABS_COORDINATE), axis=1)
+    if suspect_point.any():
+        return [_ring_array(r, n) for r, n in zip(rings, names)]
+    ring_of = np.repeat(np.arange(len(arrays)), sizes)
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    last = first + sizes - 1
+    keep = np.ones(len(pts), dtype=bool)
+    keep[last[np.all(pts[first] == pts[last], axis=1)]] = False  # a closing point
+    pts, ring_of = pts[keep], ring_of[keep]
+    sizes = np.bincount(ring_of, minlength=len(arrays))
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    local = np.arange(len(pts)) - first[ring_of]
+    prev = first[ring_of] + (local - 1) % sizes[ring_of]
+    keep = np.any(pts != pts[prev], axis=1) | (sizes[ring_of] == 1)
+    pts, ring_of = pts[keep], ring_of[keep]
+    sizes = np.bincount(ring_of, minlength=len(arrays))
+    # Nearly collinear rings: every point close to the line from the first point to the
+    # farthest one (the exact test is a rank test of each ring).
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    spread = np.zeros(len(arrays))
+    if len(pts):
+        v = pts - pts[first[ring_of]]
+        reach = np.hypot(v[:, 0], v[:, 1])
+        far = np.zeros(len(arrays), dtype=np.int64)
+        order = np.lexsort((-reach, ring_of))
+        far[ring_of[order[::-1]]] = order[::-1]  # the farthest point of each ring wins
+        u = v[far[ring_of]]
+        across = np.abs(v[:, 0] * u[:, 1] - v[:, 1] * u[:, 0])
+        np.maximum.at(spread, ring_of, across)
+        extent = np.maximum(reach[far], 1e-300)
+        spread /= extent * extent
+    suspect = (sizes < 3) | (spread <= 1e-9)
+    out = np.split(pts, np.cumsum(sizes)[:-1])
+    for k in np.flatnonzero(suspect):
+        out[k] = _ring_array(rings[k], names[k])
+    return out
 
 
 def _check_simple(rings: Sequence[np.ndarray], names: Sequence[str]) -> None:
@@ -129,10 +186,11 @@ class PolygonMap:
         """
         if not np.isfinite(robot_radius) or robot_radius < 0:
             raise InvalidMapError(f'robot_radius must be a finite number >= 0, got {robot_radius}')
-        outer = _ring_array(boundary, 'boundary')
+        names = ['boundary'] + [f'obstacle {i}' for i in range(len(obstacles))]
+        outer, *holes = _ring_arrays([boundary, *obstacles], names)
+        holes = tuple(holes)
         check_extent(outer, 'boundary')
-        holes = tuple(_ring_array(ring, f'obstacle {i}') for i, ring in enumerate(obstacles))
-        _check_simple([outer, *holes], ['boundary'] + [f'obstacle {i}' for i in range(len(holes))])
+        _check_simple([outer, *holes], names)
         region = Polygon(outer)
         blocked = shapely.union_all([Polygon(h) for h in holes]) if holes else Polygon()
         free = region.difference(blocked) if not blocked.is_empty else region

@@ -478,9 +478,9 @@ class VisibilityIndex:
             _check_known(known, len(pts), len(target_ids))
         src_vertex, src_triangle = self._starts(pts)
         rows, cols = self._pairs(ConePoints(pts, cones), src_vertex, src_triangle,
-                                 np.full(len(pts), -1, dtype=np.int64), target_ids,
-                                 tangent_at_target, False, known, 'visibility', cancelled,
-                                 progress, threads)
+                                 np.full(len(pts), -1, dtype=np.int64),
+                                 self._targets(target_ids), target_ids, tangent_at_target,
+                                 False, known, 'visibility', cancelled, progress, threads)
         ptr = np.zeros(len(pts) + 1, dtype=np.int64)
         np.cumsum(np.bincount(rows, minlength=len(pts)), out=ptr[1:])
         return ptr, cols
@@ -495,14 +495,14 @@ class VisibilityIndex:
                          np.ascontiguousarray(self.vertex_cones[vertex_ids]))
         k = len(vertex_ids)
         return self._pairs(pts, vertex_ids, np.full(k, -1, dtype=np.int64),
-                           np.arange(k, dtype=np.int64), vertex_ids, True, True,
+                           np.arange(k, dtype=np.int64), pts, vertex_ids, True, True,
                            NO_KNOWN_PAIRS, 'visibility graph', cancelled, progress, threads)
 
     def _starts(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where each point's expansion starts: the map vertex it lies on (within
         :attr:`tolerance`) or -1, and else the CDT triangle holding it (-1: none)."""
-        dist, vertex = self._vertex_tree.query(pts) if len(pts) else (np.zeros(0),
-                                                                       np.zeros(0, np.int64))
+        dist, vertex = (self._vertex_tree.query(pts) if len(pts)
+                        else (np.zeros(0), np.zeros(0, np.int64)))
         src_vertex = np.where(dist <= self.tolerance, vertex, -1).astype(np.int64)
         src_triangle = np.full(len(pts), -1, dtype=np.int64)
         rest = np.flatnonzero(src_vertex < 0)
@@ -510,16 +510,36 @@ class VisibilityIndex:
             src_triangle[rest] = self.triangulation.locate(pts[rest])[0]
         return src_vertex, src_triangle
 
+    def mesh_vertex_pairs(self, src: ConePoints, src_vertex: np.ndarray, dst: ConePoints,
+                          dst_vertex: np.ndarray, *, cancelled: Cancelled | None = None,
+                          threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs ``(i, j)`` of sources and targets joined by a free segment (no tangency
+        asked), sorted; source i is the mesh vertex ``src_vertex[i]`` (or, at -1, a point
+        located in the CDT) and target j the mesh vertex ``dst_vertex[j]``, with their cones."""
+        src_triangle = np.full(len(src.xy), -1, dtype=np.int64)
+        rest = np.flatnonzero(src_vertex < 0)
+        if len(rest):
+            src_triangle[rest] = self.triangulation.locate(src.xy[rest])[0]
+        return self._pairs(src, np.asarray(src_vertex, dtype=np.int64), src_triangle,
+                           np.full(len(src.xy), -1, dtype=np.int64), dst,
+                           np.asarray(dst_vertex, dtype=np.int64), False, False, NO_KNOWN_PAIRS,
+                           'visibility', cancelled, None, threads)
+
+    def _targets(self, target_ids: np.ndarray) -> ConePoints:
+        """The map vertices ``target_ids`` with their cones."""
+        return ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
+                          np.ascontiguousarray(self.vertex_cones[target_ids]))
+
     def _pairs(self, src: ConePoints, src_vertex: np.ndarray, src_triangle: np.ndarray,
-               own_slot: np.ndarray, target_ids: np.ndarray, tangent_at_target: bool,
-               symmetric: bool, known: KnownPairs, what: str, cancelled: Cancelled | None,
-               progress: Progress | None, threads: int) -> tuple[np.ndarray, np.ndarray]:
-        """The visible ``(source, target position)`` pairs, sorted, computed a chunk of
-        sources at a time: expansion candidates, then their exact test."""
+               own_slot: np.ndarray, dst: ConePoints, dst_vertex: np.ndarray,
+               tangent_at_target: bool, symmetric: bool, known: KnownPairs, what: str,
+               cancelled: Cancelled | None, progress: Progress | None,
+               threads: int) -> tuple[np.ndarray, np.ndarray]:
+        """The visible ``(source, target)`` pairs, sorted, computed a chunk of sources at a
+        time: expansion candidates (target j is the mesh vertex ``dst_vertex[j]``), then their
+        exact test."""
         slot = np.full(len(self.mesh.xy), -1, dtype=np.int64)
-        slot[target_ids] = np.arange(len(target_ids))
-        dst = ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
-                         np.ascontiguousarray(self.vertex_cones[target_ids]))
+        slot[dst_vertex] = np.arange(len(dst_vertex))
         found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         # A tolerance for the start triangles of points on an edge or a vertex: 10x the one of
         # the predicates, so the expansion starts from every triangle a point may touch.

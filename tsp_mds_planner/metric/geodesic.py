@@ -33,7 +33,7 @@ from typing import Callable, Mapping, NamedTuple, NoReturn
 import numba as nb
 import numpy as np
 
-from ..chunked import Cancelled, check_cancelled, Progress, run_chunked, worker_threads
+from ..chunked import Cancelled, Progress, run_chunked, worker_threads
 from ..errors import InvalidArraysError
 from ..geometry.polygon_map import PolygonMap
 from ..triangulation import Triangulation
@@ -442,6 +442,26 @@ def _source_rows(a, sources, table, grid, targets, lo, hi, out):
                 out[s, c] = _direct_or_bent(_bent_distance(row, j, a), i, j, a, a, grid)
 
 
+@nb.njit(cache=True, nogil=True)
+def _source_rows_seen(a, sources, table, free, targets, lo, hi, out):
+    """:func:`_source_rows` when it is known which segments are free (``free[s, c]``: from
+    source s to target c), as :func:`_direct_or_bent` decides with its segment test."""
+    for s in range(sources.shape[0]):
+        i = sources[s]
+        row = table[s]
+        for c in range(lo, hi):
+            j = targets[c]
+            if j == i:
+                out[s, c] = 0.0
+                continue
+            best = _bent_distance(row, j, a)
+            direct = math.hypot(a.xy[j, 0] - a.xy[i, 0], a.xy[j, 1] - a.xy[i, 1])
+            if direct == 0.0 or (free[s, c] and best > direct * (1.0 + DIRECT_TIE)):
+                out[s, c] = direct
+            else:
+                out[s, c] = best
+
+
 @nb.njit(cache=True, nogil=True, inline='always')
 def _predecessor(table, graph, s, v):
     """The graph neighbour u of reflex vertex v before it on a shortest path from s: the one
@@ -725,8 +745,8 @@ class GeodesicMetric:
         missing = sorted(set(names) - set(arrays))
         if missing:
             _fail(f'missing {missing}')
-        reflex, approx, correction, start, index, length = (np.asarray(arrays[k])
-                                                              for k in names)
+        reflex, approx, correction, start, index, length = (
+            np.asarray(arrays[k]) for k in names)
         expected = np.flatnonzero(pmap.is_reflex)
         if reflex.dtype.kind not in 'iu' or reflex.shape != expected.shape \
                 or not np.array_equal(reflex, expected):
@@ -888,10 +908,28 @@ class GeodesicMetric:
         rows = (pa.dist_to_reflex[sources] if not ps.lean
                 else self._table_rows(pa, sources))
         out = np.empty((len(sources), len(targets)))
-        run_chunked(len(targets), lambda lo, hi: _source_rows(pa, sources, rows,
-                                                              self.index.grid, targets, lo,
-                                                              hi, out),
-                    what='distances from sources', cancelled=cancelled, threads=threads)
+        mesh = self.index.mesh
+        free = None
+        if len(ps.points) == len(mesh.xy) and np.array_equal(ps.points, mesh.xy):
+            # The points are the CDT's vertices: which targets a source sees straight comes
+            # from its triangular expansion (the work of what it sees) instead of a segment
+            # test per pair.
+            free = np.zeros(out.shape, dtype=np.bool_)
+            i, j = self.index.mesh_vertex_pairs(
+                ConePoints(pa.xy[sources], pa.cones[sources]), sources,
+                ConePoints(np.ascontiguousarray(pa.xy[targets]),
+                           np.ascontiguousarray(pa.cones[targets])), targets,
+                cancelled=cancelled, threads=threads)
+            free[i, j] = True
+
+        def work(lo: int, hi: int) -> None:
+            if free is None:
+                _source_rows(pa, sources, rows, self.index.grid, targets, lo, hi, out)
+            else:
+                _source_rows_seen(pa, sources, rows, free, targets, lo, hi, out)
+
+        run_chunked(len(targets), work, what='distances from sources', cancelled=cancelled,
+                    threads=threads)
         return out
 
     def _checked(self, ps: PointSet, lean: bool = False) -> PointArrays:
