@@ -18,6 +18,7 @@ weights ``w_ij = d_ij ** -weight_exponent`` (0: plain stress):
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 import math
 from typing import Any, Callable, Mapping, NamedTuple
@@ -27,6 +28,7 @@ import numpy as np
 from scipy.linalg import eigh
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh, LinearOperator
 
+from .chunked import worker_threads
 from .errors import InvalidArraysError, PrecomputeCancelled
 from .params import MDS_METHODS
 
@@ -259,7 +261,7 @@ _SGD_MAX_DECAY = 0.6
 #: Annealing epochs: at least 15, and small inputs (where an epoch costs little and more epochs
 #: still lower the stress) get more, up to 200, while epochs times pairs stays within the budget.
 _SGD_ANNEAL_EPOCHS = (15, 200)
-_SGD_ANNEAL_BUDGET = 5_000_000
+SGD_ANNEAL_BUDGET = 5_000_000
 #: Final step size relative to a point's total weight (Zheng's epsilon).
 _SGD_EPS = 0.1
 
@@ -362,10 +364,105 @@ def _sgd_pass(x, terms, start, stop, eta):
     return seen
 
 
+#: Normalized stress below which SGD stops after its annealing epochs, whatever the relative
+#: decrease: a component that embeds exactly (a few vertices) would otherwise run to
+#: ``mds_max_iter``, its stress falling by a constant fraction every epoch.
+SGD_STRESS_FLOOR = 1e-4
+
+
+class _Schedule(NamedTuple):
+    """SGD step sizes: ``eta`` falls geometrically from ``eta_max`` over ``anneal`` epochs to
+    ``eta_min``, then as ``1 / t`` (see :func:`_eta`); ``floor`` is the ``sum w e^2`` of
+    :data:`SGD_STRESS_FLOOR`."""
+
+    eta_max: float
+    eta_min: float
+    anneal: int
+    decay: float
+    floor: float
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _converged(schedule, epoch, previous, seen, tolerance):
+    """Stop after the annealing epochs when an epoch lowered ``sum w e^2`` by at most
+    ``tolerance`` (relative; <=, so zero stress stops too) or it is below the floor."""
+    return epoch >= schedule.anneal and (previous - seen <= tolerance * previous
+                                         or seen <= schedule.floor)
+
+
+def _schedule(w_min: float, load_max: float, terms: int, max_iter: int,
+              budget: float, norm: float) -> _Schedule:
+    """The step schedule of SGD over ``terms`` terms (weights scaled so the largest is 1):
+    from ``1 / w_min`` (every term fully satisfied) to ``_SGD_EPS / load_max`` (a point's moves
+    in one epoch add up to about a tenth of its errors); small inputs get more annealing
+    epochs while epochs times terms stays within ``budget``; ``norm`` is ``sum w d^2``. See
+    :func:`sgd_stress`."""
+    eta_max = 1.0 / w_min
+    eta_min = _SGD_EPS / load_max
+    lo, hi = _SGD_ANNEAL_EPOCHS
+    lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
+    anneal = max(min(max(lo, min(int(budget) // terms, hi)), max_iter), 2)
+    return _Schedule(eta_max, eta_min, anneal, math.log(eta_max / eta_min) / (anneal - 1),
+                     SGD_STRESS_FLOOR**2 * norm)
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _eta(schedule, epoch):
+    """The step of (1-based) ``epoch``."""
+    t = epoch - 1
+    if t < schedule.anneal:
+        return schedule.eta_max * math.exp(-schedule.decay * t)
+    return schedule.eta_min / (1.0 + schedule.decay * (t - schedule.anneal + 1))
+
+
+def _rng_state(seed: int) -> np.ndarray:
+    """A (1,) xorshift state from ``seed`` (xorshift needs a non-zero state)."""
+    return np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
+
+
+def _sgd_epochs(p: int, shuffle: Callable[[int, int, np.ndarray], None],
+                sgd_pass: Callable[[int, int, float], float], *, schedule: _Schedule,
+                max_iter: int, tolerance: float, seed: int,
+                cancelled: Callable[[], bool] | None, what: str) -> int:
+    """Run SGD epochs over ``p`` terms; return how many.
+
+    Each epoch shuffles the terms (``shuffle(start, stop, rng)``, Fisher-Yates steps in
+    chunks) and applies them (``sgd_pass(start, stop, eta)`` returns ``sum w e^2`` seen).
+    After the annealing epochs it stops when an epoch lowers that sum by at most
+    ``tolerance``, relative.
+    """
+    rng = _rng_state(seed)
+    previous = math.inf
+    epoch = 0
+    for epoch in range(1, max_iter + 1):
+        eta = _eta(schedule, epoch)
+        for start in range(p, 0, -_CHUNK):
+            shuffle(start, max(start - _CHUNK, 0), rng)
+            _poll(cancelled, what)
+        seen = 0.0
+        for start in range(0, p, _CHUNK):
+            seen += sgd_pass(start, min(start + _CHUNK, p), eta)
+            _poll(cancelled, what)
+        if _converged(schedule, epoch, previous, seen, tolerance):
+            break
+        previous = seen
+    return epoch
+
+
+@nb.njit(cache=True, nogil=True)
+def _term_norm(terms, p):
+    """``sum w d^2`` of the packed terms."""
+    total = 0.0
+    for t in range(p):
+        _, _, d, w = _unpack(terms, terms.keys[t])
+        total += w * d * d
+    return total
+
+
 def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
                max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
-               init: np.ndarray | None = None,
-               cancelled: Callable[[], bool] | None = None) -> Embedding:
+               init: np.ndarray | None = None, cancelled: Callable[[], bool] | None = None,
+               anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
     """Embed a symmetric distance matrix into R^dim by stochastic-gradient stress majorization.
 
     Each epoch shuffles the pairs and applies, pair by pair, the move of both points along their
@@ -399,6 +496,9 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     cancelled:
         Polled every 2^20 pairs (about 0.05 s of work) and during classical MDS; when it
         returns True, :class:`PrecomputeCancelled` is raised.
+    anneal_budget:
+        Epochs times pairs up to which small inputs get more annealing epochs (a map's
+        components share one budget, so its specks do not each get the most).
 
     Raises
     ------
@@ -436,34 +536,404 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     terms = _Terms(keys=keys[:p], d_unit=d_max / _SGD_LEVELS, weight_exponent=k,
                    w_scale=w_scale)
     w_min = (d_min / d_max)**k
-    # A point's moves in one epoch add up to about eta times its total weight.
-    eta_max = 1.0 / w_min
-    eta_min = _SGD_EPS / (w_scale * load.max())
-    lo, hi = _SGD_ANNEAL_EPOCHS
-    lo = max(lo, math.ceil(math.log(eta_max / eta_min) / _SGD_MAX_DECAY))
-    anneal = max(min(max(lo, min(_SGD_ANNEAL_BUDGET // p, hi)), max_iter), 2)
-    decay = math.log(eta_max / eta_min) / (anneal - 1)
-    # xorshift needs a non-zero state.
-    rng = np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
-    previous = math.inf
-    epoch = 0
-    for epoch in range(1, max_iter + 1):
-        t = epoch - 1
-        eta = (eta_max * math.exp(-decay * t) if t < anneal
-               else eta_min / (1.0 + decay * (t - anneal + 1)))
-        for start in range(p, 0, -_CHUNK):
-            _shuffle(terms.keys, start, max(start - _CHUNK, 0), rng)
-            _poll(cancelled, 'SGD embedding')
-        seen = 0.0
-        for start in range(0, p, _CHUNK):
-            seen += _sgd_pass(x, terms, start, min(start + _CHUNK, p), eta)
-            _poll(cancelled, 'SGD embedding')
-        if epoch >= anneal and previous - seen < tolerance * previous:
-            break
-        previous = seen
-    del terms, keys
+
+    def shuffle(start, stop, rng):
+        _shuffle(terms.keys, start, stop, rng)
+
+    def sgd_pass(start, stop, eta):
+        return _sgd_pass(x, terms, start, stop, eta)
+
+    schedule = _schedule(w_min, w_scale * load.max(), p, max_iter, anneal_budget,
+                         _term_norm(terms, p))
+    epoch = _sgd_epochs(p, shuffle, sgd_pass, schedule=schedule, max_iter=max_iter,
+                        tolerance=tolerance, seed=seed, cancelled=cancelled,
+                        what='SGD embedding')
     stress = normalized_stress(x, dist, weight_exponent=weight_exponent)
     return Embedding(coords=x, stress=stress, iterations=epoch)
+
+
+# ---------------------------------------------------------------------- sparse stress (pivots)
+class SparseTerms(NamedTuple):
+    """Directed sparse-stress terms grouped by the point they move: point ``i`` has the terms
+    ``start[i]:start[i + 1]``, each towards distance ``d`` from point ``j`` with weight ``w``
+    (12 bytes a term)."""
+
+    start: np.ndarray  # (n + 1,) int64
+    j: np.ndarray      # (p,) int32
+    d: np.ndarray      # (p,) float32
+    w: np.ndarray      # (p,) float32, the largest 1
+
+
+def pivot_mds(rows: np.ndarray, dim: int) -> np.ndarray:
+    """Pivot MDS (Brandes & Pich, *Eigensolver Methods for Progressive Multidimensional
+    Scaling of Large Data*, Graph Drawing 2006): a layout of n points in R^dim from their
+    distances to k pivots.
+
+    The (k, n) squared distances are double-centred into C; the points are projected on the
+    top ``dim`` eigenvectors of ``C C^T`` (k x k), i.e. ``X = C^T U``, and the layout is scaled
+    to fit the pivot distances in the least-squares sense. With every point a pivot this is
+    classical MDS up to the scale. O(k^2 n) time, O(k n) memory.
+
+    Parameters
+    ----------
+    rows:
+        (k, n) finite distances from each pivot to every point (the pivots among them).
+    dim:
+        Target dimension.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    k, n = rows.shape
+    if not np.all(np.isfinite(rows)):
+        raise ValueError('pivot distances hold NaN or infinite values')
+    c = np.square(rows)
+    c -= c.mean(axis=1, keepdims=True)
+    c -= c.mean(axis=0, keepdims=True)
+    c *= -0.5
+    top = min(dim, k)
+    vals, vecs = eigh(c @ c.T, subset_by_index=[k - top, k - 1])
+    x = np.zeros((n, dim))
+    x[:, :top] = (c.T @ vecs)[:, ::-1]
+    return x
+
+
+def _fit_scale(x: np.ndarray, rows: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """``x`` scaled by the factor that best fits its pivot distances to ``rows``."""
+    num = den = 0.0
+    for a, p in enumerate(pivots):
+        e = np.linalg.norm(x - x[p], axis=1)
+        num += float(e @ rows[a])
+        den += float(e @ e)
+    return x * (num / den) if den > 0 else x
+
+
+def sparse_terms(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray,
+                 pair_d: np.ndarray, *, weight_exponent: float = 0.0) -> SparseTerms:
+    """The directed terms of sparse stress (Ortmann, Klimenta & Brandes, *A Sparse Stress
+    Model*, JGAA 2017), weights scaled so the largest is 1.
+
+    * Every local pair ``(pair_i, pair_j)`` at its exact distance, in both directions, weight
+      ``d ** -weight_exponent``.
+    * Every point i and pivot p that are not a local pair, at their exact distance
+      ``rows[a, i]`` (p = ``pivots[a]``), weight ``s_ip d ** -weight_exponent``: p stands for
+      the points of its region (those nearest to it among the pivots), and ``s_ip`` counts the
+      ones among them at most ``d_ip / 2`` from p, so that far regions weigh as many pairs as
+      they hold and near ones, whose points i already sees in detail, less.
+
+    With a positive exponent, pairs closer than :data:`COINCIDENT` of the largest distance get
+    no term (as in :func:`sgd_stress`).
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    k, n = rows.shape
+    pivots = np.asarray(pivots, dtype=np.int64)
+    region = rows.argmin(axis=0)
+    count = np.empty((k, n), dtype=np.float32)
+    for a in range(k):
+        near = np.sort(rows[a, region == a])
+        count[a] = np.searchsorted(near, 0.5 * rows[a], side='right')
+    # The local pairs of each point (both directions), sorted.
+    li = np.concatenate([pair_i, pair_j]).astype(np.int64)
+    lj = np.concatenate([pair_j, pair_i]).astype(np.int64)
+    ld = np.concatenate([pair_d, pair_d]).astype(np.float64)
+    order = np.lexsort((lj, li))
+    local_start = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(li, minlength=n), out=local_start[1:])
+    floor = COINCIDENT * max(float(rows.max(initial=0.0)), float(ld.max(initial=0.0))) \
+        if weight_exponent > 0 else -1.0
+    args = (rows, pivots, count, local_start, np.ascontiguousarray(lj[order]),
+            np.ascontiguousarray(ld[order]), floor)
+    start = np.zeros(n + 1, dtype=np.int64)
+    _fill_sparse_terms(*args, start, np.zeros(0, np.int32), np.zeros(0, np.float32),
+                       np.zeros(0, np.float32))
+    p = int(start[-1])
+    j, d, w = np.empty(p, np.int32), np.empty(p, np.float32), np.empty(p, np.float32)
+    _fill_sparse_terms(*args, start, j, d, w)
+    if weight_exponent > 0:
+        w = (w * d.astype(np.float64) ** -float(weight_exponent)).astype(np.float32)
+    if p:
+        w /= w.max()
+    return SparseTerms(start=start, j=j, d=d, w=w)
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill_sparse_terms(rows, pivots, count, local_start, local_j, local_d, floor, start, j, d, w):
+    """Each point's terms in order: its pivot terms (but itself and its local pairs), then its
+    local pairs; pairs at distance ``floor`` or less are left out. With empty ``j`` only
+    ``start`` (the CSR offsets) is filled, else the terms are written from it."""
+    k, n = rows.shape
+    fill = j.shape[0] > 0
+    used = 0
+    for i in range(n):
+        if fill:
+            used = start[i]
+        lo, hi = local_start[i], local_start[i + 1]
+        for a in range(k):
+            p = pivots[a]
+            dist = rows[a, i]
+            if p == i or dist <= floor:
+                continue
+            # Is p a local pair of i (sorted neighbours)? Then only that term stays.
+            left, right = lo, hi
+            while left < right:
+                mid = (left + right) // 2
+                if local_j[mid] < p:
+                    left = mid + 1
+                else:
+                    right = mid
+            if left < hi and local_j[left] == p:
+                continue
+            if fill:
+                j[used], d[used], w[used] = p, dist, count[a, i]
+            used += 1
+        for m in range(lo, hi):
+            if local_d[m] <= floor:
+                continue
+            if fill:
+                j[used], d[used], w[used] = local_j[m], local_d[m], 1.0
+            used += 1
+        if not fill:
+            start[i + 1] = used
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _shuffle_points(order, offset, rng, terms):
+    """A fresh random order of the points (Fisher-Yates) and for each a random first term (its
+    terms are applied from there, wrapping around)."""
+    state = rng[0]
+    for k in range(order.shape[0] - 1, -1, -1):
+        state, r = _xorshift(state)
+        s = np.int64(((r >> np.uint64(32)) * np.uint64(k + 1)) >> np.uint64(32))
+        order[k], order[s] = order[s], order[k]
+        i = order[k]
+        size = terms.start[i + 1] - terms.start[i]
+        state, r = _xorshift(state)
+        offset[i] = np.int64(((r >> np.uint64(32)) * np.uint64(max(size, 1))) >> np.uint64(32))
+    rng[0] = state
+
+
+#: Groups of points that sparse SGD moves side by side (a thread each, when the work is worth
+#: it): a group reads the other group's positions as they were at the start of the epoch, so
+#: the result is the same whatever the number of threads.
+SPARSE_GROUPS = 2
+#: Terms of a component from which its sparse SGD runs an epoch per call, its groups in
+#: threads (below, a call runs many epochs: the per-epoch hand-over would cost more than it
+#: saves). The choice depends on the component only, never on the number of threads.
+SPARSE_THREADED_TERMS = 200_000
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True, inline='always')
+def _sparse_terms_of(x, snap, group, g, terms, i, first, last, eta):
+    """Apply the terms ``first..last-1`` of point i of group g (positions of other groups'
+    points read from ``snap``); ``sum w e^2`` seen."""
+    m = x.shape[1]
+    seen = 0.0
+    for t in range(first, last):
+        j = terms.j[t]
+        xj = x if group[j] == g else snap
+        d = np.float64(terms.d[t])
+        w = np.float64(terms.w[t])
+        s = 0.0
+        for k in range(m):
+            u = x[i, k] - xj[j, k]
+            s += u * u
+        mag = math.sqrt(s)
+        e = mag - d
+        seen += w * e * e
+        mu = min(1.0, eta * w)
+        if mag == 0.0:
+            x[i, 0] -= 0.5 * mu * d
+            continue
+        r = 0.5 * mu * e / mag
+        for k in range(m):
+            x[i, k] -= r * (x[i, k] - xj[j, k])
+    return seen
+
+
+@nb.njit(cache=True, nogil=True, fastmath=True)
+def _sparse_group_epoch(x, snap, group, g, terms, order, offset, rng, eta):
+    """One epoch of group g: its points (``order``) in a fresh random order, each point's terms
+    from a random one on (moving only the point); ``sum w e^2`` seen."""
+    _shuffle_points(order, offset, rng, terms)
+    seen = 0.0
+    for q in range(order.shape[0]):
+        i = order[q]
+        lo, hi = terms.start[i], terms.start[i + 1]
+        middle = lo + offset[i]
+        seen += _sparse_terms_of(x, snap, group, g, terms, i, middle, hi, eta)
+        seen += _sparse_terms_of(x, snap, group, g, terms, i, lo, middle, eta)
+    return seen
+
+
+@nb.njit(cache=True, nogil=True)
+def _sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, schedule, first,
+                   last, previous, tolerance):
+    """Epochs ``first..last-1`` (1-based) of sparse SGD, the groups one after the other.
+    Returns the last epoch run and the ``sum w e^2`` seen in it, or -epoch if it met the
+    stopping rule of :func:`_sgd_epochs` (after the annealing epochs, a relative decrease of
+    at most ``tolerance``)."""
+    for epoch in range(first, last):
+        eta = _eta(schedule, epoch)
+        snap[:] = x
+        seen = 0.0
+        for g in range(group_start.shape[0] - 1):
+            seen += _sparse_group_epoch(x, snap, group, g, terms,
+                                        order[group_start[g]:group_start[g + 1]], offset,
+                                        rngs[g:g + 1], eta)
+        if _converged(schedule, epoch, previous, seen, tolerance):
+            return -epoch, seen
+        previous = seen
+    return last - 1, previous
+
+
+def _threaded_sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, schedule,
+                            max_iter, tolerance, cancelled) -> int:
+    """:func:`_sparse_epochs` an epoch at a time, the groups of each in threads of their own
+    (:func:`~tsp_mds_planner.chunked.worker_threads` of them; a group writes only its points
+    and reads the others' from the epoch's snapshot, so any number of threads gives the same
+    result); returns the epochs run."""
+    groups = len(group_start) - 1
+    previous = math.inf
+    epoch = 0
+    with ThreadPoolExecutor(min(groups, worker_threads()),
+                            thread_name_prefix='sparse stress') as pool:
+        for epoch in range(1, max_iter + 1):
+            _poll(cancelled, 'sparse stress embedding')
+            eta = _eta(schedule, epoch)
+            snap[:] = x
+            seen = sum(pool.map(lambda g: _sparse_group_epoch(
+                x, snap, group, g, terms, order[group_start[g]:group_start[g + 1]], offset,
+                rngs[g:g + 1], eta), range(groups)))
+            if _converged(schedule, epoch, previous, seen, tolerance):
+                break
+            previous = seen
+    return epoch
+
+
+def warm_up_epoch_driver() -> None:
+    """Compile (or load) the kernels of the epoch-per-call driver of :func:`sparse_stress`,
+    which only components of :data:`SPARSE_THREADED_TERMS` terms or more use, on a toy
+    problem (for :mod:`tsp_mds_planner.tools.warmup`, whose map is far smaller)."""
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    pivots = np.array([0, 2])
+    rows = np.linalg.norm(points[pivots][:, None] - points[None], axis=2)
+    terms = sparse_terms(rows, pivots, np.array([0, 1]), np.array([1, 3]), np.array([1.0, 1.0]))
+    x = np.ascontiguousarray(points @ np.ones((2, 3)) * 0.5)
+    group = np.array([0, 0, 1, 1])
+    schedule = _schedule(float(terms.w.min()), 1.0, len(terms.j), 2, SGD_ANNEAL_BUDGET, 1.0)
+    rngs = np.concatenate([_rng_state(g) for g in range(SPARSE_GROUPS)])
+    _threaded_sparse_epochs(x, np.empty_like(x), group, terms, np.arange(4), np.array([0, 2, 4]),
+                            np.zeros(4, dtype=np.int64), rngs, schedule, 2, 1e-5, None)
+
+
+def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
+                  pair_j: np.ndarray, pair_d: np.ndarray, dim: int, *,
+                  weight_exponent: float = 0.0, max_iter: int = 300, tolerance: float = 1e-5,
+                  seed: int = 0, cancelled: Callable[[], bool] | None = None,
+                  anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
+    """Embed n points into R^dim from their distances to k pivots and local pairs.
+
+    The start is :func:`pivot_mds`; SGD (the schedule of :func:`sgd_stress`, Zheng, Pawar &
+    Goodman's sparse approximation) then minimizes the sparse stress of
+    :func:`sparse_terms`, moving only the first point of each term. An epoch visits the
+    points in a fresh random order and applies each point's terms together, from a random
+    one on: the pivots' coordinates then stay in the cache, which makes an epoch several
+    times faster than visiting the terms one by one in random order. Memory and time per epoch
+    are O((k + l) n) for l local pairs per point: no (n, n) array.
+
+    Parameters
+    ----------
+    rows:
+        (k, n) distances from the pivots to every point.
+    pivots:
+        (k,) the pivots' point indices (distinct).
+    pair_i, pair_j, pair_d:
+        Local pairs (each pair once) and their distances.
+    dim, weight_exponent, max_iter, tolerance, seed, cancelled, anneal_budget:
+        As in :func:`sgd_stress`.
+
+    Returns
+    -------
+    Embedding
+        Its ``stress`` is the normalized sparse stress (of the terms); the planner reports a
+        sampled full stress instead.
+    """
+    rows = np.asarray(rows, dtype=np.float64)
+    k, n = rows.shape
+    if n <= 1 or not np.any(rows > 0):
+        return Embedding(coords=np.zeros((n, dim)), stress=0.0, iterations=0)
+    x = np.ascontiguousarray(_fit_scale(pivot_mds(rows, dim), rows, pivots))
+    _poll(cancelled, 'sparse stress embedding')
+    terms = sparse_terms(rows, pivots, pair_i, pair_j, pair_d, weight_exponent=weight_exponent)
+    p = len(terms.j)
+    if p == 0 or max_iter == 0:
+        return Embedding(coords=x, stress=0.0, iterations=0)
+    w = terms.w.astype(np.float64)
+    src = np.repeat(np.arange(n), np.diff(terms.start))
+    load = np.bincount(src, weights=w, minlength=n)
+    d = terms.d.astype(np.float64)
+    schedule = _schedule(float(w[w > 0].min()), float(load.max()), p, max_iter, anneal_budget,
+                         float(w @ (d * d)))
+    group = (np.arange(n) * SPARSE_GROUPS // n).astype(np.int64)
+    group_start = np.searchsorted(group, np.arange(SPARSE_GROUPS + 1))
+    order = np.arange(n, dtype=np.int64)
+    offset = np.zeros(n, dtype=np.int64)
+    rngs = np.concatenate([_rng_state(seed + g) for g in range(SPARSE_GROUPS)])
+    snap = np.empty_like(x)
+    if p >= SPARSE_THREADED_TERMS:
+        epoch = _threaded_sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs,
+                                        schedule, max_iter, tolerance, cancelled)
+    else:
+        # Epochs per kernel call: about _CHUNK term updates (a few hundredths of a second),
+        # so a small component runs all its epochs in one call and a large one polls often.
+        batch = max(1, _CHUNK // p)
+        epoch, previous = 0, math.inf
+        while epoch < max_iter:
+            _poll(cancelled, 'sparse stress embedding')
+            reached, previous = _sparse_epochs(x, snap, group, terms, order, group_start,
+                                               offset, rngs, schedule, epoch + 1,
+                                               min(epoch + 1 + batch, max_iter + 1), previous,
+                                               tolerance)
+            epoch = abs(reached)
+            if reached < 0:
+                break
+    _poll(cancelled, 'sparse stress embedding')
+    num, den = _sparse_stress_sums(x, terms)
+    stress = math.sqrt(num / den) if den > 0 else 0.0
+    return Embedding(coords=x, stress=stress, iterations=epoch)
+
+
+@nb.njit(cache=True, nogil=True)
+def _sparse_stress_sums(x, terms):
+    """``sum w e^2`` and ``sum w d^2`` over the sparse terms (no (p, m) temporaries)."""
+    num = den = 0.0
+    m = x.shape[1]
+    for i in range(terms.start.shape[0] - 1):
+        for t in range(terms.start[i], terms.start[i + 1]):
+            j = terms.j[t]
+            s = 0.0
+            for k in range(m):
+                u = x[i, k] - x[j, k]
+                s += u * u
+            d = np.float64(terms.d[t])
+            w = np.float64(terms.w[t])
+            e = math.sqrt(s) - d
+            num += w * e * e
+            den += w * d * d
+    return num, den
+
+
+def sampled_stress(coords: np.ndarray, i: np.ndarray, j: np.ndarray, d: np.ndarray, *,
+                   weight_exponent: float = 0.0) -> float:
+    """Normalized stress ``sqrt(sum w (|x_i - x_j| - d)^2 / sum w d^2)`` over the given pairs
+    (a sample of all pairs, see :func:`~tsp_mds_planner.map_embedding.stress_sample`); 0 when
+    all distances are 0. Weights as in :func:`normalized_stress`."""
+    d = np.asarray(d, dtype=np.float64)
+    e = np.linalg.norm(coords[i] - coords[j], axis=1) - d
+    w = np.ones_like(d)
+    if weight_exponent > 0:
+        keep = d > COINCIDENT * float(d.max(initial=0.0))
+        w = np.where(keep, np.where(keep, d, 1.0) ** -float(weight_exponent), 0.0)
+    den = float((w * d * d).sum())
+    return math.sqrt(float((w * e * e).sum()) / den) if den > 0 else 0.0
 
 
 # ------------------------------------------------------------------------------------- SMACOF
@@ -580,7 +1050,8 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
 
 def embed(dist: np.ndarray, dim: int, *, method: str = 'sgd', weight_exponent: float = 0.0,
           max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
-          cancelled: Callable[[], bool] | None = None) -> Embedding:
+          cancelled: Callable[[], bool] | None = None,
+          anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
     """Embed a distance matrix with :func:`sgd_stress` (``'sgd'``) or :func:`smacof`.
 
     ``max_iter`` counts SGD epochs or Guttman transforms; ``seed`` only affects SGD. See the two
@@ -588,7 +1059,8 @@ def embed(dist: np.ndarray, dim: int, *, method: str = 'sgd', weight_exponent: f
     """
     if method == 'sgd':
         return sgd_stress(dist, dim, weight_exponent=weight_exponent, max_iter=max_iter,
-                          tolerance=tolerance, seed=seed, cancelled=cancelled)
+                          tolerance=tolerance, seed=seed, cancelled=cancelled,
+                          anneal_budget=anneal_budget)
     if method == 'smacof':
         return smacof(dist, dim, weight_exponent=weight_exponent, max_iter=max_iter,
                       tolerance=tolerance, cancelled=cancelled)

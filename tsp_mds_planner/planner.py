@@ -16,7 +16,8 @@ from typing import Callable, Mapping
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from .embedding import embed, Embedding
+from .chunked import worker_threads
+from .embedding import Embedding
 from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
                      InvalidParameterError, PlanCancelled, PrecomputeCancelled,
                      UnreachableGoalError)
@@ -24,7 +25,9 @@ from .metric.geodesic import GeodesicMetric
 from .ordering.local_search import improve_tour, nearest_neighbours
 from .ordering.sparse_metric import sparse_metric, sparse_neighbours
 from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
+from .precompute_memory import check_precompute_memory
 from .geometry.polygon_map import PolygonMap
+from .map_embedding import embed_components, vertex_distances
 from .ordering.som import som_order
 from .ordering.tours import tour_length
 from .triangulation import Triangulation
@@ -32,7 +35,7 @@ from .triangulation import Triangulation
 _LOG = logging.getLogger(__name__)
 
 #: Precompute stages in order, as reported to ``progress`` callbacks.
-STAGES = ('visibility graph', 'shortest paths', 'CDT', 'vertex distances', 'MDS')
+STAGES = ('CDT', 'visibility graph', 'shortest paths', 'vertex distances', 'MDS')
 #: Planning steps in order, as reported to ``plan``'s ``progress`` callback.
 PLAN_STEPS = ('ordering', 'refining', 'evaluating')
 
@@ -158,37 +161,28 @@ class TourPlanner:
         def done(stage, t0, **info):
             report(stage, time.perf_counter() - t0, info)
 
-        metric = GeodesicMetric.build(pmap, cancelled=cancelled)
-        graph = {'reflex_vertices': len(metric.reflex), 'graph_edges': metric.num_graph_edges}
-        for stage in STAGES[:2]:
-            report(stage, metric.timings[stage.replace(' ', '_')], graph)
+        threads = worker_threads()
         t0 = time.perf_counter()
         tri = Triangulation.build(pmap, max_area=params.cdt_max_area,
                                   min_angle=params.cdt_min_angle)
         done('CDT', t0, triangles=len(tri.triangles), steiner_points=len(tri.steiner_points))
+        reflex = {'reflex_vertices': int(np.count_nonzero(pmap.is_reflex))}
+        metric = GeodesicMetric.build(pmap, triangulation=tri, cancelled=cancelled,
+                                      threads=threads,
+                                      stage_done=lambda stage, s: report(stage, s, reflex))
 
         t0 = time.perf_counter()
-        dist = metric.point_distance_matrix(tri.vertices, cancelled=cancelled)
+        distances = vertex_distances(metric, tri, params, cancelled=cancelled, threads=threads)
         done('vertex distances', t0, vertices=len(tri.vertices))
 
         t0 = time.perf_counter()
-        comp = tri.vertex_component
-        coords = np.zeros((len(tri.vertices), params.embedding_dim))
-        embeddings = []
-        for c in range(len(pmap.components)):
-            idx = np.flatnonzero(comp == c)
-            # One component (the usual case) needs no copy of the V x V matrix.
-            sub = dist if len(idx) == len(dist) else dist[np.ix_(idx, idx)]
-            emb = embed(sub, params.embedding_dim, method=params.mds_method,
-                        weight_exponent=params.mds_weight_exponent,
-                        max_iter=params.mds_max_iter, tolerance=params.mds_tolerance,
-                        seed=params.mds_seed, cancelled=cancelled)
-            coords[idx] = emb.coords
-            embeddings.append(emb)
+        coords, embeddings = embed_components(distances, len(tri.vertices), params,
+                                              cancelled=cancelled)
+        del distances
         done('MDS', t0, stress=_mean_stress(embeddings, pmap),
              iterations=max(e.iterations for e in embeddings))
         return cls(map=pmap, params=params, metric=metric, triangulation=tri,
-                   vertex_coords=coords, embeddings=tuple(embeddings), timings=timings)
+                   vertex_coords=coords, embeddings=embeddings, timings=timings)
 
     # --------------------------------------------------------------------- save and load
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -219,8 +213,8 @@ class TourPlanner:
             return {k[len(prefix) + 1:]: v for k, v in arrays.items()
                     if k.startswith(prefix + '.')}
 
-        metric = GeodesicMetric.from_arrays(part('metric'), pmap)
         tri = Triangulation.from_arrays(part('triangulation'), pmap)
+        metric = GeodesicMetric.from_arrays(part('metric'), pmap, triangulation=tri)
         embeddings = tuple(Embedding.from_arrays(part(f'embedding{c}'))
                            for c in range(len(pmap.components)))
         coords = arrays.get('vertex_coords')
@@ -541,7 +535,9 @@ def _search(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode
 
 
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
-    """Refuse a map that was not built with ``params``' geometric parameters."""
+    """Refuse a map that was not built with ``params``' geometric parameters, that has more
+    than ``max_map_vertices`` vertices or whose precompute would need more than
+    ``max_precompute_memory`` (:mod:`~tsp_mds_planner.precompute_memory`)."""
     if pmap.robot_radius != params.robot_radius:
         raise InvalidParameterError(
             f'the map was built with robot_radius={pmap.robot_radius:g}, but the parameters say '
@@ -555,6 +551,7 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
     if pmap.num_vertices > params.max_map_vertices:
         raise InvalidMapError(f'map has {pmap.num_vertices} free-space vertices, more than '
                               f'max_map_vertices={params.max_map_vertices}')
+    check_precompute_memory(pmap, params)
 
 
 #: Kicks per goal of the automatic budget (``refine_kicks: -1``), the same in the geodesic and

@@ -281,11 +281,14 @@ def _scaling_lines(report: Report) -> list[str]:
 
 def readiness_lines(sections: dict[str, Any]) -> list[str]:
     """Markdown of the fresh-process sections present in ``sections``."""
-    from .readiness import precompute_scaling_markdown, real_maps_markdown, targets_markdown
+    from .readiness import (plan_time_markdown, precompute_scaling_markdown,
+                            real_maps_markdown, targets_markdown)
 
     lines: list[str] = []
     if sections.get('real_maps'):
         lines += real_maps_markdown(sections['real_maps'])
+    if sections.get('plan_time'):
+        lines += plan_time_markdown(sections['plan_time'])
     if sections.get('precompute_memory'):
         lines += precompute_scaling_markdown(sections['precompute_memory'])
     if sections.get('readiness_targets'):
@@ -311,8 +314,9 @@ def markdown(report: Report) -> str:
         "map with different (random, seeded) goals, so the paper's figures are only indicative "
         'there; synthetic rows have no paper figures.', '']
     lines += _table1(res)
-    lines += ['', 'T = precompute + mean plan time; T_MDS = SMACOF stage; T_SOM = mean SOM time '
-              "(the paper's T_MDS/T_SOM are the same stages on its own machine and code).", '']
+    lines += ['', 'T = precompute + mean plan time; T_MDS = embedding (MDS) stage; T_SOM = mean '
+              "SOM time (the paper's T_MDS/T_SOM are the same stages on its own machine and "
+              'code).', '']
     lines += _table2(res)
     lines += ['']
     lines += _table3(res)
@@ -339,13 +343,14 @@ def ablation_markdown(ablation: AblationResult) -> str:
         lines.append(f'| {name} | {n} | ' + ' | '.join(
             ' / '.join(f'{v[m]:.2f}' for m in COMPARED_MODES)
             for v in (variants[k] for k in labels)) + ' |')
-    lines += ['', 'Normalized stress of the embedding (precompute in seconds).', '',
+    lines += ['', 'Normalized stress of the embedding over all vertex pairs (over the fixed '
+              'sample that diagnostics report, in brackets; precompute in seconds).', '',
               '| Problem | n | ' + ' | '.join(labels) + ' |',
               '|---|---:|' + '---|' * len(labels)]
     for name, n, variants in rows:
         lines.append(f'| {name} | {n} | ' + ' | '.join(
-            f'{v["stress"]:.4f} ({v["precompute_seconds"]:.2f} s)'
-            for v in (variants[k] for k in labels)) + ' |')
+            f'{v.get("full_stress", float("nan")):.4f} ({v["stress"]:.4f}; '
+            f'{v["precompute_seconds"]:.2f} s)' for v in (variants[k] for k in labels)) + ' |')
     return '\n'.join(lines) + '\n'
 
 
@@ -388,7 +393,8 @@ def ablation_init_markdown(result: InitAblationResult) -> str:
     seeds = sorted({(r.n, r.seeds) for r in result.rows})
     lines = ['## Initial tours (ablation)', '',
              f'Every start is refined alike: {_INIT_REFINEMENT[result.refine]} and the '
-             'iterated local search of `ordering/local_search.py`, continued from kick budget to kick budget (0: the '
+             'iterated local search of `ordering/local_search.py`, continued from kick budget '
+             'to kick budget (0: the '
              'plain 2-opt + Or-opt local search). PDM (%): mean tour over the seeds against the '
              'best tour any start reached on that instance (or LKH-3 where shorter, up to '
              f'{max([r.n for r in result.rows if r.lkh_length is not None], default=0)} '
