@@ -14,7 +14,7 @@ from tsp_mds_planner.bench import report as bench_report
 from tsp_mds_planner.bench.plots import plot_precompute_memory, plot_scaling
 from tsp_mds_planner.bench.results import (InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES,
                                            Report, Scaling)
-from tsp_mds_planner.bench.report import summarize
+from tsp_mds_planner.bench.summary import summarize
 from tsp_mds_planner.bench.suite import (build_suite, CTU_MAPS_ENV, default_ctu_dir,
                                          MapLocations, SuiteError)
 from tsp_mds_planner.ordering.local_search import nearest_neighbours

@@ -502,9 +502,9 @@ def test_real_map_server_maps_load_and_build(name):
 
 def test_text_files_larger_than_the_limit_are_refused(tmp_path, monkeypatch):
     """A map or goals file over MAX_TEXT_BYTES is refused by size, without reading it all."""
-    from tsp_mds_planner.io import map_files
+    from tsp_mds_planner.io import text_files
 
-    monkeypatch.setattr(map_files, 'MAX_TEXT_BYTES', 100)
+    monkeypatch.setattr(text_files, 'MAX_TEXT_BYTES', 100)
     path = write(tmp_path, 'm.yaml', 'boundary: [[0, 0], [1, 0], [1, 1]]\n' + '#' * 100)
     with pytest.raises(InvalidMapError, match='larger than the limit of 100 bytes'):
         load_map(path)

@@ -32,10 +32,11 @@ import numpy as np
 from ..params import refine_method, SPARSE_ABOVE_GOALS
 from .probe import run_probe
 from .readiness import warm_cache
-from .report import fmt, machine_info
+from .report import fmt
 from .results import (GoalScaling, GoalScalingRow, LargeNResult, PLAN_STAGES, ProcessPlan,
                       percent_above, TimedTour)
-from .runner import fit_exponent, load_average
+from .machine import load_average, machine_info
+from .runner import fit_exponent
 from .suite import GOAL_SEED_BASE
 
 __all__ = [

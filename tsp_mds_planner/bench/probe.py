@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['NOISY_GRID_RESOLUTION', 'ProbeError', 'full_stress', 'noisy_grid', 'probe',
+__all__ = ['NOISY_GRID_RESOLUTION', 'ProbeError', 'noisy_grid', 'probe',
            'run_probe']
 
 #: ``ru_maxrss`` is in KiB on Linux.
@@ -155,18 +155,6 @@ def _plan_goals(planners: dict[str, Any], n: int, job: dict[str, Any]) -> dict[s
                     'pd': percent_above(peer.length, ref)}}
 
 
-def full_stress(planner) -> float:
-    """The embedding's normalized stress over every vertex pair (area-weighted over the
-    components, as ``TourPlanner.stress``), computed a block of rows at a time."""
-    from ..chunked import worker_threads
-    from ..map_embedding import full_stress
-
-    per = full_stress(planner.metric, planner.triangulation, planner.vertex_coords,
-                      threads=worker_threads())
-    areas = np.array([c.area for c in planner.map.components])
-    return float(np.dot(areas, per) / areas.sum())
-
-
 def _map(job: dict[str, Any]) -> dict[str, Any]:
     """A map file (map_server maps: read, converted and timed apart) through the precompute.
 
@@ -226,6 +214,8 @@ def _map(job: dict[str, Any]) -> dict[str, Any]:
         out['stress'][method] = planners[method].stress
         out['compare_precompute_s'][method] = float(sum(other_timings.values()))
     if job.get('full_stress'):
+        from .runner import full_stress
+
         out['full_stress'] = {method: full_stress(p) for method, p in planners.items()}
     out['plans'] = [_plan_goals(planners, int(n), job) for n in job.get('goals', ())]
     return out

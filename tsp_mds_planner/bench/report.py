@@ -1,132 +1,20 @@
-"""Benchmark output: the summary and targets, Markdown tables, machine data, JSON files."""
+"""Benchmark output: Markdown tables of the suite, its ablations and summary, JSON files."""
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
-import platform
-import subprocess
 from typing import Any, Sequence
 
 import numpy as np
 
 from .results import (AblationResult, COMPARED_MODES, InitAblationResult, InstanceResult,
-                      PLAN_STAGES, PRECOMPUTE_STAGES, Report, Summary)
+                      PLAN_STAGES, PRECOMPUTE_STAGES, Report)
 from .suite import PAPER_TABLE, PAPER_TBA_MEAN_PDM, REAL_INSTANCES
 
-__all__ = ['ablation_init_markdown', 'ablation_markdown', 'kicks_to_reach', 'machine_info',
-           'markdown', 'readiness_lines', 'summarize', 'write_json', 'write_report']
-
-#: Targets of the planner against its peers and the seed paper.
-TARGET_GEODESIC_PDM = 1.0       # mean PDM (%) of the default mode over the suite
-TARGET_SPEEDUP_GEODESIC = 2.0   # peer (a) time / geodesic time, n >= TARGET_MIN_GOALS
-TARGET_PDM_GAP = 1.0            # geodesic PDM - peer (a) PD, percentage points
-TARGET_SPEEDUP_FAST = 10.0      # peer (a) time / none and embedding times
-TARGET_MIN_GOALS = 100
-TARGET_H2_PRECOMPUTE = 5.0      # seconds
-H2_MAP = 'ctu/h2.yaml'
-
-
-def summarize(results: Sequence[InstanceResult]) -> Summary:
-    """Suite means per solver and the targets, met or not, with their figures.
-
-    Raises
-    ------
-    ValueError
-        For no results (there is nothing to average).
-    """
-    if not results:
-        raise ValueError('no instance results to summarize')
-    mean_pdm = {m: float(np.mean([r.modes[m].pdm for r in results])) for m in COMPARED_MODES}
-    mean_pdb = {m: float(np.mean([r.modes[m].pdb for r in results])) for m in COMPARED_MODES}
-    peers = [r for r in results if r.peers]
-    for peer in ('lkh', 'ortools'):
-        if peers:
-            mean_pdm[peer] = float(np.mean([r.peers[peer].pd for r in peers]))
-    paper = [r for r in results if r.paper_row]
-    targets: dict[str, dict[str, Any]] = {}
-    targets[f'geodesic mean PDM <= {TARGET_GEODESIC_PDM:g} %'] = {
-        'value': mean_pdm['geodesic'], 'met': mean_pdm['geodesic'] <= TARGET_GEODESIC_PDM}
-    same = [r for r in paper if r.name in REAL_INSTANCES]
-    worse = [r.name for r in same if r.modes['none'].pdm > PAPER_TABLE[r.paper_row][1]]
-    targets['refine=none PDM <= seed column (same instances)'] = {
-        'rows': {r.name: [round(r.modes['none'].pdm, 2), PAPER_TABLE[r.paper_row][1]]
-                 for r in same},
-        'worse': worse, 'met': bool(same) and not worse}
-    ours = float(np.mean([r.modes['none'].pdm for r in paper])) if paper else None
-    theirs = float(np.mean([PAPER_TABLE[r.paper_row][1] for r in paper])) if paper else None
-    targets['(indicative) refine=none mean PDM <= seed mean on the same maps'] = {
-        'mean_ours': ours, 'mean_paper': theirs, 'met': bool(paper) and ours <= theirs}
-    big = [r for r in peers if r.n >= TARGET_MIN_GOALS]
-    if big:
-        rows = []
-        for r in big:
-            a = r.peers['lkh'].seconds
-            rows.append({'name': r.name, 'n': r.n,
-                         'ratio_geodesic': a / r.modes['geodesic'].plan_seconds,
-                         'ratio_none': a / r.modes['none'].plan_seconds,
-                         'ratio_embedding': a / r.modes['embedding'].plan_seconds,
-                         'pdm_gap': r.modes['geodesic'].pdm - r.peers['lkh'].pd})
-
-        def fast(x: dict[str, Any]) -> bool:
-            return x['ratio_geodesic'] >= TARGET_SPEEDUP_GEODESIC and \
-                x['pdm_gap'] <= TARGET_PDM_GAP
-
-        targets[f'geodesic >= {TARGET_SPEEDUP_GEODESIC:g}x faster than peer (a), PDM within '
-                f'{TARGET_PDM_GAP:g} point (n >= {TARGET_MIN_GOALS})'] = {
-            'rows': rows, 'met': all(fast(x) for x in rows),
-            'ratio_range': [min(x['ratio_geodesic'] for x in rows),
-                            max(x['ratio_geodesic'] for x in rows)],
-            'max_pdm_gap': max(x['pdm_gap'] for x in rows),
-            'failing': [x['name'] for x in rows if not fast(x)]}
-        targets[f'none/embedding >= {TARGET_SPEEDUP_FAST:g}x faster than peer (a) '
-                f'(n >= {TARGET_MIN_GOALS})'] = {
-            'met': all(min(x['ratio_none'], x['ratio_embedding']) >= TARGET_SPEEDUP_FAST
-                       for x in rows),
-            'min_ratio_none': min(x['ratio_none'] for x in rows),
-            'min_ratio_embedding': min(x['ratio_embedding'] for x in rows)}
-    h2 = [r for r in results if r.map == H2_MAP]
-    if h2:
-        t = h2[0].precompute_seconds
-        targets[f'h2 precompute < {TARGET_H2_PRECOMPUTE:g} s'] = {
-            'value': t, 'met': t < TARGET_H2_PRECOMPUTE}
-    return Summary(mean_pdm=mean_pdm, mean_pdb=mean_pdb, targets=targets)
-
-
-def machine_info() -> dict[str, Any]:
-    """CPU model, core count, Python and library versions, git revision."""
-    model = platform.processor() or 'unknown'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                model = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    info: dict[str, Any] = {'cpu': model, 'cores': os.cpu_count(),
-                            'python': platform.python_version(),
-                            'platform': platform.platform(), 'git': _git_revision()}
-    for mod in ('numpy', 'scipy', 'shapely', 'numba', 'elkai', 'ortools'):
-        try:
-            info[mod] = __import__(mod).__version__
-        except (ImportError, AttributeError):
-            info[mod] = None
-    return info
-
-
-def _git_revision() -> str | None:
-    """Commit of the source tree (with ``+dirty`` for local changes), None outside git."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=root, text=True,
-                              capture_output=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
-                               cwd=root, text=True, capture_output=True, timeout=10).stdout
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head + ('+dirty' if dirty.strip() else '')
+__all__ = ['ablation_init_markdown', 'ablation_markdown', 'kicks_to_reach', 'markdown',
+           'readiness_lines', 'write_json', 'write_report']
 
 
 def fmt(value: float | None, digits: int = 2) -> str:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import functools
-import os
 from pathlib import Path
 import sys
 import time
@@ -12,7 +11,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..chunked import worker_threads
 from ..geometry.polygon_map import PolygonMap
+from ..map_embedding import full_stress as component_full_stress
 from ..ordering.construction import greedy_edge_tour, hilbert_order, nearest_neighbour_tour
 from ..ordering.local_search import improve_tour, nearest_neighbours
 from ..ordering.som import som_order
@@ -22,8 +23,7 @@ from ..params import MapParams, SolverParams
 from ..planner import Tour, TourPlanner
 from ..tools.synthetic_maps import dense_grid, sample_goals
 from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
-from .probe import full_stress
-from .report import machine_info, summarize
+from .machine import load_average, machine_info
 from .results import (AblationResult, AblationRow, COMPARED_MODES, CtuPrecompute, GoalScaling,
                       GoalScalingRow, InitAblationResult, InitAblationRow, InstanceResult,
                       ModeResult, PLAN_STAGES, PlanRun, PRECOMPUTE_STAGES, PrecomputeScaling,
@@ -31,11 +31,12 @@ from .results import (AblationResult, AblationRow, COMPARED_MODES, CtuPrecompute
                       percent_above)
 from .suite import (CTU_PREFIX, GOAL_CLEARANCE, GOAL_SEED_BASE, Instance, load_suite_map,
                     MapLocations, REAL_INSTANCES)
+from .summary import summarize
 
 __all__ = [
     'ABLATION_VARIANTS', 'INIT_BUDGETS', 'INIT_MAPS', 'INIT_SIZES', 'INIT_STARTS', 'Options',
     'QUICK_INIT_MAPS', 'QUICK_INIT_SIZES', 'SuiteRun',
-    'fit_exponent', 'init_seeds', 'load_average', 'precompute', 'run_ablation',
+    'fit_exponent', 'full_stress', 'init_seeds', 'precompute', 'run_ablation',
     'run_ablation_init', 'run_instance', 'run_suite', 'scaling_goals', 'scaling_precompute',
     'start_tour', 'warm_up',
 ]
@@ -118,14 +119,6 @@ def progress(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def load_average() -> float | None:
-    """1-minute load average of the machine (None where the OS has none)."""
-    try:
-        return float(os.getloadavg()[0])
-    except (AttributeError, OSError):
-        return None
-
-
 def warm_up() -> None:
     """Compile / load every numba kernel on a tiny map so no timing includes the JIT."""
     t0 = time.perf_counter()
@@ -139,6 +132,15 @@ def warm_up() -> None:
     for start in INIT_STARTS:
         start_tour(start, planner, goals, dist, nearest_neighbours(dist, 5), 0)
     progress(f'warm-up (numba JIT / cache load): {time.perf_counter() - t0:.1f} s')
+
+
+def full_stress(planner) -> float:
+    """The embedding's normalized stress over every vertex pair (area-weighted over the
+    components, as ``TourPlanner.stress``), computed a block of rows at a time."""
+    per = component_full_stress(planner.metric, planner.triangulation, planner.vertex_coords,
+                                threads=worker_threads())
+    areas = np.array([c.area for c in planner.map.components])
+    return float(np.dot(areas, per) / areas.sum())
 
 
 def precompute(pmap: PolygonMap, opts: Options) -> TourPlanner:

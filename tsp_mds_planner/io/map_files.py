@@ -54,10 +54,9 @@ from dataclasses import dataclass
 import math
 import os
 import re
-from typing import Any, Callable, NoReturn
+from typing import Any, Callable
 
 import numpy as np
-import yaml
 
 from ..errors import InvalidGoalsError, InvalidMapError
 from ..geometry.limits import MAX_ABS_COORDINATE
@@ -65,6 +64,8 @@ from ..geometry.rings import open_ring
 from .map_server import grid_from_yaml_data, is_map_server_yaml, OccupancyGridMap
 from .occupancy_grid import (DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE, grid_to_polygons,
                              GridPolygons)
+from .text_files import (ErrorType, fail, first_content_line, load_yaml, MAX_INT_CHARS,
+                         MAX_TEXT_BYTES, read_text, short)
 
 __all__ = [
     'INDEXED_FORMAT_SCALE',
@@ -85,11 +86,6 @@ MAP_KEYS = ('frame_id', 'boundary', 'obstacles', 'goals')
 #: Factor applied to the CTU indexed format, which stores no scale: its maps are in centimetres.
 INDEXED_FORMAT_SCALE = 0.01
 
-#: Largest map or goals text file read (bytes); the largest published CTU maps are below 2 MB.
-MAX_TEXT_BYTES = 64 * 2**20
-#: Longest integer literal read (characters): no map needs more, and Python refuses to convert
-#: integers of over 4300 digits.
-_MAX_INT_CHARS = 40
 
 _SIMPLE_SECTIONS = ('SCALE', 'BORDER', 'OBSTACLE')
 # A section name that only the indexed format has; any of them makes a file indexed.
@@ -101,10 +97,6 @@ _NUMBER_RE = re.compile(
 _INT_RE = re.compile(r'[+-]?\d+')
 _GOAL_SEPARATOR_RE = re.compile(r'\s*,\s*|\s+')
 _SECTION_RE = re.compile(r'\[([A-Za-z0-9_]+)\]')
-
-_MAX_REPR = 60
-
-ErrorType = type[InvalidMapError] | type[InvalidGoalsError]
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: comparing ndarray fields would raise
@@ -143,18 +135,6 @@ class MapFile:
 # Helpers
 
 
-def _short(value: Any) -> str:
-    """Return a one-line, bounded repr of a value for error messages."""
-    text = repr(value).replace('\n', ' ')
-    return text if len(text) <= _MAX_REPR else text[:_MAX_REPR - 3] + '...'
-
-
-def _fail(error: ErrorType, source: str, where: str | None, problem: str) -> NoReturn:
-    """Raise ``error`` with the one-line message ``source: where: problem``."""
-    parts = [source] + ([where] if where else []) + [problem]
-    raise error(': '.join(parts).replace('\n', ' '))
-
-
 def _is_number(value: Any) -> bool:
     # bool is an int subclass, but `true` as a coordinate is surely a mistake.
     return isinstance(value, (int, float)) and not isinstance(value, bool)
@@ -163,17 +143,17 @@ def _is_number(value: Any) -> bool:
 def _as_points(value: Any, where: str, source: str, error: ErrorType) -> np.ndarray:
     """Convert a YAML list of [x, y] pairs to an (k, 2) float64 array."""
     if not isinstance(value, (list, tuple)):
-        _fail(error, source, where, f'expected a list of [x, y] points, got {_short(value)}')
+        fail(error, source, where, f'expected a list of [x, y] points, got {short(value)}')
     points = np.empty((len(value), 2), dtype=np.float64)
     for i, point in enumerate(value):
         if not (isinstance(point, (list, tuple)) and len(point) == 2
                 and all(_is_number(c) for c in point)):
-            _fail(error, source, f'{where}[{i}]',
-                  f'expected a pair of numbers [x, y], got {_short(point)}')
+            fail(error, source, f'{where}[{i}]',
+                 f'expected a pair of numbers [x, y], got {short(point)}')
         try:
             points[i] = (float(point[0]), float(point[1]))
         except OverflowError:  # a YAML integer too large for a float
-            _fail(error, source, f'{where}[{i}]', f'coordinate out of range: {_short(point)}')
+            fail(error, source, f'{where}[{i}]', f'coordinate out of range: {short(point)}')
     _check_magnitude(points, source, error, lambda i: f'{where}[{i}]')
     return points
 
@@ -185,116 +165,22 @@ def _check_magnitude(points: np.ndarray, source: str, error: ErrorType,
         huge = np.isfinite(points) & (np.abs(points) > MAX_ABS_COORDINATE)
     if huge.any():
         i = int(np.nonzero(huge.any(axis=1))[0][0])
-        _fail(error, source, where(i),
-              f'coordinate {_short(points[i].tolist())} out of range: |x|, |y| must be at most '
-              f'{MAX_ABS_COORDINATE:g} m (larger values overflow the geometry)')
-
-
-def _read_text(path: str | os.PathLike, error: ErrorType) -> tuple[str, str]:
-    """Read a UTF-8 text file; return (source, text) or raise ``error`` with a clear reason."""
-    source = os.fspath(path)
-    if isinstance(source, bytes):
-        source = os.fsdecode(source)
-    try:
-        with open(source, 'rb') as stream:
-            raw = stream.read(MAX_TEXT_BYTES + 1)  # bounded: the path may be a device or pipe
-    except FileNotFoundError:
-        _fail(error, source, None, 'no such file')
-    except IsADirectoryError:
-        _fail(error, source, None, 'is a directory, not a file')
-    except PermissionError:
-        _fail(error, source, None, 'permission denied')
-    except OSError as exc:
-        _fail(error, source, None, f'cannot read: {exc.strerror or exc}')
-    if len(raw) > MAX_TEXT_BYTES:
-        _fail(error, source, None, f'larger than the limit of {MAX_TEXT_BYTES} bytes')
-    try:
-        text = raw.decode('utf-8-sig')  # -sig: tolerate a byte order mark
-    except UnicodeDecodeError as exc:
-        _fail(error, source, None, f'not a UTF-8 text file (byte {exc.start})')
-    return source, text
-
-
-def _first_content_line(text: str) -> str:
-    """Return the first line that is neither blank nor a whole-line ``#`` comment."""
-    for line in text.splitlines():
-        stripped = line.strip()
-        if stripped and not stripped.startswith('#'):
-            return stripped
-    return ''
-
-
-# --------------------------------------------------------------------------------------------
-# YAML
-
-
-class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader that rejects duplicate mapping keys (PyYAML silently keeps the last one)."""
-
-    def construct_mapping(self, node: yaml.Node, deep: bool = False) -> dict:
-        if isinstance(node, yaml.MappingNode):
-            seen: set = set()
-            for key_node, _ in node.value:
-                if key_node.tag == 'tag:yaml.org,2002:merge':
-                    continue
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    duplicate = key in seen
-                    seen.add(key)
-                except TypeError:  # unhashable key: the base class reports it
-                    continue
-                if duplicate:
-                    raise yaml.constructor.ConstructorError(
-                        None, None, f'duplicate key {_short(key)}', key_node.start_mark)
-        return super().construct_mapping(node, deep=deep)
-
-    def construct_yaml_int(self, node: yaml.Node) -> int:
-        """Refuse overlong integers with their position (int() would raise without one)."""
-        text = self.construct_scalar(node)
-        if len(text) > _MAX_INT_CHARS:
-            raise yaml.constructor.ConstructorError(
-                None, None, f'integer with {len(text)} characters (at most {_MAX_INT_CHARS})',
-                node.start_mark)
-        return super().construct_yaml_int(node)
-
-
-_StrictLoader.add_constructor('tag:yaml.org,2002:int', _StrictLoader.construct_yaml_int)
-
-
-# PyYAML follows YAML 1.1, where `1e-3` (no dot) is a string; YAML 1.2 and users read it as a
-# number, so resolve it as a float.
-_StrictLoader.add_implicit_resolver(
-    'tag:yaml.org,2002:float',
-    re.compile(r'^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
-    list('-+0123456789'))
-
-
-def _load_yaml(text: str, source: str, error: ErrorType) -> Any:
-    """Parse YAML text; syntax errors become one-line ``error`` messages with a line number."""
-    try:
-        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 (a SafeLoader subclass)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f'line {mark.line + 1}, column {mark.column + 1}' if mark else None
-        problem = exc.problem or exc.context or 'invalid YAML'
-        _fail(error, source, where, f'YAML syntax error: {problem}')
-    except yaml.YAMLError as exc:
-        _fail(error, source, None, f'YAML syntax error: {exc}')
-    except RecursionError:
-        _fail(error, source, None, 'YAML syntax error: nesting too deep')
+        fail(error, source, where(i),
+             f'coordinate {short(points[i].tolist())} out of range: |x|, |y| must be at most '
+             f'{MAX_ABS_COORDINATE:g} m (larger values overflow the geometry)')
 
 
 def _check_keys(data: Any, source: str, error: ErrorType) -> None:
     """Require a mapping whose keys are all map keys (a typo must not be silently ignored)."""
     if data is None:
-        _fail(error, source, None, "empty file, expected a mapping with a 'boundary' key")
+        fail(error, source, None, "empty file, expected a mapping with a 'boundary' key")
     if not isinstance(data, dict):
-        _fail(error, source, None,
-              f"expected a mapping with a 'boundary' key at the top level, got {_short(data)}")
+        fail(error, source, None,
+             f"expected a mapping with a 'boundary' key at the top level, got {short(data)}")
     unknown = [key for key in data if key not in MAP_KEYS]
     if unknown:
-        _fail(error, source, None,
-              f'unknown key {_short(unknown[0])} (allowed keys: {", ".join(MAP_KEYS)})')
+        fail(error, source, None,
+             f'unknown key {short(unknown[0])} (allowed keys: {", ".join(MAP_KEYS)})')
 
 
 def _parse_goal_list(value: Any, source: str, error: ErrorType) -> np.ndarray | None:
@@ -313,18 +199,18 @@ def parse_map_dict(data: Any, source: str = '<map>') -> MapFile:
     _check_keys(data, source, InvalidMapError)
     frame_id = data.get('frame_id', 'map')
     if not isinstance(frame_id, str) or not frame_id.strip():
-        _fail(InvalidMapError, source, 'frame_id',
-              f'expected a non-empty string, got {_short(frame_id)}')
+        fail(InvalidMapError, source, 'frame_id',
+             f'expected a non-empty string, got {short(frame_id)}')
     if data.get('boundary') is None:
-        _fail(InvalidMapError, source, None, "missing key 'boundary' (a list of [x, y] points)")
+        fail(InvalidMapError, source, None, "missing key 'boundary' (a list of [x, y] points)")
     boundary = open_ring(
         _as_points(data['boundary'], 'boundary', source, InvalidMapError))
     raw_obstacles = data.get('obstacles')
     if raw_obstacles is None:  # `obstacles:` with nothing after it
         raw_obstacles = []
     if not isinstance(raw_obstacles, (list, tuple)):
-        _fail(InvalidMapError, source, 'obstacles',
-              f'expected a list of rings (lists of [x, y] points), got {_short(raw_obstacles)}')
+        fail(InvalidMapError, source, 'obstacles',
+             f'expected a list of rings (lists of [x, y] points), got {short(raw_obstacles)}')
     obstacles = tuple(
         open_ring(_as_points(ring, f'obstacles[{i}]', source, InvalidMapError))
         for i, ring in enumerate(raw_obstacles))
@@ -353,12 +239,12 @@ def _split_sections(text: str, source: str) -> list[_Section]:
         if stripped.startswith('['):
             match = _SECTION_RE.fullmatch(stripped)
             if not match:
-                _fail(InvalidMapError, source, f'line {number}',
-                      f'malformed section header {_short(stripped)}')
+                fail(InvalidMapError, source, f'line {number}',
+                     f'malformed section header {short(stripped)}')
             sections.append(_Section(match.group(1).upper(), number, []))
         elif not sections:
-            _fail(InvalidMapError, source, f'line {number}',
-                  f'data before the first [SECTION] header: {_short(stripped)}')
+            fail(InvalidMapError, source, f'line {number}',
+                 f'data before the first [SECTION] header: {short(stripped)}')
         else:
             sections[-1].rows.append((number, stripped.split()))
     return sections
@@ -367,17 +253,17 @@ def _split_sections(text: str, source: str) -> list[_Section]:
 def _number(token: str, where: str, source: str, what: str,
             error: ErrorType = InvalidMapError) -> float:
     if not _NUMBER_RE.fullmatch(token):
-        _fail(error, source, where, f'expected {what}, got {_short(token)}')
+        fail(error, source, where, f'expected {what}, got {short(token)}')
     value = float(token)
     if math.isinf(value) and 'inf' not in token.lower():
-        _fail(error, source, where, f'{what[2:] if what.startswith("a ") else what} '
-                                    f'{_short(token)} overflows a double')
+        fail(error, source, where, f'{what[2:] if what.startswith("a ") else what} '
+                                   f'{short(token)} overflows a double')
     return value
 
 
 def _is_id(token: str) -> bool:
     """A CTU point id: an integer literal of reasonable length."""
-    return len(token) <= _MAX_INT_CHARS and _INT_RE.fullmatch(token) is not None
+    return len(token) <= MAX_INT_CHARS and _INT_RE.fullmatch(token) is not None
 
 
 def _xy_rows(section: _Section, source: str, allowed: tuple[int, ...],
@@ -387,8 +273,8 @@ def _xy_rows(section: _Section, source: str, allowed: tuple[int, ...],
     for number, tokens in section.rows:
         where = f'line {number}'
         if len(tokens) not in allowed:
-            _fail(InvalidMapError, source, where,
-                  f'[{section.name}]: expected {expected!r}, got {_short(" ".join(tokens))}')
+            fail(InvalidMapError, source, where,
+                 f'[{section.name}]: expected {expected!r}, got {short(" ".join(tokens))}')
         values = [_number(token, where, source, f'a number in [{section.name}]')
                   for token in tokens]
         out.append((number, values))
@@ -410,32 +296,32 @@ def _parse_simple(sections: list[_Section], source: str) -> MapFile:
     for section in sections:
         where = f'line {section.line}'
         if section.name not in _SIMPLE_SECTIONS:
-            _fail(InvalidMapError, source, where,
-                  f'unknown section [{section.name}] (allowed: '
-                  + ', '.join(f'[{name}]' for name in _SIMPLE_SECTIONS) + ')')
+            fail(InvalidMapError, source, where,
+                 f'unknown section [{section.name}] (allowed: '
+                 + ', '.join(f'[{name}]' for name in _SIMPLE_SECTIONS) + ')')
         if section.name == 'SCALE':
             if seen_scale:
-                _fail(InvalidMapError, source, where, 'more than one [SCALE] section')
+                fail(InvalidMapError, source, where, 'more than one [SCALE] section')
             seen_scale = True
             tokens = [token for _, row in section.rows for token in row]
             if len(tokens) != 1:
-                _fail(InvalidMapError, source, where,
-                      f'[SCALE]: expected one factor, got {_short(" ".join(tokens))}')
+                fail(InvalidMapError, source, where,
+                     f'[SCALE]: expected one factor, got {short(" ".join(tokens))}')
             scale = _number(tokens[0], where, source, 'a number in [SCALE]')
             # The scale is how the loader reads every coordinate, so check it here.
             if not (math.isfinite(scale) and scale > 0.0):
-                _fail(InvalidMapError, source, where,
-                      f'[SCALE]: expected a positive finite factor, got {tokens[0]!r}')
+                fail(InvalidMapError, source, where,
+                     f'[SCALE]: expected a positive finite factor, got {tokens[0]!r}')
             continue
         rows = [values for _, values in _xy_rows(section, source, (2,), 'x y')]
         if section.name == 'BORDER':
             if boundary is not None:
-                _fail(InvalidMapError, source, where, 'more than one [BORDER] section')
+                fail(InvalidMapError, source, where, 'more than one [BORDER] section')
             boundary = rows
         else:
             obstacles.append(rows)
     if boundary is None:
-        _fail(InvalidMapError, source, None, 'no [BORDER] section')
+        fail(InvalidMapError, source, None, 'no [BORDER] section')
     return MapFile(boundary=_ring(boundary, scale, source, '[BORDER]'),
                    obstacles=tuple(_ring(rows, scale, source, f'[OBSTACLE] {i}')
                                    for i, rows in enumerate(obstacles)),
@@ -452,17 +338,17 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
         where = f'line {section.line}'
         if section.name in ('MAP_POINTS', 'MAP_BORDER', 'CITY_POINTS', 'INFO'):
             if section.name in seen:
-                _fail(InvalidMapError, source, where, f'more than one [{section.name}] section')
+                fail(InvalidMapError, source, where, f'more than one [{section.name}] section')
             seen.add(section.name)
         if section.name == 'MAP_POINTS':
             for number, tokens in section.rows:
                 if len(tokens) != 3 or not _is_id(tokens[0]):
-                    _fail(InvalidMapError, source, f'line {number}',
-                          f"[MAP_POINTS]: expected 'id x y', got {_short(' '.join(tokens))}")
+                    fail(InvalidMapError, source, f'line {number}',
+                         f"[MAP_POINTS]: expected 'id x y', got {short(' '.join(tokens))}")
                 point_id = int(tokens[0])
                 if point_id in points:
-                    _fail(InvalidMapError, source, f'line {number}',
-                          f'[MAP_POINTS]: duplicate point id {point_id}')
+                    fail(InvalidMapError, source, f'line {number}',
+                         f'[MAP_POINTS]: duplicate point id {point_id}')
                 points[point_id] = (
                     _number(tokens[1], f'line {number}', source, 'a number in [MAP_POINTS]'),
                     _number(tokens[2], f'line {number}', source, 'a number in [MAP_POINTS]'))
@@ -470,9 +356,9 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
             ids = []
             for number, tokens in section.rows:
                 if len(tokens) != 1 or not _is_id(tokens[0]):
-                    _fail(InvalidMapError, source, f'line {number}',
-                          f'[{section.name}]: expected one point id, '
-                          f'got {_short(" ".join(tokens))}')
+                    fail(InvalidMapError, source, f'line {number}',
+                         f'[{section.name}]: expected one point id, '
+                         f'got {short(" ".join(tokens))}')
                 ids.append((number, int(tokens[0])))
             rings.append((section, ids))
         elif section.name == 'CITY_POINTS':
@@ -480,14 +366,14 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
             goals = [values[1:3] for _, values in rows]
         # Every other section ([INFO], convex regions, visibility graphs, meshes) is skipped.
     if 'MAP_BORDER' not in seen:
-        _fail(InvalidMapError, source, None, 'no [MAP_BORDER] section')
+        fail(InvalidMapError, source, None, 'no [MAP_BORDER] section')
 
     def resolve(section: _Section, ids: list[tuple[int, int]]) -> np.ndarray:
         rows = []
         for number, point_id in ids:
             if point_id not in points:
-                _fail(InvalidMapError, source, f'line {number}',
-                      f'[{section.name}]: unknown point id {point_id} (not in [MAP_POINTS])')
+                fail(InvalidMapError, source, f'line {number}',
+                     f'[{section.name}]: unknown point id {point_id} (not in [MAP_POINTS])')
             rows.append(points[point_id])
         return _ring(rows, scale, source, f'[{section.name}] starting at line {section.line}')
 
@@ -506,13 +392,13 @@ def parse_map_text(text: str, source: str = '<map>') -> MapFile:
 
     Raises :class:`InvalidMapError` naming ``source`` and the offending line, key or point.
     """
-    if _first_content_line(text).startswith('['):
+    if first_content_line(text).startswith('['):
         sections = _split_sections(text, source)
         names = {section.name for section in sections}
         if names & _INDEXED_MARKERS:
             return _parse_indexed(sections, source)
         return _parse_simple(sections, source)
-    return parse_map_dict(_load_yaml(text, source, InvalidMapError), source)
+    return parse_map_dict(load_yaml(text, source, InvalidMapError), source)
 
 
 def load_map(path: str | os.PathLike, *, free_threshold: int = DEFAULT_FREE_THRESHOLD,
@@ -529,10 +415,10 @@ def load_map(path: str | os.PathLike, *, free_threshold: int = DEFAULT_FREE_THRE
     :func:`~tsp_mds_planner.io.occupancy_grid.grid_to_polygons` (see there); the other formats
     ignore them. Raises :class:`InvalidMapError` whose message starts with the path.
     """
-    source, text = _read_text(path, InvalidMapError)
-    if _first_content_line(text).startswith('['):
+    source, text = read_text(path, InvalidMapError)
+    if first_content_line(text).startswith('['):
         return parse_map_text(text, source)
-    data = _load_yaml(text, source, InvalidMapError)
+    data = load_yaml(text, source, InvalidMapError)
     if not is_map_server_yaml(data):
         return parse_map_dict(data, source)
     grid = grid_from_yaml_data(data, source)
@@ -558,29 +444,29 @@ def parse_goals_text(text: str, source: str = '<goals>') -> np.ndarray:
     Text lines hold ``x y``, ``x,y`` or ``x, y``; ``#`` comments and blank lines are ignored.
     Returns an (n, 2) float64 array with n >= 1; raises :class:`InvalidGoalsError`.
     """
-    first = _first_content_line(text)
+    first = first_content_line(text)
     if not first:
-        _fail(InvalidGoalsError, source, None, 'no goals (the file is empty or only comments)')
+        fail(InvalidGoalsError, source, None, 'no goals (the file is empty or only comments)')
     first_token = _GOAL_SEPARATOR_RE.split(first.split('#', 1)[0].strip(), maxsplit=1)[0]
     if _NUMBER_RE.fullmatch(first_token):
         return _parse_goal_lines(text, source)
     if first.startswith('['):
         goals = _convert_errors(lambda: parse_map_text(text, source).goals)
         if goals is None:
-            _fail(InvalidGoalsError, source, None, 'no goals (the map has no [CITY_POINTS])')
+            fail(InvalidGoalsError, source, None, 'no goals (the map has no [CITY_POINTS])')
         return goals
-    data = _load_yaml(text, source, InvalidGoalsError)
+    data = load_yaml(text, source, InvalidGoalsError)
     if not isinstance(data, dict):
-        _fail(InvalidGoalsError, source, None,
-              f"expected a mapping with a 'goals' list, or lines of 'x y', got {_short(data)}")
+        fail(InvalidGoalsError, source, None,
+             f"expected a mapping with a 'goals' list, or lines of 'x y', got {short(data)}")
     _check_keys(data, source, InvalidGoalsError)
     if 'goals' not in data:
-        _fail(InvalidGoalsError, source, None, "missing key 'goals' (a list of [x, y] points)")
+        fail(InvalidGoalsError, source, None, "missing key 'goals' (a list of [x, y] points)")
     if 'boundary' in data:  # a whole map file: check all of it, not just the goals
         _convert_errors(lambda: parse_map_dict(data, source))
     goals = _parse_goal_list(data['goals'], source, InvalidGoalsError)
     if goals is None:
-        _fail(InvalidGoalsError, source, 'goals', 'the goal list is empty')
+        fail(InvalidGoalsError, source, 'goals', 'the goal list is empty')
     return goals
 
 
@@ -600,12 +486,12 @@ def _parse_goal_lines(text: str, source: str) -> np.ndarray:
             continue
         tokens = _GOAL_SEPARATOR_RE.split(content)
         if len(tokens) != 2 or not all(_NUMBER_RE.fullmatch(token) for token in tokens):
-            _fail(InvalidGoalsError, source, f'line {number}',
-                  f"expected 'x y' or 'x,y', got {_short(content)}")
+            fail(InvalidGoalsError, source, f'line {number}',
+                 f"expected 'x y' or 'x,y', got {short(content)}")
         goals.append(tuple(_number(token, f'line {number}', source, 'a coordinate',
                                    InvalidGoalsError) for token in tokens))
     if not goals:
-        _fail(InvalidGoalsError, source, None, 'no goals (only comments and blank lines)')
+        fail(InvalidGoalsError, source, None, 'no goals (only comments and blank lines)')
     points = np.asarray(goals, dtype=np.float64)
     _check_magnitude(points, source, InvalidGoalsError, lambda i: f'goal {i}')
     return points
@@ -616,5 +502,5 @@ def load_goals(path: str | os.PathLike) -> np.ndarray:
 
     Raises :class:`InvalidGoalsError` whose message starts with the path.
     """
-    source, text = _read_text(path, InvalidGoalsError)
+    source, text = read_text(path, InvalidGoalsError)
     return parse_goals_text(text, source)

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..errors import InvalidMapError
 from .occupancy_grid import MAX_GRID_CELLS, UNKNOWN
+from .text_files import first_content_line, load_yaml, read_text
 
 __all__ = [
     'MAP_MODES',
@@ -273,12 +274,10 @@ def load_occupancy_grid(path: str | os.PathLike) -> OccupancyGridMap:
 
     Raises :class:`InvalidMapError` whose message starts with the path.
     """
-    from .map_files import _first_content_line, _load_yaml, _read_text  # imports this module
-
-    source, text = _read_text(path, InvalidMapError)
+    source, text = read_text(path, InvalidMapError)
     data = None
-    if not _first_content_line(text).startswith('['):  # not a CTU text map
-        data = _load_yaml(text, source, InvalidMapError)
+    if not first_content_line(text).startswith('['):  # not a CTU text map
+        data = load_yaml(text, source, InvalidMapError)
     if not is_map_server_yaml(data):
         _fail(source, None, "not a map_server map (a YAML with an 'image' key)")
     return grid_from_yaml_data(data, source)
