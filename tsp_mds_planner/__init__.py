@@ -1,4 +1,5 @@
-"""tsp_mds_planner: multi-goal tours in polygonal maps (SOM on an MDS embedding of geodesics).
+"""
+tsp_mds_planner: multi-goal tours in polygonal maps (SOM on an MDS embedding of geodesics).
 
 The core is ROS-free; the ROS 2 node lives in :mod:`tsp_mds_planner.ros.node` and is not
 imported here.

@@ -1,4 +1,5 @@
-"""A persistent cache of per-map precomputes (geodesic metric, embedding, CDT) in ``.npz`` files.
+"""
+A persistent cache of per-map precomputes (geodesic metric, embedding, CDT) in ``.npz`` files.
 
 ROS-free. :class:`PrecomputeCache` keeps keys, files and atomic writes only: what is stored is
 :meth:`TourPlanner.to_arrays <tsp_mds_planner.planner.TourPlanner.to_arrays>`, and loading is
@@ -92,8 +93,11 @@ def _code_digest() -> str:
 
 
 def cache_key(pmap: PolygonMap, params: MapParams) -> str:
-    """SHA-256 hex key of a map's precompute: format, schema, free-space rings, map params
-    (but :data:`UNKEYED_PARAMS`)."""
+    """
+    SHA-256 hex key of a map's precompute.
+
+    format, schema, free-space rings, map params (but :data:`UNKEYED_PARAMS`).
+    """
     digest = hashlib.sha256()
     digest.update(f'tsp_mds_planner precompute v{FORMAT_VERSION}\ncode {_code_digest()}\n'
                   .encode())
@@ -113,7 +117,8 @@ class CacheEntryError(ValueError):
 
 
 class PrecomputeCache:
-    """Precomputes of maps saved as ``.npz`` files in one directory.
+    """
+    Precomputes of maps saved as ``.npz`` files in one directory.
 
     Parameters
     ----------
@@ -125,6 +130,7 @@ class PrecomputeCache:
     warn:
         Called with a one-line message for every problem (unreadable or foreign file, failed
         write); default: the module logger's ``warning``.
+
     """
 
     def __init__(self, directory: str | os.PathLike, *, max_entries: int = 16,
@@ -142,7 +148,8 @@ class PrecomputeCache:
 
     # ------------------------------------------------------------------ load
     def load(self, pmap: PolygonMap, params: MapParams) -> TourPlanner | None:
-        """Return the cached precompute of the map, or None (missing, corrupt or foreign).
+        """
+        Return the cached precompute of the map, or None (missing, corrupt or foreign).
 
         The returned planner's ``timings`` is ``{'cache_load': seconds}``.
         """
@@ -169,8 +176,11 @@ class PrecomputeCache:
 
     # ------------------------------------------------------------------ save
     def save(self, planner: TourPlanner) -> Path | None:
-        """Store a planner's precompute atomically; return its path (None if it was not
-        written: larger than ``max_bytes`` on its own, or the write failed)."""
+        """
+        Store a planner's precompute atomically; return its path.
+
+        None if it was not written: larger than ``max_bytes`` on its own, or the write failed.
+        """
         key = cache_key(planner.map, planner.params)
         path = self.directory / f'{key}.npz'
         arrays = planner.to_arrays()
@@ -204,9 +214,13 @@ class PrecomputeCache:
         return path
 
     def _prune(self, keep: Path) -> None:
-        """Delete temporary files older than :data:`STALE_TMP_SECONDS` (a writer killed in the
-        middle of a save leaves one), then the least recently used entries beyond
-        ``max_entries`` or beyond ``max_bytes`` with the remaining temporary files counted."""
+        """
+        Delete stale temporary files, then the least recently used entries beyond the limits.
+
+        Temporary files older than :data:`STALE_TMP_SECONDS` go first (a writer killed in the
+        middle of a save leaves one), then the entries beyond ``max_entries`` or beyond
+        ``max_bytes`` with the remaining temporary files counted.
+        """
         now = time.time()
         try:
             stats = {p: p.stat() for p in self.directory.glob('*.npz')}

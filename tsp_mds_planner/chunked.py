@@ -1,4 +1,5 @@
-"""Long native loops run in chunks, so a caller can cancel them and see their progress.
+"""
+Long native loops run in chunks, so a caller can cancel them and see their progress.
 
 The numba kernels release the GIL and know nothing of Python callbacks; :func:`run_chunked`
 calls a kernel over ``[lo, hi)`` slices of its rows, sized adaptively so that each slice takes
@@ -39,15 +40,20 @@ def check_cancelled(cancelled: Cancelled | None, what: str) -> None:
 
 
 def worker_threads() -> int:
-    """Threads the precompute's row-parallel stages use: ``NUMBA_NUM_THREADS`` (default: the
-    CPUs this process may run on), so ``NUMBA_NUM_THREADS=1`` gives a single-core run."""
+    """
+    Threads the precompute's row-parallel stages use.
+
+    ``NUMBA_NUM_THREADS`` (default: the CPUs this process may run on), so ``NUMBA_NUM_THREADS=1``
+    gives a single-core run.
+    """
     return max(1, int(numba.config.NUMBA_NUM_THREADS))
 
 
 def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
                 cancelled: Cancelled | None = None, progress: Progress | None = None,
                 first_chunk: int = 1, threads: int = 1) -> None:
-    """Call ``work(lo, hi)`` on consecutive slices covering ``range(total)``.
+    """
+    Call ``work(lo, hi)`` on consecutive slices covering ``range(total)``.
 
     Parameters
     ----------
@@ -68,6 +74,7 @@ def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
     threads:
         Threads that run slices at the same time (1: all in the calling thread). ``work``
         must then be safe to call from several threads on disjoint rows.
+
     """
     lo = 0
     size = max(1, int(first_chunk))
@@ -91,8 +98,11 @@ def run_chunked(total: int, work: Callable[[int, int], None], *, what: str,
 def _run_threads(first: int, total: int, work: Callable[[int, int], None], what: str,
                  cancelled: Cancelled | None, progress: Progress | None, first_chunk: int,
                  threads: int) -> None:
-    """Rows ``first..total-1`` of :func:`run_chunked` by ``threads`` workers taking slices
-    from a shared cursor."""
+    """
+    Rows ``first..total-1`` of :func:`run_chunked` by ``threads`` workers.
+
+    The workers take slices from a shared cursor.
+    """
     lock = threading.Lock()
     state = {'next': first, 'done': first}
     stop = threading.Event()
@@ -144,7 +154,8 @@ def _run_threads(first: int, total: int, work: Callable[[int, int], None], what:
 
 def run_until_done(work: Callable[[int], bool], *, what: str,
                    cancelled: Cancelled | None = None, first_chunk: int = 1024) -> None:
-    """Call ``work(steps)`` until it returns True (done), for a loop of unknown length.
+    """
+    Call ``work(steps)`` until it returns True (done), for a loop of unknown length.
 
     ``work`` runs at most ``steps`` steps of the loop; the steps per call are sized like the
     rows of :func:`run_chunked`, and ``cancelled`` is polled before every call (raising

@@ -1,4 +1,5 @@
-"""Metric multidimensional scaling of a geodesic distance matrix into R^m.
+"""
+Metric multidimensional scaling of a geodesic distance matrix into R^m.
 
 Both methods minimize the weighted raw stress ``sum_{i<j} w_ij (|x_i - x_j| - d_ij)^2`` with
 weights ``w_ij = d_ij ** -weight_exponent`` (0: plain stress):
@@ -40,7 +41,8 @@ COINCIDENT = 2.0**-20
 
 @dataclass(frozen=True, eq=False)
 class Embedding:
-    """Positions of points in R^m whose Euclidean distances approximate given distances.
+    """
+    Positions of points in R^m whose Euclidean distances approximate given distances.
 
     Attributes
     ----------
@@ -50,6 +52,7 @@ class Embedding:
         Normalized stress ``sqrt(sum w (|x_i - x_j| - d_ij)^2 / sum w d_ij^2)``.
     iterations:
         SMACOF iterations or SGD epochs run.
+
     """
 
     coords: np.ndarray
@@ -64,13 +67,15 @@ class Embedding:
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, Any]) -> 'Embedding':
-        """Rebuild an embedding saved by :meth:`to_arrays`.
+        """
+        Rebuild an embedding saved by :meth:`to_arrays`.
 
         Raises
         ------
         InvalidArraysError
             If a key is missing or an invariant fails: ``coords`` 2-D and finite, ``stress`` a
             finite scalar >= 0, ``iterations`` an integer scalar >= 0.
+
         """
         missing = sorted({'coords', 'stress', 'iterations'} - set(arrays))
         if missing:
@@ -112,7 +117,7 @@ def _row_chunks(n: int) -> list[tuple[int, int]]:
 
 
 def _check_input(dist: Any, dim: int) -> np.ndarray:
-    """The distances as a contiguous float64 (n, n) array; ValueError for unusable input."""
+    """Return the distances as a contiguous float64 (n, n) array; ValueError for unusable input."""
     dist = np.ascontiguousarray(dist, dtype=np.float64)
     if dist.ndim != 2 or dist.shape[0] != dist.shape[1]:
         raise ValueError(f'distance matrix must be square, got shape {dist.shape}')
@@ -135,7 +140,8 @@ _EIGSH_TOLERANCE = 1e-6
 
 def classical_mds(dist: np.ndarray, dim: int, *,
                   cancelled: Callable[[], bool] | None = None) -> np.ndarray:
-    """Torgerson's classical scaling: top eigenvectors of the double-centred squared distances.
+    """
+    Torgerson's classical scaling: top eigenvectors of the double-centred squared distances.
 
     Large matrices use ARPACK (Lanczos, a few tens of matrix-vector products) instead of a
     dense eigendecomposition, from a fixed start vector so the result is deterministic;
@@ -188,7 +194,8 @@ def classical_mds(dist: np.ndarray, dim: int, *,
 # ------------------------------------------------------------------------------------- stress
 @nb.njit(cache=True, nogil=True, fastmath=True)
 def _stress_sums(x, dist, weight_exponent, floor):
-    """``sum_{i<j} w e^2`` and ``sum_{i<j} w d^2`` of configuration x (n, m).
+    """
+    ``sum_{i<j} w e^2`` and ``sum_{i<j} w d^2`` of configuration x (n, m).
 
     With a positive weight exponent, pairs with ``d_ij <= floor`` are left out.
     """
@@ -219,7 +226,8 @@ def _stress_sums(x, dist, weight_exponent, floor):
 
 def normalized_stress(coords: np.ndarray, dist: np.ndarray, *,
                       weight_exponent: float = 0.0) -> float:
-    """Normalized stress ``sqrt(sum w (|x_i - x_j| - d_ij)^2 / sum w d_ij^2)`` of coords.
+    """
+    Return the normalized stress ``sqrt(sum w (|x_i - x_j| - d_ij)^2 / sum w d_ij^2)`` of coords.
 
     Sums run over pairs ``i < j``; ``w_ij = d_ij ** -weight_exponent`` (when the exponent is
     positive, pairs closer than :data:`COINCIDENT` times the largest distance are left out). 0
@@ -236,7 +244,8 @@ def normalized_stress(coords: np.ndarray, dist: np.ndarray, *,
 
 # ---------------------------------------------------------------------------------------- SGD
 class _Terms(NamedTuple):
-    """The stress terms (pairs i < j) that SGD visits, shuffled in place every epoch.
+    """
+    The stress terms (pairs i < j) that SGD visits, shuffled in place every epoch.
 
     A term is packed into one uint64, ``i << 48 | j << 32 | q`` with the distance quantized to
     ``d = q * d_unit`` (error < 1.2e-10 of the largest distance, relative error < 1.2e-4 for
@@ -284,7 +293,8 @@ def _unpack(terms, key):
 
 @nb.njit(cache=True, nogil=True)
 def _fill_terms(dist, d_unit, weight_exponent, floor, rows, keys, p, load):
-    """Pack the pairs i < j of rows ``rows[0] <= i < rows[1]`` into keys from index p on.
+    """
+    Pack the pairs i < j of rows ``rows[0] <= i < rows[1]`` into keys from index p on.
 
     Weighted stress keeps only pairs with ``d_ij > floor``. Adds the unscaled weights
     ``d_ij ** -weight_exponent`` of the kept pairs to ``load`` at both points; returns the new
@@ -322,7 +332,8 @@ def _xorshift(state):
 
 @nb.njit(cache=True, nogil=True)
 def _shuffle(keys, start, stop, rng):
-    """Fisher-Yates steps k = start-1 .. stop (descending) over keys.
+    """
+    Fisher-Yates steps k = start-1 .. stop (descending) over keys.
 
     ``rng`` is a (1,) uint64 xorshift state, advanced in place.
     """
@@ -371,9 +382,12 @@ SGD_STRESS_FLOOR = 1e-4
 
 
 class _Schedule(NamedTuple):
-    """SGD step sizes: ``eta`` falls geometrically from ``eta_max`` over ``anneal`` epochs to
-    ``eta_min``, then as ``1 / t`` (see :func:`_eta`); ``floor`` is the ``sum w e^2`` of
-    :data:`SGD_STRESS_FLOOR`."""
+    """
+    SGD step sizes and stopping floor.
+
+    ``eta`` falls geometrically from ``eta_max`` over ``anneal`` epochs to ``eta_min``, then as ``1
+    / t`` (see :func:`_eta`); ``floor`` is the ``sum w e^2`` of :data:`SGD_STRESS_FLOOR`.
+    """
 
     eta_max: float
     eta_min: float
@@ -384,19 +398,25 @@ class _Schedule(NamedTuple):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _converged(schedule, epoch, previous, seen, tolerance):
-    """Stop after the annealing epochs when an epoch lowered ``sum w e^2`` by at most
-    ``tolerance`` (relative; <=, so zero stress stops too) or it is below the floor."""
+    """
+    Stop after the annealing epochs on a small relative gain or below the floor.
+
+    That is when an epoch lowered ``sum w e^2`` by at most ``tolerance`` (relative; <=, so zero
+    stress stops too) or it is below the floor.
+    """
     return epoch >= schedule.anneal and (previous - seen <= tolerance * previous
                                          or seen <= schedule.floor)
 
 
 def _schedule(w_min: float, load_max: float, terms: int, max_iter: int,
               budget: float, norm: float) -> _Schedule:
-    """The step schedule of SGD over ``terms`` terms (weights scaled so the largest is 1):
-    from ``1 / w_min`` (every term fully satisfied) to ``_SGD_EPS / load_max`` (a point's moves
-    in one epoch add up to about a tenth of its errors); small inputs get more annealing
-    epochs while epochs times terms stays within ``budget``; ``norm`` is ``sum w d^2``. See
-    :func:`sgd_stress`."""
+    """
+    Return the step schedule of SGD over ``terms`` terms (weights scaled so the largest is 1).
+
+    From ``1 / w_min`` (every term fully satisfied) to ``_SGD_EPS / load_max`` (a point's moves in
+    one epoch add up to about a tenth of its errors); small inputs get more annealing epochs while
+    epochs times terms stays within ``budget``; ``norm`` is ``sum w d^2``. See :func:`sgd_stress`.
+    """
     eta_max = 1.0 / w_min
     eta_min = _SGD_EPS / load_max
     lo, hi = _SGD_ANNEAL_EPOCHS
@@ -408,7 +428,7 @@ def _schedule(w_min: float, load_max: float, terms: int, max_iter: int,
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _eta(schedule, epoch):
-    """The step of (1-based) ``epoch``."""
+    """Return the step of (1-based) ``epoch``."""
     t = epoch - 1
     if t < schedule.anneal:
         return schedule.eta_max * math.exp(-schedule.decay * t)
@@ -416,7 +436,7 @@ def _eta(schedule, epoch):
 
 
 def _rng_state(seed: int) -> np.ndarray:
-    """A (1,) xorshift state from ``seed`` (xorshift needs a non-zero state)."""
+    """Return a (1,) xorshift state from ``seed`` (xorshift needs a non-zero state)."""
     return np.random.SeedSequence(seed).generate_state(1, np.uint64) | np.uint64(1)
 
 
@@ -424,7 +444,8 @@ def _sgd_epochs(p: int, shuffle: Callable[[int, int, np.ndarray], None],
                 sgd_pass: Callable[[int, int, float], float], *, schedule: _Schedule,
                 max_iter: int, tolerance: float, seed: int,
                 cancelled: Callable[[], bool] | None, what: str) -> int:
-    """Run SGD epochs over ``p`` terms; return how many.
+    """
+    Run SGD epochs over ``p`` terms; return how many.
 
     Each epoch shuffles the terms (``shuffle(start, stop, rng)``, Fisher-Yates steps in
     chunks) and applies them (``sgd_pass(start, stop, eta)`` returns ``sum w e^2`` seen).
@@ -463,7 +484,8 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
                max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
                init: np.ndarray | None = None, cancelled: Callable[[], bool] | None = None,
                anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
-    """Embed a symmetric distance matrix into R^dim by stochastic-gradient stress majorization.
+    """
+    Embed a symmetric distance matrix into R^dim by stochastic-gradient stress majorization.
 
     Each epoch shuffles the pairs and applies, pair by pair, the move of both points along their
     difference that removes a fraction ``mu = min(1, eta * w_ij)`` of the distance error. The
@@ -504,6 +526,7 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
     ------
     ValueError
         For a non-square matrix, NaN, infinite or negative distances, or a wrong ``init``.
+
     """
     dist = _check_input(dist, dim)
     n = len(dist)
@@ -554,9 +577,12 @@ def sgd_stress(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0,
 
 # ---------------------------------------------------------------------- sparse stress (pivots)
 class SparseTerms(NamedTuple):
-    """Directed sparse-stress terms grouped by the point they move: point ``i`` has the terms
-    ``start[i]:start[i + 1]``, each towards distance ``d`` from point ``j`` with weight ``w``
-    (12 bytes a term)."""
+    """
+    Directed sparse-stress terms grouped by the point they move.
+
+    Point ``i`` has the terms ``start[i]:start[i + 1]``, each towards distance ``d`` from point
+    ``j`` with weight ``w`` (12 bytes a term).
+    """
 
     start: np.ndarray  # (n + 1,) int64
     j: np.ndarray      # (p,) int32
@@ -565,9 +591,11 @@ class SparseTerms(NamedTuple):
 
 
 def pivot_mds(rows: np.ndarray, dim: int) -> np.ndarray:
-    """Pivot MDS (Brandes & Pich, *Eigensolver Methods for Progressive Multidimensional
-    Scaling of Large Data*, Graph Drawing 2006): a layout of n points in R^dim from their
-    distances to k pivots.
+    """
+    Pivot MDS: a layout of n points in R^dim from their distances to k pivots.
+
+    Brandes & Pich, *Eigensolver Methods for Progressive Multidimensional Scaling of Large Data*,
+    Graph Drawing 2006.
 
     The (k, n) squared distances are double-centred into C; the points are projected on the
     top ``dim`` eigenvectors of ``C C^T`` (k x k), i.e. ``X = C^T U``, and the layout is scaled
@@ -580,6 +608,7 @@ def pivot_mds(rows: np.ndarray, dim: int) -> np.ndarray:
         (k, n) finite distances from each pivot to every point (the pivots among them).
     dim:
         Target dimension.
+
     """
     rows = np.asarray(rows, dtype=np.float64)
     k, n = rows.shape
@@ -608,8 +637,10 @@ def _fit_scale(x: np.ndarray, rows: np.ndarray, pivots: np.ndarray) -> np.ndarra
 
 def sparse_terms(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray,
                  pair_d: np.ndarray, *, weight_exponent: float = 0.0) -> SparseTerms:
-    """The directed terms of sparse stress (Ortmann, Klimenta & Brandes, *A Sparse Stress
-    Model*, JGAA 2017), weights scaled so the largest is 1.
+    """
+    Return the directed terms of sparse stress, weights scaled so the largest is 1.
+
+    Ortmann, Klimenta & Brandes, *A Sparse Stress Model*, JGAA 2017.
 
     * Every local pair ``(pair_i, pair_j)`` at its exact distance, in both directions, weight
       ``d ** -weight_exponent``.
@@ -656,9 +687,13 @@ def sparse_terms(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray, pair_
 
 @nb.njit(cache=True, nogil=True)
 def _fill_sparse_terms(rows, pivots, count, local_start, local_j, local_d, floor, start, j, d, w):
-    """Each point's terms in order: its pivot terms (but itself and its local pairs), then its
-    local pairs; pairs at distance ``floor`` or less are left out. With empty ``j`` only
-    ``start`` (the CSR offsets) is filled, else the terms are written from it."""
+    """
+    Each point's terms in order: its pivot terms, then its local pairs.
+
+    Its pivot terms leave out itself and its local pairs; pairs at distance ``floor`` or less are
+    left out. With empty ``j`` only ``start`` (the CSR offsets) is filled, else the terms are
+    written from it.
+    """
     k, n = rows.shape
     fill = j.shape[0] > 0
     used = 0
@@ -696,8 +731,11 @@ def _fill_sparse_terms(rows, pivots, count, local_start, local_j, local_d, floor
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _shuffle_points(order, offset, rng, terms):
-    """A fresh random order of the points (Fisher-Yates) and for each a random first term (its
-    terms are applied from there, wrapping around)."""
+    """
+    Return a fresh random order of the points (Fisher-Yates) and for each a random first term.
+
+    Its terms are applied from there, wrapping around.
+    """
     state = rng[0]
     for k in range(order.shape[0] - 1, -1, -1):
         state, r = _xorshift(state)
@@ -722,8 +760,11 @@ SPARSE_THREADED_TERMS = 200_000
 
 @nb.njit(cache=True, nogil=True, fastmath=True, inline='always')
 def _sparse_terms_of(x, snap, group, g, terms, i, first, last, eta):
-    """Apply the terms ``first..last-1`` of point i of group g (positions of other groups'
-    points read from ``snap``); ``sum w e^2`` seen."""
+    """
+    Apply the terms ``first..last-1`` of point i of group g; return the ``sum w e^2`` seen.
+
+    Positions of other groups' points are read from ``snap``.
+    """
     m = x.shape[1]
     seen = 0.0
     for t in range(first, last):
@@ -750,8 +791,12 @@ def _sparse_terms_of(x, snap, group, g, terms, i, first, last, eta):
 
 @nb.njit(cache=True, nogil=True, fastmath=True)
 def _sparse_group_epoch(x, snap, group, g, terms, order, offset, rng, eta):
-    """One epoch of group g: its points (``order``) in a fresh random order, each point's terms
-    from a random one on (moving only the point); ``sum w e^2`` seen."""
+    """
+    One epoch of group g; return the ``sum w e^2`` seen.
+
+    Its points (``order``) in a fresh random order, each point's terms from a random one on (moving
+    only the point).
+    """
     _shuffle_points(order, offset, rng, terms)
     seen = 0.0
     for q in range(order.shape[0]):
@@ -766,10 +811,13 @@ def _sparse_group_epoch(x, snap, group, g, terms, order, offset, rng, eta):
 @nb.njit(cache=True, nogil=True)
 def _sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, schedule, first,
                    last, previous, tolerance):
-    """Epochs ``first..last-1`` (1-based) of sparse SGD, the groups one after the other.
-    Returns the last epoch run and the ``sum w e^2`` seen in it, or -epoch if it met the
-    stopping rule of :func:`_sgd_epochs` (after the annealing epochs, a relative decrease of
-    at most ``tolerance``)."""
+    """
+    Epochs ``first..last-1`` (1-based) of sparse SGD, the groups one after the other.
+
+    Returns the last epoch run and the ``sum w e^2`` seen in it, or -epoch if it met the stopping
+    rule of :func:`_sgd_epochs` (after the annealing epochs, a relative decrease of at most
+    ``tolerance``).
+    """
     for epoch in range(first, last):
         eta = _eta(schedule, epoch)
         snap[:] = x
@@ -786,10 +834,13 @@ def _sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, sche
 
 def _threaded_sparse_epochs(x, snap, group, terms, order, group_start, offset, rngs, schedule,
                             max_iter, tolerance, cancelled) -> int:
-    """:func:`_sparse_epochs` an epoch at a time, the groups of each in threads of their own
-    (:func:`~tsp_mds_planner.chunked.worker_threads` of them; a group writes only its points
-    and reads the others' from the epoch's snapshot, so any number of threads gives the same
-    result); returns the epochs run."""
+    """
+    :func:`_sparse_epochs` an epoch at a time, the groups in threads; returns the epochs run.
+
+    The groups of each epoch run in threads of their own
+    (:func:`~tsp_mds_planner.chunked.worker_threads` of them); a group writes only its points and
+    reads the others' from the epoch's snapshot, so any number of threads gives the same result.
+    """
     groups = len(group_start) - 1
     previous = math.inf
     epoch = 0
@@ -809,9 +860,12 @@ def _threaded_sparse_epochs(x, snap, group, terms, order, group_start, offset, r
 
 
 def warm_up_epoch_driver() -> None:
-    """Compile (or load) the kernels of the epoch-per-call driver of :func:`sparse_stress`,
-    which only components of :data:`SPARSE_THREADED_TERMS` terms or more use, on a toy
-    problem (for :mod:`tsp_mds_planner.tools.warmup`, whose map is far smaller)."""
+    """
+    Compile (or load) the kernels of the epoch-per-call driver of :func:`sparse_stress`.
+
+    Only components of :data:`SPARSE_THREADED_TERMS` terms or more use that driver; this runs it on
+    a toy problem (for :mod:`tsp_mds_planner.tools.warmup`, whose map is far smaller).
+    """
     points = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     pivots = np.array([0, 2])
     rows = np.linalg.norm(points[pivots][:, None] - points[None], axis=2)
@@ -829,7 +883,8 @@ def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
                   weight_exponent: float = 0.0, max_iter: int = 300, tolerance: float = 1e-5,
                   seed: int = 0, cancelled: Callable[[], bool] | None = None,
                   anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
-    """Embed n points into R^dim from their distances to k pivots and local pairs.
+    """
+    Embed n points into R^dim from their distances to k pivots and local pairs.
 
     The start is :func:`pivot_mds`; SGD (the schedule of :func:`sgd_stress`, Zheng, Pawar &
     Goodman's sparse approximation) then minimizes the sparse stress of
@@ -855,6 +910,7 @@ def sparse_stress(rows: np.ndarray, pivots: np.ndarray, pair_i: np.ndarray,
     Embedding
         Its ``stress`` is the normalized sparse stress (of the terms); the planner reports a
         sampled full stress instead.
+
     """
     rows = np.asarray(rows, dtype=np.float64)
     k, n = rows.shape
@@ -923,9 +979,12 @@ def _sparse_stress_sums(x, terms):
 
 def sampled_stress(coords: np.ndarray, i: np.ndarray, j: np.ndarray, d: np.ndarray, *,
                    weight_exponent: float = 0.0) -> float:
-    """Normalized stress ``sqrt(sum w (|x_i - x_j| - d)^2 / sum w d^2)`` over the given pairs
-    (a sample of all pairs, see :func:`~tsp_mds_planner.map_embedding.stress_sample`); 0 when
-    all distances are 0. Weights as in :func:`normalized_stress`."""
+    """
+    Return the normalized stress ``sqrt(sum w (|x_i - x_j| - d)^2 / sum w d^2)`` of the pairs.
+
+    The pairs are a sample of all pairs, see :func:`~tsp_mds_planner.map_embedding.stress_sample`;
+    0 when all distances are 0. Weights as in :func:`normalized_stress`.
+    """
     d = np.asarray(d, dtype=np.float64)
     e = np.linalg.norm(coords[i] - coords[j], axis=1) - d
     w = np.ones_like(d)
@@ -980,7 +1039,8 @@ def _guttman_step(xt, dist, w, weighted):
 def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter: int = 300,
            tolerance: float = 1e-5, init: np.ndarray | None = None,
            cancelled: Callable[[], bool] | None = None) -> Embedding:
-    """Embed a symmetric distance matrix into R^dim by weighted SMACOF.
+    """
+    Embed a symmetric distance matrix into R^dim by weighted SMACOF.
 
     Parameters
     ----------
@@ -1003,6 +1063,7 @@ def smacof(dist: np.ndarray, dim: int, *, weight_exponent: float = 0.0, max_iter
     ------
     ValueError
         For a non-square matrix, NaN, infinite or negative distances.
+
     """
     dist = _check_input(dist, dim)
     n = len(dist)
@@ -1052,7 +1113,8 @@ def embed(dist: np.ndarray, dim: int, *, method: str = 'sgd', weight_exponent: f
           max_iter: int = 300, tolerance: float = 1e-5, seed: int = 0,
           cancelled: Callable[[], bool] | None = None,
           anneal_budget: float = SGD_ANNEAL_BUDGET) -> Embedding:
-    """Embed a distance matrix with :func:`sgd_stress` (``'sgd'``) or :func:`smacof`.
+    """
+    Embed a distance matrix with :func:`sgd_stress` (``'sgd'``) or :func:`smacof`.
 
     ``max_iter`` counts SGD epochs or Guttman transforms; ``seed`` only affects SGD. See the two
     functions for the parameters.

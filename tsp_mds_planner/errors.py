@@ -1,4 +1,5 @@
-"""Error types of the planner core.
+"""
+Error types of the planner core.
 
 Every error that bad *input* can cause derives from :class:`PlannerInputError`; the CLI maps it
 to exit code 2 and the node to a log line plus a diagnostics entry. Anything else is a bug.

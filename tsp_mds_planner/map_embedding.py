@@ -1,4 +1,5 @@
-"""The embedding of a map's CDT vertices into R^m, one free-space component at a time.
+"""
+The embedding of a map's CDT vertices into R^m, one free-space component at a time.
 
 :func:`vertex_distances` computes the exact geodesic distances an embedding is built from, and
 :func:`embed_components` embeds them (``MapParams.mds_method``):
@@ -47,7 +48,8 @@ _ROW_BLOCK = 256
 
 @dataclass(frozen=True, eq=False)
 class ComponentDistances:
-    """The exact distances one component's embedding is built from (local vertex indices).
+    """
+    The exact distances one component's embedding is built from (local vertex indices).
 
     Attributes
     ----------
@@ -61,6 +63,7 @@ class ComponentDistances:
         (n, n) all distances (``sgd`` and ``smacof`` only).
     sample:
         (3, s) the stress sample: ``i``, ``j`` and their distances.
+
     """
 
     vertices: np.ndarray
@@ -72,9 +75,13 @@ class ComponentDistances:
 
 
 def stress_sample(n: int) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, None]:
-    """The fixed sample of vertex pairs of a component of n vertices: ``(i, j)`` for all pairs
-    ``i < j`` when ``n <= STRESS_SAMPLE_VERTICES``, else ``(sources, targets)`` whose pairs
-    (but a vertex with itself) are the sample (see :data:`STRESS_SAMPLE_VERTICES`)."""
+    """
+    Return the fixed sample of vertex pairs of a component of n vertices.
+
+    ``(i, j)`` for all pairs ``i < j`` when ``n <= STRESS_SAMPLE_VERTICES``, else ``(sources,
+    targets)`` whose pairs (but a vertex with itself) are the sample (see
+    :data:`STRESS_SAMPLE_VERTICES`).
+    """
     if n <= STRESS_SAMPLE_VERTICES:
         return np.triu_indices(n, 1)
     rng = np.random.default_rng(STRESS_SAMPLE_SEED)
@@ -98,8 +105,11 @@ def _sample_distances(metric: GeodesicMetric, ps: PointSet, vertices: np.ndarray
 
 
 def local_pairs(tri: Triangulation, vertices: np.ndarray, hops: int = LOCAL_HOPS) -> np.ndarray:
-    """(2, l) pairs ``i < j`` (indices into ``vertices``, one component's CDT vertices) at
-    most ``hops`` CDT edges apart."""
+    """
+    (2, l) pairs ``i < j`` of vertices at most ``hops`` CDT edges apart.
+
+    Indices into ``vertices``, one component's CDT vertices.
+    """
     n = len(vertices)
     local = np.full(len(tri.vertices), -1, dtype=np.int64)
     local[vertices] = np.arange(n)
@@ -133,8 +143,11 @@ def _pivot_rows(metric: GeodesicMetric, ps: PointSet, vertices: np.ndarray, k: i
 
 
 def _check_finite(values: np.ndarray, vertices: np.ndarray, tri: Triangulation) -> None:
-    """Refuse distances within one component that are not finite (the metric found no path:
-    a degenerate map the geometry could not resolve) with the place it happened."""
+    """
+    Refuse distances within one component that are not finite, with the place it happened.
+
+    The metric found no path: a degenerate map the geometry could not resolve.
+    """
     bad = np.flatnonzero(~np.isfinite(values))
     if len(bad):
         where = tri.vertices[vertices[bad[0] % len(vertices)]]
@@ -146,7 +159,8 @@ def _check_finite(values: np.ndarray, vertices: np.ndarray, tri: Triangulation) 
 def vertex_distances(metric: GeodesicMetric, tri: Triangulation, params: MapParams, *,
                      cancelled: Callable[[], bool] | None = None,
                      threads: int = 1) -> list[ComponentDistances]:
-    """The exact distances every component's embedding needs (see the module docstring).
+    """
+    Return the exact distances every component's embedding needs (see the module docstring).
 
     Raises
     ------
@@ -154,6 +168,7 @@ def vertex_distances(metric: GeodesicMetric, tri: Triangulation, params: MapPara
         If two vertices of one component have no finite distance.
     PrecomputeCancelled
         When ``cancelled()`` says so.
+
     """
     ps = metric.point_set(tri.vertices, table=False, cancelled=cancelled, threads=threads)
     out = []
@@ -187,8 +202,12 @@ def vertex_distances(metric: GeodesicMetric, tri: Triangulation, params: MapPara
 def embed_components(distances: list[ComponentDistances], num_vertices: int,
                      params: MapParams, *, cancelled: Callable[[], bool] | None = None
                      ) -> tuple[np.ndarray, tuple[Embedding, ...]]:
-    """Embed every component; returns the (N, m) coordinates of all CDT vertices and one
-    :class:`Embedding` per component whose ``stress`` is the sampled stress."""
+    """
+    Embed every component.
+
+    Returns the (N, m) coordinates of all CDT vertices and one :class:`Embedding` per component
+    whose ``stress`` is the sampled stress.
+    """
     coords = np.zeros((num_vertices, params.embedding_dim))
     embeddings = []
     # The components share one budget of extra annealing epochs, by their number of terms.
@@ -220,8 +239,11 @@ def embed_components(distances: list[ComponentDistances], num_vertices: int,
 
 def full_stress(metric: GeodesicMetric, tri: Triangulation, coords: np.ndarray, *,
                 threads: int = 1) -> list[float]:
-    """The plain normalized stress of every component over all its vertex pairs (O(V^2)
-    time; rows of :data:`_ROW_BLOCK` sources at a time, so no V x V array)."""
+    """
+    Return the plain normalized stress of every component over all its vertex pairs.
+
+    O(V^2) time; rows of :data:`_ROW_BLOCK` sources at a time, so no V x V array.
+    """
     ps = metric.point_set(tri.vertices, table=False, threads=threads)
     out = []
     for c in range(int(tri.vertex_component.max()) + 1):

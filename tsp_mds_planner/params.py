@@ -1,4 +1,5 @@
-"""The parameter schema: validated, immutable parameter sets, one truth per parameter.
+"""
+The parameter schema: validated, immutable parameter sets, one truth per parameter.
 
 Every parameter is a field of one of the frozen dataclasses below, declared with :func:`param`:
 its default, description and allowed range live there and nowhere else. The dataclasses
@@ -58,7 +59,8 @@ _P = TypeVar('_P', bound='ParamSet')
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: name, default, description and allowed values.
+    """
+    One parameter: name, default, description and allowed values.
 
     ``low``/``high`` bound numbers (``None``: unbounded), ``low_open``/``high_open`` exclude the
     bound itself; ``choices`` lists the allowed strings; ``empty_ok`` marks a string whose empty
@@ -83,7 +85,7 @@ class ParamSpec:
         return type(self.default)
 
     def range_text(self) -> str:
-        """Allowed values in words, e.g. ``[0, 1)``, ``>= 0`` or ``one of a, b``."""
+        """Return the allowed values in words, e.g. ``[0, 1)``, ``>= 0`` or ``one of a, b``."""
         if self.choices is not None:
             return f'one of {", ".join(self.choices)}'
         if self.low is not None and self.high is not None:
@@ -96,7 +98,8 @@ class ParamSpec:
         return ''
 
     def coerce(self, value: Any) -> Any:
-        """Return ``value`` converted to the parameter's type and checked against its range.
+        """
+        Return ``value`` converted to the parameter's type and checked against its range.
 
         An integer is accepted for a float; lossy conversions (a fractional float for an
         integer, a number for a string, anything for a bool but a bool) are refused.
@@ -156,7 +159,7 @@ def param(default: Any, description: str, **constraints: Any) -> Any:
 
 @functools.lru_cache(maxsize=None)
 def specs(cls: type) -> tuple[ParamSpec, ...]:
-    """The :class:`ParamSpec` of every field of a parameter dataclass, in declaration order."""
+    """Return the :class:`ParamSpec` of every field of a parameter dataclass, in order."""
     out = []
     for f in fields(cls):
         description, constraints = f.metadata['param']
@@ -167,8 +170,11 @@ def specs(cls: type) -> tuple[ParamSpec, ...]:
 
 @dataclass(frozen=True)
 class ParamSet:
-    """Base of the parameter dataclasses: fields declared with :func:`param` are converted
-    and checked on construction."""
+    """
+    Base of the parameter dataclasses.
+
+    Fields declared with :func:`param` are converted and checked on construction.
+    """
 
     def __post_init__(self) -> None:
         for spec in specs(type(self)):
@@ -379,7 +385,7 @@ class NodeParams(ParamSet):
 
 
 def refine_method(refine: str, goals: int) -> str:
-    """The refinement a request of ``goals`` goals runs: ``refine``, with ``auto`` resolved."""
+    """Return the refinement a request of ``goals`` goals runs: ``refine``, ``auto`` resolved."""
     if refine != 'auto':
         return refine
     return 'sparse' if goals > SPARSE_ABOVE_GOALS else 'geodesic'
@@ -390,7 +396,7 @@ PARAMETER_SETS = (NodeParams, MapParams, GridParams, SolverParams, ServiceParams
 
 
 def default_text(spec: ParamSpec) -> str:
-    """The default as written in YAML and the README (``true``, ``0.0``, ``geodesic``...)."""
+    """Return the default as written in YAML and the README (``true``, ``0.0``, ``geodesic``)."""
     if spec.kind is bool:
         return 'true' if spec.default else 'false'
     if spec.kind is str:
@@ -399,7 +405,7 @@ def default_text(spec: ParamSpec) -> str:
 
 
 def markdown_table(cls: type) -> str:
-    """The README table of a parameter dataclass: name, default, allowed values, meaning."""
+    """Return the README table of a parameter dataclass: name, default, allowed values, meaning."""
     rows = ['| name | default | allowed | meaning |', '|---|---|---|---|']
     for spec in specs(cls):
         allowed = spec.range_text() or spec.kind.__name__

@@ -1,4 +1,5 @@
-"""The planner facade: per-map precompute and per-request tour planning.
+"""
+The planner facade: per-map precompute and per-request tour planning.
 
 :meth:`TourPlanner.precompute` does the expensive part once per map (geodesic metric, vertex
 distance matrix, SMACOF embedding per free-space component, CDT); :meth:`TourPlanner.plan`
@@ -48,7 +49,8 @@ PlanProgress = Callable[[str, float, float], None]
 
 def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
               frame_id: str = 'map', cancelled: Callable[[], bool] | None = None) -> PolygonMap:
-    """Build the :class:`PolygonMap` of the rings with every geometric map parameter applied.
+    """
+    Build the :class:`PolygonMap` of the rings with every geometric map parameter applied.
 
     This is the one place that turns :class:`MapParams` into ``PolygonMap.from_rings``
     arguments; :meth:`TourPlanner.precompute` refuses a map built with other values.
@@ -61,7 +63,8 @@ def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
 
 @dataclass(frozen=True, eq=False)
 class Tour:
-    """A planned tour: closed (back to its start), open or with a fixed end.
+    """
+    A planned tour: closed (back to its start), open or with a fixed end.
 
     Attributes
     ----------
@@ -90,6 +93,7 @@ class Tour:
         (2,) start and end points as used (snapped), or None where not given.
     refine:
         The refinement that ran (``refine='auto'`` resolved to ``geodesic`` or ``sparse``).
+
     """
 
     order: np.ndarray
@@ -112,7 +116,8 @@ class Tour:
 
 @dataclass(eq=False)
 class TourPlanner:
-    """A map's precomputed geodesic metric, embedding and triangulation.
+    """
+    A map's precomputed geodesic metric, embedding and triangulation.
 
     Build with :meth:`precompute`; then call :meth:`plan` for each goal set.
     """
@@ -138,7 +143,8 @@ class TourPlanner:
     def precompute(cls, pmap: PolygonMap, params: MapParams = MapParams(), *,
                    progress: Callable[[str, float, dict], None] | None = None,
                    cancelled: Callable[[], bool] | None = None) -> 'TourPlanner':
-        """Run the per-map precompute.
+        """
+        Run the per-map precompute.
 
         ``pmap`` must have been built with ``params``' geometric parameters (use
         :func:`build_map` or :meth:`from_rings`): a different ``robot_radius`` raises
@@ -186,7 +192,8 @@ class TourPlanner:
 
     # --------------------------------------------------------------------- save and load
     def to_arrays(self) -> dict[str, np.ndarray]:
-        """The precompute as plain numeric arrays (``np.savez``-able without pickle).
+        """
+        Return the precompute as plain numeric arrays (``np.savez``-able without pickle).
 
         Each part saves itself under its own prefix (``metric.``, ``triangulation.``,
         ``embedding<c>.``); :meth:`from_arrays` restores the planner from them and the map.
@@ -201,8 +208,10 @@ class TourPlanner:
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray], pmap: PolygonMap,
                     params: MapParams) -> 'TourPlanner':
-        """Restore a planner saved with :meth:`to_arrays` for ``pmap`` and ``params`` (its
-        ``timings`` are empty: nothing was computed).
+        """
+        Restore a planner saved with :meth:`to_arrays` for ``pmap`` and ``params``.
+
+        Its ``timings`` are empty: nothing was computed.
 
         Every part checks its own invariants; this checks how they fit together. Raises
         :class:`~.errors.InvalidArraysError` for arrays that violate any of them.
@@ -230,7 +239,7 @@ class TourPlanner:
 
     @property
     def stress(self) -> float:
-        """Normalized stress of the embedding (area-weighted over components)."""
+        """Return the normalized stress of the embedding (area-weighted over components)."""
         return _mean_stress(self.embeddings, self.map)
 
     @property
@@ -247,7 +256,8 @@ class TourPlanner:
              end_mode: str = 'closed', end=None,
              progress: PlanProgress | None = None,
              cancelled: Callable[[], bool] | None = None) -> Tour:
-        """Order the goals into a short tour from the start.
+        """
+        Order the goals into a short tour from the start.
 
         Parameters
         ----------
@@ -280,6 +290,7 @@ class TourPlanner:
         InvalidGoalsError
             For goals, start or end that cannot be used (its subclass
             :class:`~.errors.UnreachableGoalError` for ones in another part of the free space).
+
         """
         def report(step: str, fraction: float, best: float = float('nan')) -> None:
             if progress is not None:
@@ -412,7 +423,7 @@ class TourPlanner:
             raise PlanCancelled('refinement cancelled') from None
 
     def _check_point(self, name: str, point, params: SolverParams) -> tuple[np.ndarray, int]:
-        """The start or end as a free point (snapped like goals) and its component."""
+        """Return the start or end as a free point (snapped like goals) and its component."""
         try:
             p = np.array(point, dtype=float)
         except (TypeError, ValueError):
@@ -434,8 +445,11 @@ END_MODES = ('closed', 'open', 'fixed')
 
 
 def check_end_mode(end_mode: str, end) -> None:
-    """Refuse an unknown ``end_mode``, a ``'fixed'`` one without ``end``, or ``end`` with
-    another mode."""
+    """
+    Refuse an unknown ``end_mode``, a ``'fixed'`` one without ``end``, or a misplaced ``end``.
+
+    ``end`` with another mode is refused.
+    """
     if end_mode not in END_MODES:
         raise InvalidParameterError(
             f'end_mode must be one of {", ".join(map(repr, END_MODES))}, got {end_mode!r}')
@@ -446,8 +460,11 @@ def check_end_mode(end_mode: str, end) -> None:
 
 
 def check_matrix_size(refine: str, goals: int) -> None:
-    """Refuse a refinement with n x n matrices (``geodesic``, ``embedding``) above
-    :data:`~.params.MATRIX_MAX_GOALS` goals, before it runs out of memory."""
+    """
+    Refuse a refinement with n x n matrices above :data:`~.params.MATRIX_MAX_GOALS` goals.
+
+    That is ``geodesic`` and ``embedding``, refused before they run out of memory.
+    """
     if refine in ('geodesic', 'embedding') and goals > MATRIX_MAX_GOALS:
         raise InvalidParameterError(
             f'refine {refine!r} needs {goals} x {goals} distance matrices '
@@ -457,7 +474,8 @@ def check_matrix_size(refine: str, goals: int) -> None:
 
 def cut_ring(ring: np.ndarray, first: int, last: int,
              leg: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
-    """The shortest path from ``first`` (to ``last`` if >= 0) made from a ring of cities.
+    """
+    Return the shortest path from ``first`` (to ``last`` if >= 0) made from a ring of cities.
 
     ``first`` and ``last`` are taken out of the ring, the rest is cut open between two ring
     neighbours and run in either direction; the cut and direction with the shortest path under
@@ -484,7 +502,8 @@ def cut_ring(ring: np.ndarray, first: int, last: int,
 
 
 def end_matrix(dist: np.ndarray, first: int, last: int) -> np.ndarray:
-    """``dist`` with a dummy city appended whose ring neighbours must be the path's ends.
+    """
+    ``dist`` with a dummy city appended whose ring neighbours must be the path's ends.
 
     A closed tour through the cities and the dummy (index ``len(dist)``) under this matrix is
     a path from ``first`` through every city, to ``last`` if ``last >= 0`` (a fixed end), else
@@ -520,9 +539,12 @@ def _improve(order: np.ndarray, dist: np.ndarray, first: int, last: int, end_mod
 
 def _search(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode: str,
             **search) -> np.ndarray:
-    """:func:`improve_tour` of the tour or path ``order`` under ``dist`` (a matrix or a
-    sparse metric); unless closed, the last city of ``neighbours`` is the dummy of
-    :func:`end_matrix`, added to the tour and taken out of the result."""
+    """
+    :func:`improve_tour` of the tour or path ``order`` under ``dist``.
+
+    ``dist`` is a matrix or a sparse metric; unless closed, the last city of ``neighbours`` is the
+    dummy of :func:`end_matrix`, added to the tour and taken out of the result.
+    """
     if end_mode == 'closed':
         return improve_tour(order, neighbours, dist, **search)
     dummy = len(neighbours) - 1
@@ -535,9 +557,13 @@ def _search(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode
 
 
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
-    """Refuse a map that was not built with ``params``' geometric parameters, that has more
-    than ``max_map_vertices`` vertices or whose precompute would need more than
-    ``max_precompute_memory`` (:mod:`~tsp_mds_planner.precompute_memory`)."""
+    """
+    Refuse a map not built with ``params``, too large, or too big to precompute.
+
+    That is a map not built with ``params``' geometric parameters, with more than
+    ``max_map_vertices`` vertices or whose precompute would need more than
+    ``max_precompute_memory`` (:mod:`~tsp_mds_planner.precompute_memory`).
+    """
     if pmap.robot_radius != params.robot_radius:
         raise InvalidParameterError(
             f'the map was built with robot_radius={pmap.robot_radius:g}, but the parameters say '

@@ -1,4 +1,5 @@
-"""How much memory a map's precompute needs, estimated before the heavy stages run.
+"""
+How much memory a map's precompute needs, estimated before the heavy stages run.
 
 The one array that grows with the square of the map is the table of shortest distances between
 the reflex vertices (6 bytes a pair, see :class:`~tsp_mds_planner.metric.geodesic.ReflexTable`);
@@ -53,12 +54,12 @@ class MemoryEstimate(NamedTuple):
 
     @property
     def mib(self) -> float:
-        """The estimate in MiB."""
+        """Return the estimate in MiB."""
         return self.total_bytes / MIB
 
 
 def estimate_precompute_memory(pmap: PolygonMap, params: MapParams) -> MemoryEstimate:
-    """The memory the precompute of ``pmap`` with ``params`` needs (see the module docstring)."""
+    """Return the memory the precompute of ``pmap`` with ``params`` needs (see the module doc)."""
     v = int(pmap.num_vertices)
     r = int(np.count_nonzero(pmap.is_reflex))
     table = TABLE_BYTES_PER_PAIR * r * r
@@ -70,12 +71,14 @@ def estimate_precompute_memory(pmap: PolygonMap, params: MapParams) -> MemoryEst
 
 
 def check_precompute_memory(pmap: PolygonMap, params: MapParams) -> MemoryEstimate:
-    """The estimate, after refusing a map whose estimate exceeds ``max_precompute_memory``.
+    """
+    Return the estimate, after refusing a map whose estimate exceeds ``max_precompute_memory``.
 
     Raises
     ------
     InvalidMapError
         Naming the vertex counts, the estimate and the limit.
+
     """
     estimate = estimate_precompute_memory(pmap, params)
     limit = params.max_precompute_memory

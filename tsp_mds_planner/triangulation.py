@@ -1,4 +1,5 @@
-"""Constrained Delaunay triangulation of the free space, point location and lifting.
+"""
+Constrained Delaunay triangulation of the free space, point location and lifting.
 
 The CDT (Shewchuk's *Triangle* through the ``triangle`` package) has every free-space ring
 edge as a constraint and the holes removed. A goal is located in its triangle through a uniform
@@ -50,7 +51,8 @@ _MAX_MIN_ANGLE = 34.0
 
 
 class TriangleGrid(NamedTuple):
-    """Uniform grid of triangles for point location (CSR cells over the bounding box).
+    """
+    Uniform grid of triangles for point location (CSR cells over the bounding box).
 
     Attributes
     ----------
@@ -65,6 +67,7 @@ class TriangleGrid(NamedTuple):
         Lower-left corner of the grid and cell side.
     nx, ny:
         Number of cells along x and y.
+
     """
 
     tri_pts: np.ndarray
@@ -78,7 +81,8 @@ class TriangleGrid(NamedTuple):
 
 
 class Pslg(NamedTuple):
-    """The planar straight-line graph of the free-space boundary, as handed to triangle.
+    """
+    The planar straight-line graph of the free-space boundary, as handed to triangle.
 
     Attributes
     ----------
@@ -89,6 +93,7 @@ class Pslg(NamedTuple):
         at shared endpoints.
     vertex_of:
         (V,) int64, the PSLG vertex of each map vertex.
+
     """
 
     vertices: np.ndarray
@@ -97,7 +102,8 @@ class Pslg(NamedTuple):
 
 
 def free_space_pslg(pmap: PolygonMap) -> Pslg:
-    """The free-space boundary as a valid planar straight-line graph.
+    """
+    Return the free-space boundary as a valid planar straight-line graph.
 
     Shared map vertices become one PSLG vertex; a ring edge that passes through another ring's
     vertex is split there (collinear overlapping edges then coincide and are kept once).
@@ -106,6 +112,7 @@ def free_space_pslg(pmap: PolygonMap) -> Pslg:
     ------
     InvalidMapError
         If two free-space boundary edges cross (the free space is not a valid polygon).
+
     """
     # + 0.0 turns -0.0 into 0.0: triangle compares coordinates by value.
     verts, vertex_of = np.unique(pmap.vertices + 0.0, axis=0, return_inverse=True)
@@ -146,7 +153,8 @@ def _split_segments(verts: np.ndarray, seg: np.ndarray, on: np.ndarray,
 
 
 def _check_no_crossings(verts: np.ndarray, seg: np.ndarray) -> None:
-    """Raise unless segments meet only at shared endpoints (exact GEOS predicates).
+    """
+    Raise unless segments meet only at shared endpoints (exact GEOS predicates).
 
     Two segments with a common endpoint can only overlap if one holds the other's far endpoint
     in its interior, which :func:`_split_at_vertices` has ruled out; so only pairs without a
@@ -167,7 +175,8 @@ def _check_no_crossings(verts: np.ndarray, seg: np.ndarray) -> None:
 
 
 def hole_points(tri_pts: np.ndarray) -> np.ndarray:
-    """Centroids of the given CDT triangles that lie strictly inside their triangle.
+    """
+    Centroids of the given CDT triangles that lie strictly inside their triangle.
 
     Given the triangles of a CDT of a PSLG that are not free space, these points lie strictly
     inside the holes of that PSLG's CDT (triangle builds the same CDT again before it carves
@@ -181,8 +190,11 @@ def hole_points(tri_pts: np.ndarray) -> np.ndarray:
 
 def _small_features(verts: np.ndarray, seg: np.ndarray,
                     limit: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Segments shorter than ``limit``, and (vertex, segment) pairs closer than ``limit``
-    where the segment is not incident to the vertex."""
+    """
+    Segments shorter than ``limit``, and (vertex, segment) pairs closer than ``limit``.
+
+    The segment of a pair is not incident to its vertex.
+    """
     short = np.flatnonzero(np.linalg.norm(verts[seg[:, 0]] - verts[seg[:, 1]], axis=1) < limit)
     lines = shapely.linestrings(verts[seg])
     p, q = shapely.STRtree(lines).query(shapely.points(verts), predicate='dwithin',
@@ -192,7 +204,8 @@ def _small_features(verts: np.ndarray, seg: np.ndarray,
 
 
 def refinable_pslg(pslg: Pslg) -> Pslg:
-    """The PSLG to refine: every feature large enough for triangle to refine around.
+    """
+    Return the PSLG to refine: every feature large enough for triangle to refine around.
 
     A feature is a segment's length or the distance of a vertex from a segment not incident to
     it. A vertex a hair off a segment's interior (a ring touching another ring's edge, up to
@@ -205,6 +218,7 @@ def refinable_pslg(pslg: Pslg) -> Pslg:
     ------
     InvalidMapError
         If the map has features too small to refine around.
+
     """
     v = pslg.vertices
     seg = pslg.segments.astype(np.int64)
@@ -309,7 +323,8 @@ def _triangle_grid(verts: np.ndarray, tris: np.ndarray) -> TriangleGrid:
 
 @dataclass(frozen=True, eq=False)
 class Triangulation:
-    """A CDT of the free space with fast point location.
+    """
+    A CDT of the free space with fast point location.
 
     Attributes
     ----------
@@ -321,6 +336,7 @@ class Triangulation:
         (T, 3) vertex indices of each triangle; a triangle's corners belong to its component.
     vertex_component:
         (N,) free-space component of each vertex.
+
     """
 
     vertices: np.ndarray
@@ -332,7 +348,8 @@ class Triangulation:
     @classmethod
     def build(cls, pmap: PolygonMap, *, max_area: float = 0.0,
               min_angle: float = 0.0) -> 'Triangulation':
-        """Triangulate the free space; ``max_area``/``min_angle`` > 0 add Steiner points.
+        """
+        Triangulate the free space; ``max_area``/``min_angle`` > 0 add Steiner points.
 
         Raises
         ------
@@ -341,6 +358,7 @@ class Triangulation:
             returns no free-space triangles.
         InvalidParameterError
             If ``max_area`` is negative or not finite, or ``min_angle`` is outside [0, 34].
+
         """
         if not (math.isfinite(max_area) and max_area >= 0):
             raise InvalidParameterError(f'CDT max_area must be finite and >= 0, got {max_area}')
@@ -418,7 +436,8 @@ class Triangulation:
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray],
                     pmap: PolygonMap) -> 'Triangulation':
-        """Rebuild a triangulation of ``pmap`` saved with :meth:`to_arrays`.
+        """
+        Rebuild a triangulation of ``pmap`` saved with :meth:`to_arrays`.
 
         Raises
         ------
@@ -426,6 +445,7 @@ class Triangulation:
             If an array is missing or of the wrong kind or shape, or the arrays violate an
             invariant (vertices other than the map's, indices out of range, non-finite
             coordinates, an inconsistent point-location grid).
+
         """
         a = _ArrayReader(arrays)
         verts = a.float_array('vertices', (None, 2))
@@ -477,7 +497,8 @@ def _triangle_components(pmap: PolygonMap, verts: np.ndarray, tris: np.ndarray) 
 
 def _renumber(pmap: PolygonMap, pslg: Pslg, out_verts: np.ndarray, tris: np.ndarray,
               tri_comp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vertices, triangles and vertex components in map-vertex numbering.
+    """
+    Vertices, triangles and vertex components in map-vertex numbering.
 
     A corner at a PSLG vertex becomes the first map vertex at that point in the triangle's
     component (a copy is appended when there is none); the used Steiner points follow.

@@ -1,4 +1,5 @@
-"""Triangular expansion: which vertices a point may see, by walking the CDT of the free space.
+"""
+Triangular expansion: which vertices a point may see, by walking the CDT of the free space.
 
 Testing every (point, vertex) pair for a free segment costs O(V) segment tests per point, most
 of them blocked. The visibility region of a point is a union of pieces of CDT triangles, and
@@ -30,7 +31,8 @@ SLACK = 1e-8
 
 
 class TriangleMesh(NamedTuple):
-    """A CDT of the free space as the expansion walks it.
+    """
+    A CDT of the free space as the expansion walks it.
 
     Attributes
     ----------
@@ -45,6 +47,7 @@ class TriangleMesh(NamedTuple):
         (T, 3) that edge's index in the neighbour (the neighbour's corner opposite it).
     vertex_start, vertex_triangles:
         CSR lists of the triangles at each vertex.
+
     """
 
     xy: np.ndarray
@@ -56,7 +59,7 @@ class TriangleMesh(NamedTuple):
 
 
 def triangle_mesh(vertices: np.ndarray, triangles: np.ndarray) -> TriangleMesh:
-    """The :class:`TriangleMesh` of a triangulation (triangles of any orientation)."""
+    """Return the :class:`TriangleMesh` of a triangulation (triangles of any orientation)."""
     xy = np.ascontiguousarray(vertices, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3).copy()
     a, b, c = xy[tri[:, 0]], xy[tri[:, 1]], xy[tri[:, 2]]
@@ -95,7 +98,7 @@ def _cross(ax, ay, bx, by):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _near_line(px, py, ax, ay, bx, by, tol):
-    """True if p lies within ``tol`` of the line through a and b."""
+    """Return True if p lies within ``tol`` of the line through a and b."""
     ex, ey = bx - ax, by - ay
     length = np.hypot(ex, ey)
     return abs(_cross(ex, ey, px - ax, py - ay)) <= tol * length
@@ -114,8 +117,10 @@ def _grow(buf, size):
 @nb.njit(cache=True, nogil=True)
 def expansion_candidates(mesh, px, py, src_vertex, src_triangle, slot, min_slot, tol, out,
                          count, seen, mark, stamp, starts, stack):
-    """Append to ``out[count:]`` the slots (``slot[v] >= min_slot``) of the vertices v that
-    point p = (px, py) may see; returns the new count and the (possibly grown) buffers.
+    """
+    Append to ``out[count:]`` the slots of the vertices v that point p = (px, py) may see.
+
+    Only slots ``slot[v] >= min_slot``; returns the new count and the (possibly grown) buffers.
 
     p is the mesh vertex ``src_vertex`` (>= 0) or lies in (or within ``tol`` of)
     ``src_triangle``. ``seen`` and ``mark`` (per vertex and per triangle) hold ``stamp`` where

@@ -1,4 +1,5 @@
-"""Robot-radius inflation: the free space eroded by a disk, conservatively and tightly.
+"""
+Robot-radius inflation: the free space eroded by a disk, conservatively and tightly.
 
 The eroded free space ``E_r`` is the set of free points at distance at least ``r`` from every
 obstacle and from the boundary. :func:`erode_free_space` returns a polygon ``F`` with
@@ -74,7 +75,7 @@ def _oriented_rings(free: BaseGeometry) -> list[np.ndarray]:
 
 
 def _cut_pieces(rings: list[np.ndarray], radius: float) -> np.ndarray:
-    """The edge rectangles and corner fans whose union is removed (array of Polygons)."""
+    """Return the edge rectangles and corner fans whose union is removed (array of Polygons)."""
     start = np.concatenate(rings)
     sizes = np.array([len(r) for r in rings])
     first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
@@ -118,7 +119,8 @@ def _cut_pieces(rings: list[np.ndarray], radius: float) -> np.ndarray:
 
 def erode_free_space(free: BaseGeometry, radius: float, *,
                      cancelled: Callable[[], bool] | None = None) -> list[Polygon]:
-    """Erode a polygonal free space by a disk of the given radius.
+    """
+    Erode a polygonal free space by a disk of the given radius.
 
     Parameters
     ----------
@@ -136,6 +138,7 @@ def erode_free_space(free: BaseGeometry, radius: float, *,
         The parts of the eroded free space (possibly none). No point of them is closer than
         ``r`` to the complement of ``free`` (up to ``1e-9 r``); every point of ``free`` at least
         ``(1 + MAX_EXCESS) r`` from the complement lies in one of them.
+
     """
     if not (math.isfinite(radius) and radius > 0):
         raise ValueError(f'radius must be a finite number > 0, got {radius}')

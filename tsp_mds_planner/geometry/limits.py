@@ -1,4 +1,5 @@
-"""Magnitude and extent limits of map coordinates: one rule for every map source.
+"""
+Magnitude and extent limits of map coordinates: one rule for every map source.
 
 Rings (from a map file, a ``PolygonStamped`` or the Python API) are checked by
 :meth:`~tsp_mds_planner.geometry.polygon_map.PolygonMap.from_rings`, occupancy grids (a map_server
@@ -28,12 +29,14 @@ MAX_OFFSET_PER_EXTENT = 1e6
 
 
 def check_coordinates(points: np.ndarray, what: str) -> None:
-    """Refuse finite coordinates beyond :data:`MAX_ABS_COORDINATE` (``what`` names the ring).
+    """
+    Refuse finite coordinates beyond :data:`MAX_ABS_COORDINATE` (``what`` names the ring).
 
     Raises
     ------
     InvalidMapError
         Naming the first point out of range.
+
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     with np.errstate(invalid='ignore'):
@@ -46,13 +49,17 @@ def check_coordinates(points: np.ndarray, what: str) -> None:
 
 
 def check_extent(points: np.ndarray, what: str) -> None:
-    """Refuse a map (given by points spanning it) smaller than :data:`MIN_MAP_EXTENT` or
-    farther from the origin than :data:`MAX_OFFSET_PER_EXTENT` times its extent.
+    """
+    Refuse a map (given by points spanning it) that is too small or too far from the origin.
+
+    That is smaller than :data:`MIN_MAP_EXTENT` or farther from the origin than
+    :data:`MAX_OFFSET_PER_EXTENT` times its extent.
 
     Raises
     ------
     InvalidMapError
         Naming the extent and, for the second rule, the distance from the origin.
+
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     check_coordinates(pts, what)

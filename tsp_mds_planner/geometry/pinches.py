@@ -1,4 +1,5 @@
-"""Free-space rings that touch or nearly touch are pulled apart.
+"""
+Free-space rings that touch or nearly touch are pulled apart.
 
 The visibility predicates (:mod:`.visibility`) give every map vertex one cone of blocked
 directions and count points within a tolerance of a vertex or an edge as lying on it. A point
@@ -53,8 +54,11 @@ def _rings(parts: list[Polygon]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def pinch_points(parts: list[Polygon], tolerance: float) -> np.ndarray:
-    """(k, 2) vertices of ``parts`` lying within ``tolerance`` of an edge they are not an end
-    of (on any ring of any part), each once."""
+    """
+    (k, 2) vertices of ``parts`` lying within ``tolerance`` of an edge they are not an end of.
+
+    The edge may be on any ring of any part; each vertex once.
+    """
     if not parts:
         return np.zeros((0, 2))
     vertices, nxt = _rings(parts)
@@ -66,8 +70,11 @@ def pinch_points(parts: list[Polygon], tolerance: float) -> np.ndarray:
 
 
 def _merged_ring(coords: np.ndarray, tolerance: float) -> np.ndarray:
-    """An unclosed ring (from closed ``coords``) without vertices closer than ``tolerance`` to
-    the previous one kept."""
+    """
+    Return an unclosed ring (from closed ``coords``) without too close successive vertices.
+
+    A vertex closer than ``tolerance`` to the previous one kept is dropped.
+    """
     kept = [coords[0]]
     for point in coords[1:-1]:
         if np.linalg.norm(point - kept[-1]) >= tolerance:
@@ -78,8 +85,11 @@ def _merged_ring(coords: np.ndarray, tolerance: float) -> np.ndarray:
 
 
 def _clean(geom, tolerance: float, sliver: float) -> list[Polygon]:
-    """Polygonal parts of ``geom`` without vertices closer than ``tolerance`` to their
-    predecessor and without slivers."""
+    """
+    Polygonal parts of ``geom`` without too close successive vertices and without slivers.
+
+    No vertex closer than ``tolerance`` to its predecessor.
+    """
     out = []
     for poly in polygon_parts(geom):
         if poly.area <= sliver:
@@ -100,7 +110,8 @@ def _clean(geom, tolerance: float, sliver: float) -> list[Polygon]:
 
 
 def separate_pinches(parts: list[Polygon], scale: float) -> list[Polygon]:
-    """The free space of ``parts`` without pinches and short edges (see the module docstring).
+    """
+    Return the free space of ``parts`` without pinches and short edges (see the module docstring).
 
     Returns the parts oriented with the free space on the left of every ring.
 
@@ -108,6 +119,7 @@ def separate_pinches(parts: list[Polygon], scale: float) -> list[Polygon]:
     ------
     InvalidMapError
         If pinches remain after :data:`MAX_ROUNDS` rounds of cutting.
+
     """
     tolerance = FEATURE_TOLERANCE * scale
     sliver = SLIVER_AREA * scale**2

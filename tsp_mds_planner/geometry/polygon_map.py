@@ -1,4 +1,5 @@
-"""The polygonal workspace: validation, repair and the free-space vertex structure.
+"""
+The polygonal workspace: validation, repair and the free-space vertex structure.
 
 A :class:`PolygonMap` is built from an outer boundary ring and obstacle rings. Free space is the
 boundary polygon minus the union of the obstacles (overlapping or touching obstacles merge,
@@ -29,8 +30,11 @@ _TURN_EPS = 1e-12
 
 
 def _ring_array(points, name: str) -> np.ndarray:
-    """Validate one input ring (but its simplicity, see :func:`_check_simple`) and return it
-    as an unclosed (k, 2) array."""
+    """
+    Validate one input ring and return it as an unclosed (k, 2) array.
+
+    All but its simplicity, see :func:`_check_simple`.
+    """
     try:
         arr = np.asarray(points, dtype=float)
     except (TypeError, ValueError):
@@ -55,10 +59,13 @@ def _ring_array(points, name: str) -> np.ndarray:
 
 
 def _ring_arrays(rings: Sequence, names: Sequence[str]) -> list[np.ndarray]:
-    """:func:`_ring_array` of every ring (the same arrays and errors), in one vectorized pass
-    over all of them: only rings it finds suspect (a non-finite or out-of-range point, fewer
-    than 3 points, nearly collinear) go through :func:`_ring_array`, which names the problem.
-    A grid map has about a thousand rings, which one by one cost a quarter of a second."""
+    """
+    :func:`_ring_array` of every ring (the same arrays and errors), in one vectorized pass.
+
+    Only rings it finds suspect (a non-finite or out-of-range point, fewer than 3 points, nearly
+    collinear) go through :func:`_ring_array`, which names the problem. A grid map has about a
+    thousand rings, which one by one cost a quarter of a second.
+    """
     arrays = []
     for ring, name in zip(rings, names):
         try:
@@ -122,7 +129,8 @@ def _check_simple(rings: Sequence[np.ndarray], names: Sequence[str]) -> None:
 
 @dataclass(frozen=True, eq=False)
 class PolygonMap:
-    """A validated polygonal domain with its free-space vertex structure.
+    """
+    A validated polygonal domain with its free-space vertex structure.
 
     Attributes
     ----------
@@ -145,6 +153,7 @@ class PolygonMap:
         Coordinate frame of the map.
     input_boundary, input_obstacles:
         The validated input rings (before union, clipping and inflation).
+
     """
 
     components: tuple[Polygon, ...]
@@ -165,7 +174,8 @@ class PolygonMap:
                    max_map_vertices: int = MapParams.max_map_vertices,
                    min_component_area: float = 0.0, frame_id: str = 'map',
                    cancelled: Callable[[], bool] | None = None) -> 'PolygonMap':
-        """Validate the rings and build the free space.
+        """
+        Validate the rings and build the free space.
 
         Free-space components smaller than ``min_component_area`` are dropped (specks that a
         SLAM map or the inflation leaves); the largest component is always kept.
@@ -183,6 +193,7 @@ class PolygonMap:
             NaN/inf, a coordinate beyond the limits of :mod:`.limits` (magnitude 1e9 m, a
             boundary at least 1 mm across and within 1e6 times its size of the origin),
             self-intersection, empty free space, too many vertices.
+
         """
         if not np.isfinite(robot_radius) or robot_radius < 0:
             raise InvalidMapError(f'robot_radius must be a finite number >= 0, got {robot_radius}')
@@ -238,17 +249,17 @@ class PolygonMap:
     # ----------------------------------------------------------------- properties
     @property
     def num_vertices(self) -> int:
-        """Number of free-space vertices."""
+        """Return the number of free-space vertices."""
         return len(self.vertices)
 
     @property
     def num_obstacles(self) -> int:
-        """Number of holes in the free space (after merging and clipping)."""
+        """Return the number of holes in the free space (after merging and clipping)."""
         return sum(len(p.interiors) for p in self.components)
 
     @property
     def free_space(self) -> Polygon | MultiPolygon:
-        """The free space as one shapely geometry."""
+        """Return the free space as one shapely geometry."""
         if len(self.components) == 1:
             return self.components[0]
         return MultiPolygon(list(self.components))
@@ -273,7 +284,8 @@ class PolygonMap:
                        max_goals: int | None = None,
                        skip_unreachable: bool = False,
                        component: int | None = None) -> 'CheckedGoals':
-        """Check goals against the free space and return :class:`CheckedGoals`.
+        """
+        Check goals against the free space and return :class:`CheckedGoals`.
 
         Goals outside the free space but within ``snap_tolerance`` are moved onto it (just
         inside). Raises :class:`InvalidGoalsError` naming the offending goal indices, or

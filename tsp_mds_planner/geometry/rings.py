@@ -8,7 +8,8 @@ from shapely.geometry.base import BaseGeometry
 
 
 def open_ring(points) -> np.ndarray:
-    """Return a ring as given, without a last point that repeats the first (closing point).
+    """
+    Return a ring as given, without a last point that repeats the first (closing point).
 
     The result is a view of the input array when the input is already an array.
     """
@@ -19,7 +20,7 @@ def open_ring(points) -> np.ndarray:
 
 
 def polygon_parts(geom: BaseGeometry) -> list[Polygon]:
-    """The polygonal parts of a shapely geometry, dropping points and lines."""
+    """Return the polygonal parts of a shapely geometry, dropping points and lines."""
     if geom.is_empty:
         return []
     if isinstance(geom, Polygon):
@@ -28,10 +29,10 @@ def polygon_parts(geom: BaseGeometry) -> list[Polygon]:
 
 
 def exterior(poly: Polygon) -> np.ndarray:
-    """The exterior ring of a polygon as an open (k, 2) array."""
+    """Return the exterior ring of a polygon as an open (k, 2) array."""
     return np.asarray(poly.exterior.coords)[:-1]
 
 
 def interiors(poly: Polygon) -> list[np.ndarray]:
-    """The holes of a polygon as open (k, 2) arrays."""
+    """Return the holes of a polygon as open (k, 2) arrays."""
     return [np.asarray(h.coords)[:-1] for h in poly.interiors]

@@ -1,4 +1,5 @@
-"""Uniform grids over the map's bounding box: items (edges, triangles) bucketed per cell.
+"""
+Uniform grids over the map's bounding box: items (edges, triangles) bucketed per cell.
 
 Both the visibility predicates (edges) and the CDT point location (triangles) use one: a cell
 holds, in CSR form, every item whose bounding box meets it (and, for segments, whose line passes
@@ -21,7 +22,8 @@ MIN_SPAN = 1e-9
 
 
 class GridFrame(NamedTuple):
-    """A grid of ``nx`` x ``ny`` square cells of side ``h``, lower-left corner ``(x0, y0)``.
+    """
+    A grid of ``nx`` x ``ny`` square cells of side ``h``, lower-left corner ``(x0, y0)``.
 
     Cell ``(i, j)`` (column, row) has the flat index ``j * nx + i``.
     """
@@ -34,8 +36,12 @@ class GridFrame(NamedTuple):
 
 
 class ItemBoxes(NamedTuple):
-    """Items to bucket: (k, 2) lower and upper bounding-box corners and, for segments, (k, 4)
-    endpoints ``ax, ay, bx, by`` (a (0, 4) array for items that are not segments)."""
+    """
+    Items to bucket: bounding-box corners and, for segments, their endpoints.
+
+    (k, 2) lower and upper bounding-box corners and, for segments, (k, 4) endpoints ``ax, ay, bx,
+    by`` (a (0, 4) array for items that are not segments).
+    """
 
     lo: np.ndarray
     hi: np.ndarray
@@ -43,7 +49,8 @@ class ItemBoxes(NamedTuple):
 
 
 def grid_frame(points: np.ndarray, cells: int, min_cell_fraction: float) -> GridFrame:
-    """Frame of a grid of about ``cells`` square cells over the points' bounding box.
+    """
+    Frame of a grid of about ``cells`` square cells over the points' bounding box.
 
     The cell side is at least ``min_cell_fraction`` of the larger extent (bounds the grid size).
     """
@@ -65,7 +72,7 @@ def _cell_range(lo, hi, margin, frame):
 
 @nb.njit(cache=True, nogil=True)
 def _meets_line(seg, i, j, frame, margin):
-    """False if the line through segment ``seg`` passes too far from cell (i, j) to meet it."""
+    """Return False if the line through ``seg`` passes too far from cell (i, j) to meet it."""
     ax, ay = seg[0], seg[1]
     ex, ey = seg[2] - ax, seg[3] - ay
     el = math.hypot(ex, ey)
@@ -78,7 +85,8 @@ def _meets_line(seg, i, j, frame, margin):
 
 @nb.njit(cache=True, nogil=True)
 def bucket_kernel(items, frame, margin):
-    """CSR ``(start, items)`` of the items whose box (widened by ``margin``) meets each cell.
+    """
+    CSR ``(start, items)`` of the items whose box (widened by ``margin``) meets each cell.
 
     Segments (``items.segments`` not empty) skip the cells of their box that their line
     passes too far from. Items are listed in increasing order within each cell.
@@ -112,8 +120,11 @@ def bucket_kernel(items, frame, margin):
 
 def bucket_items(lo: np.ndarray, hi: np.ndarray, seg: np.ndarray, x0: float, y0: float,
                  h: float, nx: int, ny: int, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """CSR ``(start, items)`` of the items whose box ``lo``-``hi`` (widened by ``margin``) meets
-    each cell of the grid ``x0, y0, h, nx, ny`` (a :class:`GridFrame`, unpacked).
+    """
+    CSR ``(start, items)`` of the items whose box meets each cell of the grid.
+
+    The box is ``lo``-``hi`` widened by ``margin``; the grid is ``x0, y0, h, nx, ny`` (a
+    :class:`GridFrame`, unpacked).
 
     Parameters
     ----------
@@ -129,6 +140,7 @@ def bucket_items(lo: np.ndarray, hi: np.ndarray, seg: np.ndarray, x0: float, y0:
     -------
     start, items:
         ``items[start[c]:start[c + 1]]`` are the items of cell ``c`` (int64, increasing).
+
     """
     frame = GridFrame(float(x0), float(y0), float(h), int(nx), int(ny))
     if not (frame.h > 0 and frame.nx >= 1 and frame.ny >= 1):

@@ -1,4 +1,5 @@
-"""Exact segment-in-free-space predicates over a uniform grid of the map's edges.
+"""
+Exact segment-in-free-space predicates over a uniform grid of the map's edges.
 
 A segment is free when it is covered by the closed free space: it may graze vertices and run
 along edges, but it must not cross an edge properly, must not pass through a vertex into the
@@ -44,7 +45,8 @@ CONE_COLUMNS = 5
 
 
 class EdgeGrid(NamedTuple):
-    """The map's ring edges bucketed in a uniform grid (input of the segment kernels).
+    """
+    The map's ring edges bucketed in a uniform grid (input of the segment kernels).
 
     Edge ``e`` runs from vertex ``e`` to vertex ``next_vertex[e]``.
     """
@@ -92,7 +94,7 @@ def cone_of(cones, i):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def strictly_blocked(dx, dy, cone):
-    """True if direction d lies strictly inside the blocked cone swept CCW from v to u."""
+    """Return True if direction d lies strictly inside the blocked cone swept CCW from v to u."""
     vx, vy, ux, uy = cone.vx, cone.vy, cone.ux, cone.uy
     nd = math.hypot(dx, dy)
     nv = math.hypot(vx, vy)
@@ -117,7 +119,8 @@ def strictly_blocked(dx, dy, cone):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def tangent_at(cone, dx, dy):
-    """True unless the cone is blocked and the line continuing direction d enters it.
+    """
+    Return True unless the cone is blocked and the line continuing direction d enters it.
 
     ``d`` points *into* the cone's apex; a shortest path may only bend at the apex if the
     line through it, extended past it, does not enter the obstacle.
@@ -129,7 +132,8 @@ def tangent_at(cone, dx, dy):
 
 @nb.njit(cache=True, nogil=True)
 def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
-    """True if the closed segment p-q lies in the closed free space.
+    """
+    Return True if the closed segment p-q lies in the closed free space.
 
     ``p_cone``/``q_cone`` are the endpoints' :class:`Cone` s; ``grid`` the :class:`EdgeGrid`.
     The cells the segment passes through are walked in order (Amanatides-Woo), so a blocked
@@ -230,7 +234,8 @@ def segment_free(px, py, qx, qy, p_cone, q_cone, grid):
 
 
 class KnownPairs(NamedTuple):
-    """Target pairs whose segment was already tested, tangent at both ends.
+    """
+    Target pairs whose segment was already tested, tangent at both ends.
 
     Source point ``i`` coincides exactly with target ``source_target[i]`` (-1: with none; an
     empty array: no source does); ``index[start[a]:start[a + 1]]`` are the targets joined to
@@ -250,7 +255,8 @@ NO_KNOWN_PAIRS = KnownPairs(np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.in
 
 @nb.njit(cache=True, nogil=True)
 def verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, grid, known, out):
-    """``out[m]``: is ``src[rows[m]] - dst[cols[m]]`` free? ``rows`` must be grouped by source.
+    """
+    ``out[m]``: is ``src[rows[m]] - dst[cols[m]]`` free? ``rows`` must be grouped by source.
 
     With ``tangent_at_target`` the line must also be tangent to the target's cone (only such
     segments can continue a shortest path around the target). With ``symmetric`` (the same
@@ -300,9 +306,12 @@ def verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, grid, known
 
 @nb.njit(cache=True, nogil=True)
 def candidate_pairs(mesh, xy, src_vertex, src_triangle, own_slot, slot, tol, lo, hi):
-    """``(rows, cols)``: for each source i in lo..hi-1 the target slots its triangular
-    expansion proposes (those above ``own_slot[i]``: pairs ``i < j`` of a symmetric query),
-    grouped by source."""
+    """
+    ``(rows, cols)``: the target slots the triangular expansion proposes, grouped by source.
+
+    For each source i in lo..hi-1, those above ``own_slot[i]`` (pairs ``i < j`` of a symmetric
+    query).
+    """
     nv = mesh.xy.shape[0]
     nt = mesh.corners.shape[0]
     seen = np.zeros(nv, dtype=np.int64)
@@ -327,7 +336,7 @@ def candidate_pairs(mesh, xy, src_vertex, src_triangle, own_slot, slot, tol, lo,
 
 @nb.njit(cache=True, nogil=True)
 def segments_free_kernel(p, q, grid, out):
-    """``out[i]``: is the segment ``p[i] - q[i]`` (two :class:`ConePoints`) free?"""
+    """Return ``out[i]``: whether the segment ``p[i] - q[i]`` (two :class:`ConePoints`) is free."""
     for i in range(out.shape[0]):
         out[i] = segment_free(p.xy[i, 0], p.xy[i, 1], q.xy[i, 0], q.xy[i, 1],
                               cone_of(p.cones, i), cone_of(q.cones, i), grid)
@@ -361,7 +370,8 @@ def _check_known(known: KnownPairs, n: int, k: int) -> None:
 
 @dataclass(frozen=True, eq=False)
 class VisibilityIndex:
-    """The map's edges in a uniform grid and its CDT, with vectorized visibility queries.
+    """
+    The map's edges in a uniform grid and its CDT, with vectorized visibility queries.
 
     Attributes
     ----------
@@ -378,6 +388,7 @@ class VisibilityIndex:
         (V, 5) blocked cone of every vertex.
     tolerance:
         Distance below which a point counts as lying on a vertex or an edge.
+
     """
 
     grid: EdgeGrid
@@ -393,8 +404,11 @@ class VisibilityIndex:
     @classmethod
     def build(cls, pmap: PolygonMap,
               triangulation: Triangulation | None = None) -> 'VisibilityIndex':
-        """Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge) and its CDT
-        (``triangulation``, default: the plain CDT of ``pmap``)."""
+        """
+        Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge) and its CDT.
+
+        ``triangulation``, default: the plain CDT of ``pmap``.
+        """
         if triangulation is None:
             triangulation = Triangulation.build(pmap)
         v = np.ascontiguousarray(pmap.vertices, dtype=np.float64)
@@ -417,7 +431,8 @@ class VisibilityIndex:
                    _edge_tree=shapely.STRtree(edges))
 
     def point_cones(self, points: np.ndarray) -> np.ndarray:
-        """(n, 5) blocked cones of query points: a vertex's cone, an edge's half-plane, or none.
+        """
+        (n, 5) blocked cones of query points: a vertex's cone, an edge's half-plane, or none.
 
         A point within :attr:`tolerance` of a vertex gets the vertex's cone (seen from the
         point), else one within it of an edge gets the edge's half-plane.
@@ -460,8 +475,10 @@ class VisibilityIndex:
                 known: KnownPairs | None = None, cancelled: Cancelled | None = None,
                 progress: Progress | None = None,
                 threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """Which map vertices ``target_ids`` each point sees, as CSR lists ``(ptr, idx)``:
-        point i sees ``target_ids[idx[ptr[i]:ptr[i + 1]]]`` (ascending).
+        """
+        Which map vertices ``target_ids`` each point sees, as CSR lists ``(ptr, idx)``.
+
+        Point i sees ``target_ids[idx[ptr[i]:ptr[i + 1]]]`` (ascending).
 
         The triangular expansion proposes the candidates, the segment predicates decide them
         (see :mod:`.expansion`). ``known`` gives pairs already decided (see
@@ -488,8 +505,11 @@ class VisibilityIndex:
     def bitangent_edges(self, vertex_ids, *, cancelled: Cancelled | None = None,
                         progress: Progress | None = None,
                         threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """Pairs ``(a, b)``, ``a < b`` (positions in ``vertex_ids``), of vertices joined by a
-        free segment that is tangent at both ends, sorted by ``a`` then ``b``."""
+        """
+        Pairs ``(a, b)``, ``a < b``, of vertices joined by a free segment tangent at both ends.
+
+        ``a`` and ``b`` are positions in ``vertex_ids``; sorted by ``a`` then ``b``.
+        """
         vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
         pts = ConePoints(np.ascontiguousarray(self.vertices[vertex_ids]),
                          np.ascontiguousarray(self.vertex_cones[vertex_ids]))
@@ -499,8 +519,12 @@ class VisibilityIndex:
                            NO_KNOWN_PAIRS, 'visibility graph', cancelled, progress, threads)
 
     def _starts(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Where each point's expansion starts: the map vertex it lies on (within
-        :attr:`tolerance`) or -1, and else the CDT triangle holding it (-1: none)."""
+        """
+        Where each point's expansion starts.
+
+        The map vertex it lies on (within :attr:`tolerance`) or -1, and else the CDT triangle
+        holding it (-1: none).
+        """
         dist, vertex = (self._vertex_tree.query(pts) if len(pts)
                         else (np.zeros(0), np.zeros(0, np.int64)))
         src_vertex = np.where(dist <= self.tolerance, vertex, -1).astype(np.int64)
@@ -513,9 +537,12 @@ class VisibilityIndex:
     def mesh_vertex_pairs(self, src: ConePoints, src_vertex: np.ndarray, dst: ConePoints,
                           dst_vertex: np.ndarray, *, cancelled: Cancelled | None = None,
                           threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """The pairs ``(i, j)`` of sources and targets joined by a free segment (no tangency
-        asked), sorted; source i is the mesh vertex ``src_vertex[i]`` (or, at -1, a point
-        located in the CDT) and target j the mesh vertex ``dst_vertex[j]``, with their cones."""
+        """
+        Return the sorted pairs ``(i, j)`` of sources and targets joined by a free segment.
+
+        No tangency asked; source i is the mesh vertex ``src_vertex[i]`` (or, at -1, a point
+        located in the CDT) and target j the mesh vertex ``dst_vertex[j]``, with their cones.
+        """
         src_triangle = np.full(len(src.xy), -1, dtype=np.int64)
         rest = np.flatnonzero(src_vertex < 0)
         if len(rest):
@@ -526,7 +553,7 @@ class VisibilityIndex:
                            'visibility', cancelled, None, threads)
 
     def _targets(self, target_ids: np.ndarray) -> ConePoints:
-        """The map vertices ``target_ids`` with their cones."""
+        """Return the map vertices ``target_ids`` with their cones."""
         return ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
                           np.ascontiguousarray(self.vertex_cones[target_ids]))
 
@@ -535,9 +562,12 @@ class VisibilityIndex:
                tangent_at_target: bool, symmetric: bool, known: KnownPairs, what: str,
                cancelled: Cancelled | None, progress: Progress | None,
                threads: int) -> tuple[np.ndarray, np.ndarray]:
-        """The visible ``(source, target)`` pairs, sorted, computed a chunk of sources at a
-        time: expansion candidates (target j is the mesh vertex ``dst_vertex[j]``), then their
-        exact test."""
+        """
+        Return the visible ``(source, target)`` pairs, sorted, a chunk of sources at a time.
+
+        Expansion candidates (target j is the mesh vertex ``dst_vertex[j]``), then their exact
+        test.
+        """
         slot = np.full(len(self.mesh.xy), -1, dtype=np.int64)
         slot[dst_vertex] = np.arange(len(dst_vertex))
         found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -563,7 +593,7 @@ class VisibilityIndex:
         return np.concatenate([r for r, _ in parts]), np.concatenate([c for _, c in parts])
 
     def segments_free(self, p, q, p_cones, q_cones) -> np.ndarray:
-        """(n,) is each segment p[i] - q[i] free?"""
+        """Return (n,): whether each segment p[i] - q[i] is free."""
         p = _points(p)
         q = _points(q)
         if p.shape != q.shape:

@@ -1,4 +1,5 @@
-"""Reading polygon maps and goal lists from files (ROS-free: numpy, PyYAML; Pillow for images).
+"""
+Reading polygon maps and goal lists from files (ROS-free: numpy, PyYAML; Pillow for images).
 
 Map files
 ---------
@@ -101,7 +102,8 @@ _SECTION_RE = re.compile(r'\[([A-Za-z0-9_]+)\]')
 
 @dataclass(frozen=True, eq=False)  # eq=False: comparing ndarray fields would raise
 class MapFile:
-    """The content of a map file, structurally checked but not yet validated geometrically.
+    """
+    The content of a map file, structurally checked but not yet validated geometrically.
 
     Attributes
     ----------
@@ -120,6 +122,7 @@ class MapFile:
         For a map_server map, the occupancy grid read from its image (else None).
     conversion:
         For a map_server map, the grid-to-polygons result with its statistics (else None).
+
     """
 
     boundary: np.ndarray
@@ -192,7 +195,8 @@ def _parse_goal_list(value: Any, source: str, error: ErrorType) -> np.ndarray | 
 
 
 def parse_map_dict(data: Any, source: str = '<map>') -> MapFile:
-    """Build a :class:`MapFile` from parsed map YAML (see the module docstring for the keys).
+    """
+    Build a :class:`MapFile` from parsed map YAML (see the module docstring for the keys).
 
     Raises :class:`InvalidMapError` naming ``source`` and the offending key or point.
     """
@@ -262,7 +266,7 @@ def _number(token: str, where: str, source: str, what: str,
 
 
 def _is_id(token: str) -> bool:
-    """A CTU point id: an integer literal of reasonable length."""
+    """Return a CTU point id: an integer literal of reasonable length."""
     return len(token) <= MAX_INT_CHARS and _INT_RE.fullmatch(token) is not None
 
 
@@ -388,7 +392,8 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
 
 
 def parse_map_text(text: str, source: str = '<map>') -> MapFile:
-    """Parse the text of a map file: CTU text format if it starts with ``[``, YAML otherwise.
+    """
+    Parse the text of a map file: CTU text format if it starts with ``[``, YAML otherwise.
 
     Raises :class:`InvalidMapError` naming ``source`` and the offending line, key or point.
     """
@@ -406,7 +411,8 @@ def load_map(path: str | os.PathLike, *, free_threshold: int = DEFAULT_FREE_THRE
              simplify_tolerance: float = DEFAULT_SIMPLIFY_TOLERANCE,
              max_map_vertices: int | None = None,
              cancelled: Callable[[], bool] | None = None) -> MapFile:
-    """Load a map file (map YAML, map_server YAML or a CTU text format, detected by content).
+    """
+    Load a map file (map YAML, map_server YAML or a CTU text format, detected by content).
 
     CTU indexed-format coordinates are multiplied by :data:`INDEXED_FORMAT_SCALE` (0.01, the
     published maps are in centimetres); the simple format uses its ``[SCALE]`` (default 1.0).
@@ -439,7 +445,8 @@ def load_map(path: str | os.PathLike, *, free_threshold: int = DEFAULT_FREE_THRE
 
 
 def parse_goals_text(text: str, source: str = '<goals>') -> np.ndarray:
-    """Parse a goals file's text: YAML with a ``goals:`` list, a CTU map, or ``x y`` lines.
+    """
+    Parse a goals file's text: YAML with a ``goals:`` list, a CTU map, or ``x y`` lines.
 
     Text lines hold ``x y``, ``x,y`` or ``x, y``; ``#`` comments and blank lines are ignored.
     Returns an (n, 2) float64 array with n >= 1; raises :class:`InvalidGoalsError`.
@@ -498,7 +505,8 @@ def _parse_goal_lines(text: str, source: str) -> np.ndarray:
 
 
 def load_goals(path: str | os.PathLike) -> np.ndarray:
-    """Load a goals file (see :func:`parse_goals_text`) and return its (n, 2) goals, n >= 1.
+    """
+    Load a goals file (see :func:`parse_goals_text`) and return its (n, 2) goals, n >= 1.
 
     Raises :class:`InvalidGoalsError` whose message starts with the path.
     """

@@ -1,4 +1,5 @@
-"""map_server maps (a YAML plus an image) read into occupancy grids, as nav2_map_server does.
+"""
+map_server maps (a YAML plus an image) read into occupancy grids, as nav2_map_server does.
 
 A map_server YAML has the keys::
 
@@ -86,7 +87,8 @@ class MapServerYaml:
 
 @dataclass(frozen=True, eq=False)  # eq=False: comparing ndarray fields would raise
 class OccupancyGridMap:
-    """An occupancy grid with its placement, as ``nav_msgs/msg/OccupancyGrid`` carries it.
+    """
+    An occupancy grid with its placement, as ``nav_msgs/msg/OccupancyGrid`` carries it.
 
     Attributes
     ----------
@@ -100,6 +102,7 @@ class OccupancyGridMap:
         Frame the origin is given in.
     source:
         Where the grid came from (for messages).
+
     """
 
     cells: np.ndarray
@@ -125,7 +128,8 @@ def is_map_server_yaml(data: Any) -> bool:
 
 
 def parse_map_server_yaml(data: Any, source: str = '<map>') -> MapServerYaml:
-    """Check parsed map_server YAML and return its fields; the image path is left as written.
+    """
+    Check parsed map_server YAML and return its fields; the image path is left as written.
 
     Raises :class:`InvalidMapError` naming ``source`` and the offending key.
     """
@@ -167,7 +171,8 @@ def parse_map_server_yaml(data: Any, source: str = '<map>') -> MapServerYaml:
 
 
 def _channel_sums(image) -> tuple[np.ndarray, int, float, np.ndarray | None]:
-    """``(sum of colour channels, channel count, quanta per unit, alpha or None)`` of an image.
+    """
+    ``(sum of colour channels, channel count, quanta per unit, alpha or None)`` of an image.
 
     Grey images count as three equal channels (what map_server's image library reports).
     """
@@ -212,7 +217,8 @@ def _lookup(sums: np.ndarray, channels: int, quanta: float, spec: MapServerYaml)
 
 
 def image_to_occupancy(image, spec: MapServerYaml) -> np.ndarray:
-    """Convert a Pillow image to a (height, width) int8 grid, row 0 at the bottom.
+    """
+    Convert a Pillow image to a (height, width) int8 grid, row 0 at the bottom.
 
     Follows nav2_map_server's pixel rules for ``spec.mode`` (see the module docstring).
     """
@@ -270,7 +276,8 @@ def _read_image(path: str, source: str):
 
 
 def load_occupancy_grid(path: str | os.PathLike) -> OccupancyGridMap:
-    """Read a map_server YAML and its image into an :class:`OccupancyGridMap` (frame ``map``).
+    """
+    Read a map_server YAML and its image into an :class:`OccupancyGridMap` (frame ``map``).
 
     Raises :class:`InvalidMapError` whose message starts with the path.
     """

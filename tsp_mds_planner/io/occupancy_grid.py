@@ -1,4 +1,5 @@
-"""Occupancy grids (as map_server and slam_toolbox publish them) to polygonal domains and back.
+"""
+Occupancy grids (as map_server and slam_toolbox publish them) to polygonal domains and back.
 
 ROS-free: a grid is a ``(height, width)`` integer array in ``nav_msgs/msg/OccupancyGrid`` order
 (row 0 at the origin, values 0..100 occupancy, -1 unknown), a cell size and an origin pose
@@ -80,7 +81,8 @@ _STEP_Y = np.array([0, 1, 0, -1], dtype=np.int64)
 
 @dataclass(frozen=True, eq=False)
 class GridPolygons:
-    """The polygonal domain extracted from an occupancy grid.
+    """
+    The polygonal domain extracted from an occupancy grid.
 
     Attributes
     ----------
@@ -100,6 +102,7 @@ class GridPolygons:
         Free-space components discarded because another one held more free area.
     tolerance:
         The simplification tolerance applied (m, see :func:`outline_tolerance`).
+
     """
 
     boundary: np.ndarray
@@ -132,7 +135,8 @@ class _TraceState(NamedTuple):
 
 @nb.njit(cache=True, nogil=True)
 def _resolve_pinches(free: np.ndarray) -> int:
-    """Mark occupied one free cell of each 2x2 checkerboard until none is left.
+    """
+    Mark occupied one free cell of each 2x2 checkerboard until none is left.
 
     Two free cells touching only at a corner would give rings that share a point; filling one of
     them keeps every ring simple and the rings pairwise disjoint. Returns the cells filled.
@@ -198,7 +202,8 @@ def _find(parent: np.ndarray, i: int) -> int:
 
 @nb.njit(cache=True, nogil=True)
 def _union_band(state: _Components, row_start: int, row_stop: int) -> None:
-    """Join every mask cell of rows [row_start, row_stop) with its left and lower neighbours.
+    """
+    Join every mask cell of rows [row_start, row_stop) with its left and lower neighbours.
 
     The smaller cell index becomes the root, so roots (and hence results) are deterministic.
     """
@@ -307,7 +312,8 @@ def _out_edge(inside: np.ndarray, i: int, j: int) -> int:
 
 @nb.njit(cache=True, nogil=True)
 def _trace_band(state: _TraceState, row_start: int, row_stop: int) -> None:
-    """Trace every ring whose lowest-leftmost vertex lies in vertex rows [row_start, row_stop).
+    """
+    Trace every ring whose lowest-leftmost vertex lies in vertex rows [row_start, row_stop).
 
     Vertices are scanned row by row, so the first unvisited vertex of a ring is its
     lowest-leftmost one, always a corner. Only corners (direction changes) are written.
@@ -360,8 +366,12 @@ def _check_grid(grid, resolution: float) -> np.ndarray:
 
 
 def outline_tolerance(simplify_tolerance: float, resolution: float) -> float:
-    """The simplification tolerance applied (m): ``simplify_tolerance``, or when it is
-    negative (automatic, the default) the larger of one cell and :data:`AUTO_SIMPLIFY_MIN`."""
+    """
+    Return the simplification tolerance applied (m).
+
+    ``simplify_tolerance``, or when it is negative (automatic, the default) the larger of one cell
+    and :data:`AUTO_SIMPLIFY_MIN`.
+    """
     if simplify_tolerance < 0:
         return max(float(resolution), AUTO_SIMPLIFY_MIN)
     return float(simplify_tolerance)
@@ -414,7 +424,8 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
                      simplify_tolerance: float = DEFAULT_SIMPLIFY_TOLERANCE,
                      max_map_vertices: int | None = None,
                      cancelled: Callable[[], bool] | None = None) -> GridPolygons:
-    """Extract the polygonal free space of an occupancy grid.
+    """
+    Extract the polygonal free space of an occupancy grid.
 
     Parameters
     ----------
@@ -447,6 +458,7 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
     ------
     InvalidMapError
         For a malformed grid, one without free cells, or one over ``max_map_vertices``.
+
     """
     cells = _check_grid(grid, resolution)
     resolution = float(resolution)
@@ -541,7 +553,8 @@ def grid_to_polygons(grid, resolution: float, origin: Sequence[float] = (0.0, 0.
 
 def rasterize(free_space: BaseGeometry, resolution: float, *, margin: int = 1,
               occupied: int = 100) -> tuple[np.ndarray, tuple[float, float, float]]:
-    """Render a free-space geometry into an occupancy grid.
+    """
+    Render a free-space geometry into an occupancy grid.
 
     A cell is free (0) when its centre lies inside ``free_space``, else ``occupied``. The grid
     covers the geometry's bounding box plus ``margin`` occupied cells on each side. Returns

@@ -1,4 +1,5 @@
-"""Reading bounded UTF-8 text and strict YAML, with one-line errors (shared by the map readers).
+"""
+Reading bounded UTF-8 text and strict YAML, with one-line errors (shared by the map readers).
 
 Both :mod:`~tsp_mds_planner.io.map_files` (map and goals files) and
 :mod:`~tsp_mds_planner.io.map_server` (map_server YAMLs) read their files through here, so a

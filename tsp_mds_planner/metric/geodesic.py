@@ -1,4 +1,5 @@
-"""Exact geodesic (shortest collision-free) distances and paths in a polygonal domain.
+"""
+Exact geodesic (shortest collision-free) distances and paths in a polygonal domain.
 
 Only reflex free-space corners can be interior points of a shortest path, and a shortest path
 touches each such corner along lines tangent to the obstacle there. So the graph is the
@@ -65,8 +66,12 @@ MIRROR_TILE = 64
 
 
 class ReflexGraph(NamedTuple):
-    """Undirected weighted graph in CSR form: the neighbours of ``u`` are
-    ``index[start[u]:start[u + 1]]`` at lengths ``length[start[u]:start[u + 1]]``."""
+    """
+    Undirected weighted graph in CSR form.
+
+    The neighbours of ``u`` are ``index[start[u]:start[u + 1]]`` at lengths
+    ``length[start[u]:start[u + 1]]``.
+    """
 
     start: np.ndarray
     index: np.ndarray
@@ -74,7 +79,8 @@ class ReflexGraph(NamedTuple):
 
 
 class ReflexTable(NamedTuple):
-    """All-pairs shortest distances of the reflex vertices, 6 bytes a pair.
+    """
+    All-pairs shortest distances of the reflex vertices, 6 bytes a pair.
 
     ``D[u, t] = approx[u, t] * (1 + correction[u, t] * TABLE_UNIT)`` (see
     :func:`table_distance`); ``inf`` between vertices not joined in the graph.
@@ -98,7 +104,8 @@ class PointArrays(NamedTuple):
 
 @dataclass(frozen=True, eq=False)
 class PointSet:
-    """Query points prepared for geodesic distances (see :meth:`GeodesicMetric.point_set`).
+    """
+    Query points prepared for geodesic distances (see :meth:`GeodesicMetric.point_set`).
 
     Attributes
     ----------
@@ -116,6 +123,7 @@ class PointSet:
         (n, R) geodesic distance from each point to each reflex vertex, arriving tangentially;
         (0, R) for a *lean* set (``point_set(..., table=False)``), whose distances are
         computed from the visibility lists alone.
+
     """
 
     points: np.ndarray
@@ -128,21 +136,24 @@ class PointSet:
 
     @property
     def arrays(self) -> PointArrays:
-        """The kernels' view of the point set."""
+        """Return the kernels' view of the point set."""
         return PointArrays(self.points, self.cones, self.on_reflex, self.vis_ptr, self.vis_idx,
                            self.vis_len, self.dist_to_reflex)
 
     @property
     def lean(self) -> bool:
-        """True if the set holds no table of distances to the reflex vertices."""
+        """Return True if the set holds no table of distances to the reflex vertices."""
         return len(self.dist_to_reflex) == 0 and len(self.points) > 0
 
 
 # ---------------------------------------------------------------------------------- kernels
 @nb.njit(cache=True, nogil=True, inline='always')
 def table_distance(table, u, t):
-    """Distance from reflex vertex ``u`` to ``t`` in a :class:`ReflexTable` (``inf`` times 1
-    stays ``inf``, 0 stays 0)."""
+    """
+    Distance from reflex vertex ``u`` to ``t`` in a :class:`ReflexTable`.
+
+    ``inf`` times 1 stays ``inf``, 0 stays 0.
+    """
     return np.float64(table.approx[u, t]) * (1.0 + table.correction[u, t] * TABLE_UNIT)
 
 
@@ -162,9 +173,12 @@ def _encode_row(key, approx, correction):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _heap_up(heap, hkey, pos, i, node, k):
-    """Place ``node`` with key ``k`` at heap slot i or above (min-heap of arity
-    :data:`HEAP_ARITY`; the keys are kept next to the nodes so comparisons read one
-    contiguous array)."""
+    """
+    Place ``node`` with key ``k`` at heap slot i or above.
+
+    min-heap of arity :data:`HEAP_ARITY`; the keys are kept next to the nodes so comparisons read
+    one contiguous array.
+    """
     while i > 0:
         parent = (i - 1) // HEAP_ARITY
         if hkey[parent] <= k:
@@ -205,8 +219,10 @@ def _heap_down(heap, hkey, pos, size, node, k):
 
 @nb.njit(cache=True, nogil=True)
 def dijkstra_rows(graph, sources, lo, hi, table):
-    """Single-source shortest distances from ``sources[lo:hi]`` into rows of the
-    :class:`ReflexTable` ``table``.
+    """
+    Single-source shortest distances from ``sources[lo:hi]`` into rows of ``table``.
+
+    ``table`` is a :class:`ReflexTable`.
 
     Dijkstra with an indexed :data:`HEAP_ARITY`-ary heap (decrease-key, so the heap never
     holds more than the R nodes), in float64; unreached nodes get ``inf``.
@@ -249,10 +265,13 @@ def dijkstra_rows(graph, sources, lo, hi, table):
 
 @nb.njit(cache=True, nogil=True)
 def neighbour_rows(graph, sources, lo, hi, table):
-    """Rows of the sources ``sources[lo:hi]`` from their graph neighbours' finished rows:
-    ``D[s, t] = min over neighbours u of |s u| + D[u, t]`` (Bellman's equation), the vertex
-    itself at 0. The same distances as :func:`dijkstra_rows` (to the table's precision), in
-    deg(s) passes over a row instead of a graph search."""
+    """
+    Rows of the sources ``sources[lo:hi]`` from their graph neighbours' finished rows.
+
+    ``D[s, t] = min over neighbours u of |s u| + D[u, t]`` (Bellman's equation), the vertex itself
+    at 0. The same distances as :func:`dijkstra_rows` (to the table's precision), in deg(s) passes
+    over a row instead of a graph search.
+    """
     r = table.approx.shape[1]
     key = np.empty(r, dtype=np.float64)
     for m in range(lo, hi):
@@ -270,9 +289,12 @@ def neighbour_rows(graph, sources, lo, hi, table):
 
 
 def independent_vertices(graph: ReflexGraph) -> np.ndarray:
-    """A maximal set of pairwise non-adjacent vertices, lowest degree first (ties by index):
-    their rows follow from their neighbours' (:func:`neighbour_rows`), and low-degree ones
-    most cheaply."""
+    """
+    Return a maximal set of pairwise non-adjacent vertices, lowest degree first (ties by index).
+
+    Their rows follow from their neighbours' (:func:`neighbour_rows`), and low-degree ones most
+    cheaply.
+    """
     r = len(graph.start) - 1
     degree = np.diff(graph.start)
     taken = np.zeros(r, dtype=bool)
@@ -303,9 +325,12 @@ def _min_plus_rows(pa, table, points, out):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _bent_distance(row, j, b):
-    """Shortest distance from a point with distances ``row`` to the reflex vertices to point
-    j of ``b`` over the reflex vertices j sees (the value only: tracking the argmin too makes
-    the loop twice as slow)."""
+    """
+    Shortest distance to point j of ``b`` over the reflex vertices j sees.
+
+    From a point with distances ``row`` to the reflex vertices; the value only: tracking the argmin
+    too makes the loop twice as slow.
+    """
     best = np.inf
     for k in range(b.vis_ptr[j], b.vis_ptr[j + 1]):
         d = row[b.vis_idx[k]] + b.vis_len[k]
@@ -316,9 +341,12 @@ def _bent_distance(row, j, b):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _lean_bent_distance(i, j, a, b, table):
-    """:func:`_bent_distance` of point i of ``a`` without its table row: the minimum over the
-    reflex vertices u seen by i and v seen by j of ``(|i u| + D[u, v]) + |v j|`` (the same
-    sums, added in the same order, as the row's)."""
+    """
+    :func:`_bent_distance` of point i of ``a`` without its table row.
+
+    The minimum over the reflex vertices u seen by i and v seen by j of ``(|i u| + D[u, v]) + |v
+    j|`` (the same sums, added in the same order, as the row's).
+    """
     best = np.inf
     for k in range(a.vis_ptr[i], a.vis_ptr[i + 1]):
         base = a.vis_len[k]
@@ -332,7 +360,8 @@ def _lean_bent_distance(i, j, a, b, table):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _decided_blocked(i, j, a, b, dx, dy, ci, cj):
-    """True if the segment from point i of ``a`` to point j of ``b`` is known to be blocked.
+    """
+    Return True if the segment from point i of ``a`` to point j of ``b`` is known to be blocked.
 
     When an end sits exactly on a reflex vertex and the line is tangent there, the point
     set's visibility rows already tested this very segment; had it been free, the bent
@@ -345,8 +374,11 @@ def _decided_blocked(i, j, a, b, dx, dy, ci, cj):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _direct_or_bent(best, i, j, a, b, grid):
-    """The distance from point i of ``a`` to point j of ``b`` given their bent distance
-    ``best``: the straight segment's length when it is free and shorter, else ``best``."""
+    """
+    Return the distance from point i of ``a`` to point j of ``b`` given their bent distance.
+
+    The straight segment's length when it is free and shorter, else the bent distance ``best``.
+    """
     px, py = a.xy[i, 0], a.xy[i, 1]
     qx, qy = b.xy[j, 0], b.xy[j, 1]
     dx = qx - px
@@ -365,7 +397,8 @@ def _direct_or_bent(best, i, j, a, b, grid):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def pair_distance(i, j, a, b, grid):
-    """Geodesic distance from point i of set ``a`` to point j of set ``b``.
+    """
+    Geodesic distance from point i of set ``a`` to point j of set ``b``.
 
     ``a``, ``b`` are :class:`PointArrays`; ``grid`` the map's :class:`EdgeGrid`. The result
     is the direct length when the straight segment is free and shorter, else the bent
@@ -384,9 +417,12 @@ def _pairs(ii, jj, a, b, grid, out):
 
 @nb.njit(cache=True, nogil=True)
 def _lean_pairs(ii, jj, a, table, grid, lo, hi, out):
-    """Distances of the pairs ``lo..hi-1`` of a lean point set (no table rows): the straight
-    segment when it is free (tested first: then the bent sums are not needed), else the bent
-    distance from both points' visibility lists."""
+    """
+    Distances of the pairs ``lo..hi-1`` of a lean point set (no table rows).
+
+    The straight segment when it is free (tested first: then the bent sums are not needed), else
+    the bent distance from both points' visibility lists.
+    """
     for k in range(lo, hi):
         i, j = ii[k], jj[k]
         px, py = a.xy[i, 0], a.xy[i, 1]
@@ -399,8 +435,10 @@ def _lean_pairs(ii, jj, a, table, grid, lo, hi, out):
 
 @nb.njit(cache=True, nogil=True)
 def _matrix_rows(a, table, grid, lo, hi, out):
-    """Upper triangle of the distance matrix, rows lo..hi-1; ``table[i - lo]`` holds point i's
-    distances to the reflex vertices.
+    """
+    Upper triangle of the distance matrix, rows lo..hi-1.
+
+    ``table[i - lo]`` holds point i's distances to the reflex vertices.
 
     The steps of :func:`pair_distance`, written out in the loop: as a function call (even
     inlined) the kernel ran twice as slow.
@@ -429,8 +467,11 @@ def _matrix_rows(a, table, grid, lo, hi, out):
 
 @nb.njit(cache=True, nogil=True)
 def _source_rows(a, sources, table, grid, targets, lo, hi, out):
-    """``out[s, c]`` = distance from point ``sources[s]`` to point ``targets[c]``, for the
-    columns c in lo..hi-1; ``table[s]`` holds source s's distances to the reflex vertices."""
+    """
+    ``out[s, c]`` = distance from point ``sources[s]`` to point ``targets[c]``, c in lo..hi-1.
+
+    ``table[s]`` holds source s's distances to the reflex vertices.
+    """
     for s in range(sources.shape[0]):
         i = sources[s]
         row = table[s]
@@ -444,8 +485,12 @@ def _source_rows(a, sources, table, grid, targets, lo, hi, out):
 
 @nb.njit(cache=True, nogil=True)
 def _source_rows_seen(a, sources, table, free, targets, lo, hi, out):
-    """:func:`_source_rows` when it is known which segments are free (``free[s, c]``: from
-    source s to target c), as :func:`_direct_or_bent` decides with its segment test."""
+    """
+    :func:`_source_rows` when it is known which segments are free.
+
+    ``free[s, c]``: from source s to target c, as :func:`_direct_or_bent` decides with its segment
+    test.
+    """
     for s in range(sources.shape[0]):
         i = sources[s]
         row = table[s]
@@ -464,9 +509,12 @@ def _source_rows_seen(a, sources, table, free, targets, lo, hi, out):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _predecessor(table, graph, s, v):
-    """The graph neighbour u of reflex vertex v before it on a shortest path from s: the one
-    minimizing ``D[s, u] + |u v|`` among those with ``D[s, u] < D[s, v]`` (so a walk back
-    always ends at s); -1 if there is none or the best sum is not ``D[s, v]``."""
+    """
+    Return the graph neighbour u of reflex vertex v before it on a shortest path from s.
+
+    The one minimizing ``D[s, u] + |u v|`` among those with ``D[s, u] < D[s, v]`` (so a walk back
+    always ends at s); -1 if there is none or the best sum is not ``D[s, v]``.
+    """
     dv = table_distance(table, s, v)
     best = np.inf
     arg = -1
@@ -483,8 +531,10 @@ def _predecessor(table, graph, s, v):
 
 @nb.njit(cache=True, nogil=True)
 def _leg_bends(pa, table, ii, jj, dist, first, last):
-    """First and last reflex vertex of the shortest path of every leg ``ii[k] -> jj[k]`` of
-    length ``dist[k]``, or -1 and -1 where it is the straight segment.
+    """
+    First and last reflex vertex of the shortest path of every leg ``ii[k] -> jj[k]``.
+
+    The leg has length ``dist[k]``; -1 and -1 where it is the straight segment.
 
     The path is bent exactly when the distance is the bent sum (the same sums as
     :func:`pair_distance`); its last vertex is the best one ``jj[k]`` sees, its first the
@@ -514,9 +564,11 @@ def _leg_bends(pa, table, ii, jj, dist, first, last):
 
 @nb.njit(cache=True, nogil=True)
 def _legs_polyline(a, b, first, last, reflex_xy, table, graph, out):
-    """Write the legs ``a[k] -> b[k]`` one after another into ``out``, each without its start:
-    the chain of reflex vertices from ``first[k]`` to ``last[k]`` (none if -1), then ``b[k]``;
-    a point equal to the one before it in its leg is left out.
+    """
+    Write the legs ``a[k] -> b[k]`` one after another into ``out``, each without its start.
+
+    The chain of reflex vertices from ``first[k]`` to ``last[k]`` (none if -1), then ``b[k]``; a
+    point equal to the one before it in its leg is left out.
 
     Returns the number of points written (with ``out`` too short: counted only), or -1 for
     a chain that does not lead back to its first vertex (an inconsistent table or graph).
@@ -564,8 +616,8 @@ def _mirror_rows(out, lo, hi):
 
 @nb.njit(cache=True, nogil=True)
 def _check_table(table, graph, lo, hi):
-    """First violation ``(source, target, code)`` of the table rows lo..hi-1, or
-    ``(-1, -1, 0)``.
+    """
+    First violation ``(source, target, code)`` of the table rows lo..hi-1, or ``(-1, -1, 0)``.
 
     Codes: 1 a negative or NaN distance, 2 a non-zero distance from a vertex to itself, 3 a
     distance that is not the smallest ``D[s, u] + |u t|`` over the graph neighbours u of t
@@ -610,7 +662,8 @@ def _fail(problem: str) -> NoReturn:
 # ------------------------------------------------------------------------------ the metric
 @dataclass(eq=False)
 class GeodesicMetric:
-    """Exact geodesic metric of a :class:`PolygonMap`.
+    """
+    Exact geodesic metric of a :class:`PolygonMap`.
 
     Build it with :meth:`build` (or restore it with :meth:`from_arrays`); query with
     :meth:`point_set`, :meth:`distance_matrix`, :meth:`distances`, :meth:`distances_from` and
@@ -630,6 +683,7 @@ class GeodesicMetric:
         segment tests.
     timings:
         Seconds of the ``visibility_graph`` and ``shortest_paths`` stages.
+
     """
 
     map: PolygonMap
@@ -649,7 +703,8 @@ class GeodesicMetric:
               cancelled: Cancelled | None = None, progress: Progress | None = None,
               threads: int | None = None,
               stage_done: Callable[[str, float], None] | None = None) -> 'GeodesicMetric':
-        """Visibility graph over reflex vertices plus all-pairs shortest paths.
+        """
+        Visibility graph over reflex vertices plus all-pairs shortest paths.
 
         Parameters
         ----------
@@ -668,6 +723,7 @@ class GeodesicMetric:
         stage_done:
             Called with ``('visibility graph', seconds)`` once the graph is built and
             ``('shortest paths', seconds)`` at the end.
+
         """
         threads = worker_threads() if threads is None else threads
 
@@ -705,13 +761,14 @@ class GeodesicMetric:
                    timings={'visibility_graph': t1 - t0, 'shortest_paths': t2 - t1})
 
     def reflex_distances(self) -> np.ndarray:
-        """The table as an (R, R) float64 matrix (8 bytes a pair: for tests and inspection)."""
+        """Return the table as an (R, R) float64 matrix (8 bytes a pair: for tests, inspection)."""
         approx, correction = self.table
         return approx.astype(np.float64) * (1.0 + correction * TABLE_UNIT)
 
     # ------------------------------------------------------------------- save and load
     def to_arrays(self) -> dict[str, np.ndarray]:
-        """Plain numeric arrays of the metric (savable with :func:`numpy.savez`, no pickle).
+        """
+        Plain numeric arrays of the metric (savable with :func:`numpy.savez`, no pickle).
 
         :meth:`from_arrays` restores the metric from them and the same map.
         """
@@ -724,8 +781,10 @@ class GeodesicMetric:
     def from_arrays(cls, arrays: Mapping[str, np.ndarray], pmap: PolygonMap, *,
                     triangulation: Triangulation | None = None,
                     cancelled: Cancelled | None = None) -> 'GeodesicMetric':
-        """Restore a metric saved with :meth:`to_arrays` for the map ``pmap`` (and
-        ``triangulation``, a CDT of it, as in :meth:`build`).
+        """
+        Restore a metric saved with :meth:`to_arrays` for the map ``pmap``.
+
+        ``triangulation`` is a CDT of it, as in :meth:`build`.
 
         Every invariant the queries rely on is checked: the reflex vertices are the map's;
         shapes and dtypes; the graph is symmetric, its edge lengths are the vertex distances
@@ -739,6 +798,7 @@ class GeodesicMetric:
         ------
         InvalidArraysError
             Naming the first violated invariant.
+
         """
         names = ('reflex', 'table_approx', 'table_correction', 'graph_start', 'graph_index',
                  'graph_length')
@@ -791,7 +851,8 @@ class GeodesicMetric:
     def point_set(self, points: np.ndarray, *, table: bool = True,
                   cancelled: Cancelled | None = None, progress: Progress | None = None,
                   threads: int = 1) -> PointSet:
-        """Prepare free points for distance queries (visibility to reflex vertices).
+        """
+        Prepare free points for distance queries (visibility to reflex vertices).
 
         With ``table=False`` the set is *lean*: it holds no (n, R) table of distances to the
         reflex vertices, so :meth:`distances` computes each pair from the two points'
@@ -820,8 +881,11 @@ class GeodesicMetric:
 
     def _prepare(self, points, table: np.ndarray, cancelled, progress,
                  threads: int = 1) -> PointSet:
-        """A point set with its visibility lists; ``table`` becomes its ``dist_to_reflex``
-        (left unfilled)."""
+        """
+        Return a point set with its visibility lists.
+
+        ``table`` becomes its ``dist_to_reflex`` (left unfilled).
+        """
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         if not np.all(np.isfinite(pts)):
             raise ValueError('points must be finite')
@@ -858,7 +922,8 @@ class GeodesicMetric:
 
     def distance_matrix(self, ps: PointSet, *, cancelled: Cancelled | None = None,
                         progress: Progress | None = None) -> np.ndarray:
-        """(n, n) exact geodesic distances between the points of ``ps`` (inf if unreachable).
+        """
+        (n, n) exact geodesic distances between the points of ``ps`` (inf if unreachable).
 
         ``cancelled`` and ``progress`` as in :meth:`build`.
         """
@@ -868,10 +933,12 @@ class GeodesicMetric:
     def point_distance_matrix(self, points: np.ndarray, *, cancelled: Cancelled | None = None,
                               progress: Progress | None = None,
                               threads: int = 1) -> np.ndarray:
-        """(n, n) exact geodesic distances between ``points``, as
-        ``distance_matrix(point_set(points))`` but without holding the (n, R) table of
-        distances to the reflex vertices: it is computed a chunk of rows at a time. For the
-        CDT vertices of a large map this saves ``8 n R`` bytes of peak memory.
+        """
+        (n, n) exact geodesic distances between ``points``, a chunk of rows at a time.
+
+        As ``distance_matrix(point_set(points))`` but without holding the (n, R) table of distances
+        to the reflex vertices. For the CDT vertices of a large map this saves ``8 n R`` bytes of
+        peak memory.
 
         ``cancelled`` and ``progress`` as in :meth:`build` (visibility is the first half).
         """
@@ -894,9 +961,12 @@ class GeodesicMetric:
 
     def distances_from(self, ps: PointSet, sources, targets=None, *,
                        cancelled: Cancelled | None = None, threads: int = 1) -> np.ndarray:
-        """(k, m) exact geodesic distances from the points ``sources`` of ``ps`` to its points
-        ``targets`` (default: all). A lean set will do: only the sources' rows of distances to
-        the reflex vertices are computed, (k, R) at a time."""
+        """
+        (k, m) exact geodesic distances from the points ``sources`` of ``ps`` to its ``targets``.
+
+        ``targets`` default: all. A lean set will do: only the sources' rows of distances to the
+        reflex vertices are computed, (k, R) at a time.
+        """
         n = len(ps.points)
         sources = np.ascontiguousarray(sources, dtype=np.int64).ravel()
         targets = (np.arange(n) if targets is None
@@ -933,8 +1003,11 @@ class GeodesicMetric:
         return out
 
     def _checked(self, ps: PointSet, lean: bool = False) -> PointArrays:
-        """The kernels' view of ``ps`` after checking that it fits this metric (the kernels
-        index without bounds checks); ``lean``: a set without its table."""
+        """
+        Return the kernels' view of ``ps`` after checking that it fits this metric.
+
+        The kernels index without bounds checks; ``lean``: a set without its table.
+        """
         pa = ps.arrays
         n, r = len(pa.xy), len(self.reflex)
         ptr, idx = pa.vis_ptr, pa.vis_idx
@@ -950,8 +1023,11 @@ class GeodesicMetric:
 
     def _matrix(self, pa: PointArrays, table, cancelled, progress,
                 threads: int = 1) -> np.ndarray:
-        """The distance matrix of ``pa``; ``table(lo, hi)`` gives rows lo..hi-1 of the
-        distances to the reflex vertices."""
+        """
+        Return the distance matrix of ``pa``.
+
+        ``table(lo, hi)`` gives rows lo..hi-1 of the distances to the reflex vertices.
+        """
         n = len(pa.xy)
         out = np.empty((n, n), dtype=np.float64)
         # Row i computes n - i - 1 pairs: weight the progress by pairs.
@@ -968,9 +1044,12 @@ class GeodesicMetric:
 
     def distances(self, ps: PointSet, i, j, *, cancelled: Cancelled | None = None,
                   threads: int = 1) -> np.ndarray:
-        """Exact geodesic distances of the point pairs ``(i[k], j[k])`` of ``ps`` (a lean set
-        computes each pair from both points' visibility lists, in chunks that poll
-        ``cancelled``)."""
+        """
+        Exact geodesic distances of the point pairs ``(i[k], j[k])`` of ``ps``.
+
+        A lean set computes each pair from both points' visibility lists, in chunks that poll
+        ``cancelled``.
+        """
         i = np.ascontiguousarray(i, dtype=np.int64).ravel()
         j = np.ascontiguousarray(j, dtype=np.int64).ravel()
         n = len(ps.points)
@@ -996,8 +1075,10 @@ class GeodesicMetric:
 
     def tour(self, ps: PointSet, order, *,
              closed: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Exact leg lengths and the full collision-free path visiting the points of ``ps``
-        in ``order`` and returning to the first (with ``closed=False``: ending at the last).
+        """
+        Exact leg lengths and the full collision-free path visiting the points of ``ps``.
+
+        In ``order`` and returning to the first (with ``closed=False``: ending at the last).
 
         Raises ValueError if a leg is not reachable.
         """
@@ -1020,8 +1101,11 @@ class GeodesicMetric:
 
     def _polyline(self, start: np.ndarray, a: np.ndarray, b: np.ndarray, first: np.ndarray,
                   last: np.ndarray) -> np.ndarray:
-        """``start`` followed by the legs ``a[k] -> b[k]`` bent from reflex vertex
-        ``first[k]`` to ``last[k]`` (straight where -1); see :func:`_legs_polyline`."""
+        """
+        ``start`` followed by the legs ``a[k] -> b[k]``; see :func:`_legs_polyline`.
+
+        Each bent from reflex vertex ``first[k]`` to ``last[k]`` (straight where -1).
+        """
         args = (np.ascontiguousarray(a), np.ascontiguousarray(b), first, last,
                 np.ascontiguousarray(self.map.vertices[self.reflex]), self.table, self.graph)
         count = _legs_polyline(*args, np.empty((0, 2)))
@@ -1034,7 +1118,8 @@ class GeodesicMetric:
 
     def closed_tour(self, points: np.ndarray, order, *,
                     closed: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Exact leg lengths and the full path of the closed tour ``order`` through ``points``.
+        """
+        Exact leg lengths and the full path of the closed tour ``order`` through ``points``.
 
         Cheaper than a full :meth:`point_set` when only the tour is needed: legs whose straight
         segment is free cost one segment test; only the endpoints of the others are prepared.
@@ -1071,20 +1156,25 @@ class GeodesicMetric:
         return legs, self._polyline(pts[first], pts[order], pts[nxt], first_bend, last_bend)
 
     def tour_path(self, ps: PointSet, order, *, closed: bool = True) -> np.ndarray:
-        """Closed polyline visiting the points in ``order`` and returning to the first
-        (with ``closed=False``: the open polyline ending at the last point)."""
+        """
+        Return the closed polyline visiting the points in ``order`` and returning to the first.
+
+        With ``closed=False``: the open polyline ending at the last point.
+        """
         return self.tour(ps, order, closed=closed)[1]
 
     def kernel_view(self, ps: PointSet) -> PointArrays:
-        """The arrays of ``ps`` for the distance kernels (:func:`pair_distance`), checked to
-        belong to this metric (the kernels index without bounds checks)."""
+        """
+        Return the arrays of ``ps`` for the distance kernels (:func:`pair_distance`), checked.
+
+        Checked to belong to this metric (the kernels index without bounds checks).
+        """
         return self._checked(ps)
 
 
 @nb.njit(cache=True, nogil=True)
 def _first_bad_edge(pts, src, dst, grid):
-    """Index of the first edge ``src[k] - dst[k]`` that is not a free segment tangent at both
-    ends, or -1."""
+    """Index of the first edge ``src[k] - dst[k]`` not free and tangent at both ends, or -1."""
     for k in range(src.shape[0]):
         i, j = src[k], dst[k]
         dx = pts.xy[j, 0] - pts.xy[i, 0]
@@ -1100,8 +1190,11 @@ def _first_bad_edge(pts, src, dst, grid):
 
 
 def _check_graph(graph: ReflexGraph, xy: np.ndarray, component: np.ndarray) -> None:
-    """Refuse a graph that is not symmetric, whose lengths are not the vertex distances or
-    whose edges join two free-space components."""
+    """
+    Refuse a graph that is not symmetric, has wrong lengths or joins two components.
+
+    Its lengths must be the vertex distances and its edges must not join two free-space components.
+    """
     src = np.repeat(np.arange(len(graph.start) - 1), np.diff(graph.start))
     dst = graph.index.astype(np.int64)
     if np.any(src == dst):

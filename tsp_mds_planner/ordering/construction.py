@@ -1,4 +1,5 @@
-"""Classical initial tours: nearest neighbour, greedy edge and a Hilbert-curve order.
+"""
+Classical initial tours: nearest neighbour, greedy edge and a Hilbert-curve order.
 
 The benchmark's ``--ablation-init`` study starts the same iterated local search from these and
 from the SOM tour, to measure what the SOM start contributes. Nearest neighbour and greedy edge
@@ -57,8 +58,12 @@ def _root(parent, a):
 
 @nb.njit(cache=True, nogil=True)
 def _greedy_edge(dist, ei, ej):
-    """Greedy matching of the sorted candidate edges ``(ei, ej)`` into paths (degree <= 2, no
-    cycle), then the paths joined nearest end first into one tour."""
+    """
+    Greedy matching of sorted candidate edges into paths, then the paths joined into a tour.
+
+    The edges are ``(ei, ej)``; paths have degree <= 2 and no cycle, and are joined nearest end
+    first.
+    """
     n = dist.shape[0]
     parent = np.arange(n)
     adj = -np.ones((n, 2), dtype=np.int64)
@@ -111,7 +116,8 @@ def _greedy_edge(dist, ei, ej):
 
 
 def greedy_edge_tour(dist: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """Greedy-edge tour of the (n, n) matrix ``dist`` on the candidate edges of ``neighbours``.
+    """
+    Greedy-edge tour of the (n, n) matrix ``dist`` on the candidate edges of ``neighbours``.
 
     The candidate edges (each city to its (n, K) ``neighbours``, -1 padded) are taken shortest
     first while they keep every city at degree <= 2 and close no cycle; the resulting paths

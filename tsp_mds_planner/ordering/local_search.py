@@ -1,4 +1,5 @@
-"""Tour improvement: 2-opt and Or-opt with neighbour lists, and an iterated local search.
+"""
+Tour improvement: 2-opt and Or-opt with neighbour lists, and an iterated local search.
 
 The kernels read distances through :func:`city_distance`, resolved at compile time by the type
 of the distance argument: a dense matrix (distances in R^m between lifted goals, or exact
@@ -29,7 +30,8 @@ _EPS = 1e-10
 
 
 def city_distance(a, b, dist):
-    """Distance from city ``a`` to city ``b`` under ``dist``, inside the kernels.
+    """
+    Distance from city ``a`` to city ``b`` under ``dist``, inside the kernels.
 
     Only its numba implementations run: ``dist[a, b]`` for a 2-D array here; other metrics
     add theirs with ``numba.extending.overload(city_distance)``.
@@ -45,7 +47,8 @@ def _matrix_distance(a, b, dist):
 
 
 def city_lower_bound(a, b, dist):
-    """A lower bound of :func:`city_distance` ``(a, b, dist)``, inside the kernels.
+    """
+    Return a lower bound of :func:`city_distance` ``(a, b, dist)``, inside the kernels.
 
     The moves test it before they read a distance that can only make a move worse: where the
     bound already rules the move out, the exact distance is not needed (a lookup, or a pair
@@ -140,7 +143,8 @@ def _try_2opt(a, tour, pos, neigh, ndist, dist, queue, inq, ht):
 
 @nb.njit(cache=True, nogil=True)
 def _move_segment(tour, pos, i, seg_len, u, reverse):
-    """Move the run of seg_len positions from i to just after city u, reversed if asked.
+    """
+    Move the run of seg_len positions from i to just after city u, reversed if asked.
 
     In place: the shorter stretch of the tour between the run and u shifts by seg_len, so a
     move costs O(that stretch), not O(n) (at 20,000 goals a whole-tour copy per move made the
@@ -224,8 +228,11 @@ def _try_oropt(a, tour, pos, neigh, ndist, dist, queue, inq, ht):
 
 @nb.njit(cache=True, nogil=True)
 def _local_search(tour, pos, neigh, ndist, dist, queue, inq, ht, max_steps=-1):
-    """Run 2-opt + Or-opt from the queued cities until no move improves (or after
-    ``max_steps`` cities, if >= 0); return the gain."""
+    """
+    Run 2-opt + Or-opt from the queued cities until no move improves; return the gain.
+
+    Or stop after ``max_steps`` cities, if >= 0.
+    """
     n = tour.shape[0]
     gain = 0.0
     steps = 0
@@ -268,7 +275,7 @@ def _neighbour_distances(neigh, dist):
 
 @nb.njit(cache=True, nogil=True)
 def _start(tour):
-    """The search state arrays of ``tour`` with every city queued."""
+    """Return the search state arrays of ``tour`` with every city queued."""
     n = tour.shape[0]
     pos = np.empty(n, dtype=np.int64)
     for i in range(n):
@@ -332,7 +339,8 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
                  kicks: int = 0, seed: int = 0, deadline: float | None = None,
                  cancelled: Callable[[], bool] | None = None,
                  progress: Callable[[float, float], None] | None = None) -> np.ndarray:
-    """Improve a closed tour by 2-opt + Or-opt, then ``kicks`` rounds of iterated local search.
+    """
+    Improve a closed tour by 2-opt + Or-opt, then ``kicks`` rounds of iterated local search.
 
     ``neighbours`` is an (n, K) array of candidate cities per city sorted by increasing
     distance (-1 padded); ``dist`` the (n, n) symmetric distance matrix, or another metric
@@ -388,8 +396,11 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
 
 
 def nearest_neighbours(dist: np.ndarray, k: int) -> np.ndarray:
-    """(n, k) indices of the k nearest other cities of each city, by increasing distance
-    (equal distances by increasing index)."""
+    """
+    (n, k) indices of the k nearest other cities of each city, by increasing distance.
+
+    Equal distances by increasing index.
+    """
     d = np.ascontiguousarray(dist, dtype=float)
     n = len(d)
     k = min(k, n - 1)
@@ -401,7 +412,8 @@ def nearest_neighbours(dist: np.ndarray, k: int) -> np.ndarray:
 
 @nb.njit(cache=True, nogil=True)
 def _nearest_rows(dist, k, out):
-    """``out[i]`` = the k nearest cities j != i of row i of ``dist``, nearest first.
+    """
+    ``out[i]`` = the k nearest cities j != i of row i of ``dist``, nearest first.
 
     One pass over each row keeping the k best in an insertion-sorted buffer: no copy of the
     matrix and no partition of every row (at 5000 cities the numpy version, a partition of a

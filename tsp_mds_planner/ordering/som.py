@@ -1,4 +1,5 @@
-"""Ring self-organizing map for the TSP in R^m.
+"""
+Ring self-organizing map for the TSP in R^m.
 
 This is Faigl's adaptation of the elastic-ring SOM (J. Faigl, M. Kulich, V. Vonasek, L. Preucil,
 *An application of the self-organizing map in the non-Euclidean Traveling Salesman Problem*,
@@ -62,8 +63,11 @@ _NIL = -1
 
 @nb.njit(cache=True, nogil=True)
 def _bucket_of(p, lo, h, dims, mask):
-    """Hash bucket of the grid cell of projected point ``p`` (clamped to the grid); the
-    table has ``mask + 1`` buckets (a power of two)."""
+    """
+    Hash bucket of the grid cell of projected point ``p`` (clamped to the grid).
+
+    The table has ``mask + 1`` buckets (a power of two).
+    """
     x = min(max(int(math.floor((p[0] - lo[0]) / h)), 0), dims[0] - 1)
     y = min(max(int(math.floor((p[1] - lo[1]) / h)), 0), dims[1] - 1)
     z = min(max(int(math.floor((p[2] - lo[2]) / h)), 0), dims[2] - 1)
@@ -106,8 +110,10 @@ def _dist2(goals, g, neurons, j, m):
 @nb.njit(cache=True, fastmath=True, nogil=True)
 def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo, h, dims,
                  winner, work):
-    """One epoch: present goals ``presentation[:count]``; return the largest squared
-    goal-to-winner distance.
+    """
+    One epoch: present goals ``presentation[:count]``.
+
+    Return the largest squared goal-to-winner distance.
 
     ``goals`` (n, m + 3) and ``neurons`` (M, m + 3) carry their coordinates in R^m and, in the
     last three columns, their projections on the grid axes; the update is linear, so it keeps the
@@ -228,7 +234,8 @@ def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo,
 
 def _grid(proj: np.ndarray, sample: np.ndarray,
           goals_per_cell: float) -> tuple[np.ndarray, float, np.ndarray]:
-    """Origin, cell size and cells per axis of the winner-search grid over projected goals.
+    """
+    Origin, cell size and cells per axis of the winner-search grid over projected goals.
 
     The grid covers all goals ``proj``; the cell size is searched (by bisection on its
     logarithm) so that the goals presented per epoch, ``sample``, occupy about
@@ -252,13 +259,16 @@ def _grid(proj: np.ndarray, sample: np.ndarray,
 
 
 def _grid_cost(work: np.ndarray) -> float:
-    """Cost of a grid epoch from its counts (distance evaluations, cells visited) in units of
-    a brute-force distance evaluation."""
+    """
+    Cost of a grid epoch from its counts, in brute-force distance evaluations.
+
+    The counts are distance evaluations and cells visited.
+    """
     return float(2.5 * work[0] + 1.5 * work[1])
 
 
 def _resample_ring(neurons: np.ndarray, size: int) -> np.ndarray:
-    """The closed ring ``neurons`` linearly resampled to ``size`` evenly spaced neurons."""
+    """Return the closed ring ``neurons`` linearly resampled to ``size`` evenly spaced neurons."""
     old = len(neurons)
     t = np.arange(size) * (old / size)
     i0 = np.floor(t).astype(np.int64)
@@ -279,7 +289,8 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
               delta: float = 1e-3,
               cancelled: Callable[[], bool] | None = None,
               progress: Callable[[float], None] | None = None) -> tuple[np.ndarray, int]:
-    """Order points (n, m) by a ring SOM; returns ``(order, epochs)``, order starting at 0.
+    """
+    Order points (n, m) by a ring SOM; returns ``(order, epochs)``, order starting at 0.
 
     Parameters
     ----------
@@ -295,6 +306,7 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
     progress:
         Called after each epoch with the share of ``max_epochs`` done (training usually
         converges, and stops, well before the last).
+
     """
     pts = np.asarray(points, dtype=float)
     n = len(pts)

@@ -1,4 +1,5 @@
-"""Exact geodesic goal distances for the local search without an n x n matrix.
+"""
+Exact geodesic goal distances for the local search without an n x n matrix.
 
 At tens of thousands of goals the goal matrix no longer fits (20,000 goals: 3.2 GB) and costs
 n^2 pair evaluations. The local search reads far fewer pairs: the candidate neighbours of every
@@ -64,7 +65,8 @@ class SparseMetricType(types.StructRef):
 
 
 class SparseMetric(structref.StructRefProxy):
-    """Exact geodesic distances between cities, computed on demand and memoized.
+    """
+    Exact geodesic distances between cities, computed on demand and memoized.
 
     Cities ``0..cities-1`` are the points of ``points``; with an open or fixed end, city
     ``cities`` is the dummy of :func:`~tsp_mds_planner.planner.end_matrix` and ``first``,
@@ -121,10 +123,14 @@ def _set_big(sm, big):
 
 
 def sparse_distance(a, b, dist):
-    """The search's distance between cities a and b: exact (memoized), plus the dummy city's
-    rule. The implementation of :func:`~.local_search.city_distance` for a
-    :class:`SparseMetric`: one function body, so a lookup pays for passing the metric once
-    (each further call level cost another reference count on every lookup)."""
+    """
+    Return the search's distance between cities a and b.
+
+    Exact (memoized), plus the dummy city's rule. The implementation of
+    :func:`~.local_search.city_distance` for a :class:`SparseMetric`: one function body, so a
+    lookup pays for passing the metric once (each further call level cost another reference count
+    on every lookup).
+    """
     if a == b:
         return 0.0
     end = dist.end
@@ -183,11 +189,15 @@ def _sparse_city_distance(a, b, dist):
 
 
 def sparse_lower_bound(a, b, dist):
-    """A lower bound of :func:`sparse_distance`: the straight line (times
-    :data:`LOWER_BOUND_FACTOR`), with the dummy city's rule; no lookup, no evaluation. The
-    implementation of :func:`~.local_search.city_lower_bound` for a :class:`SparseMetric`.
-    The dummy city's rule is repeated from :func:`sparse_distance` on purpose: a shared helper
-    is one more call level, which costs a reference count on the metric per lookup."""
+    """
+    Return a lower bound of :func:`sparse_distance`.
+
+    The straight line (times :data:`LOWER_BOUND_FACTOR`), with the dummy city's rule; no lookup, no
+    evaluation. The implementation of :func:`~.local_search.city_lower_bound` for a
+    :class:`SparseMetric`. The dummy city's rule is repeated from :func:`sparse_distance` on
+    purpose: a shared helper is one more call level, which costs a reference count on the metric
+    per lookup.
+    """
     if a == b:
         return 0.0
     end = dist.end
@@ -223,7 +233,8 @@ def _pair_rows(sm, pairs, lo, hi, out):
 
 def sparse_metric(metric: GeodesicMetric, ps: PointSet, *, first: int = 0, last: int = -1,
                   end_mode: str = 'closed', neighbours: int = 10) -> SparseMetric:
-    """The memoized metric of the points of ``ps`` (from ``metric.point_set``).
+    """
+    Return the memoized metric of the points of ``ps`` (from ``metric.point_set``).
 
     ``end_mode`` ``'open'`` or ``'fixed'`` adds the dummy city (index ``len(ps.points)``) for a
     path from ``first`` (to ``last`` when fixed). ``neighbours`` (candidates per city) sizes
@@ -249,7 +260,8 @@ def sparse_metric(metric: GeodesicMetric, ps: PointSet, *, first: int = 0, last:
 
 def sparse_neighbours(sm: SparseMetric, lifted: np.ndarray, k: int, *, extra: int = 5,
                       cancelled: Callable[[], bool] | None = None) -> np.ndarray:
-    """(cities, k) candidate neighbours (with the dummy: one more row), by search distance.
+    """
+    (cities, k) candidate neighbours (with the dummy: one more row), by search distance.
 
     The ``k + extra`` nearest cities of each city in R^m (``lifted``, a KD-tree), and the
     dummy city if there is one, are re-ranked by :func:`sparse_distance` (which also stores

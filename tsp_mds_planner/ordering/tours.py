@@ -10,7 +10,8 @@ __all__ = ['tour_length']
 
 
 def tour_length(dist: np.ndarray, order: Sequence[int] | np.ndarray) -> float:
-    """Length of the closed tour ``order`` (back to its first point) under the matrix ``dist``.
+    """
+    Length of the closed tour ``order`` (back to its first point) under the matrix ``dist``.
 
     Parameters
     ----------
@@ -24,6 +25,7 @@ def tour_length(dist: np.ndarray, order: Sequence[int] | np.ndarray) -> float:
     float
         Sum of ``dist[order[i], order[i + 1]]`` over the legs, the last one back to
         ``order[0]``; 0 for fewer than two points.
+
     """
     order = np.asarray(order, dtype=np.int64)
     return float(dist[order, np.roll(order, -1)].sum())

@@ -1,4 +1,5 @@
-"""The ROS-free scheduler between map messages and published tours.
+"""
+The ROS-free scheduler between map messages and published tours.
 
 - :mod:`.requests`: the value types of a request (:class:`PlanRequest`, :class:`PlanResult`,
   :class:`ErrorCode`, :class:`RequestHandle`, :class:`StepThrottle`);

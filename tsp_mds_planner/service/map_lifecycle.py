@@ -1,4 +1,5 @@
-"""The life cycle of a map message: received, unchanged, coalesced, preparing, in service.
+"""
+The life cycle of a map message: received, unchanged, coalesced, preparing, in service.
 
 ROS-free and thread-free: :class:`MapLifecycle` is the map side of the scheduler's state, kept
 under the scheduler's lock (:class:`~.scheduler.PlannerService` runs the preparations and the
@@ -52,8 +53,11 @@ class MapState(enum.Enum):
 
 
 def content_digest(source: MapSource) -> bytes:
-    """SHA-256 of what the planner uses of a map: cells, size, resolution, origin and frame of
-    a grid, or the rings and frame of a polygon map (never the stamp).
+    """
+    SHA-256 of what the planner uses of a map.
+
+    cells, size, resolution, origin and frame of a grid, or the rings and frame of a polygon map
+    (never the stamp).
 
     Hashes the grid's buffer in place (no copy for a C-contiguous array): 3-11 ms for
     2000 x 2000 cells. A source whose arrays cannot be read gets a digest of its own (so it is
@@ -88,13 +92,16 @@ def _update_text(h: Any, text: str) -> None:
 
 
 def stamp_text(stamp: int) -> str:
-    """A stamp in integer nanoseconds as ``sec.nanosec`` (the way ROS prints a stamp)."""
+    """Return a stamp in integer nanoseconds as ``sec.nanosec`` (the way ROS prints a stamp)."""
     return f'{stamp // 1_000_000_000}.{stamp % 1_000_000_000:09d}'
 
 
 def oversized_grid(source: MapSource) -> str:
-    """Why a grid is refused before its content is even compared ('' if it is not): more than
-    :data:`~tsp_mds_planner.io.occupancy_grid.MAX_GRID_CELLS` cells."""
+    """
+    Why a grid is refused before its content is even compared ('' if it is not).
+
+    More than :data:`~tsp_mds_planner.io.occupancy_grid.MAX_GRID_CELLS` cells.
+    """
     if not isinstance(source, GridSource):
         return ''
     shape = np.shape(source.cells)
@@ -105,8 +112,12 @@ def oversized_grid(source: MapSource) -> str:
 
 @dataclass(eq=False)
 class MapEntry:
-    """A map on its way into service: its job, content digest, and the newest message with this
-    content (stamp in integer nanoseconds, monotonic arrival time, sequence number)."""
+    """
+    A map on its way into service: its job, content digest and newest message.
+
+    The newest message with this content (stamp in integer nanoseconds, monotonic arrival time,
+    sequence number).
+    """
 
     job: MapJob
     digest: bytes
@@ -124,8 +135,12 @@ class MapEntry:
 
 @dataclass(frozen=True)
 class Finished:
-    """What :meth:`MapLifecycle.finish` did: ``installed`` (the entry is in service),
-    ``superseded`` (its result was discarded), or a rejection (``failure``)."""
+    """
+    What :meth:`MapLifecycle.finish` did.
+
+    ``installed`` (the entry is in service), ``superseded`` (its result was discarded), or a
+    rejection (``failure``).
+    """
 
     installed: bool = False
     superseded: bool = False
@@ -134,8 +149,11 @@ class Finished:
 
 
 class MapLifecycle:
-    """The maps of one scheduler: in service, being prepared, pending, and the last rejected
-    (see the module docstring). Not thread-safe: the caller holds its lock."""
+    """
+    The maps of one scheduler: in service, being prepared, pending, and the last rejected.
+
+    See the module docstring. Not thread-safe: the caller holds its lock.
+    """
 
     def __init__(self, map_params: MapParams, grid_params: GridParams,
                  default_frame: str) -> None:
@@ -158,17 +176,20 @@ class MapLifecycle:
     # ------------------------------------------------------------------ queries
     @property
     def busy(self) -> bool:
-        """A map is pending or being prepared."""
+        """Return True if a map is pending or being prepared."""
         return self.pending is not None or self.preparing is not None
 
     def current(self, entry: MapEntry | None) -> bool:
-        """True if ``entry`` was prepared with the current parameters."""
+        """Return True if ``entry`` was prepared with the current parameters."""
         return entry is not None and entry.job.same_parameters(
             self.map_params, self.grid_params, self.default_frame)
 
     def serving(self, needs_map: int = 0) -> MapEntry | None:
-        """The map in service if a request may be planned on it: built with the current
-        parameters, and equal to message ``needs_map`` or a newer one."""
+        """
+        Return the map in service if a request may be planned on it.
+
+        Built with the current parameters, and equal to message ``needs_map`` or a newer one.
+        """
         entry = self.in_service
         if entry is not None and self.current(entry) and entry.seq >= needs_map:
             return entry
@@ -176,8 +197,11 @@ class MapLifecycle:
 
     # ------------------------------------------------------------------ transitions
     def receive(self, source: MapSource, digest: bytes, stamp: int, now: float) -> bool:
-        """Take a map message; return True if it is new content (then pending), False if it is
-        unchanged (see the module docstring)."""
+        """
+        Take a map message; return True if it is new content (then pending).
+
+        False if it is unchanged (see the module docstring).
+        """
         self.received += 1
         seq = self.received
         if self.pending is not None and digest == self.pending.digest:
@@ -206,8 +230,11 @@ class MapLifecycle:
 
     def configure(self, map_params: MapParams, grid_params: GridParams,
                   default_frame: str) -> bool:
-        """Set the parameters; if they change how the newest accepted map is prepared, queue
-        it again with them (superseding a running preparation) and return True."""
+        """
+        Set the parameters; return True if the newest accepted map is queued again with them.
+
+        That is if they change how it is prepared (superseding a running preparation).
+        """
         self.map_params, self.grid_params = map_params, grid_params
         self.default_frame = default_frame
         newest = self.pending or self.preparing or self.in_service
@@ -228,7 +255,7 @@ class MapLifecycle:
         return entry
 
     def is_preparing(self, entry: MapEntry) -> bool:
-        """False once ``entry``'s preparation was superseded (its result must not be used)."""
+        """Return False once ``entry``'s preparation was superseded (its result is not used)."""
         return self.preparing is entry
 
     def finish(self, entry: MapEntry, planner: TourPlanner | None, cache_state: str = '',

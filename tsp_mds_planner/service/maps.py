@@ -1,4 +1,5 @@
-"""The map pipeline: a map source becomes a :class:`TourPlanner` in service.
+"""
+The map pipeline: a map source becomes a :class:`TourPlanner` in service.
 
 ROS-free. A :class:`PolygonSource` or :class:`GridSource` (a grid is converted to rings first)
 becomes a :class:`~.geometry.polygon_map.PolygonMap` with the map parameters applied, whose
@@ -43,8 +44,12 @@ class PolygonSource:
 
 @dataclass(frozen=True, eq=False)
 class GridSource:
-    """A map as an occupancy grid: (height, width) int8 cells (0..100, -1 unknown; row 0 at
-    the origin), cell size (m), origin ``(x, y, yaw)`` and frame ('' = default frame)."""
+    """
+    A map as an occupancy grid: cells, cell size, origin and frame.
+
+    (height, width) int8 cells (0..100, -1 unknown; row 0 at the origin), cell size (m), origin
+    ``(x, y, yaw)`` and frame ('' = default frame).
+    """
 
     cells: np.ndarray
     resolution: float
@@ -62,7 +67,8 @@ StageProgress = Callable[[str, float, dict], None]
 
 @dataclass(frozen=True)
 class MapJob:
-    """One map to prepare: its source and the parameters it is prepared with.
+    """
+    One map to prepare: its source and the parameters it is prepared with.
 
     ``generation`` numbers the jobs of one scheduler, newest highest; ``default_frame`` is the
     frame of a source whose frame is empty.
@@ -76,27 +82,33 @@ class MapJob:
 
     @property
     def frame_id(self) -> str:
-        """The frame the map is prepared in."""
+        """Return the frame the map is prepared in."""
         return self.source.frame_id or self.default_frame
 
     def same_parameters(self, map_params: MapParams, grid_params: GridParams,
                         default_frame: str) -> bool:
-        """True if this job prepares its source as these parameters would (the grid parameters
-        count for a grid only, the default frame for a source without a frame)."""
+        """
+        Return True if this job prepares its source as these parameters would.
+
+        The grid parameters count for a grid only, the default frame for a source without a frame.
+        """
         return (self.map_params == map_params
                 and (not isinstance(self.source, GridSource) or self.grid_params == grid_params)
                 and self.frame_id == (self.source.frame_id or default_frame))
 
     @property
     def first_stage(self) -> str:
-        """The stage a preparation of this job begins with."""
+        """Return the stage a preparation of this job begins with."""
         return GRID_STAGE if isinstance(self.source, GridSource) else STAGES[0]
 
 
 @dataclass(frozen=True)
 class PreparedMap:
-    """The outcome of :func:`prepare_map`: the planner and what the cache did
-    (``disabled``, ``loaded <file>``, ``saved <file>`` or ``write failed``)."""
+    """
+    The outcome of :func:`prepare_map`: the planner and what the cache did.
+
+    ``disabled``, ``loaded <file>``, ``saved <file>`` or ``write failed``.
+    """
 
     planner: TourPlanner
     cache_state: str
@@ -106,7 +118,8 @@ def prepare_map(job: MapJob, *, cache_dir: str, precompute: Precompute,
                 event: EventSink, progress: StageProgress,
                 on_stage: Callable[[str], None], on_grid_summary: Callable[[str], None],
                 cancelled: Callable[[], bool]) -> PreparedMap:
-    """Validate, convert and load or precompute the map of ``job``.
+    """
+    Validate, convert and load or precompute the map of ``job``.
 
     Runs under the process-wide precompute lock (waiting for it polls ``cancelled``), and warms
     the map up for concurrent requests (:func:`warm_up`).
@@ -134,7 +147,8 @@ def prepare_map(job: MapJob, *, cache_dir: str, precompute: Precompute,
 
 
 def warm_up(planner: TourPlanner) -> None:
-    """Build the map's lazily built GEOS structures (prepared geometries, the edge tree) now.
+    """
+    Build the map's lazily built GEOS structures (prepared geometries, the edge tree) now.
 
     Requests are planned in two lanes at once on one map, and GEOS builds the internals of a
     prepared geometry on first use without a lock (libgeos/geos#825): so the first use happens

@@ -1,4 +1,5 @@
-"""Requests of the scheduler: what comes in, what goes out, and the handle in between.
+"""
+Requests of the scheduler: what comes in, what goes out, and the handle in between.
 
 ROS-free value types shared by :class:`~.scheduler.PlannerService` and its front ends (the
 node's topics, service and action): :class:`PlanRequest` in, :class:`PlanResult` (with an
@@ -45,7 +46,8 @@ class Overflow(enum.Enum):
 
 @dataclass(frozen=True, eq=False)
 class PlanRequest:
-    """One goal-ordering request.
+    """
+    One goal-ordering request.
 
     Attributes
     ----------
@@ -89,6 +91,7 @@ class PlanRequest:
     progress:
         ``progress(state, fraction, best_length)``: ``waiting for map``, a precompute stage's
         name, then ``ordering``, ``refining`` and ``evaluating`` (see ``TourPlanner.plan``).
+
     """
 
     goals: Any
@@ -110,7 +113,8 @@ class PlanRequest:
 
 @dataclass(frozen=True, eq=False)
 class PlanResult:
-    """The answer to a :class:`PlanRequest`.
+    """
+    The answer to a :class:`PlanRequest`.
 
     ``tour`` is set when ``error_code`` is NONE; ``planner`` is the map it was planned on and
     ``map_stamp`` (integer nanoseconds) the stamp of the newest map message whose content
@@ -129,7 +133,7 @@ class PlanResult:
 
     @property
     def ok(self) -> bool:
-        """True when the request was planned."""
+        """Return True when the request was planned."""
         return self.error_code == ErrorCode.NONE
 
 
@@ -143,7 +147,7 @@ class StepThrottle:
         self._time = -math.inf
 
     def due(self, step: str) -> bool:
-        """True if a report of ``step`` should go out now (and count it as sent)."""
+        """Return True if a report of ``step`` should go out now (and count it as sent)."""
         now = time.monotonic()
         if step == self._step and now - self._time < self.period:
             return False
@@ -156,7 +160,8 @@ class RequestHandle:
 
     def __init__(self, request: PlanRequest, deadline: float | None, *, needs_map: int = 0,
                  replanned: bool = False) -> None:
-        """Create the handle of ``request``.
+        """
+        Create the handle of ``request``.
 
         ``deadline`` (monotonic seconds) bounds its wait for a map to plan on; ``needs_map`` is
         the sequence number of the oldest map message it may be planned on (0: any map in
@@ -172,24 +177,31 @@ class RequestHandle:
         self._cancel: Callable[['RequestHandle'], None] | None = None
 
     def cancel(self) -> None:
-        """Cancel the request: a queued one is answered CANCELED at once, a running one as
-        soon as its planning notices (within a fraction of a second)."""
+        """
+        Cancel the request.
+
+        A queued one is answered CANCELED at once, a running one as soon as its planning notices
+        (within a fraction of a second).
+        """
         self._cancel_requested = True
         if self._cancel is not None:
             self._cancel(self)
 
     @property
     def cancel_requested(self) -> bool:
-        """True once :meth:`cancel` was called."""
+        """Return True once :meth:`cancel` was called."""
         return self._cancel_requested
 
     def done(self) -> bool:
-        """True when the result is there."""
+        """Return True when the result is there."""
         return self._done.is_set()
 
     def result(self, timeout: float | None = None) -> PlanResult | None:
-        """Wait up to ``timeout`` seconds (None: forever) and return the result (None if not
-        done yet)."""
+        """
+        Wait up to ``timeout`` seconds (None: forever) and return the result.
+
+        None if not done yet.
+        """
         self._done.wait(timeout)
         return self._result
 

@@ -1,4 +1,5 @@
-"""PlannerService: maps in, requests in, results out; a preparation thread, two request lanes.
+"""
+PlannerService: maps in, requests in, results out; a preparation thread, two request lanes.
 
 :class:`PlannerService` owns everything between a map message and a published tour that is
 not message conversion (the node) or map preparation (:mod:`.maps`):
@@ -106,7 +107,7 @@ class PlannerStatus:
 
     @property
     def healthy(self) -> bool:
-        """False when the newest map or the last request was rejected."""
+        """Return False when the newest map or the last request was rejected."""
         return self.map_state != MapState.INVALID and self.last_request in ('none', 'ok')
 
 
@@ -130,7 +131,8 @@ class _Lane:
 
 
 class PlannerService:
-    """Schedules map preparations and requests (see the module docstring).
+    """
+    Schedules map preparations and requests (see the module docstring).
 
     Parameters
     ----------
@@ -149,6 +151,7 @@ class PlannerService:
     precompute:
         The precompute function (``TourPlanner.precompute``'s signature); tests inject a
         controllable one.
+
     """
 
     def __init__(self, map_params: MapParams = MapParams(),
@@ -192,14 +195,14 @@ class PlannerService:
     # ------------------------------------------------------------------ public API
     @property
     def planner(self) -> TourPlanner | None:
-        """The map in service (None before the first map is ready)."""
+        """Return the map in service (None before the first map is ready)."""
         with self._lock:
             entry = self._maps.in_service
             return entry.planner if entry is not None else None
 
     @property
     def solver_params(self) -> SolverParams:
-        """The current solver parameters."""
+        """Return the current solver parameters."""
         with self._lock:
             return self._solver_params
 
@@ -222,7 +225,8 @@ class PlannerService:
                 planning_best_length=best)
 
     def submit_map(self, source: MapSource, *, stamp: int = 0) -> None:
-        """Hand a map message to the service (``stamp``: its header stamp in nanoseconds).
+        """
+        Hand a map message to the service (``stamp``: its header stamp in nanoseconds).
 
         An unchanged copy of an accepted or rejected map only refreshes its stamp; a new
         content waits for the preparation thread (replacing an older map still waiting).
@@ -253,8 +257,12 @@ class PlannerService:
                   solver_params: SolverParams | None = None,
                   service_params: ServiceParams | None = None,
                   default_frame: str | None = None) -> None:
-        """Change parameters; a change of how the newest map is prepared (map or grid
-        parameters, default frame) prepares it again at once, superseding a preparation."""
+        """
+        Change parameters.
+
+        A change of how the newest map is prepared (map or grid parameters, default frame) prepares
+        it again at once, superseding a preparation.
+        """
         with self._lock:
             maps = self._maps
             self._solver_params = solver_params or self._solver_params
@@ -266,8 +274,11 @@ class PlannerService:
         self._changed()
 
     def report_invalid_map(self, reason: str) -> None:
-        """Record a map message that could not be read or is refused unread (the map in
-        service stays)."""
+        """
+        Record a map message that could not be read or is refused unread.
+
+        The map in service stays.
+        """
         with self._lock:
             self._maps.note_undecodable(reason)
             serving = self._maps.in_service is not None
@@ -334,13 +345,13 @@ class PlannerService:
 
     # ------------------------------------------------------------------ maps
     def _waiting_state(self, handle: RequestHandle) -> str:
-        """What a request waits for ('' if it can be planned now)."""
+        """Return what a request waits for ('' if it can be planned now)."""
         if self._maps.serving(handle.needs_map) is not None:
             return ''
         return (self._status.stage if self._maps.busy else '') or 'waiting for map'
 
     def _prepare_maps(self) -> None:
-        """Preparation thread: prepare the pending map, one at a time."""
+        """Run the preparation thread: prepare the pending map, one at a time."""
         while True:
             with self._lock:
                 while not self._stop and self._maps.pending is None:
@@ -428,8 +439,11 @@ class PlannerService:
             grid_summary=entry.grid_summary)
 
     def _queue_replan(self) -> None:
-        """Queue the re-plan of the last answered request on the new map (once: a re-plan
-        that has not started yet will run on the newest map anyway)."""
+        """
+        Queue the re-plan of the last answered request on the new map.
+
+        once: a re-plan that has not started yet will run on the newest map anyway.
+        """
         if (self._replan is None or self._replan_queued
                 or not self._service_params.replan_on_map_change):
             return
@@ -440,8 +454,11 @@ class PlannerService:
 
     def _fail_waiting(self, failure: str,
                       internal: bool) -> list[tuple[RequestHandle, PlanResult]]:
-        """Answer every queued request: the map they waited for was rejected and no other
-        map is in service or coming."""
+        """
+        Answer every queued request: the map they waited for was rejected.
+
+        No other map is in service or coming.
+        """
         code = ErrorCode.INTERNAL if internal else ErrorCode.NO_MAP
         finished = [(h, self._result(h, code, f'no map to plan on: the map was rejected: '
                                               f'{failure}')) for h in self._queue]
@@ -487,7 +504,8 @@ class PlannerService:
                     self._wake.notify_all()
 
     def _next_request(self, lane: _Lane) -> tuple[RequestHandle, MapEntry] | None:
-        """The first queued request ``lane`` may start, and the map to plan it on.
+        """
+        Return the first queued request ``lane`` may start, and the map to plan it on.
 
         An ordered request starts only when no other ordered request runs and none is queued
         before it, so ordered requests are answered in arrival order whatever their lane.
@@ -550,9 +568,13 @@ class PlannerService:
         self._changed()
 
     def refuse(self, request: PlanRequest, code: ErrorCode, message: str) -> RequestHandle:
-        """Answer a request that its front end could not submit (a field out of range, no
-        robot pose, not serving...) with ``code``: logged, counted and shown in the status like
-        a rejection by the service, and passed to ``request.on_done``; return its handle."""
+        """
+        Answer a request that its front end could not submit with ``code``; return its handle.
+
+        It could not submit it for a field out of range, no robot pose, not serving...; the answer
+        is logged, counted and shown in the status like a rejection by the service, and passed to
+        ``request.on_done``.
+        """
         handle = RequestHandle(request, None)
         result = self._result(handle, code, message)
         with self._lock:
@@ -578,8 +600,11 @@ class PlannerService:
             last_plan_timings=dict(tour.timings) if tour is not None else {})
 
     def _plan_progress(self, handle: RequestHandle, lane: _Lane) -> PlanProgress:
-        """The request's progress callback, also shown in the status (at most every
-        :data:`STATUS_PROGRESS_PERIOD` s, or on a new step)."""
+        """
+        Return the request's progress callback, also shown in the status.
+
+        At most every :data:`STATUS_PROGRESS_PERIOD` s, or on a new step.
+        """
         throttle = StepThrottle(STATUS_PROGRESS_PERIOD)
         label = _tag_text(handle) or 'request'
 
@@ -671,7 +696,7 @@ class PlannerService:
                 self._changed()
 
     def _expired(self, handle: RequestHandle) -> PlanResult:
-        """The answer of a request whose wait for a map timed out."""
+        """Return the answer of a request whose wait for a map timed out."""
         timeout = handle.request.map_timeout
         maps = self._maps
         if maps.received == 0:
@@ -695,7 +720,8 @@ def _count(goals: Any) -> int:
 
 
 def _start_named(request: PlanRequest, message: str) -> str:
-    """``message`` of a refused request, naming its start as the robot's pose where it is.
+    """
+    ``message`` of a refused request, naming its start as the robot's pose where it is.
 
     ``TourPlanner.plan`` checks the start before anything else and words its refusal
     ``start (x, y) is ...``; this becomes ``the robot's pose (x, y) from <source> is ...``.

@@ -1,4 +1,5 @@
-"""Command line planner ``tsp_mds_plan``: plan a tour on a map file, print it or its JSON.
+"""
+Command line planner ``tsp_mds_plan``: plan a tour on a map file, print it or its JSON.
 
 The map is our map YAML, a CTU text format or a map_server YAML (image + resolution + origin,
 converted to polygons as the node converts an ``OccupancyGrid``; ``--free-threshold``,
@@ -46,7 +47,7 @@ def _point(text: str) -> tuple[float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``tsp_mds_plan`` argument parser."""
+    """Return the ``tsp_mds_plan`` argument parser."""
     p = CliArgumentParser(
         prog='tsp_mds_plan',
         description='Plan a short collision-free tour through goals in a polygonal map, closed, '
@@ -170,13 +171,13 @@ def _summary(result: dict, args: argparse.Namespace) -> str:
 
 
 def _refine_text(result: dict, args: argparse.Namespace) -> str:
-    """The refinement that ran, e.g. ``geodesic`` or ``auto: sparse``."""
+    """Return the refinement that ran, e.g. ``geodesic`` or ``auto: sparse``."""
     ran = result['refine']
     return ran if args.refine == ran else f'{args.refine}: {ran}'
 
 
 def _driven(result: dict) -> str:
-    """What the length covers, e.g. ``closed`` or ``open from (1, 2)``."""
+    """Return what the length covers, e.g. ``closed`` or ``open from (1, 2)``."""
     def at(point):
         return f'({point[0]:g}, {point[1]:g})'
 

@@ -11,7 +11,8 @@ from ..geometry.polygon_map import PolygonMap
 
 
 def check_output_path(path: str | os.PathLike) -> str:
-    """Check that a PNG can be written to ``path`` (exactly that name); return it as a str.
+    """
+    Check that a PNG can be written to ``path`` (exactly that name); return it as a str.
 
     The file is created if missing (and removed again), so a missing or read-only directory is
     reported before any work is done. Raises :class:`PlannerInputError` with the reason.
@@ -37,7 +38,8 @@ def check_output_path(path: str | os.PathLike) -> str:
 def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
               tour_path: np.ndarray | None = None, order: np.ndarray | None = None, *,
               title: str = '') -> None:
-    """Write a PNG of the free space (obstacles grey), the goals and the tour polyline.
+    """
+    Write a PNG of the free space (obstacles grey), the goals and the tour polyline.
 
     The file gets exactly the name given (no extension is appended). Raises ImportError with
     an install hint when matplotlib is missing and :class:`PlannerInputError` when the file

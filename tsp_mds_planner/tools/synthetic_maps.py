@@ -1,4 +1,5 @@
-"""Deterministic generators of synthetic polygonal map families (for tests and the benchmark).
+"""
+Deterministic generators of synthetic polygonal map families (for tests and the benchmark).
 
 Every generator takes its size parameters and a ``seed`` and returns a :class:`SyntheticMap`
 (boundary ring, obstacle rings, coordinates in metres rounded to millimetres). The same
@@ -73,7 +74,8 @@ def _make(name: str, boundary: np.ndarray, obstacles: Sequence[np.ndarray],
 # ------------------------------------------------------------------------------- families
 def rooms_doors(rows: int = 3, cols: int = 4, room: float = 10.0, wall: float = 0.3,
                 door: float = 1.6, furniture: int = 2, seed: int = 0) -> SyntheticMap:
-    """Build a ``rows`` x ``cols`` grid of square rooms; every inner wall has one door.
+    """
+    Build a ``rows`` x ``cols`` grid of square rooms; every inner wall has one door.
 
     Walls are obstacles touching the boundary (the free space's outer ring gets notches);
     ``furniture`` random boxes are placed in every room, clear of walls and door openings.
@@ -142,7 +144,8 @@ def convex_clutter(count: int = 40, size: float = 50.0, min_radius: float = 1.0,
 
 
 def dense_grid(k: int = 10, cell: float = 4.0, fill: float = 0.55, seed: int = 0) -> SyntheticMap:
-    """Build a ``k`` x ``k`` grid of squares, each randomly rotated and jittered in its cell.
+    """
+    Build a ``k`` x ``k`` grid of squares, each randomly rotated and jittered in its cell.
 
     The free space has ``4 k^2 + 4`` vertices, which makes this the family of the
     precompute-scaling curve.
@@ -224,7 +227,8 @@ def concave_boundary(spikes: int = 24, radius: float = 25.0, depth: float = 0.6,
 
 def corridors(lanes: int = 6, length: float = 40.0, lane_width: float = 3.0, wall: float = 0.4,
               branches: int = 3, seed: int = 0) -> SyntheticMap:
-    """Build a serpentine corridor of ``lanes`` lanes with dead-end side bays.
+    """
+    Build a serpentine corridor of ``lanes`` lanes with dead-end side bays.
 
     Walls are attached alternately to the left and right boundary; every lane gets ``branches``
     short stubs.
@@ -266,7 +270,8 @@ def _line_cells(r0: int, c0: int, r1: int, c1: int) -> tuple[np.ndarray, np.ndar
 
 
 def soak_grid(seed: int, size: int = 80) -> np.ndarray:
-    """A random ``size`` x ``size`` occupancy grid with what SLAM maps hold (seeded).
+    """
+    Return a random ``size`` x ``size`` occupancy grid with what SLAM maps hold (seeded).
 
     A free room in unknown space with: walls one cell thick with doors of 1-6 cells, some of
     them diagonal (staircases whose cells touch at corners); rays of free cells leaking from
@@ -319,7 +324,8 @@ def soak_grid(seed: int, size: int = 80) -> np.ndarray:
 # ------------------------------------------------------------------------------- goals
 def sample_goals(free_space: shapely.Geometry, n: int, seed: int,
                  clearance: float = 0.0) -> np.ndarray:
-    """``n`` points uniform in ``free_space`` shrunk by ``clearance``: the one sampler of goals.
+    """
+    ``n`` points uniform in ``free_space`` shrunk by ``clearance``: the one sampler of goals.
 
     Rejection sampling in the bounding box with ``shapely.covers``; numpy's PCG64 generator
     seeded with ``seed``, so the same arguments give the same points. Coordinates are rounded
@@ -344,6 +350,7 @@ def sample_goals(free_space: shapely.Geometry, n: int, seed: int,
     ------
     ValueError
         For a negative ``n`` or when nothing is left of the region after the clearance.
+
     """
     if n < 0:
         raise ValueError(f'n must be >= 0, got {n}')

@@ -1,4 +1,5 @@
-"""Warm start: compile (or load) every numba kernel before the first real request.
+"""
+Warm start: compile (or load) every numba kernel before the first real request.
 
 The kernels are compiled with ``cache=True``: numba stores the machine code on disk and a new
 process loads it instead of compiling again (a few tenths of a second instead of 10-20 s). The
@@ -81,7 +82,8 @@ _PACKAGE = __package__.split('.')[0]
 
 @dataclass(frozen=True)
 class WarmUpReport:
-    """What :func:`warm_up` did.
+    """
+    What :func:`warm_up` did.
 
     Attributes
     ----------
@@ -95,6 +97,7 @@ class WarmUpReport:
         memory already, or all compiled).
     cache_dirs:
         Directories the package's kernels are cached in.
+
     """
 
     seconds: float
@@ -120,7 +123,7 @@ class WarmUpReport:
 
 
 def package_kernels() -> list:
-    """The numba dispatchers of the package's imported modules (one per jitted function)."""
+    """Return the numba dispatchers of the package's imported modules (one per jitted function)."""
     from numba.core.dispatcher import Dispatcher
 
     found = {}
@@ -145,7 +148,8 @@ def kernel_cache_dirs() -> tuple[str, ...]:
 
 @contextlib.contextmanager
 def record_compilations() -> Iterator[list[str]]:
-    """Collect the package's numba compilations (cache misses) in the block as ``f(types)``.
+    """
+    Collect the package's numba compilations (cache misses) in the block as ``f(types)``.
 
     Loads from the on-disk cache are not compilations and are not listed, nor are numba's own
     helpers compiled along with a kernel. The listener is process-wide: compilations of other
@@ -181,7 +185,8 @@ def _check(cancelled: Callable[[], bool] | None) -> None:
 
 
 def _exercise(cancelled: Callable[[], bool] | None) -> None:
-    """Call every kernel with the argument types the precompute, plans and grids use.
+    """
+    Call every kernel with the argument types the precompute, plans and grids use.
 
     In the order of a default first request (precompute with the default embedding method,
     then a plan in the default refine mode), so a request that arrives during a cold warm-up
@@ -225,7 +230,8 @@ def _precompute(method: str, cancelled: Callable[[], bool] | None) -> TourPlanne
 
 
 def warm_up(*, cancelled: Callable[[], bool] | None = None) -> WarmUpReport:
-    """Compile or load every numba kernel of the package, with the signatures real use needs.
+    """
+    Compile or load every numba kernel of the package, with the signatures real use needs.
 
     Idempotent: in a process that has run it, a second call finds every kernel in memory,
     compiles nothing and takes a few hundredths of a second. The first call in a process with
@@ -245,6 +251,7 @@ def warm_up(*, cancelled: Callable[[], bool] | None = None) -> WarmUpReport:
     WarmUpReport
         Time taken, the kernels compiled (empty when all came from the cache) and where the
         cache lives.
+
     """
     t0 = time.perf_counter()
     _check(cancelled)
@@ -264,7 +271,8 @@ def _signatures_in_memory() -> int:
 def start_warm_up(on_done: Callable[[WarmUpReport], None] | None = None,
                   on_error: Callable[[BaseException], None] | None = None, *,
                   cancelled: Callable[[], bool] | None = None) -> threading.Thread:
-    """Run :func:`warm_up` in a daemon thread and return the started thread.
+    """
+    Run :func:`warm_up` in a daemon thread and return the started thread.
 
     A request that needs a kernel the thread is compiling or loading waits for it (numba's
     compiler lock); it never compiles it twice. ``on_done(report)`` or ``on_error(exception)``
