@@ -1,4 +1,5 @@
-"""``TourPlannerClient``: call a ``tsp_mds_planner`` node's ``plan_tour`` action from Python.
+"""
+``TourPlannerClient``: call a ``tsp_mds_planner`` node's ``plan_tour`` action from Python.
 
 In the style of nav2_simple_commander: wrap a node you own, then ``plan`` (blocking) or
 ``plan_async`` (a future)::
@@ -38,7 +39,7 @@ WAIT_SLICE = 0.1
 
 
 def as_pose(value: Any) -> Pose:
-    """A ``Pose`` from a ``Pose``, ``(x, y)`` or ``(x, y, yaw)``."""
+    """Return a ``Pose`` from a ``Pose``, ``(x, y)`` or ``(x, y, yaw)``."""
     if isinstance(value, Pose):
         return value
     xyz = [float(v) for v in value]
@@ -51,7 +52,7 @@ def as_pose(value: Any) -> Pose:
 
 
 def as_pose_array(goals: Any, frame_id: str = '') -> PoseArray:
-    """A ``PoseArray`` from a ``PoseArray``, a sequence of ``Pose``s or (n, 2) / (n, 3) rows."""
+    """Return a ``PoseArray`` of a ``PoseArray``, a sequence of ``Pose``s or (n, 2)/(n, 3) rows."""
     if isinstance(goals, PoseArray):
         return goals
     msg = PoseArray(header=make_header(frame_id))
@@ -60,7 +61,8 @@ def as_pose_array(goals: Any, frame_id: str = '') -> PoseArray:
 
 
 class TourPlannerClient:
-    """Client of the ``plan_tour`` action of a ``tsp_mds_planner`` node.
+    """
+    Client of the ``plan_tour`` action of a ``tsp_mds_planner`` node.
 
     ``name`` resolves like any action name (relative to ``node``'s namespace); for a planner
     in another namespace pass e.g. ``'/robot1/plan_tour'``.
@@ -82,7 +84,7 @@ class TourPlannerClient:
              end_mode: str = 'closed', end: Any = None, refine: str = '',
              unreachable: str = 'default', timeout: float = 0.0, frame_id: str = '',
              keep_goal_orientations: bool = False) -> Any:
-        """The ``PlanTour`` goal message of the arguments (see :meth:`plan`)."""
+        """Return the ``PlanTour`` goal message of the arguments (see :meth:`plan`)."""
         if start is not None and start_at_first_goal:
             raise ValueError('give start or start_at_first_goal=True, not both')
         if end_mode not in END_MODE_CODES:
@@ -110,7 +112,8 @@ class TourPlannerClient:
 
     def plan_async(self, goals: Any, *, feedback: Callable[[Any], None] | None = None,
                    **options: Any) -> Future:
-        """Send a goal; return a future of its ``PlanTour.Result``.
+        """
+        Send a goal; return a future of its ``PlanTour.Result``.
 
         ``feedback(msg)`` receives each ``PlanTour.Feedback`` (state, progress, best_length).
         The other arguments are those of :meth:`plan`. The future holds an exception if the
@@ -148,7 +151,8 @@ class TourPlannerClient:
         return done
 
     def _holding_executor(self) -> Any:
-        """The executor that holds the node, or None.
+        """
+        Return the executor that holds the node, or None.
 
         ``node.executor`` alone does not tell: rclpy's ``spin_until_future_complete`` removes
         the node from the executor when it returns but leaves ``node.executor`` set, so the
@@ -164,7 +168,8 @@ class TourPlannerClient:
              unreachable: str = 'default', timeout: float = 0.0, frame_id: str = '',
              keep_goal_orientations: bool = False,
              feedback: Callable[[Any], None] | None = None, wait: float | None = None) -> Any:
-        """Plan a tour and return the ``PlanTour.Result`` (None if ``wait`` s passed first).
+        """
+        Plan a tour and return the ``PlanTour.Result`` (None if ``wait`` s passed first).
 
         Parameters
         ----------
@@ -202,6 +207,7 @@ class TourPlannerClient:
         this waits for it. Either way ``wait`` bounds the call, and a shutdown of the context
         ends it (returning None). Do not call it from a callback of a single-threaded executor
         that holds ``node``: use :meth:`plan_async` there.
+
         """
         future = self.plan_async(goals, start=start, start_at_first_goal=start_at_first_goal,
                                  end_mode=end_mode, end=end, refine=refine,
@@ -211,7 +217,8 @@ class TourPlannerClient:
         return self._wait(future, wait)
 
     def _wait(self, future: Future, wait: float | None) -> Any:
-        """The future's result once done, or None after ``wait`` s or a shutdown.
+        """
+        Return the future's result once done, or None after ``wait`` s or a shutdown.
 
         If an executor holds the node (spinning in another thread), it delivers the result and
         this only waits; if none does, this spins the node in a private executor until the

@@ -1,4 +1,5 @@
-"""Demo ``tsp_mds_demo``: the node on the bundled default map, over real topics.
+"""
+Demo ``tsp_mds_demo``: the node on the bundled default map, over real topics.
 
 It starts the node executable as a subprocess (``tsp_mds_planner_node --ros-args --params-file
 config/params.yaml``), publishes the map (latched) and its goals as a separate node would, waits
@@ -38,7 +39,8 @@ DEFAULT_PARAMS = 'params.yaml'
 
 
 def config_dirs() -> list[Path]:
-    """Directories searched for bundled config files, in order.
+    """
+    Directories searched for bundled config files, in order.
 
     ``./config`` (the repository root), the source tree next to this package, and the installed
     ``share/tsp_mds_planner/config`` (colcon) if ament_index can find it.

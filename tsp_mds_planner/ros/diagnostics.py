@@ -8,7 +8,11 @@ from ..service import MapState, PlannerStatus, stamp_text
 
 
 def map_state_text(status: PlannerStatus) -> str:
-    """The map state as shown: ``none``, ``precomputing <stage>``, ``ready``, ``invalid: ...``."""
+    """
+    Return the map state as shown.
+
+    ``none``, ``precomputing <stage>``, ``ready`` or ``invalid: ...``.
+    """
     if status.map_state == MapState.PRECOMPUTING:
         return f'precomputing {status.stage}'.rstrip()
     if status.map_state == MapState.INVALID:
@@ -21,8 +25,12 @@ def _timings(values: dict) -> str:
 
 
 def diagnostic_status(status: PlannerStatus, name: str, map_source: str) -> DiagnosticStatus:
-    """One ``DiagnosticStatus`` named ``<name>: planner``: WARN when a map or request was
-    rejected, OK otherwise, with every figure of the status as a key/value."""
+    """
+    One ``DiagnosticStatus`` named ``<name>: planner``.
+
+    WARN when a map or request was rejected, OK otherwise, with every figure of the status as a
+    key/value.
+    """
     state = map_state_text(status)
     pairs = {
         'map state': state, 'map source': map_source, 'map frame': status.map_frame,

@@ -1,4 +1,5 @@
-"""The node's ``goals`` topic: one ``PoseArray`` per request, answers on four topics.
+"""
+The node's ``goals`` topic: one ``PoseArray`` per request, answers on four topics.
 
 A request server of the node (:mod:`.request_servers`). While the node is active it
 subscribes to ``goals`` (``geometry_msgs/msg/PoseArray``) and publishes each answer, stamped
@@ -64,8 +65,11 @@ class GoalsTopicServer:
                                                           GOALS_QOS)
 
     def deactivate(self) -> None:
-        """Unsubscribe from ``goals``, destroy the answer topics and cancel the requests in
-        flight (answers still coming, such as a re-plan's, are dropped)."""
+        """
+        Unsubscribe from ``goals``, destroy the answer topics and cancel the requests in flight.
+
+        Answers still coming, such as a re-plan's, are dropped.
+        """
         node = self._context.node
         with self._lock:
             if self._subscription is not None:

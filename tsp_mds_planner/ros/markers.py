@@ -1,4 +1,5 @@
-"""RViz markers of the planner's state: free-space outline, goals with their visit index, tour.
+"""
+RViz markers of the planner's state: free-space outline, goals with their visit index, tour.
 
 :func:`build_markers` returns one self-contained ``visualization_msgs/msg/MarkerArray``: it
 starts with a ``DELETEALL`` marker, so publishing it latched (transient_local, depth 1) on
@@ -58,7 +59,8 @@ def build_markers(frame_id: str, stamp: Time | None = None, *,
                   boundaries: Sequence = (), obstacles: Sequence = (),
                   goals=None, order: Sequence[int] | None = None, tour_path=None,
                   scale: float | None = None) -> MarkerArray:
-    """Build the complete marker picture (see the module docstring).
+    """
+    Build the complete marker picture (see the module docstring).
 
     Parameters
     ----------
@@ -74,6 +76,7 @@ def build_markers(frame_id: str, stamp: Time | None = None, *,
         (k, 2) collision-free tour polyline, or None.
     scale:
         Size of the map (m) the marker sizes derive from; default from the rings' extent.
+
     """
     header = make_header(frame_id, stamp)
     rings = [np.asarray(r, dtype=float).reshape(-1, 2) for r in (*boundaries, *obstacles)]

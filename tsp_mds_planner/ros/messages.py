@@ -1,4 +1,5 @@
-"""Conversions between ROS 2 messages and the planner core's numpy arrays.
+"""
+Conversions between ROS 2 messages and the planner core's numpy arrays.
 
 The polygon-map encoding (topic ``polygon_map``, ``geometry_msgs/msg/PolygonStamped``) is a
 contract shared by the node, the demo, tests and any other publisher: the points are closed rings
@@ -80,7 +81,8 @@ DIAGNOSTICS_QOS = _reliable(10, latched=False)
 
 def encode_polygon_map(boundary, obstacles: Iterable = (), frame_id: str = '',
                        stamp: Time | None = None) -> PolygonStamped:
-    """Encode a polygon map as a ``PolygonStamped`` of closed rings (boundary first).
+    """
+    Encode a polygon map as a ``PolygonStamped`` of closed rings (boundary first).
 
     Parameters
     ----------
@@ -92,6 +94,7 @@ def encode_polygon_map(boundary, obstacles: Iterable = (), frame_id: str = '',
         The map frame (empty: the receiving node's ``frame_id`` parameter).
     stamp:
         Header stamp (default: zero).
+
     """
     msg = PolygonStamped()
     msg.header.frame_id = frame_id
@@ -110,7 +113,8 @@ def encode_polygon_map(boundary, obstacles: Iterable = (), frame_id: str = '',
 
 
 def decode_polygon_map(msg: PolygonStamped) -> tuple[np.ndarray, list[np.ndarray], str]:
-    """Decode a ``PolygonStamped`` map into ``(boundary, obstacles, frame_id)``.
+    """
+    Decode a ``PolygonStamped`` map into ``(boundary, obstacles, frame_id)``.
 
     Rings are returned as unclosed (k, 2) float arrays; geometric validity is not checked here
     (that is :meth:`~tsp_mds_planner.polygon_map.PolygonMap.from_rings`'s job). An empty message
@@ -133,7 +137,8 @@ def decode_polygon_map(msg: PolygonStamped) -> tuple[np.ndarray, list[np.ndarray
 
 
 def decode_grid_message(data: bytes) -> tuple[OccupancyGrid, np.ndarray]:
-    """Decode a serialized ``OccupancyGrid`` into the message without its cells and the cells.
+    """
+    Decode a serialized ``OccupancyGrid`` into the message without its cells and the cells.
 
     The cells are a read-only int8 view of ``data`` (no copy): only the header and the map
     info are deserialized by rclpy, from a copy of the message's first bytes with an empty
@@ -161,8 +166,12 @@ _INFO_HEAD, _POSE_BYTES = 20, 56
 
 
 def _grid_data_offset(data: bytes) -> int | None:
-    """Offset of the first cell of a serialized OccupancyGrid (None if the layout does not fit
-    the buffer: an encapsulation other than plain CDR, or a truncated message)."""
+    """
+    Offset of the first cell of a serialized OccupancyGrid.
+
+    None if the layout does not fit the buffer: an encapsulation other than plain CDR, or a
+    truncated message.
+    """
     if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
         return None
     order = '<' if data[1] == 1 else '>'
@@ -197,7 +206,7 @@ def quaternion_to_yaw(q: Quaternion) -> float:
 
 
 def stamp_nanoseconds(stamp: Time) -> int:
-    """A ``builtin_interfaces/Time`` as integer nanoseconds (exact)."""
+    """Return a ``builtin_interfaces/Time`` as integer nanoseconds (exact)."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
@@ -245,9 +254,12 @@ def poses_to_path(poses: Sequence[Pose], header: Header) -> Path:
 
 def _stops(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None,
            end: Pose | None) -> list[tuple[np.ndarray, Pose]]:
-    """Every stop of a tour in order as (position as used, the pose it came from): the start
-    (``start`` where given, else the first goal), the goals, and the start again for a closed
-    tour or ``end`` for a fixed one."""
+    """
+    Every stop of a tour in order as (position as used, the pose it came from).
+
+    The start (``start`` where given, else the first goal), the goals, and the start again for a
+    closed tour or ``end`` for a fixed one.
+    """
     stops = [(tour.goals[int(i)], goal_poses[int(i)]) for i in tour.order]
     if start is not None and tour.start is not None:
         stops.insert(0, (tour.start, start))
@@ -259,8 +271,11 @@ def _stops(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None,
 
 
 def _moved(template: Pose, xy, yaw: float | None = None) -> Pose:
-    """``template`` at ``xy`` (as used: possibly snapped), with its z and its orientation, or
-    the heading ``yaw`` if given."""
+    """
+    ``template`` at ``xy`` (as used: possibly snapped), with its z and orientation.
+
+    Or with the heading ``yaw`` if given.
+    """
     pose = Pose()
     pose.position.x, pose.position.y = (float(v) for v in xy)
     pose.position.z = template.position.z
@@ -270,17 +285,23 @@ def _moved(template: Pose, xy, yaw: float | None = None) -> Pose:
 
 def tour_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = None,
                end: Pose | None = None) -> list[Pose]:
-    """The poses of a tour in visiting order: the start (``start``, else the first goal), the
-    goals at their used (snapped) positions with their own orientation and z, and the end (the
-    start again for a closed tour, ``end`` for a fixed one)."""
+    """
+    Return the poses of a tour in visiting order.
+
+    The start (``start``, else the first goal), the goals at their used (snapped) positions with
+    their own orientation and z, and the end (the start again for a closed tour, ``end`` for a
+    fixed one).
+    """
     return [_moved(template, xy) for xy, template in _stops(tour, goal_poses, start, end)]
 
 
 def waypoint_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = None,
                    end: Pose | None = None, *, keep_orientations: bool = False) -> list[Pose]:
-    """The poses to drive through to follow a tour (Nav2's FollowWaypoints): the goals in
-    visiting order, then ``end`` for a fixed tour or the start again for a closed one (the
-    start itself is left out where it is not a goal: the robot is there already).
+    """
+    Return the poses to drive through to follow a tour (Nav2's FollowWaypoints).
+
+    The goals in visiting order, then ``end`` for a fixed tour or the start again for a closed one
+    (the start itself is left out where it is not a goal: the robot is there already).
 
     Each is oriented along ``tour.path`` where it leaves towards the next waypoint (the last
     along its arrival), or with ``keep_orientations`` as its pose (goal, start or end) is.
@@ -295,9 +316,13 @@ def waypoint_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = 
 
 
 def path_headings(xy) -> np.ndarray:
-    """The heading of a polyline at each of its points: the direction of the first segment of
-    non-zero length that leaves it (at or after the point); the points after the last such
-    segment keep its direction (their arrival); all 0 for a polyline without one."""
+    """
+    Return the heading of a polyline at each of its points.
+
+    The direction of the first segment of non-zero length that leaves it (at or after the point);
+    the points after the last such segment keep its direction (their arrival); all 0 for a polyline
+    without one.
+    """
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
     steps = np.diff(pts, axis=0)
     moving = np.flatnonzero(np.any(steps != 0.0, axis=1))
@@ -309,8 +334,11 @@ def path_headings(xy) -> np.ndarray:
 
 
 def _headings_at(path, points) -> list[float]:
-    """:func:`path_headings` of ``path`` at ``points``, which lie on it in this order (the
-    stops of the tour it was built from: their positions are its points, exactly)."""
+    """
+    :func:`path_headings` of ``path`` at ``points``, which lie on it in this order.
+
+    The stops of the tour it was built from: their positions are its points, exactly.
+    """
     rows = np.asarray(path, dtype=float).reshape(-1, 2).tolist()
     headings = path_headings(rows)
     out, j = [], 0
@@ -325,8 +353,11 @@ def _headings_at(path, points) -> list[float]:
 
 
 def polyline_to_path(xy, header: Header) -> Path:
-    """Return a ``Path`` along a polyline, each pose oriented along the direction of travel
-    (:func:`path_headings`: the segment leaving it; the last pose keeps its arrival)."""
+    """
+    Return a ``Path`` along a polyline, each pose oriented along the direction of travel.
+
+    :func:`path_headings`: the segment leaving it; the last pose keeps its arrival.
+    """
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
     poses = []
     for (x, y), yaw in zip(pts, path_headings(pts)):

@@ -1,4 +1,5 @@
-"""ROS 2 node ``tsp_mds_planner``: polygon map in, ordered multi-goal tours out.
+"""
+ROS 2 node ``tsp_mds_planner``: polygon map in, ordered multi-goal tours out.
 
 Wiring only: parameters go to a :class:`~tsp_mds_planner.service.PlannerService` (the ROS-free
 scheduler that owns the map life cycle, the threads, queueing, replanning and the cache),
@@ -71,7 +72,7 @@ SUCCESS, FAILURE, ERROR = (TransitionCallbackReturn.SUCCESS, TransitionCallbackR
 
 
 def request_servers(context: RequestContext) -> list[RequestServer]:
-    """The node's request servers (a further one, such as a fleet's, is added here)."""
+    """Return the node's request servers (a further one, such as a fleet's, is added here)."""
     servers: list[RequestServer] = [GoalsTopicServer(context)]
     if INTERFACES_AVAILABLE:
         servers.append(PlanTourServer(context))
@@ -79,22 +80,27 @@ def request_servers(context: RequestContext) -> list[RequestServer]:
 
 
 def _lifecycle_requested(node: Node) -> bool:
-    """The ``lifecycle`` parameter as given at start-up (it decides how the node is built, so
-    it is read before the parameters are declared)."""
+    """
+    Return the ``lifecycle`` parameter as given at start-up.
+
+    It decides how the node is built, so it is read before the parameters are declared.
+    """
     (spec,) = [s for s in specs(NodeParams) if s.name == 'lifecycle']
     given = node._parameter_overrides.get(spec.name)
     return spec.coerce(given.value) if given is not None else spec.default
 
 
 class TspMdsPlannerNode(LifecycleNode):
-    """The ``tsp_mds_planner`` node (see the module docstring for topics and behaviour).
+    """
+    The ``tsp_mds_planner`` node (see the module docstring for topics and behaviour).
 
     A :class:`rclpy.lifecycle.LifecycleNode` whose lifecycle services exist only with
     ``lifecycle: true``; without, it is configured and activated in the constructor.
     """
 
     def __init__(self, **kwargs: Any) -> None:
-        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides...).
+        """
+        Create the node; ``kwargs`` go to :class:`rclpy.node.Node` (context, overrides...).
 
         Raises :class:`~tsp_mds_planner.errors.InvalidParameterError` for invalid start-up
         parameters of the plain node, and for an invalid ``lifecycle``.
@@ -151,18 +157,22 @@ class TspMdsPlannerNode(LifecycleNode):
 
     @property
     def service(self) -> PlannerService | None:
-        """The scheduler behind the node (None while unconfigured)."""
+        """Return the scheduler behind the node (None while unconfigured)."""
         return self._service
 
     @property
     def servers(self) -> list[RequestServer]:
-        """The request servers (empty while unconfigured)."""
+        """Return the request servers; empty while unconfigured."""
         return list(self._servers)
 
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Read and check the parameters, start the scheduler, diagnostics, robot pose and map
-        subscription, and create the request servers (still inactive)."""
+        """
+        Read and check the parameters, start the parts and create the request servers.
+
+        The parts: the scheduler, diagnostics, robot pose and map subscription; the request servers
+        are still inactive.
+        """
         try:
             self._configure()
         except InvalidParameterError as err:
@@ -300,7 +310,7 @@ class TspMdsPlannerNode(LifecycleNode):
                                         f'{reason}') from None
 
     def _map_frame(self) -> str:
-        """The map frame: that of the map in service, before the first one ``frame_id``."""
+        """Return the map frame: that of the map in service, before the first one ``frame_id``."""
         service = self._service
         planner = service.planner if service is not None else None
         return planner.map.frame_id if planner is not None else self._node_params.frame_id
@@ -384,8 +394,7 @@ class TspMdsPlannerNode(LifecycleNode):
             self._report_publish_error('diagnostics')
 
     def destroy_node(self) -> None:
-        """Stop serving and the service (a running precompute or plan is cancelled), then the
-        node."""
+        """Stop serving and the service (cancelling any precompute or plan), then the node."""
         self._deactivate()
         self._release()
         super().destroy_node()

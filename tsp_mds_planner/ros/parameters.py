@@ -1,4 +1,5 @@
-"""ROS parameters generated from the parameter schema (:mod:`tsp_mds_planner.params`).
+"""
+ROS parameters generated from the parameter schema (:mod:`tsp_mds_planner.params`).
 
 Every executable declares its parameters with :func:`declare`, reads them with :func:`read`
 and validates changes with :func:`validator`: descriptors, ranges, types and messages all come
@@ -28,7 +29,7 @@ _P = TypeVar('_P')
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """The ``ParameterDescriptor`` of a schema parameter (type and range in its text)."""
+    """Return the ``ParameterDescriptor`` of a schema parameter (type and range in its text)."""
     kind = spec.kind.__name__
     allowed = spec.range_text()
     desc = ParameterDescriptor(
@@ -47,7 +48,8 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 def declare(node: Node, classes: Sequence[type], defaults: dict[str, Any] | None = None, *,
             strict: bool = True) -> dict[str, str]:
-    """Declare every parameter of the dataclasses ``classes`` (``defaults`` overrides some).
+    """
+    Declare every parameter of the dataclasses ``classes`` (``defaults`` overrides some).
 
     A command-line or params-file value outside the schema raises
     :class:`~tsp_mds_planner.errors.InvalidParameterError` (``strict``), or, with ``strict``
@@ -83,7 +85,7 @@ def declare(node: Node, classes: Sequence[type], defaults: dict[str, Any] | None
 
 def values(node: Node, classes: Sequence[type],
            changes: Sequence[Parameter] = ()) -> dict[str, Any]:
-    """Current values of the parameters of ``classes``, with ``changes`` applied."""
+    """Return the current values of the parameters of ``classes``, with ``changes`` applied."""
     out = {s.name: node.get_parameter(s.name).value for cls in classes for s in specs(cls)}
     out.update({p.name: p.value for p in changes if p.name in out})
     return out
@@ -97,7 +99,7 @@ def read(node: Node, cls: type[_P], changes: Sequence[Parameter] = ()) -> _P:
 def validator(node: Node, classes: Sequence[type],
               check: Callable[[dict[str, Any]], None] | None = None
               ) -> Callable[[list[Parameter]], SetParametersResult]:
-    """An on-set-parameters callback that validates changes against the schema."""
+    """Return an on-set-parameters callback that validates changes against the schema."""
     def validate(changes: list[Parameter]) -> SetParametersResult:
         try:
             merged = values(node, classes, changes)
@@ -113,8 +115,10 @@ def validator(node: Node, classes: Sequence[type],
 
 def run(name: str, make_node: Callable[[], Node], args: Sequence[str] | None = None,
         spin: Callable[[Node], int | None] = rclpy.spin) -> int:
-    """Run a node until ``spin`` returns, Ctrl-C or an external shutdown; return the exit code
-    (``spin``'s, else 0).
+    """
+    Run a node until ``spin`` returns, Ctrl-C or an external shutdown.
+
+    Return the exit code (``spin``'s, else 0).
 
     Invalid start-up parameters (or another input error while constructing or running the
     node, such as an unreadable file) give one log line and exit code 2.

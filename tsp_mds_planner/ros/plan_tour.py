@@ -1,4 +1,5 @@
-"""The node's ``plan_tour`` service and action (``tsp_mds_planner_interfaces/PlanTour``).
+"""
+The node's ``plan_tour`` service and action (``tsp_mds_planner_interfaces/PlanTour``).
 
 Both feed the node's :class:`~tsp_mds_planner.service.PlannerService`, like the ``goals``
 topic: the same map life cycle and waiting for a map. A request's poses are put into the map
@@ -61,13 +62,16 @@ FEEDBACK_PERIOD = 0.1
 
 
 def action_qos() -> dict[str, Any]:
-    """QoS keyword arguments of ``ActionServer`` / ``ActionClient`` for many concurrent goals."""
+    """Return the ``ActionServer`` / ``ActionClient`` QoS keywords for many concurrent goals."""
     return {f'{name}_service_qos_profile': SERVICE_QOS for name in ('goal', 'result', 'cancel')}
 
 
 def check_request(msg: Any) -> None:
-    """Refuse (:class:`RequestRefused`, INVALID_GOALS) a ``PlanTour`` service request or action
-    goal with a field outside its constants or range."""
+    """
+    Refuse a ``PlanTour`` request or goal with a field outside its constants or range.
+
+    The refusal is :class:`RequestRefused`, INVALID_GOALS, for a service request or action goal.
+    """
     def refuse(text: str) -> RequestRefused:
         return RequestRefused(ErrorCode.INVALID_GOALS, text)
     if msg.end_mode not in END_MODES:
@@ -88,8 +92,11 @@ def check_request(msg: Any) -> None:
 
 
 def request_fields(msg: Any, map_wait_timeout: float) -> dict[str, Any]:
-    """The :class:`~tsp_mds_planner.service.PlanRequest` fields of a checked message (besides
-    its poses): end mode, map timeout, per-request solver overrides."""
+    """
+    Return the :class:`~tsp_mds_planner.service.PlanRequest` fields of a checked message.
+
+    Besides its poses: end mode, map timeout, per-request solver overrides.
+    """
     overrides: dict[str, Any] = {}
     if msg.refine:
         overrides['refine'] = msg.refine
@@ -103,8 +110,11 @@ def request_fields(msg: Any, map_wait_timeout: float) -> dict[str, Any]:
 
 def fill_reply(reply: Any, msg: Any, result: PlanResult, arrived: float,
                poses: MapPoses | None) -> Any:
-    """Fill a ``PlanTour`` service response or action result from ``result`` (``poses``: the
-    request's poses in the map frame, None for a refused request)."""
+    """
+    Fill a ``PlanTour`` service response or action result from ``result``.
+
+    ``poses``: the request's poses in the map frame, None for a refused request.
+    """
     reply.error_code = int(result.error_code)
     reply.error_msg = result.message
     reply.skipped = [int(i) for i in result.skipped]
@@ -124,12 +134,14 @@ def fill_reply(reply: Any, msg: Any, result: PlanResult, arrived: float,
 
 
 class PlanTourServer:
-    """The ``plan_tour`` service and action of the node, answered by its scheduler (a
-    :class:`~.request_servers.RequestServer`: it answers INACTIVE until :meth:`activate`)."""
+    """
+    The ``plan_tour`` service and action of the node, answered by its scheduler.
+
+    A :class:`~.request_servers.RequestServer`: it answers INACTIVE until :meth:`activate`.
+    """
 
     def __init__(self, context: RequestContext) -> None:
-        """Create the service and the action server on the context's node (needs the
-        interfaces)."""
+        """Create the service and action server on the context's node (needs the interfaces)."""
         if not INTERFACES_AVAILABLE:
             raise RuntimeError('tsp_mds_planner_interfaces is not installed')
         self._context = context
@@ -166,7 +178,7 @@ class PlanTourServer:
         self._context.node.destroy_service(self._srv)
 
     def _future(self) -> tuple[Future, Callable[[PlanResult], None]]:
-        """A future and the ``on_done`` that completes it from the worker's thread."""
+        """Return a future and the ``on_done`` that completes it from the worker's thread."""
         future = Future()
         node = self._context.node
 
@@ -180,8 +192,11 @@ class PlanTourServer:
 
     def _submit(self, msg: Any, tag: str, on_done: Callable[[PlanResult], None],
                 progress: Any = None) -> tuple[RequestHandle, MapPoses | None]:
-        """Submit the request of ``msg``, or have it refused; its handle and its poses in the
-        map frame (None if refused)."""
+        """
+        Submit the request of ``msg``, or have it refused.
+
+        Its handle and its poses in the map frame (None if refused).
+        """
         context = self._context
         try:
             if not self._active:
@@ -199,8 +214,11 @@ class PlanTourServer:
 
     async def _answer(self, msg: Any, reply: Any, tag: str, goal_handle: Any = None,
                       progress: Any = None) -> tuple[Any, PlanResult]:
-        """Submit ``msg``, await its result and fill ``reply`` (``goal_handle``: an action
-        goal's, for its cancel)."""
+        """
+        Submit ``msg``, await its result and fill ``reply``.
+
+        ``goal_handle``: an action goal's, for its cancel.
+        """
         arrived = time.monotonic()
         future, on_done = self._future()
         handle, poses = self._submit(msg, tag, on_done, progress)

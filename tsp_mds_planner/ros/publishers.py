@@ -1,4 +1,5 @@
-"""Executables that feed the planner from files: ``polygon_map_publisher`` and ``goals_publisher``.
+"""
+Executables that feed the planner from files: ``polygon_map_publisher`` and ``goals_publisher``.
 
 ``polygon_map_publisher`` (node ``polygon_map_publisher``) loads a map file (our YAML, a
 map_server YAML or a CTU text format, see :func:`~tsp_mds_planner.io.map_files.load_map`) named
@@ -56,8 +57,11 @@ PUBLISH_AS = ('polygon', 'occupancy_grid')
 
 @dataclass(frozen=True)
 class MapPublisherParams(ParamSet):
-    """Parameters of ``polygon_map_publisher`` (plus :class:`GridParams` for map_server maps
-    published as polygons)."""
+    """
+    Parameters of ``polygon_map_publisher``.
+
+    Plus :class:`GridParams` for map_server maps published as polygons.
+    """
 
     map_file: str = param('', 'Map file to publish: map YAML, map_server YAML or a CTU text '
                               'format.')
@@ -122,7 +126,8 @@ class PolygonMapPublisher(Node):
     """Publishes a map file latched (as polygons or a grid) and republishes it when it changes."""
 
     def __init__(self, **kwargs: Any) -> None:
-        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node`.
+        """
+        Create the node; ``kwargs`` go to :class:`rclpy.node.Node`.
 
         Raises :class:`~tsp_mds_planner.errors.InvalidParameterError` for invalid parameters.
         """
@@ -234,8 +239,11 @@ class GoalsPublisher(Node):
 
 
 def map_publisher_main(args: Sequence[str] | None = None) -> int:
-    """Run ``polygon_map_publisher`` until Ctrl-C or an external shutdown (exit code 0; 2 for
-    a bad parameter)."""
+    """
+    Run ``polygon_map_publisher`` until Ctrl-C or an external shutdown.
+
+    Exit code 0; 2 for a bad parameter.
+    """
     return parameters.run('polygon_map_publisher', PolygonMapPublisher, args)
 
 

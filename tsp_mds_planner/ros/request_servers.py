@@ -1,4 +1,5 @@
-"""How the node's request servers plug in: what they share and the steps they follow.
+"""
+How the node's request servers plug in: what they share and the steps they follow.
 
 A request server turns one kind of ROS request into :class:`~tsp_mds_planner.service.PlanRequest`s
 for the node's :class:`~tsp_mds_planner.service.PlannerService` and its results into answers:
@@ -49,15 +50,19 @@ class RequestRefused(Exception):
     """A request that cannot be submitted: answered with ``code`` and the message."""
 
     def __init__(self, code: ErrorCode, message: str) -> None:
-        """A refusal with its error code."""
+        """Make a refusal with its error code."""
         super().__init__(message)
         self.code = code
 
 
 @dataclass(frozen=True)
 class RequestContext:
-    """What the request servers share: the node, its scheduler, the request frames (TF and the
-    robot's pose), the node's current parameters and its RViz picture."""
+    """
+    What the request servers share.
+
+    The node, its scheduler, the request frames (TF and the robot's pose), the node's current
+    parameters and its RViz picture.
+    """
 
     node: Node
     service: PlannerService
@@ -67,9 +72,12 @@ class RequestContext:
 
     def place(self, goals: PoseArray, *, start: Pose | None = None, end: Pose | None = None,
               robot_start: bool = False) -> MapPoses:
-        """The request's poses in the map frame (see :meth:`RequestFrames.place`); raises
-        :class:`RequestRefused` (INVALID_GOALS for a frame without a transform, NO_ROBOT_POSE
-        without a robot pose)."""
+        """
+        Return the request's poses in the map frame (see :meth:`RequestFrames.place`).
+
+        Raises :class:`RequestRefused` (INVALID_GOALS for a frame without a transform,
+        NO_ROBOT_POSE without a robot pose).
+        """
         settings = self.settings()
         try:
             return self.frames.place(goals, start=start, end=end, robot_start=robot_start,
@@ -87,8 +95,12 @@ class RequestContext:
             end=pose_xy(poses.end), start_source=poses.start_source, **fields))
 
     def refuse(self, goals: PoseArray, refusal: RequestRefused, **fields: Any) -> RequestHandle:
-        """Answer a request that was not submitted (logged and counted by the scheduler;
-        ``fields`` as for :meth:`submit`, ``on_done`` gets the result at once)."""
+        """
+        Answer a request that was not submitted.
+
+        Logged and counted by the scheduler; ``fields`` as for :meth:`submit`, ``on_done`` gets the
+        result at once.
+        """
         return self.service.refuse(PlanRequest(goals=pose_array_to_xy(goals), **fields),
                                    refusal.code, str(refusal))
 

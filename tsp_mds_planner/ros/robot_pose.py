@@ -1,4 +1,5 @@
-"""The robot's pose and a request's poses in the map frame, as a Nav2 server finds them.
+"""
+The robot's pose and a request's poses in the map frame, as a Nav2 server finds them.
 
 - :class:`FrameTransforms` looks up planar transforms in TF when ``tf2_ros`` is importable (an
   apt install of ROS 2); without it only the map frame itself is known, and a pose in another
@@ -41,8 +42,11 @@ ROBOT_POSE_QOS = MAP_QOS
 
 
 class TransformUnavailable(Exception):
-    """A frame that cannot be transformed into the map frame (the request's poses are then
-    INVALID_GOALS); the message says why."""
+    """
+    A frame that cannot be transformed into the map frame; the message says why.
+
+    The request's poses are then INVALID_GOALS.
+    """
 
 
 class NoRobotPose(Exception):
@@ -70,7 +74,7 @@ class PlanarTransform:
 
 
 def planar_pose(x: float, y: float, yaw: float, z: float = 0.0) -> Pose:
-    """A ``Pose`` at ``(x, y, z)`` rotated by ``yaw`` about z."""
+    """Return a ``Pose`` at ``(x, y, z)`` rotated by ``yaw`` about z."""
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = float(x), float(y), float(z)
     pose.orientation = yaw_to_quaternion(float(yaw))
@@ -94,12 +98,14 @@ class FrameTransforms:
 
     @property
     def available(self) -> bool:
-        """True when TF lookups are possible."""
+        """Return True when TF lookups are possible."""
         return self._buffer is not None
 
     def lookup(self, target: str, source: str) -> tuple[PlanarTransform, Time]:
-        """The newest transform taking ``source`` coordinates into ``target`` and its stamp
-        (zero for the identity of a frame with itself).
+        """
+        Return the newest transform taking ``source`` coordinates into ``target`` and its stamp.
+
+        Zero for the identity of a frame with itself.
 
         Raises :class:`TransformUnavailable` when TF is not available or has no such transform.
         """
@@ -150,8 +156,10 @@ class RobotPoseSource:
         self._node.destroy_subscription(self._subscription)
 
     def pose(self, map_frame: str, base_frame: str, timeout: float = 0.0) -> RobotPose:
-        """The robot's pose in ``map_frame``: TF ``map_frame -> base_frame`` first, then the
-        pose topic.
+        """
+        Return the robot's pose in ``map_frame``.
+
+        TF ``map_frame -> base_frame`` first, then the pose topic.
 
         ``timeout`` > 0 refuses a pose older than that many seconds (by the node's clock).
         Raises :class:`NoRobotPose` naming every source tried and why it failed.
@@ -190,9 +198,12 @@ def _check_age(now: Time, stamp: Time, timeout: float) -> None:
 
 @dataclass(frozen=True)
 class MapPoses:
-    """A request's poses in the map frame (``frame``; '' for the frame of whichever map the
-    request is planned on): goals, start and end (None where not given), and where the start
-    came from when it is the robot's pose ('' otherwise)."""
+    """
+    A request's poses in the map frame ``frame``: goals, start and end, and the start's source.
+
+    ``frame`` is '' for the frame of whichever map the request is planned on; None where not given;
+    where the start came from when it is the robot's pose ('' otherwise).
+    """
 
     frame: str
     goals: Sequence[Pose]
@@ -201,18 +212,19 @@ class MapPoses:
     start_source: str = ''
 
     def goals_xy(self) -> np.ndarray:
-        """The (n, 2) goal positions."""
+        """Return the (n, 2) goal positions."""
         return np.array([[p.position.x, p.position.y] for p in self.goals],
                         dtype=float).reshape(-1, 2)
 
 
 def pose_xy(pose: Pose | None) -> np.ndarray | None:
-    """The (2,) position of a pose, or None."""
+    """Return the (2,) position of a pose, or None."""
     return None if pose is None else np.array([pose.position.x, pose.position.y], dtype=float)
 
 
 class RequestFrames:
-    """Puts a request's poses into the map frame and finds the robot's pose.
+    """
+    Puts a request's poses into the map frame and finds the robot's pose.
 
     ``map_frame()`` gives the current map frame (the frame of the map in service, else the
     ``frame_id`` parameter); the robot's base frame, the pose topic's timeout and the topic are
@@ -228,7 +240,7 @@ class RequestFrames:
 
     @property
     def robot_pose_topic(self) -> str:
-        """The resolved name of the pose topic."""
+        """Return the resolved name of the pose topic."""
         return self._robot.topic
 
     def retarget(self, robot_pose_topic: str) -> None:
@@ -245,8 +257,10 @@ class RequestFrames:
     def place(self, goals: PoseArray, *, start: Pose | None = None, end: Pose | None = None,
               robot_start: bool = False, base_frame: str = 'base_link',
               timeout: float = 0.0) -> MapPoses:
-        """The request's poses in the map frame; with ``robot_start`` the start is the
-        robot's pose (``start`` must then be None).
+        """
+        Return the request's poses in the map frame.
+
+        With ``robot_start`` the start is the robot's pose (``start`` must then be None).
 
         ``goals.header.frame_id`` (empty: the map frame) is the frame of the goals, ``start``
         and ``end``. Raises :class:`TransformUnavailable` when that frame cannot be transformed
