@@ -1,4 +1,5 @@
-"""The benchmark ``tsp_mds_benchmark``.
+"""
+The benchmark ``tsp_mds_benchmark``.
 
 Modules: :mod:`.suite` (instances, map locations, the seed paper's Table), :mod:`.peers`
 (LKH-3 and OR-Tools on the exact goal matrix), :mod:`.runner` (precompute, modes, reference,

@@ -1,4 +1,5 @@
-"""``tsp_mds_benchmark``: quality and speed of the planner against LKH-3 and OR-Tools.
+"""
+``tsp_mds_benchmark``: quality and speed of the planner against LKH-3 and OR-Tools.
 
 For every instance of the suite (the public CTU maps with the seed Table's goal counts plus the
 synthetic families of :mod:`tsp_mds_planner.tools.synthetic_maps`) the command
@@ -200,7 +201,8 @@ def benchmark(instances: Sequence[Instance], opts: Options, locations: MapLocati
 
 
 def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, Any]:
-    """Run ``--real-maps`` and / or ``--scaling``; merge them into ``out/results.json``.
+    """
+    Run ``--real-maps`` and / or ``--scaling``; merge them into ``out/results.json``.
 
     The sections replace those of an existing ``results.json`` (the rest is kept) and
     ``results.md`` is re-rendered; without one they are written to ``readiness.json`` and
@@ -210,6 +212,7 @@ def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, A
     ------
     SuiteError
         If ``--real-maps`` finds no map_server map in its folder.
+
     """
     from .readiness import (default_real_dir, run_plan_time, run_precompute_scaling,
                             run_real_maps, run_targets)
@@ -264,7 +267,8 @@ def _int_list(text: str, what: str) -> list[int]:
 
 def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
                   command: str = '') -> dict[str, Any]:
-    """Run ``--ablation-init``; write ``ablation_init.json``, ``.md`` and ``.png`` into ``out``.
+    """
+    Run ``--ablation-init``; write ``ablation_init.json``, ``.md`` and ``.png`` into ``out``.
 
     Raises
     ------
@@ -272,6 +276,7 @@ def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocatio
         For unusable ``--init-*`` options.
     SuiteError
         For a missing map.
+
     """
     t0 = time.perf_counter()
     known = dict(INIT_MAPS + QUICK_INIT_MAPS)
@@ -309,7 +314,8 @@ def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocatio
 
 def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
             command: str = '') -> dict[str, Any]:
-    """Run ``--large-n``; write ``large_n.json``, ``large_n.md`` and ``goal_scaling.png``.
+    """
+    Run ``--large-n``; write ``large_n.json``, ``large_n.md`` and ``goal_scaling.png``.
 
     Raises
     ------
@@ -317,6 +323,7 @@ def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, ou
         For unusable ``--large-n-*`` options.
     SuiteError
         If the h2 map is missing.
+
     """
     from .large_n import large_n_markdown, LargeNSettings, run_large_n, TARGET_PEAK_MB
     from .plots import plot_goal_scaling
@@ -349,8 +356,11 @@ def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, ou
 
 def _write_study(out: Path, name: str, result: Any, text: str,
                  plot: Callable[[], Any] | None) -> dict[str, Any]:
-    """Write a study's ``<name>.json`` (``result.to_dict()``), ``<name>.md`` (``text``) and
-    its plot (``plot()``, if given) into ``out``; return the JSON object."""
+    """
+    Write a study's ``<name>.json``, ``<name>.md`` and plot into ``out``; return the JSON object.
+
+    The JSON is ``result.to_dict()``, the Markdown ``text``, the plot ``plot()`` (if given).
+    """
     data = result.to_dict()
     write_json(out / f'{name}.json', data)
     (out / f'{name}.md').write_text(text, encoding='utf-8')

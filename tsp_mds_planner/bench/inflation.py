@@ -1,4 +1,5 @@
-"""Robot-radius inflation on map_server maps: components, vertices, precompute time.
+"""
+Robot-radius inflation on map_server maps: components, vertices, precompute time.
 
 Run as ``python -m tsp_mds_planner.bench.inflation MAP.yaml ... --radius 0.2 0.3``. For every
 map (a map_server YAML with its image) and radius it converts the
@@ -76,7 +77,7 @@ def measure(path: Path, radius: float, margin: float, precompute: bool) -> dict:
 
 def main(argv=None) -> int:
     """Print the Markdown table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('maps', nargs='+', type=Path, help='map_server YAML files')
     parser.add_argument('--radius', nargs='+', type=float, default=[0.2, 0.3])
     parser.add_argument('--margin', type=float, default=DEFAULT_MARGIN,

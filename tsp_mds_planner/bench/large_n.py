@@ -1,4 +1,5 @@
-"""``--large-n``: plan time and memory of large goal sets, every plan in a fresh process.
+"""
+``--large-n``: plan time and memory of large goal sets, every plan in a fresh process.
 
 Each request runs in its own Python process (:func:`~tsp_mds_planner.bench.probe.run_probe`,
 numba kernels loaded from their cache first), so its peak resident set is its own: the figure
@@ -100,7 +101,7 @@ class LargeNSettings:
         return cls(h2_path=h2_path, **base)
 
     def to_dict(self) -> dict[str, Any]:
-        """The settings recorded in ``large_n.json``."""
+        """Return the settings recorded in ``large_n.json``."""
         # The map's file name only: a path of the machine that ran it tells a reader nothing.
         return {'h2_map': Path(self.h2_path).name, 'sizes': [int(n) for n in self.sizes],
                 'seeds': self.seeds, 'compare_n': self.compare_n,
@@ -166,7 +167,7 @@ def _mean_tour(rows: Sequence[ProcessPlan]) -> TimedTour:
 
 def _references(plans: Sequence[ProcessPlan],
                 lkh: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Reference per goal set: the best tour seen, or LKH-3 on the exact matrix if shorter."""
+    """Return each goal set's reference: the best tour, or LKH-3 on the exact matrix if shorter."""
     out: dict[str, dict[str, Any]] = {}
     for group in dict.fromkeys(p.group for p in plans):
         mine = [p for p in plans if p.group == group]
@@ -186,7 +187,7 @@ def _mean(rows: Sequence[ProcessPlan], key: Callable[[ProcessPlan], float]) -> f
 
 
 def large_n_targets(result: LargeNResult) -> dict[str, dict[str, Any]]:
-    """The targets (a), (b), (c) with their figures and ``met`` (those measured in the run)."""
+    """Return the targets (a), (b), (c) with their figures and ``met`` (those the run measured)."""
     targets: dict[str, dict[str, Any]] = {}
     big = [p for p in result.plans if p.case == 'scaling' and p.n == TARGET_N]
     if big:

@@ -1,4 +1,5 @@
-"""End to end: live maps, and the scheduler under load, on the node executable over real DDS.
+"""
+End to end: live maps, and the scheduler under load, on the node executable over real DDS.
 
 ``python -m tsp_mds_planner.bench.live_maps [--only NAME ...] [--real-dir DIR] [--out DIR]``
 
@@ -89,8 +90,11 @@ def _rss_mib(pid: int) -> float:
 
 
 class Stack:
-    """The node executable in its own process and this process's ROS side (a probe node
-    spun in a background thread): publishers, clients, diagnostics."""
+    """
+    The node executable in its own process and this process's ROS side.
+
+    The ROS side is a probe node spun in a background thread: publishers, clients, diagnostics.
+    """
 
     def __init__(self, params: dict[str, Any]) -> None:
         import rclpy
@@ -155,7 +159,7 @@ class Stack:
             self.tours[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = time.monotonic()
 
     def status(self) -> dict[str, str]:
-        """The node's latest diagnostics (empty before the first)."""
+        """Return the node's latest diagnostics (empty before the first)."""
         with self.lock:
             return dict(self.diagnostics[-1][1]) if self.diagnostics else {}
 
@@ -204,8 +208,12 @@ def _pose(xy: Sequence[float]) -> Any:
 
 
 class LiveGrid:
-    """A map_server map as a live OccupancyGrid: goals and a start drawn in its free space,
-    and a blob of occupied cells placed far from them, toggled or moved."""
+    """
+    A map_server map as a live OccupancyGrid.
+
+    Goals and a start drawn in its free space, and a blob of occupied cells placed far from them,
+    toggled or moved.
+    """
 
     def __init__(self, path: Path, robot_radius: float, goals: int = 30, seed: int = 0) -> None:
         from scipy.ndimage import distance_transform_edt
@@ -229,7 +237,7 @@ class LiveGrid:
         self.places = [(int(rows[i]), int(cols[i])) for i in order[:2000:20]]
 
     def message(self, stamp_ns: int, blob: int | None) -> Any:
-        """The grid stamped ``stamp_ns``, with the blob at place ``blob`` (None: no blob)."""
+        """Return the grid stamped ``stamp_ns`` with the blob at place ``blob`` (None: no blob)."""
         cells = self.cells
         if blob is not None:
             cells = cells.copy()
@@ -240,7 +248,7 @@ class LiveGrid:
 
 def grid_message(cells: np.ndarray, resolution: float, origin: Sequence[float],
                  stamp_ns: int) -> Any:
-    """An ``OccupancyGrid`` of ``cells`` in frame ``map``, stamped ``stamp_ns``."""
+    """Return an ``OccupancyGrid`` of ``cells`` in frame ``map``, stamped ``stamp_ns``."""
     from nav_msgs.msg import OccupancyGrid
 
     from ..ros.messages import make_header, stamp_time, yaw_to_quaternion
@@ -262,8 +270,11 @@ def _rotation(yaw: float) -> np.ndarray:
 
 
 class MapFeed:
-    """Publishes a live grid every ``period`` s in a thread; ``change(k)`` picks the blob of
-    message k (None: no blob). Records each stamp's publish time."""
+    """
+    Publishes a live grid every ``period`` s in a thread.
+
+    ``change(k)`` picks the blob of message k (None: no blob). Records each stamp's publish time.
+    """
 
     def __init__(self, stack: Stack, grid: LiveGrid, period: float,
                  change: Callable[[int], int | None]) -> None:
@@ -415,8 +426,12 @@ def _preparation_seconds(values: dict[str, str]) -> float:
 
 
 def _age_peak(feed: MapFeed, samples: list, t_begin: float, t_end: float) -> float:
-    """The largest map age during the calls, from the stamps: just before each change of the
-    map in service, the time since the publication of the message it was serving."""
+    """
+    Return the largest map age during the calls, from the stamps.
+
+    Just before each change of the map in service, the time since the publication of the message it
+    was serving.
+    """
     published = dict(feed.published)
     peak, serving = 0.0, None
     for t, values in samples:
@@ -436,7 +451,7 @@ def _pose_array(xy: np.ndarray) -> Any:
 
 
 def _polygon_stack(args: argparse.Namespace, params: dict[str, Any]) -> tuple[Stack, Any]:
-    """The node on the default map (polygon_map), ready; returns the stack and the free space."""
+    """Start the node on the default map (polygon_map), ready; return the stack and free space."""
     from ..ros.messages import encode_polygon_map
 
     mapfile = load_map(args.map)
@@ -719,7 +734,7 @@ def _load() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point (``python -m tsp_mds_planner.bench.live_maps``)."""
     p = argparse.ArgumentParser(prog='python -m tsp_mds_planner.bench.live_maps',
-                                description=__doc__.split('\n\n')[0])
+                                description=__doc__.strip().split('\n\n')[0])
     p.add_argument('--only', nargs='+', choices=SCENARIOS, help='scenarios (default: all)')
     p.add_argument('--real-dir', default=str(DEFAULT_REAL_DIR),
                    help='map_server maps (default: %(default)s)')

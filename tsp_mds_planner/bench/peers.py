@@ -30,13 +30,15 @@ _TRIVIAL = 3
 
 
 def _integer_matrix(dist: np.ndarray) -> np.ndarray:
-    """``dist`` scaled to integers for the native solvers, which get only a finite square matrix.
+    """
+    ``dist`` scaled to integers for the native solvers, which get only a finite square matrix.
 
     Raises
     ------
     ValueError
         If ``dist`` is not square or has a negative, NaN or infinite entry (an unreachable
         pair): neither solver can represent it.
+
     """
     dist = np.asarray(dist, dtype=float)
     if dist.ndim != 2 or dist.shape[0] != dist.shape[1]:
@@ -49,7 +51,7 @@ def _integer_matrix(dist: np.ndarray) -> np.ndarray:
 
 
 def _rotate(order: Sequence[int]) -> list[int]:
-    """The cyclic order started at point 0 (without a repeated closing point)."""
+    """Return the cyclic order started at point 0 (without a repeated closing point)."""
     order = [int(i) for i in order]
     if len(order) > 1 and order[0] == order[-1]:
         order = order[:-1]
@@ -69,7 +71,8 @@ def solve_lkh(dist: np.ndarray, runs: int) -> list[int]:
 
 
 def solve_lkh_points(points: np.ndarray, runs: int, max_trials: int, seed: int = 1) -> list[int]:
-    """Tour through 2-D ``points`` (Euclidean) by LKH-3 with bounded runs and trials, from 0.
+    """
+    Tour through 2-D ``points`` (Euclidean) by LKH-3 with bounded runs and trials, from 0.
 
     The coordinates go to LKH-3 as a TSPLIB ``EUC_2D`` problem scaled by
     :data:`COORDINATE_SCALE`, so no n x n matrix is built. elkai's public ``Coordinates2D``
@@ -129,7 +132,8 @@ def ortools_limit(n: int, base: float) -> float:
 
 def run_peer(planner: TourPlanner, goals: np.ndarray,
              solve: Callable[[np.ndarray], list[int]]) -> tuple[PeerResult, np.ndarray]:
-    """Time a peer as a request: goal matrix, ordering, and the collision-free path.
+    """
+    Time a peer as a request: goal matrix, ordering, and the collision-free path.
 
     Returns
     -------
@@ -137,6 +141,7 @@ def run_peer(planner: TourPlanner, goals: np.ndarray,
         Length and timings (``runs`` / ``time_limit`` / ``pd`` left for the caller).
     ndarray
         The exact goal matrix, for the reference.
+
     """
     t0 = time.perf_counter()
     ps = planner.metric.point_set(goals)

@@ -35,7 +35,8 @@ def _pyplot():
 
 def plot_tours(results: Sequence[InstanceResult], planners: dict[str, TourPlanner],
                tours: dict[str, dict[str, Tour]], names: Sequence[str], out: Path) -> list[str]:
-    """PNG per named instance: the map and the seed-0 tours of refine=none and geodesic.
+    """
+    PNG per named instance: the map and the seed-0 tours of refine=none and geodesic.
 
     ``planners`` maps map names to planners, ``tours`` instance names to mode -> tour. Returns
     the file names written into ``out``.
@@ -112,7 +113,8 @@ def plot_scaling(scaling: Scaling, out: Path) -> str:
 
 def plot_precompute_memory(data: dict, out: Path,
                            name: str = 'precompute_scaling.png') -> str:
-    """Precompute time and peak RSS against map vertices, measured and fitted, as one PNG.
+    """
+    Precompute time and peak RSS against map vertices, measured and fitted, as one PNG.
 
     ``data`` is :func:`~tsp_mds_planner.bench.readiness.run_precompute_scaling`'s result;
     returns the file name written into ``out``.
@@ -159,8 +161,10 @@ def _save_time_memory(plt, fig, axes, out: Path, name: str) -> str:
 
 def plot_ablation_init(result: InitAblationResult, out: Path,
                        name: str = 'ablation_init.png') -> str:
-    """PDM against wall time per start, one panel per map (rows) and goal count (columns),
-    and a last row of PDM against kicks per goal, averaged over the maps of each goal count.
+    """
+    PDM against wall time per start, one panel per map (rows) and goal count (columns).
+
+    A last row of PDM against kicks per goal, averaged over the maps of each goal count.
 
     The markers are the kick budgets; PDM is drawn on a symmetric-log axis (it reaches 0 for
     the best start). Returns the file name written into ``out``.
@@ -221,7 +225,8 @@ def plot_ablation_init(result: InitAblationResult, out: Path,
 def plot_goal_scaling(goals: GoalScaling, out: Path, solver: str = 'auto',
                       memory_budget_mb: float | None = None,
                       name: str = 'goal_scaling.png') -> str:
-    """Log-log plan time (total and per stage) and process memory against the goal count.
+    """
+    Log-log plan time (total and per stage) and process memory against the goal count.
 
     ``goals`` is a curve with memory figures (``--large-n``); the markers of the total say which
     refinement ran. Returns the file name written into ``out``.

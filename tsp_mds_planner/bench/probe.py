@@ -1,4 +1,5 @@
-"""Fresh-process measurements: precompute per stage and peak memory of one map.
+"""
+Fresh-process measurements: precompute per stage and peak memory of one map.
 
 The node's ready time is grid conversion, inflation and every precompute stage in one process;
 its memory is that process's peak resident set. :func:`run_probe` therefore runs each
@@ -61,7 +62,8 @@ def _rss_mb() -> float:
 
 def run_probe(job: dict[str, Any], timeout: float | None = None,
               env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Run ``job`` in a fresh Python process; its result plus ``peak_rss_mb`` and ``wall_s``.
+    """
+    Run ``job`` in a fresh Python process; its result plus ``peak_rss_mb`` and ``wall_s``.
 
     ``env`` adds to the child's environment (``NUMBA_NUM_THREADS='1'`` for a single-core run,
     ``PYTHONPATH`` to measure another source tree of the package: the child then runs in that
@@ -71,6 +73,7 @@ def run_probe(job: dict[str, Any], timeout: float | None = None,
     ------
     ProbeError
         If the child exits with an error or prints no result; on ``timeout`` (s) it is killed.
+
     """
     t0 = time.perf_counter()
     source = (env or {}).get('PYTHONPATH') or str(Path(__file__).resolve().parents[2])
@@ -156,7 +159,8 @@ def _plan_goals(planners: dict[str, Any], n: int, job: dict[str, Any]) -> dict[s
 
 
 def _map(job: dict[str, Any]) -> dict[str, Any]:
-    """A map file (map_server maps: read, converted and timed apart) through the precompute.
+    """
+    Run a map file (map_server maps: read, converted and timed apart) through the precompute.
 
     ``'upsample': f`` makes each cell of a map_server map f x f cells of 1/f its size (the same
     map at a finer resolution); ``'compare'`` lists other ``mds_method`` s precomputed on the
@@ -245,7 +249,7 @@ def _dense_grid(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def noisy_grid(size: int, speckle: float, seed: int) -> np.ndarray:
-    """A ``size`` x ``size`` free grid (values 0) with a seeded fraction of occupied cells."""
+    """Return a ``size`` x ``size`` free grid (values 0) with a seeded fraction occupied."""
     rng = np.random.default_rng(seed)
     grid = np.zeros((size, size), dtype=np.int8)
     grid[rng.random((size, size)) < speckle] = 100

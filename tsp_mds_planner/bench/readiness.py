@@ -1,4 +1,5 @@
-"""Ready time and memory: the real-map table, precompute scaling, plan time, the targets.
+"""
+Ready time and memory: the real-map table, precompute scaling, plan time, the targets.
 
 Every figure here comes from a fresh process (:func:`~tsp_mds_planner.bench.probe.run_probe`),
 one after the other, so peak memory is that of one map's precompute and no run competes with
@@ -108,13 +109,16 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
                   goals: Sequence[int] = REAL_GOALS, seeds: int = 3, lkh_runs: int = 1,
                   ref_runs: int = 5, compare: Sequence[str] = REAL_COMPARE,
                   progress: Progress = _quiet) -> dict[str, Any]:
-    """Measure every map_server YAML of ``real_dir`` (and :data:`REAL_UPSAMPLED`) with every
-    radius, one process each.
+    """
+    Measure every map_server YAML of ``real_dir`` with every radius, one process each.
+
+    :data:`REAL_UPSAMPLED` is measured too.
 
     Raises
     ------
     FileNotFoundError
         If ``real_dir`` holds no YAML file.
+
     """
     paths = sorted(Path(real_dir).glob('*.yaml'))
     if not paths:
@@ -143,13 +147,17 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
 
 
 def _first_geodesic_pdm(plan: dict[str, Any]) -> float:
-    """The geodesic PDM of a plan row's first method."""
+    """Return the geodesic PDM of a plan row's first method."""
     return next(iter(plan['methods'].values()))['geodesic']['pdm']
 
 
 def _power_fit(x: Sequence[float], y: Sequence[float],
                last: int = 3) -> tuple[float, float] | None:
-    """``(a, b)`` of ``y = a x^b`` fitted in log-log over the last ``last`` points (None: < 2)."""
+    """
+    Return ``(a, b)`` of ``y = a x^b`` fitted in log-log to the last ``last`` points.
+
+    None with fewer than 2 points.
+    """
     if len(x) < 2:
         return None
     lx, ly = np.log(np.asarray(x[-last:], float)), np.log(np.asarray(y[-last:], float))
@@ -161,8 +169,10 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
                            single_core: Sequence[int] = SINGLE_CORE_SIZES,
                            budget_mb: float = MEMORY_BUDGET_MB,
                            progress: Progress = _quiet) -> dict[str, Any]:
-    """Precompute ``dense_grid(k)`` in fresh processes while the memory estimate stays within
-    ``budget_mb``; the sizes of ``single_core`` once more with one thread.
+    """
+    Precompute ``dense_grid(k)`` in fresh processes while the memory estimate fits ``budget_mb``.
+
+    The sizes of ``single_core`` once more with one thread.
 
     Power laws are fitted over the three largest runs to the time, to the memory above the
     process baseline and to the embedding stage (:data:`EMBEDDING_STAGES`).
@@ -213,9 +223,12 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
 
 def run_plan_time(real_dir: Path, baseline_src: Path | None = None,
                   progress: Progress = _quiet) -> dict[str, Any] | None:
-    """Plan time of :data:`PLAN_TIME_GOALS` goals on ``ubremen`` (r = 0, the default mode,
-    :data:`PLAN_TIME_SEEDS` seeds, each in a fresh process) with this source tree and, if
-    given, the one at ``baseline_src``, alternating; None if the map is missing."""
+    """
+    Plan time of :data:`PLAN_TIME_GOALS` goals on ``ubremen``; None if the map is missing.
+
+    r = 0, the default mode, :data:`PLAN_TIME_SEEDS` seeds, each in a fresh process, with this
+    source tree and, if given, the one at ``baseline_src``, alternating.
+    """
     path = Path(real_dir) / PLAN_TIME_MAP
     if not path.is_file():
         return None
@@ -275,7 +288,7 @@ def _ready_target(row: dict[str, Any]) -> float:
 
 
 def real_maps_markdown(data: dict[str, Any]) -> list[str]:
-    """The real-map tables: map and precompute per stage, stress, quality and plan time."""
+    """Return the real-map tables: map and precompute per stage, stress, quality and plan time."""
     rows = data['rows']
     stages = list(rows[0]['stages'])
     lines = ['', '## Real maps (map_server)', '',
@@ -360,7 +373,7 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
 
 
 def precompute_scaling_markdown(data: dict[str, Any]) -> list[str]:
-    """The scaling table (both core counts), the fitted exponents and the dense targets."""
+    """Return the scaling table (both core counts), the fitted exponents and the dense targets."""
     rows = data['rows']
     stages = list(rows[0]['stages'])
     lines = ['', '## Precompute time and memory vs map vertices', '',
@@ -404,7 +417,7 @@ def precompute_scaling_markdown(data: dict[str, Any]) -> list[str]:
 
 
 def plan_time_markdown(data: dict[str, Any] | None) -> list[str]:
-    """The plan-time comparison, against the baseline where one was measured."""
+    """Return the plan-time comparison, against the baseline where one was measured."""
     if not data:
         return []
     lines = ['', '## Plan time on a ready map', '',

@@ -18,7 +18,7 @@ __all__ = ['ablation_init_markdown', 'ablation_markdown', 'kicks_to_reach', 'mar
 
 
 def fmt(value: float | None, digits: int = 2) -> str:
-    """A figure with ``digits`` decimals, '–' for none, no '-0.00'."""
+    """Return a figure with ``digits`` decimals, '–' for none, no '-0.00'."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return '–'
     text = f'{value:.{digits}f}'
@@ -243,7 +243,8 @@ def ablation_markdown(ablation: AblationResult) -> str:
 
 
 def kicks_to_reach(budgets: Sequence[int], pdm: Sequence[float], target: float) -> float:
-    """Kicks per goal at which the curve ``pdm`` over ``budgets`` first reaches ``target``.
+    """
+    Kicks per goal at which the curve ``pdm`` over ``budgets`` first reaches ``target``.
 
     Interpolated between the two budgets around it (linearly in the number of kicks from
     budget 0, else in its logarithm); ``inf`` if the curve never gets there.

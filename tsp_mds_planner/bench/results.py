@@ -1,4 +1,5 @@
-"""Results of ``tsp_mds_benchmark`` as dataclasses, and their JSON form.
+"""
+Results of ``tsp_mds_benchmark`` as dataclasses, and their JSON form.
 
 Every class has ``to_dict`` (the JSON object written to ``results.json``) and ``from_dict``
 (its inverse, used by ``--render``). Live objects (planners, tours) are never stored here: the
@@ -65,7 +66,8 @@ class PlanRun:
 
 @dataclass
 class ModeResult:
-    """All seeds of one refinement mode on one instance, with their statistics.
+    """
+    All seeds of one refinement mode on one instance, with their statistics.
 
     ``pdm`` / ``pdb``: percent above the reference of the mean / best length; times are means
     over the seeds.
@@ -107,7 +109,8 @@ class ModeResult:
 
 @dataclass
 class PeerResult:
-    """One peer solver's tour, timed as a request (goal matrix, ordering, path).
+    """
+    One peer solver's tour, timed as a request (goal matrix, ordering, path).
 
     ``runs`` is set for LKH-3, ``time_limit`` for OR-Tools; ``pd`` is the percent above the
     reference.
@@ -146,7 +149,8 @@ class PeerResult:
 
 @dataclass
 class Reference:
-    """The reference length L_ref of an instance.
+    """
+    The reference length L_ref of an instance.
 
     The best of LKH-3 with ``lkh_runs`` runs and every tour seen in the run; ``source`` says
     which (``'lkh'`` or ``'best seen'``). ``paper_L_opt`` / ``matches_paper`` are set on the
@@ -271,7 +275,8 @@ class PrecomputeScaling:
 
 @dataclass
 class TimedTour:
-    """Time and length of one request on the goal-scaling curve (timings: planner stages).
+    """
+    Time and length of one request on the goal-scaling curve (timings: planner stages).
 
     The ``--large-n`` curve, measured in fresh processes, also sets the refinement that ran
     (``refine``) and the process's resident-set peaks after the precompute and after the plan
@@ -325,7 +330,8 @@ class GoalScalingRow:
 
 @dataclass
 class GoalScaling:
-    """Plan time against the number of goals on one map, with fitted exponents per solver.
+    """
+    Plan time against the number of goals on one map, with fitted exponents per solver.
 
     ``memory_exponents``: the same fit of the peak RSS above the process baseline, where the
     curve has memory figures (``--large-n``).
@@ -484,7 +490,8 @@ class AblationResult:
 
 @dataclass
 class StartCurve:
-    """One initial tour of ``--ablation-init`` on one instance: its refinement curve per seed.
+    """
+    One initial tour of ``--ablation-init`` on one instance: its refinement curve per seed.
 
     ``lengths[s][b]`` is seed ``s``'s tour length after kick budget ``b`` (budget 0: the plain
     local search), ``seconds[s][b]`` the wall time to get there, the start's construction
@@ -546,8 +553,11 @@ class InitAblationRow:
     lkh_seconds: float | None = None
 
     def score(self, lkh: tuple[float, float] | None = None) -> None:
-        """Set the reference (best tour of the row, or LKH-3's ``(length, seconds)`` if
-        shorter) and score every curve against it."""
+        """
+        Set the reference and score every curve against it.
+
+        The reference is the best tour of the row, or LKH-3's ``(length, seconds)`` if shorter.
+        """
         seen = min(min(min(r) for r in c.lengths) for c in self.starts.values())
         self.reference, self.reference_source = seen, 'best seen'
         if lkh is not None:
@@ -623,7 +633,8 @@ class InitAblationResult:
 
 @dataclass
 class ProcessPlan:
-    """One request of ``--large-n``, planned in a fresh process.
+    """
+    One request of ``--large-n``, planned in a fresh process.
 
     ``case`` is the part of the run it belongs to (``scaling``, ``compare``, ``square``);
     ``solver`` ``planner`` or ``lkh`` (LKH-3 on the goal coordinates); ``refine`` the requested
@@ -675,7 +686,8 @@ class ProcessPlan:
 
 @dataclass
 class LargeNResult:
-    """``--large-n``: every fresh-process plan, the references, the curve and the targets.
+    """
+    ``--large-n``: every fresh-process plan, the references, the curve and the targets.
 
     ``references`` maps a plan group (:attr:`ProcessPlan.group`) to its reference: ``length``,
     ``source`` (``lkh`` for LKH-3 on the exact goal matrix, else ``best seen``: the best tour of

@@ -1,4 +1,5 @@
-"""Round trips of the node's request paths over DDS, and the action's cancel latency.
+"""
+Round trips of the node's request paths over DDS, and the action's cancel latency.
 
 ``python -m tsp_mds_planner.bench.round_trip [--map MAP] [--goals 50 500] [--calls 30]``
 
@@ -181,7 +182,7 @@ def run(args: argparse.Namespace) -> dict:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point (``python -m tsp_mds_planner.bench.round_trip``)."""
     p = argparse.ArgumentParser(prog='python -m tsp_mds_planner.bench.round_trip',
-                                description=__doc__.split('\n\n')[0])
+                                description=__doc__.strip().split('\n\n')[0])
     p.add_argument('--map', default=str(DEFAULT_MAP), help='map file (default: %(default)s)')
     p.add_argument('--goals', type=int, nargs='+', default=[50, 500])
     p.add_argument('--calls', type=int, default=30)

@@ -96,7 +96,7 @@ class Options:
             raise ValueError(f'ortools_seconds must be > 0, got {self.ortools_seconds}')
 
     def to_dict(self) -> dict[str, Any]:
-        """The options recorded in ``results.json``."""
+        """Return the options recorded in ``results.json``."""
         return {'seeds': self.seeds, 'lkh_runs': self.lkh_runs, 'ref_runs': self.ref_runs,
                 'ortools_seconds': self.ortools_seconds, 'embedding_dim': self.embedding_dim,
                 'precompute_repeats': self.precompute_repeats, 'peers': self.peers,
@@ -135,8 +135,11 @@ def warm_up() -> None:
 
 
 def full_stress(planner) -> float:
-    """The embedding's normalized stress over every vertex pair (area-weighted over the
-    components, as ``TourPlanner.stress``), computed a block of rows at a time."""
+    """
+    Return the embedding's normalized stress over every vertex pair, a block of rows at a time.
+
+    Area-weighted over the components, as ``TourPlanner.stress``.
+    """
     per = component_full_stress(planner.metric, planner.triangulation, planner.vertex_coords,
                                 threads=worker_threads())
     areas = np.array([c.area for c in planner.map.components])
@@ -164,7 +167,8 @@ def _reference(dist: np.ndarray, seen: list[float], runs: int) -> Reference:
 
 def run_instance(inst: Instance, planner: TourPlanner,
                  opts: Options) -> tuple[InstanceResult, dict[str, Tour]]:
-    """Plan one instance with every mode and seed, run the peers and the reference.
+    """
+    Plan one instance with every mode and seed, run the peers and the reference.
 
     Returns the result and the seed-0 tour of every mode.
     """
@@ -277,7 +281,8 @@ def _instance_line(i: int, total: int, r: InstanceResult, seconds: float) -> str
 
 def run_suite(instances: Sequence[Instance], opts: Options, locations: MapLocations,
               command: str = '') -> SuiteRun:
-    """Run the benchmark on ``instances`` (and the scaling curves unless disabled).
+    """
+    Run the benchmark on ``instances`` (and the scaling curves unless disabled).
 
     Writes nothing; see :func:`tsp_mds_planner.bench.report.write_report`.
     """
@@ -370,13 +375,14 @@ INIT_LKH_MAX = 500
 
 
 def init_seeds(n: int) -> int:
-    """Default seeds of ``--ablation-init`` for ``n`` goals."""
+    """Return the default seeds of ``--ablation-init`` for ``n`` goals."""
     return 3 if n <= INIT_SEEDS_SMALL_N else 2
 
 
 def start_tour(start: str, planner: TourPlanner, goals: np.ndarray, dist: np.ndarray,
                neighbours: np.ndarray, seed: int) -> np.ndarray:
-    """The initial tour ``start`` (one of :data:`INIT_STARTS`) of the goals.
+    """
+    Return the initial tour ``start`` (one of :data:`INIT_STARTS`) of the goals.
 
     ``som`` is the planner's ordering (lifting, then the ring SOM with the default solver
     parameters); nearest neighbour (from a seeded random city) and greedy edge (on the
@@ -405,7 +411,8 @@ def start_tour(start: str, planner: TourPlanner, goals: np.ndarray, dist: np.nda
 def _refinement_curve(order: np.ndarray, neighbours: np.ndarray, dist: Any,
                       kicks: Sequence[int], seed: int, elapsed: float,
                       length: Callable[[np.ndarray], float]) -> tuple[list[float], list[float]]:
-    """Lengths and cumulative wall times of the iterated local search at each kick budget.
+    """
+    Lengths and cumulative wall times of the iterated local search at each kick budget.
 
     One search, continued budget by budget (each continuation with its own seed), so the
     whole curve costs one run of the largest budget; ``elapsed`` is the time already spent
@@ -428,8 +435,10 @@ def _refinement_curve(order: np.ndarray, neighbours: np.ndarray, dist: Any,
 def run_ablation_init(maps: Sequence[tuple[str, str]], sizes: Sequence[int],
                       seeds: Sequence[int], opts: Options,
                       locations: MapLocations, refine: str = 'geodesic') -> InitAblationResult:
-    """Refinement curves (PDM against kicks and wall time) of every start of
-    :data:`INIT_STARTS` on every map and goal count.
+    """
+    Refinement curves of every start of :data:`INIT_STARTS` on every map and goal count.
+
+    PDM against kicks and wall time.
 
     Goals: ``sample_goals`` in the map's largest free-space component with the suite's seed
     ``1000 + n``; ``seeds[i]`` seeds (0, 1, ...) for ``sizes[i]`` goals, each start and the

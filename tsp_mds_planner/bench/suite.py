@@ -1,4 +1,5 @@
-"""The benchmark suite: instances, where their maps live, the seed paper's figures.
+"""
+The benchmark suite: instances, where their maps live, the seed paper's figures.
 
 CTU instances name their map ``ctu/<file>.yaml``; these files are not part of the package. They
 are read from a CTU maps folder laid out as ``yaml/*.yaml`` (read here) plus ``original/*.txt``
@@ -101,7 +102,7 @@ class SuiteError(ValueError):
 
 
 def _source_root() -> Path:
-    """The directory above the package (the repository root in a source checkout)."""
+    """Return the directory above the package (the repository root in a source checkout)."""
     return Path(__file__).resolve().parents[2]
 
 
@@ -114,7 +115,8 @@ def default_maps_dir() -> Path:
 
 
 def default_ctu_dir(root: Path | None = None) -> Path:
-    """The CTU maps folder: ``$TSP_MDS_PLANNER_CTU_MAPS``, else ``<root>/../shared/maps/ctu``.
+    """
+    Return the CTU maps folder: ``$TSP_MDS_PLANNER_CTU_MAPS``, else ``<root>/../shared/maps/ctu``.
 
     Parameters
     ----------
@@ -122,6 +124,7 @@ def default_ctu_dir(root: Path | None = None) -> Path:
         Repository root the relative default is taken from (default: the source tree holding
         this package). The folder need not exist: outside a checkout next to the project's
         shared data it usually does not.
+
     """
     env = os.environ.get(CTU_MAPS_ENV)
     if env:
@@ -143,12 +146,14 @@ class MapLocations:
                    Path(ctu_dir) if ctu_dir else default_ctu_dir())
 
     def path(self, map_name: str) -> Path:
-        """File of a suite map name (``ctu/<file>`` or a file of the maps directory).
+        """
+        File of a suite map name (``ctu/<file>`` or a file of the maps directory).
 
         Raises
         ------
         SuiteError
             If the file does not exist (for CTU maps: naming the folder and how to set it).
+
         """
         if map_name.startswith(CTU_PREFIX):
             path = self.ctu_dir / 'yaml' / map_name[len(CTU_PREFIX):]
@@ -187,7 +192,8 @@ def load_suite_map(path: Path) -> tuple[PolygonMap, MapFile]:
 
 def build_suite(names: Sequence[str] | None, locations: MapLocations,
                 quick: bool = False) -> list[Instance]:
-    """Instances of the suite (all, the quick subset, or those named), goals included.
+    """
+    Instances of the suite (all, the quick subset, or those named), goals included.
 
     Goal sets of CTU maps without public goals are drawn by
     :func:`~tsp_mds_planner.tools.synthetic_maps.sample_goals` in the largest free-space
@@ -198,6 +204,7 @@ def build_suite(names: Sequence[str] | None, locations: MapLocations,
     ------
     SuiteError
         For an unknown instance name, a missing map file or a map without goals.
+
     """
     table = {name: (f, n) for name, f, n in FULL_SUITE}
     if names:

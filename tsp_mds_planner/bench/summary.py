@@ -22,12 +22,14 @@ H2_MAP = 'ctu/h2.yaml'
 
 
 def summarize(results: Sequence[InstanceResult]) -> Summary:
-    """Suite means per solver and the targets, met or not, with their figures.
+    """
+    Suite means per solver and the targets, met or not, with their figures.
 
     Raises
     ------
     ValueError
         For no results (there is nothing to average).
+
     """
     if not results:
         raise ValueError('no instance results to summarize')
