@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Plan a tour with tsp_mds_planner and drive it with Nav2's waypoint follower.
+"""
+Plan a tour with tsp_mds_planner and drive it with Nav2's waypoint follower.
 
     python3 examples/follow_tour.py 2,1 8,1 5,5 1,8 [--open] [--namespace robot1]
 
@@ -38,8 +39,8 @@ def parse_goal(text: str) -> tuple[float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The command line of this example."""
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    """Return the command line of this example."""
+    p = argparse.ArgumentParser(description=__doc__.strip().split('\n\n')[0])
     p.add_argument('goals', nargs='+', type=parse_goal, metavar='X,Y',
                    help='goals in the map frame')
     p.add_argument('--open', action='store_true',
@@ -56,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def plan(navigator: Any, goals: Sequence[tuple[float, float]], *, closed: bool,
          planner_name: str, timeout: float) -> Any:
-    """The planner's ``PlanTour`` result of a tour from the robot's pose, or None in time."""
+    """Return the ``PlanTour`` result of a tour from the robot's pose, or None if not in time."""
     from tsp_mds_planner.ros.client import TourPlannerClient
 
     # BasicNavigator is a node: the planner's client lives on it.

@@ -1,5 +1,8 @@
-"""Shared fixtures: small named maps, random maps with holes, the CTU maps (when present), and
-the ROS harness's (``ros``: a private context; discovery kept on this host)."""
+"""
+Shared fixtures: small named maps, random maps with holes and the CTU maps (when present).
+
+Also the ROS harness's (``ros``: a private context; discovery kept on this host).
+"""
 
 from __future__ import annotations
 
@@ -33,13 +36,13 @@ TWO_ROOMS_WALLS = [[[4.9, 0], [5.1, 0], [5.1, 4], [4.9, 4]],
 
 @pytest.fixture
 def square_map() -> PolygonMap:
-    """A 10 m square without obstacles."""
+    """Return a 10 m square without obstacles."""
     return PolygonMap.from_rings(SQUARE)
 
 
 @pytest.fixture
 def l_corridor() -> PolygonMap:
-    """An L-shaped corridor (concave boundary, one reflex corner)."""
+    """Return an L-shaped corridor (concave boundary, one reflex corner)."""
     return PolygonMap.from_rings(L_CORRIDOR)
 
 
@@ -57,7 +60,7 @@ def _local_discovery(monkeypatch):
 
 @pytest.fixture
 def ros():
-    """A private ROS context for one test (torn down afterwards; see ``ros_harness.Ros``)."""
+    """Yield a private ROS context for one test (torn down afterwards; see ``ros_harness.Ros``)."""
     from ros_harness import Ros  # rclpy only for the tests that use it
 
     harness = Ros()
@@ -80,7 +83,7 @@ def ctu_map(name: str) -> Path:
 
 
 def random_map(seed: int, *, holes: int = 6, concave: bool = True):
-    """A random concave boundary with disjoint random holes; returns (boundary, obstacles)."""
+    """Return a random concave boundary with disjoint random holes: (boundary, obstacles)."""
     rng = np.random.default_rng(seed)
     if concave:
         k = 12
@@ -115,13 +118,13 @@ def random_map(seed: int, *, holes: int = 6, concave: bool = True):
 
 
 def random_free_points(pmap: PolygonMap, n: int, seed: int) -> np.ndarray:
-    """n uniform random points in the largest free-space component (see ``sample_goals``)."""
+    """Return n uniform random points in the largest free-space component (``sample_goals``)."""
     return sample_goals(pmap.components[0], n, seed)
 
 
 @pytest.fixture(scope='module')
 def planner():
-    """A precompute of a random map with holes (m = 8), shared by a test module's tests."""
+    """Return a precompute of a random map with holes (m = 8), shared by a test module's tests."""
     from tsp_mds_planner import MapParams, TourPlanner
 
     boundary, obstacles = random_map(11, holes=8)

@@ -1,4 +1,5 @@
-"""The ROS test harness: a private Context per test, the node in-process or as a process.
+"""
+The ROS test harness: a private Context per test, the node in-process or as a process.
 
 Every test gets its own namespace and the session its own ROS_DOMAIN_ID, so tests cannot
 cross-talk. The fixtures are in conftest.py: ``ros`` (a :class:`Ros`, torn down after the test)
@@ -87,7 +88,7 @@ class Probe:
 
     @property
     def status(self) -> dict[str, str]:
-        """The latest diagnostics of the node under test (empty before the first)."""
+        """Return the latest diagnostics of the node under test (empty before the first)."""
         return self.statuses[-1] if self.statuses else {}
 
     def publish_map(self, boundary, obstacles=(), frame_id='map', stamp_sec=0) -> None:
@@ -200,7 +201,7 @@ def wait_rejected(probe: Probe, text: str, count: int) -> dict:
 
 
 def covered(pmap: PolygonMap, xy) -> bool:
-    """True if the polyline stays in the map's free space (up to a float32 hair)."""
+    """Return True if the polyline stays in the map's free space (up to a float32 hair)."""
     return pmap.free_space.buffer(1e-5).covers(LineString(xy)) if len(xy) > 1 else True
 
 
@@ -273,8 +274,11 @@ def _pose(x: float, y: float):
 
 def tour_request(goals, *, frame_id='map', start=None, robot_start=False, end_mode=0,
                  end=None, refine='', unreachable=0, timeout=0.0, stamp_sec=0):
-    """A request that begins at ``start``, else at the robot's pose (``robot_start``), else at
-    the first goal (a ``PlanTour`` service request; the interfaces must be built)."""
+    """
+    Return a ``PlanTour`` service request (the interfaces must be built).
+
+    It begins at ``start``, else at the robot's pose (``robot_start``), else at the first goal.
+    """
     from tsp_mds_planner_interfaces.srv import PlanTour
 
     req = PlanTour.Request()
@@ -322,8 +326,11 @@ def publish_map(ros, boundary, obstacles=()):
 
 
 def until_robot_pose(caller, request):
-    """Call until the node has the robot's newest pose (the pose topic is latched but
-    discovery takes a moment), i.e. until the answer is not NO_ROBOT_POSE."""
+    """
+    Call until the answer is not NO_ROBOT_POSE: until the node has the robot's newest pose.
+
+    The pose topic is latched but discovery takes a moment.
+    """
     replies = []
     wait_for(lambda: replies.append(caller.call(request, timeout=DEADLINE)) or
              replies[-1].error_code != ErrorCode.NO_ROBOT_POSE, DEADLINE,

@@ -263,7 +263,7 @@ REAL_SKIP_REASON = f'real map_server maps not found at {REAL_DIR} (shared data b
 
 @pytest.fixture(scope='module')
 def real_small(tmp_path_factory):
-    """The real-map suite on one small map (a folder linking tb3_world), 12 goals, r = 0.2."""
+    """Return the real-map suite on one small map (a folder linking tb3_world), 12 goals, r 0.2."""
     pytest.importorskip('elkai')
     yaml_file = REAL_DIR / 'tb3_world.yaml'
     if not yaml_file.is_file():
@@ -328,8 +328,11 @@ def test_missing_real_maps_give_a_one_line_error(tmp_path, capsys):
 
 
 def test_precompute_scaling_stops_at_the_memory_budget_and_plots(tmp_path):
-    """A size whose memory estimate is over the budget is not run but listed; a size of the
-    single-core list is run on one core too."""
+    """
+    A size whose memory estimate is over the budget is not run but listed.
+
+    A size of the single-core list is run on one core too.
+    """
     from tsp_mds_planner import MapParams
     from tsp_mds_planner.planner import build_map
     from tsp_mds_planner.precompute_memory import estimate_precompute_memory
@@ -397,9 +400,12 @@ def test_ablation_compares_smacof_on_every_refine_mode(tmp_path):
     ('geodesic', 'ablation_init', runner.INIT_STARTS, runner.INIT_BUDGETS),
     ('sparse', 'ablation_init_sparse', runner.SPARSE_INIT_STARTS, runner.SPARSE_INIT_BUDGETS)])
 def test_ablation_init_curves(tmp_path, refine, name, starts, budgets):
-    """--ablation-init --quick writes the JSON, table and plot (per refinement): every start
-    of every row has a curve over the kick budgets whose PDM never rises and whose time never
-    falls."""
+    """
+    --ablation-init --quick writes the JSON, table and plot (per refinement).
+
+    Every start of every row has a curve over the kick budgets whose PDM never rises and whose time
+    never falls.
+    """
     pytest.importorskip('matplotlib')
     out = tmp_path / 'init'
     code = cli.main(['--ablation-init', '--quick', '--init-sizes', '40', '--init-seeds', '2',
@@ -429,8 +435,11 @@ def test_ablation_init_curves(tmp_path, refine, name, starts, budgets):
 
 
 def test_initial_tours_are_permutations():
-    """Every start of --ablation-init is a permutation of the goals; greedy edge and nearest
-    neighbour beat a random order by far on a uniform point set."""
+    """
+    Every start of --ablation-init is a permutation of the goals.
+
+    Greedy edge and nearest neighbour beat a random order by far on a uniform point set.
+    """
     rng = np.random.default_rng(4)
     pts = rng.uniform(0, 10, size=(120, 2))
     dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
@@ -457,9 +466,13 @@ def test_kicks_to_reach_interpolates_the_curve():
 
 
 def test_large_n_quick_outputs(tmp_path):
-    """--large-n --quick writes the JSON, table and plot: every plan ran in its own process
-    with memory figures that only grow, the scaling rows resolve refine=auto, a repeated job
-    is shared rather than re-planned, and PDM is against the best tour of the goal set."""
+    """
+    --large-n --quick writes the JSON, table and plot.
+
+    Every plan ran in its own process with memory figures that only grow, the scaling rows resolve
+    refine=auto, a repeated job is shared rather than re-planned, and PDM is against the best tour
+    of the goal set.
+    """
     pytest.importorskip('elkai')
     pytest.importorskip('matplotlib')
     if not CTU_DIR.is_dir():

@@ -1,4 +1,5 @@
-"""The CDT gets a valid planar straight-line graph whatever the free-space rings look like.
+"""
+The CDT gets a valid planar straight-line graph whatever the free-space rings look like.
 
 Rings that share vertices (obstacles touching at a corner, holes touching the boundary) used to
 reach triangle as duplicate vertices, which made it read memory it never initialised. The
@@ -73,8 +74,11 @@ def check_pslg(pmap: PolygonMap) -> None:
 
 
 def _map_of_components(polys: list[Polygon]) -> PolygonMap:
-    """A PolygonMap whose free space is exactly ``polys`` (rings kept as given, not noded or
-    separated where they touch, as ``from_rings`` would)."""
+    """
+    Return a PolygonMap whose free space is exactly ``polys``.
+
+    Rings kept as given, not noded or separated where they touch, as ``from_rings`` would.
+    """
     base = PolygonMap.from_rings(BOX)
     polys = [orient(p, 1.0) for p in polys]
     rings = [np.asarray(r.coords)[:-1] for p in polys for r in (p.exterior, *p.interiors)]
@@ -93,8 +97,11 @@ def _map_of_components(polys: list[Polygon]) -> PolygonMap:
 
 # ----------------------------------------------------------------- the crash case
 def test_obstacles_sharing_one_vertex_triangulate():
-    """Two holes sharing exactly one vertex (as a hand-built map has them): one PSLG vertex,
-    and an exact CDT."""
+    """
+    Two holes sharing exactly one vertex (as a hand-built map has them).
+
+    One PSLG vertex, and an exact CDT.
+    """
     pmap = _map_of_components([Polygon(BOX, CORNER_PAIR)])
     assert len(np.unique(pmap.vertices, axis=0)) == pmap.num_vertices - 1
     check_pslg(pmap)
@@ -107,8 +114,12 @@ def test_obstacles_sharing_one_vertex_triangulate():
 
 
 def test_polygon_maps_separate_obstacles_sharing_a_vertex():
-    """from_rings pulls rings sharing a vertex apart: no repeated vertex, the zero-width
-    passage between the holes closed by a 2e-5 m square (1e-6 of the map's size)."""
+    """
+    from_rings pulls rings sharing a vertex apart.
+
+    No repeated vertex, the zero-width passage between the holes closed by a 2e-5 m square (1e-6 of
+    the map's size).
+    """
     pmap = PolygonMap.from_rings(BOX, CORNER_PAIR)
     assert len(np.unique(pmap.vertices, axis=0)) == pmap.num_vertices
     assert pmap.num_obstacles == 1
@@ -118,7 +129,8 @@ def test_polygon_maps_separate_obstacles_sharing_a_vertex():
 
 
 def test_grid_with_cells_touching_at_a_corner_triangulates():
-    """A grid with blocks touching at a corner converts to disjoint rings and triangulates.
+    """
+    A grid with blocks touching at a corner converts to disjoint rings and triangulates.
 
     The grid conversion separates corner-only contacts, so its rings never share a vertex; the
     shared-vertex case itself is the polygon map of the test above.
@@ -140,8 +152,11 @@ def test_refinement_with_shared_vertices():
 
 
 def test_refinement_refuses_features_near_coordinate_precision():
-    """Obstacles 1e-14 apart triangulate, but refining around them raises InvalidMapError;
-    from_rings never hands such a map to the CDT (it pulls the obstacles apart)."""
+    """
+    Obstacles 1e-14 apart triangulate, but refining around them raises InvalidMapError.
+
+    from_rings never hands such a map to the CDT (it pulls the obstacles apart).
+    """
     gap = [[[2, 2], [3, 2], [2.5, 3]], [[3 + 1e-14, 2], [4, 2], [3.5, 3]]]
     free = Polygon(BOX).difference(shapely.union_all([Polygon(r) for r in gap]))
     pmap = _map_of_components([free])
@@ -210,7 +225,7 @@ def test_shared_crash_grid_triangulates_in_fresh_processes():
 
 # ----------------------------------------------------------------- randomized
 def random_grid(rng: np.random.Generator) -> tuple[np.ndarray, float, tuple, float | None]:
-    """A grid with 4 % speckle, corner-touching 2 x 2 block pairs and 1 % unknown cells."""
+    """Return a grid with 4 % speckle, corner-touching 2 x 2 block pairs and 1 % unknown cells."""
     h, w = (int(v) for v in rng.integers(12, 48, 2))
     grid = np.zeros((h, w), dtype=np.int8)
     grid[rng.random((h, w)) < 0.04] = 100
@@ -277,8 +292,11 @@ def random_ring_soup(rng: np.random.Generator) -> tuple[np.ndarray, list, float]
 
 
 def run_random_cases(kind: str, seed: int, count: int, start: int = 0) -> dict[str, int]:
-    """Build and check random maps ``start .. start + count - 1`` of ``kind`` ('grid' or
-    'soup'); returns the outcome counts."""
+    """
+    Build and check random maps ``start .. start + count - 1`` of ``kind`` ('grid' or 'soup').
+
+    Returns the outcome counts.
+    """
     counts = {'triangulated': 0, 'invalid_map': 0}
     for case in range(start, start + count):
         rng = np.random.default_rng([seed, case])
@@ -309,8 +327,11 @@ def test_random_maps_triangulate_or_raise_invalid_map(kind, count):
 
 
 def test_soak_crash_case_triangulates():
-    """A soup that crashed a longer soak (refinement around 1e-19 features) triangulates: its
-    rings 1e-19 apart are pulled apart before the CDT (it used to be refused there)."""
+    """
+    A soup that crashed a longer soak (refinement around 1e-19 features) triangulates.
+
+    Its rings 1e-19 apart are pulled apart before the CDT (it used to be refused there).
+    """
     counts = run_random_cases('soup', 2, count=1, start=140)
     assert counts == {'triangulated': 1, 'invalid_map': 0}
 

@@ -43,8 +43,11 @@ def test_json_output_schema():
 
 @needs_ctu
 def test_start_open_and_end(tmp_path):
-    """--start begins the path there; --open ends it at a goal, --end at the end; length
-    is what is driven."""
+    """
+    --start begins the path there; --open ends it at a goal, --end at the end.
+
+    Length is what is driven.
+    """
     goals = tmp_path / 'g.txt'
     goals.write_text('2 2\n18 2\n18 18\n10 1\n15 10\n')
     common = ('--map', MAP, '--goals', goals, '--json', '--start', '0.5,0.5')
@@ -250,8 +253,11 @@ def test_skip_unreachable_plans_the_reachable_goals(tmp_path):
 
 
 def test_precompute_memory_limit_is_one_error_line(tmp_path):
-    """--max-precompute-memory refuses a map over its estimate: exit 2, one line naming the
-    vertex counts, the estimate and the limit; 0 lifts the limit."""
+    """
+    --max-precompute-memory refuses a map over its estimate.
+
+    Exit 2, one line naming the vertex counts, the estimate and the limit; 0 lifts the limit.
+    """
     from tsp_mds_planner.tools.synthetic_maps import dense_grid, map_yaml_text
 
     smap = dense_grid(k=4, seed=0)
@@ -265,8 +271,11 @@ def test_precompute_memory_limit_is_one_error_line(tmp_path):
 
 
 def test_internal_error_is_one_line_with_exit_code_1(tmp_path, capsys, monkeypatch):
-    """A bug (any exception but an input error) is one 'error: internal error' line and exit
-    code 1, no traceback."""
+    """
+    A bug (any exception but an input error) is one 'error: internal error' line and exit 1.
+
+    No traceback.
+    """
     from tsp_mds_planner.planner import TourPlanner
     from tsp_mds_planner.tools.cli import main
 

@@ -26,7 +26,7 @@ def geodesic_matrix() -> np.ndarray:
 
 
 def _counter(limit: int):
-    """A ``cancelled`` callback that turns True on its ``limit``-th call; counts its calls."""
+    """Return a ``cancelled`` callback that turns True on its ``limit``-th call, counting calls."""
     calls = []
 
     def cancelled():
@@ -197,7 +197,7 @@ def test_unusable_distances_raise_value_error(method, bad, message):
 
 
 def test_unknown_method_is_refused():
-    """embed names the accepted methods for an unknown one."""
+    """``embed`` names the accepted methods for an unknown one."""
     with pytest.raises(ValueError, match='sgd, smacof'):
         embed(np.zeros((3, 3)), 2, method='umap')
 

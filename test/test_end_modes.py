@@ -15,7 +15,7 @@ from tsp_mds_planner.planner import cut_ring
 
 
 def _points(planner, n, seed, start, end):
-    """n goals plus the optional start and end, and the exact matrix over all of them."""
+    """Return n goals, the optional start and end, and the exact matrix over all of them."""
     pts = random_free_points(planner.map, n + start + end, seed)
     goals = pts[:n]
     s = pts[n] if start else None
@@ -54,8 +54,11 @@ def _check_tour(planner, tour, goals, start, end_mode, end):
 @pytest.mark.parametrize('end_mode, start', [('open', False), ('open', True),
                                              ('fixed', False), ('fixed', True)])
 def test_open_and_fixed_near_brute_force_optimum(planner, seed, end_mode, start, refine):
-    """On n <= 9 goals open and fixed-end paths are within 2 % of the brute-force optimum
-    (the default refinement, and the sparse one with its rule-based dummy city)."""
+    """
+    On n <= 9 goals open and fixed-end paths are within 2 % of the brute-force optimum.
+
+    The default refinement, and the sparse one with its rule-based dummy city.
+    """
     n = 5 + seed % 4 + (not start)
     fixed = end_mode == 'fixed'
     goals, s, e, d = _points(planner, n, 300 + seed, start, fixed)
@@ -125,8 +128,11 @@ def test_invalid_start_and_end_rejected(planner):
 
 
 def test_unreachable_start_rejected():
-    """Goals in another part of the free space than the start are unreachable from it; with
-    skip they are left out, and reachability is measured from the start, not goal 0."""
+    """
+    Goals in another part of the free space than the start are unreachable from it.
+
+    With skip they are left out, and reachability is measured from the start, not goal 0.
+    """
     # A wall across the square makes two components.
     planner = TourPlanner.precompute(PolygonMap.from_rings(SQUARE, [[[-1, 4], [11, 4], [11, 6],
                                                                      [-1, 6]]]))

@@ -1,6 +1,10 @@
-"""examples/follow_tour.py up to the hand-off: nav2_simple_commander is not on PyPI, so the
-example runs against a stand-in BasicNavigator (a real rclpy node that records the poses given
-to followWaypoints) and a real planner node over DDS, with the robot's pose on amcl_pose."""
+"""
+examples/follow_tour.py up to the hand-off.
+
+nav2_simple_commander is not on PyPI, so the example runs against a stand-in BasicNavigator (a real
+rclpy node that records the poses given to followWaypoints) and a real planner node over DDS, with
+the robot's pose on amcl_pose.
+"""
 
 from __future__ import annotations
 
@@ -68,9 +72,12 @@ class BasicNavigator(Node):
 
 
 def test_follow_tour_hands_the_planned_waypoints_to_follow_waypoints(ros, tmp_path):
-    """The example plans from the robot's pose and gives followWaypoints exactly the result's
-    waypoints: the goals in visiting order, then the robot's pose, in the map frame, oriented
-    as the planner oriented them; it exits 0 when the follower succeeds."""
+    """
+    The example plans from the robot's pose and gives followWaypoints the result's waypoints.
+
+    Exactly those: the goals in visiting order, then the robot's pose, in the map frame, oriented
+    as the planner oriented them; it exits 0 when the follower succeeds.
+    """
     node_dir = tmp_path / 'stand_in' / 'nav2_simple_commander'
     node_dir.mkdir(parents=True)
     (node_dir / '__init__.py').write_text('')

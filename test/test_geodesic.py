@@ -71,7 +71,8 @@ def test_distances_match_oracle_on_random_maps(seed):
 
 @pytest.mark.parametrize('seed', range(6))
 def test_vertex_distances_match_brute_force(seed):
-    """Distances between map vertices (the MDS input) equal a brute-force shapely oracle.
+    """
+    Distances between map vertices (the MDS input) equal a brute-force shapely oracle.
 
     extremitypathfinder is not used here: from start points on vertices it returns detours.
     """
@@ -161,7 +162,7 @@ def test_disconnected_components_are_infinitely_far():
 # ------------------------------------------------------------------ shortest paths, save/load
 @pytest.fixture(scope='module')
 def holes_metric():
-    """The metric of a random map with holes."""
+    """Return the metric of a random map with holes."""
     boundary, obstacles = random_map(41, holes=6)
     return GeodesicMetric.build(PolygonMap.from_rings(boundary, obstacles))
 
@@ -182,8 +183,11 @@ def test_shortest_paths_equal_scipy_dijkstra(holes_metric):
 
 
 def test_matrix_equals_pairwise_distances_lean_and_restored(holes_metric):
-    """Vertex matrices agree with per-pair queries, lean point sets, rows from sources and a
-    restored metric, bit for bit."""
+    """
+    Vertex matrices agree bit for bit with every other way of computing them.
+
+    Per-pair queries, lean point sets, rows from sources and a restored metric.
+    """
     pmap = holes_metric.map
     pts = np.vstack([pmap.vertices, random_free_points(pmap, 20, 3)])
     ps = holes_metric.point_set(pts)
@@ -206,8 +210,11 @@ def test_matrix_equals_pairwise_distances_lean_and_restored(holes_metric):
 
 
 def test_rows_of_cdt_vertices_equal_the_matrix():
-    """Rows from sources over a set of CDT vertices (the segments they see found by the
-    triangular expansion) equal the distance matrix's, refined CDT included."""
+    """
+    Rows from sources over a set of CDT vertices equal the distance matrix's.
+
+    The segments they see are found by the triangular expansion; refined CDT included.
+    """
     from tsp_mds_planner.triangulation import Triangulation
 
     boundary, obstacles = random_map(43, holes=5)
@@ -234,7 +241,7 @@ def test_arrays_round_trip_through_npz(holes_metric, tmp_path):
 
 
 def _two_hop_pair(metric):
-    """A source and a target that are not graph neighbours but joined by a finite path."""
+    """Return a source and a target that are not graph neighbours but joined by a finite path."""
     g = metric.graph
     d = metric.reflex_distances()
     for s in range(len(d)):
@@ -324,8 +331,11 @@ def test_finite_distance_between_components_is_refused():
 
 
 def test_path_drawing_stops_on_an_inconsistent_table(holes_metric):
-    """A table that contradicts the graph (bypassing from_arrays) raises InvalidArraysError
-    when a path is drawn instead of looping or leaving the free space."""
+    """
+    A table that contradicts the graph raises InvalidArraysError when a path is drawn.
+
+    It bypasses from_arrays; the path drawing neither loops nor leaves the free space.
+    """
     pmap = holes_metric.map
     pts = random_free_points(pmap, 30, 8)
     ps = holes_metric.point_set(pts)

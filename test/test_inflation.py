@@ -24,14 +24,14 @@ EPS = 1e-7
 
 
 def _star(rng, centre, r_min, r_max, k):
-    """A random star-shaped ring: sharp spikes and notches of all angles."""
+    """Return a random star-shaped ring: sharp spikes and notches of all angles."""
     ang = np.sort(rng.uniform(0, 2 * np.pi, k))
     rad = rng.uniform(r_min, r_max, k)
     return np.column_stack([centre[0] + rad * np.cos(ang), centre[1] + rad * np.sin(ang)])
 
 
 def _random_rings(seed):
-    """A concave boundary and overlapping obstacles (some crossing the boundary)."""
+    """Return a concave boundary and overlapping obstacles (some crossing the boundary)."""
     rng = np.random.default_rng(seed)
     boundary = _star(rng, (5, 5), 3.5, 5, 14)
     obstacles = [_star(rng, rng.uniform(0.5, 9.5, 2), 0.1, 1.2, int(rng.integers(3, 9)))
@@ -158,7 +158,7 @@ def test_door_of_2r_plus_2delta_stays_open_and_2r_minus_2delta_closes(kind, angl
 
 
 def _blob_grid(seed, size=64):
-    """A random occupancy grid of smooth blobs (0 free, 100 occupied)."""
+    """Return a random occupancy grid of smooth blobs (0 free, 100 occupied)."""
     rng = np.random.default_rng(seed)
     field = ndimage.gaussian_filter(rng.normal(size=(size, size)), sigma=3.0)
     return np.where(field > np.quantile(field, 0.65), 100, 0).astype(np.int8)
@@ -183,9 +183,12 @@ def _grid_clearance(free, res):
 @pytest.mark.parametrize('seed, res', [(seed, 0.05) for seed in range(8)]
                          + [(8, 0.025), (9, 0.025), (10, 0.1), (11, 0.1)])
 def test_grid_cells_with_clearance_stay_connected_in_the_inflated_free_space(seed, res):
-    """Random grids with the default outline tolerance t (one cell, at least 5 cm): the
-    inflated free space keeps r - t from every blocked cell, and cells clear by
-    (1 + DELTA) r + t + res/2 are kept, regions unsplit."""
+    """
+    Random grids with the default outline tolerance t (one cell, at least 5 cm).
+
+    The inflated free space keeps r - t from every blocked cell, and cells clear by (1 + DELTA) r +
+    t + res/2 are kept, regions unsplit.
+    """
     rng = np.random.default_rng(100 + seed)
     r = float(rng.uniform(0.06, 0.25)) * res / 0.05  # the same radii in cells
     grid = _blob_grid(seed)
@@ -238,7 +241,7 @@ def test_cancel_is_polled_between_chunks_of_a_large_map():
 
 
 def _read_map_server(path: Path):
-    """A map_server YAML + image as an OccupancyGrid-ordered array (trinary)."""
+    """Return a map_server YAML + image as an OccupancyGrid-ordered array (trinary)."""
     yaml = pytest.importorskip('yaml')
     image = pytest.importorskip('PIL.Image')
     meta = yaml.safe_load(path.read_text())

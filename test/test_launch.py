@@ -1,8 +1,11 @@
-"""launch/tsp_mds_planner.launch.py, checked without ROS 2 launch (no wheels of launch and
-launch_ros on PyPI, so it cannot run here): it compiles, and run against stand-ins of the
-launch classes (which record what they are given) it declares the issue's arguments with the
-defaults of config/params.yaml, starts only this package's installed executables (plus
-nav2_lifecycle_manager's, for the lifecycle case) and gives them only parameters they have."""
+"""
+launch/tsp_mds_planner.launch.py, checked without ROS 2 launch.
+
+There are no wheels of launch and launch_ros on PyPI, so it cannot run here: it compiles, and run
+against stand-ins of the launch classes (which record what they are given) it declares the issue's
+arguments with the defaults of config/params.yaml, starts only this package's installed executables
+(plus nav2_lifecycle_manager's, for the lifecycle case) and gives them only parameters they have.
+"""
 
 from __future__ import annotations
 
@@ -63,7 +66,7 @@ def _stand_ins() -> dict[str, types.ModuleType]:
 
 @pytest.fixture
 def description(monkeypatch):
-    """The launch description the file generates, made of stand-ins."""
+    """Return the launch description the file generates, made of stand-ins."""
     for name, module in _stand_ins().items():
         monkeypatch.setitem(sys.modules, name, module)
     return runpy.run_path(str(LAUNCH_FILE))['generate_launch_description']()
@@ -79,9 +82,13 @@ def test_launch_file_compiles():
 
 
 def test_launch_arguments_are_the_issues_with_the_params_yaml_defaults(description):
-    """The declared arguments are namespace, use_sim_time, params_file, autostart, lifecycle and
-    map_topic_type; those that are node parameters default to config/params.yaml's values, and
-    params_file to the installed config/params.yaml."""
+    """
+    The declared arguments are the issue's, with the defaults of config/params.yaml.
+
+    They are namespace, use_sim_time, params_file, autostart, lifecycle and map_topic_type; those
+    that are node parameters default to config/params.yaml's values, and params_file to the
+    installed config/params.yaml.
+    """
     declared = {a.args[0]: a.kwargs['default_value'] for a in description.args[0]
                 if isinstance(a, Recorded) and 'default_value' in a.kwargs}
     assert set(declared) == ARGUMENTS
@@ -99,9 +106,13 @@ def _nodes(description) -> list[Recorded]:
 
 
 def test_launch_starts_only_installed_executables_with_existing_parameters(description):
-    """The planner is this package's installed tsp_mds_planner_node, named as the node names
-    itself, given only schema parameters (and use_sim_time); the lifecycle manager is
-    nav2_lifecycle_manager's, started only with lifecycle, managing that node without a bond."""
+    """
+    The launch starts this package's node and, only with lifecycle, nav2's lifecycle manager.
+
+    The planner is this package's installed tsp_mds_planner_node, named as the node names itself,
+    given only schema parameters (and use_sim_time); the lifecycle manager is
+    nav2_lifecycle_manager's, started only with lifecycle, managing that node without a bond.
+    """
     planner, manager = _nodes(description)
     assert planner.kwargs['package'] == 'tsp_mds_planner'
     assert planner.kwargs['executable'] in _console_scripts()

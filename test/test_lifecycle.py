@@ -1,6 +1,9 @@
-"""The managed node (``lifecycle: true``) over real rclpy and DDS, driven through its
-``lifecycle_msgs`` services as nav2_lifecycle_manager drives it (ChangeState, then GetState to
-check the state reached; no bond: ``bond_timeout: 0``)."""
+"""
+The managed node (``lifecycle: true``) over real rclpy and DDS.
+
+It is driven through its ``lifecycle_msgs`` services as nav2_lifecycle_manager drives it
+(ChangeState, then GetState to check the state reached; no bond: ``bond_timeout: 0``).
+"""
 
 from __future__ import annotations
 
@@ -33,8 +36,12 @@ CONFIGURE, ACTIVATE, DEACTIVATE, CLEANUP = (Transition.TRANSITION_CONFIGURE,
 
 
 class Manager:
-    """Plays nav2_lifecycle_manager for one node: each transition is a ChangeState call
-    followed by a GetState call (its LifecycleServiceClient does the same)."""
+    """
+    Plays nav2_lifecycle_manager for one node.
+
+    Each transition is a ChangeState call followed by a GetState call (its LifecycleServiceClient
+    does the same).
+    """
 
     def __init__(self, node, name: str) -> None:
         self.change = node.create_client(ChangeState, f'{name}/change_state')
@@ -58,10 +65,14 @@ class Manager:
 
 
 def test_transitions_configure_activate_deactivate_cleanup_shutdown(ros):
-    """Unconfigured at start; configure prepares the map but plan_tour answers INACTIVE and
-    goals are not subscribed; activate serves; deactivate cancels a goal (INACTIVE) and a topic
-    request in flight and answers INACTIVE; cleanup releases everything; configure and activate
-    serve again; shutdown ends in finalized."""
+    """
+    Each transition does what Nav2 expects of it, from unconfigured to finalized.
+
+    Unconfigured at start; configure prepares the map but plan_tour answers INACTIVE and goals are
+    not subscribed; activate serves; deactivate cancels a goal (INACTIVE) and a topic request in
+    flight and answers INACTIVE; cleanup releases everything; configure and activate serve again;
+    shutdown ends in finalized.
+    """
     node = ros.planner(lifecycle=True, cache_dir='none')
     caller = PlanTourCaller(ros)
     manager = Manager(caller.node, f'{ros.namespace}/{NODE_NAME}')
@@ -118,8 +129,12 @@ def test_transitions_configure_activate_deactivate_cleanup_shutdown(ros):
 
 
 def test_a_bad_parameter_fails_configure_until_it_is_set_right(ros, capfd):
-    """A bad start-up value does not end the process: configure fails (back to unconfigured)
-    naming it, and succeeds once the parameter is set to a valid value."""
+    """
+    A bad start-up value does not end the process.
+
+    configure fails (back to unconfigured) naming it, and succeeds once the parameter is set to a
+    valid value.
+    """
     node = ros.planner(lifecycle=True, robot_radius=-1.0)
     probe = ros.probe()
     manager = Manager(probe.node, probe.fqn)
@@ -144,9 +159,12 @@ def test_the_plain_node_has_no_lifecycle_services_and_serves_at_once(ros):
 
 
 def test_executable_as_a_managed_node_under_a_lifecycle_manager(ros, tmp_path):
-    """The executable with -p lifecycle:=true and a bad start-up value stays up (configure
-    fails); started right, the manager's startup (configure, activate) serves and its shutdown
-    (deactivate, cleanup, shutdown) ends in finalized; SIGINT then exits 0."""
+    """
+    The executable with -p lifecycle:=true and a bad start-up value stays up (configure fails).
+
+    Started right, the manager's startup (configure, activate) serves and its shutdown (deactivate,
+    cleanup, shutdown) ends in finalized; SIGINT then exits 0.
+    """
     caller = PlanTourCaller(ros)
     caller.pub = publish_map(ros, SQUARE, OBSTACLES)
     name = f'{ros.namespace}/{NODE_NAME}'

@@ -467,8 +467,11 @@ def test_oversized_images_are_refused_before_decoding(tmp_path, monkeypatch):
 
 
 def test_images_beyond_pillows_own_limit_give_one_error_line(tmp_path, monkeypatch, recwarn):
-    """Pillow's decompression-bomb warning is not shown (our limit, lower, decides), and an
-    image it refuses outright is one error naming our limit."""
+    """
+    Pillow's decompression-bomb warning is not shown: our limit, lower, decides.
+
+    An image Pillow refuses outright is one error naming our limit.
+    """
     from PIL import Image
 
     from tsp_mds_planner.io import map_server

@@ -1,4 +1,5 @@
-"""A map message's life cycle and content identity, without threads and without ROS.
+"""
+A map message's life cycle and content identity, without threads and without ROS.
 
 :class:`MapLifecycle` is driven by hand here (receive, take, finish, configure), with a
 sentinel in place of a prepared planner, so every transition is checked in microseconds; a
@@ -77,8 +78,11 @@ def test_digest_of_rings_counts_every_ring_and_the_frame():
 
 
 def test_unreadable_source_gets_a_digest_of_its_own():
-    """A source whose arrays cannot be read is new content each time (the preparation rejects
-    it with its reason)."""
+    """
+    A source whose arrays cannot be read is new content each time.
+
+    The preparation rejects it with its reason.
+    """
     bad = PolygonSource([[0, 0], ['x', 1]])
     assert content_digest(bad) != content_digest(bad)
 
@@ -145,8 +149,11 @@ def test_copy_of_a_rejected_map_is_not_examined_again():
 
 
 def test_parameter_change_supersedes_the_preparation_and_rebuilds_the_newest():
-    """A map parameter change cancels the running preparation and queues the newest map with
-    the new parameters; the map in service is not served until then."""
+    """
+    A map parameter change cancels the running preparation and queues the newest map again.
+
+    It is queued with the new parameters; the map in service is not served until then.
+    """
     maps = lifecycle()
     a = serve(maps, 0)
     assert receive(maps, 1)
@@ -175,8 +182,11 @@ def test_grid_parameters_count_for_grids_only():
 
 
 def test_rejected_rebuild_target_falls_back_to_the_map_in_service():
-    """If the newer map fails with the new parameters, the map in service is rebuilt with
-    them; a map rejected with other parameters is examined again after a change."""
+    """
+    If the newer map fails with the new parameters, the map in service is rebuilt with them.
+
+    A map rejected with other parameters is examined again after a change.
+    """
     maps = lifecycle()
     serve(maps, 0)
     assert receive(maps, 1)
@@ -218,9 +228,12 @@ def test_oversized_grid_is_refused_before_its_cells_are_read():
 
 @pytest.mark.parametrize('prepare, period', [(3.0, 1.0), (1.0, 3.0), (2.0, 2.0), (5.0, 0.3)])
 def test_every_message_is_in_service_within_two_preparations(prepare, period):
-    """Simulated clock: with preparation time P and message period T (every message new),
-    each message is in service, or superseded by one that is, within 2P of its arrival,
-    and the map age stays <= 2P + T once the first map is in service."""
+    """
+    Map age stays within 2P + T of a simulated clock once the first map is in service.
+
+    With preparation time P and message period T (every message new), each message is in service,
+    or superseded by one that is, within 2P of its arrival.
+    """
     maps = lifecycle()
     messages = [k * period for k in range(60)]
     arrivals = {}     # message seq -> arrival time

@@ -141,7 +141,7 @@ def test_files_alone_make_a_working_stack(ros, tmp_path):
 
 
 def _map_server_files(folder: Path) -> Path:
-    """A 5 m x 4 m room with one block, as map_saver would write it (PGM + YAML)."""
+    """Return a 5 m x 4 m room with one block, as map_saver would write it (PGM + YAML)."""
     from PIL import Image
 
     pixels = np.full((80, 100), 254, dtype=np.uint8)

@@ -1,4 +1,5 @@
-"""Integration tests of the tsp_mds_planner node over real rclpy and DDS (no launch, no mocks).
+"""
+Integration tests of the tsp_mds_planner node over real rclpy and DDS (no launch, no mocks).
 
 In-process tests run the node and a probe node in one executor of a private Context (spinning in
 a background thread, like a real process; the harness is test/ros_harness.py); every test has
@@ -269,8 +270,12 @@ def _circle(n: int, cx=10.0, cy=10.0, r=5.0):
 
 
 def test_newer_map_waits_for_the_running_precompute(ros, capfd):
-    """A map arriving during a precompute does not abandon it: the slow map goes into service,
-    then the newer one; a request meanwhile is answered at once on the map in service."""
+    """
+    A map arriving during a precompute does not abandon it.
+
+    The slow map goes into service, then the newer one; a request meanwhile is answered at once on
+    the map in service.
+    """
     probe = ros.probe()
     ros.planner()
     # Warm up with a tiny map so the slow map's stages are not JIT time.
@@ -305,8 +310,11 @@ def test_newer_map_waits_for_the_running_precompute(ros, capfd):
 
 
 def test_unchanged_map_at_10_hz_is_not_prepared_again(ros):
-    """The same map republished at 10 Hz with new stamps is prepared once; diagnostics count
-    the copies and show the newest stamp and a small map age."""
+    """
+    The same map republished at 10 Hz with new stamps is prepared once.
+
+    Diagnostics count the copies and show the newest stamp and a small map age.
+    """
     probe = ros.probe()
     ros.planner()
     probe.publish_map(SQUARE, OBSTACLES, stamp_sec=100)
@@ -324,8 +332,11 @@ def test_unchanged_map_at_10_hz_is_not_prepared_again(ros):
 
 
 def test_changing_map_does_not_starve_requests(ros):
-    """A map that changes at 10 Hz, faster than it can be prepared, never starves requests:
-    every request is answered with a tour, and the last map ends up in service."""
+    """
+    A map that changes at 10 Hz, faster than it can be prepared, never starves requests.
+
+    Every request is answered with a tour, and the last map ends up in service.
+    """
     probe = ros.probe()
     ros.planner()
     big = [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]
@@ -352,9 +363,12 @@ def test_changing_map_does_not_starve_requests(ros):
 
 
 def _costmap_msg(shift: int):
-    """A 10 m Nav2-like costmap at 0.05 m: a lethal box (100) with its inscribed ring (99), a
-    decaying inflation (98..1), unknown cells (-1) in a corner, and a lethal blob moved by
-    ``shift`` cells."""
+    """
+    Return a 10 m Nav2-like costmap at 0.05 m.
+
+    A lethal box (100) with its inscribed ring (99), a decaying inflation (98..1), unknown cells
+    (-1) in a corner, and a lethal blob moved by ``shift`` cells.
+    """
     from nav_msgs.msg import OccupancyGrid
 
     n = 200
@@ -379,9 +393,13 @@ def _costmap_msg(shift: int):
 
 
 def test_costmap_republished_at_2_hz_serves_requests(ros):
-    """A Nav2-like costmap on map at 2 Hz, with the README's settings (free_threshold 98:
-    inscribed, lethal and unknown cells are the obstacles; robot_radius = simplify_tolerance,
-    no second inflation), answers every request with tours that keep out of those cells."""
+    """
+    A Nav2-like costmap at 2 Hz with the README's settings gets tours that keep out of its cells.
+
+    The costmap is published on map; free_threshold 98 makes inscribed, lethal and unknown cells
+    the obstacles; robot_radius = simplify_tolerance, no second inflation; every request is
+    answered.
+    """
     from nav_msgs.msg import OccupancyGrid
 
     from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
@@ -551,7 +569,7 @@ def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
 
 
 def _grid_msg(boundary, obstacles, resolution: float, frame_id: str = 'map'):
-    """An OccupancyGrid rendering of a polygon map (cell centres in free space are free)."""
+    """Return an OccupancyGrid rendering of a polygon map (cell centres in free space are free)."""
     from nav_msgs.msg import OccupancyGrid
 
     from tsp_mds_planner.io.occupancy_grid import rasterize

@@ -140,7 +140,7 @@ def test_rasterize_marks_cell_centres_inside_the_free_space():
 
 
 def _cell_union(free: np.ndarray) -> Polygon:
-    """Reference: the largest part of the union of one unit box per free cell."""
+    """Return the reference: the largest part of the union of one unit box per free cell."""
     rows, cols = np.nonzero(free)
     union = shapely.union_all(shapely.box(cols, rows, cols + 1, rows + 1))
     parts = [union] if isinstance(union, Polygon) else list(union.geoms)
@@ -328,7 +328,11 @@ def test_conversion_can_be_cancelled_at_every_poll():
     (0.05, (1e8, 0.0, 0.0), r'the map is 0.5 m across but reaches 1e\+08 m from the origin'),
 ])
 def test_grid_limits_are_the_rings_limits(resolution, origin, message):
-    """A grid whose corners break the coordinate limits of every map source (magnitude, extent)
-    is refused before conversion, naming the grid and the limit."""
+    """
+    A grid whose corners break the coordinate limits is refused before conversion.
+
+    The limits are those of every map source (magnitude, extent); the error names the grid and the
+    limit.
+    """
     with pytest.raises(InvalidMapError, match=message):
         grid_to_polygons(np.zeros((10, 10), dtype=np.int8), resolution, origin)

@@ -12,7 +12,7 @@ from tsp_mds_planner.ordering.tours import tour_length
 
 
 def _circle(n, dims=2, seed=0):
-    """n points on a circle (embedded in the first two of ``dims`` axes), shuffled."""
+    """Return n points on a circle (embedded in the first two of ``dims`` axes), shuffled."""
     angles = 2 * np.pi * np.arange(n) / n
     pts = np.zeros((n, dims))
     pts[:, 0], pts[:, 1] = np.cos(angles), np.sin(angles)
@@ -21,7 +21,7 @@ def _circle(n, dims=2, seed=0):
 
 
 def _is_circular(order, position):
-    """True if ``order`` walks the circle positions in one direction, one step at a time."""
+    """Return True if ``order`` walks the circle positions in one direction, one step at a time."""
     steps = np.diff(position[np.append(order, order[0])]) % len(order)
     return bool(np.all(steps == 1) or np.all(steps == len(order) - 1))
 
@@ -106,8 +106,12 @@ def test_kicks_are_chunked_without_changing_the_result():
 
 
 def test_deadline_stops_the_kicks_between_chunks(monkeypatch):
-    """Past the deadline no chunk of kicks starts: the search returns the tour of the chunks
-    done (the same as a smaller budget), a permutation no longer than the start."""
+    """
+    Past the deadline no chunk of kicks starts.
+
+    The search returns the tour of the chunks done (the same as a smaller budget), a permutation no
+    longer than the start.
+    """
     pts = np.random.default_rng(5).uniform(size=(150, 2))
     dist = cdist(pts, pts)
     neigh = nearest_neighbours(dist, 8)
@@ -134,8 +138,11 @@ def test_deadline_stops_the_kicks_between_chunks(monkeypatch):
 
 @pytest.mark.parametrize('n, k', [(2, 5), (7, 6), (7, 3), (200, 10)])
 def test_nearest_neighbours_are_the_k_nearest_others_in_order(n, k):
-    """Each row: the k nearest other cities by increasing distance, ties by increasing index
-    (a full stable sort of the row, without the city itself)."""
+    """
+    Each row: the k nearest other cities by increasing distance, ties by increasing index.
+
+    A full stable sort of the row, without the city itself.
+    """
     pts = np.random.default_rng(n).integers(0, 6, size=(n, 2)).astype(float)  # many ties
     dist = cdist(pts, pts)
     got = nearest_neighbours(dist, k)

@@ -1,7 +1,11 @@
-"""Packaging tests: `colcon build` of both packages (the node's and the interfaces') with the
-README's command installs the executables, data files and the PlanTour service and action,
-importable from the install; package.xml declares the run-time dependencies by rosdep key; the
-README's rosdep paths find both packages; the LICENSE matches package.xml."""
+"""
+Packaging tests: colcon build, rosdep keys and paths, LICENSE.
+
+`colcon build` of both packages (the node's and the interfaces') with the README's command installs
+the executables, data files and the PlanTour service and action, importable from the install;
+package.xml declares the run-time dependencies by rosdep key; the README's rosdep paths find both
+packages; the LICENSE matches package.xml.
+"""
 
 import ast
 import os
@@ -39,8 +43,12 @@ def find_colcon() -> str | None:
 
 
 def test_colcon_build_installs_package(tmp_path):
-    """A colcon build of both packages installs the console scripts, package.xml, params, RViz
-    config, maps, and the interfaces (their Python module imports from the install)."""
+    """
+    A colcon build of both packages installs the scripts, data files and the interfaces.
+
+    That is the console scripts, package.xml, params, RViz config, maps, and the interfaces (their
+    Python module imports from the install).
+    """
     colcon = find_colcon()
     if colcon is None:
         pytest.skip('colcon not found next to the interpreter nor on PATH '
@@ -122,7 +130,7 @@ def test_colcon_build_installs_package(tmp_path):
 
 
 def _install_requires() -> list[str]:
-    """The distribution names of setup.py's install_requires (version specifiers dropped)."""
+    """Return the distribution names of setup.py's install_requires (without versions)."""
     tree = ast.parse((REPO / 'setup.py').read_text())
     call = next(node for node in ast.walk(tree) if isinstance(node, ast.Call)
                 and getattr(node.func, 'id', '') == 'setup')
@@ -131,8 +139,12 @@ def _install_requires() -> list[str]:
 
 
 def test_package_xml_declares_the_run_time_dependencies_by_rosdep_key():
-    """Every install_requires entry of setup.py is an exec_depend of package.xml by its rosdep
-    key, or, without a key that resolves on noble, named in a package.xml comment."""
+    """
+    Every install_requires entry of setup.py is in package.xml, by rosdep key or in a comment.
+
+    An exec_depend by its rosdep key, or, without a key that resolves on noble, named in a
+    package.xml comment.
+    """
     catkin_pkg = pytest.importorskip('catkin_pkg.package', reason='catkin_pkg (colcon) missing')
     manifest = catkin_pkg.parse_package(str(REPO / 'package.xml'))
     manifest.validate()
@@ -150,8 +162,12 @@ def test_package_xml_declares_the_run_time_dependencies_by_rosdep_key():
 
 
 def test_readme_paths_find_both_packages_for_rosdep_and_colcon(tmp_path):
-    """The README's package paths find both packages (catkin_pkg's crawl, which rosdep and
-    colcon use, stops at a package's folder, so the workspace's src/ alone finds one)."""
+    """
+    The README's package paths find both packages.
+
+    catkin_pkg's crawl, which rosdep and colcon use, stops at a package's folder, so the
+    workspace's src/ alone finds one.
+    """
     packages = pytest.importorskip('catkin_pkg.packages', reason='catkin_pkg (colcon) missing')
     workspace = tmp_path / 'ws'
     source = workspace / 'src' / PACKAGE

@@ -1,4 +1,5 @@
-"""The node's plan_tour service and action over real rclpy and DDS, and TourPlannerClient.
+"""
+The node's plan_tour service and action over real rclpy and DDS, and TourPlannerClient.
 
 Same harness as test_node (a private Context per test, the node in-process, an executor in a
 background thread); one test runs the node executable as a separate process. Every error code
@@ -34,7 +35,7 @@ Response = PlanTour.Response
 
 @pytest.fixture
 def ready(ros):
-    """The node on the two-obstacle square, its map ready, and a caller."""
+    """Return the node on the two-obstacle square, its map ready, and a caller."""
     ros.planner(cache_dir='none')
     caller = PlanTourCaller(ros)
     caller.pub = publish_map(ros, SQUARE, OBSTACLES)
@@ -112,8 +113,11 @@ def test_bad_requests_get_invalid_goals(ready, request_kwargs, code, message):
 
 
 def test_refine_override_applies_to_the_request(ready):
-    """refine 'none' in a request gives the SOM order only (it differs from geodesic's, or
-    is not shorter)."""
+    """
+    A request's refine 'none' gives the SOM order only.
+
+    It differs from geodesic's, or is not shorter.
+    """
     goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 60, seed=3)
     none = ready.call(tour_request(goals, refine='none'))
     full = ready.call(tour_request(goals))
@@ -122,8 +126,12 @@ def test_refine_override_applies_to_the_request(ready):
 
 
 def test_unreachable_goals_reject_and_skip(ros):
-    """Goals behind a wall: UNREACHABLE by default, listed in skipped with UNREACHABLE_SKIP
-    (measured from the start pose), and the node's parameter is the default."""
+    """
+    Goals behind a wall are UNREACHABLE by default, or skipped with UNREACHABLE_SKIP.
+
+    Skipped goals are listed in skipped (reachability measured from the start pose), and the node's
+    parameter is the default.
+    """
     ros.planner(cache_dir='none')
     caller = PlanTourCaller(ros)
     caller.pub = publish_map(ros, SQUARE, [WALL])
@@ -141,8 +149,11 @@ def test_unreachable_goals_reject_and_skip(ros):
 
 
 def test_no_map_then_timeout_while_precomputing(ros):
-    """Before any map: NO_MAP after the request's timeout; while a slow precompute runs:
-    TIMEOUT; both after about the timeout, and the executor stays responsive meanwhile."""
+    """
+    Before any map: NO_MAP after the request's timeout; while a slow precompute runs: TIMEOUT.
+
+    Both after about the timeout, and the executor stays responsive meanwhile.
+    """
     ros.planner(cache_dir='none')
     caller = PlanTourCaller(ros)
     caller.wait_servers()
@@ -163,8 +174,11 @@ def test_no_map_then_timeout_while_precomputing(ros):
 
 
 def test_busy_when_the_queue_is_full(ros):
-    """With max_pending_requests=2 and no map, a third waiting call is answered BUSY at once,
-    and the two waiting ones are answered once the map arrives."""
+    """
+    With max_pending_requests=2 and no map, a third waiting call is answered BUSY at once.
+
+    The two waiting ones are answered once the map arrives.
+    """
     ros.planner(cache_dir='none', max_pending_requests=2)
     caller = PlanTourCaller(ros)
     caller.wait_servers()
@@ -195,8 +209,11 @@ def test_twenty_concurrent_calls_are_all_answered(ready):
 
 
 def test_action_cancel_during_a_long_refinement(ready):
-    """A goal cancelled while refining returns CANCELED promptly (generous bound here; the
-    README gives the measured latency)."""
+    """
+    A goal cancelled while refining returns CANCELED promptly.
+
+    Generous bound here; the README gives the measured latency.
+    """
     # 3000 goals: the sparse refinement, 30,000 kicks (seconds), cancelled early in them.
     goals = sample_goals(PolygonMap.from_rings(SQUARE, OBSTACLES).free_space, 3000, seed=1)
     feedback = []
@@ -216,8 +233,11 @@ def test_action_cancel_during_a_long_refinement(ready):
 
 
 def test_client_plans_again_and_again_on_a_node_without_an_executor(ready, ros):
-    """The plain use of TourPlannerClient, a node no executor holds, plans three times in a row
-    (rclpy leaves ``node.executor`` set after the first call's spin)."""
+    """
+    The plain use of TourPlannerClient, a node no executor holds, plans three times in a row.
+
+    rclpy leaves ``node.executor`` set after the first call's spin.
+    """
     node = Node('plain_caller', namespace=ros.namespace, context=ros.context)
     ros.nodes.append(node)  # destroyed at teardown; never added to an executor
     client = TourPlannerClient(node)
@@ -244,8 +264,11 @@ def test_client_wait_bounds_a_call_nobody_answers(ready, ros, spun):
 
 
 def test_raw_action_client_gets_result_and_goal_status(ready):
-    """A plain rclpy ActionClient (as another node would use) gets the result; an error is an
-    aborted goal with the error code in the result."""
+    """
+    A plain rclpy ActionClient (as another node would use) gets the result.
+
+    An error is an aborted goal with the error code in the result.
+    """
     client = ActionClient(ready.node, PlanTourAction, 'plan_tour')
     assert client.wait_for_server(DEADLINE)
     goal = PlanTourAction.Goal(start_at_first_goal=True)
@@ -289,8 +312,11 @@ def _publish_stamped(ros, boundary, obstacles=(), sec=0):
 
 
 def test_results_carry_the_map_stamp(ros):
-    """Service and action results carry the stamp of the newest map message equal to the map
-    used (an unchanged copy's stamp once it arrived), zero on an error."""
+    """
+    Service and action results carry the stamp of the newest map message equal to the map used.
+
+    That is an unchanged copy's stamp once it arrived; zero on an error.
+    """
     node = ros.planner(cache_dir='none')
     caller = PlanTourCaller(ros)
     _publish_stamped(ros, SQUARE, OBSTACLES, sec=77)
@@ -311,8 +337,11 @@ def test_results_carry_the_map_stamp(ros):
 
 @pytest.mark.parametrize('policy', ['serve_current', 'wait_for_newest'])
 def test_map_update_policy_chooses_the_map_a_call_waits_for(ros, policy):
-    """While a newer map is prepared, serve_current answers at once on the map in service;
-    wait_for_newest answers on the newer map, or TIMEOUT naming the policy."""
+    """
+    While a newer map is prepared, serve_current answers at once on the map in service.
+
+    wait_for_newest answers on the newer map, or TIMEOUT naming the policy.
+    """
     node = ros.planner(cache_dir='none', map_update_policy=policy)
     caller = PlanTourCaller(ros)
     _publish_stamped(ros, SQUARE, OBSTACLES, sec=1)
@@ -351,8 +380,11 @@ def test_small_call_is_answered_while_a_large_goal_refines(ready):
 
 
 def test_finished_goals_expire_after_result_timeout_and_keep_no_goal_poses(ros):
-    """With result_timeout 1 s a finished goal's result is dropped after about 1 s (a late
-    result request gets STATUS_UNKNOWN), and meanwhile the server keeps no goal poses."""
+    """
+    With result_timeout 1 s a finished goal's result is dropped after about 1 s.
+
+    A late result request gets STATUS_UNKNOWN, and meanwhile the server keeps no goal poses.
+    """
     from action_msgs.msg import GoalStatus
 
     node = ros.planner(cache_dir='none', result_timeout=1.0)

@@ -70,8 +70,12 @@ def test_same_seed_same_tour(planner):
 
 
 def test_refine_time_limit_bounds_the_kicks(planner):
-    """A limit already used up by the goal matrix leaves the plain local search (a valid tour
-    no longer than the embedding-refined start); limit 0 keeps every kick, reproducibly."""
+    """
+    A limit already used up by the goal matrix leaves the plain local search.
+
+    The result is a valid tour no longer than the embedding-refined start; limit 0 keeps every
+    kick, reproducibly.
+    """
     goals = random_free_points(planner.map, 50, 8)
     plain = planner.plan(goals, SolverParams(seed=2, refine_kicks=0))
     start = planner.plan(goals, SolverParams(seed=2, refine='embedding'))
@@ -111,9 +115,12 @@ def test_precompute_reports_stages_and_can_be_cancelled(l_corridor):
 
 
 def test_every_stage_but_the_cdt_polls_for_cancellation():
-    """Within each precompute stage but the CDT (one call of triangle) the cancel flag is
-    polled again and again, so a cancel takes effect inside the stage, and a cancel raised in
-    the middle of the embedding stops it there."""
+    """
+    A cancel takes effect inside each precompute stage but the CDT (one call of triangle).
+
+    Within those stages the cancel flag is polled again and again, and a cancel raised in the
+    middle of the embedding stops it there.
+    """
     from tsp_mds_planner import PrecomputeCancelled
     from tsp_mds_planner.planner import STAGES
     from tsp_mds_planner.tools.synthetic_maps import dense_grid
@@ -184,8 +191,12 @@ def test_min_component_area_drops_small_free_components():
 
 @pytest.mark.parametrize('refine', ['geodesic', 'sparse'])
 def test_goal_distances_report_progress_and_can_be_cancelled(planner, refine):
-    """The goal distances report 'refining' progress below the kicks' share, and a
-    cancellation there ends the plan with PlanCancelled before any kick."""
+    """
+    A cancellation while the goal distances are computed ends the plan before any kick.
+
+    The goal distances report 'refining' progress below the kicks' share, and a cancellation there
+    ends the plan with PlanCancelled.
+    """
     from tsp_mds_planner.errors import PlanCancelled
     from tsp_mds_planner.planner import DISTANCES_PROGRESS_SHARE
     seen = []

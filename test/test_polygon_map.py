@@ -108,8 +108,12 @@ def test_goals_on_boundary_are_free(square_map):
      r'1e\+06 times its size \(beyond the precision of the geometry\): move its origin closer$'),
 ])
 def test_coordinate_limits(boundary, message):
-    """Coordinates beyond 1e9 m, a map under a millimetre, or one farther from the origin than
-    1e6 times its size are refused with the limit in the message."""
+    """
+    Coordinates or maps beyond the limits are refused with the limit in the message.
+
+    The limits: coordinates beyond 1e9 m, a map under a millimetre, or one farther from the origin
+    than 1e6 times its size.
+    """
     with pytest.raises(InvalidMapError, match=message):
         PolygonMap.from_rings(boundary)
 
@@ -121,8 +125,11 @@ def test_an_obstacle_beyond_the_limits_is_named():
 
 
 def test_a_map_at_the_magnitude_limit_plans():
-    """A 2e9 m square (coordinates +-1e9 m, the limit) with an obstacle precomputes and plans
-    a tour whose length scales with the map."""
+    """
+    A 2e9 m square (coordinates +-1e9 m, the limit) with an obstacle precomputes and plans.
+
+    Its tour's length scales with the map.
+    """
     from tsp_mds_planner import TourPlanner
 
     s = 1e9
@@ -135,8 +142,11 @@ def test_a_map_at_the_magnitude_limit_plans():
 
 
 def test_vectorized_ring_checks_equal_the_one_by_one_checks():
-    """All rings checked at once give the arrays (and the errors) of the checks ring by ring:
-    closing points and repeated points dropped, a collinear ring refused by name."""
+    """
+    All rings checked at once give the arrays (and the errors) of the checks ring by ring.
+
+    Closing points and repeated points dropped, a collinear ring refused by name.
+    """
     from tsp_mds_planner.geometry.polygon_map import _ring_array, _ring_arrays
 
     rng = np.random.default_rng(3)

@@ -16,7 +16,7 @@ from tsp_mds_planner.cache import cache_key, PrecomputeCache
 
 @pytest.fixture(scope='module')
 def planner() -> TourPlanner:
-    """A precompute of a small random map with holes."""
+    """Return a precompute of a small random map with holes."""
     boundary, obstacles = random_map(5, holes=4)
     return TourPlanner.precompute(PolygonMap.from_rings(boundary, obstacles),
                                   MapParams(embedding_dim=4))
@@ -289,8 +289,11 @@ def test_entry_over_the_size_cap_is_not_written(planner, tmp_path):
 
 
 def test_stale_temporary_files_are_removed_and_fresh_ones_counted(planner, tmp_path):
-    """A temporary file a killed writer left (old) is removed by the next save; a fresh one
-    (a concurrent writer's) is kept and counts towards max_bytes."""
+    """
+    A temporary file a killed writer left (old) is removed by the next save.
+
+    A fresh one (a concurrent writer's) is kept and counts towards max_bytes.
+    """
     probe = PrecomputeCache(tmp_path / 'probe')
     size = probe.save(planner).stat().st_size
     directory = tmp_path / 'c'

@@ -1,4 +1,5 @@
-"""The whole precompute never crashes on a map: it is ready, or it is refused as invalid.
+"""
+The whole precompute never crashes on a map: it is ready, or it is refused as invalid.
 
 Random occupancy grids (:func:`~tsp_mds_planner.tools.synthetic_maps.soak_grid`: speckle, thin
 and diagonal walls, rays leaking into unknown space, cells touching at corners) go through the
@@ -33,8 +34,11 @@ EXPECTED_REFUSALS = ('free space is empty after inflating by robot_radius',
 
 
 def precompute_case(grid: np.ndarray, radius: float, **params) -> str:
-    """Run the whole precompute of a grid; 'ready' after checking the result, or the refusal
-    message (any other exception propagates)."""
+    """
+    Run the whole precompute of a grid; 'ready' after checking the result, or the refusal message.
+
+    Any other exception propagates.
+    """
     map_params = MapParams(robot_radius=radius, **{**SOAK_PARAMS, **params})
     try:
         conv = grid_to_polygons(grid, RESOLUTION, (0.0, 0.0, 0.0))
@@ -74,23 +78,32 @@ def run_soak(seeds, size: int, radii=RADII) -> dict[str, int]:
 
 
 def test_random_grids_are_ready_or_refused():
-    """40 seeded soak grids at r = 0, 0.1, 0.2, 0.3: each map is ready or refused for its free
-    space, never an exception from inside the precompute."""
+    """
+    40 seeded soak grids at r = 0, 0.1, 0.2, 0.3.
+
+    Each map is ready or refused for its free space, never an exception from inside the precompute.
+    """
     counts = run_soak(range(40), size=64)
     assert counts.get('ready', 0) > 100, counts
 
 
 @pytest.mark.parametrize('seed, radius', [(4, 0.1), (16, 0.3), (26, 0.2), (54, 0.2)])
 def test_inflated_components_touching_at_a_corner(seed, radius):
-    """Soak grids whose inflated free space had components (or rings) touching at a point: the
-    metric found no path from the shared point, and the embedding raised ValueError on
-    infinite distances. Their rings are now pulled apart and the map is ready."""
+    """
+    Soak grids whose inflated free space had components (or rings) touching at a point.
+
+    The metric found no path from the shared point, and the embedding raised ValueError on infinite
+    distances. Their rings are now pulled apart and the map is ready.
+    """
     assert precompute_case(soak_grid(seed, 80), radius) == 'ready'
 
 
 def test_ubremen_at_radius_0_2_is_ready():
-    """``ubremen.yaml`` at r = 0.2 (the traceback of issue 16): ready, every component embedded
-    with finite coordinates."""
+    """
+    ``ubremen.yaml`` at r = 0.2 (the traceback of issue 16).
+
+    ready, every component embedded with finite coordinates.
+    """
     path = REAL / 'ubremen.yaml'
     if not path.is_file():
         pytest.skip(f'the shared real maps are not here ({REAL.resolve()} is absent)')

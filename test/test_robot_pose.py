@@ -1,9 +1,13 @@
-"""The robot's pose and other frames over real rclpy and DDS: a request without a start begins
-at the robot's pose (TF first, then the pose topic), NO_ROBOT_POSE without one, snapping and
-age checks, goals in other frames, the goals topic's start_from_robot, the waypoints.
+"""
+The robot's pose and other frames over real rclpy and DDS.
+
+A request without a start begins at the robot's pose (TF first, then the pose topic), NO_ROBOT_POSE
+without one, snapping and age checks, goals in other frames, the goals topic's start_from_robot,
+the waypoints.
 
 tf2_ros has no wheel on PyPI: the TF tests skip here with that reason, and the pose-topic path
-is what runs."""
+is what runs.
+"""
 
 from __future__ import annotations
 
@@ -32,8 +36,11 @@ needs_tf = pytest.mark.skipif(not TF_AVAILABLE, reason=NO_TF)
 
 @pytest.fixture
 def served(ros):
-    """The node on the two-obstacle square (snap_tolerance 0.5), its map ready, a caller and
-    a robot publishing its pose."""
+    """
+    Return the node on the two-obstacle square (snap_tolerance 0.5), its map ready.
+
+    Also a caller and a robot publishing its pose.
+    """
     node = ros.planner(cache_dir='none', snap_tolerance=0.5)
     caller = PlanTourCaller(ros)
     caller.pub = publish_map(ros, SQUARE, OBSTACLES)
@@ -46,8 +53,11 @@ def served(ros):
 
 
 def test_no_robot_pose_names_every_source_tried(served):
-    """Without use_start and start_at_first_goal and with no pose anywhere: NO_ROBOT_POSE with
-    a message naming TF and the pose topic, each with why it failed."""
+    """
+    Without use_start and start_at_first_goal and with no pose anywhere.
+
+    NO_ROBOT_POSE with a message naming TF and the pose topic, each with why it failed.
+    """
     reply = served.call(tour_request(GOALS, robot_start=True), timeout=DEADLINE)
     assert reply.error_code == Response.NO_ROBOT_POSE
     tf_part = NO_TF if not TF_AVAILABLE else 'no TF transform from "base_link" to "map"'
@@ -57,8 +67,12 @@ def test_no_robot_pose_names_every_source_tried(served):
 
 
 def test_tour_begins_at_the_robot_pose_from_the_pose_topic(served):
-    """With a pose on amcl_pose, a request without a start begins there: tour and path start
-    at it, the waypoints are the goals in order and then the robot's pose again."""
+    """
+    With a pose on amcl_pose, a request without a start begins there.
+
+    Tour and path start at it, the waypoints are the goals in order and then the robot's pose
+    again.
+    """
     served.robot.at(0.5, 0.5, yaw=0.3)
     reply = until_robot_pose(served, tour_request(GOALS, robot_start=True, stamp_sec=7))
     assert reply.error_code == Response.NONE, reply.error_msg
@@ -76,8 +90,11 @@ def test_tour_begins_at_the_robot_pose_from_the_pose_topic(served):
 
 
 def test_robot_pose_is_snapped_like_a_goal_and_named_beyond_the_tolerance(served):
-    """A robot pose 0.2 m inside an obstacle is moved onto the free space (snap_tolerance
-    0.5); 1 m inside it is INVALID_GOALS naming the robot's pose and where it came from."""
+    """
+    A robot pose 0.2 m inside an obstacle is moved onto the free space (snap_tolerance 0.5).
+
+    1 m inside it is INVALID_GOALS naming the robot's pose and where it came from.
+    """
     served.robot.at(3.0, 2.2)
     reply = until_robot_pose(served, tour_request(GOALS, robot_start=True))
     assert reply.error_code == Response.NONE, reply.error_msg
@@ -92,8 +109,11 @@ def test_robot_pose_is_snapped_like_a_goal_and_named_beyond_the_tolerance(served
 
 
 def test_an_old_robot_pose_is_refused_only_with_robot_pose_timeout(served):
-    """A pose stamped long ago plans with robot_pose_timeout 0 (any age), and is NO_ROBOT_POSE
-    with its age once robot_pose_timeout is set."""
+    """
+    A pose stamped long ago plans with robot_pose_timeout 0 (any age).
+
+    It is NO_ROBOT_POSE with its age once robot_pose_timeout is set.
+    """
     from rclpy.parameter import Parameter
     served.robot.at(0.5, 0.5, stamp_sec=1.0)  # 1970: very old
     reply = until_robot_pose(served, tour_request(GOALS, robot_start=True))
@@ -118,8 +138,11 @@ def test_use_start_with_start_at_first_goal_is_invalid(served):
 
 @needs_no_tf
 def test_goals_and_robot_poses_in_other_frames_are_refused_without_tf(served):
-    """Without tf2_ros, goals in odom are INVALID_GOALS and a robot pose in odom is no pose,
-    both saying that TF is not available."""
+    """
+    Without tf2_ros, goals in odom are INVALID_GOALS and a robot pose in odom is no pose.
+
+    Both say that TF is not available.
+    """
     reply = served.call(tour_request(GOALS, frame_id='odom'))
     assert reply.error_code == Response.INVALID_GOALS
     assert reply.error_msg == (f'poses 0..5 are in frame "odom", not in the map frame "map", '
@@ -135,8 +158,11 @@ def test_goals_and_robot_poses_in_other_frames_are_refused_without_tf(served):
 
 @needs_tf
 def test_goals_in_another_frame_are_transformed_with_tf(served):
-    """With tf2_ros: a static transform map -> odom puts goals given in odom where they are
-    in the map frame."""
+    """
+    With tf2_ros, a static transform map -> odom puts goals given in odom into the map frame.
+
+    They are placed where they are in the map frame.
+    """
     import tf2_ros
     from geometry_msgs.msg import TransformStamped
 
@@ -172,8 +198,12 @@ def test_robot_pose_from_tf_comes_first(served):
 
 
 def test_client_plans_from_the_robot_pose_or_the_first_goal(served):
-    """TourPlannerClient: start=None is the robot's pose, start_at_first_goal=True goal 0,
-    both a ValueError; keep_goal_orientations keeps the goals' yaws in the waypoints."""
+    """
+    ``TourPlannerClient``'s start arguments and keep_goal_orientations.
+
+    start=None is the robot's pose, start_at_first_goal=True goal 0, both a ValueError;
+    keep_goal_orientations keeps the goals' yaws in the waypoints.
+    """
     served.robot.at(0.5, 0.5)
     until_robot_pose(served, tour_request(GOALS, robot_start=True))
     result = served.planner.plan(GOALS, wait=DEADLINE)
@@ -198,8 +228,11 @@ def test_client_plans_from_the_robot_pose_or_the_first_goal(served):
 
 
 def test_goals_topic_starts_at_the_robot_with_start_from_robot(ros):
-    """With start_from_robot the goals topic plans from the robot's pose (a request without
-    one is rejected and diagnosed); tour_waypoints carries the answer's waypoints."""
+    """
+    With start_from_robot the goals topic plans from the robot's pose.
+
+    A request without one is rejected and diagnosed; tour_waypoints carries the answer's waypoints.
+    """
     probe = ros.probe()
     ros.planner(cache_dir='none', start_from_robot=True)
     probe.publish_map(SQUARE, OBSTACLES)
@@ -227,8 +260,11 @@ def test_goals_topic_starts_at_the_robot_with_start_from_robot(ros):
 
 
 def test_a_robot_pose_topic_that_is_no_topic_name_is_refused(ros):
-    """robot_pose_topic is checked as a topic name, at run time (a refused set) and at
-    start-up (the node is not created)."""
+    """
+    robot_pose_topic is checked as a topic name, at run time (a refused set) and at start-up.
+
+    The node is not created.
+    """
     from rclpy.parameter import Parameter
     from tsp_mds_planner.errors import InvalidParameterError
 
@@ -245,8 +281,12 @@ def test_a_robot_pose_topic_that_is_no_topic_name_is_refused(ros):
 
 
 def test_goals_without_a_frame_are_in_the_frame_of_the_map_they_are_planned_on(ros):
-    """A request with an empty frame, sent before any map, is planned on a map in 'world'
-    (the frame_id parameter is 'map'), and answered in that frame."""
+    """
+    A request with an empty frame, sent before any map, is answered in the map's frame.
+
+    It is planned on a map in 'world' (the frame_id parameter is 'map'), and answered in that
+    frame.
+    """
     from geometry_msgs.msg import PolygonStamped
     from tsp_mds_planner.ros.messages import encode_polygon_map, MAP_QOS
 

@@ -90,8 +90,12 @@ def test_pose_array_round_trip_and_yaw():
 
 
 def test_polyline_path_orients_along_travel():
-    """Each path pose faces the next point; a pose before a zero-length step faces the next
-    non-zero one (where the path goes on); the last pose keeps its arrival."""
+    """
+    Each path pose faces the next point.
+
+    A pose before a zero-length step faces the next non-zero one (where the path goes on); the last
+    pose keeps its arrival.
+    """
     pts = [[0, 0], [1, 0], [1, 0], [1, 2], [0, 2]]
     path = polyline_to_path(pts, make_header('map'))
     np.testing.assert_array_equal(path_to_xy(path), pts)
@@ -117,8 +121,11 @@ def test_order_message_is_one_dimensional():
 @pytest.mark.parametrize('frame_id', ['', 'm', 'ma', 'map', 'odom', 'a_frame', 'abcdefgh'])
 @pytest.mark.parametrize('shape', [(1, 1), (3, 5), (7, 9), (64, 33)])
 def test_serialized_grid_is_decoded_in_place(frame_id, shape):
-    """decode_grid_message gives the header, info and cells of a serialized OccupancyGrid, the
-    cells as a view of the buffer, for every alignment of the frame name and the data."""
+    """
+    decode_grid_message gives the header, info and cells of a serialized OccupancyGrid.
+
+    The cells are a view of the buffer, for every alignment of the frame name and the data.
+    """
     from array import array
 
     from nav_msgs.msg import OccupancyGrid
@@ -146,8 +153,11 @@ def test_serialized_grid_is_decoded_in_place(frame_id, shape):
 
 
 def test_grid_with_an_unknown_layout_is_deserialized_whole():
-    """A buffer whose layout does not fit (here a trailing extra byte run) is deserialized by
-    rclpy instead, and a malformed one raises."""
+    """
+    A buffer whose layout does not fit is deserialized by rclpy instead.
+
+    Here a trailing extra byte run; a malformed one raises.
+    """
     from nav_msgs.msg import OccupancyGrid
     from tsp_mds_planner.ros.messages import decode_grid_message, _grid_data_offset
 

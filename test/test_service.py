@@ -1,5 +1,7 @@
-"""PlannerService, the ROS-free scheduler: the map life cycle, lanes, queue bounds, replan,
-timeouts, cancel, stop.
+"""
+PlannerService, the ROS-free scheduler.
+
+The map life cycle, lanes, queue bounds, replan, timeouts, cancel, stop.
 
 The precompute is injected: it walks through the real stage names, can be held at any stage by
 an event, polls the service's cancellation while held, and returns a real (tiny) precompute.
@@ -121,7 +123,7 @@ def wait_for(condition):
 
 
 def refining_signal():
-    """An event set once a request refines, and the progress callback that sets it."""
+    """Return an event set once a request refines, and the progress callback that sets it."""
     event = threading.Event()
 
     def progress(state, fraction, best):
@@ -136,8 +138,11 @@ def request(goals=GOALS, **kwargs):
 
 @pytest.mark.parametrize('stage', STAGES)
 def test_newer_map_waits_for_the_running_preparation_in_each_stage(make_service, stage):
-    """A map submitted during any stage of the previous one does not abandon it: the first
-    goes into service, then the newer one."""
+    """
+    A map submitted during any stage of the previous one does not abandon it.
+
+    The first goes into service, then the newer one.
+    """
     service = make_service()
     gate = service.stepped.hold(stage)
     service.submit_map(PolygonSource(SQUARE, BOX))
@@ -154,8 +159,11 @@ def test_newer_map_waits_for_the_running_preparation_in_each_stage(make_service,
 
 @pytest.mark.parametrize('stage', STAGES)
 def test_parameter_change_supersedes_a_preparation_in_each_stage(make_service, stage):
-    """A map parameter change during any stage stops that preparation; its result is never
-    used, and the map is prepared again with the new parameters."""
+    """
+    A map parameter change during any stage stops that preparation.
+
+    Its result is never used, and the map is prepared again with the new parameters.
+    """
     service = make_service()
     gate = service.stepped.hold(stage)
     service.submit_map(PolygonSource(SQUARE, BOX))
@@ -197,8 +205,11 @@ def test_maps_arriving_during_a_preparation_are_coalesced(make_service):
 
 
 def test_unchanged_map_at_a_high_rate_is_not_prepared_again(make_service):
-    """Copies of the map in service (new stamps) are counted, never prepared, and the newest
-    stamp is what results report."""
+    """
+    Copies of the map in service (new stamps) are counted, never prepared.
+
+    The newest stamp is what results report.
+    """
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX), stamp=1_000_000_007)
     wait_ready(service)
@@ -248,8 +259,11 @@ def test_copy_of_a_rejected_map_is_not_examined_again(make_service):
 
 
 def test_requests_are_planned_on_the_map_in_service_during_a_preparation(make_service):
-    """serve_current: while a newer map is held in its preparation, requests are answered at
-    once on the map in service."""
+    """
+    serve_current: requests are answered at once on the map in service.
+
+    This holds while a newer map is held in its preparation.
+    """
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX), stamp=7)
     wait_ready(service)
@@ -266,8 +280,11 @@ def test_requests_are_planned_on_the_map_in_service_during_a_preparation(make_se
 
 def test_wait_for_newest_plans_on_the_newest_map_or_times_out_naming_the_policy(
         make_service):
-    """wait_for_newest: a request waits for the map received before it (or a newer one); a
-    short timeout gives TIMEOUT naming the policy."""
+    """
+    wait_for_newest: a request waits for the map received before it (or a newer one).
+
+    A short timeout gives TIMEOUT naming the policy.
+    """
     service = make_service(service_params=ServiceParams(map_update_policy='wait_for_newest',
                                                         cache_dir=''))
     service.submit_map(PolygonSource(SQUARE, BOX), stamp=7)
@@ -288,8 +305,11 @@ def test_wait_for_newest_plans_on_the_newest_map_or_times_out_naming_the_policy(
 
 
 def test_no_request_starts_on_a_map_built_with_old_parameters(make_service):
-    """After a map parameter change, a request waits for the map built with it, even though
-    the old one is in service."""
+    """
+    After a map parameter change, a request waits for the map built with it.
+
+    It waits even though the old one is in service.
+    """
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
@@ -303,8 +323,11 @@ def test_no_request_starts_on_a_map_built_with_old_parameters(make_service):
 
 
 def test_waiting_request_gets_the_rejection_reason_at_once(make_service):
-    """With no map in service, a rejected map answers the waiting requests with its reason
-    instead of letting them wait for their timeout."""
+    """
+    With no map in service, a rejected map answers the waiting requests with its reason.
+
+    They do not wait for their timeout.
+    """
     service = make_service()
     handles = [service.submit(request(map_timeout=600.0)) for _ in range(2)]
     service.submit_map(PolygonSource(BOWTIE))
@@ -334,8 +357,11 @@ def test_a_small_request_runs_beside_a_large_one(make_service):
 
 
 def test_ordered_requests_are_answered_in_arrival_order_across_lanes(make_service):
-    """A small ordered request after a large ordered one is answered after it; an unordered
-    small one overtakes both."""
+    """
+    A small ordered request after a large ordered one is answered after it.
+
+    An unordered small one overtakes both.
+    """
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
@@ -370,8 +396,11 @@ def test_replan_only_when_the_content_changed(make_service):
 
 
 def test_oversized_grid_is_refused_unread_and_not_kept(make_service):
-    """A grid beyond the cell limit is rejected without reading it, and the service keeps no
-    reference to it; the map in service stays."""
+    """
+    A grid beyond the cell limit is rejected without reading it; the map in service stays.
+
+    The service keeps no reference to it.
+    """
     import gc
     import weakref
     from tsp_mds_planner.io.occupancy_grid import MAX_GRID_CELLS
@@ -495,8 +524,11 @@ def test_stop_during_a_precompute_ends_the_threads(make_service):
 
 
 def test_stop_ends_a_preparation_and_plans_in_both_lanes(make_service):
-    """stop() while a map is prepared and both lanes plan: every thread ends within 1 s and
-    the running requests are CANCELED."""
+    """
+    stop() while a map is prepared and both lanes plan.
+
+    Every thread ends within 1 s and the running requests are CANCELED.
+    """
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
@@ -601,8 +633,11 @@ def test_request_start_and_end_reach_the_planner(make_service):
 
 
 def test_a_robot_start_outside_the_free_space_is_named_as_the_robots_pose(make_service):
-    """A start from the robot's pose (start_source) that cannot be used is named as the
-    robot's pose and its source; a plain start keeps the planner's words."""
+    """
+    A start from the robot's pose that cannot be used is named as the robot's pose and source.
+
+    The source is start_source; a plain start keeps the planner's words.
+    """
     service = make_service()
     done = Recorder()
     service.submit_map(PolygonSource(SQUARE, BOX))
@@ -617,8 +652,11 @@ def test_a_robot_start_outside_the_free_space_is_named_as_the_robots_pose(make_s
 
 
 def test_a_refused_request_is_answered_counted_and_shown(make_service):
-    """refuse(): on_done gets the code and message at once, and the status counts and shows it
-    like a rejection by the service (no map needed)."""
+    """
+    refuse() answers at once and is counted and shown like a rejection by the service.
+
+    on_done gets the code and message at once, and the status counts and shows it (no map needed).
+    """
     service = make_service()
     done = Recorder()
     handle = service.refuse(request(on_done=done), ErrorCode.NO_ROBOT_POSE, 'no robot pose (x)')
@@ -647,8 +685,11 @@ def test_overrides_apply_to_one_request_and_bad_ones_are_invalid_goals(make_serv
 
 
 def test_concurrent_plans_in_both_lanes_equal_sequential_ones(make_service):
-    """Requests planned two at a time on one map (both lanes) give exactly the tours that the
-    same requests give one at a time: planning shares no mutable state."""
+    """
+    Requests planned two at a time on one map give the tours they give one at a time.
+
+    Both lanes plan on one map, exactly as one at a time: planning shares no mutable state.
+    """
     service = make_service()
     # Two rooms (two components), so several prepared geometries are queried at once.
     service.submit_map(PolygonSource(SQUARE, (BOX[0], [[4.8, -1], [5.2, -1], [5.2, 11],
@@ -672,8 +713,11 @@ def test_concurrent_plans_in_both_lanes_equal_sequential_ones(make_service):
 
 
 def test_a_bug_in_the_preparation_is_internal_with_its_message():
-    """A preparation that raises a non-input error answers waiting requests INTERNAL with the
-    error's text; the service keeps serving the next map."""
+    """
+    A preparation that raises a non-input error answers waiting requests INTERNAL.
+
+    The answer has the error's text; the service keeps serving the next map.
+    """
     calls = []
 
     def broken(pmap, params, *, progress, cancelled):

@@ -11,8 +11,11 @@ from tsp_mds_planner.ordering.som import som_order
 
 
 def _circle(n, dims, seed=0):
-    """n points on a unit circle in the first two of ``dims`` axes, shuffled; with the circle
-    position of each point."""
+    """
+    Return n points on a unit circle in the first two of ``dims`` axes, shuffled.
+
+    Also the circle position of each point.
+    """
     angles = 2 * np.pi * np.arange(n) / n
     pts = np.zeros((n, dims))
     pts[:, 0], pts[:, 1] = np.cos(angles), np.sin(angles)
@@ -21,7 +24,7 @@ def _circle(n, dims, seed=0):
 
 
 def _sheet(n, seed):
-    """n points near a wavy surface in R^6 (like lifted goals: mostly two-dimensional)."""
+    """Return n points near a wavy surface in R^6 (like lifted goals: mostly two-dimensional)."""
     rng = np.random.default_rng(seed)
     uv = rng.uniform(size=(n, 2))
     return np.column_stack([uv, 0.2 * np.sin(3 * uv[:, :1]), 0.05 * rng.normal(size=(n, 3))])
@@ -58,8 +61,11 @@ def test_som_tour_is_shorter_than_a_space_filling_sweep():
 
 
 def _trained_state(n, epochs):
-    """Goals (with projections), a ring trained for a few epochs and the grid, as som_order
-    builds them."""
+    """
+    Return goals (with projections), a ring trained a few epochs and the grid.
+
+    As som_order builds them.
+    """
     goals = _sheet(n, 3)
     goals = (goals - goals.mean(axis=0)) / np.ptp(goals, axis=0).max()
     m = goals.shape[1]
@@ -83,9 +89,12 @@ def _trained_state(n, epochs):
 
 @pytest.mark.parametrize('epochs', [0, 3, 12])
 def test_grid_search_finds_the_brute_force_winners(epochs):
-    """From the same state, an epoch with the grid search and one with the brute-force search
-    pick the same winners and leave the same ring (early: ring far from the goals; late:
-    settled)."""
+    """
+    From the same state, the grid search and the brute-force search give the same epoch.
+
+    They pick the same winners and leave the same ring (early: ring far from the goals; late:
+    settled).
+    """
     goals, m, neurons, presentation, gain, (lo, h, dims) = _trained_state(3000, epochs)
     results = []
     for use_grid in (True, False):

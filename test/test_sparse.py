@@ -1,5 +1,8 @@
-"""refine=sparse: exact memoized geodesics without a goal matrix, the same tours at small n, and a
-valid, exact, collision-free tour at 20,000 goals."""
+"""
+refine=sparse: exact memoized geodesics without a goal matrix.
+
+The same tours at small n, and a valid, exact, collision-free tour at 20,000 goals.
+"""
 
 import numba as nb
 import numpy as np
@@ -65,8 +68,11 @@ def test_lower_bounds_never_exceed_the_distances(planner, end_mode):
 
 @pytest.mark.parametrize('end_mode', ['closed', 'open', 'fixed'])
 def test_sparse_search_makes_the_moves_of_the_matrix_search(planner, end_mode):
-    """With the same candidates and kicks, the search on the sparse metric (which skips pairs
-    by their lower bounds) returns exactly the tour of the search on the full matrix."""
+    """
+    The search on the sparse metric returns exactly the tour of the search on the full matrix.
+
+    With the same candidates and kicks; the sparse metric skips pairs by their lower bounds.
+    """
     n = 120
     goals = random_free_points(planner.map, n, 6)
     ps = planner.metric.point_set(goals)
@@ -83,8 +89,11 @@ def test_sparse_search_makes_the_moves_of_the_matrix_search(planner, end_mode):
 
 
 def test_matrix_modes_are_refused_above_their_limit(planner, monkeypatch):
-    """geodesic and embedding refuse more goals than MATRIX_MAX_GOALS, with a message naming
-    the way out; sparse plans them."""
+    """
+    ``geodesic`` and ``embedding`` refuse more goals than MATRIX_MAX_GOALS; sparse plans them.
+
+    The message names the way out.
+    """
     import tsp_mds_planner.planner as planner_module
 
     planner_module.check_matrix_size('geodesic', MATRIX_MAX_GOALS)  # the limit itself is fine
@@ -121,7 +130,7 @@ def test_candidate_neighbours_are_sorted_by_exact_distance(planner):
 
 @pytest.fixture(scope='module')
 def h2_planner() -> TourPlanner:
-    """The precompute of the CTU map h2 (1061 free-space vertices, 597 of them reflex)."""
+    """Return the precompute of the CTU map h2 (1061 free-space vertices, 597 of them reflex)."""
     mfile = load_map(ctu_map('yaml/h2.yaml'))
     return TourPlanner.from_rings(mfile.boundary, mfile.obstacles, MapParams())
 
@@ -157,7 +166,7 @@ def test_auto_picks_geodesic_up_to_the_threshold():
 
 
 def _passes_through_in_order(path: np.ndarray, points: np.ndarray) -> bool:
-    """True if ``points`` occur among the vertices of ``path`` in this order."""
+    """Return True if ``points`` occur among the vertices of ``path`` in this order."""
     k = 0
     for p in path:
         if k < len(points) and p[0] == points[k, 0] and p[1] == points[k, 1]:
@@ -166,8 +175,12 @@ def _passes_through_in_order(path: np.ndarray, points: np.ndarray) -> bool:
 
 
 def test_sparse_tour_of_20000_goals_is_valid_and_exact():
-    """20,000 goals on a small map: a permutation, its length the sum of its exact legs, and a
-    collision-free path through the goals in order (no n x n matrix: 3.2 GB at this size)."""
+    """
+    20,000 goals on a small map give a valid, exact, collision-free tour.
+
+    A permutation, its length the sum of its exact legs, and a collision-free path through the
+    goals in order (no n x n matrix: 3.2 GB at this size).
+    """
     smap = convex_clutter(count=6, size=60.0, seed=2)
     # The default pipeline (SOM included) with a small kick budget: this checks the
     # refinement and the evaluation at scale, not the quality.

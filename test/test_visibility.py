@@ -17,7 +17,7 @@ BOX = [[4, 4], [6, 4], [6, 6], [4, 6]]
 
 @pytest.fixture(scope='module')
 def box_index():
-    """A 10 m square with a 2 m box obstacle in the middle."""
+    """Return a 10 m square with a 2 m box obstacle in the middle."""
     return VisibilityIndex.build(PolygonMap.from_rings(SQUARE, [BOX]))
 
 
@@ -116,8 +116,12 @@ def test_bitangent_edges_are_the_free_tangent_pairs(box_index):
 
 @nb.njit(cache=True)
 def _every_pair(src, dst, symmetric, grid, out, tangent=True):
-    """The reference: ``out[i, j]`` = is src i - dst j free and (with ``tangent``) tangent at
-    the target (and at the source when ``symmetric``, for j > i only), testing every pair."""
+    """
+    Return the reference: ``out[i, j]`` = is src i - dst j free, testing every pair.
+
+    With ``tangent`` also tangent at the target (and at the source when ``symmetric``, for j > i
+    only).
+    """
     for i in range(src.xy.shape[0]):
         pc = cone_of(src.cones, i)
         for j in range(i + 1 if symmetric else 0, dst.xy.shape[0]):
@@ -132,8 +136,11 @@ def _every_pair(src, dst, symmetric, grid, out, tangent=True):
 
 
 def _expansion_test_map(case: int) -> PolygonMap:
-    """Random maps with holes, and soak grids (staircases, pinches, collinear lattice edges)
-    with and without inflation."""
+    """
+    Random maps with holes, and soak grids with and without inflation.
+
+    The soak grids have staircases, pinches and collinear lattice edges.
+    """
     if case % 2 == 0:
         boundary, obstacles = random_map(300 + case, holes=3 + case % 5, concave=case % 4 != 0)
         return PolygonMap.from_rings(boundary, obstacles)
@@ -145,9 +152,12 @@ def _expansion_test_map(case: int) -> PolygonMap:
 
 @pytest.mark.parametrize('case', range(12))
 def test_expansion_finds_what_testing_every_pair_finds(case):
-    """The visibility lists from the triangular expansion equal testing every (point, vertex)
-    pair: for the map's vertices, random free points, points on edges and a hair from
-    vertices; and the bitangent graph equals testing every reflex pair."""
+    """
+    The visibility lists from the triangular expansion equal testing every (point, vertex) pair.
+
+    For the map's vertices, random free points, points on edges and a hair from vertices; and the
+    bitangent graph equals testing every reflex pair.
+    """
     pmap = _expansion_test_map(case)
     index = VisibilityIndex.build(pmap)
     v = pmap.vertices
@@ -197,7 +207,7 @@ def test_visibility_rows_can_be_cancelled(box_index):
 
 
 def test_bad_query_input_is_refused(box_index):
-    """NaN points and mis-shaped cones raise ValueError before reaching the kernels."""
+    """Points with NaN and mis-shaped cones raise ValueError before reaching the kernels."""
     with pytest.raises(ValueError):
         box_index.segments_free([[np.nan, 1]], [[1, 1]], np.zeros((1, 5)), np.zeros((1, 5)))
     with pytest.raises(ValueError):

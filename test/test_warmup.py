@@ -19,7 +19,7 @@ from conftest import TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS
 
 @pytest.fixture(scope='module')
 def first_report() -> warmup.WarmUpReport:
-    """The report of this process's first warm-up (compiles or loads every kernel)."""
+    """Return the report of this process's first warm-up (compiles or loads every kernel)."""
     return warmup.warm_up()
 
 

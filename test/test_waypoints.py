@@ -1,5 +1,8 @@
-"""The hand-off to a navigator: waypoints of a tour, path headings, planar transforms (message
-conversions only, no DDS)."""
+"""
+The hand-off to a navigator: waypoints of a tour, path headings, planar transforms.
+
+Message conversions only, no DDS.
+"""
 
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ GOALS = [[1.0, 5.0], [9.0, 5.0], [5.0, 9.0], [5.0, 1.0]]
 
 @pytest.fixture(scope='module')
 def planner():
-    """The square with one obstacle, precomputed."""
+    """Return the square with one obstacle, precomputed."""
     return TourPlanner.from_rings(SQUARE, OBSTACLE, MapParams(embedding_dim=3))
 
 
@@ -36,8 +39,11 @@ def _xy(poses):
 
 
 def _heading_leaving(path, point):
-    """The direction of the first non-zero segment of ``path`` leaving ``point`` (first
-    occurrence), by brute force."""
+    """
+    Return the direction of the first non-zero segment of ``path`` leaving ``point``.
+
+    By brute force, from the point's first occurrence.
+    """
     path = np.asarray(path)
     k = int(np.flatnonzero(np.all(path == point, axis=1))[0])
     for a, b in zip(path[k:], path[k + 1:]):
@@ -47,8 +53,11 @@ def _heading_leaving(path, point):
 
 
 def test_path_headings_leave_each_point_and_keep_the_arrival_at_the_end():
-    """Each point faces the next non-zero segment; repeated points face forward; the points
-    after the last segment keep its direction; a degenerate polyline is all 0."""
+    """
+    Each point faces the next non-zero segment; repeated points face forward.
+
+    The points after the last segment keep its direction; a degenerate polyline is all 0.
+    """
     pts = [[0, 0], [0, 0], [1, 0], [1, 1], [1, 1]]
     np.testing.assert_allclose(path_headings(pts), [0, 0, math.pi / 2, math.pi / 2,
                                                     math.pi / 2])
@@ -57,8 +66,11 @@ def test_path_headings_leave_each_point_and_keep_the_arrival_at_the_end():
 
 
 def test_closed_tour_waypoints_are_the_goals_then_the_start_facing_along_the_path(planner):
-    """From goal 0 (no start pose): the goals in visiting order and goal 0 again, each facing
-    the path towards the next waypoint, the last along its arrival; z kept."""
+    """
+    From goal 0 (no start pose): the goals in visiting order and goal 0 again.
+
+    Each faces the path towards the next waypoint, the last along its arrival; z kept.
+    """
     tour = planner.plan(GOALS, SolverParams(refine='geodesic'))
     poses = waypoint_poses(tour, _goal_poses())
     expected = np.vstack([np.asarray(GOALS)[tour.order], GOALS[0]])
@@ -76,8 +88,12 @@ def test_closed_tour_waypoints_are_the_goals_then_the_start_facing_along_the_pat
 
 
 def test_waypoints_leave_out_a_start_pose_and_end_at_it_or_at_the_end(planner):
-    """With a start pose the robot is there already: the waypoints are the goals, then the
-    start again (closed) or the end (fixed), or nothing more (open)."""
+    """
+    With a start pose the robot is there already.
+
+    The waypoints are the goals, then the start again (closed) or the end (fixed), or nothing more
+    (open).
+    """
     start = planar_pose(0.5, 0.5, 1.0)
     end = planar_pose(9.5, 9.5, -1.0)
     closed = planner.plan(GOALS, start=(0.5, 0.5))
@@ -116,8 +132,11 @@ def test_duplicate_goals_face_onwards(planner):
 
 
 def test_planar_transform_rotates_then_translates():
-    """A quarter turn and a shift: (1, 0) heading 0 goes to (2, 4) heading 90 degrees; a pose
-    keeps its z."""
+    """
+    A quarter turn and a shift: (1, 0) heading 0 goes to (2, 4) heading 90 degrees.
+
+    A pose keeps its z.
+    """
     t = PlanarTransform(2.0, 3.0, math.pi / 2)
     assert t.apply(1.0, 0.0, 0.0) == pytest.approx((2.0, 4.0, math.pi / 2))
     pose = Pose()
