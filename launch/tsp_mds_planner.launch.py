@@ -1,7 +1,8 @@
-"""Launch the tsp_mds_planner node, as a plain node or a managed (lifecycle) one.
+r"""
+Launch the tsp_mds_planner node, as a plain node or a managed (lifecycle) one.
 
     ros2 launch tsp_mds_planner tsp_mds_planner.launch.py
-    ros2 launch tsp_mds_planner tsp_mds_planner.launch.py lifecycle:=true namespace:=robot1 \\
+    ros2 launch tsp_mds_planner tsp_mds_planner.launch.py lifecycle:=true namespace:=robot1 \
         map_topic_type:=occupancy_grid params_file:=/path/to/params.yaml
 
 With ``lifecycle:=true`` the node starts unconfigured and ``nav2_lifecycle_manager`` configures

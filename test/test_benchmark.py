@@ -4,22 +4,21 @@ import json
 import re
 import shutil
 
+from conftest import CTU_DIR, ctu_map, CTU_SKIP_REASON, REPO
 import numpy as np
 import pytest
-
-from conftest import CTU_DIR, CTU_SKIP_REASON, ctu_map, REPO
 from tsp_mds_planner import load_map, PolygonMap, TourPlanner
 from tsp_mds_planner.bench import cli, peers, probe, readiness, runner
 from tsp_mds_planner.bench import report as bench_report
 from tsp_mds_planner.bench.plots import plot_precompute_memory, plot_scaling
+from tsp_mds_planner.bench.results import COMPARED_MODES
 from tsp_mds_planner.bench.results import (InstanceResult, PLAN_STAGES, PRECOMPUTE_STAGES,
                                            Report, Scaling)
-from tsp_mds_planner.bench.summary import summarize
 from tsp_mds_planner.bench.suite import (build_suite, CTU_MAPS_ENV, default_ctu_dir,
                                          MapLocations, SuiteError)
+from tsp_mds_planner.bench.summary import summarize
 from tsp_mds_planner.ordering.local_search import nearest_neighbours
 from tsp_mds_planner.ordering.tours import tour_length
-from tsp_mds_planner.bench.results import COMPARED_MODES
 from tsp_mds_planner.tools import synthetic_maps
 
 MAPS = REPO / 'config' / 'maps'

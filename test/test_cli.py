@@ -6,10 +6,9 @@ from pathlib import Path
 import subprocess
 import sys
 
+from conftest import CTU_DIR, needs_ctu, random_free_points
 import numpy as np
 import pytest
-
-from conftest import CTU_DIR, needs_ctu, random_free_points
 
 ROOT = Path(__file__).resolve().parents[1]
 MAP = CTU_DIR / 'yaml' / 'potholes17.yaml'

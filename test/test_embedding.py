@@ -1,10 +1,9 @@
 """Embeddings (SGD stress majorization, SMACOF, classical MDS): golden properties of metric MDS."""
 
+from conftest import random_map
 import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
-
-from conftest import random_map
 from tsp_mds_planner import GeodesicMetric, PolygonMap, PrecomputeCancelled
 from tsp_mds_planner.embedding import (classical_mds, embed, Embedding, normalized_stress,
                                        sgd_stress, smacof)

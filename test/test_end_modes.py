@@ -2,12 +2,11 @@
 
 import itertools
 
+from conftest import random_free_points, SQUARE
 import numpy as np
 import pytest
 import shapely
 from shapely.geometry import LineString
-
-from conftest import random_free_points, SQUARE
 from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, PolygonMap, SolverParams,
                              TourPlanner)
 from tsp_mds_planner.errors import UnreachableGoalError

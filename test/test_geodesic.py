@@ -3,14 +3,13 @@
 import dataclasses
 import math
 
+from conftest import random_free_points, random_map, SQUARE
 import numpy as np
 import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 import shapely
 from shapely.geometry import LineString
-
-from conftest import random_free_points, random_map, SQUARE
 from tsp_mds_planner import GeodesicMetric, PolygonMap, PrecomputeCancelled
 from tsp_mds_planner.errors import InvalidArraysError
 

@@ -16,10 +16,9 @@ import sys
 import types
 
 import pytest
-import yaml
-
 from tsp_mds_planner.params import PARAMETER_SETS, specs
 from tsp_mds_planner.ros.node import NODE_NAME
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = REPO / 'launch' / 'tsp_mds_planner.launch.py'

@@ -14,7 +14,8 @@ import pytest
 pytest.importorskip('tsp_mds_planner_interfaces',
                     reason='tsp_mds_planner_interfaces is not built (see README, Installing)')
 
-from geometry_msgs.msg import PoseArray  # noqa: E402
+# The ROS imports follow the skip, so they come after pytest (E402, and I100 for this one).
+from geometry_msgs.msg import PoseArray  # noqa: E402, I100
 from lifecycle_msgs.msg import Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402

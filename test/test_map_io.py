@@ -3,15 +3,13 @@
 from pathlib import Path
 import re
 
+from conftest import ctu_map
 import numpy as np
 import pytest
-import yaml
-
 from tsp_mds_planner.errors import InvalidGoalsError, InvalidMapError
 from tsp_mds_planner.io.map_files import (
     load_goals, load_map, MapFile, parse_goals_text, parse_map_dict)
-
-from conftest import ctu_map
+import yaml
 
 # yaml/ file -> original/ file of the CTU maps folder (see its SOURCES.md).
 CTU_PAIRS = {

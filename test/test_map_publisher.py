@@ -9,17 +9,16 @@ import shutil
 import subprocess
 import sys
 
+from conftest import ctu_map
 from geometry_msgs.msg import PolygonStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-
-from conftest import ctu_map
 from ros_harness import (covered, DEADLINE, DOMAIN_ID, FIRST_DEADLINE, GOALS, OBSTACLES, Ros,
                          SQUARE, wait_answer, wait_for, wait_ready)
 from tsp_mds_planner import load_map, PolygonMap
-from tsp_mds_planner.ros.publishers import PolygonMapPublisher
 from tsp_mds_planner.ros.messages import decode_polygon_map, MAP_QOS, path_to_xy
+from tsp_mds_planner.ros.publishers import PolygonMapPublisher
 
 REPO = Path(__file__).resolve().parents[1]
 

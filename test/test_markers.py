@@ -5,9 +5,8 @@ from __future__ import annotations
 from builtin_interfaces.msg import Time
 import numpy as np
 import pytest
-from visualization_msgs.msg import Marker
-
 from tsp_mds_planner.ros.markers import build_markers
+from visualization_msgs.msg import Marker
 
 SQUARE = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]
 HOLE = [[2.0, 2.0], [2.0, 4.0], [4.0, 4.0], [4.0, 2.0]]

@@ -5,18 +5,16 @@ from __future__ import annotations
 import logging
 import math
 
+from conftest import ctu_map, REPO
 import numpy as np
 import pytest
 import shapely
 import shapely.affinity
 from shapely.geometry import Polygon
-
 from tsp_mds_planner import (GeodesicMetric, InvalidMapError, load_map, PolygonMap,
                              PrecomputeCancelled)
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, rasterize, UNKNOWN
 from tsp_mds_planner.tools.synthetic_maps import sample_goals
-
-from conftest import ctu_map, REPO
 
 _LOG = logging.getLogger(__name__)
 
@@ -220,8 +218,8 @@ def _shared_real_map(name: str):
         pytest.skip(f'the shared real maps are not here ({path.resolve()} is absent)')
     grid = load_occupancy_grid(path)
     polygons = grid_to_polygons(grid.cells, grid.resolution, grid.origin)
-    return grid.cells, grid.resolution, grid.origin, Polygon(polygons.boundary,
-                                                              polygons.obstacles)
+    return (grid.cells, grid.resolution, grid.origin,
+            Polygon(polygons.boundary, polygons.obstacles))
 
 
 @pytest.mark.parametrize('source', ['ctu potholes17 at 0.05 m', 'shared tb3_world'])

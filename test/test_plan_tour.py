@@ -20,12 +20,12 @@ pytest.importorskip('tsp_mds_planner_interfaces',
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from ros_harness import (covered, DEADLINE, FIRST_DEADLINE, GOALS, OBSTACLES,  # noqa: E402
-                         tour_request, PlanTourCaller, publish_map, SQUARE, start_node,
-                         stop_process, wait_for, WALL)
+                         PlanTourCaller, publish_map, SQUARE, start_node, stop_process,
+                         tour_request, wait_for, WALL)
 from tsp_mds_planner import PolygonMap  # noqa: E402
 from tsp_mds_planner.ros.client import TourPlannerClient  # noqa: E402
-from tsp_mds_planner.ros.plan_tour import PlanTourServer  # noqa: E402
 from tsp_mds_planner.ros.messages import path_to_xy, xy_to_pose_array  # noqa: E402
+from tsp_mds_planner.ros.plan_tour import PlanTourServer  # noqa: E402
 from tsp_mds_planner.tools.synthetic_maps import dense_grid, sample_goals  # noqa: E402
 from tsp_mds_planner_interfaces.action import PlanTour as PlanTourAction  # noqa: E402
 from tsp_mds_planner_interfaces.srv import PlanTour  # noqa: E402

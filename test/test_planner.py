@@ -2,12 +2,11 @@
 
 import itertools
 
+from conftest import random_free_points, SQUARE
 import numpy as np
 import pytest
 import shapely
 from shapely.geometry import LineString
-
-from conftest import random_free_points, SQUARE
 from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, MapParams, PolygonMap,
                              SolverParams, TourPlanner)
 from tsp_mds_planner.ordering.tours import tour_length
@@ -127,7 +126,7 @@ def test_every_stage_but_the_cdt_polls_for_cancellation():
 
     smap = dense_grid(k=10, seed=3)
     pmap = PolygonMap.from_rings(smap.boundary, smap.obstacles)
-    polls = {stage: 0 for stage in STAGES}
+    polls = dict.fromkeys(STAGES, 0)
     done = []
 
     def progress(stage, seconds, info):

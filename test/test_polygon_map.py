@@ -1,9 +1,8 @@
 """PolygonMap: validation messages, repair (merge, clip, inflate), components, goal checks."""
 
+from conftest import SQUARE
 import numpy as np
 import pytest
-
-from conftest import SQUARE
 from tsp_mds_planner import InvalidGoalsError, InvalidMapError, PolygonMap, UnreachableGoalError
 
 

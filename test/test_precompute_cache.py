@@ -5,12 +5,11 @@ from __future__ import annotations
 import dataclasses
 import os
 
+from conftest import random_free_points, random_map
 import numpy as np
 import pytest
-
-from conftest import random_free_points, random_map
-from tsp_mds_planner import MapParams, PolygonMap, SolverParams, TourPlanner
 from tsp_mds_planner import cache as precompute_cache
+from tsp_mds_planner import MapParams, PolygonMap, SolverParams, TourPlanner
 from tsp_mds_planner.cache import cache_key, PrecomputeCache
 
 

@@ -732,7 +732,7 @@ def test_a_bug_in_the_preparation_is_internal_with_its_message():
         service.submit_map(PolygonSource(SQUARE, BOX))
         result = waiting.result(WAIT)
         assert result is not None and result.error_code == ErrorCode.INTERNAL
-        assert result.message == ("no map to plan on: the map was rejected: internal error: "
+        assert result.message == ('no map to plan on: the map was rejected: internal error: '
                                   "RuntimeError('boom')")
         assert service.status().map_state == MapState.INVALID
         service.submit_map(PolygonSource(SQUARE))

@@ -4,17 +4,16 @@ refine=sparse: exact memoized geodesics without a goal matrix.
 The same tours at small n, and a valid, exact, collision-free tour at 20,000 goals.
 """
 
+from conftest import ctu_map, random_free_points
 import numba as nb
 import numpy as np
 import pytest
 import shapely
 from shapely.geometry import LineString
-
-from conftest import ctu_map, random_free_points
 from test_end_modes import _points
 from tsp_mds_planner import MapParams, SolverParams, TourPlanner
-from tsp_mds_planner.io.map_files import load_map
 from tsp_mds_planner.errors import InvalidParameterError
+from tsp_mds_planner.io.map_files import load_map
 from tsp_mds_planner.ordering.local_search import city_lower_bound, improve_tour
 from tsp_mds_planner.ordering.sparse_metric import (_pair_rows, sparse_metric,
                                                     sparse_neighbours)

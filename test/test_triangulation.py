@@ -2,11 +2,10 @@
 
 import io
 
+from conftest import random_free_points, random_map
 import numpy as np
 import pytest
 import shapely
-
-from conftest import random_free_points, random_map
 from tsp_mds_planner import MapParams, PolygonMap, TourPlanner, Triangulation
 from tsp_mds_planner.errors import InvalidArraysError, InvalidParameterError
 

@@ -1,11 +1,10 @@
 """Segment-in-free-space predicates: touching the boundary is free, entering an obstacle not."""
 
+from conftest import random_free_points, random_map, SQUARE
 import numba as nb
 import numpy as np
 import pytest
 import shapely
-
-from conftest import random_free_points, random_map, SQUARE
 from tsp_mds_planner import GeodesicMetric, PolygonMap, PrecomputeCancelled
 from tsp_mds_planner.geometry.visibility import (cone_of, ConePoints, segment_free, tangent_at,
                                                  VisibilityIndex)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from conftest import TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS
 import numba
 import numpy as np
 import pytest
-
 from tsp_mds_planner.errors import PrecomputeCancelled
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
 from tsp_mds_planner.ordering.local_search import _tour_length as tour_length_kernel
@@ -13,8 +13,6 @@ from tsp_mds_planner.params import MapParams, MDS_METHODS, REFINE_MODES, SolverP
 from tsp_mds_planner.planner import TourPlanner
 from tsp_mds_planner.tools import warmup
 from tsp_mds_planner.tools.synthetic_maps import sample_goals
-
-from conftest import TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS
 
 
 @pytest.fixture(scope='module')

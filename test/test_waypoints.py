@@ -11,12 +11,11 @@ import math
 from geometry_msgs.msg import Pose
 import numpy as np
 import pytest
-
 from tsp_mds_planner import MapParams, TourPlanner
 from tsp_mds_planner.params import SolverParams
 from tsp_mds_planner.ros.messages import (path_headings, quaternion_to_yaw, tour_poses,
                                           waypoint_poses, yaw_to_quaternion)
-from tsp_mds_planner.ros.robot_pose import PlanarTransform, planar_pose
+from tsp_mds_planner.ros.robot_pose import planar_pose, PlanarTransform
 
 SQUARE = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]
 # One obstacle between the goals: the legs bend around its corners.

@@ -187,7 +187,7 @@ class PrecomputeCache:
         size = sum(a.nbytes for a in arrays.values())
         if size > self.max_bytes:
             self._warn(f'precompute cache entry of {size / 2**20:.0f} MiB not written: more '
-                       f'than the cache\'s {self.max_bytes / 2**20:.0f} MiB')
+                       f"than the cache's {self.max_bytes / 2**20:.0f} MiB")
             return None
         tmp_name = None
         try:

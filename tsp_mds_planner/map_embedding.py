@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse
 
 from .chunked import check_cancelled
-from .embedding import embed, Embedding, SGD_ANNEAL_BUDGET, sampled_stress, sparse_stress
+from .embedding import embed, Embedding, sampled_stress, SGD_ANNEAL_BUDGET, sparse_stress
 from .errors import InvalidMapError
 from .metric.geodesic import GeodesicMetric, PointSet
 from .params import MapParams

@@ -234,7 +234,7 @@ class MapParams(ParamSet):
         300, 'Maximum SGD epochs or SMACOF iterations.', low=0, high=100_000)
     mds_tolerance: float = param(
         1e-4, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
-        'lowers the stress by less than this, relative (1e-4: the sparse embedding\'s stress '
+        "lowers the stress by less than this, relative (1e-4: the sparse embedding's stress "
         'over all pairs as with 1e-5 to four digits on the benchmark maps, in a fifth fewer '
         'epochs).',
         low=0.0, high=1.0, low_open=True, high_open=True)
@@ -263,7 +263,7 @@ class GridParams(ParamSet):
     simplify_tolerance: float = param(
         -1.0, 'Tolerance t (m) of the topology-preserving simplification of the traced cell '
         'outlines; negative (the default): one cell, but at least 0.05 m; 0 keeps the '
-        "staircases. No outline point moves farther than t, so geodesics stay within about t "
+        'staircases. No outline point moves farther than t, so geodesics stay within about t '
         "of the grid's and the free space at robot_radius r stays at least r - t from every "
         'occupied or unknown cell.', low=-1.0, high=1000.0)
 
@@ -308,7 +308,7 @@ class SolverParams(ParamSet):
         'distances included): no further kicks of the iterated local search start after it '
         '(checked every 256 kicks; the plain local search always completes). 0: no limit, '
         'the kicks run to refine_kicks and the same inputs give the same tour; a limit > 0 '
-        'bounds the time, but the tour then depends on the machine\'s speed and load.',
+        "bounds the time, but the tour then depends on the machine's speed and load.",
         low=0.0, high=1e6)
 
 
@@ -343,15 +343,15 @@ class NodeParams(ParamSet):
     """Parameters of the ROS node's wiring (topics, frames, the robot's pose, answers)."""
 
     frame_id: str = param(
-        'map', 'Map frame used when a map message has an empty header.frame_id. The robot\'s '
+        'map', "Map frame used when a map message has an empty header.frame_id. The robot's "
         'pose and goals in other frames are looked up in TF into the map frame (the frame of '
         'the map in service; before the first map, this).')
     return_to_start: bool = param(
-        True, 'A goals-topic tour returns to its start (pose 0, or the robot\'s pose with '
+        True, "A goals-topic tour returns to its start (pose 0, or the robot's pose with "
         'start_from_robot); false plans an open tour, optimized to end at whichever goal makes '
         'it shortest.')
     start_from_robot: bool = param(
-        False, 'A goals-topic tour begins at the robot\'s pose (as a plan_tour request without '
+        False, "A goals-topic tour begins at the robot's pose (as a plan_tour request without "
         'use_start and start_at_first_goal), pose 0 being a goal like the others; false: it '
         'begins at pose 0.')
     robot_base_frame: str = param(
@@ -359,7 +359,7 @@ class NodeParams(ParamSet):
         'this frame (where tf2_ros is available), else the newest pose on robot_pose_topic.')
     robot_pose_topic: str = param(
         'amcl_pose', 'geometry_msgs/PoseWithCovarianceStamped topic (reliable, transient local, '
-        'as AMCL publishes it) whose newest pose is the robot\'s when TF has none.')
+        "as AMCL publishes it) whose newest pose is the robot's when TF has none.")
     robot_pose_timeout: float = param(
         0.0, 'Seconds: a robot pose older than this (by its stamp) is refused with '
         'NO_ROBOT_POSE; 0 accepts any age, since AMCL publishes only after its filter updates '

@@ -22,15 +22,15 @@ from .embedding import Embedding
 from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
                      InvalidParameterError, PlanCancelled, PrecomputeCancelled,
                      UnreachableGoalError)
-from .metric.geodesic import GeodesicMetric
-from .ordering.local_search import improve_tour, nearest_neighbours
-from .ordering.sparse_metric import sparse_metric, sparse_neighbours
-from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
-from .precompute_memory import check_precompute_memory
 from .geometry.polygon_map import PolygonMap
 from .map_embedding import embed_components, vertex_distances
+from .metric.geodesic import GeodesicMetric
+from .ordering.local_search import improve_tour, nearest_neighbours
 from .ordering.som import som_order
+from .ordering.sparse_metric import sparse_metric, sparse_neighbours
 from .ordering.tours import tour_length
+from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
+from .precompute_memory import check_precompute_memory
 from .triangulation import Triangulation
 
 _LOG = logging.getLogger(__name__)
@@ -122,7 +122,7 @@ class TourPlanner:
     Build with :meth:`precompute`; then call :meth:`plan` for each goal set.
     """
 
-    map: PolygonMap
+    map: PolygonMap  # noqa: A003 (public API: ``planner.map``)
     params: MapParams
     metric: GeodesicMetric
     triangulation: Triangulation
@@ -469,7 +469,7 @@ def check_matrix_size(refine: str, goals: int) -> None:
         raise InvalidParameterError(
             f'refine {refine!r} needs {goals} x {goals} distance matrices '
             f'({8e-9 * goals**2:.1f} GB each) and is limited to {MATRIX_MAX_GOALS} goals: use '
-            f'refine \'sparse\' or \'auto\' (exact geodesics without a matrix)')
+            f"refine 'sparse' or 'auto' (exact geodesics without a matrix)")
 
 
 def cut_ring(ring: np.ndarray, first: int, last: int,

@@ -57,17 +57,17 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
-from ..tools.cli import CliArgumentParser
 from .plots import (plot_ablation_init, plot_precompute_memory, plot_scaling, plot_tours,
                     TOUR_FIGURES)
 from .report import (ablation_init_markdown, ablation_markdown, markdown, readiness_lines,
                      write_json, write_report)
 from .results import InstanceResult, Report
-from .runner import (INIT_MAPS, INIT_SIZES, init_seeds, Options, progress, QUICK_INIT_MAPS,
+from .runner import (INIT_MAPS, init_seeds, INIT_SIZES, Options, progress, QUICK_INIT_MAPS,
                      QUICK_INIT_SIZES, run_ablation, run_ablation_init, run_suite, warm_up)
 from .suite import (build_suite, CTU_MAPS_ENV, FULL_SUITE, Instance, MapLocations, QUICK_SUITE,
                     SuiteError)
 from .summary import summarize
+from ..tools.cli import CliArgumentParser
 
 __all__ = ['ablation_init', 'benchmark', 'build_parser', 'large_n', 'main', 'readiness',
            'render']

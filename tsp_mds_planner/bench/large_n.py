@@ -30,15 +30,15 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..params import refine_method, SPARSE_ABOVE_GOALS
+from .machine import load_average, machine_info
 from .probe import run_probe
 from .readiness import warm_cache
 from .report import fmt
-from .results import (GoalScaling, GoalScalingRow, LargeNResult, PLAN_STAGES, ProcessPlan,
-                      percent_above, TimedTour)
-from .machine import load_average, machine_info
+from .results import (GoalScaling, GoalScalingRow, LargeNResult, percent_above, PLAN_STAGES,
+                      ProcessPlan, TimedTour)
 from .runner import fit_exponent
 from .suite import GOAL_SEED_BASE
+from ..params import refine_method, SPARSE_ABOVE_GOALS
 
 __all__ = [
     'BEST_SEEN_FROM', 'COMPARE_MODES', 'LARGE_N_SIZES', 'LargeNSettings', 'SQUARE_SIDE',
@@ -320,7 +320,7 @@ def large_n_markdown(result: LargeNResult) -> str:
         f'Machine: {m.get("cpu")}, {m.get("cores")} cores, shared with other jobs (1-minute '
         f'load average before / after each process: {_load_range(result.plans)}; times of a '
         f'loaded machine are inflated). Code: `{m.get("git")}`. Every plan in a fresh process '
-        '(numba kernels loaded from their cache first); peak RSS is the whole process\'s '
+        "(numba kernels loaded from their cache first); peak RSS is the whole process's "
         f'`ru_maxrss` (the interpreter with its libraries and kernels is about '
         f'{m.get("baseline_rss_mb", 0):.0f} MiB of it), "after precompute" the same right '
         'before the plan. Plan time = sum of `Tour.timings` (s). Goals: `sample_goals` in the '
@@ -360,7 +360,7 @@ def large_n_markdown(result: LargeNResult) -> str:
                   '|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|']
         for p in cmp:
             mode = p.refine if p.refine == p.refine_used else f'{p.refine}->{p.refine_used}'
-            case = f'{p.case} (the scaling row\'s run)' if p.shared else p.case
+            case = f"{p.case} (the scaling row's run)" if p.shared else p.case
             lines.append(f'| {case} | {p.map} | {p.n} | {p.solver} | '
                          f'{mode if p.solver == "planner" else "–"} | {p.seed} | {p.length:.1f} '
                          f'| {fmt(p.pdm)} | {p.seconds:.2f} | {fmt(p.timings.get("som"))} '

@@ -529,7 +529,7 @@ def _mixed(args: argparse.Namespace) -> dict:
              for n in np.unique(sizes)}
     start = sample_goals(free, 1, seed=7, clearance=0.05)[0]
     in_flight: list[tuple[str, Any, float]] = []  # kind, future or stamp, sent
-    answered = {kind: 0 for kind in kinds}
+    answered = dict.fromkeys(kinds, 0)
     failed: list[str] = []
     rss = {'start': _rss_mib(pid)}
     t0 = time.monotonic()

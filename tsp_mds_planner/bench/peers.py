@@ -7,9 +7,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .results import PeerResult
 from ..ordering.tours import tour_length
 from ..planner import TourPlanner
-from .results import PeerResult
 
 __all__ = ['COORDINATE_SCALE', 'INTEGER_SCALE', 'LKH_POINT_PARAMETERS', 'ortools_limit',
            'run_peer', 'solve_lkh', 'solve_lkh_points', 'solve_ortools']

@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-from ..planner import Tour, TourPlanner
 from .report import fmt
 from .results import (COMPARED_MODES, GoalScaling, InitAblationResult, InstanceResult,
                       percent_above, Scaling)
+from ..planner import Tour, TourPlanner
 
 __all__ = ['TOUR_FIGURES', 'plot_ablation_init', 'plot_goal_scaling', 'plot_precompute_memory',
            'plot_scaling', 'plot_tours']

@@ -366,7 +366,7 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
               f'{worst["ready_s"]:.2f} s).']
     if len(methods) > 1:
         lines.append(f'- Target: stress over all pairs ≤ {TARGET_STRESS_RATIO:g} x the '
-                     f'full-stress SGD\'s on every map: '
+                     f"full-stress SGD's on every map: "
                      f'{_met(all(x <= TARGET_STRESS_RATIO for x in ratios))} (largest ratio '
                      f'{max(ratios):.3f}).')
     return lines

@@ -287,7 +287,7 @@ def ablation_init_markdown(result: InitAblationResult) -> str:
              'plain 2-opt + Or-opt local search). PDM (%): mean tour over the seeds against the '
              'best tour any start reached on that instance (or LKH-3 where shorter, up to '
              f'{max([r.n for r in result.rows if r.lkh_length is not None], default=0)} '
-             'goals). Times (s): mean wall time to reach the budget, the start\'s '
+             "goals). Times (s): mean wall time to reach the budget, the start's "
              'construction included (the SOM start: lifting + SOM); the goal matrix and the '
              'neighbour lists, common to every start, are listed apart. Seeds: '
              + ', '.join(f'{s} for n = {n}' for n, s in seeds) + '.', '',
@@ -303,9 +303,9 @@ def ablation_init_markdown(result: InitAblationResult) -> str:
     if 'som' in result.starts:
         match = [b for b in INIT_MATCH_BUDGETS if b in result.budgets]
         lines += ['', '### Kicks the other starts need to match the SOM start', '',
-                  'Kicks per goal at which a start\'s mean PDM (above) reaches the SOM '
-                  'start\'s mean PDM at the budget of the column (interpolated; fewer than '
-                  'the column\'s budget: that start needs fewer kicks than the SOM start).', '',
+                  "Kicks per goal at which a start's mean PDM (above) reaches the SOM "
+                  "start's mean PDM at the budget of the column (interpolated; fewer than "
+                  "the column's budget: that start needs fewer kicks than the SOM start).", '',
                   '| n | start | ' + ' | '.join(f'SOM at {b}n' for b in match) + ' |',
                   '|---:|---|' + '---:|' * len(match)]
         for n, starts in means.items():

@@ -189,7 +189,7 @@ class InstanceResult:
     """Everything measured on one instance: map figures, precompute, modes, peers, reference."""
 
     name: str
-    map: str
+    map: str  # noqa: A003 (the results.json key)
     n: int
     goal_source: str
     paper_row: str | None
@@ -337,7 +337,7 @@ class GoalScaling:
     curve has memory figures (``--large-n``).
     """
 
-    map: str
+    map: str  # noqa: A003 (the results.json key)
     rows: list[GoalScalingRow]
     exponents: dict[str, float | None]
     memory_exponents: dict[str, float | None] = field(default_factory=dict)
@@ -538,7 +538,7 @@ class StartCurve:
 class InitAblationRow:
     """One map and goal count of ``--ablation-init``: every start's curve, one reference."""
 
-    map: str
+    map: str  # noqa: A003 (the results.json key)
     map_file: str
     n: int
     goal_source: str
@@ -646,7 +646,7 @@ class ProcessPlan:
     """
 
     case: str
-    map: str
+    map: str  # noqa: A003 (the results.json key)
     n: int
     goal_seed: int
     solver: str

@@ -34,8 +34,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..io.map_files import load_map
 from ..geometry.polygon_map import PolygonMap
+from ..io.map_files import load_map
 from ..tools.synthetic_maps import sample_goals
 
 DEFAULT_MAP = Path(__file__).resolve().parents[2] / 'config' / 'maps' / 'default.yaml'

@@ -11,6 +11,16 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .machine import load_average, machine_info
+from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
+from .results import (AblationResult, AblationRow, COMPARED_MODES, CtuPrecompute, GoalScaling,
+                      GoalScalingRow, InitAblationResult, InitAblationRow, InstanceResult,
+                      ModeResult, percent_above, PLAN_STAGES, PlanRun, PRECOMPUTE_STAGES,
+                      PrecomputeScaling, PrecomputeScalingRow, Reference, Report, Scaling,
+                      StartCurve, TimedTour)
+from .suite import (CTU_PREFIX, GOAL_CLEARANCE, GOAL_SEED_BASE, Instance, load_suite_map,
+                    MapLocations, REAL_INSTANCES)
+from .summary import summarize
 from ..chunked import worker_threads
 from ..geometry.polygon_map import PolygonMap
 from ..map_embedding import full_stress as component_full_stress
@@ -22,16 +32,6 @@ from ..ordering.tours import tour_length
 from ..params import MapParams, SolverParams
 from ..planner import Tour, TourPlanner
 from ..tools.synthetic_maps import dense_grid, sample_goals
-from .peers import ortools_limit, run_peer, solve_lkh, solve_ortools
-from .machine import load_average, machine_info
-from .results import (AblationResult, AblationRow, COMPARED_MODES, CtuPrecompute, GoalScaling,
-                      GoalScalingRow, InitAblationResult, InitAblationRow, InstanceResult,
-                      ModeResult, PLAN_STAGES, PlanRun, PRECOMPUTE_STAGES, PrecomputeScaling,
-                      PrecomputeScalingRow, Reference, Report, Scaling, StartCurve, TimedTour,
-                      percent_above)
-from .suite import (CTU_PREFIX, GOAL_CLEARANCE, GOAL_SEED_BASE, Instance, load_suite_map,
-                    MapLocations, REAL_INSTANCES)
-from .summary import summarize
 
 __all__ = [
     'ABLATION_VARIANTS', 'INIT_BUDGETS', 'INIT_MAPS', 'INIT_SIZES', 'INIT_STARTS', 'Options',

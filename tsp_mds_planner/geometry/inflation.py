@@ -36,9 +36,9 @@ from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 
+from .rings import polygon_parts
 from ..errors import PrecomputeCancelled
 from ..ordering.construction import hilbert_order
-from .rings import polygon_parts
 
 #: Largest turn spanned by one tangent segment of a corner's fan: two segments per quarter turn.
 #: The excess grows with its square; halving it doubles the vertices of every corner sharper than

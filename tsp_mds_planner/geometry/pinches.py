@@ -28,8 +28,8 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.polygon import orient
 
-from ..errors import InvalidMapError
 from .rings import polygon_parts
+from ..errors import InvalidMapError
 
 #: Smallest distance (relative to the map's size) between a vertex and an edge of the free
 #: space it does not belong to, and smallest edge length.

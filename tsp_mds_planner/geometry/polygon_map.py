@@ -18,12 +18,12 @@ import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
-from ..params import MapParams
 from .inflation import erode_free_space
 from .limits import check_coordinates, check_extent, MAX_ABS_COORDINATE
 from .pinches import separate_pinches
 from .rings import open_ring, polygon_parts
+from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
+from ..params import MapParams
 
 # Relative tolerance of the turn test that classifies vertices as reflex.
 _TURN_EPS = 1e-12
@@ -159,7 +159,7 @@ class PolygonMap:
     components: tuple[Polygon, ...]
     vertices: np.ndarray
     prev: np.ndarray
-    next: np.ndarray
+    next: np.ndarray  # noqa: A003 (public API, the pair of ``prev``)
     component_of_vertex: np.ndarray
     is_reflex: np.ndarray
     rings: tuple[np.ndarray, ...]

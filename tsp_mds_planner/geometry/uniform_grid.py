@@ -133,6 +133,8 @@ def bucket_items(lo: np.ndarray, hi: np.ndarray, seg: np.ndarray, x0: float, y0:
     seg:
         (k, 4) segment endpoints when the items are segments (cells far from the segment's
         line are skipped), else a (0, 4) array.
+    x0, y0, h, nx, ny:
+        The grid: its lower-left corner, cell size and cell counts (a :class:`GridFrame`).
     margin:
         Widening of every box (and of the line test), in map units.
 

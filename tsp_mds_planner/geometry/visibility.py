@@ -23,11 +23,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 import shapely
 
-from ..chunked import Cancelled, Progress, run_chunked
-from ..triangulation import Triangulation
 from .expansion import expansion_candidates, triangle_mesh, TriangleMesh
 from .polygon_map import PolygonMap
 from .uniform_grid import bucket_items, grid_frame
+from ..chunked import Cancelled, Progress, run_chunked
+from ..triangulation import Triangulation
 
 #: Relative tolerance of the orientation predicates (sine of the angle, roughly): far above the
 #: rounding error of a cross product of map coordinates, far below any real angle in a map.

@@ -59,14 +59,14 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..errors import InvalidGoalsError, InvalidMapError
-from ..geometry.limits import MAX_ABS_COORDINATE
-from ..geometry.rings import open_ring
 from .map_server import grid_from_yaml_data, is_map_server_yaml, OccupancyGridMap
 from .occupancy_grid import (DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE, grid_to_polygons,
                              GridPolygons)
 from .text_files import (ErrorType, fail, first_content_line, load_yaml, MAX_INT_CHARS,
                          MAX_TEXT_BYTES, read_text, short)
+from ..errors import InvalidGoalsError, InvalidMapError
+from ..geometry.limits import MAX_ABS_COORDINATE
+from ..geometry.rings import open_ring
 
 __all__ = [
     'INDEXED_FORMAT_SCALE',

@@ -34,15 +34,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import os
-import warnings
 from pathlib import Path
 from typing import Any
+import warnings
 
 import numpy as np
 
-from ..errors import InvalidMapError
 from .occupancy_grid import MAX_GRID_CELLS, UNKNOWN
 from .text_files import first_content_line, load_yaml, read_text
+from ..errors import InvalidMapError
 
 __all__ = [
     'MAP_MODES',

@@ -37,9 +37,9 @@ import numpy as np
 from ..chunked import Cancelled, Progress, run_chunked, worker_threads
 from ..errors import InvalidArraysError
 from ..geometry.polygon_map import PolygonMap
-from ..triangulation import Triangulation
-from ..geometry.visibility import (ConePoints, cone_of, KnownPairs, segment_free, tangent_at,
+from ..geometry.visibility import (cone_of, ConePoints, KnownPairs, segment_free, tangent_at,
                                    VisibilityIndex)
+from ..triangulation import Triangulation
 
 #: A path through a vertex lying exactly on the straight segment is as long as the segment up
 #: to rounding; within this relative margin the bent path is taken without a segment test.
@@ -651,7 +651,7 @@ def _check_table(table, graph, lo, hi):
 #: Messages of :func:`_check_table`'s violation codes.
 _TABLE_PROBLEMS = {1: 'distances must be non-negative numbers',
                    2: 'distances from a vertex to itself must be 0',
-                   3: 'a distance is not the shortest over the graph (Bellman\'s equation)',
+                   3: "a distance is not the shortest over the graph (Bellman's equation)",
                    4: 'distances are not symmetric'}
 
 
@@ -686,7 +686,7 @@ class GeodesicMetric:
 
     """
 
-    map: PolygonMap
+    map: PolygonMap  # noqa: A003 (public API: ``metric.map``)
     index: VisibilityIndex
     reflex: np.ndarray
     table: ReflexTable
@@ -810,7 +810,7 @@ class GeodesicMetric:
         expected = np.flatnonzero(pmap.is_reflex)
         if reflex.dtype.kind not in 'iu' or reflex.shape != expected.shape \
                 or not np.array_equal(reflex, expected):
-            _fail('reflex vertices differ from the map\'s')
+            _fail("reflex vertices differ from the map's")
         r = len(expected)
         for name, arr, dtype in (('table_approx', approx, np.float32),
                                  ('table_correction', correction, np.int16)):

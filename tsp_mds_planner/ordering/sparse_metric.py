@@ -33,10 +33,10 @@ from numba.extending import overload
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .local_search import city_distance, city_lower_bound
 from ..chunked import run_chunked
 from ..errors import PlanCancelled, PrecomputeCancelled
 from ..metric.geodesic import GeodesicMetric, pair_distance, PointSet
-from .local_search import city_distance, city_lower_bound
 
 #: End rules of :class:`SparseMetric` (``end`` field): no dummy city, an open end, a fixed end.
 CLOSED, OPEN, FIXED = 0, 1, 2

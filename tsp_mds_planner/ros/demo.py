@@ -8,8 +8,8 @@ prints order, length and timings, writes a PNG of map, goals and ``tour_path``. 
 interfaces package is installed, it asks the ``plan_tour`` action for an open tour of the same
 goals from a start pose (``--start``, default a free point of the map; the demo has no robot
 whose pose the planner could use), printing the action's feedback while it waits and the
-waypoints a navigator would follow, and stops the node with SIGINT. Same code path as a robot's, not a
-shortcut into the core.
+waypoints a navigator would follow, and stops the node with SIGINT. Same code path as a
+robot's, not a shortcut into the core.
 
 Exit codes: 0 success, 2 bad input (map file without goals, missing file), 1 no answer in time
 or the node failed.
@@ -28,9 +28,9 @@ import sys
 import time
 from typing import Callable, Sequence
 
-from ..tools.cli import CliArgumentParser
 from ..errors import PlannerInputError
 from ..io.map_files import load_goals, load_map
+from ..tools.cli import CliArgumentParser
 
 PACKAGE = 'tsp_mds_planner'
 NODE_EXECUTABLE = 'tsp_mds_planner_node'
@@ -266,7 +266,7 @@ def _open_tour_by_action(node, executor, args, mapfile, goals, spin_until, *, de
         return 1
     path = path_to_xy(result.tour_path)
     print(f'open order ({len(result.order)} goals): {" ".join(map(str, result.order))}')
-    print(f'waypoints (for Nav2\'s FollowWaypoints): {len(result.waypoints.poses)} poses, '
+    print(f"waypoints (for Nav2's FollowWaypoints): {len(result.waypoints.poses)} poses, "
           f'the goals in visiting order, each facing along the path towards the next')
     print(f'open tour length: {result.length:.3f} m from the start pose to goal '
           f'{result.order[-1]} (closed tour from goal 0: {closed:.3f} m); {len(path)} path '

@@ -30,7 +30,7 @@ from nav_msgs.msg import Path
 from std_msgs.msg import Int32MultiArray
 
 from .messages import (GOALS_QOS, make_header, order_to_msg, polyline_to_path, poses_to_path,
-                       stamp_nanoseconds, TOUR_QOS, tour_poses, waypoint_poses)
+                       stamp_nanoseconds, tour_poses, TOUR_QOS, waypoint_poses)
 from .request_servers import RequestContext, RequestRefused
 from .robot_pose import MapPoses
 from ..service import Overflow, PlanRequest, PlanResult, RequestHandle, stamp_text

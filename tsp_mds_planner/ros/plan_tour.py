@@ -82,13 +82,13 @@ def check_request(msg: Any) -> None:
                      f'UNREACHABLE_REJECT (1) or UNREACHABLE_SKIP (2)')
     if msg.refine and msg.refine not in REFINE_MODES:
         raise refuse(f'refine {msg.refine!r} is not one of {", ".join(REFINE_MODES)} '
-                     f'(or empty for the node\'s parameter)')
+                     f"(or empty for the node's parameter)")
     timeout = float(msg.timeout)
     if not math.isfinite(timeout) or timeout < 0.0:
         raise refuse(f'timeout must be finite and >= 0 s, got {timeout:g}')
     if msg.use_start and msg.start_at_first_goal:
         raise refuse('use_start and start_at_first_goal are both set: the tour begins at start '
-                     'or at the first goal (neither: at the robot\'s pose)')
+                     "or at the first goal (neither: at the robot's pose)")
 
 
 def request_fields(msg: Any, map_wait_timeout: float) -> dict[str, Any]:

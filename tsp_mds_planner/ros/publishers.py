@@ -18,23 +18,23 @@ last good map stays latched); a file that loads but is not a valid map (the rule
 :class:`~tsp_mds_planner.geometry.polygon_map.PolygonMap`) is not published either.
 
 ``goals_publisher`` (node ``goals_publisher``) loads a goals file (``goals_file``: YAML with
-``goals:``, a map file with goals, or ``x y`` lines; see :func:`~tsp_mds_planner.io.map_files.load_goals`), waits
-until a subscriber to ``goals`` appears (at most ``wait_timeout`` seconds, 0 = forever),
-publishes it once as a ``geometry_msgs/msg/PoseArray`` and exits (exit code 0; 2 for a bad file
-or parameter; 1 if nobody subscribed in time). With ``period`` > 0 it keeps republishing.
+``goals:``, a map file with goals, or ``x y`` lines; see
+:func:`~tsp_mds_planner.io.map_files.load_goals`), waits until a subscriber to ``goals``
+appears (at most ``wait_timeout`` seconds, 0 = forever), publishes it once as a
+``geometry_msgs/msg/PoseArray`` and exits (exit code 0; 2 for a bad file or parameter; 1 if
+nobody subscribed in time). With ``period`` > 0 it keeps republishing.
 """
 
 from __future__ import annotations
 
+from array import array
+from dataclasses import dataclass
 import hashlib
+import os
 from pathlib import Path
 import sys
 import time
 from typing import Any, Sequence
-
-from array import array
-from dataclasses import dataclass
-import os
 
 from geometry_msgs.msg import PolygonStamped, PoseArray
 from nav_msgs.msg import OccupancyGrid
@@ -43,13 +43,13 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from . import parameters
+from .messages import (encode_polygon_map, GOALS_QOS, make_header, MAP_QOS, xy_to_pose_array,
+                       yaw_to_quaternion)
 from ..errors import PlannerInputError
 from ..geometry.polygon_map import PolygonMap
 from ..io.map_files import load_goals, load_map
 from ..io.map_server import is_map_server_yaml, load_occupancy_grid, OccupancyGridMap
 from ..params import GridParams, param, ParamSet
-from .messages import (encode_polygon_map, GOALS_QOS, make_header, MAP_QOS, xy_to_pose_array,
-                       yaw_to_quaternion)
 
 #: Values of polygon_map_publisher's ``publish_as`` parameter.
 PUBLISH_AS = ('polygon', 'occupancy_grid')

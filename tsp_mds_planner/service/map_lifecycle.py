@@ -37,10 +37,10 @@ from typing import Any
 
 import numpy as np
 
+from .maps import GridSource, MapJob, MapSource
 from ..io.occupancy_grid import MAX_GRID_CELLS
 from ..params import GridParams, MapParams
 from ..planner import TourPlanner
-from .maps import GridSource, MapJob, MapSource
 
 
 class MapState(enum.Enum):

@@ -45,16 +45,16 @@ import time
 import traceback
 from typing import Any, Callable
 
-from ..errors import (Cancelled, InvalidGoalsError, PlannerInputError,
-                      PrecomputeCancelled, UnreachableGoalError)
-from ..params import (GridParams, MAP_UPDATE_POLICIES, MapParams, MAX_QUEUED_REQUESTS,
-                      ServiceParams, SolverParams)
-from ..planner import PlanProgress, STAGES, TourPlanner
 from .map_lifecycle import (content_digest, MapEntry, MapLifecycle, MapState, oversized_grid,
                             stamp_text)
 from .maps import EventSink, MapSource, Precompute, prepare_map
 from .requests import (ErrorCode, Overflow, PlanRequest, PlanResult, RequestHandle,
                        StepThrottle)
+from ..errors import (Cancelled, InvalidGoalsError, PlannerInputError,
+                      PrecomputeCancelled, UnreachableGoalError)
+from ..params import (GridParams, MAP_UPDATE_POLICIES, MapParams, MAX_QUEUED_REQUESTS,
+                      ServiceParams, SolverParams)
+from ..planner import PlanProgress, STAGES, TourPlanner
 
 _LOG = logging.getLogger(__name__)
 

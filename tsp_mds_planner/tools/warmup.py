@@ -299,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the ``tsp_mds_warmup`` argument parser."""
     p = argparse.ArgumentParser(
         prog='tsp_mds_warmup',
-        description='Compile every numba kernel of tsp_mds_planner into numba\'s on-disk cache '
+        description="Compile every numba kernel of tsp_mds_planner into numba's on-disk cache "
                     '(or load it from there), so no request pays for compilation. The cache '
                     'goes to $NUMBA_CACHE_DIR if set, else __pycache__ beside the sources, else '
                     '(read-only install) ~/.cache/numba.')
