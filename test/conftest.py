@@ -18,6 +18,13 @@ from tsp_mds_planner.bench.suite import CTU_MAPS_ENV, default_ctu_dir
 from tsp_mds_planner.tools.synthetic_maps import sample_goals
 
 REPO = Path(__file__).resolve().parents[1]
+#: What the linter tests check, as absolute paths (so the working directory does not matter):
+#: never the repository root, which would walk .venv and colcon's build/install folders. The
+#: interfaces package has no Python of its own (rosidl generates it at build time).
+LINTED_PATHS = [str(REPO / name) for name in
+                ('tsp_mds_planner', 'test', 'launch', 'examples', 'setup.py')]
+#: Folders of the repository that hold no source to lint (virtualenv, colcon's output).
+UNLINTED_DIRS = {'build', 'install', 'log'}
 #: The CTU maps (yaml/ and original/) are shared data, not part of the repository.
 CTU_DIR = default_ctu_dir(REPO)
 CTU_SKIP_REASON = (f'CTU maps not found at {CTU_DIR} (shared data beside the repository; '
@@ -32,6 +39,14 @@ L_CORRIDOR = [[0, 0], [10, 0], [10, 4], [4, 4], [4, 10], [0, 10]]
 TWO_ROOMS_BOUNDARY = [[0, 0], [10, 0], [10, 10], [0, 10]]
 TWO_ROOMS_WALLS = [[[4.9, 0], [5.1, 0], [5.1, 4], [4.9, 4]],
                    [[4.9, 6], [5.1, 6], [5.1, 10], [4.9, 10]]]
+
+
+def pytest_configure(config):
+    """Register the markers of the ament linter tests (test_flake8.py, test_pep257.py)."""
+    for marker, text in (('linter', 'a code style check (ament linters)'),
+                         ('flake8', 'the ament_flake8 check'),
+                         ('pep257', 'the ament_pep257 docstring check')):
+        config.addinivalue_line('markers', f'{marker}: {text}')
 
 
 @pytest.fixture
