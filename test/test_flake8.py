@@ -21,6 +21,7 @@ def test_flake8():
     assert rc == 0, f'Found {len(errors)} code style errors / warnings:\n' + '\n'.join(errors)
 
 
+@pytest.mark.linter
 def test_linted_paths_hold_every_python_file():
     """Every Python file of the repository lies under a path the linter tests check."""
     linted = [Path(p) for p in LINTED_PATHS]
