@@ -26,7 +26,7 @@ after the other, every ``--call-period`` s, once the first map is in service.
 - ``wait_for_newest``: ``changing`` with ``map_update_policy:=wait_for_newest``: each answer
   must be planned on the newest map published before the call (or a newer one), or be TIMEOUT
   naming the policy.
-- ``ubremen``: ubremen (``--ubremen-radius``) with the blob moved every 5 s for 2 minutes and
+- ``ubremen``: ubremen (``--ubremen-radius``, default 0.2 m) with the blob moved every 5 s for 2 minutes and
   a call every 2 s; every answer, the map age, and the time of each preparation.
 - ``small_beside_large``: the default map on ``polygon_map``; a 5-goal call sent while a
   3000-goal action goal refines, 20 times (the large goal is cancelled after each).
@@ -728,7 +728,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--calls', type=int, default=12, help='calls per map scenario')
     p.add_argument('--call-period', type=float, default=0.5,
                    help='seconds between the starts of two calls')
-    p.add_argument('--ubremen-radius', type=float, default=0.0)
+    p.add_argument('--ubremen-radius', type=float, default=0.2,
+                   help='robot radius of the ubremen scenario (m)')
     p.add_argument('--ubremen-seconds', type=float, default=120.0)
     p.add_argument('--repeats', type=int, default=20, help='small_beside_large repeats')
     p.add_argument('--mixed-requests', type=int, default=2000)
