@@ -27,8 +27,8 @@ after the other, every ``--call-period`` s, once the first map is in service.
 - ``wait_for_newest``: ``changing`` with ``map_update_policy:=wait_for_newest``: each answer
   must be planned on the newest map published before the call (or a newer one), or be TIMEOUT
   naming the policy.
-- ``ubremen``: ubremen (``--ubremen-radius``, default 0.2 m) with the blob moved every 5 s for 2 minutes and
-  a call every 2 s; every answer, the map age, and the time of each preparation.
+- ``ubremen``: ubremen (``--ubremen-radius``, default 0.2 m) with the blob moved every 5 s for
+  2 minutes and a call every 2 s; every answer, the map age, and the time of each preparation.
 - ``small_beside_large``: the default map on ``polygon_map``; a 5-goal call sent while a
   3000-goal action goal refines, 20 times (the large goal is cancelled after each).
 - ``mixed``: the default map; 2000 requests of 10-300 goals, service, action and topic in
