@@ -732,7 +732,7 @@ def _fill_sparse_terms(rows, pivots, count, local_start, local_j, local_d, floor
 @nb.njit(cache=True, nogil=True, inline='always')
 def _shuffle_points(order, offset, rng, terms):
     """
-    Return a fresh random order of the points (Fisher-Yates) and for each a random first term.
+    Draw a fresh random order of the points (Fisher-Yates) and for each a random first term.
 
     Its terms are applied from there, wrapping around.
     """

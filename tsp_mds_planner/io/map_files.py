@@ -266,7 +266,7 @@ def _number(token: str, where: str, source: str, what: str,
 
 
 def _is_id(token: str) -> bool:
-    """Return a CTU point id: an integer literal of reasonable length."""
+    """Return True if ``token`` is a CTU point id: an integer literal of reasonable length."""
     return len(token) <= MAX_INT_CHARS and _INT_RE.fullmatch(token) is not None
 
 
