@@ -11,7 +11,7 @@ from conftest import random_free_points, SQUARE
 from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, PolygonMap, SolverParams,
                              TourPlanner)
 from tsp_mds_planner.errors import UnreachableGoalError
-from tsp_mds_planner.planner import cut_ring
+from tsp_mds_planner.ordering.tour_ends import cut_ring
 
 
 def _points(planner, n, seed, start, end):

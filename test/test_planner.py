@@ -156,7 +156,7 @@ def test_goal_distances_report_progress_and_can_be_cancelled(planner, refine):
     """The goal distances report 'refining' progress below the kicks' share, and a
     cancellation there ends the plan with PlanCancelled before any kick."""
     from tsp_mds_planner.errors import PlanCancelled
-    from tsp_mds_planner.planner import DISTANCES_PROGRESS_SHARE
+    from tsp_mds_planner.ordering.refinement import DISTANCES_PROGRESS_SHARE
     seen = []
 
     def progress(step, fraction, best):

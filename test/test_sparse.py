@@ -16,7 +16,7 @@ from tsp_mds_planner.ordering.local_search import city_lower_bound, improve_tour
 from tsp_mds_planner.ordering.sparse_metric import (_pair_rows, sparse_metric,
                                                     sparse_neighbours)
 from tsp_mds_planner.params import MATRIX_MAX_GOALS, refine_method, SPARSE_ABOVE_GOALS
-from tsp_mds_planner.planner import end_matrix
+from tsp_mds_planner.ordering.tour_ends import end_matrix
 from tsp_mds_planner.tools.synthetic_maps import convex_clutter, sample_goals
 
 

@@ -14,19 +14,15 @@ import time
 from typing import Callable, Mapping
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 from .embedding import embed, Embedding
 from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
-                     InvalidParameterError, PlanCancelled, PrecomputeCancelled,
-                     UnreachableGoalError)
+                     InvalidParameterError, PrecomputeCancelled, UnreachableGoalError)
+from .geometry.polygon_map import CheckedGoals, PolygonMap
 from .metric.geodesic import GeodesicMetric
-from .ordering.local_search import improve_tour, nearest_neighbours
-from .ordering.sparse_metric import sparse_metric, sparse_neighbours
+from .ordering.refinement import (evaluate_tour, refine_tour, som_tour, TourCities,
+                                  TRIVIAL_CITIES)
 from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
-from .geometry.polygon_map import PolygonMap
-from .ordering.som import som_order
-from .ordering.tours import tour_length
 from .triangulation import Triangulation
 
 _LOG = logging.getLogger(__name__)
@@ -36,9 +32,6 @@ STAGES = ('visibility graph', 'shortest paths', 'CDT', 'vertex distances', 'MDS'
 #: Planning steps in order, as reported to ``plan``'s ``progress`` callback.
 PLAN_STEPS = ('ordering', 'refining', 'evaluating')
 
-#: Share of the ``refining`` step's progress given to the goal distances (the point set and,
-#: in the geodesic mode, the goal matrix); the kicks get the rest.
-DISTANCES_PROGRESS_SHARE = 0.3
 #: ``progress(step, fraction, best_length)`` of :meth:`TourPlanner.plan`.
 PlanProgress = Callable[[str, float, float], None]
 
@@ -293,6 +286,37 @@ class TourPlanner:
 
         check_end_mode(end_mode, end)
         t0 = time.perf_counter()
+        cities, checked, kept = self._tour_cities(goals, params, start, end_mode, end)
+        refine = refine_method(params.refine, cities.goals)
+        timings = {'lifting': time.perf_counter() - t0}
+
+        t0 = time.perf_counter()
+        report('ordering', 0.0)
+        order, epochs = som_tour(cities, params, cancelled=cancelled,
+                                 progress=lambda f: report('ordering', f))
+        timings['som'] = time.perf_counter() - t0
+        report('refining', 0.0)
+        refined = refine_tour(refine, self.metric, cities, order, params, cancelled=cancelled,
+                              report=report)
+        timings.update(refined.timings)
+
+        t0 = time.perf_counter()
+        report('evaluating', 0.0)
+        length, path = evaluate_tour(self.metric, cities, refined)
+        timings['evaluation'] = time.perf_counter() - t0
+        order = refined.order
+        goal_order = order[order < cities.goals]
+        return Tour(order=kept[np.asarray(goal_order, dtype=np.int64)], goals=checked.points,
+                    length=length, path=path, timings=timings, som_epochs=epochs,
+                    skipped=tuple(int(i) for i in checked.skipped), end_mode=end_mode,
+                    start=None if start is None else cities.points[cities.first].copy(),
+                    end=None if end is None else cities.points[cities.last].copy(),
+                    refine=refine if len(cities.points) > TRIVIAL_CITIES else 'none')
+
+    def _tour_cities(self, goals, params: SolverParams, start, end_mode: str,
+                     end) -> tuple[TourCities, CheckedGoals, np.ndarray]:
+        """A request's goals, start and end checked and lifted, as the orderings' cities;
+        with the checked goals and the indices of the goals planned (all but skipped ones)."""
         # A start pose decides which part of the free space the tour lives in; else goal 0.
         start_xy, start_comp = (None, None) if start is None else self._check_point(
             'start', start, params)
@@ -304,8 +328,7 @@ class TourPlanner:
         kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
         pts = checked.points[kept]
         n = len(pts)
-        refine = refine_method(params.refine, n)
-        check_matrix_size(refine, n)
+        check_matrix_size(refine_method(params.refine, n), n)
         extra = [] if start_xy is None else [start_xy]
         if end is not None:
             end_xy, end_comp = self._check_point('end', end, params)
@@ -315,107 +338,11 @@ class TourPlanner:
                     f'lies in a different connected part of the free space)')
             extra.append(end_xy)
         # Cities of the search: the goals, then the start and the end where given.
-        cities = np.vstack([pts, *extra]) if extra else pts
-        first = n if start is not None else 0
-        last = len(cities) - 1 if end is not None else -1
-        lifted = self.lift(cities)
-        timings = {'lifting': time.perf_counter() - t0}
-
-        t0 = time.perf_counter()
-        report('ordering', 0.0)
-        order, epochs = som_order(lifted, seed=params.seed,
-                                  neurons_per_goal=params.som_neurons_per_goal,
-                                  learning_rate=params.som_learning_rate,
-                                  gain_decay=params.som_gain_decay,
-                                  max_epochs=params.som_max_epochs, cancelled=cancelled,
-                                  progress=lambda f: report('ordering', f))
-        if end_mode == 'closed':
-            order = np.roll(order, -int(np.flatnonzero(order == first)[0]))
-        else:
-            order = cut_ring(order, first, last, lambda a, b: np.linalg.norm(
-                lifted[a] - lifted[b], axis=-1))
-        timings['som'] = time.perf_counter() - t0
-        report('refining', 0.0)
-
-        t0 = time.perf_counter()
-        goal_dist = ps = None
-        k = params.geodesic_neighbours
-        kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
-        # refine_time_limit counts from here, the goal distances included.
-        deadline = t0 + params.refine_time_limit if params.refine_time_limit > 0 else None
-
-        # 'refining' progress: the goal distances first, then the kicks.
-        def distances_progress(f: float) -> None:
-            report('refining', DISTANCES_PROGRESS_SHARE * f)
-
-        def search_progress(f: float, best: float) -> None:
-            report('refining', DISTANCES_PROGRESS_SHARE + (1 - DISTANCES_PROGRESS_SHARE) * f,
-                   best)
-        if len(cities) <= 3:
-            pass
-        elif refine == 'sparse':
-            # No n x n matrix: exact geodesics of the pairs the search asks for, memoized.
-            t1 = time.perf_counter()
-            ps = self._point_set(cities, cancelled, distances_progress)
-            sm = sparse_metric(self.metric, ps, first=first, last=last, end_mode=end_mode,
-                               neighbours=k)
-            neighbours = sparse_neighbours(sm, lifted, k, cancelled=cancelled)
-            timings['goal_distances'] = time.perf_counter() - t1
-            order = _search(order, neighbours, sm, last, end_mode, kicks=kicks,
-                            seed=params.seed, deadline=deadline, cancelled=cancelled,
-                            progress=search_progress)
-        elif refine != 'none':
-            emb_dist = cdist(lifted, lifted)
-            order = _improve(order, emb_dist, first, last, end_mode, k, seed=params.seed,
-                             cancelled=cancelled)
-            del emb_dist  # at most two n x n matrices alive (see MATRIX_MAX_GOALS)
-            if refine == 'geodesic':
-                # The exact goal matrix is cheaper than evaluating pairs lazily in the search
-                # (see local_search); it also gives exact candidate neighbours.
-                t1 = time.perf_counter()
-                ps = self._point_set(cities, cancelled,
-                                     lambda f: distances_progress(0.5 * f))
-                try:
-                    goal_dist = self.metric.distance_matrix(
-                        ps, cancelled=cancelled,
-                        progress=lambda f: distances_progress(0.5 + 0.5 * f))
-                except PrecomputeCancelled:
-                    raise PlanCancelled('refinement cancelled') from None
-                timings['goal_distances'] = time.perf_counter() - t1
-                order = _improve(order, goal_dist, first, last, end_mode, k, kicks=kicks,
-                                 seed=params.seed, deadline=deadline, cancelled=cancelled,
-                                 progress=search_progress)
-        timings['refinement'] = time.perf_counter() - t0 - timings.get('goal_distances', 0.0)
-
-        t0 = time.perf_counter()
-        report('evaluating', 0.0)
-        closed = end_mode == 'closed'
-        if goal_dist is not None:
-            length = (tour_length(goal_dist, order) if closed
-                      else float(goal_dist[order[:-1], order[1:]].sum()))
-            path = self.metric.tour_path(ps, order, closed=closed)
-        elif ps is not None:
-            legs, path = self.metric.tour(ps, order, closed=closed)
-            length = float(legs.sum())
-        else:
-            legs, path = self.metric.closed_tour(cities, order, closed=closed)
-            length = float(legs.sum())
-        timings['evaluation'] = time.perf_counter() - t0
-        goal_order = order[order < n]
-        return Tour(order=kept[np.asarray(goal_order, dtype=np.int64)], goals=checked.points,
-                    length=length, path=path, timings=timings, som_epochs=epochs,
-                    skipped=tuple(int(i) for i in checked.skipped), end_mode=end_mode,
-                    start=None if start is None else cities[first].copy(),
-                    end=None if end is None else cities[last].copy(),
-                    refine=refine if len(cities) > 3 else 'none')
-
-    def _point_set(self, points: np.ndarray, cancelled: Callable[[], bool] | None,
-                   progress: Callable[[float], None] | None = None):
-        """``metric.point_set`` of the points, raising PlanCancelled when cancelled."""
-        try:
-            return self.metric.point_set(points, cancelled=cancelled, progress=progress)
-        except PrecomputeCancelled:
-            raise PlanCancelled('refinement cancelled') from None
+        points = np.vstack([pts, *extra]) if extra else pts
+        cities = TourCities(points=points, lifted=self.lift(points), goals=n,
+                            first=n if start is not None else 0,
+                            last=len(points) - 1 if end is not None else -1, end_mode=end_mode)
+        return cities, checked, kept
 
     def _check_point(self, name: str, point, params: SolverParams) -> tuple[np.ndarray, int]:
         """The start or end as a free point (snapped like goals) and its component."""
@@ -461,85 +388,6 @@ def check_matrix_size(refine: str, goals: int) -> None:
             f'refine \'sparse\' or \'auto\' (exact geodesics without a matrix)')
 
 
-def cut_ring(ring: np.ndarray, first: int, last: int,
-             leg: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
-    """The shortest path from ``first`` (to ``last`` if >= 0) made from a ring of cities.
-
-    ``first`` and ``last`` are taken out of the ring, the rest is cut open between two ring
-    neighbours and run in either direction; the cut and direction with the shortest path under
-    ``leg(a, b)`` (distances of index arrays, broadcasting) win.
-    """
-    ring = np.asarray(ring, dtype=np.int64)
-    rest = ring[(ring != first) & (ring != last)]
-    tail = [last] if last >= 0 else []
-    if not len(rest):
-        return np.array([first, *tail], dtype=np.int64)
-    nxt = np.roll(rest, -1)
-    inner = leg(rest, nxt)  # inner[i]: rest[i] -> rest[i + 1], the leg a cut removes
-    # Forward: first -> rest[i + 1] ... rest[i] (-> last); backward: first -> rest[i] ...
-    forward = leg(first, nxt) - inner
-    backward = leg(first, rest) - inner
-    if last >= 0:
-        forward = forward + leg(rest, last)
-        backward = backward + leg(nxt, last)
-    best = int(np.argmin(np.concatenate([forward, backward])))
-    path = np.roll(rest, -(best % len(rest) + 1))
-    if best >= len(rest):
-        path = path[::-1]
-    return np.concatenate([[first], path, tail]).astype(np.int64)
-
-
-def end_matrix(dist: np.ndarray, first: int, last: int) -> np.ndarray:
-    """``dist`` with a dummy city appended whose ring neighbours must be the path's ends.
-
-    A closed tour through the cities and the dummy (index ``len(dist)``) under this matrix is
-    a path from ``first`` through every city, to ``last`` if ``last >= 0`` (a fixed end), else
-    to any city (an open end), plus a constant. Open end: the dummy costs 0 to every city and
-    every other leg at ``first`` costs ``big`` more, so ``first`` is next to the dummy. Fixed
-    end: the dummy costs 0 to ``first`` and ``last`` and ``big`` to every other city.
-    """
-    c = len(dist)
-    # Any path costs at most (c - 1) max(dist); a tour breaking the rule pays big once more,
-    # so big above c max(dist) makes every such tour longer than every valid one. It is kept
-    # this small (not "huge") so the search's length sums keep their precision.
-    big = (c + 1) * float(np.max(dist, initial=0.0)) + 1.0
-    out = np.zeros((c + 1, c + 1))
-    out[:c, :c] = dist
-    if last < 0:
-        out[first, :c] += big
-        out[:c, first] += big
-        out[first, first] = 0.0
-    else:
-        out[c, :c] = out[:c, c] = big
-        out[c, [first, last]] = out[[first, last], c] = 0.0
-        out[c, c] = 0.0
-    return out
-
-
-def _improve(order: np.ndarray, dist: np.ndarray, first: int, last: int, end_mode: str,
-             k: int, **search) -> np.ndarray:
-    """Local search on the tour or path ``order`` (starting at ``first``) for its objective."""
-    if end_mode != 'closed':
-        dist = end_matrix(dist, first, last)
-    return _search(order, nearest_neighbours(dist, k), dist, last, end_mode, **search)
-
-
-def _search(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode: str,
-            **search) -> np.ndarray:
-    """:func:`improve_tour` of the tour or path ``order`` under ``dist`` (a matrix or a
-    sparse metric); unless closed, the last city of ``neighbours`` is the dummy of
-    :func:`end_matrix`, added to the tour and taken out of the result."""
-    if end_mode == 'closed':
-        return improve_tour(order, neighbours, dist, **search)
-    dummy = len(neighbours) - 1
-    tour = improve_tour(np.append(order, dummy), neighbours, dist, **search)
-    if tour[-1] != dummy:  # the dummy is next to the start: run the ring the other way
-        tour = np.concatenate([tour[:1], tour[1:][::-1]])
-    if tour[-1] != dummy or (last >= 0 and tour[-2] != last):
-        raise AssertionError('the local search broke the path ends')  # cannot happen
-    return tour[:-1]
-
-
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
     """Refuse a map that was not built with ``params``' geometric parameters."""
     if pmap.robot_radius != params.robot_radius:
@@ -555,20 +403,6 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
     if pmap.num_vertices > params.max_map_vertices:
         raise InvalidMapError(f'map has {pmap.num_vertices} free-space vertices, more than '
                               f'max_map_vertices={params.max_map_vertices}')
-
-
-#: Kicks per goal of the automatic budget (``refine_kicks: -1``), the same in the geodesic and
-#: the sparse mode. (4 per goal in the sparse mode, measured on h2 with 5000 goals, gave tours
-#: 0.12-0.23 % longer than the geodesic mode's in about a third of its refinement time; the
-#: modes keep one budget so that switching between them at SPARSE_ABOVE_GOALS changes how
-#: distances are found, not how hard the search works.)
-KICKS_PER_GOAL = 10
-#: Bounds of the automatic budget.
-AUTO_MIN_KICKS, AUTO_MAX_KICKS = 100, 50000
-
-
-def _auto_kicks(n: int) -> int:
-    return int(min(AUTO_MAX_KICKS, max(AUTO_MIN_KICKS, KICKS_PER_GOAL * n)))
 
 
 def _mean_stress(embeddings, pmap: PolygonMap) -> float:

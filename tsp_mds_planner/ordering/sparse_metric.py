@@ -15,7 +15,7 @@ kernels passed it on, and was 10x slower.
 The candidate neighbours are the nearest goals in the embedding (a KD-tree on the lifted goals,
 a few more than asked for), re-ranked by their exact geodesic distance.
 
-Open and fixed-end paths use the dummy city of :func:`~tsp_mds_planner.planner.end_matrix`:
+Open and fixed-end paths use the dummy city of :func:`~.tour_ends.end_matrix`:
 here its distances (and the penalty on the start's legs) are a rule evaluated on lookup, not a
 matrix row.
 """
@@ -67,7 +67,7 @@ class SparseMetric(structref.StructRefProxy):
     """Exact geodesic distances between cities, computed on demand and memoized.
 
     Cities ``0..cities-1`` are the points of ``points``; with an open or fixed end, city
-    ``cities`` is the dummy of :func:`~tsp_mds_planner.planner.end_matrix` and ``first``,
+    ``cities`` is the dummy of :func:`~.tour_ends.end_matrix` and ``first``,
     ``last`` and ``big`` define its rule. Build with :func:`sparse_metric`. Fields:
 
     - ``points``: the cities' point set (:class:`~tsp_mds_planner.metric.geodesic.PointArrays`);
