@@ -1,0 +1,900 @@
+"""Local search over k robots' routes: inter-route moves, each route's own moves, and kicks.
+
+A route ``r`` is its robot's start city ``routes[r, 0]`` followed by its goals
+``routes[r, 1:size[r]]``; after the last goal it drives to ``tail[r]``: its start again (a
+closed tour), its fixed end (a dock), or nowhere (``-1``, an open tour: that leg costs 0).
+``cum[r, i]`` is the length of the path ``routes[r, 0..i]``, so the length of any run of a
+route is a difference of two entries and a move's new route lengths cost a few distance
+lookups, whatever the runs it moves.
+
+The moves, all tried from a goal ``a`` towards its candidate neighbours ``c`` (granular: the
+move makes ``a`` and ``c`` adjacent), first improvement:
+
+- **relocate** a run of 1-3 goals with ``a`` at one end next to ``c``, in ``c``'s route or its
+  own (Or-opt), either orientation;
+- **2-opt** within a route (``a`` and ``c`` in the same route);
+- **2-opt\\*** between two routes: exchange their tails (``a`` then ``c``'s tail, or ``c`` then
+  ``a``'s), or join the heads reversed;
+- **cross-exchange**: swap a run of 1-3 goals at ``a`` with a run of 1-3 goals next to ``c``
+  (a 1-1 exchange is a swap).
+
+The objective is the sum of the route lengths (``MINSUM``) or, lexicographically, the longest
+route first and then the sum (``MINMAX``). The iterated local search perturbs by ruin and
+recreate: a random goal and some of its nearest neighbours leave their routes and are put back
+one by one where the objective grows least; the local search repairs around them, and the
+result is kept unless the objective got worse.
+
+Distances come through :func:`~.local_search.city_distance`: a dense matrix, or the memoized
+sparse metric of :mod:`.sparse_metric` (closed, without a dummy city) for large goal sets.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, NamedTuple
+
+import numba as nb
+import numpy as np
+
+from ..chunked import run_until_done
+from ..errors import PlanCancelled, PrecomputeCancelled
+from .local_search import city_distance
+from . import sparse_metric  # noqa: F401 - registers the sparse metric's city_distance
+
+__all__ = ['FleetRoutes', 'KICKS_PER_CALL', 'MAX_RUN', 'MINMAX', 'MINSUM', 'OBJECTIVES',
+           'improve_fleet']
+
+#: Objective codes of the kernels.
+MINSUM, MINMAX = 0, 1
+OBJECTIVES = {'minsum': MINSUM, 'minmax': MINMAX}
+#: Longest run of goals a relocate or cross-exchange moves.
+MAX_RUN = 3
+#: Kicks per kernel call (cancellation and progress between calls), as the one-robot search.
+KICKS_PER_CALL = 256
+#: Largest number of goals one kick removes (fewer on small goal sets: a quarter of them).
+MAX_RUIN = 12
+#: Improvements below this (m) are not moves: they stop plateaus of rounding from cycling.
+_EPS = 1e-9
+
+_dist = city_distance
+
+
+class FleetRoutes(NamedTuple):
+    """The kernels' state of k routes (see the module docstring)."""
+
+    routes: np.ndarray    # (k, cap) int64: start city, then the goals
+    size: np.ndarray      # (k,) int64: start + goals
+    tail: np.ndarray      # (k,) int64: where each route ends after its goals, -1 nowhere
+    route_of: np.ndarray  # (cities,) int64: route of each goal and start, -1 for others
+    pos: np.ndarray       # (cities,) int64: position in that route
+    owner: np.ndarray     # (cities,) int64: robot whose fixed end a city is, else -1
+    cum: np.ndarray       # (k, cap) float64: length of routes[r, 0..i]
+    length: np.ndarray    # (k,) float64: route lengths, the leg to the tail included
+    top: np.ndarray       # (3,) int64: the three longest routes, longest first (-1 padded)
+    dirty: np.ndarray     # (k,) bool: routes changed since the last kept kick
+    best_routes: np.ndarray   # the state of the best solution: routes, size, cum, length
+    best_size: np.ndarray
+    best_cum: np.ndarray
+    best_length: np.ndarray
+    queue: np.ndarray     # (cities,) ring buffer of goals whose moves are to be tried
+    inq: np.ndarray       # (cities,) bool
+    mark: np.ndarray      # (cities,) bool: goals a kick takes out
+    head_tail: np.ndarray  # (2,) read and write counters of the queue
+    scratch: np.ndarray   # (2, cap) int64: routes being rebuilt
+    pieces: np.ndarray    # (2, 4, 4) int64: the runs each rebuilt route is made of
+    settings: np.ndarray  # (2,) int64: objective, number of goals
+
+
+# ------------------------------------------------------------------------- small helpers
+@nb.njit(cache=True, nogil=True, inline='always')
+def _leg(a, b, dist):
+    """Distance a -> b, 0 when b is nowhere (-1: the end of an open route)."""
+    if b < 0:
+        return 0.0
+    return _dist(a, b, dist)
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _at(F, r, i):
+    """City at position i of route r; past the last goal its tail (-1 for an open route)."""
+    if i < F.size[r]:
+        return F.routes[r, i]
+    return F.tail[r]
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _run(F, r, i, j):
+    """Length of the run of positions i..j (i <= j) of route r."""
+    return F.cum[r, j] - F.cum[r, i]
+
+
+@nb.njit(cache=True, nogil=True)
+def _update_top(F):
+    """The three longest routes, longest first."""
+    top = F.top
+    top[:] = -1
+    length = F.length
+    for r in range(length.shape[0]):
+        x = length[r]
+        for t in range(3):
+            if top[t] < 0 or x > length[top[t]]:
+                for u in range(2, t, -1):
+                    top[u] = top[u - 1]
+                top[t] = r
+                break
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _others_max(F, a, b):
+    """Longest route other than a and b (0 if there is none)."""
+    for t in range(3):
+        r = F.top[t]
+        if r >= 0 and r != a and r != b:
+            return F.length[r]
+    return 0.0
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _accepts(F, a, new_a, b, new_b):
+    """Whether routes a and b (b < 0 or b == a: only a) of these new lengths improve the
+    objective."""
+    length = F.length
+    if b < 0 or b == a:
+        dsum = new_a - length[a]
+        old_b = 0.0
+        new_b = 0.0
+        b = a
+    else:
+        dsum = new_a + new_b - length[a] - length[b]
+        old_b = length[b]
+    if F.settings[0] == MINSUM:
+        return dsum < -_EPS
+    other = _others_max(F, a, b)
+    old = max(other, length[a], old_b)
+    new = max(other, new_a, new_b)
+    return new < old - _EPS or (new <= old and dsum < -_EPS)
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _push(F, c):
+    if c >= 0 and c < F.settings[1] and not F.inq[c]:
+        F.inq[c] = True
+        q = F.queue.shape[0]
+        F.queue[F.head_tail[1] % q] = c
+        F.head_tail[1] += 1
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _piece(F, which, t, r, i, j, rev):
+    """Set run t of rebuilt route ``which``: positions i..j of route r, reversed if rev
+    (i > j: empty)."""
+    p = F.pieces[which, t]
+    p[0] = r
+    p[1] = i
+    p[2] = j
+    p[3] = rev
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _piece_fields(F, which, t):
+    p = F.pieces[which, t]
+    return p[0], p[1], p[2], p[3]
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _pieces_length(F, which, count, tail, dist):
+    """Length of the route made of runs 0..count-1 of ``which``, then its tail."""
+    total = 0.0
+    prev = -1
+    for t in range(count):
+        r, i, j, rev = _piece_fields(F, which, t)
+        if i > j:
+            continue
+        first = F.routes[r, j] if rev else F.routes[r, i]
+        last = F.routes[r, i] if rev else F.routes[r, j]
+        total += F.cum[r, j] - F.cum[r, i]
+        if prev >= 0:
+            total += _dist(prev, first, dist)
+        prev = last
+    return total + _leg(prev, tail, dist)
+
+
+@nb.njit(cache=True, nogil=True)
+def _build(F, which, count):
+    """Write the cities of rebuilt route ``which`` into its scratch row; return how many."""
+    out = F.scratch[which]
+    w = 0
+    for t in range(count):
+        r, i, j, rev = _piece_fields(F, which, t)
+        if i > j:
+            continue
+        if rev:
+            for x in range(j, i - 1, -1):
+                out[w] = F.routes[r, x]
+                w += 1
+        else:
+            for x in range(i, j + 1):
+                out[w] = F.routes[r, x]
+                w += 1
+    return w
+
+
+@nb.njit(cache=True, nogil=True)
+def _recompute(F, r, lo, dist):
+    """Positions, run lengths and length of route r from position lo on."""
+    row = F.routes[r]
+    cum = F.cum[r]
+    n = F.size[r]
+    if lo < 1:
+        lo = 1
+        F.pos[row[0]] = 0
+        F.route_of[row[0]] = r
+        cum[0] = 0.0
+    for i in range(lo, n):
+        c = row[i]
+        F.pos[c] = i
+        F.route_of[c] = r
+        cum[i] = cum[i - 1] + _dist(row[i - 1], c, dist)
+    F.length[r] = cum[n - 1] + _leg(row[n - 1], F.tail[r], dist)
+    F.dirty[r] = True
+
+
+@nb.njit(cache=True, nogil=True)
+def _commit(F, which, r, count, dist):
+    """Make rebuilt route ``which`` (``count`` cities) route r's."""
+    row = F.routes[r]
+    src = F.scratch[which]
+    lo = count
+    for i in range(count):
+        if row[i] != src[i] or i >= F.size[r]:
+            lo = i
+            break
+    for i in range(lo, count):
+        row[i] = src[i]
+    F.size[r] = count
+    _recompute(F, r, lo, dist)
+
+
+@nb.njit(cache=True, nogil=True)
+def _apply(F, ra, count_a, rb, count_b, dist):
+    """Rebuild route ra from its pieces (and rb from its own, if rb >= 0), then commit."""
+    na = _build(F, 0, count_a)
+    nb_ = _build(F, 1, count_b) if rb >= 0 else 0
+    _commit(F, 0, ra, na, dist)
+    if rb >= 0:
+        _commit(F, 1, rb, nb_, dist)
+    _update_top(F)
+
+
+# ------------------------------------------------------------------------------ moves
+@nb.njit(cache=True, nogil=True, inline='always')
+def _gaps(F, c):
+    """Route of candidate c and the gaps (insert after that position) that put a city next to
+    c: ``(route, after c, before c)``, -1 where there is none."""
+    r = F.route_of[c]
+    if r < 0:
+        r = F.owner[c]
+        if r < 0:
+            return -1, -1, -1
+        return r, -1, F.size[r] - 1      # a fixed end: only just before it
+    j = F.pos[c]
+    if j == 0:  # a start: after it, and before its return for a closed route
+        return r, 0, F.size[r] - 1 if F.tail[r] == c else -1
+    return r, j, j - 1
+
+
+#: Runs with a goal at one end, by length and side: (length, 1 if the goal is its last).
+_RUNS = ((1, 0), (2, 0), (2, 1), (3, 0), (3, 1))
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _runs_at(F, ra, i, dist, r1, r2, gain, inner, other):
+    """The runs of goals of route ra with position i at one end (see _RUNS): their positions
+    r1..r2, what taking each out saves (``gain``: its two legs minus the leg that closes the
+    gap), its own length and its other end; return how many fit in the route."""
+    end = F.size[ra] - 1
+    count = 0
+    for t in range(len(_RUNS)):
+        run, back = _RUNS[t]
+        i1 = i - run + 1 if back else i
+        i2 = i if back else i + run - 1
+        if i1 < 1 or i2 > end:
+            continue
+        p = F.routes[ra, i1 - 1]
+        nx = _at(F, ra, i2 + 1)
+        r1[count] = i1
+        r2[count] = i2
+        gain[count] = (_dist(p, F.routes[ra, i1], dist) + _leg(F.routes[ra, i2], nx, dist)
+                       - _leg(p, nx, dist))
+        inner[count] = F.cum[ra, i2] - F.cum[ra, i1]
+        other[count] = F.routes[ra, i1] if back else F.routes[ra, i2]
+        count += 1
+    return count
+
+
+@nb.njit(cache=True, nogil=True)
+def _try_relocate(F, a, neigh, dist):
+    """Move a run of 1..MAX_RUN goals with a at one end next to one of a's candidates."""
+    ra = F.route_of[a]
+    i = F.pos[a]
+    end_a = F.size[ra] - 1
+    r1 = np.empty(len(_RUNS), dtype=np.int64)
+    r2 = np.empty(len(_RUNS), dtype=np.int64)
+    gain = np.empty(len(_RUNS))
+    inner = np.empty(len(_RUNS))
+    other = np.empty(len(_RUNS), dtype=np.int64)
+    runs = _runs_at(F, ra, i, dist, r1, r2, gain, inner, other)
+    for k in range(neigh.shape[1]):
+        c = neigh[a, k]
+        if c < 0:
+            break
+        rb, after, before = _gaps(F, c)
+        if rb < 0:
+            continue
+        for t in range(runs):
+            i1 = r1[t]
+            i2 = r2[t]
+            if rb == ra and F.route_of[c] == ra and i1 <= F.pos[c] <= i2:
+                continue
+            for side in range(2):
+                g = after if side == 0 else before
+                if g < 0 or (rb == ra and i1 - 1 <= g <= i2):
+                    continue
+                # a next to c: after c the run begins with a, before c it ends with a.
+                x = a if side == 0 else other[t]
+                y = other[t] if side == 0 else a
+                left = F.routes[rb, g]
+                right = _at(F, rb, g + 1)
+                insert = _dist(left, x, dist) + _leg(y, right, dist) - _leg(left, right, dist)
+                if rb == ra:
+                    if not _accepts(F, ra, F.length[ra] - gain[t] + insert, -1, 0.0):
+                        continue
+                elif not _accepts(F, ra, F.length[ra] - gain[t] - inner[t], rb,
+                                  F.length[rb] + insert + inner[t]):
+                    continue
+                rev = 1 if x != F.routes[ra, i1] else 0
+                p = F.routes[ra, i1 - 1]
+                nx = _at(F, ra, i2 + 1)
+                if rb != ra:
+                    _piece(F, 0, 0, ra, 0, i1 - 1, 0)
+                    _piece(F, 0, 1, ra, i2 + 1, end_a, 0)
+                    _piece(F, 1, 0, rb, 0, g, 0)
+                    _piece(F, 1, 1, ra, i1, i2, rev)
+                    _piece(F, 1, 2, rb, g + 1, F.size[rb] - 1, 0)
+                    _apply(F, ra, 2, rb, 3, dist)
+                elif g < i1:
+                    _piece(F, 0, 0, ra, 0, g, 0)
+                    _piece(F, 0, 1, ra, i1, i2, rev)
+                    _piece(F, 0, 2, ra, g + 1, i1 - 1, 0)
+                    _piece(F, 0, 3, ra, i2 + 1, end_a, 0)
+                    _apply(F, ra, 4, -1, 0, dist)
+                else:
+                    _piece(F, 0, 0, ra, 0, i1 - 1, 0)
+                    _piece(F, 0, 1, ra, i2 + 1, g, 0)
+                    _piece(F, 0, 2, ra, i1, i2, rev)
+                    _piece(F, 0, 3, ra, g + 1, end_a, 0)
+                    _apply(F, ra, 4, -1, 0, dist)
+                for z in (p, nx, left, right, x, y):
+                    _push(F, z)
+                return True
+    return False
+
+
+@nb.njit(cache=True, nogil=True)
+def _try_two_opt(F, a, neigh, dist):
+    """2-opt within a's route, 2-opt* with another route: make a and a candidate adjacent."""
+    ra = F.route_of[a]
+    i = F.pos[a]
+    end_a = F.size[ra] - 1
+    # The legs at a a move takes out: a new leg to c must be shorter than the one it replaces
+    # (the gain criterion of 2-opt with neighbour lists).
+    to_pred = _dist(F.routes[ra, i - 1], a, dist)
+    to_succ = _leg(a, _at(F, ra, i + 1), dist)
+    for k in range(neigh.shape[1]):
+        c = neigh[a, k]
+        if c < 0:
+            break
+        dac = _dist(a, c, dist)
+        if dac >= max(to_pred, to_succ):
+            break
+        rb = F.route_of[c]
+        if rb == ra or (rb < 0 and F.owner[c] == ra):
+            # Positions of c in a's route: its own, and past the last goal if it is the tail.
+            for h in range(2):
+                if h == 0:
+                    if rb < 0:
+                        continue
+                    j = F.pos[c]
+                else:
+                    if F.tail[ra] != c:
+                        continue
+                    j = end_a + 1
+                lo = min(i, j)
+                hi = max(i, j)
+                if hi - lo < 2:
+                    continue
+                for variant in range(2):
+                    if dac >= (to_succ if variant == 0 else to_pred):
+                        continue
+                    if variant == 0:
+                        # (x_lo, x_lo+1), (x_hi, x_hi+1) -> (x_lo, x_hi), (x_lo+1, x_hi+1)
+                        if hi > end_a:
+                            continue
+                        u, v = F.routes[ra, lo], F.routes[ra, lo + 1]
+                        w, z = F.routes[ra, hi], _at(F, ra, hi + 1)
+                        r1, r2 = lo + 1, hi
+                    else:
+                        # (x_lo-1, x_lo), (x_hi-1, x_hi) -> (x_lo-1, x_hi-1), (x_lo, x_hi)
+                        if lo < 1:
+                            continue
+                        u, v = F.routes[ra, lo - 1], F.routes[ra, lo]
+                        w, z = F.routes[ra, hi - 1], _at(F, ra, hi)
+                        r1, r2 = lo, hi - 1
+                    delta = (_dist(u, w, dist) + _leg(v, z, dist) - _dist(u, v, dist)
+                             - _leg(w, z, dist))
+                    if delta > -_EPS or not _accepts(F, ra, F.length[ra] + delta, -1, 0.0):
+                        continue
+                    _piece(F, 0, 0, ra, 0, r1 - 1, 0)
+                    _piece(F, 0, 1, ra, r1, r2, 1)
+                    _piece(F, 0, 2, ra, r2 + 1, end_a, 0)
+                    _apply(F, ra, 3, -1, 0, dist)
+                    for y in (u, v, w, z):
+                        _push(F, y)
+                    return True
+            continue
+        if rb < 0:
+            continue
+        j = F.pos[c]
+        end_b = F.size[rb] - 1
+        for variant in range(4):
+            if dac >= (to_pred if variant == 1 else to_succ):
+                continue
+            if variant == 0:    # a then c's tail: A[..i] + B[j..], B[..j-1] + A[i+1..]
+                if j < 1:
+                    continue
+                _piece(F, 0, 0, ra, 0, i, 0)
+                _piece(F, 0, 1, rb, j, end_b, 0)
+                _piece(F, 1, 0, rb, 0, j - 1, 0)
+                _piece(F, 1, 1, ra, i + 1, end_a, 0)
+                na, nb_ = 2, 2
+            elif variant == 1:  # c then a's tail: A[..i-1] + B[j+1..], B[..j] + A[i..]
+                _piece(F, 0, 0, ra, 0, i - 1, 0)
+                _piece(F, 0, 1, rb, j + 1, end_b, 0)
+                _piece(F, 1, 0, rb, 0, j, 0)
+                _piece(F, 1, 1, ra, i, end_a, 0)
+                na, nb_ = 2, 2
+            elif variant == 2:  # heads joined: A[..i] + rev B[1..j], B[0] + rev A[i+1..] + B[j+1..]
+                if j < 1:
+                    continue
+                _piece(F, 0, 0, ra, 0, i, 0)
+                _piece(F, 0, 1, rb, 1, j, 1)
+                _piece(F, 1, 0, rb, 0, 0, 0)
+                _piece(F, 1, 1, ra, i + 1, end_a, 1)
+                _piece(F, 1, 2, rb, j + 1, end_b, 0)
+                na, nb_ = 2, 3
+            else:               # B[..j] + rev A[1..i], A[0] + rev B[j+1..] + A[i+1..]
+                _piece(F, 0, 0, ra, 0, 0, 0)
+                _piece(F, 0, 1, rb, j + 1, end_b, 1)
+                _piece(F, 0, 2, ra, i + 1, end_a, 0)
+                _piece(F, 1, 0, rb, 0, j, 0)
+                _piece(F, 1, 1, ra, 1, i, 1)
+                na, nb_ = 3, 2
+            new_a = _pieces_length(F, 0, na, F.tail[ra], dist)
+            new_b = _pieces_length(F, 1, nb_, F.tail[rb], dist)
+            if not _accepts(F, ra, new_a, rb, new_b):
+                continue
+            for y in (F.routes[ra, i - 1], _at(F, ra, i + 1), F.routes[rb, j],
+                      _at(F, rb, j + 1)):
+                _push(F, y)
+            if j >= 1:
+                _push(F, F.routes[rb, j - 1])
+            _apply(F, ra, na, rb, nb_, dist)
+            _push(F, a)
+            return True
+    return False
+
+
+@nb.njit(cache=True, nogil=True)
+def _try_cross(F, a, neigh, dist):
+    """Exchange a run of 1..MAX_RUN goals at a with a run next to a candidate in another
+    route, so that a and the candidate become adjacent (1 and 1: a swap)."""
+    ra = F.route_of[a]
+    i = F.pos[a]
+    end_a = F.size[ra] - 1
+    r1 = np.empty(len(_RUNS), dtype=np.int64)
+    r2 = np.empty(len(_RUNS), dtype=np.int64)
+    gain = np.empty(len(_RUNS))
+    inner = np.empty(len(_RUNS))
+    other = np.empty(len(_RUNS), dtype=np.int64)
+    runs = _runs_at(F, ra, i, dist, r1, r2, gain, inner, other)
+    # Only candidates nearer than a's farther route neighbour (they come nearest first).
+    reach = max(_dist(F.routes[ra, i - 1], a, dist), _leg(a, _at(F, ra, i + 1), dist))
+    for k in range(neigh.shape[1]):
+        c = neigh[a, k]
+        if c < 0 or _dist(a, c, dist) >= reach:
+            break
+        rb = F.route_of[c]
+        if rb < 0 or rb == ra:
+            continue
+        j = F.pos[c]
+        if j < 1:
+            continue
+        end_b = F.size[rb] - 1
+        for side in range(2):
+            for run_b in range(1, MAX_RUN + 1):
+                # The run of b next to c: after it (side 0) or before it (side 1).
+                jb1 = j + 1 if side == 0 else j - run_b
+                jb2 = j + run_b if side == 0 else j - 1
+                if jb1 < 1 or jb2 > end_b:
+                    continue
+                pb = F.routes[rb, jb1 - 1]
+                nb_ = _at(F, rb, jb2 + 1)
+                b1 = F.routes[rb, jb1]
+                b2 = F.routes[rb, jb2]
+                inner_b = F.cum[rb, jb2] - F.cum[rb, jb1]
+                # Route b without its run (the gap left open).
+                out_b = F.length[rb] - inner_b - _dist(pb, b1, dist) - _leg(b2, nb_, dist)
+                for t in range(runs):
+                    ia1 = r1[t]
+                    ia2 = r2[t]
+                    pa = F.routes[ra, ia1 - 1]
+                    na_ = _at(F, ra, ia2 + 1)
+                    # a's run in b's place, a next to c.
+                    u = a if side == 0 else other[t]
+                    v = other[t] if side == 0 else a
+                    new_b = out_b + inner[t] + _dist(pb, u, dist) + _leg(v, nb_, dist)
+                    # b's run in a's place, the better way round.
+                    fwd = _dist(pa, b1, dist) + _leg(b2, na_, dist)
+                    rev = _dist(pa, b2, dist) + _leg(b1, na_, dist)
+                    new_a = (F.length[ra] - gain[t] - _leg(pa, na_, dist) - inner[t] + inner_b
+                             + min(fwd, rev))
+                    if not _accepts(F, ra, new_a, rb, new_b):
+                        continue
+                    _piece(F, 0, 0, ra, 0, ia1 - 1, 0)
+                    _piece(F, 0, 1, rb, jb1, jb2, 1 if rev < fwd else 0)
+                    _piece(F, 0, 2, ra, ia2 + 1, end_a, 0)
+                    _piece(F, 1, 0, rb, 0, jb1 - 1, 0)
+                    _piece(F, 1, 1, ra, ia1, ia2, 1 if u != F.routes[ra, ia1] else 0)
+                    _piece(F, 1, 2, rb, jb2 + 1, end_b, 0)
+                    for y in (pa, na_, pb, nb_, u, v, b1, b2):
+                        _push(F, y)
+                    _apply(F, ra, 3, rb, 3, dist)
+                    return True
+    return False
+
+
+@nb.njit(cache=True, nogil=True)
+def _local_search(F, neigh, dist, counts, max_steps):
+    """Try the moves of the queued goals until none improves (or after ``max_steps`` goals,
+    if >= 0); ``counts[0]`` counts the moves made."""
+    steps = 0
+    q = F.queue.shape[0]
+    while F.head_tail[0] < F.head_tail[1] and steps != max_steps:
+        steps += 1
+        a = F.queue[F.head_tail[0] % q]
+        F.head_tail[0] += 1
+        F.inq[a] = False
+        if F.route_of[a] < 0:
+            continue
+        if not (_try_relocate(F, a, neigh, dist) or _try_two_opt(F, a, neigh, dist)
+                or _try_cross(F, a, neigh, dist)):
+            continue
+        counts[0] += 1
+        _push(F, a)
+
+
+@nb.njit(cache=True, nogil=True)
+def _queue_all(F):
+    for a in range(F.settings[1]):
+        _push(F, a)
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _objective(length):
+    """(longest route, sum of the routes)."""
+    worst = 0.0
+    total = 0.0
+    for r in range(length.shape[0]):
+        worst = max(worst, length[r])
+        total += length[r]
+    return worst, total
+
+
+@nb.njit(cache=True, nogil=True)
+def _keep_best(F):
+    """The dirty routes become the best solution's."""
+    for r in range(F.size.shape[0]):
+        if F.dirty[r]:
+            n = F.size[r]
+            F.best_routes[r, :n] = F.routes[r, :n]
+            F.best_cum[r, :n] = F.cum[r, :n]
+            F.best_size[r] = n
+            F.best_length[r] = F.length[r]
+            F.dirty[r] = False
+
+
+@nb.njit(cache=True, nogil=True)
+def _restore_best(F):
+    """The dirty routes go back to the best solution's."""
+    for r in range(F.size.shape[0]):
+        if F.dirty[r]:
+            n = F.best_size[r]
+            F.routes[r, :n] = F.best_routes[r, :n]
+            F.cum[r, :n] = F.best_cum[r, :n]
+            F.size[r] = n
+            F.length[r] = F.best_length[r]
+            for i in range(n):
+                F.route_of[F.routes[r, i]] = r
+                F.pos[F.routes[r, i]] = i
+            F.dirty[r] = False
+    _update_top(F)
+
+
+@nb.njit(cache=True, nogil=True)
+def _remove_goals(F, removed, count, dist):
+    """Take the goals removed[:count] out of their routes."""
+    for t in range(count):
+        F.mark[removed[t]] = True
+    for t in range(count):
+        r = F.route_of[removed[t]]
+        if r < 0:
+            continue
+        row = F.routes[r]
+        w = 0
+        lo = -1
+        for i in range(F.size[r]):
+            c = row[i]
+            if i > 0 and F.mark[c]:
+                F.route_of[c] = -1
+                if lo < 0:
+                    lo = w
+                continue
+            row[w] = c
+            w += 1
+        F.size[r] = w
+        _recompute(F, r, lo, dist)
+    for t in range(count):
+        F.mark[removed[t]] = False
+    _update_top(F)
+
+
+@nb.njit(cache=True, nogil=True)
+def _insert_best(F, x, neigh, dist):
+    """Put goal x where the objective grows least, next to one of its candidates (or, if none
+    of them is in a route, at either end of any route)."""
+    best_r = -1
+    best_g = -1
+    best_key = np.inf
+    best_delta = np.inf
+    minmax = F.settings[0] == MINMAX
+    k = F.size.shape[0]
+    for t in range(neigh.shape[1] + k):
+        if t < neigh.shape[1]:
+            c = neigh[x, t]
+            if c < 0:
+                continue
+            rb, g1, g2 = _gaps(F, c)
+            if rb < 0:
+                continue
+        else:
+            if best_r >= 0:
+                break
+            rb = t - neigh.shape[1]
+            g1 = 0
+            g2 = F.size[rb] - 1
+        for side in range(2):
+            g = g1 if side == 0 else g2
+            if g < 0:
+                continue
+            left = F.routes[rb, g]
+            right = _at(F, rb, g + 1)
+            delta = _dist(left, x, dist) + _leg(x, right, dist) - _leg(left, right, dist)
+            key = max(_others_max(F, rb, -1), F.length[rb] + delta) if minmax else delta
+            if key < best_key - _EPS or (key <= best_key + _EPS and delta < best_delta):
+                best_key = key
+                best_delta = delta
+                best_r = rb
+                best_g = g
+    row = F.routes[best_r]
+    n = F.size[best_r]
+    for i in range(n, best_g + 1, -1):
+        row[i] = row[i - 1]
+    row[best_g + 1] = x
+    F.size[best_r] = n + 1
+    _recompute(F, best_r, best_g + 1, dist)
+    _update_top(F)
+
+
+@nb.njit(cache=True, nogil=True)
+def _ruin_recreate(F, g, want, seed, removed, neigh, dist):
+    """Take goal g and up to want - 1 of its nearest goals out, put them back one by one
+    (in a random order) where the objective grows least, queue them and their neighbours."""
+    n = F.settings[1]
+    removed[0] = g
+    count = 1
+    for t in range(neigh.shape[1]):
+        if count >= want:
+            break
+        c = neigh[g, t]
+        if 0 <= c < n:
+            removed[count] = c
+            count += 1
+    state = seed  # a small LCG for the order
+    for t in range(count - 1, 0, -1):
+        state = (state * 6364136223846793005 + 1442695040888963407) & 0x7FFFFFFFFFFFFFFF
+        u = state % (t + 1)
+        removed[t], removed[u] = removed[u], removed[t]
+    _remove_goals(F, removed, count, dist)
+    for t in range(count):
+        _insert_best(F, removed[t], neigh, dist)
+    for t in range(count):
+        x = removed[t]
+        _push(F, x)
+        r = F.route_of[x]
+        _push(F, F.routes[r, F.pos[x] - 1])
+        _push(F, _at(F, r, F.pos[x] + 1))
+
+
+@nb.njit(cache=True, nogil=True)
+def _double_bridge(F, g, a, b, dist):
+    """Swap two adjacent runs of goal g's route right after g's predecessor (a double bridge,
+    which 2-opt and Or-opt cannot undo in one step); queue their ends."""
+    r = F.route_of[g]
+    end = F.size[r] - 1
+    if end < 4:
+        return
+    i = F.pos[g] - 1
+    longest = max(1, min(60, end // 2))
+    lb = 1 + a % longest
+    lc = 1 + b % longest
+    if i + lb + lc > end:
+        i = end - lb - lc
+        if i < 0:
+            return
+    for y in (i, i + 1, i + lb, i + lb + 1, i + lb + lc):
+        _push(F, F.routes[r, y])
+    _push(F, _at(F, r, i + lb + lc + 1))
+    _piece(F, 0, 0, r, 0, i, 0)
+    _piece(F, 0, 1, r, i + lb + 1, i + lb + lc, 0)
+    _piece(F, 0, 2, r, i + 1, i + lb, 0)
+    _piece(F, 0, 3, r, i + lb + lc + 1, end, 0)
+    _apply(F, r, 4, -1, 0, dist)
+
+
+@nb.njit(cache=True, nogil=True)
+def _kick_rounds(F, neigh, dist, rand, k0, k1, max_ruin, counts):
+    """Kicks k0..k1-1 of the iterated local search (``rand`` rows); ``counts[1]`` counts the
+    kept ones."""
+    n = F.settings[1]
+    removed = np.empty(max_ruin, dtype=np.int64)
+    best_worst, best_total = _objective(F.length)
+    for kick in range(k0, k1):
+        g = rand[kick, 0] % n
+        # Half the kicks change one route's order, half which goals a few routes hold.
+        if (rand[kick, 1] >> 8) & 1:
+            _double_bridge(F, g, rand[kick, 1], rand[kick, 2], dist)
+        else:
+            _ruin_recreate(F, g, 1 + rand[kick, 1] % max_ruin, rand[kick, 2], removed, neigh,
+                           dist)
+        _local_search(F, neigh, dist, counts, -1)
+        worst, total = _objective(F.length)
+        if F.settings[0] == MINMAX:
+            keep = worst < best_worst - _EPS or (worst <= best_worst + _EPS
+                                                 and total <= best_total + _EPS)
+        else:
+            keep = total <= best_total + _EPS
+        if keep:
+            best_worst, best_total = worst, total
+            _keep_best(F)
+            counts[1] += 1
+        else:
+            _restore_best(F)
+
+
+def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, cities: int, goals: int,
+                 objective: int, dist) -> FleetRoutes:
+    """The kernels' state of the routes (each its start city, then its goals)."""
+    k = len(routes)
+    cap = goals + 1
+    grid = np.zeros((k, cap), dtype=np.int64)
+    size = np.zeros(k, dtype=np.int64)
+    route_of = np.full(cities, -1, dtype=np.int64)
+    pos = np.zeros(cities, dtype=np.int64)
+    owner = np.full(cities, -1, dtype=np.int64)
+    for r, route in enumerate(routes):
+        grid[r, :len(route)] = route
+        size[r] = len(route)
+        if tails[r] >= 0 and tails[r] != route[0]:
+            owner[tails[r]] = r
+    F = FleetRoutes(
+        routes=grid, size=size, tail=np.asarray(tails, dtype=np.int64), route_of=route_of,
+        pos=pos, owner=owner, cum=np.zeros((k, cap)), length=np.zeros(k),
+        top=np.full(3, -1, dtype=np.int64), dirty=np.zeros(k, dtype=np.bool_),
+        best_routes=grid.copy(), best_size=size.copy(), best_cum=np.zeros((k, cap)),
+        best_length=np.zeros(k), queue=np.zeros(max(goals, 1), dtype=np.int64),
+        inq=np.zeros(cities, dtype=np.bool_), mark=np.zeros(cities, dtype=np.bool_), head_tail=np.zeros(2, dtype=np.int64),
+        scratch=np.zeros((2, cap), dtype=np.int64), pieces=np.zeros((2, 4, 4), dtype=np.int64),
+        settings=np.array([objective, goals], dtype=np.int64))
+    for r in range(k):
+        _recompute(F, r, 0, dist)
+    _update_top(F)
+    _keep_best(F)
+    return F
+
+
+def improve_fleet(routes: list[np.ndarray], tails: np.ndarray, neighbours: np.ndarray, dist,
+                  goals: int, *, objective: str = 'minmax', kicks: int = 0, seed: int = 0,
+                  deadline: float | None = None,
+                  cancelled: Callable[[], bool] | None = None,
+                  progress: Callable[[float, float], None] | None = None) -> list[np.ndarray]:
+    """Improve k routes by the local search, then ``kicks`` kicks of the iterated local search.
+
+    Parameters
+    ----------
+    routes:
+        Per robot its start city, then its goals in visiting order. Cities ``0..goals-1`` are
+        the goals (each in exactly one route); starts and fixed ends are further cities.
+    tails:
+        (k,) where each route ends after its goals: its start (closed), its fixed end, or -1
+        (open: the last goal).
+    neighbours:
+        (cities, K) candidate cities of each city, nearest first (-1 padded).
+    dist:
+        (cities, cities) distance matrix, or a closed sparse metric of the cities.
+    objective:
+        ``'minmax'`` (the longest route, then the sum) or ``'minsum'``.
+    kicks, seed, deadline, cancelled, progress:
+        As :func:`~.local_search.improve_tour`: seeded kicks; no chunk of kicks starts after
+        the ``deadline``; ``cancelled()`` polled between chunks (raises
+        :class:`~tsp_mds_planner.errors.PlanCancelled`); ``progress(fraction, objective)``
+        after each chunk (the objective: the longest route, or the sum).
+
+    Returns
+    -------
+    list of ndarray
+        The improved routes, in the same form.
+    """
+    code = OBJECTIVES[objective]
+    if isinstance(dist, np.ndarray):
+        dist = np.ascontiguousarray(dist, dtype=float)
+    neigh = np.ascontiguousarray(neighbours, dtype=np.int64)
+    F = _fleet_state([np.asarray(r, dtype=np.int64) for r in routes],
+                     np.asarray(tails, dtype=np.int64), len(neigh), goals, code, dist)
+    if goals >= 2:
+        counts = np.zeros(2, dtype=np.int64)
+        _descend(F, neigh, dist, counts, cancelled)
+        kicks = max(int(kicks), 0)
+        rand = np.random.default_rng(seed).integers(0, 2**31 - 1, size=(kicks, 3),
+                                                    dtype=np.int64)
+        max_ruin = int(max(1, min(MAX_RUIN, goals // 4, neigh.shape[1] + 1)))
+        for k0 in range(0, kicks, KICKS_PER_CALL):
+            if cancelled is not None and cancelled():
+                raise PlanCancelled('refinement cancelled')
+            if deadline is not None and time.perf_counter() >= deadline:
+                break
+            k1 = min(kicks, k0 + KICKS_PER_CALL)
+            _kick_rounds(F, neigh, dist, rand, k0, k1, max_ruin, counts)
+            if progress is not None:
+                worst, total = _objective(F.length)
+                progress(k1 / kicks, worst if code == MINMAX else total)
+    return [F.routes[r, :F.size[r]].copy() for r in range(len(routes))]
+
+
+def _descend(F: FleetRoutes, neigh: np.ndarray, dist, counts: np.ndarray,
+             cancelled: Callable[[], bool] | None) -> None:
+    """The local search until a whole round over every goal makes no move (a move elsewhere
+    can change which moves the longest route allows); the result becomes the best."""
+    def search(steps: int) -> bool:
+        _local_search(F, neigh, dist, counts, steps)
+        return F.head_tail[0] == F.head_tail[1]
+
+    try:
+        while True:
+            before = int(counts[0])
+            _queue_all(F)
+            run_until_done(search, what='refinement', cancelled=cancelled)
+            if counts[0] == before:
+                break
+    except PrecomputeCancelled:
+        raise PlanCancelled('refinement cancelled') from None
+    _keep_best(F)
