@@ -57,7 +57,7 @@ def test_som_tour_is_shorter_than_a_space_filling_sweep():
     assert length < 1.1 * 0.7124 * math.sqrt(2000)
 
 
-def _trained_state(n, epochs):
+def _trained_state(n, epochs, rings):
     """Goals (with projections), a ring trained for a few epochs and the grid, as som_order
     builds them."""
     goals = _sheet(n, 3)
@@ -76,24 +76,38 @@ def _trained_state(n, epochs):
     gain = 20.0
     for _ in range(epochs):
         som._train_epoch(goals_aug, m, neurons, rng.permutation(n), n, 0.6, gain, False, lo, h,
-                         dims, winner, work)
+                         dims, winner, work, rings)
         gain *= 0.7
     return goals_aug, m, neurons, rng.permutation(n), gain, (lo, h, dims)
 
 
+def _one_ring(n):
+    return som._rings([int(2.5 * n)], np.ones(1), False)
+
+
+def _three_biased_rings(n):
+    """Three rings over the same neurons, the second's distances counted longer, the third's
+    shorter (the min-max balance)."""
+    big_m = int(2.5 * n)
+    return som._rings([big_m // 3, big_m // 3, big_m - 2 * (big_m // 3)],
+                      np.array([1.0, 1.7, 0.6]), True)
+
+
+@pytest.mark.parametrize('make_rings', [_one_ring, _three_biased_rings])
 @pytest.mark.parametrize('epochs', [0, 3, 12])
-def test_grid_search_finds_the_brute_force_winners(epochs):
+def test_grid_search_finds_the_brute_force_winners(epochs, make_rings):
     """From the same state, an epoch with the grid search and one with the brute-force search
     pick the same winners and leave the same ring (early: ring far from the goals; late:
-    settled)."""
-    goals, m, neurons, presentation, gain, (lo, h, dims) = _trained_state(3000, epochs)
+    settled), for one ring and for several rings with biased distances."""
+    rings = make_rings(3000)
+    goals, m, neurons, presentation, gain, (lo, h, dims) = _trained_state(3000, epochs, rings)
     results = []
     for use_grid in (True, False):
         ring = neurons.copy()
         winner = np.full(len(goals), -1, dtype=np.int64)
         work = np.zeros(2, dtype=np.int64)
         worst = som._train_epoch(goals, m, ring, presentation, len(goals), 0.6, gain, use_grid,
-                                 lo, h, dims, winner, work)
+                                 lo, h, dims, winner, work, rings)
         results.append((winner, ring, worst, work[1]))
     (wg, rg, dg, cells), (wb, rb, db, _) = results
     assert cells > 0  # the grid search did visit cells

@@ -35,7 +35,8 @@ def test_warm_up_is_idempotent(first_report):
 
 @pytest.mark.parametrize('method', MDS_METHODS)
 def test_plans_after_warm_up_compile_nothing(first_report, method):
-    """After warm-up, a precompute and a plan in every refine mode work and compile nothing."""
+    """After warm-up, a precompute, a plan and a fleet plan in every refine mode work and
+    compile nothing."""
     goals = sample_goals(TourPlanner.from_rings(TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS)
                          .map.components[0], 25, seed=3)
     with warmup.record_compilations() as compiled:
@@ -46,6 +47,9 @@ def test_plans_after_warm_up_compile_nothing(first_report, method):
             tour = planner.plan(goals, SolverParams(refine=mode, seed=1))
             assert sorted(tour.order.tolist()) == list(range(len(goals)))
             lengths[mode] = tour.length
+            fleet = planner.plan_fleet(goals, goals[:2], SolverParams(refine=mode, seed=1),
+                                       objective='minsum')
+            assert sum(len(t.order) for t in fleet.tours) == len(goals)
     assert compiled == []
     # The geodesic refinement starts from the embedding one's result: never longer.
     assert lengths['geodesic'] <= lengths['embedding'] + 1e-9

@@ -8,10 +8,10 @@ answers a request: lift the goals, order them with the ring SOM, refine, and eva
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import logging
 import time
-from typing import Callable, Mapping
+from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -20,6 +20,8 @@ from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
                      InvalidParameterError, PrecomputeCancelled, UnreachableGoalError)
 from .geometry.polygon_map import CheckedGoals, PolygonMap
 from .metric.geodesic import GeodesicMetric
+from .ordering.fleet import (evaluate_fleet, fleet_budget, FleetCities, FleetRefined,
+                             initial_routes, refine_fleet, SPLITS as FLEET_SPLITS)
 from .ordering.refinement import (evaluate_tour, refine_tour, som_tour, TourCities,
                                   TRIVIAL_CITIES)
 from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
@@ -93,6 +95,84 @@ class Tour:
     start: np.ndarray | None = None
     end: np.ndarray | None = None
     refine: str = 'none'
+
+    @property
+    def plan_seconds(self) -> float:
+        """Total planning time of the request."""
+        return float(sum(self.timings.values()))
+
+
+#: Most robots one :meth:`TourPlanner.plan_fleet` request may have unless the caller says
+#: otherwise (the node's future ``max_robots``).
+MAX_ROBOTS = 64
+#: Objectives of :meth:`TourPlanner.plan_fleet`: the longest tour, or the sum of the tours.
+OBJECTIVES = ('minmax', 'minsum')
+
+
+@dataclass(frozen=True, eq=False)
+class RobotTour:
+    """One robot's tour of a :class:`FleetTour`.
+
+    Attributes
+    ----------
+    order:
+        Indices into the request's goals in visiting order (possibly none).
+    length:
+        Exact geodesic length of what this robot drives (back to its start, to its last goal,
+        or to its end).
+    path:
+        (p, 2) collision-free polyline from its start through its goals to where it ends.
+    end_mode, start, end:
+        How the tour ends; the start and (``'fixed'``) end as used (snapped), else None.
+    """
+
+    order: np.ndarray
+    length: float
+    path: np.ndarray
+    end_mode: str
+    start: np.ndarray
+    end: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class FleetTour:
+    """The tours of k robots that together visit every planned goal once.
+
+    Attributes
+    ----------
+    tours:
+        One :class:`RobotTour` per robot, in the order of the request's starts.
+    goals:
+        (n, 2) goal positions as used (snapped where ``snap_tolerance`` moved them).
+    skipped:
+        Indices of the goals no robot can reach (``unreachable_goals: skip``); empty otherwise.
+    objective:
+        ``'minmax'`` or ``'minsum'``.
+    refine:
+        The refinement that ran (``auto`` resolved).
+    timings:
+        Seconds per planning step, as :attr:`Tour.timings` (summed over the free-space parts).
+    som_epochs:
+        SOM epochs (the largest over the parts).
+    """
+
+    tours: tuple[RobotTour, ...]
+    goals: np.ndarray
+    skipped: tuple[int, ...] = ()
+    objective: str = 'minmax'
+    refine: str = 'none'
+    timings: dict = field(default_factory=dict)
+    som_epochs: int = 0
+
+    @property
+    def makespan(self) -> float:
+        """The longest robot's tour length."""
+        return max((t.length for t in self.tours), default=0.0)
+
+    @property
+    def total_length(self) -> float:
+        """The sum of the robots' tour lengths."""
+        return float(sum(t.length for t in self.tours))
 
     @property
     def plan_seconds(self) -> float:
@@ -344,6 +424,208 @@ class TourPlanner:
                             last=len(points) - 1 if end is not None else -1, end_mode=end_mode)
         return cities, checked, kept
 
+    def plan_fleet(self, goals, starts, params: SolverParams = SolverParams(), *,
+                   end_modes: Sequence[str] | None = None, ends=None,
+                   objective: str = 'minmax', max_robots: int = MAX_ROBOTS,
+                   split: str = 'som', progress: PlanProgress | None = None,
+                   cancelled: Callable[[], bool] | None = None) -> FleetTour:
+        """Split the goals among k robots, each starting at its own pose.
+
+        Every planned goal is visited by exactly one robot; a robot may get none. Each robot
+        reaches only the part of the free space its start lies in, so the robots of each part
+        share that part's goals (a goal no robot can reach is rejected or skipped by
+        ``unreachable_goals``). With one robot the result is :meth:`plan`'s, and a part with
+        one robot is planned as :meth:`plan` plans a tour. There is no collision avoidance
+        between the robots: they share one ``robot_radius`` and nothing else.
+
+        Parameters
+        ----------
+        goals:
+            (n, 2) goal positions.
+        starts:
+            (k, 2) the robots' start positions, 1 <= k <= ``max_robots``.
+        params:
+            Solver parameters (every one applies as in :meth:`plan`).
+        end_modes:
+            Per robot ``'closed'`` (back to its start, the default), ``'open'`` (at its last
+            goal) or ``'fixed'`` (at its entry of ``ends``).
+        ends:
+            k end positions, read only where the end mode is ``'fixed'`` (others may be None).
+        objective:
+            ``'minmax'``: the longest tour as short as possible (then the sum); ``'minsum'``:
+            the sum of the tours.
+        split:
+            The initial split: ``'som'`` (the k-ring SOM), ``'kmeans'`` or ``'random'``
+            (:mod:`~.ordering.fleet`; the benchmark's ablation compares them).
+        progress, cancelled:
+            As in :meth:`plan` (``best_length``: the objective of the part being refined).
+
+        Raises
+        ------
+        InvalidParameterError
+            For an unknown objective or end mode, or ``end_modes`` / ``ends`` of another
+            length than ``starts``, or a fixed end without its point.
+        InvalidGoalsError
+            For no robots or more than ``max_robots``, a start or end that is not a free
+            point, a fixed end in another part of the free space than its start, goals that
+            cannot be used (:class:`~.errors.UnreachableGoalError`: reachable by no robot).
+        """
+        def report(step: str, fraction: float, best: float = float('nan')) -> None:
+            if progress is not None:
+                progress(step, fraction, best)
+
+        t0 = time.perf_counter()
+        request = self._fleet_request(goals, starts, params, end_modes, ends, objective,
+                                      max_robots)
+        if split not in FLEET_SPLITS:
+            raise InvalidParameterError(
+                f'split must be one of {", ".join(map(repr, FLEET_SPLITS))}, got {split!r}')
+        if len(request.starts) == 1:
+            fixed = request.end_modes[0] == 'fixed'
+            one = self.plan(goals, params, start=starts[0], end_mode=request.end_modes[0],
+                            end=ends[0] if fixed else None, progress=progress,
+                            cancelled=cancelled)
+            tour = RobotTour(order=one.order, length=one.length, path=one.path,
+                             end_mode=one.end_mode, start=one.start, end=one.end)
+            return FleetTour(tours=(tour,), goals=one.goals, skipped=one.skipped,
+                             objective=objective, refine=one.refine, timings=one.timings,
+                             som_epochs=one.som_epochs)
+        checked, kept = request.checked, request.kept
+        n = len(kept)
+        refine = refine_method(params.refine, n)
+        check_matrix_size(refine, n)
+        pts = checked.points[kept]
+        goal_comp = self.map.component_of(pts)
+        timings: dict[str, float] = {'lifting': time.perf_counter() - t0}
+        tours: list[RobotTour | None] = [None] * len(request.starts)
+        epochs = 0
+        done = 0
+        deadline = None
+        for comp in dict.fromkeys(request.components.tolist()):
+            robots = np.flatnonzero(request.components == comp)
+            mine = np.flatnonzero(goal_comp == comp)
+            share = len(mine) / max(n, 1)
+
+            def part(step: str, fraction: float, best: float = float('nan'),
+                     done=done, share=share) -> None:
+                report(step, done + share * fraction, best)
+
+            t0 = time.perf_counter()
+            starts_xy = request.starts[robots]
+            fixed = [r for r in robots if request.end_modes[r] == 'fixed']
+            ends_xy = [request.ends[r] for r in fixed]
+            points = np.vstack([pts[mine], starts_xy, *ends_xy]) if len(ends_xy) else \
+                np.vstack([pts[mine], starts_xy])
+            lifted = self.lift(points)
+            k, m = len(robots), len(mine)
+            tails = np.array([m + i if request.end_modes[r] == 'closed' else
+                              (m + k + fixed.index(r) if request.end_modes[r] == 'fixed'
+                               else -1) for i, r in enumerate(robots)], dtype=np.int64)
+            cities = FleetCities(points=points, lifted=lifted, goals=m,
+                                 starts=np.arange(m, m + k, dtype=np.int64), tails=tails,
+                                 end_modes=tuple(request.end_modes[r] for r in robots))
+            _add(timings, 'lifting', time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            part('ordering', 0.0)
+            if k == 1 and m:
+                one = cities.robot_cities(0)
+                order, ep = som_tour(one, params, cancelled=cancelled,
+                                     progress=lambda f: part('ordering', f))
+            elif m:
+                routes, ep = initial_routes(split, cities, params, objective,
+                                            cancelled=cancelled,
+                                            progress=lambda f: part('ordering', f))
+            else:
+                routes, ep = [np.array([s]) for s in cities.starts], 0
+            epochs = max(epochs, ep)
+            _add(timings, 'som', time.perf_counter() - t0)
+            part('refining', 0.0)
+            t0 = time.perf_counter()
+            budget = fleet_budget(params, m, cancelled=cancelled, report=part)
+            deadline = budget.deadline if deadline is None else deadline
+            budget = replace(budget, deadline=deadline)
+            if k == 1 and m:
+                refined = refine_tour(refine, self.metric, one, order, params,
+                                      cancelled=cancelled, report=part)
+                # The one-robot path ends at its end city: back to a route for the evaluation.
+                route = refined.order[:-1] if one.last >= 0 else refined.order
+                fleet = FleetRefined([route], goal_dist=refined.goal_dist,
+                                     point_set=refined.point_set, timings=refined.timings)
+            else:
+                fleet = refine_fleet(refine if m else 'none', self.metric, cities, routes,
+                                     budget, objective)
+                fleet.timings['refinement'] = (time.perf_counter() - t0
+                                               - fleet.timings.get('goal_distances', 0.0))
+            for key, value in fleet.timings.items():
+                _add(timings, key, value)
+            t0 = time.perf_counter()
+            part('evaluating', 0.0)
+            for i, (route, (length, path)) in enumerate(zip(
+                    fleet.routes, evaluate_fleet(self.metric, cities, fleet))):
+                r = robots[i]
+                goal_idx = kept[mine[route[route < m]]]
+                tours[r] = RobotTour(order=goal_idx.astype(np.int64), length=length, path=path,
+                                     end_mode=request.end_modes[r],
+                                     start=request.starts[r].copy(),
+                                     end=None if request.ends[r] is None
+                                     else request.ends[r].copy())
+            _add(timings, 'evaluation', time.perf_counter() - t0)
+            done += share
+        return FleetTour(tours=tuple(tours), goals=checked.points,
+                         skipped=tuple(int(i) for i in checked.skipped), objective=objective,
+                         refine=refine, timings=timings, som_epochs=epochs)
+
+    def _fleet_request(self, goals, starts, params: SolverParams, end_modes, ends,
+                       objective: str, max_robots: int) -> FleetRequest:
+        """A fleet request checked: robots, end modes, ends and goals (the errors of
+        :meth:`plan_fleet`)."""
+        if objective not in OBJECTIVES:
+            raise InvalidParameterError(f'objective must be one of '
+                                        f'{", ".join(map(repr, OBJECTIVES))}, got {objective!r}')
+        try:
+            k = len(starts)
+        except TypeError:
+            raise InvalidGoalsError('starts must be a list of [x, y] pairs') from None
+        if k == 0:
+            raise InvalidGoalsError('no robots: starts is empty')
+        if k > max_robots:
+            raise InvalidGoalsError(f'{k} robots, more than max_robots={max_robots}')
+        modes = tuple(end_modes) if end_modes is not None else ('closed',) * k
+        if len(modes) != k:
+            raise InvalidParameterError(f'end_modes has {len(modes)} entries for {k} robots')
+        for r, mode in enumerate(modes):
+            if mode not in END_MODES:
+                raise InvalidParameterError(
+                    f'end_modes[{r}] must be one of {", ".join(map(repr, END_MODES))}, '
+                    f'got {mode!r}')
+        if ends is not None and len(ends) != k:
+            raise InvalidParameterError(f'ends has {len(ends)} entries for {k} robots')
+        points, components = [], []
+        for r in range(k):
+            xy, comp = self._check_point(f'start of robot {r}', starts[r], params)
+            points.append(xy)
+            components.append(comp)
+        end_points: list[np.ndarray | None] = [None] * k
+        for r, mode in enumerate(modes):
+            if mode != 'fixed':
+                continue
+            if ends is None or ends[r] is None:
+                raise InvalidParameterError(f"end_modes[{r}] is 'fixed' but ends[{r}] is not "
+                                            f'given')
+            xy, comp = self._check_point(f'end of robot {r}', ends[r], params)
+            if comp != components[r]:
+                raise InvalidGoalsError(
+                    f'end of robot {r} ({xy[0]:g}, {xy[1]:g}) lies in another part of the free '
+                    f'space than its start')
+            end_points[r] = xy
+        checked = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
+                                          max_goals=params.max_goals,
+                                          skip_unreachable=params.unreachable_goals == 'skip',
+                                          components=components)
+        kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
+        return FleetRequest(starts=np.array(points), components=np.array(components),
+                            end_modes=modes, ends=end_points, checked=checked, kept=kept)
+
     def _check_point(self, name: str, point, params: SolverParams) -> tuple[np.ndarray, int]:
         """The start or end as a free point (snapped like goals) and its component."""
         try:
@@ -408,3 +690,18 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
 def _mean_stress(embeddings, pmap: PolygonMap) -> float:
     areas = np.array([c.area for c in pmap.components])
     return float(np.dot(areas, [e.stress for e in embeddings]) / areas.sum())
+
+
+class FleetRequest(NamedTuple):
+    """A :meth:`TourPlanner.plan_fleet` request after its checks."""
+
+    starts: np.ndarray                # (k, 2) the starts as used (snapped)
+    components: np.ndarray            # (k,) free-space part of each start
+    end_modes: tuple[str, ...]
+    ends: list[np.ndarray | None]     # the fixed ends as used, None for the other robots
+    checked: CheckedGoals
+    kept: np.ndarray                  # indices of the goals planned
+
+
+def _add(timings: dict, key: str, seconds: float) -> None:
+    timings[key] = timings.get(key, 0.0) + seconds

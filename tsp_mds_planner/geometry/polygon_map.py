@@ -200,16 +200,18 @@ class PolygonMap:
     def validate_goals(self, goals, *, snap_tolerance: float = 0.0,
                        max_goals: int | None = None,
                        skip_unreachable: bool = False,
-                       component: int | None = None) -> 'CheckedGoals':
+                       component: int | None = None,
+                       components: Sequence[int] | None = None) -> 'CheckedGoals':
         """Check goals against the free space and return :class:`CheckedGoals`.
 
         Goals outside the free space but within ``snap_tolerance`` are moved onto it (just
         inside). Raises :class:`InvalidGoalsError` naming the offending goal indices, or
         :class:`UnreachableGoalError` if the goals lie in different components. Reachability
-        is measured from ``component`` (the start's) when given, else from goal 0. With
-        ``skip_unreachable``, goals outside the free space or in another component are listed
-        in ``skipped`` instead; goal 0 outside the free space is still an error when it is the
-        start (no ``component``), and so is skipping every goal.
+        is measured from ``component`` (the start's) when given, from any of ``components``
+        (several robots' starts; the first is the result's ``component``) when given, else
+        from goal 0. With ``skip_unreachable``, goals outside the free space or in another
+        component are listed in ``skipped`` instead; goal 0 outside the free space is still an
+        error when it is the start (no ``component``), and so is skipping every goal.
         """
         try:
             pts = np.array(goals, dtype=float)
@@ -242,12 +244,18 @@ class PolygonMap:
                 comp[idx] = self.component_of(pts[idx])
                 outside = np.flatnonzero(comp < 0)
         how = f' (beyond snap_tolerance={snap_tolerance})' if snap_tolerance > 0 else ''
-        if len(outside) and (not skip_unreachable or (component is None and comp[0] < 0)):
+        goal0_starts = component is None and components is None
+        if len(outside) and (not skip_unreachable or (goal0_starts and comp[0] < 0)):
             which = outside if not skip_unreachable else [0]
             raise InvalidGoalsError(f'goals {_index_list(which)} are outside the free space{how}')
-        origin = 'goal 0' if component is None else 'the start'
-        reference = int(comp[0]) if component is None else component
-        others = np.flatnonzero(comp != reference)
+        if components is not None:
+            origin = "any robot's start"
+            reachable = np.asarray(components, dtype=np.int64)
+        else:
+            origin = 'goal 0' if component is None else 'the start'
+            reachable = np.array([comp[0] if component is None else component])
+        reference = int(reachable[0])
+        others = np.flatnonzero(~np.isin(comp, reachable))
         if len(others) and not skip_unreachable:
             raise UnreachableGoalError(
                 f'goals {_index_list(others)} are not reachable from {origin} (they lie in a '

@@ -19,10 +19,14 @@ move makes ``a`` and ``c`` adjacent), first improvement:
   (a 1-1 exchange is a swap).
 
 The objective is the sum of the route lengths (``MINSUM``) or, lexicographically, the longest
-route first and then the sum (``MINMAX``). The iterated local search perturbs by ruin and
-recreate: a random goal and some of its nearest neighbours leave their routes and are put back
-one by one where the objective grows least; the local search repairs around them, and the
-result is kept unless the objective got worse.
+route first and then the sum (``MINMAX``). The iterated local search perturbs one route's order
+by a double bridge (half the kicks) or which goals the routes hold by ruin and recreate: a
+random goal and some of its nearest goals, or a string of its route (up to a whole short route),
+leave their routes and go back one by one where the objective grows least (under min-max, half
+the time where the sum grows least, which lets goals change routes that greedy balancing would
+put back). The local search repairs around the kick; the result is kept unless the objective is
+worse than the kept solution's by more than a threshold that shrinks to zero over the kicks
+(:data:`THRESHOLD`), and the best solution found is returned.
 
 Distances come through :func:`~.local_search.city_distance`: a dense matrix, or the memoized
 sparse metric of :mod:`.sparse_metric` (closed, without a dummy city) for large goal sets.
@@ -51,8 +55,15 @@ OBJECTIVES = {'minsum': MINSUM, 'minmax': MINMAX}
 MAX_RUN = 3
 #: Kicks per kernel call (cancellation and progress between calls), as the one-robot search.
 KICKS_PER_CALL = 256
-#: Largest number of goals one kick removes (fewer on small goal sets: a quarter of them).
+#: Largest number of goals one kick removes (fewer on small goal sets: half of them); a
+#: string of one route's goals may be up to twice as long, to empty a short route.
 MAX_RUIN = 12
+#: How much worse (relative, shrinking linearly to 0 over the kicks) than the kept solution a
+#: kick's result may be and still be kept, per objective code: min-max has wide plateaus (only
+#: the longest route counts) that the search crosses this way (on 6 random Euclidean instances,
+#: 200-500 goals, 3-8 robots, 4 kicks per goal: mean makespan 0.07 % above the best of five
+#: variants with 0.03, 0.6-1.4 % with 0, 0.01 or 0.06); for min-sum 0 was as good as 0.002-0.02.
+THRESHOLD = (0.0, 0.03)
 #: Improvements below this (m) are not moves: they stop plateaus of rounding from cycling.
 _EPS = 1e-9
 
@@ -72,10 +83,13 @@ class FleetRoutes(NamedTuple):
     length: np.ndarray    # (k,) float64: route lengths, the leg to the tail included
     top: np.ndarray       # (3,) int64: the three longest routes, longest first (-1 padded)
     dirty: np.ndarray     # (k,) bool: routes changed since the last kept kick
-    best_routes: np.ndarray   # the state of the best solution: routes, size, cum, length
-    best_size: np.ndarray
+    best_routes: np.ndarray   # the kept solution (the last kick kept): routes, size, cum,
+    best_size: np.ndarray     # lengths
     best_cum: np.ndarray
     best_length: np.ndarray
+    record_routes: np.ndarray  # the best solution found: routes, size
+    record_size: np.ndarray
+    record: np.ndarray         # (2,) its longest route and sum
     queue: np.ndarray     # (cities,) ring buffer of goals whose moves are to be tried
     inq: np.ndarray       # (cities,) bool
     mark: np.ndarray      # (cities,) bool: goals a kick takes out
@@ -100,12 +114,6 @@ def _at(F, r, i):
     if i < F.size[r]:
         return F.routes[r, i]
     return F.tail[r]
-
-
-@nb.njit(cache=True, nogil=True, inline='always')
-def _run(F, r, i, j):
-    """Length of the run of positions i..j (i <= j) of route r."""
-    return F.cum[r, j] - F.cum[r, i]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -463,7 +471,7 @@ def _try_two_opt(F, a, neigh, dist):
                 _piece(F, 1, 0, rb, 0, j, 0)
                 _piece(F, 1, 1, ra, i, end_a, 0)
                 na, nb_ = 2, 2
-            elif variant == 2:  # heads joined: A[..i] + rev B[1..j], B[0] + rev A[i+1..] + B[j+1..]
+            elif variant == 2:  # heads joined: A[..i] + rev B[1..j], B[0] + rev A[i+1..] + ..
                 if j < 1:
                     continue
                 _piece(F, 0, 0, ra, 0, i, 0)
@@ -508,12 +516,19 @@ def _try_cross(F, a, neigh, dist):
     other = np.empty(len(_RUNS), dtype=np.int64)
     runs = _runs_at(F, ra, i, dist, r1, r2, gain, inner, other)
     # Only candidates nearer than a's farther route neighbour (they come nearest first).
+    # Under min-max an exchange with the longest route may need the longer leg (it balances).
     reach = max(_dist(F.routes[ra, i - 1], a, dist), _leg(a, _at(F, ra, i + 1), dist))
+    longest = F.top[0] if F.settings[0] == MINMAX else -1
     for k in range(neigh.shape[1]):
         c = neigh[a, k]
-        if c < 0 or _dist(a, c, dist) >= reach:
+        if c < 0:
             break
         rb = F.route_of[c]
+        if _dist(a, c, dist) >= reach and ra != longest:
+            if longest < 0:
+                break
+            if rb != longest:
+                continue
         if rb < 0 or rb == ra:
             continue
         j = F.pos[c]
@@ -659,14 +674,14 @@ def _remove_goals(F, removed, count, dist):
 
 
 @nb.njit(cache=True, nogil=True)
-def _insert_best(F, x, neigh, dist):
+def _insert_best(F, x, neigh, dist, by_sum):
     """Put goal x where the objective grows least, next to one of its candidates (or, if none
     of them is in a route, at either end of any route)."""
     best_r = -1
     best_g = -1
     best_key = np.inf
     best_delta = np.inf
-    minmax = F.settings[0] == MINMAX
+    minmax = F.settings[0] == MINMAX and not by_sum
     k = F.size.shape[0]
     for t in range(neigh.shape[1] + k):
         if t < neigh.shape[1]:
@@ -706,27 +721,39 @@ def _insert_best(F, x, neigh, dist):
 
 
 @nb.njit(cache=True, nogil=True)
-def _ruin_recreate(F, g, want, seed, removed, neigh, dist):
-    """Take goal g and up to want - 1 of its nearest goals out, put them back one by one
-    (in a random order) where the objective grows least, queue them and their neighbours."""
+def _ruin_recreate(F, g, want, string, seed, removed, neigh, dist, by_sum):
+    """Take goal g and up to want - 1 more goals out: its nearest goals, or (``string``) its
+    route's goals around it, so a short route may go whole; put them back one by one (in a
+    random order) where the objective grows least, and queue them with their neighbours."""
     n = F.settings[1]
-    removed[0] = g
-    count = 1
-    for t in range(neigh.shape[1]):
-        if count >= want:
-            break
-        c = neigh[g, t]
-        if 0 <= c < n:
-            removed[count] = c
+    count = 0
+    if string:
+        r = F.route_of[g]
+        lo = max(1, F.pos[g] - want // 2)
+        hi = min(F.size[r] - 1, lo + want - 1)
+        for i in range(lo, hi + 1):
+            removed[count] = F.routes[r, i]
             count += 1
-    state = seed  # a small LCG for the order
+    else:
+        removed[0] = g
+        count = 1
+        for t in range(neigh.shape[1]):
+            if count >= want:
+                break
+            c = neigh[g, t]
+            if 0 <= c < n:
+                removed[count] = c
+                count += 1
+    # Back in a random order (a small LCG from the kick's seed; in their own order, strings
+    # gave 0.3 % longer min-sum tours on random instances).
+    state = seed
     for t in range(count - 1, 0, -1):
         state = (state * 6364136223846793005 + 1442695040888963407) & 0x7FFFFFFFFFFFFFFF
         u = state % (t + 1)
         removed[t], removed[u] = removed[u], removed[t]
     _remove_goals(F, removed, count, dist)
     for t in range(count):
-        _insert_best(F, removed[t], neigh, dist)
+        _insert_best(F, removed[t], neigh, dist, by_sum)
     for t in range(count):
         x = removed[t]
         _push(F, x)
@@ -744,7 +771,7 @@ def _double_bridge(F, g, a, b, dist):
     if end < 4:
         return
     i = F.pos[g] - 1
-    longest = max(1, min(60, end // 2))
+    longest = max(1, min(200, end // 2))
     lb = 1 + a % longest
     lc = 1 + b % longest
     if i + lb + lc > end:
@@ -762,33 +789,59 @@ def _double_bridge(F, g, a, b, dist):
 
 
 @nb.njit(cache=True, nogil=True)
-def _kick_rounds(F, neigh, dist, rand, k0, k1, max_ruin, counts):
-    """Kicks k0..k1-1 of the iterated local search (``rand`` rows); ``counts[1]`` counts the
-    kept ones."""
+def _kick_rounds(F, neigh, dist, rand, k0, k1, kicks, max_ruin, threshold, counts):
+    """Kicks k0..k1-1 of ``kicks`` of the iterated local search (``rand`` rows); ``counts[1]``
+    counts the kept ones. A kick is kept if the objective is at most ``threshold`` (relative,
+    shrinking linearly to 0 over the kicks) worse than the kept solution's; the best solution
+    found is the record."""
     n = F.settings[1]
-    removed = np.empty(max_ruin, dtype=np.int64)
-    best_worst, best_total = _objective(F.length)
+    minmax = F.settings[0] == MINMAX
+    removed = np.empty(2 * MAX_RUIN, dtype=np.int64)
+    kept_worst, kept_total = _objective(F.length)
     for kick in range(k0, k1):
         g = rand[kick, 0] % n
-        # Half the kicks change one route's order, half which goals a few routes hold.
-        if (rand[kick, 1] >> 8) & 1:
+        # Half the kicks change one route's order, half which goals the routes hold: a goal's
+        # nearest goals, or a string of its route.
+        kind = (rand[kick, 1] >> 8) & 3
+        if kind < 2:
             _double_bridge(F, g, rand[kick, 1], rand[kick, 2], dist)
+        elif kind == 2:
+            _ruin_recreate(F, g, 1 + rand[kick, 1] % max_ruin, False, rand[kick, 2], removed,
+                           neigh, dist, minmax and (rand[kick, 2] >> 9) & 1)
         else:
-            _ruin_recreate(F, g, 1 + rand[kick, 1] % max_ruin, rand[kick, 2], removed, neigh,
-                           dist)
+            # A string up to a whole short route (the way to empty a route: min-sum).
+            goals_of_route = F.size[F.route_of[g]] - 1
+            longest = max(max_ruin, min(goals_of_route, removed.shape[0]))
+            _ruin_recreate(F, g, 1 + rand[kick, 1] % longest, True, rand[kick, 2], removed,
+                           neigh, dist, minmax and (rand[kick, 2] >> 9) & 1)
         _local_search(F, neigh, dist, counts, -1)
         worst, total = _objective(F.length)
-        if F.settings[0] == MINMAX:
-            keep = worst < best_worst - _EPS or (worst <= best_worst + _EPS
-                                                 and total <= best_total + _EPS)
+        slack = 1.0 + threshold * (1.0 - kick / kicks)
+        if minmax:
+            keep = worst <= kept_worst * slack + _EPS
         else:
-            keep = total <= best_total + _EPS
+            keep = total <= kept_total * slack + _EPS
         if keep:
-            best_worst, best_total = worst, total
+            kept_worst, kept_total = worst, total
             _keep_best(F)
             counts[1] += 1
+            _record(F, worst, total, minmax)
         else:
             _restore_best(F)
+
+
+@nb.njit(cache=True, nogil=True)
+def _record(F, worst, total, minmax):
+    """Make the current solution the record if it is better."""
+    better = (worst < F.record[0] - _EPS or (worst <= F.record[0] + _EPS
+                                             and total < F.record[1] - _EPS)) if minmax \
+        else total < F.record[1] - _EPS
+    if better:
+        F.record[0] = worst
+        F.record[1] = total
+        for r in range(F.size.shape[0]):
+            F.record_routes[r, :F.size[r]] = F.routes[r, :F.size[r]]
+            F.record_size[r] = F.size[r]
 
 
 def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, cities: int, goals: int,
@@ -811,8 +864,10 @@ def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, cities: int, goals
         pos=pos, owner=owner, cum=np.zeros((k, cap)), length=np.zeros(k),
         top=np.full(3, -1, dtype=np.int64), dirty=np.zeros(k, dtype=np.bool_),
         best_routes=grid.copy(), best_size=size.copy(), best_cum=np.zeros((k, cap)),
-        best_length=np.zeros(k), queue=np.zeros(max(goals, 1), dtype=np.int64),
-        inq=np.zeros(cities, dtype=np.bool_), mark=np.zeros(cities, dtype=np.bool_), head_tail=np.zeros(2, dtype=np.int64),
+        best_length=np.zeros(k), record_routes=grid.copy(), record_size=size.copy(),
+        record=np.full(2, np.inf), queue=np.zeros(max(goals, 1), dtype=np.int64),
+        inq=np.zeros(cities, dtype=np.bool_), mark=np.zeros(cities, dtype=np.bool_),
+        head_tail=np.zeros(2, dtype=np.int64),
         scratch=np.zeros((2, cap), dtype=np.int64), pieces=np.zeros((2, 4, 4), dtype=np.int64),
         settings=np.array([objective, goals], dtype=np.int64))
     for r in range(k):
@@ -860,23 +915,26 @@ def improve_fleet(routes: list[np.ndarray], tails: np.ndarray, neighbours: np.nd
     neigh = np.ascontiguousarray(neighbours, dtype=np.int64)
     F = _fleet_state([np.asarray(r, dtype=np.int64) for r in routes],
                      np.asarray(tails, dtype=np.int64), len(neigh), goals, code, dist)
-    if goals >= 2:
+    if goals >= 1:
         counts = np.zeros(2, dtype=np.int64)
         _descend(F, neigh, dist, counts, cancelled)
         kicks = max(int(kicks), 0)
         rand = np.random.default_rng(seed).integers(0, 2**31 - 1, size=(kicks, 3),
                                                     dtype=np.int64)
-        max_ruin = int(max(1, min(MAX_RUIN, goals // 4, neigh.shape[1] + 1)))
+        max_ruin = int(max(1, min(MAX_RUIN, goals // 2, neigh.shape[1] + 1)))
+        threshold = THRESHOLD[code]
+        worst, total = _objective(F.length)
+        _record(F, worst, total, code == MINMAX)
         for k0 in range(0, kicks, KICKS_PER_CALL):
             if cancelled is not None and cancelled():
                 raise PlanCancelled('refinement cancelled')
             if deadline is not None and time.perf_counter() >= deadline:
                 break
             k1 = min(kicks, k0 + KICKS_PER_CALL)
-            _kick_rounds(F, neigh, dist, rand, k0, k1, max_ruin, counts)
+            _kick_rounds(F, neigh, dist, rand, k0, k1, kicks, max_ruin, threshold, counts)
             if progress is not None:
-                worst, total = _objective(F.length)
-                progress(k1 / kicks, worst if code == MINMAX else total)
+                progress(k1 / kicks, F.record[0] if code == MINMAX else F.record[1])
+        return [F.record_routes[r, :F.record_size[r]].copy() for r in range(len(routes))]
     return [F.routes[r, :F.size[r]].copy() for r in range(len(routes))]
 
 

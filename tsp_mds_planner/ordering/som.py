@@ -32,7 +32,7 @@ Two changes keep it fast at large ``n`` (tens of thousands of goals):
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, NamedTuple, Sequence
 
 import numba as nb
 import numpy as np
@@ -105,7 +105,7 @@ def _dist2(goals, g, neurons, j, m):
 
 @nb.njit(cache=True, fastmath=True, nogil=True)
 def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo, h, dims,
-                 winner, work):
+                 winner, work, rings):
     """One epoch: present goals ``presentation[:count]``; return the largest squared
     goal-to-winner distance.
 
@@ -120,15 +120,23 @@ def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo,
     (the grid over the goals' bounding box has far more cells than neurons when the goals lie on
     a surface; a bucket shared by several cells only adds candidates, all checked exactly). A
     neuron that moves to another bucket is relinked at once, so the index is exact throughout.
+
+    ``rings`` (:class:`Rings`) cuts the neurons into rings: a winner's neighbourhood stays in
+    its ring, neurons ``rings.reserved`` (won by the anchors) are not free to win, and with
+    ``rings.balanced`` a neuron's squared distance counts ``rings.bias2`` of its ring times.
     """
     big_m, w = neurons.shape
-    inhibited = np.zeros(big_m, dtype=np.bool_)
+    inhibited = rings.reserved.copy()
     worst = 0.0
-    reach = min(int(0.2 * big_m), int(4.0 * gain) + 1)
-    g2 = gain * gain
-    strength = np.empty(2 * reach + 1)
-    for dd in range(-reach, reach + 1):
-        strength[dd + reach] = mu * math.exp(-dd * dd / g2)
+    reach_max = 0
+    for r in range(rings.start.shape[0] - 1):
+        size = rings.start[r + 1] - rings.start[r]
+        reach_max = max(reach_max, min(int(0.2 * size), int(4.0 * gain) + 1))
+    strength = _strengths(mu, gain, reach_max)
+    balanced = rings.balanced
+    least_bias2 = 1.0
+    if balanced:
+        least_bias2 = np.min(rings.bias2)
     buckets = 1
     while use_grid and buckets < big_m:
         buckets *= 2
@@ -186,6 +194,8 @@ def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo,
                                     if not inhibited[j]:
                                         work[0] += 1
                                         d = _dist2(goals, g, neurons, j, m)
+                                        if balanced:
+                                            d *= rings.bias2[rings.ring_of[j]]
                                         if d < best or (d == best and j < bi):
                                             best = d
                                             bi = j
@@ -195,26 +205,34 @@ def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo,
                             dz += step
                 # Unvisited cells lie at least r*h + edge away in projection.
                 bound = r * h + edge
-                if bi >= 0 and best <= bound * bound:
+                if bi >= 0 and best <= bound * bound * least_bias2:
                     break
         if brute:
             # Lowest index among equal distances, as the grid search.
             for j in range(big_m):
                 if not inhibited[j]:
                     d = _dist2(goals, g, neurons, j, m)
+                    if balanced:
+                        d *= rings.bias2[rings.ring_of[j]]
                     if d < best or (d == best and j < bi):
                         best = d
                         bi = j
         inhibited[bi] = True
         winner[g] = bi
+        if balanced:
+            best = _dist2(goals, g, neurons, bi, m)
         worst = max(worst, best)
+        ring = rings.ring_of[bi]
+        rs = rings.start[ring]
+        re = rings.start[ring + 1]
+        reach = min(int(0.2 * (re - rs)), int(4.0 * gain) + 1)
         for dd in range(-reach, reach + 1):
             j = bi + dd
-            if j < 0:
-                j += big_m
-            elif j >= big_m:
-                j -= big_m
-            f = strength[dd + reach]
+            if j < rs:
+                j += re - rs
+            elif j >= re:
+                j -= re - rs
+            f = strength[dd + reach_max]
             for c in range(w):
                 neurons[j, c] += f * (goals[g, c] - neurons[j, c])
             if use_grid:
@@ -224,6 +242,48 @@ def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo,
                     _link(j, b, head, nxt, prv)
                     bucket[j] = b
     return worst
+
+
+@nb.njit(cache=True, fastmath=True, nogil=True)
+def _strengths(mu, gain, reach):
+    """``mu exp(-d^2 / G^2)`` for ring distances d = -reach..reach."""
+    g2 = gain * gain
+    strength = np.empty(2 * reach + 1)
+    for dd in range(-reach, reach + 1):
+        strength[dd + reach] = mu * math.exp(-dd * dd / g2)
+    return strength
+
+
+@nb.njit(cache=True, fastmath=True, nogil=True)
+def _anchor_epoch(anchors, anchor_ring, m, neurons, mu, gain, rings, anchor_winner):
+    """Present each anchor (its robot's start or end) to its own ring only: its nearest free
+    neuron there wins, is reserved for it in this epoch and pulls its neighbourhood."""
+    rings.reserved[:] = False
+    for a in range(anchors.shape[0]):
+        ring = anchor_ring[a]
+        rs = rings.start[ring]
+        re = rings.start[ring + 1]
+        best = np.inf
+        bi = -1
+        for j in range(rs, re):
+            if not rings.reserved[j]:
+                d = _dist2(anchors, a, neurons, j, m)
+                if d < best:
+                    best = d
+                    bi = j
+        rings.reserved[bi] = True
+        anchor_winner[a] = bi
+        reach = min(int(0.2 * (re - rs)), int(4.0 * gain) + 1)
+        strength = _strengths(mu, gain, reach)
+        for dd in range(-reach, reach + 1):
+            j = bi + dd
+            if j < rs:
+                j += re - rs
+            elif j >= re:
+                j -= re - rs
+            f = strength[dd + reach]
+            for c in range(neurons.shape[1]):
+                neurons[j, c] += f * (anchors[a, c] - neurons[j, c])
 
 
 def _grid(proj: np.ndarray, sample: np.ndarray,
@@ -303,21 +363,91 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
     center = pts.mean(axis=0)
     extent = float(np.ptp(pts, axis=0).max()) or 1.0
     goals = (pts - center) / extent
-    m = goals.shape[1]
     big_m = max(int(math.ceil(neurons_per_goal * n)), n)
     _, _, vt = np.linalg.svd(goals, full_matrices=False)
+    # Initial ring: a small circle in the plane of the two main axes of the goals.
+    plane = vt[:2] if len(vt) >= 2 else np.eye(2, goals.shape[1])
+    trained = _train(goals, vt, [big_m], [np.zeros(goals.shape[1])], plane,
+                     np.zeros((0, goals.shape[1])), np.zeros(0, dtype=np.int64), seed=seed,
+                     learning_rate=learning_rate, gain_decay=gain_decay,
+                     max_epochs=max_epochs, delta=delta, gain=10.0 + 0.06 * n,
+                     cancelled=cancelled, progress=progress)
+    order = np.argsort(trained.winner, kind='stable')
+    start = int(np.flatnonzero(order == 0)[0])
+    return np.roll(order, -start), trained.epochs
+
+
+class Rings(NamedTuple):
+    """How the SOM's neurons form rings (see :func:`_train_epoch`)."""
+
+    start: np.ndarray     # (R + 1,) int64: ring r is neurons start[r]..start[r + 1] - 1
+    ring_of: np.ndarray   # (M,) int64
+    bias2: np.ndarray     # (R,) float64: squared distance factor of each ring's neurons
+    reserved: np.ndarray  # (M,) bool: neurons the anchors won in this epoch
+    balanced: bool        # whether bias2 applies
+
+
+def _rings(sizes: Sequence[int], bias2: np.ndarray, balanced: bool) -> Rings:
+    sizes = np.asarray(sizes, dtype=np.int64)
+    start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    return Rings(start=start, ring_of=np.repeat(np.arange(len(sizes)), sizes).astype(np.int64),
+                 bias2=bias2, reserved=np.zeros(int(start[-1]), dtype=np.bool_),
+                 balanced=balanced)
+
+
+def _resample_rings(neurons: np.ndarray, rings: Rings, sizes: Sequence[int]) -> np.ndarray:
+    """Each ring of ``neurons`` resampled to its new size (see :func:`_resample_ring`)."""
+    if len(sizes) == 1:
+        return _resample_ring(neurons, int(sizes[0]))
+    return np.ascontiguousarray(np.vstack([
+        _resample_ring(neurons[rings.start[r]:rings.start[r + 1]], int(size))
+        for r, size in enumerate(sizes)]))
+
+
+class Trained(NamedTuple):
+    """What :func:`_train` returns: every goal's and anchor's winning neuron at full size."""
+
+    winner: np.ndarray         # (n,) neuron index of each goal
+    anchor_winner: np.ndarray  # (A,) neuron index of each anchor
+    rings: Rings               # the full-size rings
+    epochs: int
+
+
+#: Balance of the rings for min-max: a ring's squared distances count (1 + BALANCE (L / mean L
+#: - 1))^2 times, L its length in R^m, clipped to BALANCE_CLIP, so a long ring wins less.
+BALANCE = 0.5
+BALANCE_CLIP = (0.5, 2.0)
+
+
+def _train(goals: np.ndarray, vt: np.ndarray, ring_sizes: Sequence[int],
+           centers: Sequence[np.ndarray], plane: np.ndarray, anchors: np.ndarray,
+           anchor_ring: np.ndarray, *, seed: int, learning_rate: float, gain_decay: float,
+           max_epochs: int, delta: float, gain: float, balanced: bool = False,
+           cancelled: Callable[[], bool] | None,
+           progress: Callable[[float], None] | None) -> Trained:
+    """Train rings of ``ring_sizes`` neurons (each first a small circle in ``plane`` around its
+    ``centers`` entry) on the normalized ``goals`` (n, m) and ``anchors`` (each presented to
+    its ring ``anchor_ring`` only, every epoch, before the goals)."""
+    n, m = goals.shape
     axes = np.zeros((_GRID_AXES, m))
     axes[:min(_GRID_AXES, len(vt))] = vt[:_GRID_AXES]
-    # Initial ring: a small circle in the plane of the two main axes of the goals.
-    plane = vt[:2] if len(vt) >= 2 else np.eye(2, m)
-    gain = 10.0 + 0.06 * n
+    full = [int(x) for x in ring_sizes]
     s = _decimation(gain)
-    size = max(int(math.ceil(big_m / s)), 8) if s > 1 else big_m
-    ang = 2.0 * np.pi * np.arange(size) / size
-    neurons = 0.05 * (np.cos(ang)[:, None] * plane[0] + np.sin(ang)[:, None] * plane[1])
+    sizes = [max(int(math.ceil(x / s)), 8) if s > 1 else x for x in full]
+    parts = []
+    for size, center in zip(sizes, centers):
+        ang = 2.0 * np.pi * np.arange(size) / size
+        parts.append(center + 0.05 * (np.cos(ang)[:, None] * plane[0]
+                                      + np.sin(ang)[:, None] * plane[1]))
+    neurons = parts[0] if len(parts) == 1 else np.vstack(parts)
     # Coordinates, then projections on the grid axes: one update moves both.
     goals_aug = np.ascontiguousarray(np.hstack([goals, goals @ axes.T]))
     neurons = np.ascontiguousarray(np.hstack([neurons, neurons @ axes.T]))
+    anchors_aug = np.ascontiguousarray(np.hstack([anchors, anchors @ axes.T]))
+    anchor_ring = np.ascontiguousarray(anchor_ring, dtype=np.int64)
+    anchor_winner = np.zeros(len(anchors), dtype=np.int64)
+    bias2 = np.ones(len(full))
+    rings = _rings(sizes, bias2, balanced)
     rng = np.random.default_rng(seed)
     # One permutation per epoch, drawn as the epoch starts (max_epochs * n indices at once
     # would be 80 MB at 50,000 goals); the same sequence as drawing them all first.
@@ -339,7 +469,9 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
         level = _decimation(gain)
         if level < s:
             s = level
-            neurons = _resample_ring(neurons, big_m if s == 1 else int(math.ceil(big_m / s)))
+            sizes = full if s == 1 else [int(math.ceil(x / s)) for x in full]
+            neurons = _resample_rings(neurons, rings, sizes)
+            rings = _rings(sizes, bias2, balanced)
         count = n if s == 1 else min(int(math.ceil(n / s)), len(neurons))
         use_grid = len(neurons) >= GRID_MIN_NEURONS and gain < retry_gain
         fine = gain / s < FINE_GAIN
@@ -349,8 +481,13 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
             grid = _grid(goals_aug[:, m:], goals_aug[presentation[:count], m:],
                          _FINE_GOALS_PER_CELL if fine else _GOALS_PER_CELL)
         lo, h, dims = grid if use_grid else _NO_GRID
+        if len(anchors):
+            _anchor_epoch(anchors_aug, anchor_ring, m, neurons, learning_rate, gain / s, rings,
+                          anchor_winner)
         worst = _train_epoch(goals_aug, m, neurons, presentation, count, learning_rate, gain / s,
-                             use_grid, lo, h, dims, winner, work)
+                             use_grid, lo, h, dims, winner, work, rings)
+        if balanced:
+            _balance(neurons[:, :m], rings)
         if use_grid and _grid_cost(work) > count * len(neurons):
             retry_gain = 0.5 * gain
         work[:] = 0
@@ -363,13 +500,72 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
     if s > 1:
         # Stopped on a coarse ring (max_epochs): assign every goal on the full ring, moving
         # nothing (learning rate 0).
-        neurons = _resample_ring(neurons, big_m)
+        neurons = _resample_rings(neurons, rings, full)
+        rings = _rings(full, bias2, balanced)
         first = rng.permutation(n) if first is None else first
-        use_grid = big_m >= GRID_MIN_NEURONS
+        use_grid = len(neurons) >= GRID_MIN_NEURONS
         lo, h, dims = (_grid(goals_aug[:, m:], goals_aug[:, m:], _FINE_GOALS_PER_CELL)
                        if use_grid else _NO_GRID)
+        if len(anchors):
+            _anchor_epoch(anchors_aug, anchor_ring, m, neurons, 0.0, _MIN_GAIN, rings,
+                          anchor_winner)
         _train_epoch(goals_aug, m, neurons, first, n, 0.0, _MIN_GAIN, use_grid, lo, h, dims,
-                     winner, work)
-    order = np.argsort(winner, kind='stable')
-    start = int(np.flatnonzero(order == 0)[0])
-    return np.roll(order, -start), epochs
+                     winner, work, rings)
+    return Trained(winner=winner, anchor_winner=anchor_winner, rings=rings, epochs=epochs)
+
+
+def _balance(coords: np.ndarray, rings: Rings) -> None:
+    """Set each ring's distance factor from its length against the mean (see BALANCE)."""
+    lengths = np.empty(len(rings.bias2))
+    for r in range(len(lengths)):
+        ring = coords[rings.start[r]:rings.start[r + 1]]
+        lengths[r] = float(np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1).sum())
+    mean = float(lengths.mean())
+    if mean > 0:
+        factor = np.clip(1.0 + BALANCE * (lengths / mean - 1.0), *BALANCE_CLIP)
+        rings.bias2[:] = factor * factor
+
+
+def som_rings(goals: np.ndarray, anchors: np.ndarray, anchor_ring: np.ndarray, rings: int, *,
+              balanced: bool = False, seed: int = 0, neurons_per_goal: float = 2.5,
+              learning_rate: float = 0.6, gain_decay: float = 0.1, max_epochs: int = 200,
+              delta: float = 1e-3, cancelled: Callable[[], bool] | None = None,
+              progress: Callable[[float], None] | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Split goals (n, m) among ``rings`` rings, one per robot, each anchored at its robot.
+
+    Every ring starts as a small circle at its first anchor (its robot's lifted start) and is
+    trained as the one-ring SOM, except that a goal's winner may be in any ring while each
+    anchor (the start, and a fixed end) is presented to its own ring only, every epoch first,
+    so the ring passes through it. With ``balanced`` (min-max) a longer ring's neurons count as
+    farther (:data:`BALANCE`), so the rings share the goals. Each ring gets
+    ``neurons_per_goal * n / rings`` neurons (at least as many as a fair share needs).
+
+    Returns
+    -------
+    ring, position:
+        (n,) each goal's ring and its neuron's index (increasing along the ring).
+    anchor_position:
+        (A,) each anchor's neuron index.
+    epochs:
+        Epochs trained.
+    """
+    pts = np.asarray(goals, dtype=float)
+    anchors = np.asarray(anchors, dtype=float).reshape(-1, pts.shape[1])
+    n = len(pts)
+    both = np.vstack([pts, anchors])
+    center = both.mean(axis=0)
+    extent = float(np.ptp(both, axis=0).max()) or 1.0
+    norm = (pts - center) / extent
+    norm_anchors = (anchors - center) / extent
+    per_ring = max(int(math.ceil(neurons_per_goal * n / rings)), 8)
+    _, _, vt = np.linalg.svd(norm - norm.mean(axis=0), full_matrices=False)
+    plane = vt[:2] if len(vt) >= 2 else np.eye(2, pts.shape[1])
+    first_anchor = [int(np.flatnonzero(anchor_ring == r)[0]) for r in range(rings)]
+    trained = _train(norm, vt, [per_ring] * rings, [norm_anchors[a] for a in first_anchor],
+                     plane, norm_anchors, anchor_ring, seed=seed, learning_rate=learning_rate,
+                     gain_decay=gain_decay, max_epochs=max_epochs, delta=delta,
+                     gain=10.0 + 0.06 * n / rings, balanced=balanced, cancelled=cancelled,
+                     progress=progress)
+    ring = trained.rings.ring_of[trained.winner]
+    return ring, trained.winner, trained.anchor_winner, trained.epochs

@@ -12,9 +12,10 @@ files go to the first writable place of:
 Entries are keyed on the source file's content, the kernel's signature, the numba version and
 the CPU, so a changed source or an upgraded numba compiles again and never loads stale code.
 
-:func:`warm_up` runs a tiny precompute with every embedding method, a plan in every refine mode,
-a round trip through the precompute cache and an occupancy-grid conversion, so every kernel is
-compiled (first time) or loaded (afterwards) with the argument types real use gives it. The
+:func:`warm_up` runs a tiny precompute with every embedding method, a plan and a three-robot
+fleet plan in every refine mode, a round trip through the precompute cache and an
+occupancy-grid conversion, so every kernel is compiled (first time) or loaded (afterwards)
+with the argument types real use gives it. The
 console script ``tsp_mds_warmup`` (also ``python -m tsp_mds_planner.tools.warmup``) runs it once;
 the set-up script calls it after installing and the node calls it at start, in the background.
 """
@@ -53,6 +54,8 @@ WARM_UP_OBSTACLES = (
 WARM_UP_GOALS = np.array([[1.0, 1.0], [9.0, 1.0], [9.0, 9.0], [1.0, 9.0], [4.0, 4.0],
                           [5.0, 8.0], [9.0, 5.0], [1.0, 5.0], [5.0, 1.0], [7.2, 9.3],
                           [4.5, 5.5], [8.8, 3.0]])
+#: Starts of the warm-up fleet (three robots; reversed, the fixed ends).
+WARM_UP_STARTS = np.array([[0.5, 0.5], [9.5, 9.5], [5.0, 9.5]])
 #: Few MDS iterations: the warm-up needs every kernel called, not a converged embedding.
 WARM_UP_MDS_ITER = 20
 #: Occupancy-grid cells (row 0 at the origin): a free room with a wall, a one-cell speck (a
@@ -191,6 +194,12 @@ def _exercise(cancelled: Callable[[], bool] | None) -> None:
     planner = _precompute(methods[0], cancelled)
     for mode in modes:
         planner.plan(WARM_UP_GOALS, SolverParams(refine=mode, seed=0), cancelled=cancelled)
+        _check(cancelled)
+    # The fleet kernels (the rings of the SOM, the search over routes), every refine mode.
+    for mode in modes:
+        planner.plan_fleet(WARM_UP_GOALS, WARM_UP_STARTS, SolverParams(refine=mode, seed=0),
+                           end_modes=('closed', 'open', 'fixed'), ends=WARM_UP_STARTS[::-1],
+                           cancelled=cancelled)
         _check(cancelled)
     # A planner loaded from the precompute cache rebuilds parts of the metric from the file.
     with tempfile.TemporaryDirectory(prefix='tsp_mds_warmup_') as tmp:
