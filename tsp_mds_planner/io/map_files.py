@@ -42,6 +42,16 @@ Either YAML with a ``goals:`` list (a map YAML with goals works too), or text wi
 line as ``x y``, ``x,y`` or ``x, y``; ``#`` starts a comment (whole-line or trailing) and blank
 lines are ignored. A CTU map file with ``[CITY_POINTS]`` is accepted as well.
 
+Robots files
+------------
+YAML with a ``robots:`` list, one entry per robot (``tsp_mds_plan --robots-file``)::
+
+    robots:
+      - start: [x, y]         # required
+        end_mode: closed      # optional: closed, open or fixed (default: closed; open with
+                              # the CLI's --open)
+        end: [x, y]           # with end_mode fixed only, and then required
+
 Files larger than ``MAX_TEXT_BYTES`` are refused. Every problem raises
 :class:`~tsp_mds_planner.errors.InvalidMapError` or
 :class:`~tsp_mds_planner.errors.InvalidGoalsError` with one line of the form
@@ -54,7 +64,7 @@ from dataclasses import dataclass
 import math
 import os
 import re
-from typing import Any, Callable, NoReturn
+from typing import Any, Callable, NamedTuple, NoReturn
 
 import numpy as np
 import yaml
@@ -71,7 +81,10 @@ __all__ = [
     'MAX_ABS_COORDINATE',
     'MAX_TEXT_BYTES',
     'MapFile',
+    'ROBOT_END_MODES',
+    'RobotsFile',
     'load_goals',
+    'load_robots',
     'load_map',
     'parse_goals_text',
     'parse_map_dict',
@@ -620,3 +633,58 @@ def load_goals(path: str | os.PathLike) -> np.ndarray:
     """
     source, text = _read_text(path, InvalidGoalsError)
     return parse_goals_text(text, source)
+
+
+#: End modes of a robots file entry.
+ROBOT_END_MODES = ('closed', 'open', 'fixed')
+_ROBOT_KEYS = ('start', 'end_mode', 'end')
+
+
+class RobotsFile(NamedTuple):
+    """The robots of a robots file (see the module docstring)."""
+
+    starts: np.ndarray                # (k, 2)
+    end_modes: tuple[str | None, ...]  # None where the entry gives none (the caller's default)
+    ends: list[np.ndarray | None]     # the fixed ends, None for the other robots
+
+
+def parse_robots_dict(data: Any, source: str = '<robots>') -> RobotsFile:
+    """The robots of a parsed robots YAML; raises :class:`InvalidGoalsError` naming the entry."""
+    error = InvalidGoalsError
+    if not isinstance(data, dict) or set(data) != {'robots'}:
+        _fail(error, source, None, f"expected a mapping with one key 'robots', got "
+                                   f'{_short(data)}')
+    entries = data['robots']
+    if not isinstance(entries, list) or not entries:
+        _fail(error, source, 'robots', f'expected a non-empty list of robots, got '
+                                       f'{_short(entries)}')
+    starts, modes, ends = [], [], []
+    for i, entry in enumerate(entries):
+        where = f'robots[{i}]'
+        if not isinstance(entry, dict):
+            _fail(error, source, where, f'expected a mapping with a start, got {_short(entry)}')
+        unknown = [key for key in entry if key not in _ROBOT_KEYS]
+        if unknown:
+            _fail(error, source, where, f'unknown key {_short(unknown[0])} (allowed keys: '
+                                        f'{", ".join(_ROBOT_KEYS)})')
+        if 'start' not in entry:
+            _fail(error, source, where, 'no start')
+        starts.append(_as_points([entry['start']], f'{where}.start', source, error)[0])
+        mode = entry.get('end_mode')
+        if mode is not None and mode not in ROBOT_END_MODES:
+            _fail(error, source, f'{where}.end_mode',
+                  f'expected one of {", ".join(ROBOT_END_MODES)}, got {_short(mode)}')
+        if (mode == 'fixed') != ('end' in entry):
+            _fail(error, source, where, 'end_mode fixed needs an end' if mode == 'fixed'
+                  else f'an end needs end_mode fixed, not {mode or "the default"}')
+        modes.append(mode)
+        ends.append(_as_points([entry['end']], f'{where}.end', source, error)[0]
+                    if mode == 'fixed' else None)
+    return RobotsFile(starts=np.array(starts), end_modes=tuple(modes), ends=ends)
+
+
+def load_robots(path: str | os.PathLike) -> RobotsFile:
+    """Load a robots file (see the module docstring); raises :class:`InvalidGoalsError` whose
+    message starts with the path."""
+    source, text = _read_text(path, InvalidGoalsError)
+    return parse_robots_dict(_load_yaml(text, source, InvalidGoalsError), source)

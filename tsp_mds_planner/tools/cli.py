@@ -17,10 +17,10 @@ import time
 from typing import Sequence
 
 from ..errors import PlannerInputError
-from ..io.map_files import load_goals, load_map
+from ..io.map_files import load_goals, load_map, load_robots
 from ..io.occupancy_grid import DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE
 from ..params import MapParams, REFINE_MODES, SolverParams
-from ..planner import TourPlanner
+from ..planner import FleetTour, OBJECTIVES, TourPlanner
 
 
 class CliArgumentParser(argparse.ArgumentParser):
@@ -42,6 +42,11 @@ def _point(text: str) -> tuple[float, float]:
     if not (math.isfinite(x) and math.isfinite(y)):
         raise argparse.ArgumentTypeError(f'{text!r} is not a finite point')
     return x, y
+
+
+def _robots(text: str) -> list[tuple[float, float]]:
+    """``X,Y[;X,Y...]`` as a list of finite points (argparse type)."""
+    return [_point(part.strip()) for part in text.split(';')]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,6 +91,17 @@ def build_parser() -> argparse.ArgumentParser:
     end.add_argument('--open', action='store_true',
                      help='end at whichever goal makes the tour shortest (no way back)')
     end.add_argument('--end', type=_point, metavar='X,Y', help='end the tour here')
+    fleet = p.add_argument_group('several robots (each robot starts at its own pose; excludes '
+                                 '--start and --end)')
+    robots = fleet.add_mutually_exclusive_group()
+    robots.add_argument('--robots', type=_robots, metavar='X,Y[;X,Y...]',
+                        help="the robots' starts; every tour is closed, or open with --open")
+    robots.add_argument('--robots-file', metavar='F',
+                        help='YAML robots: [{start: [x, y], end_mode: closed|open|fixed, '
+                             'end: [x, y]}]')
+    fleet.add_argument('--objective', choices=OBJECTIVES,
+                       help='minmax: the longest tour as short as possible (default); minsum: '
+                            'the sum of the tours')
     p.add_argument('--seed', type=int, default=0, metavar='S',
                    help='seed of all random choices (default: 0)')
     p.add_argument('--json', action='store_true', help='print one JSON object on stdout')
@@ -113,6 +129,7 @@ def run(args: argparse.Namespace) -> dict:
         option = '--' + next(iter(grid_options)).replace('_', '-')
         raise PlannerInputError(f'{option} applies to map_server maps only; {args.map} is a '
                                 f'polygon map')
+    fleet = _fleet(args)
     goals = load_goals(args.goals) if args.goals else map_file.goals
     if goals is None:
         raise PlannerInputError(f'{args.map}: the map has no goals; give --goals')
@@ -123,6 +140,8 @@ def run(args: argparse.Namespace) -> dict:
                                      frame_id=map_file.frame_id)
     pmap = planner.map
     precompute_s = time.perf_counter() - t0
+    if fleet is not None:
+        return _run_fleet(args, planner, goals, solver, fleet, precompute_s)
     t0 = time.perf_counter()
     end_mode = 'fixed' if args.end is not None else ('open' if args.open else 'closed')
     tour = planner.plan(goals, solver, start=args.start, end_mode=end_mode, end=args.end)
@@ -146,6 +165,79 @@ def run(args: argparse.Namespace) -> dict:
         'map': {'vertices': pmap.num_vertices, 'obstacles': pmap.num_obstacles},
         'embedding': {'dim': map_params.embedding_dim, 'stress': planner.stress},
     }
+
+
+def _fleet(args: argparse.Namespace) -> tuple[list, list[str], list] | None:
+    """The robots of ``--robots`` / ``--robots-file`` as (starts, end modes, ends), or None."""
+    option = '--robots' if args.robots is not None else '--robots-file'
+    if args.robots is None and not args.robots_file:
+        if args.objective is not None:
+            raise PlannerInputError('--objective applies to several robots: give --robots or '
+                                    '--robots-file')
+        return None
+    if args.start is not None or args.end is not None:
+        which = '--start' if args.start is not None else '--end'
+        raise PlannerInputError(f'{option} excludes {which}: each robot starts at its own pose')
+    default = 'open' if args.open else 'closed'
+    if args.robots is not None:
+        return args.robots, [default] * len(args.robots), [None] * len(args.robots)
+    robots = load_robots(args.robots_file)
+    for i, mode in enumerate(robots.end_modes):
+        if args.open and mode not in (None, 'open'):
+            raise PlannerInputError(f'--open makes every robot\'s tour open, but robot {i} in '
+                                    f'{args.robots_file} has end_mode {mode}')
+    return (robots.starts.tolist(), [mode or default for mode in robots.end_modes],
+            robots.ends)
+
+
+def _run_fleet(args: argparse.Namespace, planner: TourPlanner, goals, solver: SolverParams,
+               fleet: tuple[list, list[str], list], precompute_s: float) -> dict:
+    """Plan the robots' tours; return the JSON-ready result."""
+    starts, modes, ends = fleet
+    t0 = time.perf_counter()
+    tours = planner.plan_fleet(goals, starts, solver, end_modes=modes, ends=ends,
+                               objective=args.objective or OBJECTIVES[0])
+    plan_s = time.perf_counter() - t0
+    if args.plot:
+        from .plotting import plot_fleet
+        plot_fleet(args.plot, planner.map, tours.goals, [t.path for t in tours.tours],
+                   title=f'{args.map}: {len(tours.tours)} robots, {tours.objective} '
+                         f'{_objective_value(tours):.2f} m (refine={tours.refine})')
+    return {
+        'robots': [{'order': t.order.tolist(), 'length': t.length, 'path': t.path.tolist(),
+                    'end_mode': t.end_mode, 'start': t.start.tolist(),
+                    'end': None if t.end is None else t.end.tolist()} for t in tours.tours],
+        'makespan': tours.makespan,
+        'total_length': tours.total_length,
+        'skipped': list(tours.skipped),
+        'objective': tours.objective,
+        'refine': tours.refine,
+        'precompute_s': precompute_s,
+        'plan_s': plan_s,
+        'map': {'vertices': planner.map.num_vertices, 'obstacles': planner.map.num_obstacles},
+        'embedding': {'dim': planner.params.embedding_dim, 'stress': planner.stress},
+    }
+
+
+def _objective_value(tours: FleetTour) -> float:
+    return tours.makespan if tours.objective == 'minmax' else tours.total_length
+
+
+def _fleet_summary(result: dict, args: argparse.Namespace) -> str:
+    lines = [f'map {args.map}: {result["map"]["vertices"]} vertices, '
+             f'{result["map"]["obstacles"]} obstacles',
+             f'{len(result["robots"])} robots ({result["objective"]}, refine='
+             f'{_refine_text(result, args)}): makespan {result["makespan"]:.3f} m, total '
+             f'{result["total_length"]:.3f} m (exact geodesic)']
+    for i, robot in enumerate(result['robots']):
+        order = robot['order']
+        shown = ' '.join(map(str, order[:30])) + (' ...' if len(order) > 30 else '')
+        lines.append(f'robot {i} ({_driven(robot)}): {len(order)} goals, '
+                     f'{robot["length"]:.3f} m: {shown}')
+    if result['skipped']:
+        lines.append(f'skipped (reachable by no robot): {result["skipped"]}')
+    lines.append(f'precompute {result["precompute_s"]:.3f} s, plan {result["plan_s"]:.3f} s')
+    return '\n'.join(lines)
 
 
 def _summary(result: dict, args: argparse.Namespace) -> str:
@@ -192,7 +284,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(_summary(result, args))
+        print(_fleet_summary(result, args) if 'robots' in result else _summary(result, args))
     return 0
 
 

@@ -43,6 +43,40 @@ def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
     an install hint when matplotlib is missing and :class:`PlannerInputError` when the file
     cannot be written.
     """
+    plt, fig, ax = _map_figure(pmap)
+    if tour_path is not None and len(tour_path) > 1:
+        ax.plot(tour_path[:, 0], tour_path[:, 1], '-', color='tab:blue', lw=1.2, zorder=2)
+    goals = np.asarray(goals).reshape(-1, 2)
+    ax.plot(goals[:, 0], goals[:, 1], 'o', color='tab:red', ms=3.5, zorder=3)
+    ax.plot(goals[:1, 0], goals[:1, 1], 's', color='tab:green', ms=7, zorder=4)
+    if order is not None and len(goals) <= 60:
+        for rank, g in enumerate(order):
+            ax.annotate(str(rank), goals[g], fontsize=6, xytext=(2, 2),
+                        textcoords='offset points', zorder=5)
+    _save(plt, fig, ax, path, title)
+
+
+def plot_fleet(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
+               tour_paths: list[np.ndarray], *, title: str = '') -> None:
+    """Write a PNG of the free space, the goals and every robot's tour in its own colour (its
+    start a square of that colour). Errors as :func:`plot_tour`."""
+    plt, fig, ax = _map_figure(pmap)
+    colours = plt.get_cmap('tab10' if len(tour_paths) <= 10 else 'tab20')
+    goals = np.asarray(goals).reshape(-1, 2)
+    ax.plot(goals[:, 0], goals[:, 1], 'o', color='0.15', ms=2.5, zorder=3)
+    for r, line in enumerate(tour_paths):
+        colour = colours(r % colours.N)
+        if len(line) > 1:
+            ax.plot(line[:, 0], line[:, 1], '-', color=colour, lw=1.3, zorder=2,
+                    label=f'robot {r}')
+        ax.plot(line[:1, 0], line[:1, 1], 's', color=colour, mec='black', ms=7, zorder=4)
+    if 1 < len(tour_paths) <= 20:
+        ax.legend(fontsize=6, loc='upper right')
+    _save(plt, fig, ax, path, title)
+
+
+def _map_figure(pmap: PolygonMap):
+    """matplotlib, a figure and its axes with the free space drawn (obstacles grey)."""
     try:
         import matplotlib
         matplotlib.use('Agg')
@@ -66,18 +100,13 @@ def plot_tour(path: str | os.PathLike, pmap: PolygonMap, goals: np.ndarray,
                          + [MplPath.CLOSEPOLY])
         ax.add_patch(PathPatch(MplPath(verts, codes), facecolor='white', edgecolor='black',
                                lw=0.6, zorder=1))
-    if tour_path is not None and len(tour_path) > 1:
-        ax.plot(tour_path[:, 0], tour_path[:, 1], '-', color='tab:blue', lw=1.2, zorder=2)
-    goals = np.asarray(goals).reshape(-1, 2)
-    ax.plot(goals[:, 0], goals[:, 1], 'o', color='tab:red', ms=3.5, zorder=3)
-    ax.plot(goals[:1, 0], goals[:1, 1], 's', color='tab:green', ms=7, zorder=4)
-    if order is not None and len(goals) <= 60:
-        for rank, g in enumerate(order):
-            ax.annotate(str(rank), goals[g], fontsize=6, xytext=(2, 2),
-                        textcoords='offset points', zorder=5)
     ax.set_aspect('equal')
     ax.set_xlim(bx0, bx1)
     ax.set_ylim(by0, by1)
+    return plt, fig, ax
+
+
+def _save(plt, fig, ax, path: str | os.PathLike, title: str) -> None:
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
