@@ -22,12 +22,14 @@ another for the cores.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import time
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .machine import load_average
 from .probe import run_probe
 from .results import COMPARED_MODES
 from .suite import _source_root
@@ -123,6 +125,7 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
     maps += [(f'{p.stem}_x{REAL_UPSAMPLED[p.stem]}', p, REAL_UPSAMPLED[p.stem])
              for p in paths if p.stem in REAL_UPSAMPLED]
     warm_cache()
+    load = [load_average()]
     rows = []
     for name, path, factor in maps:
         for radius in radii:
@@ -138,8 +141,29 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
                      + ', '.join(f'{k} {v:.4f}' for k, v in row['full_stress'].items()) + '; '
                      + ', '.join(f'n={p["n"]} geodesic {_first_geodesic_pdm(p):.2f} %'
                                  for p in row['plans']))
-    return {'dir': str(real_dir), 'radii': list(radii), 'goals': list(goals), 'seeds': seeds,
-            'lkh_runs': lkh_runs, 'ref_runs': ref_runs, 'rows': rows}
+    load.append(load_average())
+    return {'dir': _shown_path(real_dir), 'radii': list(radii), 'goals': list(goals),
+            'seeds': seeds, 'lkh_runs': lkh_runs, 'ref_runs': ref_runs, 'rows': rows,
+            'load_average': load}
+
+
+def _shown_path(path: Path) -> str:
+    """``path`` relative to the source tree's parent folder when it lies there (results must
+    not record the machine's absolute paths), else as given."""
+    try:
+        return (Path('..') / Path(path).resolve().relative_to(
+            _source_root().parent.resolve())).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def _load_text(data: dict[str, Any]) -> str:
+    """The 1-minute load average before / after a section's runs, for its Markdown."""
+    load = [x for x in data.get('load_average', []) if x is not None]
+    if not load:
+        return ''
+    return (f' 1-minute load average before / after: {load[0]:.1f} / {load[-1]:.1f} on '
+            f'{os.cpu_count()} cores (times of a loaded machine are inflated).')
 
 
 def _first_geodesic_pdm(plan: dict[str, Any]) -> float:
@@ -172,6 +196,7 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
 
     warm_cache()
     warm_cache(SINGLE_CORE_ENV)
+    load = [load_average()]
     rows: list[dict[str, Any]] = []
     skipped = []
     per_vertex = PER_VERTEX + PER_VERTEX_PIVOT * MapParams().mds_pivots
@@ -198,7 +223,9 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
                  + f', peak {row["precompute_rss_mb"]:.0f} MiB '
                  f'(estimate {row["estimate_mb"]:.0f} + baseline {row["baseline_rss_mb"]:.0f})')
     v = [r['vertices'] for r in rows]
-    out: dict[str, Any] = {'budget_mb': budget_mb, 'rows': rows, 'skipped': skipped}
+    load.append(load_average())
+    out: dict[str, Any] = {'budget_mb': budget_mb, 'rows': rows, 'skipped': skipped,
+                           'load_average': load}
     mem = _power_fit(v, [r['precompute_rss_mb'] - r['baseline_rss_mb'] for r in rows])
     tim = _power_fit(v, [r['seconds'] for r in rows])
     emb = _power_fit(v, [sum(r['stages'][s] for s in EMBEDDING_STAGES) for r in rows])
@@ -285,7 +312,8 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
              'simplification; free-space vertices after inflation (reflex in brackets). '
              'Ready = map read + grid conversion + inflation + precompute stages; peak RSS of '
              'the process after its precompute (baseline of the interpreter and kernels in '
-             'brackets) against the memory estimate (above the baseline). Seconds.', '',
+             'brackets) against the memory estimate (above the baseline). Seconds.'
+             + _load_text(data), '',
              '| map | grid | r | grid vertices | vertices (reflex) | components | '
              + ' | '.join(stages) + ' | ready | peak RSS MiB | estimate MiB |',
              '|---|---|---:|---:|---:|---:|' + '---:|' * (len(stages) + 3)]
@@ -368,7 +396,7 @@ def precompute_scaling_markdown(data: dict[str, Any]) -> list[str]:
              'dense_grid(k), 4 k² + 4 vertices, all but four of them reflex (the worst case '
              'of the reflex table), each in a fresh process: seconds per stage on every core, '
              'the total on one core (`NUMBA_NUM_THREADS=1`) where run, peak RSS (MiB) and the '
-             'memory estimate (MiB above the process baseline).', '',
+             'memory estimate (MiB above the process baseline).' + _load_text(data), '',
              '| k | vertices | graph edges | ' + ' | '.join(stages)
              + ' | total | one core | peak RSS | estimate + baseline |',
              '|---:|---:|---:|' + '---:|' * (len(stages) + 4)]
