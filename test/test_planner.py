@@ -197,7 +197,7 @@ def test_goal_distances_report_progress_and_can_be_cancelled(planner, refine):
     ends the plan with PlanCancelled.
     """
     from tsp_mds_planner.errors import PlanCancelled
-    from tsp_mds_planner.planner import DISTANCES_PROGRESS_SHARE
+    from tsp_mds_planner.ordering.refinement import DISTANCES_PROGRESS_SHARE
     seen = []
 
     def progress(step, fraction, best):

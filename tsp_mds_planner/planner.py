@@ -9,26 +9,24 @@ answers a request: lift the goals, order them with the ring SOM, refine, and eva
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import logging
 import time
-from typing import Callable, Mapping
+from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 from .chunked import worker_threads
 from .embedding import Embedding
 from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
-                     InvalidParameterError, PlanCancelled, PrecomputeCancelled,
-                     UnreachableGoalError)
-from .geometry.polygon_map import PolygonMap
+                     InvalidParameterError, PrecomputeCancelled, UnreachableGoalError)
+from .geometry.polygon_map import CheckedGoals, PolygonMap
 from .map_embedding import embed_components, vertex_distances
 from .metric.geodesic import GeodesicMetric
-from .ordering.local_search import improve_tour, nearest_neighbours
-from .ordering.som import som_order
-from .ordering.sparse_metric import sparse_metric, sparse_neighbours
-from .ordering.tours import tour_length
+from .ordering.fleet import (evaluate_fleet, fleet_budget, FleetCities, FleetRefined,
+                             initial_routes, refine_fleet, SPLITS as FLEET_SPLITS)
+from .ordering.refinement import (evaluate_tour, refine_tour, som_tour, TourCities,
+                                  TRIVIAL_CITIES)
 from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
 from .precompute_memory import check_precompute_memory
 from .triangulation import Triangulation
@@ -40,9 +38,6 @@ STAGES = ('CDT', 'visibility graph', 'shortest paths', 'vertex distances', 'MDS'
 #: Planning steps in order, as reported to ``plan``'s ``progress`` callback.
 PLAN_STEPS = ('ordering', 'refining', 'evaluating')
 
-#: Share of the ``refining`` step's progress given to the goal distances (the point set and,
-#: in the geodesic mode, the goal matrix); the kicks get the rest.
-DISTANCES_PROGRESS_SHARE = 0.3
 #: ``progress(step, fraction, best_length)`` of :meth:`TourPlanner.plan`.
 PlanProgress = Callable[[str, float, float], None]
 
@@ -107,6 +102,88 @@ class Tour:
     start: np.ndarray | None = None
     end: np.ndarray | None = None
     refine: str = 'none'
+
+    @property
+    def plan_seconds(self) -> float:
+        """Total planning time of the request."""
+        return float(sum(self.timings.values()))
+
+
+#: Most robots one :meth:`TourPlanner.plan_fleet` request may have unless the caller says
+#: otherwise (the node's future ``max_robots``).
+MAX_ROBOTS = 64
+#: Objectives of :meth:`TourPlanner.plan_fleet`: the longest tour, or the sum of the tours.
+OBJECTIVES = ('minmax', 'minsum')
+
+
+@dataclass(frozen=True, eq=False)
+class RobotTour:
+    """
+    One robot's tour of a :class:`FleetTour`.
+
+    Attributes
+    ----------
+    order:
+        Indices into the request's goals in visiting order (possibly none).
+    length:
+        Exact geodesic length of what this robot drives (back to its start, to its last goal,
+        or to its end).
+    path:
+        (p, 2) collision-free polyline from its start through its goals to where it ends.
+    end_mode, start, end:
+        How the tour ends; the start and (``'fixed'``) end as used (snapped), else None.
+
+    """
+
+    order: np.ndarray
+    length: float
+    path: np.ndarray
+    end_mode: str
+    start: np.ndarray
+    end: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class FleetTour:
+    """
+    The tours of k robots that together visit every planned goal once.
+
+    Attributes
+    ----------
+    tours:
+        One :class:`RobotTour` per robot, in the order of the request's starts.
+    goals:
+        (n, 2) goal positions as used (snapped where ``snap_tolerance`` moved them).
+    skipped:
+        Indices of the goals no robot can reach (``unreachable_goals: skip``); empty otherwise.
+    objective:
+        ``'minmax'`` or ``'minsum'``.
+    refine:
+        The refinement that ran (``auto`` resolved).
+    timings:
+        Seconds per planning step, as :attr:`Tour.timings` (summed over the free-space parts).
+    som_epochs:
+        SOM epochs (the largest over the parts).
+
+    """
+
+    tours: tuple[RobotTour, ...]
+    goals: np.ndarray
+    skipped: tuple[int, ...] = ()
+    objective: str = 'minmax'
+    refine: str = 'none'
+    timings: dict = field(default_factory=dict)
+    som_epochs: int = 0
+
+    @property
+    def makespan(self) -> float:
+        """Return the longest robot's tour length."""
+        return max((t.length for t in self.tours), default=0.0)
+
+    @property
+    def total_length(self) -> float:
+        """Return the sum of the robots' tour lengths."""
+        return float(sum(t.length for t in self.tours))
 
     @property
     def plan_seconds(self) -> float:
@@ -298,6 +375,40 @@ class TourPlanner:
 
         check_end_mode(end_mode, end)
         t0 = time.perf_counter()
+        cities, checked, kept = self._tour_cities(goals, params, start, end_mode, end)
+        refine = refine_method(params.refine, cities.goals)
+        timings = {'lifting': time.perf_counter() - t0}
+
+        t0 = time.perf_counter()
+        report('ordering', 0.0)
+        order, epochs = som_tour(cities, params, cancelled=cancelled,
+                                 progress=lambda f: report('ordering', f))
+        timings['som'] = time.perf_counter() - t0
+        report('refining', 0.0)
+        refined = refine_tour(refine, self.metric, cities, order, params, cancelled=cancelled,
+                              report=report)
+        timings.update(refined.timings)
+
+        t0 = time.perf_counter()
+        report('evaluating', 0.0)
+        length, path = evaluate_tour(self.metric, cities, refined)
+        timings['evaluation'] = time.perf_counter() - t0
+        order = refined.order
+        goal_order = order[order < cities.goals]
+        return Tour(order=kept[np.asarray(goal_order, dtype=np.int64)], goals=checked.points,
+                    length=length, path=path, timings=timings, som_epochs=epochs,
+                    skipped=tuple(int(i) for i in checked.skipped), end_mode=end_mode,
+                    start=None if start is None else cities.points[cities.first].copy(),
+                    end=None if end is None else cities.points[cities.last].copy(),
+                    refine=refine if len(cities.points) > TRIVIAL_CITIES else 'none')
+
+    def _tour_cities(self, goals, params: SolverParams, start, end_mode: str,
+                     end) -> tuple[TourCities, CheckedGoals, np.ndarray]:
+        """
+        Return a request's goals, start and end checked and lifted, as the orderings' cities.
+
+        With the checked goals and the indices of the goals planned (all but skipped ones).
+        """
         # A start pose decides which part of the free space the tour lives in; else goal 0.
         start_xy, start_comp = (None, None) if start is None else self._check_point(
             'start', start, params)
@@ -309,8 +420,7 @@ class TourPlanner:
         kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
         pts = checked.points[kept]
         n = len(pts)
-        refine = refine_method(params.refine, n)
-        check_matrix_size(refine, n)
+        check_matrix_size(refine_method(params.refine, n), n)
         extra = [] if start_xy is None else [start_xy]
         if end is not None:
             end_xy, end_comp = self._check_point('end', end, params)
@@ -320,107 +430,220 @@ class TourPlanner:
                     f'lies in a different connected part of the free space)')
             extra.append(end_xy)
         # Cities of the search: the goals, then the start and the end where given.
-        cities = np.vstack([pts, *extra]) if extra else pts
-        first = n if start is not None else 0
-        last = len(cities) - 1 if end is not None else -1
-        lifted = self.lift(cities)
-        timings = {'lifting': time.perf_counter() - t0}
+        points = np.vstack([pts, *extra]) if extra else pts
+        cities = TourCities(points=points, lifted=self.lift(points), goals=n,
+                            first=n if start is not None else 0,
+                            last=len(points) - 1 if end is not None else -1, end_mode=end_mode)
+        return cities, checked, kept
+
+    def plan_fleet(self, goals, starts, params: SolverParams = SolverParams(), *,
+                   end_modes: Sequence[str] | None = None, ends=None,
+                   objective: str = 'minmax', max_robots: int = MAX_ROBOTS,
+                   split: str = 'som', progress: PlanProgress | None = None,
+                   cancelled: Callable[[], bool] | None = None) -> FleetTour:
+        """
+        Split the goals among k robots, each starting at its own pose.
+
+        Every planned goal is visited by exactly one robot; a robot may get none. Each robot
+        reaches only the part of the free space its start lies in, so the robots of each part
+        share that part's goals (a goal no robot can reach is rejected or skipped by
+        ``unreachable_goals``). With one robot the result is :meth:`plan`'s, and a part with
+        one robot is planned as :meth:`plan` plans a tour. There is no collision avoidance
+        between the robots: they share one ``robot_radius`` and nothing else.
+
+        Parameters
+        ----------
+        goals:
+            (n, 2) goal positions.
+        starts:
+            (k, 2) the robots' start positions, 1 <= k <= ``max_robots``.
+        params:
+            Solver parameters (every one applies as in :meth:`plan`).
+        end_modes:
+            Per robot ``'closed'`` (back to its start, the default), ``'open'`` (at its last
+            goal) or ``'fixed'`` (at its entry of ``ends``).
+        ends:
+            k end positions, read only where the end mode is ``'fixed'`` (others may be None).
+        objective:
+            ``'minmax'``: the longest tour as short as possible (then the sum); ``'minsum'``:
+            the sum of the tours.
+        split:
+            The initial split: ``'som'`` (the k-ring SOM), ``'kmeans'`` or ``'random'``
+            (:mod:`~.ordering.fleet`; the benchmark's ablation compares them).
+        max_robots:
+            The most robots a request may have (default :data:`MAX_ROBOTS`).
+        progress, cancelled:
+            As in :meth:`plan` (``best_length``: the objective of the part being refined).
+
+        Raises
+        ------
+        InvalidParameterError
+            For an unknown objective or end mode, or ``end_modes`` / ``ends`` of another
+            length than ``starts``, or a fixed end without its point.
+        InvalidGoalsError
+            For no robots or more than ``max_robots``, a start or end that is not a free
+            point, a fixed end in another part of the free space than its start, goals that
+            cannot be used (:class:`~.errors.UnreachableGoalError`: reachable by no robot).
+
+        """
+        def report(step: str, fraction: float, best: float = float('nan')) -> None:
+            if progress is not None:
+                progress(step, fraction, best)
 
         t0 = time.perf_counter()
-        report('ordering', 0.0)
-        order, epochs = som_order(lifted, seed=params.seed,
-                                  neurons_per_goal=params.som_neurons_per_goal,
-                                  learning_rate=params.som_learning_rate,
-                                  gain_decay=params.som_gain_decay,
-                                  max_epochs=params.som_max_epochs, cancelled=cancelled,
-                                  progress=lambda f: report('ordering', f))
-        if end_mode == 'closed':
-            order = np.roll(order, -int(np.flatnonzero(order == first)[0]))
-        else:
-            order = cut_ring(order, first, last, lambda a, b: np.linalg.norm(
-                lifted[a] - lifted[b], axis=-1))
-        timings['som'] = time.perf_counter() - t0
-        report('refining', 0.0)
+        request = self._fleet_request(goals, starts, params, end_modes, ends, objective,
+                                      max_robots)
+        if split not in FLEET_SPLITS:
+            raise InvalidParameterError(
+                f'split must be one of {", ".join(map(repr, FLEET_SPLITS))}, got {split!r}')
+        if len(request.starts) == 1:
+            fixed = request.end_modes[0] == 'fixed'
+            one = self.plan(goals, params, start=starts[0], end_mode=request.end_modes[0],
+                            end=ends[0] if fixed else None, progress=progress,
+                            cancelled=cancelled)
+            tour = RobotTour(order=one.order, length=one.length, path=one.path,
+                             end_mode=one.end_mode, start=one.start, end=one.end)
+            return FleetTour(tours=(tour,), goals=one.goals, skipped=one.skipped,
+                             objective=objective, refine=one.refine, timings=one.timings,
+                             som_epochs=one.som_epochs)
+        checked, kept = request.checked, request.kept
+        n = len(kept)
+        refine = refine_method(params.refine, n)
+        check_matrix_size(refine, n)
+        pts = checked.points[kept]
+        goal_comp = self.map.component_of(pts)
+        timings: dict[str, float] = {'lifting': time.perf_counter() - t0}
+        tours: list[RobotTour | None] = [None] * len(request.starts)
+        epochs = 0
+        done = 0
+        deadline = None
+        for comp in dict.fromkeys(request.components.tolist()):
+            robots = np.flatnonzero(request.components == comp)
+            mine = np.flatnonzero(goal_comp == comp)
+            share = len(mine) / max(n, 1)
 
-        t0 = time.perf_counter()
-        goal_dist = ps = None
-        k = params.geodesic_neighbours
-        kicks = params.refine_kicks if params.refine_kicks >= 0 else _auto_kicks(n)
-        # refine_time_limit counts from here, the goal distances included.
-        deadline = t0 + params.refine_time_limit if params.refine_time_limit > 0 else None
+            def part(step: str, fraction: float, best: float = float('nan'),
+                     done=done, share=share) -> None:
+                report(step, done + share * fraction, best)
 
-        # 'refining' progress: the goal distances first, then the kicks.
-        def distances_progress(f: float) -> None:
-            report('refining', DISTANCES_PROGRESS_SHARE * f)
+            t0 = time.perf_counter()
+            starts_xy = request.starts[robots]
+            fixed = [r for r in robots if request.end_modes[r] == 'fixed']
+            ends_xy = [request.ends[r] for r in fixed]
+            points = np.vstack([pts[mine], starts_xy, *ends_xy]) if len(ends_xy) else \
+                np.vstack([pts[mine], starts_xy])
+            lifted = self.lift(points)
+            k, m = len(robots), len(mine)
+            tails = np.array([m + i if request.end_modes[r] == 'closed' else
+                              (m + k + fixed.index(r) if request.end_modes[r] == 'fixed'
+                               else -1) for i, r in enumerate(robots)], dtype=np.int64)
+            cities = FleetCities(points=points, lifted=lifted, goals=m,
+                                 starts=np.arange(m, m + k, dtype=np.int64), tails=tails,
+                                 end_modes=tuple(request.end_modes[r] for r in robots))
+            _add(timings, 'lifting', time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            part('ordering', 0.0)
+            if k == 1 and m:
+                one = cities.robot_cities(0)
+                order, ep = som_tour(one, params, cancelled=cancelled,
+                                     progress=lambda f: part('ordering', f))
+            elif m:
+                routes, ep = initial_routes(split, cities, params, objective,
+                                            cancelled=cancelled,
+                                            progress=lambda f: part('ordering', f))
+            else:
+                routes, ep = [np.array([s]) for s in cities.starts], 0
+            epochs = max(epochs, ep)
+            _add(timings, 'som', time.perf_counter() - t0)
+            part('refining', 0.0)
+            t0 = time.perf_counter()
+            budget = fleet_budget(params, m, cancelled=cancelled, report=part)
+            deadline = budget.deadline if deadline is None else deadline
+            budget = replace(budget, deadline=deadline)
+            if k == 1 and m:
+                refined = refine_tour(refine, self.metric, one, order, params,
+                                      cancelled=cancelled, report=part)
+                # The one-robot path ends at its end city: back to a route for the evaluation.
+                route = refined.order[:-1] if one.last >= 0 else refined.order
+                fleet = FleetRefined([route], goal_dist=refined.goal_dist,
+                                     point_set=refined.point_set, timings=refined.timings)
+            else:
+                fleet = refine_fleet(refine if m else 'none', self.metric, cities, routes,
+                                     budget, objective)
+                fleet.timings['refinement'] = (time.perf_counter() - t0
+                                               - fleet.timings.get('goal_distances', 0.0))
+            for key, value in fleet.timings.items():
+                _add(timings, key, value)
+            t0 = time.perf_counter()
+            part('evaluating', 0.0)
+            for i, (route, (length, path)) in enumerate(zip(
+                    fleet.routes, evaluate_fleet(self.metric, cities, fleet))):
+                r = robots[i]
+                goal_idx = kept[mine[route[route < m]]]
+                tours[r] = RobotTour(order=goal_idx.astype(np.int64), length=length, path=path,
+                                     end_mode=request.end_modes[r],
+                                     start=request.starts[r].copy(),
+                                     end=None if request.ends[r] is None
+                                     else request.ends[r].copy())
+            _add(timings, 'evaluation', time.perf_counter() - t0)
+            done += share
+        return FleetTour(tours=tuple(tours), goals=checked.points,
+                         skipped=tuple(int(i) for i in checked.skipped), objective=objective,
+                         refine=refine, timings=timings, som_epochs=epochs)
 
-        def search_progress(f: float, best: float) -> None:
-            report('refining', DISTANCES_PROGRESS_SHARE + (1 - DISTANCES_PROGRESS_SHARE) * f,
-                   best)
-        if len(cities) <= 3:
-            pass
-        elif refine == 'sparse':
-            # No n x n matrix: exact geodesics of the pairs the search asks for, memoized.
-            t1 = time.perf_counter()
-            ps = self._point_set(cities, cancelled, distances_progress)
-            sm = sparse_metric(self.metric, ps, first=first, last=last, end_mode=end_mode,
-                               neighbours=k)
-            neighbours = sparse_neighbours(sm, lifted, k, cancelled=cancelled)
-            timings['goal_distances'] = time.perf_counter() - t1
-            order = _search(order, neighbours, sm, last, end_mode, kicks=kicks,
-                            seed=params.seed, deadline=deadline, cancelled=cancelled,
-                            progress=search_progress)
-        elif refine != 'none':
-            emb_dist = cdist(lifted, lifted)
-            order = _improve(order, emb_dist, first, last, end_mode, k, seed=params.seed,
-                             cancelled=cancelled)
-            del emb_dist  # at most two n x n matrices alive (see MATRIX_MAX_GOALS)
-            if refine == 'geodesic':
-                # The exact goal matrix is cheaper than evaluating pairs lazily in the search
-                # (see local_search); it also gives exact candidate neighbours.
-                t1 = time.perf_counter()
-                ps = self._point_set(cities, cancelled,
-                                     lambda f: distances_progress(0.5 * f))
-                try:
-                    goal_dist = self.metric.distance_matrix(
-                        ps, cancelled=cancelled,
-                        progress=lambda f: distances_progress(0.5 + 0.5 * f))
-                except PrecomputeCancelled:
-                    raise PlanCancelled('refinement cancelled') from None
-                timings['goal_distances'] = time.perf_counter() - t1
-                order = _improve(order, goal_dist, first, last, end_mode, k, kicks=kicks,
-                                 seed=params.seed, deadline=deadline, cancelled=cancelled,
-                                 progress=search_progress)
-        timings['refinement'] = time.perf_counter() - t0 - timings.get('goal_distances', 0.0)
+    def _fleet_request(self, goals, starts, params: SolverParams, end_modes, ends,
+                       objective: str, max_robots: int) -> FleetRequest:
+        """
+        Return a fleet request checked: robots, end modes, ends and goals.
 
-        t0 = time.perf_counter()
-        report('evaluating', 0.0)
-        closed = end_mode == 'closed'
-        if goal_dist is not None:
-            length = (tour_length(goal_dist, order) if closed
-                      else float(goal_dist[order[:-1], order[1:]].sum()))
-            path = self.metric.tour_path(ps, order, closed=closed)
-        elif ps is not None:
-            legs, path = self.metric.tour(ps, order, closed=closed)
-            length = float(legs.sum())
-        else:
-            legs, path = self.metric.closed_tour(cities, order, closed=closed)
-            length = float(legs.sum())
-        timings['evaluation'] = time.perf_counter() - t0
-        goal_order = order[order < n]
-        return Tour(order=kept[np.asarray(goal_order, dtype=np.int64)], goals=checked.points,
-                    length=length, path=path, timings=timings, som_epochs=epochs,
-                    skipped=tuple(int(i) for i in checked.skipped), end_mode=end_mode,
-                    start=None if start is None else cities[first].copy(),
-                    end=None if end is None else cities[last].copy(),
-                    refine=refine if len(cities) > 3 else 'none')
-
-    def _point_set(self, points: np.ndarray, cancelled: Callable[[], bool] | None,
-                   progress: Callable[[float], None] | None = None):
-        """``metric.point_set`` of the points, raising PlanCancelled when cancelled."""
+        The errors of :meth:`plan_fleet`.
+        """
+        if objective not in OBJECTIVES:
+            raise InvalidParameterError(f'objective must be one of '
+                                        f'{", ".join(map(repr, OBJECTIVES))}, got {objective!r}')
         try:
-            return self.metric.point_set(points, cancelled=cancelled, progress=progress)
-        except PrecomputeCancelled:
-            raise PlanCancelled('refinement cancelled') from None
+            k = len(starts)
+        except TypeError:
+            raise InvalidGoalsError('starts must be a list of [x, y] pairs') from None
+        if k == 0:
+            raise InvalidGoalsError('no robots: starts is empty')
+        if k > max_robots:
+            raise InvalidGoalsError(f'{k} robots, more than max_robots={max_robots}')
+        modes = tuple(end_modes) if end_modes is not None else ('closed',) * k
+        if len(modes) != k:
+            raise InvalidParameterError(f'end_modes has {len(modes)} entries for {k} robots')
+        for r, mode in enumerate(modes):
+            if mode not in END_MODES:
+                raise InvalidParameterError(
+                    f'end_modes[{r}] must be one of {", ".join(map(repr, END_MODES))}, '
+                    f'got {mode!r}')
+        if ends is not None and len(ends) != k:
+            raise InvalidParameterError(f'ends has {len(ends)} entries for {k} robots')
+        points, components = [], []
+        for r in range(k):
+            xy, comp = self._check_point(f'start of robot {r}', starts[r], params)
+            points.append(xy)
+            components.append(comp)
+        end_points: list[np.ndarray | None] = [None] * k
+        for r, mode in enumerate(modes):
+            if mode != 'fixed':
+                continue
+            if ends is None or ends[r] is None:
+                raise InvalidParameterError(f"end_modes[{r}] is 'fixed' but ends[{r}] is not "
+                                            f'given')
+            xy, comp = self._check_point(f'end of robot {r}', ends[r], params)
+            if comp != components[r]:
+                raise InvalidGoalsError(
+                    f'end of robot {r} ({xy[0]:g}, {xy[1]:g}) lies in another part of the free '
+                    f'space than its start')
+            end_points[r] = xy
+        checked = self.map.validate_goals(goals, snap_tolerance=params.snap_tolerance,
+                                          max_goals=params.max_goals,
+                                          skip_unreachable=params.unreachable_goals == 'skip',
+                                          components=components)
+        kept = np.setdiff1d(np.arange(len(checked.points)), checked.skipped)
+        return FleetRequest(starts=np.array(points), components=np.array(components),
+                            end_modes=modes, ends=end_points, checked=checked, kept=kept)
 
     def _check_point(self, name: str, point, params: SolverParams) -> tuple[np.ndarray, int]:
         """Return the start or end as a free point (snapped like goals) and its component."""
@@ -472,90 +695,6 @@ def check_matrix_size(refine: str, goals: int) -> None:
             f"refine 'sparse' or 'auto' (exact geodesics without a matrix)")
 
 
-def cut_ring(ring: np.ndarray, first: int, last: int,
-             leg: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
-    """
-    Return the shortest path from ``first`` (to ``last`` if >= 0) made from a ring of cities.
-
-    ``first`` and ``last`` are taken out of the ring, the rest is cut open between two ring
-    neighbours and run in either direction; the cut and direction with the shortest path under
-    ``leg(a, b)`` (distances of index arrays, broadcasting) win.
-    """
-    ring = np.asarray(ring, dtype=np.int64)
-    rest = ring[(ring != first) & (ring != last)]
-    tail = [last] if last >= 0 else []
-    if not len(rest):
-        return np.array([first, *tail], dtype=np.int64)
-    nxt = np.roll(rest, -1)
-    inner = leg(rest, nxt)  # inner[i]: rest[i] -> rest[i + 1], the leg a cut removes
-    # Forward: first -> rest[i + 1] ... rest[i] (-> last); backward: first -> rest[i] ...
-    forward = leg(first, nxt) - inner
-    backward = leg(first, rest) - inner
-    if last >= 0:
-        forward = forward + leg(rest, last)
-        backward = backward + leg(nxt, last)
-    best = int(np.argmin(np.concatenate([forward, backward])))
-    path = np.roll(rest, -(best % len(rest) + 1))
-    if best >= len(rest):
-        path = path[::-1]
-    return np.concatenate([[first], path, tail]).astype(np.int64)
-
-
-def end_matrix(dist: np.ndarray, first: int, last: int) -> np.ndarray:
-    """
-    ``dist`` with a dummy city appended whose ring neighbours must be the path's ends.
-
-    A closed tour through the cities and the dummy (index ``len(dist)``) under this matrix is
-    a path from ``first`` through every city, to ``last`` if ``last >= 0`` (a fixed end), else
-    to any city (an open end), plus a constant. Open end: the dummy costs 0 to every city and
-    every other leg at ``first`` costs ``big`` more, so ``first`` is next to the dummy. Fixed
-    end: the dummy costs 0 to ``first`` and ``last`` and ``big`` to every other city.
-    """
-    c = len(dist)
-    # Any path costs at most (c - 1) max(dist); a tour breaking the rule pays big once more,
-    # so big above c max(dist) makes every such tour longer than every valid one. It is kept
-    # this small (not "huge") so the search's length sums keep their precision.
-    big = (c + 1) * float(np.max(dist, initial=0.0)) + 1.0
-    out = np.zeros((c + 1, c + 1))
-    out[:c, :c] = dist
-    if last < 0:
-        out[first, :c] += big
-        out[:c, first] += big
-        out[first, first] = 0.0
-    else:
-        out[c, :c] = out[:c, c] = big
-        out[c, [first, last]] = out[[first, last], c] = 0.0
-        out[c, c] = 0.0
-    return out
-
-
-def _improve(order: np.ndarray, dist: np.ndarray, first: int, last: int, end_mode: str,
-             k: int, **search) -> np.ndarray:
-    """Local search on the tour or path ``order`` (starting at ``first``) for its objective."""
-    if end_mode != 'closed':
-        dist = end_matrix(dist, first, last)
-    return _search(order, nearest_neighbours(dist, k), dist, last, end_mode, **search)
-
-
-def _search(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode: str,
-            **search) -> np.ndarray:
-    """
-    :func:`improve_tour` of the tour or path ``order`` under ``dist``.
-
-    ``dist`` is a matrix or a sparse metric; unless closed, the last city of ``neighbours`` is the
-    dummy of :func:`end_matrix`, added to the tour and taken out of the result.
-    """
-    if end_mode == 'closed':
-        return improve_tour(order, neighbours, dist, **search)
-    dummy = len(neighbours) - 1
-    tour = improve_tour(np.append(order, dummy), neighbours, dist, **search)
-    if tour[-1] != dummy:  # the dummy is next to the start: run the ring the other way
-        tour = np.concatenate([tour[:1], tour[1:][::-1]])
-    if tour[-1] != dummy or (last >= 0 and tour[-2] != last):
-        raise AssertionError('the local search broke the path ends')  # cannot happen
-    return tour[:-1]
-
-
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
     """
     Refuse a map not built with ``params``, too large, or too big to precompute.
@@ -580,20 +719,21 @@ def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
     check_precompute_memory(pmap, params)
 
 
-#: Kicks per goal of the automatic budget (``refine_kicks: -1``), the same in the geodesic and
-#: the sparse mode. (4 per goal in the sparse mode, measured on h2 with 5000 goals, gave tours
-#: 0.12-0.23 % longer than the geodesic mode's in about a third of its refinement time; the
-#: modes keep one budget so that switching between them at SPARSE_ABOVE_GOALS changes how
-#: distances are found, not how hard the search works.)
-KICKS_PER_GOAL = 10
-#: Bounds of the automatic budget.
-AUTO_MIN_KICKS, AUTO_MAX_KICKS = 100, 50000
-
-
-def _auto_kicks(n: int) -> int:
-    return int(min(AUTO_MAX_KICKS, max(AUTO_MIN_KICKS, KICKS_PER_GOAL * n)))
-
-
 def _mean_stress(embeddings, pmap: PolygonMap) -> float:
     areas = np.array([c.area for c in pmap.components])
     return float(np.dot(areas, [e.stress for e in embeddings]) / areas.sum())
+
+
+class FleetRequest(NamedTuple):
+    """A :meth:`TourPlanner.plan_fleet` request after its checks."""
+
+    starts: np.ndarray                # (k, 2) the starts as used (snapped)
+    components: np.ndarray            # (k,) free-space part of each start
+    end_modes: tuple[str, ...]
+    ends: list[np.ndarray | None]     # the fixed ends as used, None for the other robots
+    checked: CheckedGoals
+    kept: np.ndarray                  # indices of the goals planned
+
+
+def _add(timings: dict, key: str, seconds: float) -> None:
+    timings[key] = timings.get(key, 0.0) + seconds
