@@ -11,13 +11,15 @@ the outer boundary, every further ring an obstacle; an unclosed last ring is clo
 from __future__ import annotations
 
 import math
+import struct
 from typing import Iterable, Sequence
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Pose, PoseArray, PoseStamped, Quaternion
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension
 
 from ..geometry.rings import open_ring
@@ -30,17 +32,22 @@ __all__ = [
     'MARKERS_QOS',
     'SERVICE_QOS',
     'TOUR_QOS',
+    'decode_grid_message',
     'decode_polygon_map',
     'encode_polygon_map',
     'make_header',
     'order_to_msg',
+    'path_headings',
     'path_to_xy',
     'polyline_to_path',
     'pose_array_to_xy',
     'pose_to_xy',
     'poses_to_path',
     'quaternion_to_yaw',
+    'stamp_nanoseconds',
+    'stamp_time',
     'tour_poses',
+    'waypoint_poses',
     'xy_to_pose_array',
     'yaw_to_quaternion',
 ]
@@ -125,6 +132,60 @@ def decode_polygon_map(msg: PolygonStamped) -> tuple[np.ndarray, list[np.ndarray
     return boundary, rings[1:], msg.header.frame_id
 
 
+def decode_grid_message(data: bytes) -> tuple[OccupancyGrid, np.ndarray]:
+    """Decode a serialized ``OccupancyGrid`` into the message without its cells and the cells.
+
+    The cells are a read-only int8 view of ``data`` (no copy): only the header and the map
+    info are deserialized by rclpy, from a copy of the message's first bytes with an empty
+    ``data`` (rclpy would otherwise convert every cell into an ``array.array``: 0.1 s per 16
+    million cells, in the executor's thread). The offset of ``data`` follows from the CDR
+    layout of the fields before it (plain CDR, either byte order); where it does not fit the
+    buffer, the whole message is deserialized instead. Raises what
+    ``rclpy.serialization.deserialize_message`` raises for a malformed message.
+    """
+    start = _grid_data_offset(data)
+    if start is not None:
+        head = data[:start - 4] + bytes(4)  # the same message with an empty data sequence
+        msg = deserialize_message(head, OccupancyGrid)
+        count = struct.unpack_from('<I' if data[1] == 1 else '>I', data, start - 4)[0]
+        return msg, np.frombuffer(data, dtype=np.int8, count=count, offset=start)
+    msg = deserialize_message(data, OccupancyGrid)
+    cells = np.frombuffer(msg.data, dtype=np.int8)
+    msg.data = []
+    return msg, cells
+
+
+#: Bytes of ``nav_msgs/MapMetaData`` before its 8-byte-aligned ``origin``: ``map_load_time``
+#: (8), ``resolution`` (4), ``width`` and ``height`` (4 each); the pose is 7 float64.
+_INFO_HEAD, _POSE_BYTES = 20, 56
+
+
+def _grid_data_offset(data: bytes) -> int | None:
+    """Offset of the first cell of a serialized OccupancyGrid (None if the layout does not fit
+    the buffer: an encapsulation other than plain CDR, or a truncated message)."""
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    order = '<' if data[1] == 1 else '>'
+
+    def align(offset: int, size: int) -> int:
+        # CDR aligns relative to the end of the 4-byte encapsulation header.
+        return 4 + -(-(offset - 4) // size) * size
+
+    offset = 4 + 8  # header.stamp
+    frame_bytes = struct.unpack_from(order + 'I', data, offset)[0]
+    offset = align(offset + 4 + frame_bytes, 4) + _INFO_HEAD
+    offset = align(offset, 8) + _POSE_BYTES
+    offset = align(offset, 4)
+    if offset + 4 > len(data):
+        return None
+    count = struct.unpack_from(order + 'I', data, offset)[0]
+    start = offset + 4
+    # The cells end the message (plain CDR pads it to at most 8 bytes beyond them).
+    if not 0 <= len(data) - (start + count) < 8:
+        return None
+    return start
+
+
 def yaw_to_quaternion(yaw: float) -> Quaternion:
     """Return the quaternion of a rotation by ``yaw`` about z."""
     return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
@@ -133,6 +194,17 @@ def yaw_to_quaternion(yaw: float) -> Quaternion:
 def quaternion_to_yaw(q: Quaternion) -> float:
     """Return the rotation about z of a quaternion (its yaw)."""
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def stamp_nanoseconds(stamp: Time) -> int:
+    """A ``builtin_interfaces/Time`` as integer nanoseconds (exact)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def stamp_time(nanoseconds: int) -> Time:
+    """Integer nanoseconds as a ``builtin_interfaces/Time``."""
+    sec, nanosec = divmod(int(nanoseconds), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def make_header(frame_id: str, stamp: Time | None = None) -> Header:
@@ -171,59 +243,96 @@ def poses_to_path(poses: Sequence[Pose], header: Header) -> Path:
     return Path(header=header, poses=[PoseStamped(header=header, pose=p) for p in poses])
 
 
+def _stops(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None,
+           end: Pose | None) -> list[tuple[np.ndarray, Pose]]:
+    """Every stop of a tour in order as (position as used, the pose it came from): the start
+    (``start`` where given, else the first goal), the goals, and the start again for a closed
+    tour or ``end`` for a fixed one."""
+    stops = [(tour.goals[int(i)], goal_poses[int(i)]) for i in tour.order]
+    if start is not None and tour.start is not None:
+        stops.insert(0, (tour.start, start))
+    if tour.end_mode == 'closed' and stops:
+        stops.append(stops[0])
+    elif tour.end_mode == 'fixed' and end is not None and tour.end is not None:
+        stops.append((tour.end, end))
+    return stops
+
+
+def _moved(template: Pose, xy, yaw: float | None = None) -> Pose:
+    """``template`` at ``xy`` (as used: possibly snapped), with its z and its orientation, or
+    the heading ``yaw`` if given."""
+    pose = Pose()
+    pose.position.x, pose.position.y = (float(v) for v in xy)
+    pose.position.z = template.position.z
+    pose.orientation = template.orientation if yaw is None else yaw_to_quaternion(yaw)
+    return pose
+
+
 def tour_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = None,
                end: Pose | None = None) -> list[Pose]:
     """The poses of a tour in visiting order: the start (``start``, else the first goal), the
     goals at their used (snapped) positions with their own orientation and z, and the end (the
     start again for a closed tour, ``end`` for a fixed one)."""
-    def goal_pose(i: int) -> Pose:
-        pose = Pose()
-        pose.position.x, pose.position.y = (float(v) for v in tour.goals[i])
-        pose.position.z = goal_poses[i].position.z
-        pose.orientation = goal_poses[i].orientation
-        return pose
+    return [_moved(template, xy) for xy, template in _stops(tour, goal_poses, start, end)]
 
-    def moved(template: Pose, xy) -> Pose:
-        # The start and end as used (possibly snapped), with the caller's orientation and z.
-        pose = Pose()
-        pose.position.x, pose.position.y = (float(v) for v in xy)
-        pose.position.z = template.position.z
-        pose.orientation = template.orientation
-        return pose
 
-    poses = [goal_pose(int(i)) for i in tour.order]
+def waypoint_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = None,
+                   end: Pose | None = None, *, keep_orientations: bool = False) -> list[Pose]:
+    """The poses to drive through to follow a tour (Nav2's FollowWaypoints): the goals in
+    visiting order, then ``end`` for a fixed tour or the start again for a closed one (the
+    start itself is left out where it is not a goal: the robot is there already).
+
+    Each is oriented along ``tour.path`` where it leaves towards the next waypoint (the last
+    along its arrival), or with ``keep_orientations`` as its pose (goal, start or end) is.
+    """
+    stops = _stops(tour, goal_poses, start, end)
     if start is not None and tour.start is not None:
-        poses.insert(0, moved(start, tour.start))
-    if tour.end_mode == 'closed' and poses:
-        poses.append(poses[0])
-    elif tour.end_mode == 'fixed' and end is not None and tour.end is not None:
-        poses.append(moved(end, tour.end))
-    return poses
+        stops = stops[1:]
+    if keep_orientations:
+        return [_moved(template, xy) for xy, template in stops]
+    yaws = _headings_at(tour.path, [xy for xy, _ in stops])
+    return [_moved(template, xy, yaw) for (xy, template), yaw in zip(stops, yaws)]
+
+
+def path_headings(xy) -> np.ndarray:
+    """The heading of a polyline at each of its points: the direction of the first segment of
+    non-zero length that leaves it (at or after the point); the points after the last such
+    segment keep its direction (their arrival); all 0 for a polyline without one."""
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    steps = np.diff(pts, axis=0)
+    moving = np.flatnonzero(np.any(steps != 0.0, axis=1))
+    if not len(moving):
+        return np.zeros(len(pts))
+    angles = np.arctan2(steps[moving, 1], steps[moving, 0])
+    leaving = np.searchsorted(moving, np.arange(len(pts)))
+    return angles[np.minimum(leaving, len(moving) - 1)]
+
+
+def _headings_at(path, points) -> list[float]:
+    """:func:`path_headings` of ``path`` at ``points``, which lie on it in this order (the
+    stops of the tour it was built from: their positions are its points, exactly)."""
+    rows = np.asarray(path, dtype=float).reshape(-1, 2).tolist()
+    headings = path_headings(rows)
+    out, j = [], 0
+    for point in points:
+        target = [float(point[0]), float(point[1])]
+        while j < len(rows) and rows[j] != target:
+            j += 1
+        if j == len(rows):
+            raise ValueError(f'waypoint {target} is not on the tour path')
+        out.append(float(headings[j]))
+    return out
 
 
 def polyline_to_path(xy, header: Header) -> Path:
-    """Return a ``Path`` along a polyline, each pose oriented along the direction of travel.
-
-    A pose takes the direction of the segment leaving it; the last pose (and any pose whose
-    outgoing segment has zero length) keeps the previous direction.
-    """
+    """Return a ``Path`` along a polyline, each pose oriented along the direction of travel
+    (:func:`path_headings`: the segment leaving it; the last pose keeps its arrival)."""
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
-    yaws = np.zeros(len(pts))
-    yaw = 0.0
-    # The first non-degenerate segment also orients the poses before it.
-    steps = np.diff(pts, axis=0)
-    moving = np.flatnonzero(np.any(steps != 0.0, axis=1))
-    if len(moving):
-        yaw = math.atan2(steps[moving[0], 1], steps[moving[0], 0])
-    for i in range(len(pts)):
-        if i < len(steps) and np.any(steps[i] != 0.0):
-            yaw = math.atan2(steps[i, 1], steps[i, 0])
-        yaws[i] = yaw
     poses = []
-    for (x, y), a in zip(pts, yaws):
+    for (x, y), yaw in zip(pts, path_headings(pts)):
         pose = Pose()
         pose.position.x, pose.position.y = float(x), float(y)
-        pose.orientation = yaw_to_quaternion(float(a))
+        pose.orientation = yaw_to_quaternion(float(yaw))
         poses.append(pose)
     return poses_to_path(poses, header)
 
