@@ -27,6 +27,7 @@
     seed: 0                    # seed of every random choice, 0..2^31-1
     snap_tolerance: 0.0        # m: goals this close outside the free space are snapped onto it
     max_goals: 50000           # requests with more goals are rejected
+    max_robots: 64             # plan_fleet requests with more robots (starts) are rejected
     unreachable_goals: reject  # reject | skip: goals not reachable from pose 0 (skip lists them)
     som_neurons_per_goal: 2.5  # SOM ring size as a multiple of the number of goals, 1..10
     som_learning_rate: 0.6     # SOM learning rate mu, (0, 1]

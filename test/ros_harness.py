@@ -291,25 +291,47 @@ def tour_request(goals, *, frame_id='map', start=None, robot_start=False, end_mo
     return req
 
 
-class PlanTourCaller:
-    """A plan_tour service client and action client on a probe node of ``ros``."""
+def fleet_request(goals, starts, *, frame_id='map', end_modes=(), ends=(), objective=0,
+                  refine='', unreachable=0, timeout=0.0, stamp_sec=0):
+    """A ``PlanFleet`` service request (the interfaces must be built); ``ends`` entries may be
+    None (an unread pose)."""
+    from tsp_mds_planner_interfaces.srv import PlanFleet
 
-    def __init__(self, ros) -> None:
+    req = PlanFleet.Request()
+    req.goals = xy_to_pose_array(goals, frame_id)
+    req.goals.header.stamp.sec = stamp_sec
+    req.starts = [_pose(*s) for s in starts]
+    req.end_modes = [int(m) for m in end_modes]
+    req.ends = [_pose(0, 0) if e is None else _pose(*e) for e in ends]
+    req.objective = objective
+    req.refine, req.unreachable, req.timeout = refine, unreachable, float(timeout)
+    return req
+
+
+class PlanTourCaller:
+    """A plan_tour (``fleet``: plan_fleet) service client and the TourPlannerClient on a probe
+    node of ``ros``."""
+
+    def __init__(self, ros, fleet: bool = False) -> None:
         from tsp_mds_planner.ros.client import TourPlannerClient
         from tsp_mds_planner.ros.messages import SERVICE_QOS
-        from tsp_mds_planner_interfaces.srv import PlanTour
+        from tsp_mds_planner_interfaces.srv import PlanFleet, PlanTour
 
         self.node = ros.probe().node
-        self.service = self.node.create_client(PlanTour, 'plan_tour', qos_profile=SERVICE_QOS)
+        self.name = 'plan_fleet' if fleet else 'plan_tour'
+        self.service = self.node.create_client(PlanFleet if fleet else PlanTour, self.name,
+                                               qos_profile=SERVICE_QOS)
         self.planner = TourPlannerClient(self.node)
+        self.fleet = fleet
 
     def wait_servers(self) -> None:
-        wait_for(lambda: self.service.service_is_ready(), DEADLINE, 'the plan_tour service')
-        assert self.planner.wait_for_server(DEADLINE), 'no plan_tour action server'
+        wait_for(lambda: self.service.service_is_ready(), DEADLINE, f'the {self.name} service')
+        assert self.planner.wait_for_server(DEADLINE, fleet=self.fleet), \
+            f'no {self.name} action server'
 
     def call(self, request, timeout=FIRST_DEADLINE):
         future = self.service.call_async(request)
-        wait_for(future.done, timeout, 'the plan_tour reply')
+        wait_for(future.done, timeout, f'the {self.name} reply')
         return future.result()
 
 

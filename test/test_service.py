@@ -15,8 +15,9 @@ from tsp_mds_planner import MapParams, SolverParams, TourPlanner
 from tsp_mds_planner.errors import PrecomputeCancelled
 from tsp_mds_planner.params import ServiceParams
 from tsp_mds_planner.planner import STAGES
-from tsp_mds_planner.service import (ErrorCode, GridSource, MapState, Overflow, PlannerService,
-                                     PlanRequest, PolygonSource, SMALL_REQUEST_GOALS)
+from tsp_mds_planner.service import (ErrorCode, FleetPlan, GridSource, MapState, Overflow,
+                                     PlannerService, PlanRequest, PolygonSource,
+                                     SMALL_REQUEST_GOALS)
 
 WAIT = 20.0
 SQUARE = [[0, 0], [10, 0], [10, 10], [0, 10]]
@@ -598,6 +599,38 @@ def test_request_start_and_end_reach_the_planner(make_service):
     assert fixed.ok and fixed.tour.end_mode == 'fixed'
     np.testing.assert_allclose(fixed.tour.path[[0, -1]], [[2, 5], [8, 5]])
     assert bad.error_code == ErrorCode.INVALID_GOALS and 'end_mode' in bad.message
+
+
+def test_a_fleet_request_is_planned_by_plan_fleet_and_its_limits_apply(make_service):
+    """A request with a FleetPlan gets plan_fleet's tours (every goal once, each robot from its
+    start), the status counts its goals and shows its makespan, and max_robots and a bad
+    end_modes length are INVALID_GOALS."""
+    service = make_service(solver_params=SolverParams(max_robots=2))
+    done = Recorder()
+    service.submit_map(PolygonSource(SQUARE, BOX))
+    starts = [[2, 5], [8, 5]]
+    service.submit(request(fleet=FleetPlan(starts=starts, end_modes=('closed', 'open')),
+                           on_done=done, ordered=True))
+    service.submit(request(fleet=FleetPlan(starts=[[2, 5]] * 3), on_done=done, ordered=True))
+    service.submit(request(fleet=FleetPlan(starts=starts, end_modes=('open',)), on_done=done,
+                           ordered=True))
+    fleet, many, modes = done.wait(3)
+    assert fleet.ok and fleet.tour is None and fleet.fleet is not None
+    tours = fleet.fleet.tours
+    assert sorted(np.concatenate([t.order for t in tours]).tolist()) == list(range(len(GOALS)))
+    np.testing.assert_allclose([t.path[0] for t in tours], starts)
+    assert [t.end_mode for t in tours] == ['closed', 'open']
+    assert (many.error_code, many.message) == (ErrorCode.INVALID_GOALS,
+                                               '3 robots, more than max_robots=2')
+    assert modes.error_code == ErrorCode.INVALID_GOALS
+    assert modes.message == 'end_modes has 1 entries for 2 robots'
+    status = service.status()
+    assert status.answered_requests == 1 and status.rejected_requests == 2
+    service.submit(request(fleet=FleetPlan(starts=starts), on_done=done))
+    (*_, last) = done.wait(4)
+    status = service.status()
+    assert last.ok and status.last_goals == len(GOALS)
+    assert status.last_length == pytest.approx(last.fleet.makespan)
 
 
 def test_a_robot_start_outside_the_free_space_is_named_as_the_robots_pose(make_service):

@@ -260,6 +260,8 @@ class SolverParams(ParamSet):
         'rejects them.', low=0.0, high=1e6)
     max_goals: int = param(50000, 'Requests with more goals are rejected.', low=1,
                            high=1_000_000)
+    max_robots: int = param(
+        64, 'plan_fleet requests with more robots (starts) are rejected.', low=1, high=10_000)
     unreachable_goals: str = param(
         'reject', 'Goals outside the free space or not reachable from the start (goal 0 or '
         'the start pose): reject the request, or skip them (the tour covers the reachable goals '

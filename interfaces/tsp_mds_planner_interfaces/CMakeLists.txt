@@ -22,8 +22,11 @@ find_package(geometry_msgs REQUIRED)
 find_package(nav_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/RobotTour.msg"
   "srv/PlanTour.srv"
+  "srv/PlanFleet.srv"
   "action/PlanTour.action"
+  "action/PlanFleet.action"
   DEPENDENCIES action_msgs builtin_interfaces geometry_msgs nav_msgs
 )
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>tsp_mds_planner_interfaces</name>
   <version>0.1.0</version>
-  <description>Service and action of tsp_mds_planner: PlanTour (plan a tour through goals).</description>
+  <description>Services and actions of tsp_mds_planner: PlanTour (plan a tour through goals) and PlanFleet (the tours of several robots, message RobotTour).</description>
   <maintainer email="maintainers@example.com">tsp_mds_planner maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -1,4 +1,5 @@
-"""``TourPlannerClient``: call a ``tsp_mds_planner`` node's ``plan_tour`` action from Python.
+"""``TourPlannerClient``: call a ``tsp_mds_planner`` node's ``plan_tour`` and ``plan_fleet``
+actions from Python.
 
 In the style of nav2_simple_commander: wrap a node you own, then ``plan`` (blocking) or
 ``plan_async`` (a future)::
@@ -8,6 +9,12 @@ In the style of nav2_simple_commander: wrap a node you own, then ``plan`` (block
     result = planner.plan([[1, 1], [9, 1], [5, 5]], end_mode='open')   # from the robot's pose
     if result.error_code == result.NONE:
         print(list(result.order), result.length)   # result.waypoints: for FollowWaypoints
+
+and for several robots ``plan_fleet`` / ``plan_fleet_async``::
+
+    fleet = planner.plan_fleet(goals, starts=[[1, 1], [9, 9]], end_modes=['closed', 'open'])
+    if fleet.error_code == fleet.NONE:
+        print(fleet.makespan, [list(t.order) for t in fleet.tours])
 
 Needs ``tsp_mds_planner_interfaces`` (built by the README's set-up).
 """
@@ -27,12 +34,16 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from .messages import make_header, yaw_to_quaternion
-from .plan_tour import action_qos, END_MODES, PLAN_TOUR, PlanTourAction
+from .plan_fleet import OBJECTIVE_MODES, PLAN_FLEET, PlanFleetAction
+from .plan_tour import END_MODES, PLAN_TOUR, PlanTourAction
+from .request_servers import action_qos
 
 #: ``end_mode`` names accepted by :meth:`TourPlannerClient.plan` and their constants.
 END_MODE_CODES = {name: code for code, name in END_MODES.items()}
 #: ``unreachable`` names and their constants ('default' = the node's parameter).
 UNREACHABLE_CODES = {'default': 0, 'reject': 1, 'skip': 2}
+#: ``objective`` names accepted by :meth:`TourPlannerClient.plan_fleet` and their constants.
+OBJECTIVE_CODES = {name: code for code, name in OBJECTIVE_MODES.items()}
 #: Seconds between checks for a shutdown while plan() waits for another thread's executor.
 WAIT_SLICE = 0.1
 
@@ -59,24 +70,35 @@ def as_pose_array(goals: Any, frame_id: str = '') -> PoseArray:
     return msg
 
 
-class TourPlannerClient:
-    """Client of the ``plan_tour`` action of a ``tsp_mds_planner`` node.
+def _code(names: dict[str, int], what: str, value: str) -> int:
+    """The constant of a name, or ValueError naming the choices."""
+    if value not in names:
+        raise ValueError(f'{what} must be one of {", ".join(names)}, got {value!r}')
+    return names[value]
 
-    ``name`` resolves like any action name (relative to ``node``'s namespace); for a planner
-    in another namespace pass e.g. ``'/robot1/plan_tour'``.
+
+class TourPlannerClient:
+    """Client of the ``plan_tour`` and ``plan_fleet`` actions of a ``tsp_mds_planner`` node.
+
+    ``name`` and ``fleet_name`` resolve like any action name (relative to ``node``'s
+    namespace); for a planner in another namespace pass e.g. ``'/robot1/plan_tour'`` and
+    ``'/robot1/plan_fleet'``.
     """
 
-    def __init__(self, node: Node, name: str = PLAN_TOUR) -> None:
-        """Create the action client on ``node``."""
+    def __init__(self, node: Node, name: str = PLAN_TOUR, fleet_name: str = PLAN_FLEET) -> None:
+        """Create the action clients on ``node``."""
         self._node = node
         self._client = ActionClient(node, PlanTourAction, name, **action_qos())
+        self._fleet_client = ActionClient(node, PlanFleetAction, fleet_name, **action_qos())
         self._goal_handle: Any = None
         # Spins the node in plan() when no executor holds it (see _wait).
         self._executor = SingleThreadedExecutor(context=node.context)
 
-    def wait_for_server(self, timeout: float | None = None) -> bool:
-        """Wait until the planner's action server is there; False on timeout."""
-        return self._client.wait_for_server(timeout_sec=timeout)
+    def wait_for_server(self, timeout: float | None = None, *, fleet: bool = False) -> bool:
+        """Wait until the planner's ``plan_tour`` action server (``fleet``: ``plan_fleet``'s)
+        is there; False on timeout."""
+        client = self._fleet_client if fleet else self._client
+        return client.wait_for_server(timeout_sec=timeout)
 
     def goal(self, goals: Any, *, start: Any = None, start_at_first_goal: bool = False,
              end_mode: str = 'closed', end: Any = None, refine: str = '',
@@ -85,12 +107,8 @@ class TourPlannerClient:
         """The ``PlanTour`` goal message of the arguments (see :meth:`plan`)."""
         if start is not None and start_at_first_goal:
             raise ValueError('give start or start_at_first_goal=True, not both')
-        if end_mode not in END_MODE_CODES:
-            raise ValueError(f'end_mode must be one of {", ".join(END_MODE_CODES)}, '
-                             f'got {end_mode!r}')
-        if unreachable not in UNREACHABLE_CODES:
-            raise ValueError(f'unreachable must be one of {", ".join(UNREACHABLE_CODES)}, '
-                             f'got {unreachable!r}')
+        _code(END_MODE_CODES, 'end_mode', end_mode)
+        _code(UNREACHABLE_CODES, 'unreachable', unreachable)
         if (end is not None) != (end_mode == 'fixed'):
             raise ValueError("end is given exactly when end_mode is 'fixed'")
         msg = PlanTourAction.Goal()
@@ -108,6 +126,22 @@ class TourPlannerClient:
         msg.keep_goal_orientations = bool(keep_goal_orientations)
         return msg
 
+    def fleet_goal(self, goals: Any, starts: Any, *, end_modes: Any = (), ends: Any = (),
+                   objective: str = 'minmax', refine: str = '', unreachable: str = 'default',
+                   timeout: float = 0.0, frame_id: str = '') -> Any:
+        """The ``PlanFleet`` goal message of the arguments (see :meth:`plan_fleet`)."""
+        msg = PlanFleetAction.Goal()
+        msg.goals = as_pose_array(goals, frame_id)
+        msg.starts = [as_pose(s) for s in starts]
+        msg.end_modes = [_code(END_MODE_CODES, 'end_modes entry', m) for m in end_modes]
+        # Only the fixed ends are read: None stands for "no end" in the other entries.
+        msg.ends = [Pose() if e is None else as_pose(e) for e in ends]
+        msg.objective = _code(OBJECTIVE_CODES, 'objective', objective)
+        msg.refine = refine
+        msg.unreachable = _code(UNREACHABLE_CODES, 'unreachable', unreachable)
+        msg.timeout = float(timeout)
+        return msg
+
     def plan_async(self, goals: Any, *, feedback: Callable[[Any], None] | None = None,
                    **options: Any) -> Future:
         """Send a goal; return a future of its ``PlanTour.Result``.
@@ -116,8 +150,22 @@ class TourPlannerClient:
         The other arguments are those of :meth:`plan`. The future holds an exception if the
         server refused the goal.
         """
+        return self._send(self._client, self.goal(goals, **options), feedback)
+
+    def plan_fleet_async(self, goals: Any, starts: Any, *,
+                         feedback: Callable[[Any], None] | None = None,
+                         **options: Any) -> Future:
+        """Send a fleet's goal; return a future of its ``PlanFleet.Result`` (``feedback`` and
+        the other arguments as for :meth:`plan_fleet`; an exception if the server refused the
+        goal)."""
+        return self._send(self._fleet_client, self.fleet_goal(goals, starts, **options),
+                          feedback)
+
+    def _send(self, client: ActionClient, goal: Any,
+              feedback: Callable[[Any], None] | None) -> Future:
+        """Send ``goal`` on ``client`` (from the executor's thread if one holds the node);
+        a future of its result."""
         done = Future()
-        goal = self.goal(goals, **options)
 
         def on_result(future: Future) -> None:
             done.set_result(future.result().result)
@@ -131,7 +179,7 @@ class TourPlannerClient:
             handle.get_result_async().add_done_callback(on_result)
 
         def send() -> None:
-            sent = self._client.send_goal_async(
+            sent = client.send_goal_async(
                 goal, feedback_callback=None if feedback is None else (
                     lambda m: feedback(m.feedback)))
             sent.add_done_callback(on_goal)
@@ -210,6 +258,38 @@ class TourPlannerClient:
                                  feedback=feedback)
         return self._wait(future, wait)
 
+    def plan_fleet(self, goals: Any, starts: Any, *, end_modes: Any = (), ends: Any = (),
+                   objective: str = 'minmax', refine: str = '', unreachable: str = 'default',
+                   timeout: float = 0.0, frame_id: str = '',
+                   feedback: Callable[[Any], None] | None = None,
+                   wait: float | None = None) -> Any:
+        """Plan the tours of k robots and return the ``PlanFleet.Result`` (None if ``wait`` s
+        passed first).
+
+        Parameters
+        ----------
+        goals:
+            As for :meth:`plan`.
+        starts:
+            One start per robot (``Pose``, ``(x, y)`` or ``(x, y, yaw)``), in the goals' frame.
+        end_modes:
+            Per robot ``'closed'``, ``'open'`` or ``'fixed'``; empty: every tour closed.
+        ends:
+            Per robot its end (as ``starts``; None where the end mode is not fixed), or empty
+            when no end mode is fixed.
+        objective:
+            ``'minmax'`` (the longest tour as short as possible) or ``'minsum'``.
+        refine, unreachable, timeout, frame_id, feedback, wait:
+            As for :meth:`plan` (``feedback`` gets each ``PlanFleet.Feedback``).
+
+        The executor is handled as by :meth:`plan`.
+        """
+        future = self.plan_fleet_async(goals, starts, end_modes=end_modes, ends=ends,
+                                       objective=objective, refine=refine,
+                                       unreachable=unreachable, timeout=timeout,
+                                       frame_id=frame_id, feedback=feedback)
+        return self._wait(future, wait)
+
     def _wait(self, future: Future, wait: float | None) -> Any:
         """The future's result once done, or None after ``wait`` s or a shutdown.
 
@@ -234,10 +314,11 @@ class TourPlannerClient:
         return future.result() if future.done() else None
 
     def cancel(self) -> None:
-        """Cancel the last goal sent (its result then has error_code CANCELED)."""
+        """Cancel the last goal sent, tour or fleet (its result then has error_code
+        CANCELED)."""
         if self._goal_handle is not None:
             self._goal_handle.cancel_goal_async()
 
 
-__all__ = ['as_pose', 'as_pose_array', 'END_MODE_CODES', 'TourPlannerClient',
+__all__ = ['as_pose', 'as_pose_array', 'END_MODE_CODES', 'OBJECTIVE_CODES', 'TourPlannerClient',
            'UNREACHABLE_CODES']

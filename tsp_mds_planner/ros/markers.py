@@ -11,11 +11,18 @@ RViz's MarkerArray display):
 - ``goal_index``: a ``TEXT_VIEW_FACING`` above each goal with its position in the visiting order;
 - ``tour``: the collision-free tour path as a ``LINE_STRIP``.
 
+A fleet's picture (``robots``: a ``plan_fleet`` answer) gives each robot its own colour
+(:func:`robot_color`): in ``tour`` one ``LINE_STRIP`` per robot (id = the robot's index), in
+``goals`` each goal in the colour of the robot that visits it (unvisited ones grey), in
+``goal_index`` ``r:k`` (robot r's k-th goal, 1-based), and in ``starts`` a larger ``CUBE`` at
+each robot's start.
+
 Sizes scale with the map (``scale`` = the map's bounding-box size).
 """
 
 from __future__ import annotations
 
+import colorsys
 from typing import Sequence
 
 from builtin_interfaces.msg import Time
@@ -32,6 +39,15 @@ GOAL_COLOR = (0.1, 0.4, 0.9, 1.0)
 START_COLOR = (0.1, 0.7, 0.2, 1.0)
 TEXT_COLOR = (1.0, 1.0, 1.0, 1.0)
 TOUR_COLOR = (0.95, 0.6, 0.0, 1.0)
+SKIPPED_COLOR = (0.5, 0.5, 0.5, 1.0)
+#: Hue step between consecutive robots (the golden ratio: neighbours differ, colours spread).
+ROBOT_HUE_STEP = 0.618033988749895
+
+
+def robot_color(robot: int) -> tuple[float, float, float, float]:
+    """The RGBA colour of robot ``robot`` of a fleet (distinct from its neighbours', stable)."""
+    r, g, b = colorsys.hsv_to_rgb((0.08 + robot * ROBOT_HUE_STEP) % 1.0, 0.85, 0.9)
+    return (r, g, b, 1.0)
 
 
 def _color(rgba: Sequence[float]) -> ColorRGBA:
@@ -57,6 +73,7 @@ def _marker(header, ns: str, ident: int, kind: int, color, scale: float) -> Mark
 def build_markers(frame_id: str, stamp: Time | None = None, *,
                   boundaries: Sequence = (), obstacles: Sequence = (),
                   goals=None, order: Sequence[int] | None = None, tour_path=None,
+                  robots: Sequence[tuple[Sequence[int], object, object]] | None = None,
                   scale: float | None = None) -> MarkerArray:
     """Build the complete marker picture (see the module docstring).
 
@@ -72,6 +89,9 @@ def build_markers(frame_id: str, stamp: Time | None = None, *,
         The visiting order (indices into ``goals``); the text of goal ``order[k]`` is ``k``.
     tour_path:
         (k, 2) collision-free tour polyline, or None.
+    robots:
+        A fleet's tours instead of ``order`` and ``tour_path``: per robot ``(order, path,
+        start)`` (its goals in visiting order, its (p, 2) path, its (2,) start).
     scale:
         Size of the map (m) the marker sizes derive from; default from the rings' extent.
     """
@@ -91,6 +111,9 @@ def build_markers(frame_id: str, stamp: Time | None = None, *,
             m = _marker(header, ns, k, Marker.LINE_STRIP, color, line)
             m.points = _points(ring, close=True)
             markers.append(m)
+    if robots is not None:
+        markers += _fleet_markers(header, goals, robots, line, sphere)
+        return MarkerArray(markers=markers)
     if goals is not None and len(goals):
         xy = np.asarray(goals, dtype=float).reshape(-1, 2)
         rank = np.full(len(xy), -1)
@@ -112,3 +135,33 @@ def build_markers(frame_id: str, stamp: Time | None = None, *,
         m.points = _points(tour_path, z=0.01)
         markers.append(m)
     return MarkerArray(markers=markers)
+
+
+def _fleet_markers(header, goals, robots: Sequence, line: float, sphere: float) -> list[Marker]:
+    """The goals, their labels, the starts and the paths of a fleet, one colour per robot."""
+    xy = np.asarray(goals if goals is not None else [], dtype=float).reshape(-1, 2)
+    owner = np.full(len(xy), -1)
+    rank = np.zeros(len(xy), dtype=int)
+    for r, (order, _, _) in enumerate(robots):
+        idx = np.asarray(order, dtype=int)
+        owner[idx] = r
+        rank[idx] = np.arange(1, len(idx) + 1)
+    markers = []
+    for i, (x, y) in enumerate(xy):
+        color = robot_color(owner[i]) if owner[i] >= 0 else SKIPPED_COLOR
+        m = _marker(header, 'goals', i, Marker.SPHERE, color, sphere)
+        m.pose.position = Point(x=float(x), y=float(y), z=0.0)
+        markers.append(m)
+        t = _marker(header, 'goal_index', i, Marker.TEXT_VIEW_FACING, TEXT_COLOR, 1.5 * sphere)
+        t.pose.position = Point(x=float(x), y=float(y), z=1.5 * sphere)
+        t.text = f'{owner[i]}:{rank[i]}' if owner[i] >= 0 else f'g{i}'
+        markers.append(t)
+    for r, (_, path, start) in enumerate(robots):
+        cube = _marker(header, 'starts', r, Marker.CUBE, robot_color(r), 1.8 * sphere)
+        cube.pose.position = Point(x=float(start[0]), y=float(start[1]), z=0.0)
+        markers.append(cube)
+        if path is not None and len(path) > 1:
+            m = _marker(header, 'tour', r, Marker.LINE_STRIP, robot_color(r), 1.5 * line)
+            m.points = _points(path, z=0.01)
+            markers.append(m)
+    return markers

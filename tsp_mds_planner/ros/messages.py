@@ -23,7 +23,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Header, Int32MultiArray, MultiArrayDimension
 
 from ..geometry.rings import open_ring
-from ..planner import Tour
+from ..planner import FleetTour, Tour
 
 __all__ = [
     'DIAGNOSTICS_QOS',
@@ -44,6 +44,7 @@ __all__ = [
     'pose_to_xy',
     'poses_to_path',
     'quaternion_to_yaw',
+    'robot_tours',
     'stamp_nanoseconds',
     'stamp_time',
     'tour_poses',
@@ -292,6 +293,14 @@ def waypoint_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = 
         return [_moved(template, xy) for xy, template in stops]
     yaws = _headings_at(tour.path, [xy for xy, _ in stops])
     return [_moved(template, xy, yaw) for (xy, template), yaw in zip(stops, yaws)]
+
+
+def robot_tours(fleet: FleetTour) -> list[Tour]:
+    """Each robot's tour of a fleet as a :class:`~tsp_mds_planner.planner.Tour` from its start
+    (so :func:`tour_poses` and :func:`waypoint_poses` convert it as they convert one robot's)."""
+    return [Tour(order=robot.order, goals=fleet.goals, length=robot.length, path=robot.path,
+                 end_mode=robot.end_mode, start=robot.start, end=robot.end)
+            for robot in fleet.tours]
 
 
 def path_headings(xy) -> np.ndarray:

@@ -9,20 +9,22 @@ messages become its map sources and requests, its results become messages.
   ``map_topic_type`` is ``occupancy_grid``: each message goes to the service's map life cycle
   (an unchanged map is not prepared again).
 - The request servers (:mod:`.request_servers`): the ``goals`` topic with its answers on
-  ``tour``, ``tour_path``, ``tour_waypoints`` and ``tour_order`` (:mod:`.goals_topic`), and the
-  ``plan_tour`` service and action (:mod:`.plan_tour`).
+  ``tour``, ``tour_path``, ``tour_waypoints`` and ``tour_order`` (:mod:`.goals_topic`), the
+  ``plan_tour`` service and action (:mod:`.plan_tour`), and the ``plan_fleet`` service and
+  action, several robots' tours (:mod:`.plan_fleet`).
 - The robot's pose (``robot_base_frame`` in TF, else ``robot_pose_topic``) and TF for goals in
   other frames (:mod:`.robot_pose`).
 - ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``): on every change and at 1 Hz.
 - ``~/markers`` (``visualization_msgs/msg/MarkerArray``, reliable + transient_local): the free
-  space outline, the last answered goals with their visit index, and the tour.
+  space outline, the last answered goals with their visit index, and the tour (a goals-topic
+  answer's, or a ``plan_fleet`` answer's tours, one colour per robot).
 
 With ``lifecycle: true`` it is a managed node (``rclpy.lifecycle``), as Nav2's servers are:
 *configure* reads and checks the parameters (a bad one fails the transition), starts the
 scheduler, the diagnostics and the robot's pose and subscribes to the map, so the first map is
 prepared before *activate*; *activate* starts the request servers and the published topics;
-*deactivate* stops them (requests in flight are cancelled, a ``plan_tour`` request then gets
-INACTIVE); *cleanup* and *shutdown* release everything. There is no bond (not on PyPI): use
+*deactivate* stops them (requests in flight are cancelled, a ``plan_tour`` or ``plan_fleet``
+request then gets INACTIVE); *cleanup* and *shutdown* release everything. There is no bond (not on PyPI): use
 ``bond_timeout: 0.0`` in ``nav2_lifecycle_manager``. The plain node (the default) runs the same
 steps, configure and activate, at once.
 """
@@ -49,6 +51,7 @@ from .goals_topic import GoalsTopicServer
 from .markers import build_markers
 from .messages import (decode_grid_message, decode_polygon_map, DIAGNOSTICS_QOS, MAP_QOS,
                        MARKERS_QOS, quaternion_to_yaw, stamp_nanoseconds)
+from .plan_fleet import FLEET_INTERFACES_AVAILABLE, PLAN_FLEET, PlanFleetServer
 from .plan_tour import INTERFACES_AVAILABLE, PLAN_TOUR, PlanTourServer
 from .request_servers import RequestContext, RequestServer
 from .robot_pose import RequestFrames, TF_AVAILABLE
@@ -57,7 +60,7 @@ from ..errors import InvalidParameterError
 from ..geometry.rings import exterior, interiors
 from ..params import GridParams, MapParams, NodeParams, PARAMETER_SETS, ServiceParams
 from ..params import SolverParams, specs
-from ..planner import Tour, TourPlanner
+from ..planner import FleetTour, Tour, TourPlanner
 from ..service import GridSource, PlannerService, PolygonSource
 from ..tools.warmup import start_warm_up
 
@@ -71,10 +74,13 @@ SUCCESS, FAILURE, ERROR = (TransitionCallbackReturn.SUCCESS, TransitionCallbackR
 
 
 def request_servers(context: RequestContext) -> list[RequestServer]:
-    """The node's request servers (a further one, such as a fleet's, is added here)."""
+    """The node's request servers: the goals topic, and where the interfaces are built the
+    ``plan_tour`` and ``plan_fleet`` services and actions."""
     servers: list[RequestServer] = [GoalsTopicServer(context)]
     if INTERFACES_AVAILABLE:
         servers.append(PlanTourServer(context))
+    if FLEET_INTERFACES_AVAILABLE:
+        servers.append(PlanFleetServer(context))
     return servers
 
 
@@ -189,7 +195,9 @@ class TspMdsPlannerNode(LifecycleNode):
             self._publish_markers(planner)
         requests = self.resolve_topic_name('goals')
         if INTERFACES_AVAILABLE:
-            requests += f', service and action {self.resolve_service_name(PLAN_TOUR)}'
+            requests += f', services and actions {self.resolve_service_name(PLAN_TOUR)}'
+            if FLEET_INTERFACES_AVAILABLE:
+                requests += f' and {self.resolve_service_name(PLAN_FLEET)}'
         else:
             self.get_logger().warning(
                 'tsp_mds_planner_interfaces is not installed: no plan_tour service or action '
@@ -346,19 +354,24 @@ class TspMdsPlannerNode(LifecycleNode):
             frame_id=msg.header.frame_id), stamp=stamp_nanoseconds(msg.header.stamp))
 
     # ------------------------------------------------------------------ outputs
-    def _publish_markers(self, planner: TourPlanner, tour: Tour | None = None) -> None:
-        """Publish the complete RViz picture: the map in service, and the tour if given."""
+    def _publish_markers(self, planner: TourPlanner,
+                         tour: Tour | FleetTour | None = None) -> None:
+        """Publish the complete RViz picture: the map in service, and the tour (or a fleet's
+        tours) if given."""
         if self._markers_pub is None:
             return  # not active: shown once activated
         pmap = planner.map
+        fleet = isinstance(tour, FleetTour)
         try:
             msg = build_markers(
                 pmap.frame_id, self.get_clock().now().to_msg(),
                 boundaries=[exterior(c) for c in pmap.components],
                 obstacles=[h for c in pmap.components for h in interiors(c)],
                 goals=None if tour is None else tour.goals,
-                order=None if tour is None else tour.order,
-                tour_path=None if tour is None else tour.path, scale=pmap.scale)
+                order=None if tour is None or fleet else tour.order,
+                tour_path=None if tour is None or fleet else tour.path,
+                robots=[(t.order, t.path, t.start) for t in tour.tours] if fleet else None,
+                scale=pmap.scale)
             with self._markers_lock:
                 if self._markers_pub is not None:
                     self._markers_pub.publish(msg)

@@ -10,14 +10,9 @@ new map (a reply cannot be sent twice), and neither is ordered: a small call is 
 beside a large one. Every reply carries ``map_stamp``, the stamp of the newest map message
 whose content equals the map used.
 
-The callbacks never block the executor: they are coroutines in a reentrant callback group
-that submit the request and await an :class:`rclpy.task.Future` which the service's lane
-completes (and then wakes the executor). So any number of calls and goals are in flight at
-once, each answered when a lane gets to it, and the executor keeps serving topics, timers
-and cancel requests meanwhile.
-
-A request server of the node (:mod:`.request_servers`): the service and the action exist from
-configure to cleanup, and answer INACTIVE while the node is not active.
+A request server of the node (:class:`~.request_servers.PlanServer`, which also says how the
+callbacks await the scheduler without blocking the executor): the service and the action exist
+from configure to cleanup, and answer INACTIVE while the node is not active.
 
 The interfaces package is optional: without it (a plain ``pip install`` of this package) the
 node serves the topics only and says so in its log.
@@ -26,20 +21,14 @@ node serves the topics only and says so in its log.
 from __future__ import annotations
 
 import math
-import threading
-import time
-from typing import Any, Callable
+from typing import Any
 
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.task import Future
-
-from .messages import (make_header, polyline_to_path, poses_to_path, SERVICE_QOS, stamp_time,
-                       tour_poses, waypoint_poses)
-from .request_servers import INACTIVE_TEXT, RequestContext, RequestRefused
+from .messages import (make_header, polyline_to_path, poses_to_path, stamp_time, tour_poses,
+                       waypoint_poses)
+from .request_servers import action_qos, PlanServer, RequestContext, RequestRefused
 from .robot_pose import MapPoses
 from ..params import REFINE_MODES
-from ..service import ErrorCode, Overflow, PlanResult, RequestHandle, StepThrottle
+from ..service import ErrorCode, Overflow, PlanResult
 
 try:
     from tsp_mds_planner_interfaces.action import PlanTour as PlanTourAction
@@ -56,58 +45,63 @@ END_MODES = {0: 'closed', 1: 'open', 2: 'fixed'}
 #: ``unreachable`` constants of the interface and the ``unreachable_goals`` they select
 #: (None: the node's parameter).
 UNREACHABLE_MODES = {0: None, 1: 'reject', 2: 'skip'}
-#: Seconds between two action feedback messages within one state (a new state is always sent).
-FEEDBACK_PERIOD = 0.1
 
 
-def action_qos() -> dict[str, Any]:
-    """QoS keyword arguments of ``ActionServer`` / ``ActionClient`` for many concurrent goals."""
-    return {f'{name}_service_qos_profile': SERVICE_QOS for name in ('goal', 'result', 'cancel')}
+def invalid(text: str) -> RequestRefused:
+    """The refusal of a request with a field outside its constants or range (INVALID_GOALS)."""
+    return RequestRefused(ErrorCode.INVALID_GOALS, text)
+
+
+def check_options(msg: Any) -> None:
+    """Refuse (:class:`RequestRefused`) a ``PlanTour`` or ``PlanFleet`` request whose
+    ``unreachable``, ``refine`` or ``timeout`` is outside its constants or range."""
+    if msg.unreachable not in UNREACHABLE_MODES:
+        raise invalid(f'unreachable {msg.unreachable} is not UNREACHABLE_DEFAULT (0), '
+                      f'UNREACHABLE_REJECT (1) or UNREACHABLE_SKIP (2)')
+    if msg.refine and msg.refine not in REFINE_MODES:
+        raise invalid(f'refine {msg.refine!r} is not one of {", ".join(REFINE_MODES)} '
+                      f'(or empty for the node\'s parameter)')
+    timeout = float(msg.timeout)
+    if not math.isfinite(timeout) or timeout < 0.0:
+        raise invalid(f'timeout must be finite and >= 0 s, got {timeout:g}')
 
 
 def check_request(msg: Any) -> None:
     """Refuse (:class:`RequestRefused`, INVALID_GOALS) a ``PlanTour`` service request or action
     goal with a field outside its constants or range."""
-    def refuse(text: str) -> RequestRefused:
-        return RequestRefused(ErrorCode.INVALID_GOALS, text)
     if msg.end_mode not in END_MODES:
-        raise refuse(f'end_mode {msg.end_mode} is not END_CLOSED (0), END_OPEN (1) or '
-                     f'END_FIXED (2)')
-    if msg.unreachable not in UNREACHABLE_MODES:
-        raise refuse(f'unreachable {msg.unreachable} is not UNREACHABLE_DEFAULT (0), '
-                     f'UNREACHABLE_REJECT (1) or UNREACHABLE_SKIP (2)')
-    if msg.refine and msg.refine not in REFINE_MODES:
-        raise refuse(f'refine {msg.refine!r} is not one of {", ".join(REFINE_MODES)} '
-                     f'(or empty for the node\'s parameter)')
-    timeout = float(msg.timeout)
-    if not math.isfinite(timeout) or timeout < 0.0:
-        raise refuse(f'timeout must be finite and >= 0 s, got {timeout:g}')
+        raise invalid(f'end_mode {msg.end_mode} is not END_CLOSED (0), END_OPEN (1) or '
+                      f'END_FIXED (2)')
+    check_options(msg)
     if msg.use_start and msg.start_at_first_goal:
-        raise refuse('use_start and start_at_first_goal are both set: the tour begins at start '
-                     'or at the first goal (neither: at the robot\'s pose)')
+        raise invalid('use_start and start_at_first_goal are both set: the tour begins at '
+                      'start or at the first goal (neither: at the robot\'s pose)')
 
 
-def request_fields(msg: Any, map_wait_timeout: float) -> dict[str, Any]:
-    """The :class:`~tsp_mds_planner.service.PlanRequest` fields of a checked message (besides
-    its poses): end mode, map timeout, per-request solver overrides."""
+def option_fields(msg: Any, map_wait_timeout: float) -> dict[str, Any]:
+    """The :class:`~tsp_mds_planner.service.PlanRequest` fields of a checked ``PlanTour`` or
+    ``PlanFleet`` message's options: map timeout, per-request solver overrides, and the
+    overflow and re-plan rules of a call."""
     overrides: dict[str, Any] = {}
     if msg.refine:
         overrides['refine'] = msg.refine
     if UNREACHABLE_MODES[msg.unreachable] is not None:
         overrides['unreachable_goals'] = UNREACHABLE_MODES[msg.unreachable]
     timeout = float(msg.timeout)
-    return {'end_mode': END_MODES[msg.end_mode],
-            'map_timeout': timeout if timeout > 0.0 else map_wait_timeout,
+    return {'map_timeout': timeout if timeout > 0.0 else map_wait_timeout,
             'overflow': Overflow.REJECT, 'replan': False, 'overrides': overrides}
 
 
-def fill_reply(reply: Any, msg: Any, result: PlanResult, arrived: float,
-               poses: MapPoses | None) -> Any:
-    """Fill a ``PlanTour`` service response or action result from ``result`` (``poses``: the
-    request's poses in the map frame, None for a refused request)."""
-    reply.error_code = int(result.error_code)
-    reply.error_msg = result.message
-    reply.skipped = [int(i) for i in result.skipped]
+def request_fields(msg: Any, map_wait_timeout: float) -> dict[str, Any]:
+    """The :class:`~tsp_mds_planner.service.PlanRequest` fields of a checked ``PlanTour``
+    message (besides its poses): end mode and :func:`option_fields`."""
+    return {'end_mode': END_MODES[msg.end_mode], **option_fields(msg, map_wait_timeout)}
+
+
+def fill_reply(reply: Any, msg: Any, result: PlanResult, poses: MapPoses | None) -> None:
+    """Fill the tour of a ``PlanTour`` service response or action result from ``result``
+    (``poses``: the request's poses in the map frame, None for a refused request; the error
+    fields, ``skipped`` and ``planning_time`` are :class:`~.request_servers.PlanServer`'s)."""
     if result.ok:
         tour = result.tour
         header = make_header(result.planner.map.frame_id, msg.goals.header.stamp)
@@ -119,11 +113,9 @@ def fill_reply(reply: Any, msg: Any, result: PlanResult, arrived: float,
         reply.tour_path = polyline_to_path(tour.path, header)
         reply.length = float(tour.length)
         reply.map_stamp = stamp_time(result.map_stamp)
-    reply.planning_time = time.monotonic() - arrived
-    return reply
 
 
-class PlanTourServer:
+class PlanTourServer(PlanServer):
     """The ``plan_tour`` service and action of the node, answered by its scheduler (a
     :class:`~.request_servers.RequestServer`: it answers INACTIVE until :meth:`activate`)."""
 
@@ -132,128 +124,24 @@ class PlanTourServer:
         interfaces)."""
         if not INTERFACES_AVAILABLE:
             raise RuntimeError('tsp_mds_planner_interfaces is not installed')
-        self._context = context
-        node = context.node
-        self._active = False
-        self._lock = threading.Lock()
-        # In flight, by action goal id (for its cancel) or a key of their own (service calls).
-        self._handles: dict[object, RequestHandle] = {}
-        group = ReentrantCallbackGroup()
-        self._srv = node.create_service(PlanTourService, PLAN_TOUR, self._on_call,
-                                        qos_profile=SERVICE_QOS, callback_group=group)
-        self._action = ActionServer(
-            node, PlanTourAction, PLAN_TOUR, execute_callback=self._execute,
-            goal_callback=lambda goal: GoalResponse.ACCEPT, cancel_callback=self._on_cancel,
-            callback_group=group, result_timeout=context.settings().result_timeout,
-            **action_qos())
+        super().__init__(context, PLAN_TOUR, PlanTourService, PlanTourAction)
 
-    def activate(self) -> None:
-        """Answer requests by planning them."""
-        self._active = True
+    def prepare(self, msg: Any) -> tuple[MapPoses, dict[str, Any]]:
+        """The request's poses in the map frame, its start as the request says, and its
+        fields."""
+        check_request(msg)
+        use_start = msg.use_start
+        poses = self._context.place(
+            msg.goals, start=msg.start if use_start else None,
+            end=msg.end if END_MODES[msg.end_mode] == 'fixed' else None,
+            robot_start=not (use_start or msg.start_at_first_goal))
+        return poses, request_fields(msg, self._context.settings().map_wait_timeout)
 
-    def deactivate(self) -> None:
-        """Answer INACTIVE from now on, and to the requests in flight (cancelled)."""
-        self._active = False
-        with self._lock:
-            in_flight = list(self._handles.values())
-        for handle in in_flight:
-            handle.cancel()
+    def fill(self, reply: Any, msg: Any, result: PlanResult, poses: MapPoses | None) -> None:
+        """The tour of the reply (:func:`fill_reply`)."""
+        fill_reply(reply, msg, result, poses)
 
-    def destroy(self) -> None:
-        """Deactivate, then destroy the service and the action server."""
-        self.deactivate()
-        self._action.destroy()
-        self._context.node.destroy_service(self._srv)
 
-    def _future(self) -> tuple[Future, Callable[[PlanResult], None]]:
-        """A future and the ``on_done`` that completes it from the worker's thread."""
-        future = Future()
-        node = self._context.node
-
-        def on_done(result: PlanResult) -> None:
-            future.set_result(result)
-            # The awaiting coroutine runs again only when the executor wakes up.
-            executor = node.executor
-            if executor is not None:
-                executor.wake()
-        return future, on_done
-
-    def _submit(self, msg: Any, tag: str, on_done: Callable[[PlanResult], None],
-                progress: Any = None) -> tuple[RequestHandle, MapPoses | None]:
-        """Submit the request of ``msg``, or have it refused; its handle and its poses in the
-        map frame (None if refused)."""
-        context = self._context
-        try:
-            if not self._active:
-                raise RequestRefused(ErrorCode.INACTIVE, INACTIVE_TEXT)
-            check_request(msg)
-            use_start = msg.use_start
-            poses = context.place(msg.goals, start=msg.start if use_start else None,
-                                  end=msg.end if END_MODES[msg.end_mode] == 'fixed' else None,
-                                  robot_start=not (use_start or msg.start_at_first_goal))
-        except RequestRefused as refusal:
-            return context.refuse(msg.goals, refusal, tag=tag, on_done=on_done), None
-        fields = request_fields(msg, context.settings().map_wait_timeout)
-        handle = context.submit(poses, tag=tag, on_done=on_done, progress=progress, **fields)
-        return handle, poses
-
-    async def _answer(self, msg: Any, reply: Any, tag: str, goal_handle: Any = None,
-                      progress: Any = None) -> tuple[Any, PlanResult]:
-        """Submit ``msg``, await its result and fill ``reply`` (``goal_handle``: an action
-        goal's, for its cancel)."""
-        arrived = time.monotonic()
-        future, on_done = self._future()
-        handle, poses = self._submit(msg, tag, on_done, progress)
-        key = object() if goal_handle is None else bytes(goal_handle.goal_id.uuid)
-        with self._lock:
-            self._handles[key] = handle
-        if goal_handle is not None and goal_handle.is_cancel_requested:
-            handle.cancel()  # cancelled before the handle was known
-        try:
-            result = await future
-        finally:
-            with self._lock:
-                self._handles.pop(key, None)
-        if result.error_code == ErrorCode.CANCELED and not self._active:
-            result = PlanResult(request=result.request, error_code=ErrorCode.INACTIVE,
-                                message=f'{INACTIVE_TEXT} (deactivated while the request was '
-                                        f'planned)')
-        return fill_reply(reply, msg, result, arrived, poses), result
-
-    async def _on_call(self, request: Any, response: Any) -> Any:
-        reply, _ = await self._answer(request, response, f'{PLAN_TOUR} call')
-        return reply
-
-    def _on_cancel(self, goal_handle: Any) -> CancelResponse:
-        with self._lock:
-            handle = self._handles.get(bytes(goal_handle.goal_id.uuid))
-        if handle is not None:
-            handle.cancel()
-        return CancelResponse.ACCEPT
-
-    async def _execute(self, goal_handle: Any) -> Any:
-        goal = goal_handle.request
-        throttle = StepThrottle(FEEDBACK_PERIOD)
-
-        def progress(state: str, fraction: float, best: float) -> None:
-            if not throttle.due(state):
-                return
-            feedback = PlanTourAction.Feedback(state=state, progress=float(fraction),
-                                               best_length=float(best))
-            try:
-                goal_handle.publish_feedback(feedback)
-            except Exception:  # noqa: B902 - the goal or the node is going away
-                pass
-
-        result_msg, result = await self._answer(goal, PlanTourAction.Result(),
-                                                f'{PLAN_TOUR} goal', goal_handle, progress)
-        if goal_handle.is_cancel_requested and result.error_code == ErrorCode.CANCELED:
-            goal_handle.canceled()
-        elif result.ok:
-            goal_handle.succeed()
-        else:
-            goal_handle.abort()
-        # rclpy keeps the goal handle, with its request, until result_timeout after the end:
-        # keep only the result (3000 goal poses are about 2 MB of Python objects).
-        goal.goals.poses = []
-        return result_msg
+__all__ = ['action_qos', 'check_options', 'check_request', 'END_MODES', 'fill_reply',
+           'INTERFACES_AVAILABLE', 'option_fields', 'PLAN_TOUR', 'PlanTourServer',
+           'request_fields', 'UNREACHABLE_MODES']

@@ -191,14 +191,16 @@ def _check_age(now: Time, stamp: Time, timeout: float) -> None:
 @dataclass(frozen=True)
 class MapPoses:
     """A request's poses in the map frame (``frame``; '' for the frame of whichever map the
-    request is planned on): goals, start and end (None where not given), and where the start
-    came from when it is the robot's pose ('' otherwise)."""
+    request is planned on): goals, start and end (None where not given), where the start
+    came from when it is the robot's pose ('' otherwise), and any further poses of the request
+    (``extra``: a fleet's starts and ends)."""
 
     frame: str
     goals: Sequence[Pose]
     start: Pose | None = None
     end: Pose | None = None
     start_source: str = ''
+    extra: Sequence[Pose] = ()
 
     def goals_xy(self) -> np.ndarray:
         """The (n, 2) goal positions."""
@@ -243,13 +245,13 @@ class RequestFrames:
         self._transforms.destroy()
 
     def place(self, goals: PoseArray, *, start: Pose | None = None, end: Pose | None = None,
-              robot_start: bool = False, base_frame: str = 'base_link',
-              timeout: float = 0.0) -> MapPoses:
+              robot_start: bool = False, extra: Sequence[Pose] = (),
+              base_frame: str = 'base_link', timeout: float = 0.0) -> MapPoses:
         """The request's poses in the map frame; with ``robot_start`` the start is the
         robot's pose (``start`` must then be None).
 
-        ``goals.header.frame_id`` (empty: the map frame) is the frame of the goals, ``start``
-        and ``end``. Raises :class:`TransformUnavailable` when that frame cannot be transformed
+        ``goals.header.frame_id`` (empty: the map frame) is the frame of the goals, ``start``,
+        ``end`` and the ``extra`` poses. Raises :class:`TransformUnavailable` when that frame cannot be transformed
         into the map frame, :class:`NoRobotPose` when the robot's pose is needed and missing.
         """
         map_frame = self._map_frame()
@@ -267,12 +269,13 @@ class RequestFrames:
             poses = [transform.pose(p) for p in poses]
             start = None if start is None else transform.pose(start)
             end = None if end is None else transform.pose(end)
+            extra = [transform.pose(p) for p in extra]
             frame = map_frame
         source = ''
         if robot_start:
             robot = self._robot.pose(map_frame, base_frame, timeout)
             start, source = robot.pose, robot.source
-        return MapPoses(frame, poses, start, end, source)
+        return MapPoses(frame, poses, start, end, source, tuple(extra))
 
 
 __all__ = ['FrameTransforms', 'MapPoses', 'NO_TF', 'NoRobotPose', 'PlanarTransform',

@@ -1,7 +1,8 @@
 """Requests of the scheduler: what comes in, what goes out, and the handle in between.
 
 ROS-free value types shared by :class:`~.scheduler.PlannerService` and its front ends (the
-node's topics, service and action): :class:`PlanRequest` in, :class:`PlanResult` (with an
+node's topics, services and actions): :class:`PlanRequest` in (one robot's tour, or with a
+:class:`FleetPlan` the tours of several robots), :class:`PlanResult` (with an
 :class:`ErrorCode`) out, :class:`RequestHandle` to cancel or wait, and :class:`StepThrottle`
 for progress reports.
 """
@@ -16,7 +17,7 @@ import time
 from typing import Any, Callable, Mapping
 
 from ..params import SolverParams
-from ..planner import PlanProgress, Tour, TourPlanner
+from ..planner import FleetTour, PlanProgress, Tour, TourPlanner
 
 
 class ErrorCode(enum.IntEnum):
@@ -41,6 +42,29 @@ class Overflow(enum.Enum):
 
     DROP_OLDEST = 'drop_oldest'  # make room by dropping the oldest such request (topics)
     REJECT = 'reject'            # be answered BUSY at once (services, actions)
+
+
+@dataclass(frozen=True, eq=False)
+class FleetPlan:
+    """What makes a :class:`PlanRequest` a fleet's: the robots, planned by
+    ``TourPlanner.plan_fleet`` (the request's ``start``, ``end_mode`` and ``end`` are unused).
+
+    Attributes
+    ----------
+    starts:
+        (k, 2) the robots' start positions.
+    end_modes:
+        Per robot ``'closed'``, ``'open'`` or ``'fixed'``; None: every tour closed.
+    ends:
+        k end positions (None where the end mode is not fixed), or None when none is.
+    objective:
+        ``'minmax'`` (the makespan) or ``'minsum'`` (the sum of the tours).
+    """
+
+    starts: Any
+    end_modes: tuple[str, ...] | None = None
+    ends: Any = None
+    objective: str = 'minmax'
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +113,9 @@ class PlanRequest:
     progress:
         ``progress(state, fraction, best_length)``: ``waiting for map``, a precompute stage's
         name, then ``ordering``, ``refining`` and ``evaluating`` (see ``TourPlanner.plan``).
+    fleet:
+        The robots of a fleet's request (:class:`FleetPlan`), or None for one robot's tour.
+        ``goals`` are counted alike for the ``small`` lane either way.
     """
 
     goals: Any
@@ -106,13 +133,15 @@ class PlanRequest:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     ordered: bool = False
     start_source: str = ''
+    fleet: FleetPlan | None = None
 
 
 @dataclass(frozen=True, eq=False)
 class PlanResult:
     """The answer to a :class:`PlanRequest`.
 
-    ``tour`` is set when ``error_code`` is NONE; ``planner`` is the map it was planned on and
+    ``tour`` (one robot's request) or ``fleet`` (a :class:`FleetPlan` request) is set when
+    ``error_code`` is NONE; ``planner`` is the map it was planned on and
     ``map_stamp`` (integer nanoseconds) the stamp of the newest map message whose content
     equals that map (0 on an error); ``replanned`` marks the answer of a re-plan on a new map.
     """
@@ -126,6 +155,7 @@ class PlanResult:
     planning_time: float = 0.0
     replanned: bool = False
     map_stamp: int = 0
+    fleet: FleetTour | None = None
 
     @property
     def ok(self) -> bool:

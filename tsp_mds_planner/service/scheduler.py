@@ -522,10 +522,21 @@ class PlannerService:
                     f'"{frame}"')
             if request.overrides:
                 solver = replace(solver, **request.overrides)
-            tour = planner.plan(request.goals, solver, start=request.start,
-                                end_mode=request.end_mode, end=request.end,
-                                progress=self._plan_progress(handle, lane),
-                                cancelled=lambda: handle.cancel_requested or self._stop)
+            progress = self._plan_progress(handle, lane)
+
+            def cancelled() -> bool:
+                return handle.cancel_requested or self._stop
+            fleet = request.fleet
+            if fleet is None:
+                tour = planner.plan(request.goals, solver, start=request.start,
+                                    end_mode=request.end_mode, end=request.end,
+                                    progress=progress, cancelled=cancelled)
+            else:
+                tour = planner.plan_fleet(request.goals, fleet.starts, solver,
+                                          end_modes=fleet.end_modes, ends=fleet.ends,
+                                          objective=fleet.objective,
+                                          max_robots=solver.max_robots, progress=progress,
+                                          cancelled=cancelled)
             code, message = ErrorCode.NONE, ''
         except Cancelled as err:
             code, message = ErrorCode.CANCELED, str(err)
@@ -537,11 +548,14 @@ class PlannerService:
             code, message = ErrorCode.INTERNAL, f'internal error: {err!r}'
             self._event('error', f'planning failed:\n{traceback.format_exc()}')
         with self._lock:
-            result = PlanResult(request=request, error_code=code, message=message, tour=tour,
+            planned = {} if tour is None else (
+                {'tour': tour} if request.fleet is None else {'fleet': tour})
+            result = PlanResult(request=request, error_code=code, message=message,
                                 planner=planner, skipped=tour.skipped if tour is not None else (),
                                 planning_time=time.perf_counter() - t0,
                                 replanned=handle.replanned,
-                                map_stamp=entry.stamp if code == ErrorCode.NONE else 0)
+                                map_stamp=entry.stamp if code == ErrorCode.NONE else 0,
+                                **planned)
             lane.planning, lane.best_length = '', math.nan
             if result.ok and request.replan:
                 self._replan = request
@@ -563,19 +577,20 @@ class PlannerService:
 
     def _record(self, result: PlanResult) -> None:
         """Count an answered request and show it as the last one (under the lock)."""
-        code, tour = result.error_code, result.tour
+        code = result.error_code
         counts = {'answered_requests': 1} if result.ok else (
             {'cancelled_requests': 1} if code == ErrorCode.CANCELED
             else {'rejected_requests': 1})
         self._bump(**counts)
+        planned = result.tour or result.fleet
         self._status = replace(
             self._status, last_request='ok' if result.ok else f'rejected: {result.message}',
             last_error=code,
-            last_goals=len(tour.order) if tour is not None else _count(result.request.goals),
-            last_skipped=len(tour.skipped) if tour is not None else 0,
-            last_length=tour.length if tour is not None else math.nan,
-            last_plan_seconds=tour.plan_seconds if tour is not None else math.nan,
-            last_plan_timings=dict(tour.timings) if tour is not None else {})
+            last_goals=_planned_goals(result) if planned else _count(result.request.goals),
+            last_skipped=len(planned.skipped) if planned else 0,
+            last_length=_planned_length(result) if planned else math.nan,
+            last_plan_seconds=planned.plan_seconds if planned else math.nan,
+            last_plan_timings=dict(planned.timings) if planned else {})
 
     def _plan_progress(self, handle: RequestHandle, lane: _Lane) -> PlanProgress:
         """The request's progress callback, also shown in the status (at most every
@@ -619,7 +634,17 @@ class PlannerService:
             label = f'request {_tag_text(handle)}'
             if result.replanned:
                 label = f're-plan of {label} on the new map'
-            if result.ok:
+            if result.ok and result.fleet is not None:
+                fleet = result.fleet
+                skipped = (f' (goals {list(fleet.skipped)} skipped: reachable by no robot)'
+                           if fleet.skipped else '')
+                self._event('info', f'{label}: {len(fleet.tours)} robots, '
+                                    f'{_planned_goals(result)} goals, makespan '
+                                    f'{fleet.makespan:.3f}, total length '
+                                    f'{fleet.total_length:.3f}, planned in '
+                                    f'{fleet.plan_seconds:.3f} s on the map stamped '
+                                    f'{stamp_text(result.map_stamp)}{skipped}')
+            elif result.ok:
                 tour = result.tour
                 skipped = (f' (goals {list(tour.skipped)} skipped: not reachable from goal 0)'
                            if tour.skipped else '')
@@ -692,6 +717,18 @@ def _count(goals: Any) -> int:
         return len(goals)
     except TypeError:
         return 0
+
+
+def _planned_goals(result: PlanResult) -> int:
+    """The goals a planned result visits (over all robots of a fleet)."""
+    if result.fleet is not None:
+        return sum(len(t.order) for t in result.fleet.tours)
+    return len(result.tour.order)
+
+
+def _planned_length(result: PlanResult) -> float:
+    """A planned result's length: the tour's, or a fleet's makespan."""
+    return result.fleet.makespan if result.fleet is not None else result.tour.length
 
 
 def _start_named(request: PlanRequest, message: str) -> str:
