@@ -1,4 +1,5 @@
-"""RViz MarkerArray building: outline line strips, goal spheres with visit indices, tour."""
+"""RViz MarkerArray building: outline line strips, goal spheres with visit indices, tour, and a
+fleet's tours in one colour per robot."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 from visualization_msgs.msg import Marker
 
-from tsp_mds_planner.ros.markers import build_markers
+from tsp_mds_planner.ros.markers import build_markers, robot_color, SKIPPED_COLOR
 
 SQUARE = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]
 HOLE = [[2.0, 2.0], [2.0, 4.0], [4.0, 4.0], [4.0, 2.0]]
@@ -58,6 +59,31 @@ def test_goals_are_spheres_labelled_with_their_visit_index():
     assert spheres[0].scale.x > spheres[1].scale.x, 'the start is drawn larger'
     (tour,) = groups['tour']
     assert tour.type == Marker.LINE_STRIP and len(tour.points) == 5
+    ids = [(m.ns, m.id) for m in array.markers[1:]]
+    assert len(ids) == len(set(ids)), 'namespace/id pairs must be unique'
+
+
+def test_a_fleet_has_one_colour_per_robot_on_its_goals_paths_and_starts():
+    """With robots, each robot's path, start and goals share its colour (distinct robots,
+    distinct colours), labels are robot:visit, a goal no robot visits is grey, and a robot
+    without goals has a start but no path."""
+    goals = np.array([[1.0, 1.0], [9.0, 1.0], [9.0, 9.0], [1.0, 9.0], [5.0, 5.0]])
+    robots = [([1, 0], np.array([[0.5, 0.5], goals[1], goals[0], [0.5, 0.5]]), [0.5, 0.5]),
+              ([], np.array([[5.0, 0.5]]), [5.0, 0.5]),
+              ([3, 2], np.array([[0.5, 9.5], goals[3], goals[2]]), [0.5, 9.5])]
+    array = build_markers('map', boundaries=[SQUARE], goals=goals, robots=robots)
+    groups = _by_ns(array)
+
+    def rgba(m):
+        return (m.color.r, m.color.g, m.color.b, m.color.a)
+    assert [m.id for m in groups['tour']] == [0, 2]
+    assert [rgba(m) for m in groups['tour']] == [robot_color(0), robot_color(2)]
+    assert [rgba(m) for m in groups['starts']] == [robot_color(r) for r in range(3)]
+    assert [m.type for m in groups['starts']] == [Marker.CUBE] * 3
+    assert [rgba(m) for m in groups['goals']] == [robot_color(0), robot_color(0),
+                                                  robot_color(2), robot_color(2), SKIPPED_COLOR]
+    assert [m.text for m in groups['goal_index']] == ['0:2', '0:1', '2:2', '2:1', 'g4']
+    assert len({robot_color(r) for r in range(64)}) == 64
     ids = [(m.ns, m.id) for m in array.markers[1:]]
     assert len(ids) == len(set(ids)), 'namespace/id pairs must be unique'
 

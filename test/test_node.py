@@ -523,7 +523,8 @@ def test_signal_during_a_precompute_exits_cleanly_and_promptly(ros, tmp_path, si
 
 
 def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
-    """The README's demo gets a tour from the node over DDS, prints it and writes the PNG."""
+    """The README's demo gets a tour from the node over DDS, prints it and writes the PNG, then
+    three robots' tours from plan_fleet (every goal once) and their PNG."""
     from tsp_mds_planner import load_map
     from tsp_mds_planner.ros import demo
 
@@ -544,6 +545,14 @@ def test_demo_runs_the_node_on_the_default_map(tmp_path, monkeypatch, capsys):
     assert 'tour length:' in printed and 'precompute:' in printed and 'plan:' in printed
     assert f"waypoints (for Nav2's FollowWaypoints): {n} poses" in printed
     assert output.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    robots = [line for line in printed.splitlines() if line.startswith('  robot ')]
+    assert len(robots) == demo.FLEET_ROBOTS, printed
+    visited = [int(i) for line in robots for i in line.rsplit(': ', 1)[1].split()]
+    assert sorted(visited) == list(range(n))
+    assert 'fleet makespan:' in printed
+    fleet_png = tmp_path / 'tour_fleet.png'
+    assert f'wrote {fleet_png}' in printed
+    assert fleet_png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
 # --------------------------------------------------------------------------------------------

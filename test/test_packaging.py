@@ -1,6 +1,6 @@
 """Packaging tests: `colcon build` of both packages (the node's and the interfaces') with the
-README's command installs the executables, data files and the PlanTour service and action,
-importable from the install; package.xml declares the run-time dependencies by rosdep key; the
+README's command installs the executables, data files, the PlanTour and PlanFleet services
+and actions and the RobotTour message, importable from the install; package.xml declares the run-time dependencies by rosdep key; the
 README's rosdep paths find both packages; the LICENSE matches package.xml."""
 
 import ast
@@ -99,6 +99,9 @@ def test_colcon_build_installs_package(tmp_path):
     expected = [interfaces / 'lib' / f'lib{INTERFACES}__rosidl_typesupport_fastrtps_c.so',
                 interfaces / 'share' / INTERFACES / 'srv' / 'PlanTour.srv',
                 interfaces / 'share' / INTERFACES / 'action' / 'PlanTour.action',
+                interfaces / 'share' / INTERFACES / 'srv' / 'PlanFleet.srv',
+                interfaces / 'share' / INTERFACES / 'action' / 'PlanFleet.action',
+                interfaces / 'share' / INTERFACES / 'msg' / 'RobotTour.msg',
                 interfaces / 'share' / 'ament_index' / 'resource_index' / 'packages' / INTERFACES]
     missing = [str(path.relative_to(tmp_path)) for path in expected if not path.exists()]
     assert not missing, f'not installed: {missing}'
@@ -110,6 +113,12 @@ def test_colcon_build_installs_package(tmp_path):
         'r = PlanTour.Request(end_mode=PlanTour.Request.END_FIXED, refine="none")\n'
         'assert s.deserialize_message(s.serialize_message(r), PlanTour.Request) == r\n'
         'assert A.Feedback().state == "" and PlanTour.Response.BUSY == 6\n'
+        'from tsp_mds_planner_interfaces.srv import PlanFleet\n'
+        'from tsp_mds_planner_interfaces.action import PlanFleet as F\n'
+        'from tsp_mds_planner_interfaces.msg import RobotTour\n'
+        'q = PlanFleet.Response(tours=[RobotTour(order=[2, 0], length=1.5)], makespan=1.5)\n'
+        'assert s.deserialize_message(s.serialize_message(q), PlanFleet.Response) == q\n'
+        'assert F.Goal.OBJECTIVE_MINSUM == 1 and PlanFleet.Response.INACTIVE == 8\n'
         'print(p.__file__)\n')
     run_env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site),
                                                            os.environ.get('PYTHONPATH', '')]),

@@ -58,6 +58,27 @@ def ready(ros):
     return caller
 
 
+def test_the_interface_shares_plan_tours_constants():
+    """PlanFleet's error codes, end modes and unreachable modes are PlanTour's (names and
+    values, in the service and the action), and the scheduler's ErrorCode has the same values;
+    the objectives are OBJECTIVE_MINMAX=0 and OBJECTIVE_MINSUM=1."""
+    from tsp_mds_planner.service import ErrorCode
+
+    def constants(cls, prefix=''):
+        return {k: getattr(cls, k) for k in dir(cls)
+                if k.isupper() and k.startswith(prefix) and isinstance(getattr(cls, k), int)}
+    codes = constants(PlanTour.Response)
+    assert codes and constants(PlanFleet.Response) == codes
+    assert constants(PlanFleetAction.Result) == codes
+    assert {c.name: c.value for c in ErrorCode} == codes
+    for prefix in ('END_', 'UNREACHABLE_'):
+        tour = constants(PlanTour.Request, prefix)
+        assert tour and constants(PlanFleet.Request, prefix) == tour
+        assert constants(PlanFleetAction.Goal, prefix) == tour
+    assert constants(PlanFleet.Request, 'OBJECTIVE_') == {'OBJECTIVE_MINMAX': 0,
+                                                          'OBJECTIVE_MINSUM': 1}
+
+
 def _path_length(xy) -> float:
     return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
 

@@ -7,8 +7,11 @@ prints order, length and timings, writes a PNG of map, goals and ``tour_path``. 
 interfaces package is installed, it asks the ``plan_tour`` action for an open tour of the same
 goals from a start pose (``--start``, default a free point of the map; the demo has no robot
 whose pose the planner could use), printing the action's feedback while it waits and the
-waypoints a navigator would follow, and stops the node with SIGINT. Same code path as a robot's, not a
-shortcut into the core.
+waypoints a navigator would follow; then it asks the ``plan_fleet`` action to split the same goals
+among three robots (``--robots``, default three seeded free points), prints each robot's goals
+and length and the makespan, and writes a second PNG with one colour per robot
+(``--fleet-output``, default ``tour_fleet.png`` beside ``--output``). It stops the node with
+SIGINT. Same code path as a robot's, not a shortcut into the core.
 
 Exit codes: 0 success, 2 bad input (map file without goals, missing file), 1 no answer in time
 or the node failed.
@@ -27,7 +30,7 @@ import sys
 import time
 from typing import Callable, Sequence
 
-from ..tools.cli import CliArgumentParser
+from ..tools.cli import CliArgumentParser, parse_robots
 from ..errors import PlannerInputError
 from ..io.map_files import load_goals, load_map
 
@@ -35,6 +38,8 @@ PACKAGE = 'tsp_mds_planner'
 NODE_EXECUTABLE = 'tsp_mds_planner_node'
 DEFAULT_MAP = 'maps/default.yaml'
 DEFAULT_PARAMS = 'params.yaml'
+#: Robots of the demo's plan_fleet step without ``--robots``.
+FLEET_ROBOTS = 3
 
 
 def config_dirs() -> list[Path]:
@@ -91,6 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--start', metavar='X,Y',
                    help='start pose of the open tour asked from the plan_tour action '
                         '(default: a free point of the map)')
+    p.add_argument('--robots', type=parse_robots, metavar='X,Y[;X,Y...]',
+                   help="the robots' starts of the fleet asked from the plan_fleet action "
+                        f'(default: {FLEET_ROBOTS} seeded free points of the map)')
+    p.add_argument('--fleet-output', metavar='OUT.png',
+                   help="PNG of the fleet's tours, one colour per robot (default: "
+                        '<output>_fleet.png, i.e. tour_fleet.png)')
     return p
 
 
@@ -215,6 +226,9 @@ def run(args: argparse.Namespace) -> int:
             print(f'warning: no PNG written: {err}', file=sys.stderr)
         code = _open_tour_by_action(node, executor, args, mapfile, goals, spin_until,
                                     deadline=time.monotonic() + args.timeout, closed=length)
+        if code == 0:
+            code = _fleet_by_action(node, args, mapfile, goals, spin_until,
+                                    deadline=time.monotonic() + args.timeout)
     finally:
         node.destroy_node()
         executor.shutdown()
@@ -270,6 +284,69 @@ def _open_tour_by_action(node, executor, args, mapfile, goals, spin_until, *, de
           f'{result.order[-1]} (closed tour from goal 0: {closed:.3f} m); {len(path)} path '
           f'poses; action round trip {time.monotonic() - t0:.3f} s')
     return 0
+
+
+def _fleet_by_action(node, args, mapfile, goals, spin_until, *, deadline: float) -> int:
+    """Split the goals among several robots with the ``plan_fleet`` action; print and draw
+    their tours."""
+    from .plan_fleet import FLEET_INTERFACES_AVAILABLE
+    if not FLEET_INTERFACES_AVAILABLE:
+        print('plan_fleet action: skipped (tsp_mds_planner_interfaces has no PlanFleet)')
+        return 0
+    from .client import TourPlannerClient
+    from .messages import path_to_xy
+
+    starts = args.robots or _free_points(mapfile, FLEET_ROBOTS)
+    client = TourPlannerClient(node)
+    if not spin_until(lambda: client.wait_for_server(0.0, fleet=True), deadline):
+        print('error: the plan_fleet action server did not appear in time', file=sys.stderr)
+        return 1
+    where = ', '.join(f'({x:g}, {y:g})' for x, y in starts)
+    print(f'plan_fleet action: {len(starts)} robots from {where}, closed tours, min-max')
+    t0 = time.monotonic()
+    future = client.plan_fleet_async(goals, starts, frame_id=mapfile.frame_id)
+    if not spin_until(future.done, deadline):
+        print('error: no plan_fleet result in time', file=sys.stderr)
+        return 1
+    result = future.result()
+    if result.error_code != result.NONE:
+        print(f'error: plan_fleet answered {result.error_code}: {result.error_msg}',
+              file=sys.stderr)
+        return 1
+    for r, tour in enumerate(result.tours):
+        print(f'  robot {r}: {len(tour.order)} goals, {tour.length:.3f} m, '
+              f'{len(tour.waypoints.poses)} waypoints: {" ".join(map(str, tour.order))}')
+    print(f'fleet makespan: {result.makespan:.3f} m, total length {result.total_length:.3f} m; '
+          f'action round trip {time.monotonic() - t0:.3f} s')
+    output = args.fleet_output or str(Path(args.output).with_name(
+        f'{Path(args.output).stem}_fleet.png'))
+    try:
+        _write_fleet_png(output, mapfile, goals, [path_to_xy(t.tour_path) for t in result.tours])
+        print(f'wrote {output}')
+    except ImportError as err:  # matplotlib is optional (extra 'plot')
+        print(f'warning: no PNG written: {err}', file=sys.stderr)
+    return 0
+
+
+def _free_points(mapfile, count: int) -> list[tuple[float, float]]:
+    """``count`` seeded points of the map's free space (the fleet's default starts)."""
+    from ..geometry.polygon_map import PolygonMap
+    from ..tools.synthetic_maps import sample_goals
+
+    pmap = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, max_map_vertices=10**9)
+    return [(float(x), float(y)) for x, y in sample_goals(pmap.free_space, count, seed=0)]
+
+
+def _write_fleet_png(output: str, mapfile, goals, paths) -> None:
+    """Draw map, goals and each robot's tour_path in its own colour (matplotlib Agg)."""
+    import numpy as np
+
+    from ..tools.plotting import plot_fleet
+    from ..geometry.polygon_map import PolygonMap
+
+    pmap = PolygonMap.from_rings(mapfile.boundary, mapfile.obstacles, max_map_vertices=10**9)
+    plot_fleet(output, pmap, np.asarray(goals), paths,
+               title=f'tsp_mds_planner node: {len(goals)} goals, {len(paths)} robots')
 
 
 def _start_point(text: str | None, mapfile) -> tuple[float, float]:

@@ -24,9 +24,9 @@ With ``lifecycle: true`` it is a managed node (``rclpy.lifecycle``), as Nav2's s
 scheduler, the diagnostics and the robot's pose and subscribes to the map, so the first map is
 prepared before *activate*; *activate* starts the request servers and the published topics;
 *deactivate* stops them (requests in flight are cancelled, a ``plan_tour`` or ``plan_fleet``
-request then gets INACTIVE); *cleanup* and *shutdown* release everything. There is no bond (not on PyPI): use
-``bond_timeout: 0.0`` in ``nav2_lifecycle_manager``. The plain node (the default) runs the same
-steps, configure and activate, at once.
+request then gets INACTIVE); *cleanup* and *shutdown* release everything. There is no bond (not
+on PyPI): use ``bond_timeout: 0.0`` in ``nav2_lifecycle_manager``. The plain node (the default)
+runs the same steps, configure and activate, at once.
 """
 
 from __future__ import annotations

@@ -251,8 +251,9 @@ class RequestFrames:
         robot's pose (``start`` must then be None).
 
         ``goals.header.frame_id`` (empty: the map frame) is the frame of the goals, ``start``,
-        ``end`` and the ``extra`` poses. Raises :class:`TransformUnavailable` when that frame cannot be transformed
-        into the map frame, :class:`NoRobotPose` when the robot's pose is needed and missing.
+        ``end`` and the ``extra`` poses. Raises :class:`TransformUnavailable` when that frame
+        cannot be transformed into the map frame, :class:`NoRobotPose` when the robot's pose is
+        needed and missing.
         """
         map_frame = self._map_frame()
         # An empty frame stays empty: the frame of whichever map the request is planned on.

@@ -44,7 +44,7 @@ def _point(text: str) -> tuple[float, float]:
     return x, y
 
 
-def _robots(text: str) -> list[tuple[float, float]]:
+def parse_robots(text: str) -> list[tuple[float, float]]:
     """``X,Y[;X,Y...]`` as a list of finite points (argparse type)."""
     return [_point(part.strip()) for part in text.split(';')]
 
@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     fleet = p.add_argument_group('several robots (each robot starts at its own pose; excludes '
                                  '--start and --end)')
     robots = fleet.add_mutually_exclusive_group()
-    robots.add_argument('--robots', type=_robots, metavar='X,Y[;X,Y...]',
+    robots.add_argument('--robots', type=parse_robots, metavar='X,Y[;X,Y...]',
                         help="the robots' starts; every tour is closed, or open with --open")
     robots.add_argument('--robots-file', metavar='F',
                         help='YAML robots: [{start: [x, y], end_mode: closed|open|fixed, '
