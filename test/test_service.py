@@ -317,18 +317,21 @@ def test_waiting_request_gets_the_rejection_reason_at_once(make_service):
     assert service.status().rejected_requests == 2
 
 
-def test_a_small_request_runs_beside_a_large_one(make_service):
-    """A small request is answered while a large one is still refining (two lanes)."""
+@pytest.mark.parametrize('fleet', [None, FleetPlan(starts=[[0.5, 0.5], [9.5, 9.5]])],
+                         ids=['tours', 'fleets'])
+def test_a_small_request_runs_beside_a_large_one(make_service, fleet):
+    """A small request is answered while a large one is still refining (two lanes); a fleet's
+    request is a small or a large one by its goals, as a tour's is."""
     service = make_service()
     service.submit_map(PolygonSource(SQUARE, BOX))
     wait_ready(service)
     refining, progress = refining_signal()
     goals = np.random.default_rng(0).uniform(0.5, 3.5, size=(SMALL_REQUEST_GOALS + 100, 2))
-    large = service.submit(request(goals, progress=progress, tag='large',
+    large = service.submit(request(goals, progress=progress, tag='large', fleet=fleet,
                                    solver=SolverParams(refine_kicks=10**6)))
     assert refining.wait(WAIT)
-    small = service.submit(request(tag='small')).result(WAIT)
-    assert small is not None and small.ok
+    small = service.submit(request(tag='small', fleet=fleet)).result(WAIT)
+    assert small is not None and small.ok and (small.fleet is None) == (fleet is None)
     assert not large.done(), 'the large request (a million kicks) was still refining'
     large.cancel()
     assert large.result(WAIT).error_code == ErrorCode.CANCELED

@@ -268,13 +268,8 @@ def _open_tour_by_action(node, executor, args, mapfile, goals, spin_until, *, de
     t0 = time.monotonic()
     future = client.plan_async(goals, start=(start[0], start[1], 0.0), end_mode='open',
                                frame_id=mapfile.frame_id, feedback=feedback)
-    if not spin_until(future.done, deadline):
-        print('error: no plan_tour result in time', file=sys.stderr)
-        return 1
-    result = future.result()
-    if result.error_code != result.NONE:
-        print(f'error: plan_tour answered {result.error_code}: {result.error_msg}',
-              file=sys.stderr)
+    result = _planned_result('plan_tour', future, spin_until, deadline)
+    if result is None:
         return 1
     path = path_to_xy(result.tour_path)
     print(f'open order ({len(result.order)} goals): {" ".join(map(str, result.order))}')
@@ -284,6 +279,20 @@ def _open_tour_by_action(node, executor, args, mapfile, goals, spin_until, *, de
           f'{result.order[-1]} (closed tour from goal 0: {closed:.3f} m); {len(path)} path '
           f'poses; action round trip {time.monotonic() - t0:.3f} s')
     return 0
+
+
+def _planned_result(name: str, future, spin_until, deadline: float):
+    """The result of an action's future once planned; None (an error printed) if it did not
+    come in time or is an error."""
+    if not spin_until(future.done, deadline):
+        print(f'error: no {name} result in time', file=sys.stderr)
+        return None
+    result = future.result()
+    if result.error_code != result.NONE:
+        print(f'error: {name} answered {result.error_code}: {result.error_msg}',
+              file=sys.stderr)
+        return None
+    return result
 
 
 def _fleet_by_action(node, args, mapfile, goals, spin_until, *, deadline: float) -> int:
@@ -305,13 +314,8 @@ def _fleet_by_action(node, args, mapfile, goals, spin_until, *, deadline: float)
     print(f'plan_fleet action: {len(starts)} robots from {where}, closed tours, min-max')
     t0 = time.monotonic()
     future = client.plan_fleet_async(goals, starts, frame_id=mapfile.frame_id)
-    if not spin_until(future.done, deadline):
-        print('error: no plan_fleet result in time', file=sys.stderr)
-        return 1
-    result = future.result()
-    if result.error_code != result.NONE:
-        print(f'error: plan_fleet answered {result.error_code}: {result.error_msg}',
-              file=sys.stderr)
+    result = _planned_result('plan_fleet', future, spin_until, deadline)
+    if result is None:
         return 1
     for r, tour in enumerate(result.tours):
         print(f'  robot {r}: {len(tour.order)} goals, {tour.length:.3f} m, '

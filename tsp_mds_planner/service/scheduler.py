@@ -634,24 +634,8 @@ class PlannerService:
             label = f'request {_tag_text(handle)}'
             if result.replanned:
                 label = f're-plan of {label} on the new map'
-            if result.ok and result.fleet is not None:
-                fleet = result.fleet
-                skipped = (f' (goals {list(fleet.skipped)} skipped: reachable by no robot)'
-                           if fleet.skipped else '')
-                self._event('info', f'{label}: {len(fleet.tours)} robots, '
-                                    f'{_planned_goals(result)} goals, makespan '
-                                    f'{fleet.makespan:.3f}, total length '
-                                    f'{fleet.total_length:.3f}, planned in '
-                                    f'{fleet.plan_seconds:.3f} s on the map stamped '
-                                    f'{stamp_text(result.map_stamp)}{skipped}')
-            elif result.ok:
-                tour = result.tour
-                skipped = (f' (goals {list(tour.skipped)} skipped: not reachable from goal 0)'
-                           if tour.skipped else '')
-                self._event('info', f'{label}: {len(tour.order)} goals, tour length '
-                                    f'{tour.length:.3f}, planned in {tour.plan_seconds:.3f} s '
-                                    f'on the map stamped {stamp_text(result.map_stamp)}'
-                                    f'{skipped}')
+            if result.ok:
+                self._event('info', f'{label}: {_planned_text(result)}')
             elif result.error_code == ErrorCode.BUSY:
                 self._event('warning', f'{label} {result.message}')
             elif result.error_code == ErrorCode.CANCELED:
@@ -724,6 +708,22 @@ def _planned_goals(result: PlanResult) -> int:
     if result.fleet is not None:
         return sum(len(t.order) for t in result.fleet.tours)
     return len(result.tour.order)
+
+
+def _planned_text(result: PlanResult) -> str:
+    """What the log line of a planned request says after its label."""
+    planned = result.tour or result.fleet
+    if result.fleet is not None:
+        fleet = result.fleet
+        what = (f'{len(fleet.tours)} robots, {_planned_goals(result)} goals, makespan '
+                f'{fleet.makespan:.3f}, total length {fleet.total_length:.3f}')
+        why = 'reachable by no robot'
+    else:
+        what = f'{len(result.tour.order)} goals, tour length {result.tour.length:.3f}'
+        why = 'not reachable from goal 0'
+    skipped = f' (goals {list(planned.skipped)} skipped: {why})' if planned.skipped else ''
+    return (f'{what}, planned in {planned.plan_seconds:.3f} s on the map stamped '
+            f'{stamp_text(result.map_stamp)}{skipped}')
 
 
 def _planned_length(result: PlanResult) -> float:
