@@ -42,7 +42,7 @@ MATRIX_MAX_GOALS = 10000
 #: Values of ``unreachable_goals``.
 UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.
-MDS_METHODS = ('sgd', 'smacof')
+MDS_METHODS = ('sparse', 'sgd', 'smacof')
 MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
 #: Values of ``map_update_policy``: plan on the map in service at once, or wait for a map at
 #: least as new as the newest map message received before the request.
@@ -197,10 +197,17 @@ class MapParams(ParamSet):
         'quarter turn): a door wider than 2.17 r stays open, one narrower than 2 r closes.',
         low=0.0, high=1000.0)
     max_map_vertices: int = param(
-        11000, 'Maps with more free-space vertices are rejected. Precompute time and peak '
-        'memory grow as V^2 on maps whose vertices are nearly all reflex: about 16 s and 0.9 GiB '
-        'at 5000 vertices, 150 s and 3.6 GiB at 11000 (a 4 GiB peak near 12000); maps with '
-        'fewer reflex vertices need less.', low=3, high=1_000_000)
+        25000, 'Maps with more free-space vertices are rejected (a coarse guard, checked as '
+        'soon as the vertices are known, for an occupancy grid before its polygons are '
+        'built): at 25000 vertices all reflex the precompute reaches the default '
+        'max_precompute_memory. Raise both for larger maps.', low=3, high=1_000_000)
+    max_precompute_memory: int = param(
+        4096, 'Maps whose precompute needs more memory (MiB) by the estimate 6 R^2 bytes + '
+        '(4000 + 64 mds_pivots) V bytes + 32 MiB (V free-space vertices, R of them reflex; plus '
+        '24 bytes per vertex pair of the largest component with mds_method sgd or smacof) are '
+        'rejected before the precompute starts, naming the estimate; 0: no limit. Per map: the '
+        'node holds the map in service and the one being prepared. Not part of the '
+        'precompute cache key.', low=0, high=1 << 30)
     min_component_area: float = param(
         0.0, 'Free-space components smaller than this (m^2) are dropped (the largest is always '
         'kept), so specks do not burden the embedding or reject goals.', low=0.0)
@@ -208,13 +215,22 @@ class MapParams(ParamSet):
         10, 'Dimension m of the MDS embedding of the geodesic distances (the paper uses 5 or 10).',
         low=2, high=32)
     mds_method: str = param(
-        'sgd', 'Embedding method: sgd (stochastic-gradient stress majorization, Zheng et al. '
-        '2018) or smacof (Guttman transforms, as in the seed paper).', choices=MDS_METHODS)
+        'sparse', 'Embedding method: sparse (exact distances from mds_pivots pivots and '
+        'between vertices at most 2 CDT edges apart, Pivot MDS start, SGD on the sparse '
+        'stress: no V x V matrix), sgd (stochastic-gradient stress majorization of all vertex '
+        'pairs, Zheng et al. 2018) or smacof (Guttman transforms of all pairs, as in the seed '
+        'paper); sgd and smacof hold V x V matrices.', choices=MDS_METHODS)
+    mds_pivots: int = param(
+        128, 'Pivots of the sparse embedding per free-space component (max-min: each the '
+        'vertex farthest from those before); a component with fewer vertices uses them all.',
+        low=3, high=10000)
     mds_max_iter: int = param(
         300, 'Maximum SGD epochs or SMACOF iterations.', low=0, high=100_000)
     mds_tolerance: float = param(
-        1e-5, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
-        'lowers the stress by less than this, relative.',
+        1e-4, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
+        'lowers the stress by less than this, relative (1e-4: the sparse embedding\'s stress '
+        'over all pairs as with 1e-5 to four digits on the benchmark maps, in a fifth fewer '
+        'epochs).',
         low=0.0, high=1.0, low_open=True, high_open=True)
     mds_weight_exponent: float = param(
         0.0, 'Stress weights d_ij^-exponent: 0 plain stress, 1 Sammon-like.',
@@ -239,9 +255,11 @@ class GridParams(ParamSet):
         0.0, 'Obstacles of an occupancy grid smaller than this (m^2) are dropped as noise.',
         low=0.0)
     simplify_tolerance: float = param(
-        0.05, 'Tolerance (m) of the topology-preserving simplification of the traced cell '
-        "outlines: geodesics stay within about this of the grid's, whatever the cell size.",
-        low=0.0, high=1000.0)
+        -1.0, 'Tolerance t (m) of the topology-preserving simplification of the traced cell '
+        'outlines; negative (the default): one cell, but at least 0.05 m; 0 keeps the '
+        "staircases. No outline point moves farther than t, so geodesics stay within about t "
+        "of the grid's and the free space at robot_radius r stays at least r - t from every "
+        'occupied or unknown cell.', low=-1.0, high=1000.0)
 
 
 @dataclass(frozen=True)
