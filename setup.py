@@ -42,7 +42,7 @@ setup(
         ],
         'plot': ['matplotlib'],
         'test': ['pytest', 'extremitypathfinder', 'matplotlib', 'colcon-common-extensions'],
-        'bench': ['elkai', 'ortools', 'matplotlib'],
+        'bench': ['elkai', 'ortools', 'matplotlib', 'pyvrp'],
     },
     python_requires='>=3.11',
     zip_safe=True,

@@ -44,6 +44,13 @@ goals, and an obstacle-free 100 m square with 10,000 goals against LKH-3, every 
 process (:mod:`tsp_mds_planner.bench.large_n`; ``large_n.json``, ``large_n.md``,
 ``goal_scaling.png``).
 
+``--fleet`` runs instead of the suite: k robots' tours (``plan_fleet``, min-max and min-sum,
+the initial-split ablation) against OR-Tools routing (10 s and 60 s), PyVRP (30 s) and the
+cluster-first baseline on the CTU maps h2, ta, warehouse, potholes and two real maps, plus the
+20,000-goal scale case in a fresh process (:mod:`tsp_mds_planner.bench.fleet`; ``fleet.json``,
+``fleet.md``, merged by instance name so subsets can be run one after the other; ``--quick``:
+``fleet_quick.json`` / ``.md`` in under a minute).
+
 Exit codes: 0 success, 2 bad arguments or missing maps (one ``error: ...`` line on stderr).
 """
 
@@ -157,6 +164,33 @@ def build_parser() -> argparse.ArgumentParser:
                    help='goals in the --large-n square against LKH-3 (default 10000; 0 skips)')
     p.add_argument('--lkh-trials', type=int, default=None,
                    help='LKH-3 trials per run on the square (default 100)')
+    p.add_argument('--fleet', action='store_true',
+                   help='instead of the suite, several robots: plan_fleet (min-max, min-sum, '
+                        'the initial-split ablation) against OR-Tools routing, PyVRP and '
+                        'cluster-first on h2, ta, warehouse, potholes, diag_basement, '
+                        'nav2_warehouse with k in {2,3,5,8}, n in {100,500} (closed; open for '
+                        'k = 3), n = 2000 on h2 and warehouse (k = 3, 8) and the 20,000-goal '
+                        'k = 10 scale case; writes fleet.json/.md, merged by instance name '
+                        '(--quick: a small grid in under a minute, fleet_quick.json/.md)')
+    p.add_argument('--fleet-only', default='',
+                   help='--fleet: only these maps or instance names, comma-separated '
+                        '(e.g. h2,ta or h2_n100_k3)')
+    p.add_argument('--fleet-robots', default=None,
+                   help='--fleet: only these robot counts k, comma-separated')
+    p.add_argument('--fleet-goals', default=None,
+                   help='--fleet: only these goal counts n, comma-separated')
+    p.add_argument('--fleet-ends', default=None,
+                   help='--fleet: only these end modes (closed, open), comma-separated')
+    p.add_argument('--fleet-time-limits', default=None,
+                   help='--fleet: OR-Tools time limits in s, comma-separated (default 10,60; '
+                        'the longest is the min-max reference)')
+    p.add_argument('--pyvrp-seconds', type=float, default=None,
+                   help='--fleet: PyVRP time limit in s (default 30)')
+    p.add_argument('--fleet-scale-goals', type=int, default=None,
+                   help='--fleet: goals of the scale case on h2 with 10 robots (default '
+                        '20000; 0 skips it)')
+    p.add_argument('--fleet-fresh', action='store_true',
+                   help='--fleet: start a new fleet.json instead of merging into it')
     p.add_argument('--render', metavar='JSON', default=None,
                    help='only re-write results.md (into --out) from an existing results.json')
     return p
@@ -336,6 +370,79 @@ def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, ou
                         if opts.plots else None)
 
 
+def fleet(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
+          command: str = '') -> dict[str, Any]:
+    """Run ``--fleet``; write ``fleet.json`` and ``fleet.md`` (``fleet_quick.*``).
+
+    Raises
+    ------
+    ValueError
+        For unusable ``--fleet-*`` options or a selection that matches no instance.
+    SuiteError
+        For a missing map.
+    """
+    from . import fleet as study
+    from .readiness import default_real_dir
+
+    quick = args.quick
+    cases = (study.fleet_grid(study.QUICK_MAPS, study.QUICK_ROBOTS, study.QUICK_GOALS,
+                              large=False) if quick else study.fleet_grid())
+    if args.fleet_only:
+        only = {s.strip() for s in args.fleet_only.split(',') if s.strip()}
+        known = set(study.FLEET_MAPS) | {c.name for c in cases}
+        unknown = sorted(only - known)
+        if unknown:
+            raise ValueError(f'unknown --fleet-only {", ".join(unknown)} (maps: '
+                             f'{", ".join(study.FLEET_MAPS)}, or instance names)')
+        cases = [c for c in cases if c.map in only or c.name in only]
+    if args.fleet_robots:
+        robots = set(_int_list(args.fleet_robots, '--fleet-robots'))
+        cases = [c for c in cases if c.k in robots]
+    if args.fleet_goals:
+        goals = set(_int_list(args.fleet_goals, '--fleet-goals'))
+        cases = [c for c in cases if c.n in goals]
+    if args.fleet_ends:
+        ends = {s.strip() for s in args.fleet_ends.split(',') if s.strip()}
+        if ends - {'closed', 'open'}:
+            raise ValueError(f'--fleet-ends takes closed and / or open, got {args.fleet_ends}')
+        cases = [c for c in cases if c.end_mode in ends]
+    scale_goals = args.fleet_scale_goals
+    if scale_goals is not None and scale_goals < 0:
+        raise ValueError(f'--fleet-scale-goals must be >= 0, got {scale_goals}')
+    if not cases and scale_goals == 0:
+        raise ValueError('the --fleet selection matches no instance')
+    if args.fleet_time_limits:
+        try:
+            limits = tuple(float(v) for v in args.fleet_time_limits.split(',') if v.strip())
+        except ValueError:
+            raise ValueError(f'--fleet-time-limits takes numbers, got '
+                             f'{args.fleet_time_limits!r}') from None
+    else:
+        limits = study.QUICK_TIME_LIMITS if quick else study.TIME_LIMITS
+    pyvrp = args.pyvrp_seconds if args.pyvrp_seconds is not None else (
+        study.QUICK_PYVRP_SECONDS if quick else study.PYVRP_SECONDS)
+    if not limits or min(limits) <= 0 or pyvrp <= 0:
+        raise ValueError('--fleet-time-limits and --pyvrp-seconds must be > 0')
+    default_scale = study.QUICK_SCALE if quick else (study.SCALE_GOALS, study.SCALE_ROBOTS)
+    scale = default_scale if scale_goals is None else (
+        (scale_goals, default_scale[1]) if scale_goals else None)
+    real_dir = Path(args.real_dir) if args.real_dir else default_real_dir()
+    for label in dict.fromkeys(c.map for c in cases):
+        name = study.FLEET_MAPS[label]
+        if name.startswith(study.REAL_PREFIX):
+            if not (real_dir / name[len(study.REAL_PREFIX):]).is_file():
+                raise SuiteError(f'real map {label} not found in {real_dir} (shared data '
+                                 'beside the repository; set --real-dir)')
+        else:
+            locations.path(name)
+    if scale:
+        locations.path(study.FLEET_MAPS[study.SCALE_MAP])
+    settings = study.FleetSettings(cases=cases, time_limits=limits, pyvrp_seconds=pyvrp,
+                                   scale=scale, peers=not args.no_peers, quick=quick)
+    return study.run_fleet(settings, locations, real_dir, out, command,
+                           fresh=args.fleet_fresh, progress=progress)
+
+
 def _write_study(out: Path, name: str, result: Any, text: str,
                  plot: Callable[[], Any] | None) -> dict[str, Any]:
     """Write a study's ``<name>.json`` (``result.to_dict()``), ``<name>.md`` (``text``) and
@@ -390,7 +497,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = [s.strip() for s in args.instances.split(',') if s.strip()]
     locations = MapLocations.default(args.maps_dir, args.ctu_dir)
     command = 'tsp_mds_benchmark ' + ' '.join(sys.argv[1:] if argv is None else argv)
-    study = large_n if args.large_n else ablation_init if args.ablation_init else None
+    study = (fleet if args.fleet else large_n if args.large_n
+             else ablation_init if args.ablation_init else None)
     if study is not None:
         try:
             study(args, opts, locations, out, command=command.strip())

@@ -21,7 +21,10 @@ operating system gives the parent when it is reaped) right after the precompute
   ``n`` goals in its largest free-space component and plan them once (``'solver': 'lkh'``:
   solve them with LKH-3 on their coordinates instead, ``'lkh_runs'`` / ``'lkh_trials'``); the
   peak RSS is taken right after the plan, before the optional reference (``'reference_runs'``:
-  LKH-3 on the exact goal matrix).
+  LKH-3 on the exact goal matrix);
+* ``{'kind': 'fleet', 'path': ..., 'n': n, 'k': k, 'seed': s}``: the fleet benchmark's scale
+  case (:func:`~tsp_mds_planner.bench.fleet.scale_probe`): ``plan_fleet`` of n goals among k
+  robots, peak RSS, every goal once, collision-free paths.
 
 Every child first loads the numba kernels from their cache on a tiny map (``warm_up``), so no
 figure includes compilation; the RSS after it is reported as ``baseline_rss_mb``.
@@ -292,8 +295,15 @@ def _plan(job: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _fleet(job: dict[str, Any]) -> dict[str, Any]:
+    """The fleet benchmark's scale case (:func:`~tsp_mds_planner.bench.fleet.scale_probe`)."""
+    from .fleet import scale_probe
+
+    return scale_probe(job)
+
+
 _KINDS = {'map_server': _map, 'map_file': _map, 'dense_grid': _dense_grid,
-          'noisy_grid': _noisy_grid, 'plan': _plan}
+          'noisy_grid': _noisy_grid, 'plan': _plan, 'fleet': _fleet}
 
 
 def probe(job: dict[str, Any]) -> dict[str, Any]:

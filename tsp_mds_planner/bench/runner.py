@@ -131,6 +131,11 @@ def warm_up() -> None:
     goals = sample_goals(pmap.components[0], 12, 0, clearance=GOAL_CLEARANCE)
     for mode in (*COMPARED_MODES, 'sparse'):
         planner.plan(goals, SolverParams(refine=mode, seed=0))
+    starts = sample_goals(pmap.components[0], 3, 1, clearance=GOAL_CLEARANCE)
+    for mode in ('geodesic', 'sparse'):
+        for objective in ('minmax', 'minsum'):
+            planner.plan_fleet(goals, starts, SolverParams(refine=mode, seed=0),
+                               objective=objective)
     dist = planner.metric.distance_matrix(planner.metric.point_set(goals))
     for start in INIT_STARTS:
         start_tour(start, planner, goals, dist, nearest_neighbours(dist, 5), 0)
