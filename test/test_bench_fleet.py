@@ -127,3 +127,47 @@ def test_quick_fleet_run_writes_its_files_and_fields(tmp_path):
     assert scale['every_goal_once'] and scale['collision_free']
     assert scale['peak_rss_mb'] >= scale['precompute_rss_mb'] > 0
     assert '## Targets' in text and '## Scale case' in text and 'uptime' in text
+
+
+def _instance(name: str, n: int, ours: float, ours_s: float, ortools: dict[float, float],
+              minsum: float, pyvrp: float | None) -> dict:
+    """A fleet.json instance with the given makespans (OR-Tools per time limit) and totals."""
+    peers = {f'ortools_{t:g}s': {'makespan': v, 'total_length': 2 * v, 'seconds': t,
+                                 'time_limit': t} for t, v in ortools.items()}
+    peers['cluster_first'] = {'makespan': 1.1 * ours, 'total_length': 0.0, 'seconds': 0.1}
+    if pyvrp is not None:
+        peers['pyvrp'] = {'makespan': 0.0, 'total_length': pyvrp, 'seconds': 30.0,
+                          'time_limit': 30.0}
+    mine = {'makespan': ours, 'total_length': 0.0, 'seconds': ours_s}
+    return {'name': name, 'n': n, 'k': 3, 'end_mode': 'closed', 'load_average': [None, None],
+            'ours': {'minmax': mine, 'minsum': {'makespan': 0.0, 'total_length': minsum,
+                                                'seconds': 1.0}},
+            'ablation': {'som': mine, 'kmeans': dict(mine, makespan=1.2 * ours),
+                         'random': dict(mine, makespan=1.5 * ours)},
+            'peers': peers}
+
+
+def test_fleet_summary_scores_the_issues_targets():
+    """The targets: gaps against the longest OR-Tools limit, the share within 3 %, the time
+    ratio for n <= 500, n = 2000 against the shortest limit, min-sum against PyVRP, and the
+    ablation's gaps per split."""
+    from tsp_mds_planner.bench.fleet import fleet_summary
+
+    rows = [_instance('a', 100, 101.0, 1.0, {10: 110.0, 60: 100.0}, 100.5, 100.0),
+            _instance('b', 500, 95.0, 5.0, {10: 99.0, 60: 100.0}, 99.0, 100.0),
+            _instance('c', 2000, 98.0, 12.0, {10: 99.0, 60: 97.0}, 100.0, None)]
+    s = fleet_summary(rows, None)
+    t = s['targets']
+    mean = t['min-max: mean makespan <= OR-Tools 60 s + 1 %']
+    assert mean['mean_gap'] == pytest.approx((1.0 - 5.0 + 100 * (98 / 97 - 1)) / 3)
+    assert mean['met']
+    share = t['min-max: makespan <= OR-Tools + 3 % on >= 95 % of the instances']
+    assert share['share'] == pytest.approx(100.0) and share['met']
+    ratio = t["min-max: time <= 0.1 x OR-Tools' limit (n <= 500)"]
+    assert ratio['max_ratio'] == pytest.approx(5.0 / 60.0) and ratio['met']
+    large = t['n = 2000: makespan ahead of OR-Tools 10 s in <= 10 s']
+    assert large['gaps'] == [pytest.approx(100 * (98 / 99 - 1))] and not large['met']
+    minsum = t['min-sum: total within 1 % of PyVRP in <= 3 s (n <= 500)']
+    assert minsum['worst_gap'] == pytest.approx(0.5) and minsum['met']
+    assert s['ablation']['kmeans']['mean_gap_vs_best_split'] == pytest.approx(20.0)
+    assert s['ablation']['random']['mean_gap_vs_best_split'] == pytest.approx(50.0)
