@@ -13,6 +13,8 @@ from conftest import CTU_DIR, needs_ctu, random_free_points
 
 ROOT = Path(__file__).resolve().parents[1]
 MAP = CTU_DIR / 'yaml' / 'potholes17.yaml'
+#: A map the repository owns (with goals), for tests whose point is not the CTU instance.
+OWN_MAP = ROOT / 'config' / 'maps' / 'default.yaml'
 
 
 def _run(*args, cwd=ROOT):
@@ -167,7 +169,7 @@ def test_plot_into_a_forbidden_directory():
 def test_plot_is_written_under_the_exact_name(tmp_path):
     """A --plot name without .png is written as given (no extension appended)."""
     target = tmp_path / 'tour'
-    out = _run('--map', MAP, '--plot', target, '--refine', 'none')
+    out = _run('--map', OWN_MAP, '--plot', target, '--refine', 'none')
     assert out.returncode == 0, out.stderr
     assert target.read_bytes()[:4] == b'\x89PNG' and not Path(f'{target}.png').exists()
 
@@ -180,7 +182,7 @@ def test_endless_map_file_is_capped():
 
 def test_grid_options_are_refused_for_polygon_maps():
     """A grid conversion option with a polygon map is an error, not silently ignored."""
-    line = _one_error_line(_run('--map', MAP, '--min-obstacle-area', '0.1'))
+    line = _one_error_line(_run('--map', OWN_MAP, '--min-obstacle-area', '0.1'))
     assert line.startswith('error: --min-obstacle-area applies to map_server maps only')
 
 
@@ -245,3 +247,37 @@ def test_skip_unreachable_plans_the_reachable_goals(tmp_path):
     data = json.loads(out.stdout)
     assert data['skipped'] == [1, 4, 5]  # the other room, and a goal inside the wall
     assert sorted(data['order']) == [0, 2, 3]
+
+
+def test_precompute_memory_limit_is_one_error_line(tmp_path):
+    """--max-precompute-memory refuses a map over its estimate: exit 2, one line naming the
+    vertex counts, the estimate and the limit; 0 lifts the limit."""
+    from tsp_mds_planner.tools.synthetic_maps import dense_grid, map_yaml_text
+
+    smap = dense_grid(k=4, seed=0)
+    path = tmp_path / 'm.yaml'
+    path.write_text(map_yaml_text(smap, np.array([[1.0, 1.0], [19.0, 1.0], [10.0, 19.0]])))
+    line = _one_error_line(_run('--map', path, '--max-precompute-memory', '1'))
+    assert line.startswith('error: map has 68 free-space vertices, 64 of them reflex: its '
+                           'precompute needs an estimated '), line
+    assert line.endswith('more than max_precompute_memory=1 MiB'), line
+    assert _run('--map', path, '--max-precompute-memory', '0', '--json').returncode == 0
+
+
+def test_internal_error_is_one_line_with_exit_code_1(tmp_path, capsys, monkeypatch):
+    """A bug (any exception but an input error) is one 'error: internal error' line and exit
+    code 1, no traceback."""
+    from tsp_mds_planner.planner import TourPlanner
+    from tsp_mds_planner.tools.cli import main
+
+    path = tmp_path / 'm.yaml'
+    path.write_text('boundary: [[0, 0], [4, 0], [4, 4], [0, 4]]\n'
+                    'goals: [[1, 1], [3, 1], [3, 3]]\n')
+
+    def broken(*args, **kwargs):
+        raise RuntimeError('something\nbroke')
+
+    monkeypatch.setattr(TourPlanner, 'from_rings', broken)
+    assert main(['--map', str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err == 'error: internal error (RuntimeError: something broke); please report it\n'

@@ -243,6 +243,16 @@ def test_simplify_tolerance_is_in_metres(source):
         assert np.abs(d - distances[0]).max() <= 0.05
 
 
+@pytest.mark.parametrize('resolution, expected', [(0.025, 0.05), (0.05, 0.05), (0.1, 0.1),
+                                                  (0.2, 0.2)])
+def test_automatic_tolerance_is_one_cell_and_at_least_5_cm(resolution, expected):
+    """The default (negative) tolerance is the larger of one cell and 0.05 m; it is reported."""
+    grid = np.zeros((20, 20), dtype=np.int8)
+    grid[np.tril_indices(20, -1)] = 100
+    assert grid_to_polygons(grid, resolution).tolerance == pytest.approx(expected)
+    assert grid_to_polygons(grid, resolution, simplify_tolerance=0.03).tolerance == 0.03
+
+
 def test_zero_tolerance_keeps_the_staircase():
     """simplify_tolerance 0 keeps every corner of a diagonal staircase; the default removes it."""
     grid = np.zeros((20, 20), dtype=np.int8)
@@ -254,8 +264,7 @@ def test_zero_tolerance_keeps_the_staircase():
 
 
 @pytest.mark.parametrize('keyword, value, match', [
-    ('simplify_tolerance', -0.1, 'simplify_tolerance must be >= 0'),
-    ('simplify_tolerance', float('nan'), 'simplify_tolerance must be >= 0'),
+    ('simplify_tolerance', float('nan'), 'simplify_tolerance must be a finite number'),
     ('min_obstacle_area', -1.0, 'min_obstacle_area must be >= 0'),
     ('free_threshold', 101, r'free_threshold must be in \[0, 100\]'),
 ])
@@ -308,3 +317,18 @@ def test_conversion_can_be_cancelled_at_every_poll():
         with pytest.raises(PrecomputeCancelled):
             grid_to_polygons(grid, 0.05, cancelled=cancelled)
         assert len(seen) == stop_at
+
+
+@pytest.mark.parametrize('resolution, origin, message', [
+    (1e30, (0.0, 0.0, 0.0), r'occupancy grid 10x10 at 1e\+30 m: point 1 \(1e\+31, 0\) is out of '
+                            r'range: \|x\|, \|y\| must be at most 1e\+09 m'),
+    (1e-30, (0.0, 0.0, 0.0), r'occupancy grid 10x10 at 1e-30 m: the map is 1e-29 m across, '
+                             r'less than 0.001 m'),
+    (0.05, (2e9, 0.0, 0.0), r'occupancy grid 10x10 at 0.05 m: point 0 \(2e\+09, 0\) is out of'),
+    (0.05, (1e8, 0.0, 0.0), r'the map is 0.5 m across but reaches 1e\+08 m from the origin'),
+])
+def test_grid_limits_are_the_rings_limits(resolution, origin, message):
+    """A grid whose corners break the coordinate limits of every map source (magnitude, extent)
+    is refused before conversion, naming the grid and the limit."""
+    with pytest.raises(InvalidMapError, match=message):
+        grid_to_polygons(np.zeros((10, 10), dtype=np.int8), resolution, origin)

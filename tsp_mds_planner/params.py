@@ -42,8 +42,11 @@ MATRIX_MAX_GOALS = 10000
 #: Values of ``unreachable_goals``.
 UNREACHABLE_MODES = ('reject', 'skip')
 #: Values of ``mds_method``.
-MDS_METHODS = ('sgd', 'smacof')
+MDS_METHODS = ('sparse', 'sgd', 'smacof')
 MAP_TOPIC_TYPES = ('polygon', 'occupancy_grid')
+#: Values of ``map_update_policy``: plan on the map in service at once, or wait for a map at
+#: least as new as the newest map message received before the request.
+MAP_UPDATE_POLICIES = ('serve_current', 'wait_for_newest')
 #: Words that mean "empty" (off) for string parameters that allow it: an empty string cannot be
 #: given on a ROS command line (``-p cache_dir:=`` fails in rcl's argument parser).
 EMPTY_WORDS = ('', 'none')
@@ -194,10 +197,17 @@ class MapParams(ParamSet):
         'quarter turn): a door wider than 2.17 r stays open, one narrower than 2 r closes.',
         low=0.0, high=1000.0)
     max_map_vertices: int = param(
-        11000, 'Maps with more free-space vertices are rejected. Precompute time and peak '
-        'memory grow as V^2 on maps whose vertices are nearly all reflex: about 16 s and 0.9 GiB '
-        'at 5000 vertices, 150 s and 3.6 GiB at 11000 (a 4 GiB peak near 12000); maps with '
-        'fewer reflex vertices need less.', low=3, high=1_000_000)
+        25000, 'Maps with more free-space vertices are rejected (a coarse guard, checked as '
+        'soon as the vertices are known, for an occupancy grid before its polygons are '
+        'built): at 25000 vertices all reflex the precompute reaches the default '
+        'max_precompute_memory. Raise both for larger maps.', low=3, high=1_000_000)
+    max_precompute_memory: int = param(
+        4096, 'Maps whose precompute needs more memory (MiB) by the estimate 6 R^2 bytes + '
+        '(4000 + 64 mds_pivots) V bytes + 32 MiB (V free-space vertices, R of them reflex; plus '
+        '24 bytes per vertex pair of the largest component with mds_method sgd or smacof) are '
+        'rejected before the precompute starts, naming the estimate; 0: no limit. Per map: the '
+        'node holds the map in service and the one being prepared. Not part of the '
+        'precompute cache key.', low=0, high=1 << 30)
     min_component_area: float = param(
         0.0, 'Free-space components smaller than this (m^2) are dropped (the largest is always '
         'kept), so specks do not burden the embedding or reject goals.', low=0.0)
@@ -205,13 +215,22 @@ class MapParams(ParamSet):
         10, 'Dimension m of the MDS embedding of the geodesic distances (the paper uses 5 or 10).',
         low=2, high=32)
     mds_method: str = param(
-        'sgd', 'Embedding method: sgd (stochastic-gradient stress majorization, Zheng et al. '
-        '2018) or smacof (Guttman transforms, as in the seed paper).', choices=MDS_METHODS)
+        'sparse', 'Embedding method: sparse (exact distances from mds_pivots pivots and '
+        'between vertices at most 2 CDT edges apart, Pivot MDS start, SGD on the sparse '
+        'stress: no V x V matrix), sgd (stochastic-gradient stress majorization of all vertex '
+        'pairs, Zheng et al. 2018) or smacof (Guttman transforms of all pairs, as in the seed '
+        'paper); sgd and smacof hold V x V matrices.', choices=MDS_METHODS)
+    mds_pivots: int = param(
+        128, 'Pivots of the sparse embedding per free-space component (max-min: each the '
+        'vertex farthest from those before); a component with fewer vertices uses them all.',
+        low=3, high=10000)
     mds_max_iter: int = param(
         300, 'Maximum SGD epochs or SMACOF iterations.', low=0, high=100_000)
     mds_tolerance: float = param(
-        1e-5, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
-        'lowers the stress by less than this, relative.',
+        1e-4, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
+        'lowers the stress by less than this, relative (1e-4: the sparse embedding\'s stress '
+        'over all pairs as with 1e-5 to four digits on the benchmark maps, in a fifth fewer '
+        'epochs).',
         low=0.0, high=1.0, low_open=True, high_open=True)
     mds_weight_exponent: float = param(
         0.0, 'Stress weights d_ij^-exponent: 0 plain stress, 1 Sammon-like.',
@@ -236,9 +255,11 @@ class GridParams(ParamSet):
         0.0, 'Obstacles of an occupancy grid smaller than this (m^2) are dropped as noise.',
         low=0.0)
     simplify_tolerance: float = param(
-        0.05, 'Tolerance (m) of the topology-preserving simplification of the traced cell '
-        "outlines: geodesics stay within about this of the grid's, whatever the cell size.",
-        low=0.0, high=1000.0)
+        -1.0, 'Tolerance t (m) of the topology-preserving simplification of the traced cell '
+        'outlines; negative (the default): one cell, but at least 0.05 m; 0 keeps the '
+        "staircases. No outline point moves farther than t, so geodesics stay within about t "
+        "of the grid's and the free space at robot_radius r stays at least r - t from every "
+        'occupied or unknown cell.', low=-1.0, high=1000.0)
 
 
 @dataclass(frozen=True)
@@ -258,8 +279,9 @@ class SolverParams(ParamSet):
     max_goals: int = param(50000, 'Requests with more goals are rejected.', low=1,
                            high=1_000_000)
     unreachable_goals: str = param(
-        'reject', 'Goals outside the free space or not reachable from goal 0: reject the '
-        'request, or skip them (the tour covers the reachable goals and lists the skipped).',
+        'reject', 'Goals outside the free space or not reachable from the start (goal 0 or '
+        'the start pose): reject the request, or skip them (the tour covers the reachable goals '
+        'and lists the skipped).',
         choices=UNREACHABLE_MODES)
     som_neurons_per_goal: float = param(
         2.5, 'SOM ring size as a multiple of the number of goals.', low=1.0, high=10.0)
@@ -288,12 +310,22 @@ class SolverParams(ParamSet):
 class ServiceParams(ParamSet):
     """Parameters of the request scheduler."""
 
+    map_update_policy: str = param(
+        'serve_current', 'Which map a request is planned on while a newer map message is being '
+        'prepared: serve_current plans at once on the map in service (a tour on a map a few '
+        'seconds old is still a good order, and the local planner handles new obstacles); '
+        "wait_for_newest waits (bounded by the request's timeout) for the newest map message "
+        'received before the request, or a newer one. After a change of a map parameter every '
+        'request waits for the map built with it.', choices=MAP_UPDATE_POLICIES)
     max_pending_requests: int = param(
-        16, 'Requests waiting for a map (none ready, or a precompute running) are bounded by '
-        'this; overflow drops the oldest.', low=1, high=MAX_QUEUED_REQUESTS)
+        16, 'Requests waiting for a map (none in service with the current map parameters, or '
+        'under wait_for_newest a newer one being prepared) are bounded by this; overflow drops '
+        'the oldest topic request, or refuses a plan_tour call or goal with BUSY.',
+        low=1, high=MAX_QUEUED_REQUESTS)
     replan_on_map_change: bool = param(
-        True, 'When a new map becomes ready, re-plan the last answered request on it and '
-        'publish the new tour.')
+        True, 'When a map with new content (or new map parameters) goes into service, re-plan '
+        'the last answered goals-topic request on it and publish the new tour, at most once per '
+        'preparation; an unchanged map message re-plans nothing.')
     cache_dir: str = param(
         '~/.cache/tsp_mds_planner', 'Directory of the persistent precompute cache (~ expanded; '
         'default $TSP_MDS_PLANNER_CACHE_DIR if set); empty or none disables the cache.',
@@ -302,22 +334,48 @@ class ServiceParams(ParamSet):
 
 @dataclass(frozen=True)
 class NodeParams(ParamSet):
-    """Parameters of the ROS node's wiring (topics, frames, answers)."""
+    """Parameters of the ROS node's wiring (topics, frames, the robot's pose, answers)."""
 
     frame_id: str = param(
-        'map', 'Map frame used when a map message has an empty header.frame_id; goals must be '
-        'in the map frame (empty = map frame).')
+        'map', 'Map frame used when a map message has an empty header.frame_id. The robot\'s '
+        'pose and goals in other frames are looked up in TF into the map frame (the frame of '
+        'the map in service; before the first map, this).')
     return_to_start: bool = param(
-        True, 'The tour ends with pose 0 again (a closed tour); false plans an open tour, '
-        'optimized to end at whichever goal makes it shortest.')
+        True, 'A goals-topic tour returns to its start (pose 0, or the robot\'s pose with '
+        'start_from_robot); false plans an open tour, optimized to end at whichever goal makes '
+        'it shortest.')
+    start_from_robot: bool = param(
+        False, 'A goals-topic tour begins at the robot\'s pose (as a plan_tour request without '
+        'use_start and start_at_first_goal), pose 0 being a goal like the others; false: it '
+        'begins at pose 0.')
+    robot_base_frame: str = param(
+        'base_link', 'Frame of the robot: its pose is the TF transform from the map frame to '
+        'this frame (where tf2_ros is available), else the newest pose on robot_pose_topic.')
+    robot_pose_topic: str = param(
+        'amcl_pose', 'geometry_msgs/PoseWithCovarianceStamped topic (reliable, transient local, '
+        'as AMCL publishes it) whose newest pose is the robot\'s when TF has none.')
+    robot_pose_timeout: float = param(
+        0.0, 'Seconds: a robot pose older than this (by its stamp) is refused with '
+        'NO_ROBOT_POSE; 0 accepts any age, since AMCL publishes only after its filter updates '
+        'and a robot at rest has an old pose.', low=0.0, high=1e6)
     map_topic_type: str = param(
         'polygon', 'Map input: polygon (geometry_msgs/PolygonStamped on polygon_map) or '
         'occupancy_grid (nav_msgs/OccupancyGrid on map, as map_server publishes it).',
         choices=MAP_TOPIC_TYPES, read_only=True)
+    lifecycle: bool = param(
+        False, 'Run as a managed (rclpy.lifecycle) node: it starts unconfigured and is '
+        'configured and activated through its lifecycle services (nav2_lifecycle_manager, '
+        'bond_timeout 0); false: a plain node that serves at once.', read_only=True)
     map_wait_timeout: float = param(
-        30.0, 'Seconds a plan_tour service call or action goal waits for a ready map (a '
-        'precompute in progress included) when its timeout is 0; then NO_MAP or TIMEOUT.',
-        low=0.0, high=1e6, low_open=True)
+        30.0, 'Seconds a plan_tour service call or action goal with timeout 0 may wait for a map '
+        'to plan on (only while there is none: no map in service yet, a change of a map '
+        'parameter being applied, or under wait_for_newest a newer map being prepared); then '
+        'NO_MAP or TIMEOUT.', low=0.0, high=1e6, low_open=True)
+    result_timeout: float = param(
+        10.0, "Seconds the plan_tour action server keeps a finished goal's result for late "
+        "result requests (rclpy's default is 900 s, which holds the memory of every result "
+        'for 15 minutes); a finished goal keeps its result only, not its goal poses.',
+        low=0.0, high=1e6, low_open=True, read_only=True)
 
 
 def refine_method(refine: str, goals: int) -> str:

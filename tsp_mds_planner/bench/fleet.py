@@ -50,7 +50,8 @@ from ..ordering.fleet import FleetCities, initial_routes
 from ..params import MapParams, SolverParams
 from ..planner import FleetTour, TourPlanner
 from ..tools.synthetic_maps import sample_goals
-from .report import fmt, machine_info, write_json
+from .machine import machine_info
+from .report import fmt, write_json
 from .results import percent_above
 from .suite import GOAL_CLEARANCE, GOAL_SEED_BASE, load_suite_map, MapLocations, SuiteError
 

@@ -32,10 +32,11 @@ import numpy as np
 from ..params import refine_method, SPARSE_ABOVE_GOALS
 from .probe import run_probe
 from .readiness import warm_cache
-from .report import fmt, machine_info
+from .report import fmt
 from .results import (GoalScaling, GoalScalingRow, LargeNResult, PLAN_STAGES, ProcessPlan,
                       percent_above, TimedTour)
-from .runner import fit_exponent, load_average
+from .machine import load_average, machine_info
+from .runner import fit_exponent
 from .suite import GOAL_SEED_BASE
 
 __all__ = [
@@ -100,7 +101,8 @@ class LargeNSettings:
 
     def to_dict(self) -> dict[str, Any]:
         """The settings recorded in ``large_n.json``."""
-        return {'h2_path': str(self.h2_path), 'sizes': [int(n) for n in self.sizes],
+        # The map's file name only: a path of the machine that ran it tells a reader nothing.
+        return {'h2_map': Path(self.h2_path).name, 'sizes': [int(n) for n in self.sizes],
                 'seeds': self.seeds, 'compare_n': self.compare_n,
                 'compare_seeds': self.compare_seeds, 'square_goals': self.square_goals,
                 'square_side': SQUARE_SIDE, 'lkh_runs': self.lkh_runs,

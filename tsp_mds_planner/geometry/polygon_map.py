@@ -15,12 +15,13 @@ from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 import shapely
-from shapely.geometry import LinearRing, MultiPolygon, Polygon
-from shapely.geometry.polygon import orient
+from shapely.geometry import MultiPolygon, Polygon
 
 from ..errors import InvalidGoalsError, InvalidMapError, UnreachableGoalError
 from ..params import MapParams
 from .inflation import erode_free_space
+from .limits import check_coordinates, check_extent, MAX_ABS_COORDINATE
+from .pinches import separate_pinches
 from .rings import open_ring, polygon_parts
 
 # Relative tolerance of the turn test that classifies vertices as reflex.
@@ -28,7 +29,8 @@ _TURN_EPS = 1e-12
 
 
 def _ring_array(points, name: str) -> np.ndarray:
-    """Validate one input ring and return it as an unclosed (k, 2) array."""
+    """Validate one input ring (but its simplicity, see :func:`_check_simple`) and return it
+    as an unclosed (k, 2) array."""
     try:
         arr = np.asarray(points, dtype=float)
     except (TypeError, ValueError):
@@ -38,18 +40,84 @@ def _ring_array(points, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
         raise InvalidMapError(f'{name}: point {bad} is not finite ({arr[bad].tolist()})')
+    check_coordinates(arr, name)
     arr = open_ring(arr)
     if len(arr):
         # Drop consecutive duplicates (including the wrap-around pair).
         keep = np.any(arr != np.roll(arr, 1, axis=0), axis=1) if len(arr) > 1 else [True]
         arr = arr[np.asarray(keep)]
-    if len(np.unique(arr, axis=0)) < 3:
+    if len(arr) < 3 or len(np.unique(arr, axis=0)) < 3:
         raise InvalidMapError(f'{name}: fewer than 3 distinct points')
-    if np.linalg.matrix_rank(arr - arr.mean(axis=0), tol=1e-12 * np.ptp(arr).max()) < 2:
+    centred = arr - arr.mean(axis=0)
+    if np.linalg.matrix_rank(centred, tol=1e-12 * np.ptp(arr).max()) < 2:
         raise InvalidMapError(f'{name}: ring has zero area (all points collinear)')
-    if not LinearRing(arr).is_simple:
-        raise InvalidMapError(f'{name}: ring is self-intersecting')
     return arr
+
+
+def _ring_arrays(rings: Sequence, names: Sequence[str]) -> list[np.ndarray]:
+    """:func:`_ring_array` of every ring (the same arrays and errors), in one vectorized pass
+    over all of them: only rings it finds suspect (a non-finite or out-of-range point, fewer
+    than 3 points, nearly collinear) go through :func:`_ring_array`, which names the problem.
+    A grid map has about a thousand rings, which one by one cost a quarter of a second."""
+    arrays = []
+    for ring, name in zip(rings, names):
+        try:
+            arr = np.asarray(ring, dtype=float)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
+            return [_ring_array(r, n) for r, n in zip(rings, names)]
+        arrays.append(arr)
+    if not arrays:
+        return []
+    sizes = np.array([len(a) for a in arrays])
+    pts = np.concatenate(arrays)
+    with np.errstate(invalid='ignore'):
+        suspect_point = ~np.all(np.isfinite(pts) & (np.abs(pts) <= MAX_ABS_COORDINATE), axis=1)
+    if suspect_point.any():
+        return [_ring_array(r, n) for r, n in zip(rings, names)]
+    ring_of = np.repeat(np.arange(len(arrays)), sizes)
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    last = first + sizes - 1
+    keep = np.ones(len(pts), dtype=bool)
+    keep[last[np.all(pts[first] == pts[last], axis=1)]] = False  # a closing point
+    pts, ring_of = pts[keep], ring_of[keep]
+    sizes = np.bincount(ring_of, minlength=len(arrays))
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    local = np.arange(len(pts)) - first[ring_of]
+    prev = first[ring_of] + (local - 1) % sizes[ring_of]
+    keep = np.any(pts != pts[prev], axis=1) | (sizes[ring_of] == 1)
+    pts, ring_of = pts[keep], ring_of[keep]
+    sizes = np.bincount(ring_of, minlength=len(arrays))
+    # Nearly collinear rings: every point close to the line from the first point to the
+    # farthest one (the exact test is a rank test of each ring).
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    spread = np.zeros(len(arrays))
+    if len(pts):
+        v = pts - pts[first[ring_of]]
+        reach = np.hypot(v[:, 0], v[:, 1])
+        far = np.zeros(len(arrays), dtype=np.int64)
+        order = np.lexsort((-reach, ring_of))
+        far[ring_of[order[::-1]]] = order[::-1]  # the farthest point of each ring wins
+        u = v[far[ring_of]]
+        across = np.abs(v[:, 0] * u[:, 1] - v[:, 1] * u[:, 0])
+        np.maximum.at(spread, ring_of, across)
+        extent = np.maximum(reach[far], 1e-300)
+        spread /= extent * extent
+    suspect = (sizes < 3) | (spread <= 1e-9)
+    out = np.split(pts, np.cumsum(sizes)[:-1])
+    for k in np.flatnonzero(suspect):
+        out[k] = _ring_array(rings[k], names[k])
+    return out
+
+
+def _check_simple(rings: Sequence[np.ndarray], names: Sequence[str]) -> None:
+    """Refuse the first self-intersecting ring (one vectorized GEOS call for all of them)."""
+    index = np.repeat(np.arange(len(rings)), [len(r) for r in rings])
+    simple = shapely.is_simple(shapely.linearrings(np.concatenate(rings), indices=index))
+    bad = np.flatnonzero(~simple)
+    if len(bad):
+        raise InvalidMapError(f'{names[bad[0]]}: ring is self-intersecting')
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,12 +180,17 @@ class PolygonMap:
         ------
         InvalidMapError
             With a message naming the ring and the problem: fewer than 3 distinct points,
-            NaN/inf, self-intersection, empty free space, too many vertices.
+            NaN/inf, a coordinate beyond the limits of :mod:`.limits` (magnitude 1e9 m, a
+            boundary at least 1 mm across and within 1e6 times its size of the origin),
+            self-intersection, empty free space, too many vertices.
         """
         if not np.isfinite(robot_radius) or robot_radius < 0:
             raise InvalidMapError(f'robot_radius must be a finite number >= 0, got {robot_radius}')
-        outer = _ring_array(boundary, 'boundary')
-        holes = tuple(_ring_array(ring, f'obstacle {i}') for i, ring in enumerate(obstacles))
+        names = ['boundary'] + [f'obstacle {i}' for i in range(len(obstacles))]
+        outer, *holes = _ring_arrays([boundary, *obstacles], names)
+        holes = tuple(holes)
+        check_extent(outer, 'boundary')
+        _check_simple([outer, *holes], names)
         region = Polygon(outer)
         blocked = shapely.union_all([Polygon(h) for h in holes]) if holes else Polygon()
         free = region.difference(blocked) if not blocked.is_empty else region
@@ -125,9 +198,8 @@ class PolygonMap:
             pieces = erode_free_space(free, robot_radius, cancelled=cancelled)
         else:
             pieces = polygon_parts(free)
-        # Drop slivers that the boolean operations can leave behind.
-        scale = max(np.ptp(outer, axis=0).max(), 1e-9)
-        parts = [orient(p, 1.0) for p in pieces if p.area > 1e-12 * scale**2]
+        # Rings that touch (or nearly) are pulled apart, slivers dropped: see .pinches.
+        parts = separate_pinches(pieces, float(np.ptp(outer, axis=0).max()))
         if not parts:
             why = ' after inflating by robot_radius' if robot_radius > 0 else ''
             raise InvalidMapError(f'free space is empty{why}')

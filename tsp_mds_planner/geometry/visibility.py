@@ -23,6 +23,8 @@ from scipy.spatial import cKDTree
 import shapely
 
 from ..chunked import Cancelled, Progress, run_chunked
+from ..triangulation import Triangulation
+from .expansion import expansion_candidates, triangle_mesh, TriangleMesh
 from .polygon_map import PolygonMap
 from .uniform_grid import bucket_items, grid_frame
 
@@ -247,26 +249,34 @@ NO_KNOWN_PAIRS = KnownPairs(np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.in
 
 
 @nb.njit(cache=True, nogil=True)
-def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, known):
-    """Fill rows ``lo..hi-1`` of the boolean (n, k) matrix ``out``: is ``src[i] - dst[j]`` free?
+def verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, grid, known, out):
+    """``out[m]``: is ``src[rows[m]] - dst[cols[m]]`` free? ``rows`` must be grouped by source.
 
     With ``tangent_at_target`` the line must also be tangent to the target's cone (only such
-    segments can continue a shortest path around the target). With ``symmetric`` (src == dst)
-    only ``j > i`` is computed (the rest stays False) and tangency is required at both ends.
-    Pairs covered by ``known`` (a :class:`KnownPairs`) are looked up instead of tested.
+    segments can continue a shortest path around the target). With ``symmetric`` (the same
+    points as sources and targets) tangency is required at both ends. Pairs covered by
+    ``known`` (a :class:`KnownPairs`) are looked up instead of tested.
     """
     k = dst.xy.shape[0]
     use_known = known.source_target.shape[0] > 0
     joined = np.zeros(k, dtype=np.bool_)
-    for i in range(lo, hi):
+    m = 0
+    total = rows.shape[0]
+    while m < total:
+        i = rows[m]
+        end = m
+        while end < total and rows[end] == i:
+            end += 1
         px = src.xy[i, 0]
         py = src.xy[i, 1]
         pc = cone_of(src.cones, i)
         a = known.source_target[i] if use_known else -1
         if a >= 0:
-            for m in range(known.start[a], known.start[a + 1]):
-                joined[known.index[m]] = True
-        for j in range(i + 1 if symmetric else 0, k):
+            for q in range(known.start[a], known.start[a + 1]):
+                joined[known.index[q]] = True
+        for q in range(m, end):
+            j = cols[q]
+            out[q] = False
             qx = dst.xy[j, 0]
             qy = dst.xy[j, 1]
             dx = qx - px
@@ -279,12 +289,40 @@ def visibility_rows(src, dst, tangent_at_target, symmetric, grid, lo, hi, out, k
             if symmetric and not tangent_at(pc, -dx, -dy):
                 continue
             if a >= 0 and tangent_at_target and tangent_at(pc, -dx, -dy):
-                out[i, j] = joined[j]
+                out[q] = joined[j]
             else:
-                out[i, j] = segment_free(px, py, qx, qy, pc, qc, grid)
+                out[q] = segment_free(px, py, qx, qy, pc, qc, grid)
         if a >= 0:
-            for m in range(known.start[a], known.start[a + 1]):
-                joined[known.index[m]] = False
+            for q in range(known.start[a], known.start[a + 1]):
+                joined[known.index[q]] = False
+        m = end
+
+
+@nb.njit(cache=True, nogil=True)
+def candidate_pairs(mesh, xy, src_vertex, src_triangle, own_slot, slot, tol, lo, hi):
+    """``(rows, cols)``: for each source i in lo..hi-1 the target slots its triangular
+    expansion proposes (those above ``own_slot[i]``: pairs ``i < j`` of a symmetric query),
+    grouped by source."""
+    nv = mesh.xy.shape[0]
+    nt = mesh.corners.shape[0]
+    seen = np.zeros(nv, dtype=np.int64)
+    mark = np.zeros(nt, dtype=np.int64)
+    out = np.empty(64, dtype=np.int64)
+    rows = np.empty(64, dtype=np.int64)
+    starts = np.empty(16, dtype=np.int64)
+    stack = np.empty(96, dtype=np.float64)
+    count = 0
+    for i in range(lo, hi):
+        before = count
+        count, out, starts, stack = expansion_candidates(
+            mesh, xy[i, 0], xy[i, 1], src_vertex[i], src_triangle[i], slot, own_slot[i] + 1,
+            tol, out, count, seen, mark, i + 1, starts, stack)
+        if rows.shape[0] < count:
+            grown = np.empty(max(count, 2 * rows.shape[0]), dtype=np.int64)
+            grown[:before] = rows[:before]
+            rows = grown
+        rows[before:count] = i
+    return rows[:count].copy(), out[:count].copy()
 
 
 @nb.njit(cache=True, nogil=True)
@@ -323,12 +361,17 @@ def _check_known(known: KnownPairs, n: int, k: int) -> None:
 
 @dataclass(frozen=True, eq=False)
 class VisibilityIndex:
-    """The map's edges in a uniform grid, with vectorized visibility queries.
+    """The map's edges in a uniform grid and its CDT, with vectorized visibility queries.
 
     Attributes
     ----------
     grid:
-        The :class:`EdgeGrid` the kernels walk.
+        The :class:`EdgeGrid` the segment kernels walk.
+    mesh:
+        The CDT the triangular expansion (:mod:`.expansion`) walks to propose the vertices a
+        point may see.
+    triangulation:
+        That CDT (its point location finds a query point's triangle).
     vertices:
         (V, 2) map vertices.
     vertex_cones:
@@ -338,6 +381,8 @@ class VisibilityIndex:
     """
 
     grid: EdgeGrid
+    mesh: TriangleMesh
+    triangulation: Triangulation
     vertices: np.ndarray
     vertex_cones: np.ndarray
     boundary: object
@@ -346,8 +391,12 @@ class VisibilityIndex:
     _edge_tree: shapely.STRtree
 
     @classmethod
-    def build(cls, pmap: PolygonMap) -> 'VisibilityIndex':
-        """Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge)."""
+    def build(cls, pmap: PolygonMap,
+              triangulation: Triangulation | None = None) -> 'VisibilityIndex':
+        """Index the map's edges (about :data:`CELLS_PER_EDGE` cells per edge) and its CDT
+        (``triangulation``, default: the plain CDT of ``pmap``)."""
+        if triangulation is None:
+            triangulation = Triangulation.build(pmap)
         v = np.ascontiguousarray(pmap.vertices, dtype=np.float64)
         nxt = pmap.next.astype(np.int64)
         w = v[nxt]
@@ -362,8 +411,9 @@ class VisibilityIndex:
         boundary = shapely.boundary(pmap.free_space)
         shapely.prepare(boundary)
         edges = shapely.linestrings(np.stack([v, w], axis=1))
-        return cls(grid=grid, vertices=v, vertex_cones=cones, boundary=boundary,
-                   tolerance=tolerance, _vertex_tree=cKDTree(v),
+        return cls(grid=grid, mesh=triangle_mesh(triangulation.vertices, triangulation.triangles),
+                   triangulation=triangulation, vertices=v, vertex_cones=cones,
+                   boundary=boundary, tolerance=tolerance, _vertex_tree=cKDTree(v),
                    _edge_tree=shapely.STRtree(edges))
 
     def point_cones(self, points: np.ndarray) -> np.ndarray:
@@ -408,47 +458,109 @@ class VisibilityIndex:
 
     def visible(self, points, cones, target_ids, *, tangent_at_target: bool,
                 known: KnownPairs | None = None, cancelled: Cancelled | None = None,
-                progress: Progress | None = None) -> np.ndarray:
-        """(n, k) free-segment matrix from points to the map vertices ``target_ids``.
+                progress: Progress | None = None,
+                threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Which map vertices ``target_ids`` each point sees, as CSR lists ``(ptr, idx)``:
+        point i sees ``target_ids[idx[ptr[i]:ptr[i + 1]]]`` (ascending).
 
-        ``known`` gives pairs already decided (see :class:`KnownPairs`; with
-        ``tangent_at_target`` only). ``cancelled`` is polled between row chunks (raises
-        :class:`~tsp_mds_planner.errors.PrecomputeCancelled`).
+        The triangular expansion proposes the candidates, the segment predicates decide them
+        (see :mod:`.expansion`). ``known`` gives pairs already decided (see
+        :class:`KnownPairs`; with ``tangent_at_target`` only). ``cancelled`` is polled between
+        chunks of points (raises :class:`~tsp_mds_planner.errors.PrecomputeCancelled`);
+        ``threads`` run chunks at the same time.
         """
         pts = _points(points)
         cones = _cones(cones, len(pts))
         _require_finite(pts, cones)
         target_ids = np.asarray(target_ids, dtype=np.int64)
-        dst = ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
-                         np.ascontiguousarray(self.vertex_cones[target_ids]))
-        src = ConePoints(pts, cones)
         known = NO_KNOWN_PAIRS if known is None else known
         if len(known.source_target):
             _check_known(known, len(pts), len(target_ids))
-        out = np.zeros((len(pts), len(target_ids)), dtype=np.bool_)
-        run_chunked(len(pts), lambda lo, hi: visibility_rows(
-            src, dst, tangent_at_target, False, self.grid, lo, hi, out, known),
-            what='visibility', cancelled=cancelled, progress=progress)
-        return out
+        src_vertex, src_triangle = self._starts(pts)
+        rows, cols = self._pairs(ConePoints(pts, cones), src_vertex, src_triangle,
+                                 np.full(len(pts), -1, dtype=np.int64),
+                                 self._targets(target_ids), target_ids, tangent_at_target,
+                                 False, known, 'visibility', cancelled, progress, threads)
+        ptr = np.zeros(len(pts) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=len(pts)), out=ptr[1:])
+        return ptr, cols
 
     def bitangent_edges(self, vertex_ids, *, cancelled: Cancelled | None = None,
-                        progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
+                        progress: Progress | None = None,
+                        threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Pairs ``(a, b)``, ``a < b`` (positions in ``vertex_ids``), of vertices joined by a
-        free segment that is tangent at both ends."""
+        free segment that is tangent at both ends, sorted by ``a`` then ``b``."""
         vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
         pts = ConePoints(np.ascontiguousarray(self.vertices[vertex_ids]),
                          np.ascontiguousarray(self.vertex_cones[vertex_ids]))
         k = len(vertex_ids)
-        out = np.zeros((k, k), dtype=np.bool_)
-        # Row i tests k - i - 1 pairs: weight the progress by pairs, not rows.
-        done = np.concatenate([[0.0], np.cumsum(np.arange(k - 1, -1, -1, dtype=np.float64))])
-        report = None if progress is None else (
-            lambda f: progress(done[round(f * k)] / max(done[-1], 1.0)))
-        run_chunked(k, lambda lo, hi: visibility_rows(
-            pts, pts, True, True, self.grid, lo, hi, out, NO_KNOWN_PAIRS),
-            what='visibility graph', cancelled=cancelled, progress=report)
-        a, b = np.nonzero(out)
-        return a.astype(np.int64), b.astype(np.int64)
+        return self._pairs(pts, vertex_ids, np.full(k, -1, dtype=np.int64),
+                           np.arange(k, dtype=np.int64), pts, vertex_ids, True, True,
+                           NO_KNOWN_PAIRS, 'visibility graph', cancelled, progress, threads)
+
+    def _starts(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where each point's expansion starts: the map vertex it lies on (within
+        :attr:`tolerance`) or -1, and else the CDT triangle holding it (-1: none)."""
+        dist, vertex = (self._vertex_tree.query(pts) if len(pts)
+                        else (np.zeros(0), np.zeros(0, np.int64)))
+        src_vertex = np.where(dist <= self.tolerance, vertex, -1).astype(np.int64)
+        src_triangle = np.full(len(pts), -1, dtype=np.int64)
+        rest = np.flatnonzero(src_vertex < 0)
+        if len(rest):
+            src_triangle[rest] = self.triangulation.locate(pts[rest])[0]
+        return src_vertex, src_triangle
+
+    def mesh_vertex_pairs(self, src: ConePoints, src_vertex: np.ndarray, dst: ConePoints,
+                          dst_vertex: np.ndarray, *, cancelled: Cancelled | None = None,
+                          threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs ``(i, j)`` of sources and targets joined by a free segment (no tangency
+        asked), sorted; source i is the mesh vertex ``src_vertex[i]`` (or, at -1, a point
+        located in the CDT) and target j the mesh vertex ``dst_vertex[j]``, with their cones."""
+        src_triangle = np.full(len(src.xy), -1, dtype=np.int64)
+        rest = np.flatnonzero(src_vertex < 0)
+        if len(rest):
+            src_triangle[rest] = self.triangulation.locate(src.xy[rest])[0]
+        return self._pairs(src, np.asarray(src_vertex, dtype=np.int64), src_triangle,
+                           np.full(len(src.xy), -1, dtype=np.int64), dst,
+                           np.asarray(dst_vertex, dtype=np.int64), False, False, NO_KNOWN_PAIRS,
+                           'visibility', cancelled, None, threads)
+
+    def _targets(self, target_ids: np.ndarray) -> ConePoints:
+        """The map vertices ``target_ids`` with their cones."""
+        return ConePoints(np.ascontiguousarray(self.vertices[target_ids]),
+                          np.ascontiguousarray(self.vertex_cones[target_ids]))
+
+    def _pairs(self, src: ConePoints, src_vertex: np.ndarray, src_triangle: np.ndarray,
+               own_slot: np.ndarray, dst: ConePoints, dst_vertex: np.ndarray,
+               tangent_at_target: bool, symmetric: bool, known: KnownPairs, what: str,
+               cancelled: Cancelled | None, progress: Progress | None,
+               threads: int) -> tuple[np.ndarray, np.ndarray]:
+        """The visible ``(source, target)`` pairs, sorted, computed a chunk of sources at a
+        time: expansion candidates (target j is the mesh vertex ``dst_vertex[j]``), then their
+        exact test."""
+        slot = np.full(len(self.mesh.xy), -1, dtype=np.int64)
+        slot[dst_vertex] = np.arange(len(dst_vertex))
+        found: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # A tolerance for the start triangles of points on an edge or a vertex: 10x the one of
+        # the predicates, so the expansion starts from every triangle a point may touch.
+        tol = 10.0 * self.tolerance
+
+        def work(lo: int, hi: int) -> None:
+            rows, cols = candidate_pairs(self.mesh, src.xy, src_vertex, src_triangle,
+                                         own_slot, slot, tol, lo, hi)
+            ok = np.empty(len(rows), dtype=np.bool_)
+            verify_pairs(src, dst, rows, cols, tangent_at_target, symmetric, self.grid, known,
+                         ok)
+            rows, cols = rows[ok], cols[ok]
+            order = np.lexsort((cols, rows))
+            found[lo] = (rows[order], cols[order])
+
+        run_chunked(len(src.xy), work, what=what, cancelled=cancelled, progress=progress,
+                    threads=threads)
+        if not found:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        parts = [found[lo] for lo in sorted(found)]
+        return np.concatenate([r for r, _ in parts]), np.concatenate([c for _, c in parts])
 
     def segments_free(self, p, q, p_cones, q_cones) -> np.ndarray:
         """(n,) is each segment p[i] - q[i] free?"""

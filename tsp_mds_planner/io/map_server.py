@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ import numpy as np
 
 from ..errors import InvalidMapError
 from .occupancy_grid import MAX_GRID_CELLS, UNKNOWN
+from .text_files import first_content_line, load_yaml, read_text
 
 __all__ = [
     'MAP_MODES',
@@ -240,8 +242,14 @@ def _read_image(path: str, source: str):
         _fail(source, 'image', f'{path}: {size} bytes, more than the limit of '
                                f'{MAX_IMAGE_BYTES} bytes')
     try:
-        image = Image.open(path)
-    except (UnidentifiedImageError, Image.DecompressionBombError) as exc:
+        # Pillow warns about images beyond its own pixel limit (and refuses twice as many):
+        # ours is lower and checked below, with one error line instead of a warning's two.
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', Image.DecompressionBombWarning)
+            image = Image.open(path)
+    except Image.DecompressionBombError:
+        _fail(source, 'image', f'{path}: more pixels than the limit of {MAX_GRID_CELLS}')
+    except UnidentifiedImageError as exc:
         _fail(source, 'image', f'{path}: not an image Pillow can read ({exc})')
     except OSError as exc:
         _fail(source, 'image', f'{path}: cannot read: {exc.strerror or exc}')
@@ -253,7 +261,9 @@ def _read_image(path: str, source: str):
         if width == 0 or height == 0:
             _fail(source, 'image', f'{path}: empty image ({width}x{height})')
         try:
-            image.load()
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore', Image.DecompressionBombWarning)
+                image.load()
         except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
             _fail(source, 'image', f'{path}: cannot decode: {exc}')
         return image.copy()
@@ -264,12 +274,10 @@ def load_occupancy_grid(path: str | os.PathLike) -> OccupancyGridMap:
 
     Raises :class:`InvalidMapError` whose message starts with the path.
     """
-    from .map_files import _first_content_line, _load_yaml, _read_text  # imports this module
-
-    source, text = _read_text(path, InvalidMapError)
+    source, text = read_text(path, InvalidMapError)
     data = None
-    if not _first_content_line(text).startswith('['):  # not a CTU text map
-        data = _load_yaml(text, source, InvalidMapError)
+    if not first_content_line(text).startswith('['):  # not a CTU text map
+        data = load_yaml(text, source, InvalidMapError)
     if not is_map_server_yaml(data):
         _fail(source, None, "not a map_server map (a YAML with an 'image' key)")
     return grid_from_yaml_data(data, source)

@@ -5,9 +5,9 @@ In the style of nav2_simple_commander: wrap a node you own, then ``plan`` (block
 
     node = rclpy.create_node('inspection')
     planner = TourPlannerClient(node)
-    result = planner.plan([[1, 1], [9, 1], [5, 5]], start=(0.5, 0.5, 0.0), end_mode='open')
+    result = planner.plan([[1, 1], [9, 1], [5, 5]], end_mode='open')   # from the robot's pose
     if result.error_code == result.NONE:
-        print(list(result.order), result.length)
+        print(list(result.order), result.length)   # result.waypoints: for FollowWaypoints
 
 Needs ``tsp_mds_planner_interfaces`` (built by the README's set-up).
 """
@@ -15,12 +15,14 @@ Needs ``tsp_mds_planner_interfaces`` (built by the README's set-up).
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any, Callable
 
 from geometry_msgs.msg import Pose, PoseArray
 import numpy as np
 import rclpy
 from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -31,6 +33,8 @@ from .plan_tour import action_qos, END_MODES, PLAN_TOUR, PlanTourAction
 END_MODE_CODES = {name: code for code, name in END_MODES.items()}
 #: ``unreachable`` names and their constants ('default' = the node's parameter).
 UNREACHABLE_CODES = {'default': 0, 'reject': 1, 'skip': 2}
+#: Seconds between checks for a shutdown while plan() waits for another thread's executor.
+WAIT_SLICE = 0.1
 
 
 def as_pose(value: Any) -> Pose:
@@ -67,15 +71,20 @@ class TourPlannerClient:
         self._node = node
         self._client = ActionClient(node, PlanTourAction, name, **action_qos())
         self._goal_handle: Any = None
+        # Spins the node in plan() when no executor holds it (see _wait).
+        self._executor = SingleThreadedExecutor(context=node.context)
 
     def wait_for_server(self, timeout: float | None = None) -> bool:
         """Wait until the planner's action server is there; False on timeout."""
         return self._client.wait_for_server(timeout_sec=timeout)
 
-    def goal(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,
-             refine: str = '', unreachable: str = 'default', timeout: float = 0.0,
-             frame_id: str = '') -> Any:
+    def goal(self, goals: Any, *, start: Any = None, start_at_first_goal: bool = False,
+             end_mode: str = 'closed', end: Any = None, refine: str = '',
+             unreachable: str = 'default', timeout: float = 0.0, frame_id: str = '',
+             keep_goal_orientations: bool = False) -> Any:
         """The ``PlanTour`` goal message of the arguments (see :meth:`plan`)."""
+        if start is not None and start_at_first_goal:
+            raise ValueError('give start or start_at_first_goal=True, not both')
         if end_mode not in END_MODE_CODES:
             raise ValueError(f'end_mode must be one of {", ".join(END_MODE_CODES)}, '
                              f'got {end_mode!r}')
@@ -89,12 +98,14 @@ class TourPlannerClient:
         msg.use_start = start is not None
         if start is not None:
             msg.start = as_pose(start)
+        msg.start_at_first_goal = bool(start_at_first_goal)
         msg.end_mode = END_MODE_CODES[end_mode]
         if end is not None:
             msg.end = as_pose(end)
         msg.refine = refine
         msg.unreachable = UNREACHABLE_CODES[unreachable]
         msg.timeout = float(timeout)
+        msg.keep_goal_orientations = bool(keep_goal_orientations)
         return msg
 
     def plan_async(self, goals: Any, *, feedback: Callable[[Any], None] | None = None,
@@ -106,9 +117,7 @@ class TourPlannerClient:
         server refused the goal.
         """
         done = Future()
-        sent = self._client.send_goal_async(
-            self.goal(goals, **options),
-            feedback_callback=None if feedback is None else (lambda m: feedback(m.feedback)))
+        goal = self.goal(goals, **options)
 
         def on_result(future: Future) -> None:
             done.set_result(future.result().result)
@@ -121,13 +130,40 @@ class TourPlannerClient:
             self._goal_handle = handle
             handle.get_result_async().add_done_callback(on_result)
 
-        sent.add_done_callback(on_goal)
+        def send() -> None:
+            sent = self._client.send_goal_async(
+                goal, feedback_callback=None if feedback is None else (
+                    lambda m: feedback(m.feedback)))
+            sent.add_done_callback(on_goal)
+
+        executor = self._holding_executor()
+        if executor is None:
+            send()  # nothing spins the node meanwhile: plan() spins it after this
+        else:
+            # rclpy's ActionClient records a goal only after sending it, without a lock: an
+            # executor spinning in another thread may take the response in between and drop
+            # it ("Ignoring unexpected goal response"), and the goal would never complete. So
+            # the goal is sent from the executor's thread.
+            executor.create_task(send)
         return done
 
-    def plan(self, goals: Any, *, start: Any = None, end_mode: str = 'closed', end: Any = None,
-             refine: str = '', unreachable: str = 'default', timeout: float = 0.0,
-             frame_id: str = '', feedback: Callable[[Any], None] | None = None,
-             wait: float | None = None) -> Any:
+    def _holding_executor(self) -> Any:
+        """The executor that holds the node, or None.
+
+        ``node.executor`` alone does not tell: rclpy's ``spin_until_future_complete`` removes
+        the node from the executor when it returns but leaves ``node.executor`` set, so the
+        executor is asked whether it still holds the node.
+        """
+        executor = self._node.executor
+        if executor is None or self._node not in executor.get_nodes():
+            return None
+        return executor
+
+    def plan(self, goals: Any, *, start: Any = None, start_at_first_goal: bool = False,
+             end_mode: str = 'closed', end: Any = None, refine: str = '',
+             unreachable: str = 'default', timeout: float = 0.0, frame_id: str = '',
+             keep_goal_orientations: bool = False,
+             feedback: Callable[[Any], None] | None = None, wait: float | None = None) -> Any:
         """Plan a tour and return the ``PlanTour.Result`` (None if ``wait`` s passed first).
 
         Parameters
@@ -135,8 +171,11 @@ class TourPlannerClient:
         goals:
             A ``PoseArray``, ``Pose``s, or ``(x, y)`` / ``(x, y, yaw)`` rows.
         start:
-            The robot's pose (``Pose``, ``(x, y)`` or ``(x, y, yaw)``), or None to start at
-            the first goal.
+            Where the tour begins (``Pose``, ``(x, y)`` or ``(x, y, yaw)``, not a goal), or
+            None: at the robot's current pose, as the planner finds it (TF, else its
+            ``robot_pose_topic``; NO_ROBOT_POSE without one).
+        start_at_first_goal:
+            Begin at the first goal instead (not with ``start``).
         end_mode, end:
             ``'closed'`` (back to the start), ``'open'`` (end at the best goal) or
             ``'fixed'`` (end at ``end``).
@@ -145,26 +184,53 @@ class TourPlannerClient:
         unreachable:
             ``'default'`` (the node's parameter), ``'reject'`` or ``'skip'``.
         timeout:
-            Seconds the request may wait for a ready map (0 = the node's map_wait_timeout).
+            Seconds the request may wait for a map to plan on (0 = the node's map_wait_timeout).
         frame_id:
-            Frame of goals given as rows ('' = the map frame).
+            Frame of goals given as rows ('' = the map frame); ``start`` and ``end`` are in the
+            goals' frame.
+        keep_goal_orientations:
+            The result's ``waypoints`` keep the goals' orientations instead of facing along
+            the path towards the next waypoint.
         feedback:
             Called with each ``PlanTour.Feedback``.
         wait:
             Seconds to wait for the result (None: until it comes).
 
-        If ``node`` is not spun by an executor elsewhere, this spins it until the result is
-        there; otherwise it waits for the other thread's executor.
+        If no executor holds ``node`` (the plain use: a node created and never added to an
+        executor, as after ``rclpy.spin_until_future_complete``), this spins it until the
+        result is there; if one does, that executor must be spinning in another thread, and
+        this waits for it. Either way ``wait`` bounds the call, and a shutdown of the context
+        ends it (returning None). Do not call it from a callback of a single-threaded executor
+        that holds ``node``: use :meth:`plan_async` there.
         """
-        future = self.plan_async(goals, start=start, end_mode=end_mode, end=end,
-                                 refine=refine, unreachable=unreachable, timeout=timeout,
-                                 frame_id=frame_id, feedback=feedback)
-        if self._node.executor is None:
-            rclpy.spin_until_future_complete(self._node, future, timeout_sec=wait)
+        future = self.plan_async(goals, start=start, start_at_first_goal=start_at_first_goal,
+                                 end_mode=end_mode, end=end, refine=refine,
+                                 unreachable=unreachable, timeout=timeout, frame_id=frame_id,
+                                 keep_goal_orientations=keep_goal_orientations,
+                                 feedback=feedback)
+        return self._wait(future, wait)
+
+    def _wait(self, future: Future, wait: float | None) -> Any:
+        """The future's result once done, or None after ``wait`` s or a shutdown.
+
+        If an executor holds the node (spinning in another thread), it delivers the result and
+        this only waits; if none does, this spins the node in a private executor until the
+        result is there.
+        """
+        if self._holding_executor() is None:
+            rclpy.spin_until_future_complete(self._node, future, executor=self._executor,
+                                             timeout_sec=wait)
         else:
+            # Short slices, so a shutdown of the context (SIGINT, SIGTERM) ends the wait too.
+            deadline = None if wait is None else time.monotonic() + max(wait, 0.0)
             finished = threading.Event()
             future.add_done_callback(lambda _: finished.set())
-            finished.wait(None if wait is None else max(wait, 0.0))
+            while not finished.is_set() and self._node.context.ok():
+                left = WAIT_SLICE if deadline is None else min(
+                    WAIT_SLICE, deadline - time.monotonic())
+                if left <= 0.0:
+                    break
+                finished.wait(left)
         return future.result() if future.done() else None
 
     def cancel(self) -> None:
