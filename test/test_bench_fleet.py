@@ -167,7 +167,7 @@ def test_fleet_summary_scores_the_issues_targets():
     assert ratio['max_ratio'] == pytest.approx(5.0 / 60.0) and ratio['met']
     large = t['n = 2000: makespan ahead of OR-Tools 10 s in <= 10 s']
     assert large['gaps'] == [pytest.approx(100 * (98 / 99 - 1))] and not large['met']
-    minsum = t['min-sum: total within 1 % of PyVRP in <= 3 s (n <= 500)']
+    minsum = t['min-sum: total within 1 % of PyVRP on every instance, in <= 3 s (n <= 500)']
     assert minsum['worst_gap'] == pytest.approx(0.5) and minsum['met']
     assert s['ablation']['kmeans']['mean_gap_vs_best_split'] == pytest.approx(20.0)
     assert s['ablation']['random']['mean_gap_vs_best_split'] == pytest.approx(50.0)

@@ -536,8 +536,8 @@ def fleet_summary(instances: Sequence[dict[str, Any]],
         small = [i for i, _ in ms if i['n'] <= TARGET_TIME_MAX_GOALS]
         secs = max((i['ours']['minsum']['seconds'] for i in small), default=float('nan'))
         mean = float(np.mean(gaps))
-        targets[f'min-sum: total within {TARGET_MINSUM_GAP:g} % of PyVRP in <= '
-                f'{TARGET_MINSUM_SECONDS:g} s (n <= {TARGET_TIME_MAX_GOALS})'] = {
+        targets[f'min-sum: total within {TARGET_MINSUM_GAP:g} % of PyVRP on every instance, '
+                f'in <= {TARGET_MINSUM_SECONDS:g} s (n <= {TARGET_TIME_MAX_GOALS})'] = {
             'mean_gap': mean, 'worst_gap': max(gaps), 'max_seconds': secs,
             'above': [i['name'] for i, g in ms if g > TARGET_MINSUM_GAP],
             'met': max(gaps) <= TARGET_MINSUM_GAP and secs <= TARGET_MINSUM_SECONDS}
