@@ -171,3 +171,14 @@ def test_fleet_summary_scores_the_issues_targets():
     assert minsum['worst_gap'] == pytest.approx(0.5) and minsum['met']
     assert s['ablation']['kmeans']['mean_gap_vs_best_split'] == pytest.approx(20.0)
     assert s['ablation']['random']['mean_gap_vs_best_split'] == pytest.approx(50.0)
+
+
+def test_a_scale_case_without_result_fails_its_target():
+    """A scale case whose process failed or timed out is scored as not met, with its error."""
+    from tsp_mds_planner.bench.fleet import fleet_summary
+
+    scale = {'map': 'h2', 'n': 20000, 'k': 10, 'error': 'timed out', 'seconds': 600.0}
+    targets = fleet_summary([], scale)['targets']
+    (name, target), = targets.items()
+    assert name.startswith('scale: 20000 goals, k = 10 on h2')
+    assert target['error'] == 'timed out' and not target['met']

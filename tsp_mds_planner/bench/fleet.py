@@ -90,6 +90,8 @@ TARGET_TIME_FRACTION, TARGET_TIME_MAX_GOALS = 0.1, 500       # of OR-Tools' long
 TARGET_LARGE_SECONDS = 10.0                                  # and ahead of OR-Tools 10 s
 TARGET_MINSUM_GAP, TARGET_MINSUM_SECONDS = 1.0, 3.0           # % of PyVRP, s
 TARGET_SCALE_SECONDS, TARGET_SCALE_MB = 60.0, 2048.0          # s, MiB (2 GB)
+#: The scale case's process is stopped after this long (s): ten times its target.
+SCALE_TIMEOUT_SECONDS = 10 * TARGET_SCALE_SECONDS
 #: The ablation's splits (min-max, same budget); 'som' is ours.
 SPLITS = ('som', 'kmeans', 'random')
 
@@ -461,11 +463,18 @@ def scale_probe(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_scale(locations: MapLocations, scale: tuple[int, int], seed: int) -> dict[str, Any]:
-    from .probe import run_probe
+    """The scale case in a fresh process; a failure or a timeout is recorded, not raised."""
+    from .probe import ProbeError, run_probe
 
     load = [_load()]
-    out = run_probe({'kind': 'fleet', 'path': str(locations.path(FLEET_MAPS[SCALE_MAP])),
-                     'n': scale[0], 'k': scale[1], 'seed': seed})
+    t0 = time.perf_counter()
+    try:
+        out = run_probe({'kind': 'fleet', 'path': str(locations.path(FLEET_MAPS[SCALE_MAP])),
+                         'n': scale[0], 'k': scale[1], 'seed': seed},
+                        timeout=SCALE_TIMEOUT_SECONDS)
+    except ProbeError as exc:
+        out = {'map': SCALE_MAP, 'n': scale[0], 'k': scale[1], 'error': str(exc),
+               'seconds': time.perf_counter() - t0}
     load.append(_load())
     out['load_average'] = load
     return out
@@ -542,12 +551,16 @@ def fleet_summary(instances: Sequence[dict[str, Any]],
             'above': [i['name'] for i, g in ms if g > TARGET_MINSUM_GAP],
             'met': max(gaps) <= TARGET_MINSUM_GAP and secs <= TARGET_MINSUM_SECONDS}
     if scale:
-        targets[f'scale: {scale["n"]} goals, k = {scale["k"]} on {scale["map"]}: <= '
-                f'{TARGET_SCALE_SECONDS:g} s, <= 2 GB, every goal once, collision-free'] = {
-            'seconds': scale['seconds'], 'peak_rss_mb': scale['peak_rss_mb'],
-            'met': (scale['seconds'] <= TARGET_SCALE_SECONDS
-                    and scale['peak_rss_mb'] <= TARGET_SCALE_MB and scale['every_goal_once']
-                    and scale['collision_free'])}
+        name = (f'scale: {scale["n"]} goals, k = {scale["k"]} on {scale["map"]}: <= '
+                f'{TARGET_SCALE_SECONDS:g} s, <= 2 GB, every goal once, collision-free')
+        if 'error' in scale:
+            targets[name] = {'error': scale['error'], 'seconds': scale['seconds'], 'met': False}
+        else:
+            targets[name] = {
+                'seconds': scale['seconds'], 'peak_rss_mb': scale['peak_rss_mb'],
+                'met': (scale['seconds'] <= TARGET_SCALE_SECONDS
+                        and scale['peak_rss_mb'] <= TARGET_SCALE_MB
+                        and scale['every_goal_once'] and scale['collision_free'])}
     ablation = {}
     for split in SPLITS:
         gaps = [_gap(i['ablation'][split], i['peers'][_reference_peer(i)], 'makespan')
@@ -664,7 +677,12 @@ def fleet_markdown(data: dict[str, Any]) -> str:
               'OR-Tools.']
     scale = data.get('scale')
     lines += ['', '## Scale case', '']
-    if scale:
+    if scale and 'error' in scale:
+        lines.append(f'h2, {scale["n"]} goals, k = {scale["k"]}, closed, fresh process: no result '
+                     f'after {scale["seconds"]:.0f} s ({scale["error"]}; the process is stopped '
+                     f'after {SCALE_TIMEOUT_SECONDS:g} s); load '
+                     f'{_load_text(scale["load_average"])}.')
+    elif scale:
         lines += [f'h2, {scale["n"]} goals, k = {scale["k"]}, closed, fresh process: plan_fleet '
                   f'{scale["seconds"]:.1f} s (refine={scale["refine"]}; ' + ', '.join(
                       f'{s} {v:.1f}' for s, v in scale['timings'].items()) + '), peak RSS '
