@@ -127,6 +127,10 @@ def test_quick_fleet_run_writes_its_files_and_fields(tmp_path):
     assert scale['every_goal_once'] and scale['collision_free']
     assert scale['peak_rss_mb'] >= scale['precompute_rss_mb'] > 0
     assert '## Targets' in text and '## Scale case' in text and 'uptime' in text
+    # --render re-scores the JSON alone into the same Markdown.
+    assert cli.main(['--render', str(tmp_path / 'fleet_quick.json'),
+                     '--out', str(tmp_path / 'again')]) == 0
+    assert (tmp_path / 'again' / 'fleet_quick.md').read_text() == text
 
 
 def _instance(name: str, n: int, ours: float, ours_s: float, ortools: dict[float, float],

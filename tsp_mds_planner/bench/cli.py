@@ -200,7 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--fleet-fresh', action='store_true',
                    help='--fleet: start a new fleet.json instead of merging into it')
     p.add_argument('--render', metavar='JSON', default=None,
-                   help='only re-write results.md (into --out) from an existing results.json')
+                   help='only re-write results.md (into --out) from an existing results.json '
+                        '(a fleet*.json: re-score it and re-write it and its .md)')
     return p
 
 
@@ -486,7 +487,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     if args.render:
         try:
-            render(Path(args.render), out)
+            if Path(args.render).name.startswith('fleet'):
+                from .fleet import render_fleet
+                render_fleet(Path(args.render), out)
+            else:
+                render(Path(args.render), out)
         except (OSError, ValueError, KeyError, TypeError) as exc:
             parser.error(f'{args.render}: cannot render ({type(exc).__name__}: {exc})')
         return 0

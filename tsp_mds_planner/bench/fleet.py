@@ -56,7 +56,7 @@ from .results import percent_above
 from .suite import GOAL_CLEARANCE, GOAL_SEED_BASE, load_suite_map, MapLocations, SuiteError
 
 __all__ = ['FLEET_MAPS', 'FleetCase', 'FleetSettings', 'fleet_grid', 'fleet_markdown',
-           'fleet_summary', 'run_fleet', 'scale_probe', 'solve_ortools_fleet',
+           'fleet_summary', 'render_fleet', 'run_fleet', 'scale_probe', 'solve_ortools_fleet',
            'solve_pyvrp_fleet']
 
 #: Map labels -> map names: CTU maps (``ctu/``, the CTU maps folder) and map_server maps
@@ -527,16 +527,18 @@ def fleet_summary(instances: Sequence[dict[str, Any]],
                 'max_ratio': ratio, 'max_seconds': max(r['seconds'] for r in small),
                 'met': ratio <= TARGET_TIME_FRACTION}
     large = [i for i in instances if i['n'] > TARGET_TIME_MAX_GOALS]
+    # n = 2000 against the shortest OR-Tools limit; a run that found no solution is behind.
     short = [(i, min((p['time_limit'], name) for name, p in i['peers'].items()
-                     if name.startswith('ortools_') and 'makespan' in p))
-             for i in large if _reference_peer(i)]
+                     if name.startswith('ortools_')))
+             for i in large if any(name.startswith('ortools_') for name in i['peers'])]
     if short:
         gaps = [_gap(i['ours']['minmax'], i['peers'][name], 'makespan') for i, (_, name) in short]
         secs = [i['ours']['minmax']['seconds'] for i, _ in short]
         targets[f'n = {LARGE_GOALS}: makespan ahead of OR-Tools {short[0][1][0]:g} s in <= '
                 f'{TARGET_LARGE_SECONDS:g} s'] = {
-            'gaps': gaps, 'max_seconds': max(secs),
-            'met': all(g < 0 for g in gaps) and max(secs) <= TARGET_LARGE_SECONDS}
+            'gaps': [g for g in gaps if g is not None], 'max_seconds': max(secs),
+            'no_solution': [i['name'] for (i, _), g in zip(short, gaps) if g is None],
+            'met': all(g is None or g < 0 for g in gaps) and max(secs) <= TARGET_LARGE_SECONDS}
     ms = [(i, _gap(i['ours']['minsum'], i['peers'].get('pyvrp'), 'total_length'))
           for i in instances]
     ms = [(i, g) for i, g in ms if g is not None]
@@ -695,6 +697,17 @@ def fleet_markdown(data: dict[str, Any]) -> str:
     else:
         lines.append('Not run.')
     return '\n'.join(lines) + '\n'
+
+
+def render_fleet(path: Path, out: Path) -> dict[str, Any]:
+    """Re-score a ``fleet.json`` (summary and targets re-computed) and re-write it and its
+    Markdown into ``out``."""
+    data = json.loads(Path(path).read_text(encoding='utf-8'))
+    data['summary'] = fleet_summary(data['instances'], data.get('scale'))
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / Path(path).name, data)
+    (out / f'{Path(path).stem}.md').write_text(fleet_markdown(data), encoding='utf-8')
+    return data
 
 
 def run_fleet(settings: FleetSettings, locations: MapLocations, real_dir: Path, out: Path,
