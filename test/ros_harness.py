@@ -1,4 +1,5 @@
-"""The ROS test harness: a private Context per test, the node in-process or as a process.
+"""
+The ROS test harness: a private Context per test, the node in-process or as a process.
 
 Every test gets its own namespace and the session its own ROS_DOMAIN_ID, so tests cannot
 cross-talk. The fixtures are in conftest.py: ``ros`` (a :class:`Ros`, torn down after the test)
@@ -87,7 +88,7 @@ class Probe:
 
     @property
     def status(self) -> dict[str, str]:
-        """The latest diagnostics of the node under test (empty before the first)."""
+        """Return the latest diagnostics of the node under test (empty before the first)."""
         return self.statuses[-1] if self.statuses else {}
 
     def publish_map(self, boundary, obstacles=(), frame_id='map', stamp_sec=0) -> None:
@@ -200,7 +201,7 @@ def wait_rejected(probe: Probe, text: str, count: int) -> dict:
 
 
 def covered(pmap: PolygonMap, xy) -> bool:
-    """True if the polyline stays in the map's free space (up to a float32 hair)."""
+    """Return True if the polyline stays in the map's free space (up to a float32 hair)."""
     return pmap.free_space.buffer(1e-5).covers(LineString(xy)) if len(xy) > 1 else True
 
 
@@ -273,8 +274,11 @@ def _pose(x: float, y: float):
 
 def tour_request(goals, *, frame_id='map', start=None, robot_start=False, end_mode=0,
                  end=None, refine='', unreachable=0, timeout=0.0, stamp_sec=0):
-    """A request that begins at ``start``, else at the robot's pose (``robot_start``), else at
-    the first goal (a ``PlanTour`` service request; the interfaces must be built)."""
+    """
+    Return a ``PlanTour`` service request (the interfaces must be built).
+
+    It begins at ``start``, else at the robot's pose (``robot_start``), else at the first goal.
+    """
     from tsp_mds_planner_interfaces.srv import PlanTour
 
     req = PlanTour.Request()
@@ -291,25 +295,53 @@ def tour_request(goals, *, frame_id='map', start=None, robot_start=False, end_mo
     return req
 
 
-class PlanTourCaller:
-    """A plan_tour service client and action client on a probe node of ``ros``."""
+def fleet_request(goals, starts, *, frame_id='map', end_modes=(), ends=(), objective=0,
+                  refine='', unreachable=0, timeout=0.0, stamp_sec=0):
+    """
+    Return a ``PlanFleet`` service request (the interfaces must be built).
 
-    def __init__(self, ros) -> None:
+    ``ends`` entries may be None (an unread pose).
+    """
+    from tsp_mds_planner_interfaces.srv import PlanFleet
+
+    req = PlanFleet.Request()
+    req.goals = xy_to_pose_array(goals, frame_id)
+    req.goals.header.stamp.sec = stamp_sec
+    req.starts = [_pose(*s) for s in starts]
+    req.end_modes = [int(m) for m in end_modes]
+    req.ends = [_pose(0, 0) if e is None else _pose(*e) for e in ends]
+    req.objective = objective
+    req.refine, req.unreachable, req.timeout = refine, unreachable, float(timeout)
+    return req
+
+
+class PlanTourCaller:
+    """
+    A plan_tour service client and the TourPlannerClient on a probe node of ``ros``.
+
+    With ``fleet``: a plan_fleet service client.
+    """
+
+    def __init__(self, ros, fleet: bool = False) -> None:
         from tsp_mds_planner.ros.client import TourPlannerClient
         from tsp_mds_planner.ros.messages import SERVICE_QOS
-        from tsp_mds_planner_interfaces.srv import PlanTour
+        from tsp_mds_planner_interfaces.srv import PlanFleet, PlanTour
 
         self.node = ros.probe().node
-        self.service = self.node.create_client(PlanTour, 'plan_tour', qos_profile=SERVICE_QOS)
+        self.name = 'plan_fleet' if fleet else 'plan_tour'
+        self.service = self.node.create_client(PlanFleet if fleet else PlanTour, self.name,
+                                               qos_profile=SERVICE_QOS)
         self.planner = TourPlannerClient(self.node)
+        self.fleet = fleet
 
     def wait_servers(self) -> None:
-        wait_for(lambda: self.service.service_is_ready(), DEADLINE, 'the plan_tour service')
-        assert self.planner.wait_for_server(DEADLINE), 'no plan_tour action server'
+        wait_for(lambda: self.service.service_is_ready(), DEADLINE, f'the {self.name} service')
+        assert self.planner.wait_for_server(DEADLINE, fleet=self.fleet), \
+            f'no {self.name} action server'
 
     def call(self, request, timeout=FIRST_DEADLINE):
         future = self.service.call_async(request)
-        wait_for(future.done, timeout, 'the plan_tour reply')
+        wait_for(future.done, timeout, f'the {self.name} reply')
         return future.result()
 
 
@@ -322,8 +354,11 @@ def publish_map(ros, boundary, obstacles=()):
 
 
 def until_robot_pose(caller, request):
-    """Call until the node has the robot's newest pose (the pose topic is latched but
-    discovery takes a moment), i.e. until the answer is not NO_ROBOT_POSE."""
+    """
+    Call until the answer is not NO_ROBOT_POSE: until the node has the robot's newest pose.
+
+    The pose topic is latched but discovery takes a moment.
+    """
     replies = []
     wait_for(lambda: replies.append(caller.call(request, timeout=DEADLINE)) or
              replies[-1].error_code != ErrorCode.NO_ROBOT_POSE, DEADLINE,

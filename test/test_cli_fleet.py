@@ -12,8 +12,11 @@ STARTS = '1,1;18,18;2,18'
 
 
 def test_robots_json_contract():
-    """--robots --json: one entry per robot in the given order (order, length, path,
-    end_mode), every goal of the file once, makespan and total_length of the tours."""
+    """
+    --robots --json: one entry per robot in the given order, every goal of the file once.
+
+    Each entry has order, length, path and end_mode; makespan and total_length are the tours'.
+    """
     out = _run('--map', MAP, '--robots', STARTS, '--json')
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
@@ -35,8 +38,12 @@ def test_robots_json_contract():
 
 
 def test_robots_file_open_minsum_and_plot(tmp_path):
-    """--robots-file with a fixed end, --objective minsum and --plot: the fixed robot ends at
-    its end, the others (--open) at their last goal, and the picture is written."""
+    """
+    --robots-file with a fixed end, --objective minsum and --plot.
+
+    The fixed robot ends at its end, the others (--open) at their last goal, and the picture is
+    written.
+    """
     robots = tmp_path / 'robots.yaml'
     robots.write_text('robots:\n  - start: [1, 1]\n  - start: [18, 18]\n'
                       '  - {start: [2, 18], end_mode: fixed, end: [29, 1]}\n')

@@ -1,12 +1,14 @@
-"""plan_fleet: k robots' tours against brute force, one robot as plan(), valid and exact tours,
-reachability per component, and one clear error for every bad input."""
+"""
+plan_fleet: k robots' tours against brute force, and one robot as plan().
 
+Valid and exact tours, reachability per component, and one clear error for every bad input.
+"""
+
+from conftest import random_free_points, SQUARE
 import numpy as np
 import pytest
 import shapely
 from shapely.geometry import LineString
-
-from conftest import random_free_points, SQUARE
 from tsp_mds_planner import (InvalidGoalsError, InvalidParameterError, PolygonMap, SolverParams,
                              TourPlanner)
 from tsp_mds_planner.errors import PlanCancelled, UnreachableGoalError
@@ -19,14 +21,17 @@ WALL = [[[-1, 4], [11, 4], [11, 6], [-1, 6]]]
 
 @pytest.fixture(scope='module')
 def walled():
-    """The square cut in two by a wall."""
+    """Return the square cut in two by a wall."""
     return TourPlanner.precompute(PolygonMap.from_rings(SQUARE, WALL))
 
 
 def _held_karp(d: np.ndarray, start: int, goals: list[int], end: int | None,
                closed: bool) -> dict[int, float]:
-    """Shortest route from ``start`` through every subset of ``goals`` (bit masks), back to the
-    start (closed), to ``end`` (fixed) or to its last goal (open)."""
+    """
+    Return the shortest route from ``start`` through every subset of ``goals`` (bit masks).
+
+    Back to the start (closed), to ``end`` (fixed) or to its last goal (open).
+    """
     g = len(goals)
     dp = np.full((1 << g, g), np.inf)
     for j in range(g):
@@ -64,8 +69,11 @@ def _brute_force(d, n, starts, ends, modes, objective):
 
 
 def _check_fleet(planner, fleet, goals, starts, modes, ends):
-    """Every goal once; each path starts at its start, passes its goals in order, ends where it
-    must, stays in the free space and is as long as its length, which is exact."""
+    """
+    Every goal once; each path starts at its start, passes its goals in order, ends where it must.
+
+    It stays in the free space and is as long as its length, which is exact.
+    """
     visited = np.concatenate([t.order for t in fleet.tours])
     assert sorted(visited.tolist()) == sorted(set(range(len(goals))) - set(fleet.skipped))
     free = planner.map.free_space.buffer(1e-6)
@@ -102,10 +110,13 @@ def _check_fleet(planner, fleet, goals, starts, modes, ends):
                                    ('open', 'fixed')])
 @pytest.mark.parametrize('seed', range(4))
 def test_two_robots_near_brute_force_optimum(planner, seed, modes, objective):
-    """On n <= 8 goals and two robots the makespan (min-max, the default budget) or the sum
-    (min-sum, 3000 kicks: its default 1000 left one case of 32 at 2.7 %, one robot serving
-    every goal where the other one could on its way to its dock) is within 2 % of the optimum
-    over every split and order."""
+    """
+    On n <= 8 goals and two robots the makespan or the sum is within 2 % of the optimum.
+
+    The makespan with min-max and the default budget, the sum with min-sum and 3000 kicks (its
+    default 1000 left one case of 32 at 2.7 %, one robot serving every goal where the other one
+    could on its way to its dock); the optimum is over every split and order.
+    """
     n = 5 + seed % 4
     pts = random_free_points(planner.map, n + 4, 700 + seed)
     goals, starts, fixed_ends = pts[:n], pts[n:n + 2], pts[n + 2:]
@@ -142,9 +153,12 @@ def test_one_robot_is_plan(planner, refine, end_mode):
 @pytest.mark.parametrize('refine', ['none', 'embedding', 'geodesic', 'sparse'])
 @pytest.mark.parametrize('k', [2, 3, 5])
 def test_every_goal_once_on_valid_exact_paths(planner, refine, k):
-    """Every goal is visited by exactly one robot; each path is collision-free, passes its goals
-    in order, ends where its end mode says and is as long as reported (every refine mode,
-    closed, open and fixed ends mixed)."""
+    """
+    Every goal is visited by exactly one robot.
+
+    Each path is collision-free, passes its goals in order, ends where its end mode says and is as
+    long as reported (every refine mode, closed, open and fixed ends mixed).
+    """
     pts = random_free_points(planner.map, 60 + 2 * k, 30 + k)
     goals, starts, fixed_ends = pts[:60], pts[60:60 + k], pts[60 + k:]
     modes = [('closed', 'open', 'fixed')[r % 3] for r in range(k)]
@@ -166,8 +180,11 @@ def test_every_split_gives_a_valid_fleet(planner, split):
 
 
 def test_minmax_balances_and_minsum_saves(planner):
-    """On the same goals the min-max plan has the shorter longest tour, the min-sum plan the
-    shorter sum, and min-max beats a single robot's tour by far."""
+    """
+    On the same goals min-max has the shorter longest tour, min-sum the shorter sum.
+
+    And min-max beats a single robot's tour by far.
+    """
     pts = random_free_points(planner.map, 123, 8)
     goals, starts = pts[:120], pts[120:]
     minmax = planner.plan_fleet(goals, starts, objective='minmax')
@@ -188,8 +205,12 @@ def test_same_seed_same_tours(planner):
 
 
 def test_more_robots_than_goals_and_an_idle_fixed_robot(planner):
-    """k > n is allowed: idle robots stay at their start (length 0) or, with a fixed end, drive
-    from their start to their end, and that counts in the makespan."""
+    """
+    More robots than goals are allowed: idle robots stay at their start or drive to their end.
+
+    k > n: an idle robot stays at its start (length 0) or, with a fixed end, drives from its
+    start to its end, and that counts in the makespan.
+    """
     pts = random_free_points(planner.map, 9, 12)
     goals, starts, far_end = pts[:2], pts[2:8], pts[8]
     modes = ['closed'] * 5 + ['fixed']
@@ -208,8 +229,11 @@ def test_more_robots_than_goals_and_an_idle_fixed_robot(planner):
 
 
 def test_robots_share_only_their_own_part_of_the_free_space(walled):
-    """Two parts with a robot in each: every goal goes to the robot of its part; goals of a
-    part without a robot are unreachable, or skipped with unreachable_goals: skip."""
+    """
+    Two parts with a robot in each: every goal goes to the robot of its part.
+
+    Goals of a part without a robot are unreachable, or skipped with unreachable_goals: skip.
+    """
     goals = np.array([[1, 1], [9, 9], [3, 2], [2, 8], [8, 3], [5, 9]], float)
     starts = np.array([[5, 1], [5, 8]], float)
     fleet = walled.plan_fleet(goals, starts)
@@ -218,10 +242,10 @@ def test_robots_share_only_their_own_part_of_the_free_space(walled):
     assert sorted(fleet.tours[1].order.tolist()) == [1, 3, 5]
     # Both robots below the wall: the goals above it are reachable by no robot.
     below = np.array([[5, 1], [1, 3]], float)
-    with pytest.raises(UnreachableGoalError, match=r"^goals \[1, 3, 5\] are not reachable from "
+    with pytest.raises(UnreachableGoalError, match=r'^goals \[1, 3, 5\] are not reachable from '
                                                    r"any robot's start \(they lie in a "
-                                                   r"different connected part of the free "
-                                                   r"space\)$"):
+                                                   r'different connected part of the free '
+                                                   r'space\)$'):
         walled.plan_fleet(goals, below)
     skipped = walled.plan_fleet(goals, below, SolverParams(unreachable_goals='skip'))
     assert skipped.skipped == (1, 3, 5)
@@ -273,9 +297,12 @@ def test_a_goal_some_robots_reach_goes_to_one_of_them(walled):
     ({'goals': [[1, 1], [np.inf, 2]]}, InvalidGoalsError, r'^goals \[1\] are not finite$'),
 ])
 def test_bad_input_gets_one_clear_error(walled, kwargs, error, message):
-    """Each bad request is refused with its own message (no robots, too many, a start or end
-    outside or not finite, lists of the wrong length, a fixed end in another part, unknown
-    objective or split, too many goals, bad goals)."""
+    """
+    Each bad request is refused with its own message.
+
+    No robots, too many, a start or end outside or not finite, lists of the wrong length, a fixed
+    end in another part, unknown objective or split, too many goals, bad goals.
+    """
     request = {'goals': [[1, 1], [3, 2], [8, 1]], 'starts': [[1, 1], [9, 2]]}
     request.update(kwargs)
     with pytest.raises(error, match=message):
@@ -299,8 +326,11 @@ def test_cancel_stops_the_fleet(planner):
 
 
 def test_sparse_fleet_of_3000_goals_is_valid_and_exact(planner):
-    """The sparse mode (no matrix) plans 3000 goals among 4 robots: every goal once, exact
-    lengths, collision-free paths."""
+    """
+    The sparse mode (no matrix) plans 3000 goals among 4 robots.
+
+    Every goal once, exact lengths, collision-free paths.
+    """
     pts = random_free_points(planner.map, 3004, 21)
     goals, starts = pts[:3000], pts[3000:]
     fleet = planner.plan_fleet(goals, starts, SolverParams(refine='auto', refine_kicks=3000))
@@ -334,9 +364,12 @@ def _euclidean_state(seed, k, modes, objective):
 @pytest.mark.parametrize('objective', ['minmax', 'minsum'])
 @pytest.mark.parametrize('seed', range(3))
 def test_search_state_stays_consistent(seed, objective):
-    """After the local search and kicks (kept and undone) the kernels' positions, run lengths
-    and route lengths are those of their routes, every goal is in one route, and the
-    objective is no worse than after the local search."""
+    """
+    After the local search and kicks (kept and undone) the kernels' state matches its routes.
+
+    The kernels' positions, run lengths and route lengths are those of their routes, every goal is
+    in one route, and the objective is no worse than after the local search.
+    """
     k = 4
     modes = ['closed', 'open', 'fixed', 'closed']
     F, neigh, d = _euclidean_state(seed, k, modes, objective)

@@ -3,15 +3,13 @@
 from pathlib import Path
 import re
 
+from conftest import ctu_map
 import numpy as np
 import pytest
-import yaml
-
 from tsp_mds_planner.errors import InvalidGoalsError, InvalidMapError
 from tsp_mds_planner.io.map_files import (
     load_goals, load_map, MapFile, parse_goals_text, parse_map_dict)
-
-from conftest import ctu_map
+import yaml
 
 # yaml/ file -> original/ file of the CTU maps folder (see its SOURCES.md).
 CTU_PAIRS = {
@@ -467,8 +465,11 @@ def test_oversized_images_are_refused_before_decoding(tmp_path, monkeypatch):
 
 
 def test_images_beyond_pillows_own_limit_give_one_error_line(tmp_path, monkeypatch, recwarn):
-    """Pillow's decompression-bomb warning is not shown (our limit, lower, decides), and an
-    image it refuses outright is one error naming our limit."""
+    """
+    Pillow's decompression-bomb warning is not shown: our limit, lower, decides.
+
+    An image Pillow refuses outright is one error naming our limit.
+    """
     from PIL import Image
 
     from tsp_mds_planner.io import map_server

@@ -5,18 +5,16 @@ from __future__ import annotations
 import logging
 import math
 
+from conftest import ctu_map, REPO
 import numpy as np
 import pytest
 import shapely
 import shapely.affinity
 from shapely.geometry import Polygon
-
 from tsp_mds_planner import (GeodesicMetric, InvalidMapError, load_map, PolygonMap,
                              PrecomputeCancelled)
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons, rasterize, UNKNOWN
 from tsp_mds_planner.tools.synthetic_maps import sample_goals
-
-from conftest import ctu_map, REPO
 
 _LOG = logging.getLogger(__name__)
 
@@ -140,7 +138,7 @@ def test_rasterize_marks_cell_centres_inside_the_free_space():
 
 
 def _cell_union(free: np.ndarray) -> Polygon:
-    """Reference: the largest part of the union of one unit box per free cell."""
+    """Return the reference: the largest part of the union of one unit box per free cell."""
     rows, cols = np.nonzero(free)
     union = shapely.union_all(shapely.box(cols, rows, cols + 1, rows + 1))
     parts = [union] if isinstance(union, Polygon) else list(union.geoms)
@@ -220,8 +218,8 @@ def _shared_real_map(name: str):
         pytest.skip(f'the shared real maps are not here ({path.resolve()} is absent)')
     grid = load_occupancy_grid(path)
     polygons = grid_to_polygons(grid.cells, grid.resolution, grid.origin)
-    return grid.cells, grid.resolution, grid.origin, Polygon(polygons.boundary,
-                                                              polygons.obstacles)
+    return (grid.cells, grid.resolution, grid.origin,
+            Polygon(polygons.boundary, polygons.obstacles))
 
 
 @pytest.mark.parametrize('source', ['ctu potholes17 at 0.05 m', 'shared tb3_world'])
@@ -328,7 +326,11 @@ def test_conversion_can_be_cancelled_at_every_poll():
     (0.05, (1e8, 0.0, 0.0), r'the map is 0.5 m across but reaches 1e\+08 m from the origin'),
 ])
 def test_grid_limits_are_the_rings_limits(resolution, origin, message):
-    """A grid whose corners break the coordinate limits of every map source (magnitude, extent)
-    is refused before conversion, naming the grid and the limit."""
+    """
+    A grid whose corners break the coordinate limits is refused before conversion.
+
+    The limits are those of every map source (magnitude, extent); the error names the grid and the
+    limit.
+    """
     with pytest.raises(InvalidMapError, match=message):
         grid_to_polygons(np.zeros((10, 10), dtype=np.int8), resolution, origin)

@@ -1,4 +1,5 @@
-"""plan() gives bit-identical tours to the recorded ones over maps x goals x ends x modes x seeds.
+"""
+plan() gives bit-identical tours to the recorded ones over maps x goals x ends x modes x seeds.
 
 The hashes in ``plan_hashes.json`` were recorded on main's code before ``plan()``'s tour-end
 handling and refinements moved into ``ordering/`` (issue 19, step 0), so this test shows that the
@@ -17,8 +18,9 @@ import sys
 
 import numpy as np
 
+# It also runs as a script (--record), so the test folder goes on the path first (E402, I100).
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import random_free_points, random_map, SQUARE  # noqa: E402
+from conftest import random_free_points, random_map, SQUARE  # noqa: E402, I100
 from tsp_mds_planner import MapParams, PolygonMap, SolverParams, TourPlanner  # noqa: E402
 from tsp_mds_planner.io.map_files import load_map  # noqa: E402
 
@@ -74,7 +76,7 @@ def _cases(planners: dict[str, TourPlanner]):
 
 
 def compute_hashes() -> dict[str, str]:
-    """The digest of every case's tour."""
+    """Return the digest of every case's tour."""
     return {case: _digest(planner.plan(goals, **kw))
             for case, planner, goals, kw in _cases(_planners())}
 

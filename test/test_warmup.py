@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from conftest import TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS
 import numba
 import numpy as np
 import pytest
-
 from tsp_mds_planner.errors import PrecomputeCancelled
 from tsp_mds_planner.io.occupancy_grid import grid_to_polygons
 from tsp_mds_planner.ordering.local_search import _tour_length as tour_length_kernel
@@ -14,12 +14,10 @@ from tsp_mds_planner.planner import TourPlanner
 from tsp_mds_planner.tools import warmup
 from tsp_mds_planner.tools.synthetic_maps import sample_goals
 
-from conftest import TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS
-
 
 @pytest.fixture(scope='module')
 def first_report() -> warmup.WarmUpReport:
-    """The report of this process's first warm-up (compiles or loads every kernel)."""
+    """Return the report of this process's first warm-up (compiles or loads every kernel)."""
     return warmup.warm_up()
 
 
@@ -35,8 +33,11 @@ def test_warm_up_is_idempotent(first_report):
 
 @pytest.mark.parametrize('method', MDS_METHODS)
 def test_plans_after_warm_up_compile_nothing(first_report, method):
-    """After warm-up, a precompute, a plan and a fleet plan in every refine mode work and
-    compile nothing."""
+    """
+    After warm-up, a precompute, a plan and a fleet plan in every refine mode compile nothing.
+
+    They work.
+    """
     goals = sample_goals(TourPlanner.from_rings(TWO_ROOMS_BOUNDARY, TWO_ROOMS_WALLS)
                          .map.components[0], 25, seed=3)
     with warmup.record_compilations() as compiled:

@@ -1,4 +1,5 @@
-"""The parameter schema: validated, immutable parameter sets, one truth per parameter.
+"""
+The parameter schema: validated, immutable parameter sets, one truth per parameter.
 
 Every parameter is a field of one of the frozen dataclasses below, declared with :func:`param`:
 its default, description and allowed range live there and nowhere else. The dataclasses
@@ -58,7 +59,8 @@ _P = TypeVar('_P', bound='ParamSet')
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: name, default, description and allowed values.
+    """
+    One parameter: name, default, description and allowed values.
 
     ``low``/``high`` bound numbers (``None``: unbounded), ``low_open``/``high_open`` exclude the
     bound itself; ``choices`` lists the allowed strings; ``empty_ok`` marks a string whose empty
@@ -83,7 +85,7 @@ class ParamSpec:
         return type(self.default)
 
     def range_text(self) -> str:
-        """Allowed values in words, e.g. ``[0, 1)``, ``>= 0`` or ``one of a, b``."""
+        """Return the allowed values in words, e.g. ``[0, 1)``, ``>= 0`` or ``one of a, b``."""
         if self.choices is not None:
             return f'one of {", ".join(self.choices)}'
         if self.low is not None and self.high is not None:
@@ -96,7 +98,8 @@ class ParamSpec:
         return ''
 
     def coerce(self, value: Any) -> Any:
-        """Return ``value`` converted to the parameter's type and checked against its range.
+        """
+        Return ``value`` converted to the parameter's type and checked against its range.
 
         An integer is accepted for a float; lossy conversions (a fractional float for an
         integer, a number for a string, anything for a bool but a bool) are refused.
@@ -156,7 +159,7 @@ def param(default: Any, description: str, **constraints: Any) -> Any:
 
 @functools.lru_cache(maxsize=None)
 def specs(cls: type) -> tuple[ParamSpec, ...]:
-    """The :class:`ParamSpec` of every field of a parameter dataclass, in declaration order."""
+    """Return the :class:`ParamSpec` of every field of a parameter dataclass, in order."""
     out = []
     for f in fields(cls):
         description, constraints = f.metadata['param']
@@ -167,8 +170,11 @@ def specs(cls: type) -> tuple[ParamSpec, ...]:
 
 @dataclass(frozen=True)
 class ParamSet:
-    """Base of the parameter dataclasses: fields declared with :func:`param` are converted
-    and checked on construction."""
+    """
+    Base of the parameter dataclasses.
+
+    Fields declared with :func:`param` are converted and checked on construction.
+    """
 
     def __post_init__(self) -> None:
         for spec in specs(type(self)):
@@ -228,7 +234,7 @@ class MapParams(ParamSet):
         300, 'Maximum SGD epochs or SMACOF iterations.', low=0, high=100_000)
     mds_tolerance: float = param(
         1e-4, 'Stop when an epoch (SGD, after its annealing epochs) or an iteration (SMACOF) '
-        'lowers the stress by less than this, relative (1e-4: the sparse embedding\'s stress '
+        "lowers the stress by less than this, relative (1e-4: the sparse embedding's stress "
         'over all pairs as with 1e-5 to four digits on the benchmark maps, in a fifth fewer '
         'epochs).',
         low=0.0, high=1.0, low_open=True, high_open=True)
@@ -257,7 +263,7 @@ class GridParams(ParamSet):
     simplify_tolerance: float = param(
         -1.0, 'Tolerance t (m) of the topology-preserving simplification of the traced cell '
         'outlines; negative (the default): one cell, but at least 0.05 m; 0 keeps the '
-        "staircases. No outline point moves farther than t, so geodesics stay within about t "
+        'staircases. No outline point moves farther than t, so geodesics stay within about t '
         "of the grid's and the free space at robot_radius r stays at least r - t from every "
         'occupied or unknown cell.', low=-1.0, high=1000.0)
 
@@ -278,6 +284,8 @@ class SolverParams(ParamSet):
         'rejects them.', low=0.0, high=1e6)
     max_goals: int = param(50000, 'Requests with more goals are rejected.', low=1,
                            high=1_000_000)
+    max_robots: int = param(
+        64, 'plan_fleet requests with more robots (starts) are rejected.', low=1, high=10_000)
     unreachable_goals: str = param(
         'reject', 'Goals outside the free space or not reachable from the start (goal 0 or '
         'the start pose): reject the request, or skip them (the tour covers the reachable goals '
@@ -302,7 +310,7 @@ class SolverParams(ParamSet):
         'distances included): no further kicks of the iterated local search start after it '
         '(checked every 256 kicks; the plain local search always completes). 0: no limit, '
         'the kicks run to refine_kicks and the same inputs give the same tour; a limit > 0 '
-        'bounds the time, but the tour then depends on the machine\'s speed and load.',
+        "bounds the time, but the tour then depends on the machine's speed and load.",
         low=0.0, high=1e6)
 
 
@@ -337,15 +345,15 @@ class NodeParams(ParamSet):
     """Parameters of the ROS node's wiring (topics, frames, the robot's pose, answers)."""
 
     frame_id: str = param(
-        'map', 'Map frame used when a map message has an empty header.frame_id. The robot\'s '
+        'map', "Map frame used when a map message has an empty header.frame_id. The robot's "
         'pose and goals in other frames are looked up in TF into the map frame (the frame of '
         'the map in service; before the first map, this).')
     return_to_start: bool = param(
-        True, 'A goals-topic tour returns to its start (pose 0, or the robot\'s pose with '
+        True, "A goals-topic tour returns to its start (pose 0, or the robot's pose with "
         'start_from_robot); false plans an open tour, optimized to end at whichever goal makes '
         'it shortest.')
     start_from_robot: bool = param(
-        False, 'A goals-topic tour begins at the robot\'s pose (as a plan_tour request without '
+        False, "A goals-topic tour begins at the robot's pose (as a plan_tour request without "
         'use_start and start_at_first_goal), pose 0 being a goal like the others; false: it '
         'begins at pose 0.')
     robot_base_frame: str = param(
@@ -353,7 +361,7 @@ class NodeParams(ParamSet):
         'this frame (where tf2_ros is available), else the newest pose on robot_pose_topic.')
     robot_pose_topic: str = param(
         'amcl_pose', 'geometry_msgs/PoseWithCovarianceStamped topic (reliable, transient local, '
-        'as AMCL publishes it) whose newest pose is the robot\'s when TF has none.')
+        "as AMCL publishes it) whose newest pose is the robot's when TF has none.")
     robot_pose_timeout: float = param(
         0.0, 'Seconds: a robot pose older than this (by its stamp) is refused with '
         'NO_ROBOT_POSE; 0 accepts any age, since AMCL publishes only after its filter updates '
@@ -379,7 +387,7 @@ class NodeParams(ParamSet):
 
 
 def refine_method(refine: str, goals: int) -> str:
-    """The refinement a request of ``goals`` goals runs: ``refine``, with ``auto`` resolved."""
+    """Return the refinement a request of ``goals`` goals runs: ``refine``, ``auto`` resolved."""
     if refine != 'auto':
         return refine
     return 'sparse' if goals > SPARSE_ABOVE_GOALS else 'geodesic'
@@ -390,7 +398,7 @@ PARAMETER_SETS = (NodeParams, MapParams, GridParams, SolverParams, ServiceParams
 
 
 def default_text(spec: ParamSpec) -> str:
-    """The default as written in YAML and the README (``true``, ``0.0``, ``geodesic``...)."""
+    """Return the default as written in YAML and the README (``true``, ``0.0``, ``geodesic``)."""
     if spec.kind is bool:
         return 'true' if spec.default else 'false'
     if spec.kind is str:
@@ -399,7 +407,7 @@ def default_text(spec: ParamSpec) -> str:
 
 
 def markdown_table(cls: type) -> str:
-    """The README table of a parameter dataclass: name, default, allowed values, meaning."""
+    """Return the README table of a parameter dataclass: name, default, allowed values, meaning."""
     rows = ['| name | default | allowed | meaning |', '|---|---|---|---|']
     for spec in specs(cls):
         allowed = spec.range_text() or spec.kind.__name__

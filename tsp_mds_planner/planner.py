@@ -1,4 +1,5 @@
-"""The planner facade: per-map precompute and per-request tour planning.
+"""
+The planner facade: per-map precompute and per-request tour planning.
 
 :meth:`TourPlanner.precompute` does the expensive part once per map (geodesic metric, vertex
 distance matrix, SMACOF embedding per free-space component, CDT); :meth:`TourPlanner.plan`
@@ -43,7 +44,8 @@ PlanProgress = Callable[[str, float, float], None]
 
 def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
               frame_id: str = 'map', cancelled: Callable[[], bool] | None = None) -> PolygonMap:
-    """Build the :class:`PolygonMap` of the rings with every geometric map parameter applied.
+    """
+    Build the :class:`PolygonMap` of the rings with every geometric map parameter applied.
 
     This is the one place that turns :class:`MapParams` into ``PolygonMap.from_rings``
     arguments; :meth:`TourPlanner.precompute` refuses a map built with other values.
@@ -56,7 +58,8 @@ def build_map(boundary, obstacles=(), params: MapParams = MapParams(), *,
 
 @dataclass(frozen=True, eq=False)
 class Tour:
-    """A planned tour: closed (back to its start), open or with a fixed end.
+    """
+    A planned tour: closed (back to its start), open or with a fixed end.
 
     Attributes
     ----------
@@ -85,6 +88,7 @@ class Tour:
         (2,) start and end points as used (snapped), or None where not given.
     refine:
         The refinement that ran (``refine='auto'`` resolved to ``geodesic`` or ``sparse``).
+
     """
 
     order: np.ndarray
@@ -114,7 +118,8 @@ OBJECTIVES = ('minmax', 'minsum')
 
 @dataclass(frozen=True, eq=False)
 class RobotTour:
-    """One robot's tour of a :class:`FleetTour`.
+    """
+    One robot's tour of a :class:`FleetTour`.
 
     Attributes
     ----------
@@ -127,6 +132,7 @@ class RobotTour:
         (p, 2) collision-free polyline from its start through its goals to where it ends.
     end_mode, start, end:
         How the tour ends; the start and (``'fixed'``) end as used (snapped), else None.
+
     """
 
     order: np.ndarray
@@ -139,7 +145,8 @@ class RobotTour:
 
 @dataclass(frozen=True, eq=False)
 class FleetTour:
-    """The tours of k robots that together visit every planned goal once.
+    """
+    The tours of k robots that together visit every planned goal once.
 
     Attributes
     ----------
@@ -157,6 +164,7 @@ class FleetTour:
         Seconds per planning step, as :attr:`Tour.timings` (summed over the free-space parts).
     som_epochs:
         SOM epochs (the largest over the parts).
+
     """
 
     tours: tuple[RobotTour, ...]
@@ -169,12 +177,12 @@ class FleetTour:
 
     @property
     def makespan(self) -> float:
-        """The longest robot's tour length."""
+        """Return the longest robot's tour length."""
         return max((t.length for t in self.tours), default=0.0)
 
     @property
     def total_length(self) -> float:
-        """The sum of the robots' tour lengths."""
+        """Return the sum of the robots' tour lengths."""
         return float(sum(t.length for t in self.tours))
 
     @property
@@ -185,12 +193,13 @@ class FleetTour:
 
 @dataclass(eq=False)
 class TourPlanner:
-    """A map's precomputed geodesic metric, embedding and triangulation.
+    """
+    A map's precomputed geodesic metric, embedding and triangulation.
 
     Build with :meth:`precompute`; then call :meth:`plan` for each goal set.
     """
 
-    map: PolygonMap
+    map: PolygonMap  # noqa: A003 (public API: ``planner.map``)
     params: MapParams
     metric: GeodesicMetric
     triangulation: Triangulation
@@ -211,7 +220,8 @@ class TourPlanner:
     def precompute(cls, pmap: PolygonMap, params: MapParams = MapParams(), *,
                    progress: Callable[[str, float, dict], None] | None = None,
                    cancelled: Callable[[], bool] | None = None) -> 'TourPlanner':
-        """Run the per-map precompute.
+        """
+        Run the per-map precompute.
 
         ``pmap`` must have been built with ``params``' geometric parameters (use
         :func:`build_map` or :meth:`from_rings`): a different ``robot_radius`` raises
@@ -259,7 +269,8 @@ class TourPlanner:
 
     # --------------------------------------------------------------------- save and load
     def to_arrays(self) -> dict[str, np.ndarray]:
-        """The precompute as plain numeric arrays (``np.savez``-able without pickle).
+        """
+        Return the precompute as plain numeric arrays (``np.savez``-able without pickle).
 
         Each part saves itself under its own prefix (``metric.``, ``triangulation.``,
         ``embedding<c>.``); :meth:`from_arrays` restores the planner from them and the map.
@@ -274,8 +285,10 @@ class TourPlanner:
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray], pmap: PolygonMap,
                     params: MapParams) -> 'TourPlanner':
-        """Restore a planner saved with :meth:`to_arrays` for ``pmap`` and ``params`` (its
-        ``timings`` are empty: nothing was computed).
+        """
+        Restore a planner saved with :meth:`to_arrays` for ``pmap`` and ``params``.
+
+        Its ``timings`` are empty: nothing was computed.
 
         Every part checks its own invariants; this checks how they fit together. Raises
         :class:`~.errors.InvalidArraysError` for arrays that violate any of them.
@@ -303,7 +316,7 @@ class TourPlanner:
 
     @property
     def stress(self) -> float:
-        """Normalized stress of the embedding (area-weighted over components)."""
+        """Return the normalized stress of the embedding (area-weighted over components)."""
         return _mean_stress(self.embeddings, self.map)
 
     @property
@@ -320,7 +333,8 @@ class TourPlanner:
              end_mode: str = 'closed', end=None,
              progress: PlanProgress | None = None,
              cancelled: Callable[[], bool] | None = None) -> Tour:
-        """Order the goals into a short tour from the start.
+        """
+        Order the goals into a short tour from the start.
 
         Parameters
         ----------
@@ -353,6 +367,7 @@ class TourPlanner:
         InvalidGoalsError
             For goals, start or end that cannot be used (its subclass
             :class:`~.errors.UnreachableGoalError` for ones in another part of the free space).
+
         """
         def report(step: str, fraction: float, best: float = float('nan')) -> None:
             if progress is not None:
@@ -389,8 +404,11 @@ class TourPlanner:
 
     def _tour_cities(self, goals, params: SolverParams, start, end_mode: str,
                      end) -> tuple[TourCities, CheckedGoals, np.ndarray]:
-        """A request's goals, start and end checked and lifted, as the orderings' cities;
-        with the checked goals and the indices of the goals planned (all but skipped ones)."""
+        """
+        Return a request's goals, start and end checked and lifted, as the orderings' cities.
+
+        With the checked goals and the indices of the goals planned (all but skipped ones).
+        """
         # A start pose decides which part of the free space the tour lives in; else goal 0.
         start_xy, start_comp = (None, None) if start is None else self._check_point(
             'start', start, params)
@@ -423,7 +441,8 @@ class TourPlanner:
                    objective: str = 'minmax', max_robots: int = MAX_ROBOTS,
                    split: str = 'som', progress: PlanProgress | None = None,
                    cancelled: Callable[[], bool] | None = None) -> FleetTour:
-        """Split the goals among k robots, each starting at its own pose.
+        """
+        Split the goals among k robots, each starting at its own pose.
 
         Every planned goal is visited by exactly one robot; a robot may get none. Each robot
         reaches only the part of the free space its start lies in, so the robots of each part
@@ -451,6 +470,8 @@ class TourPlanner:
         split:
             The initial split: ``'som'`` (the k-ring SOM), ``'kmeans'`` or ``'random'``
             (:mod:`~.ordering.fleet`; the benchmark's ablation compares them).
+        max_robots:
+            The most robots a request may have (default :data:`MAX_ROBOTS`).
         progress, cancelled:
             As in :meth:`plan` (``best_length``: the objective of the part being refined).
 
@@ -463,6 +484,7 @@ class TourPlanner:
             For no robots or more than ``max_robots``, a start or end that is not a free
             point, a fixed end in another part of the free space than its start, goals that
             cannot be used (:class:`~.errors.UnreachableGoalError`: reachable by no robot).
+
         """
         def report(step: str, fraction: float, best: float = float('nan')) -> None:
             if progress is not None:
@@ -571,8 +593,11 @@ class TourPlanner:
 
     def _fleet_request(self, goals, starts, params: SolverParams, end_modes, ends,
                        objective: str, max_robots: int) -> FleetRequest:
-        """A fleet request checked: robots, end modes, ends and goals (the errors of
-        :meth:`plan_fleet`)."""
+        """
+        Return a fleet request checked: robots, end modes, ends and goals.
+
+        The errors of :meth:`plan_fleet`.
+        """
         if objective not in OBJECTIVES:
             raise InvalidParameterError(f'objective must be one of '
                                         f'{", ".join(map(repr, OBJECTIVES))}, got {objective!r}')
@@ -621,7 +646,7 @@ class TourPlanner:
                             end_modes=modes, ends=end_points, checked=checked, kept=kept)
 
     def _check_point(self, name: str, point, params: SolverParams) -> tuple[np.ndarray, int]:
-        """The start or end as a free point (snapped like goals) and its component."""
+        """Return the start or end as a free point (snapped like goals) and its component."""
         try:
             p = np.array(point, dtype=float)
         except (TypeError, ValueError):
@@ -643,8 +668,11 @@ END_MODES = ('closed', 'open', 'fixed')
 
 
 def check_end_mode(end_mode: str, end) -> None:
-    """Refuse an unknown ``end_mode``, a ``'fixed'`` one without ``end``, or ``end`` with
-    another mode."""
+    """
+    Refuse an unknown ``end_mode``, a ``'fixed'`` one without ``end``, or a misplaced ``end``.
+
+    ``end`` with another mode is refused.
+    """
     if end_mode not in END_MODES:
         raise InvalidParameterError(
             f'end_mode must be one of {", ".join(map(repr, END_MODES))}, got {end_mode!r}')
@@ -655,19 +683,26 @@ def check_end_mode(end_mode: str, end) -> None:
 
 
 def check_matrix_size(refine: str, goals: int) -> None:
-    """Refuse a refinement with n x n matrices (``geodesic``, ``embedding``) above
-    :data:`~.params.MATRIX_MAX_GOALS` goals, before it runs out of memory."""
+    """
+    Refuse a refinement with n x n matrices above :data:`~.params.MATRIX_MAX_GOALS` goals.
+
+    That is ``geodesic`` and ``embedding``, refused before they run out of memory.
+    """
     if refine in ('geodesic', 'embedding') and goals > MATRIX_MAX_GOALS:
         raise InvalidParameterError(
             f'refine {refine!r} needs {goals} x {goals} distance matrices '
             f'({8e-9 * goals**2:.1f} GB each) and is limited to {MATRIX_MAX_GOALS} goals: use '
-            f'refine \'sparse\' or \'auto\' (exact geodesics without a matrix)')
+            f"refine 'sparse' or 'auto' (exact geodesics without a matrix)")
 
 
 def check_map_params(pmap: PolygonMap, params: MapParams) -> None:
-    """Refuse a map that was not built with ``params``' geometric parameters, that has more
-    than ``max_map_vertices`` vertices or whose precompute would need more than
-    ``max_precompute_memory`` (:mod:`~tsp_mds_planner.precompute_memory`)."""
+    """
+    Refuse a map not built with ``params``, too large, or too big to precompute.
+
+    That is a map not built with ``params``' geometric parameters, with more than
+    ``max_map_vertices`` vertices or whose precompute would need more than
+    ``max_precompute_memory`` (:mod:`~tsp_mds_planner.precompute_memory`).
+    """
     if pmap.robot_radius != params.robot_radius:
         raise InvalidParameterError(
             f'the map was built with robot_radius={pmap.robot_radius:g}, but the parameters say '

@@ -1,4 +1,5 @@
-"""``tsp_mds_benchmark``: quality and speed of the planner against LKH-3 and OR-Tools.
+"""
+``tsp_mds_benchmark``: quality and speed of the planner against LKH-3 and OR-Tools.
 
 For every instance of the suite (the public CTU maps with the seed Table's goal counts plus the
 synthetic families of :mod:`tsp_mds_planner.tools.synthetic_maps`) the command
@@ -63,17 +64,17 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
-from ..tools.cli import CliArgumentParser
 from .plots import (plot_ablation_init, plot_precompute_memory, plot_scaling, plot_tours,
                     TOUR_FIGURES)
 from .report import (ablation_init_markdown, ablation_markdown, markdown, readiness_lines,
                      write_json, write_report)
 from .results import InstanceResult, Report
-from .runner import (INIT_MAPS, INIT_SIZES, init_seeds, Options, progress, QUICK_INIT_MAPS,
+from .runner import (INIT_MAPS, init_seeds, INIT_SIZES, Options, progress, QUICK_INIT_MAPS,
                      QUICK_INIT_SIZES, run_ablation, run_ablation_init, run_suite, warm_up)
 from .suite import (build_suite, CTU_MAPS_ENV, FULL_SUITE, Instance, MapLocations, QUICK_SUITE,
                     SuiteError)
 from .summary import summarize
+from ..tools.cli import CliArgumentParser
 
 __all__ = ['ablation_init', 'benchmark', 'build_parser', 'large_n', 'main', 'readiness',
            'render']
@@ -235,7 +236,8 @@ def benchmark(instances: Sequence[Instance], opts: Options, locations: MapLocati
 
 
 def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, Any]:
-    """Run ``--real-maps`` and / or ``--scaling``; merge them into ``out/results.json``.
+    """
+    Run ``--real-maps`` and / or ``--scaling``; merge them into ``out/results.json``.
 
     The sections replace those of an existing ``results.json`` (the rest is kept) and
     ``results.md`` is re-rendered; without one they are written to ``readiness.json`` and
@@ -245,6 +247,7 @@ def readiness(args: argparse.Namespace, opts: Options, out: Path) -> dict[str, A
     ------
     SuiteError
         If ``--real-maps`` finds no map_server map in its folder.
+
     """
     from .readiness import (default_real_dir, run_plan_time, run_precompute_scaling,
                             run_real_maps, run_targets)
@@ -299,7 +302,8 @@ def _int_list(text: str, what: str) -> list[int]:
 
 def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
                   command: str = '') -> dict[str, Any]:
-    """Run ``--ablation-init``; write ``ablation_init.json``, ``.md`` and ``.png`` into ``out``.
+    """
+    Run ``--ablation-init``; write ``ablation_init.json``, ``.md`` and ``.png`` into ``out``.
 
     Raises
     ------
@@ -307,6 +311,7 @@ def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocatio
         For unusable ``--init-*`` options.
     SuiteError
         For a missing map.
+
     """
     t0 = time.perf_counter()
     known = dict(INIT_MAPS + QUICK_INIT_MAPS)
@@ -344,7 +349,8 @@ def ablation_init(args: argparse.Namespace, opts: Options, locations: MapLocatio
 
 def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
             command: str = '') -> dict[str, Any]:
-    """Run ``--large-n``; write ``large_n.json``, ``large_n.md`` and ``goal_scaling.png``.
+    """
+    Run ``--large-n``; write ``large_n.json``, ``large_n.md`` and ``goal_scaling.png``.
 
     Raises
     ------
@@ -352,6 +358,7 @@ def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, ou
         For unusable ``--large-n-*`` options.
     SuiteError
         If the h2 map is missing.
+
     """
     from .large_n import large_n_markdown, LargeNSettings, run_large_n, TARGET_PEAK_MB
     from .plots import plot_goal_scaling
@@ -457,8 +464,11 @@ def fleet(args: argparse.Namespace, opts: Options, locations: MapLocations, out:
 
 def _write_study(out: Path, name: str, result: Any, text: str,
                  plot: Callable[[], Any] | None) -> dict[str, Any]:
-    """Write a study's ``<name>.json`` (``result.to_dict()``), ``<name>.md`` (``text``) and
-    its plot (``plot()``, if given) into ``out``; return the JSON object."""
+    """
+    Write a study's ``<name>.json``, ``<name>.md`` and plot into ``out``; return the JSON object.
+
+    The JSON is ``result.to_dict()``, the Markdown ``text``, the plot ``plot()`` (if given).
+    """
     data = result.to_dict()
     write_json(out / f'{name}.json', data)
     (out / f'{name}.md').write_text(text, encoding='utf-8')

@@ -1,4 +1,5 @@
-"""``--large-n``: plan time and memory of large goal sets, every plan in a fresh process.
+"""
+``--large-n``: plan time and memory of large goal sets, every plan in a fresh process.
 
 Each request runs in its own Python process (:func:`~tsp_mds_planner.bench.probe.run_probe`,
 numba kernels loaded from their cache first), so its peak resident set is its own: the figure
@@ -29,15 +30,15 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..params import refine_method, SPARSE_ABOVE_GOALS
+from .machine import load_average, machine_info
 from .probe import run_probe
 from .readiness import warm_cache
 from .report import fmt
-from .results import (GoalScaling, GoalScalingRow, LargeNResult, PLAN_STAGES, ProcessPlan,
-                      percent_above, TimedTour)
-from .machine import load_average, machine_info
+from .results import (GoalScaling, GoalScalingRow, LargeNResult, percent_above, PLAN_STAGES,
+                      ProcessPlan, TimedTour)
 from .runner import fit_exponent
 from .suite import GOAL_SEED_BASE
+from ..params import refine_method, SPARSE_ABOVE_GOALS
 
 __all__ = [
     'BEST_SEEN_FROM', 'COMPARE_MODES', 'LARGE_N_SIZES', 'LargeNSettings', 'SQUARE_SIDE',
@@ -100,7 +101,7 @@ class LargeNSettings:
         return cls(h2_path=h2_path, **base)
 
     def to_dict(self) -> dict[str, Any]:
-        """The settings recorded in ``large_n.json``."""
+        """Return the settings recorded in ``large_n.json``."""
         # The map's file name only: a path of the machine that ran it tells a reader nothing.
         return {'h2_map': Path(self.h2_path).name, 'sizes': [int(n) for n in self.sizes],
                 'seeds': self.seeds, 'compare_n': self.compare_n,
@@ -166,7 +167,7 @@ def _mean_tour(rows: Sequence[ProcessPlan]) -> TimedTour:
 
 def _references(plans: Sequence[ProcessPlan],
                 lkh: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Reference per goal set: the best tour seen, or LKH-3 on the exact matrix if shorter."""
+    """Return each goal set's reference: the best tour, or LKH-3 on the exact matrix if shorter."""
     out: dict[str, dict[str, Any]] = {}
     for group in dict.fromkeys(p.group for p in plans):
         mine = [p for p in plans if p.group == group]
@@ -186,7 +187,7 @@ def _mean(rows: Sequence[ProcessPlan], key: Callable[[ProcessPlan], float]) -> f
 
 
 def large_n_targets(result: LargeNResult) -> dict[str, dict[str, Any]]:
-    """The targets (a), (b), (c) with their figures and ``met`` (those measured in the run)."""
+    """Return the targets (a), (b), (c) with their figures and ``met`` (those the run measured)."""
     targets: dict[str, dict[str, Any]] = {}
     big = [p for p in result.plans if p.case == 'scaling' and p.n == TARGET_N]
     if big:
@@ -319,7 +320,7 @@ def large_n_markdown(result: LargeNResult) -> str:
         f'Machine: {m.get("cpu")}, {m.get("cores")} cores, shared with other jobs (1-minute '
         f'load average before / after each process: {_load_range(result.plans)}; times of a '
         f'loaded machine are inflated). Code: `{m.get("git")}`. Every plan in a fresh process '
-        '(numba kernels loaded from their cache first); peak RSS is the whole process\'s '
+        "(numba kernels loaded from their cache first); peak RSS is the whole process's "
         f'`ru_maxrss` (the interpreter with its libraries and kernels is about '
         f'{m.get("baseline_rss_mb", 0):.0f} MiB of it), "after precompute" the same right '
         'before the plan. Plan time = sum of `Tour.timings` (s). Goals: `sample_goals` in the '
@@ -359,7 +360,7 @@ def large_n_markdown(result: LargeNResult) -> str:
                   '|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|']
         for p in cmp:
             mode = p.refine if p.refine == p.refine_used else f'{p.refine}->{p.refine_used}'
-            case = f'{p.case} (the scaling row\'s run)' if p.shared else p.case
+            case = f"{p.case} (the scaling row's run)" if p.shared else p.case
             lines.append(f'| {case} | {p.map} | {p.n} | {p.solver} | '
                          f'{mode if p.solver == "planner" else "–"} | {p.seed} | {p.length:.1f} '
                          f'| {fmt(p.pdm)} | {p.seconds:.2f} | {fmt(p.timings.get("som"))} '

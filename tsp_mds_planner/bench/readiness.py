@@ -1,4 +1,5 @@
-"""Ready time and memory: the real-map table, precompute scaling, plan time, the targets.
+"""
+Ready time and memory: the real-map table, precompute scaling, plan time, the targets.
 
 Every figure here comes from a fresh process (:func:`~tsp_mds_planner.bench.probe.run_probe`),
 one after the other, so peak memory is that of one map's precompute and no run competes with
@@ -22,12 +23,14 @@ another for the cores.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import time
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .machine import load_average
 from .probe import run_probe
 from .results import COMPARED_MODES
 from .suite import _source_root
@@ -108,13 +111,16 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
                   goals: Sequence[int] = REAL_GOALS, seeds: int = 3, lkh_runs: int = 1,
                   ref_runs: int = 5, compare: Sequence[str] = REAL_COMPARE,
                   progress: Progress = _quiet) -> dict[str, Any]:
-    """Measure every map_server YAML of ``real_dir`` (and :data:`REAL_UPSAMPLED`) with every
-    radius, one process each.
+    """
+    Measure every map_server YAML of ``real_dir`` with every radius, one process each.
+
+    :data:`REAL_UPSAMPLED` is measured too.
 
     Raises
     ------
     FileNotFoundError
         If ``real_dir`` holds no YAML file.
+
     """
     paths = sorted(Path(real_dir).glob('*.yaml'))
     if not paths:
@@ -123,6 +129,7 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
     maps += [(f'{p.stem}_x{REAL_UPSAMPLED[p.stem]}', p, REAL_UPSAMPLED[p.stem])
              for p in paths if p.stem in REAL_UPSAMPLED]
     warm_cache()
+    load = [load_average()]
     rows = []
     for name, path, factor in maps:
         for radius in radii:
@@ -138,18 +145,46 @@ def run_real_maps(real_dir: Path, radii: Sequence[float] = DEFAULT_RADII,
                      + ', '.join(f'{k} {v:.4f}' for k, v in row['full_stress'].items()) + '; '
                      + ', '.join(f'n={p["n"]} geodesic {_first_geodesic_pdm(p):.2f} %'
                                  for p in row['plans']))
-    return {'dir': str(real_dir), 'radii': list(radii), 'goals': list(goals), 'seeds': seeds,
-            'lkh_runs': lkh_runs, 'ref_runs': ref_runs, 'rows': rows}
+    load.append(load_average())
+    return {'dir': _shown_path(real_dir), 'radii': list(radii), 'goals': list(goals),
+            'seeds': seeds, 'lkh_runs': lkh_runs, 'ref_runs': ref_runs, 'rows': rows,
+            'load_average': load}
+
+
+def _shown_path(path: Path) -> str:
+    """
+    ``path`` relative to the source tree's parent folder when it lies there, else as given.
+
+    Results must not record the machine's absolute paths.
+    """
+    try:
+        return (Path('..') / Path(path).resolve().relative_to(
+            _source_root().parent.resolve())).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def _load_text(data: dict[str, Any]) -> str:
+    """Return the 1-minute load average before / after a section's runs, for its Markdown."""
+    load = [x for x in data.get('load_average', []) if x is not None]
+    if not load:
+        return ''
+    return (f' 1-minute load average before / after: {load[0]:.1f} / {load[-1]:.1f} on '
+            f'{os.cpu_count()} cores (times of a loaded machine are inflated).')
 
 
 def _first_geodesic_pdm(plan: dict[str, Any]) -> float:
-    """The geodesic PDM of a plan row's first method."""
+    """Return the geodesic PDM of a plan row's first method."""
     return next(iter(plan['methods'].values()))['geodesic']['pdm']
 
 
 def _power_fit(x: Sequence[float], y: Sequence[float],
                last: int = 3) -> tuple[float, float] | None:
-    """``(a, b)`` of ``y = a x^b`` fitted in log-log over the last ``last`` points (None: < 2)."""
+    """
+    Return ``(a, b)`` of ``y = a x^b`` fitted in log-log to the last ``last`` points.
+
+    None with fewer than 2 points.
+    """
     if len(x) < 2:
         return None
     lx, ly = np.log(np.asarray(x[-last:], float)), np.log(np.asarray(y[-last:], float))
@@ -161,8 +196,10 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
                            single_core: Sequence[int] = SINGLE_CORE_SIZES,
                            budget_mb: float = MEMORY_BUDGET_MB,
                            progress: Progress = _quiet) -> dict[str, Any]:
-    """Precompute ``dense_grid(k)`` in fresh processes while the memory estimate stays within
-    ``budget_mb``; the sizes of ``single_core`` once more with one thread.
+    """
+    Precompute ``dense_grid(k)`` in fresh processes while the memory estimate fits ``budget_mb``.
+
+    The sizes of ``single_core`` once more with one thread.
 
     Power laws are fitted over the three largest runs to the time, to the memory above the
     process baseline and to the embedding stage (:data:`EMBEDDING_STAGES`).
@@ -172,6 +209,7 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
 
     warm_cache()
     warm_cache(SINGLE_CORE_ENV)
+    load = [load_average()]
     rows: list[dict[str, Any]] = []
     skipped = []
     per_vertex = PER_VERTEX + PER_VERTEX_PIVOT * MapParams().mds_pivots
@@ -198,7 +236,9 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
                  + f', peak {row["precompute_rss_mb"]:.0f} MiB '
                  f'(estimate {row["estimate_mb"]:.0f} + baseline {row["baseline_rss_mb"]:.0f})')
     v = [r['vertices'] for r in rows]
-    out: dict[str, Any] = {'budget_mb': budget_mb, 'rows': rows, 'skipped': skipped}
+    load.append(load_average())
+    out: dict[str, Any] = {'budget_mb': budget_mb, 'rows': rows, 'skipped': skipped,
+                           'load_average': load}
     mem = _power_fit(v, [r['precompute_rss_mb'] - r['baseline_rss_mb'] for r in rows])
     tim = _power_fit(v, [r['seconds'] for r in rows])
     emb = _power_fit(v, [sum(r['stages'][s] for s in EMBEDDING_STAGES) for r in rows])
@@ -213,9 +253,12 @@ def run_precompute_scaling(sizes: Sequence[int] = SCALING_SIZES,
 
 def run_plan_time(real_dir: Path, baseline_src: Path | None = None,
                   progress: Progress = _quiet) -> dict[str, Any] | None:
-    """Plan time of :data:`PLAN_TIME_GOALS` goals on ``ubremen`` (r = 0, the default mode,
-    :data:`PLAN_TIME_SEEDS` seeds, each in a fresh process) with this source tree and, if
-    given, the one at ``baseline_src``, alternating; None if the map is missing."""
+    """
+    Plan time of :data:`PLAN_TIME_GOALS` goals on ``ubremen``; None if the map is missing.
+
+    r = 0, the default mode, :data:`PLAN_TIME_SEEDS` seeds, each in a fresh process, with this
+    source tree and, if given, the one at ``baseline_src``, alternating.
+    """
     path = Path(real_dir) / PLAN_TIME_MAP
     if not path.is_file():
         return None
@@ -275,7 +318,7 @@ def _ready_target(row: dict[str, Any]) -> float:
 
 
 def real_maps_markdown(data: dict[str, Any]) -> list[str]:
-    """The real-map tables: map and precompute per stage, stress, quality and plan time."""
+    """Return the real-map tables: map and precompute per stage, stress, quality and plan time."""
     rows = data['rows']
     stages = list(rows[0]['stages'])
     lines = ['', '## Real maps (map_server)', '',
@@ -285,7 +328,8 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
              'simplification; free-space vertices after inflation (reflex in brackets). '
              'Ready = map read + grid conversion + inflation + precompute stages; peak RSS of '
              'the process after its precompute (baseline of the interpreter and kernels in '
-             'brackets) against the memory estimate (above the baseline). Seconds.', '',
+             'brackets) against the memory estimate (above the baseline). Seconds.'
+             + _load_text(data), '',
              '| map | grid | r | grid vertices | vertices (reflex) | components | '
              + ' | '.join(stages) + ' | ready | peak RSS MiB | estimate MiB |',
              '|---|---|---:|---:|---:|---:|' + '---:|' * (len(stages) + 3)]
@@ -353,14 +397,14 @@ def real_maps_markdown(data: dict[str, Any]) -> list[str]:
               f'{worst["ready_s"]:.2f} s).']
     if len(methods) > 1:
         lines.append(f'- Target: stress over all pairs ≤ {TARGET_STRESS_RATIO:g} x the '
-                     f'full-stress SGD\'s on every map: '
+                     f"full-stress SGD's on every map: "
                      f'{_met(all(x <= TARGET_STRESS_RATIO for x in ratios))} (largest ratio '
                      f'{max(ratios):.3f}).')
     return lines
 
 
 def precompute_scaling_markdown(data: dict[str, Any]) -> list[str]:
-    """The scaling table (both core counts), the fitted exponents and the dense targets."""
+    """Return the scaling table (both core counts), the fitted exponents and the dense targets."""
     rows = data['rows']
     stages = list(rows[0]['stages'])
     lines = ['', '## Precompute time and memory vs map vertices', '',
@@ -368,7 +412,7 @@ def precompute_scaling_markdown(data: dict[str, Any]) -> list[str]:
              'dense_grid(k), 4 k² + 4 vertices, all but four of them reflex (the worst case '
              'of the reflex table), each in a fresh process: seconds per stage on every core, '
              'the total on one core (`NUMBA_NUM_THREADS=1`) where run, peak RSS (MiB) and the '
-             'memory estimate (MiB above the process baseline).', '',
+             'memory estimate (MiB above the process baseline).' + _load_text(data), '',
              '| k | vertices | graph edges | ' + ' | '.join(stages)
              + ' | total | one core | peak RSS | estimate + baseline |',
              '|---:|---:|---:|' + '---:|' * (len(stages) + 4)]
@@ -404,7 +448,7 @@ def precompute_scaling_markdown(data: dict[str, Any]) -> list[str]:
 
 
 def plan_time_markdown(data: dict[str, Any] | None) -> list[str]:
-    """The plan-time comparison, against the baseline where one was measured."""
+    """Return the plan-time comparison, against the baseline where one was measured."""
     if not data:
         return []
     lines = ['', '## Plan time on a ready map', '',

@@ -1,4 +1,5 @@
-"""Reading polygon maps and goal lists from files (ROS-free: numpy, PyYAML; Pillow for images).
+"""
+Reading polygon maps and goal lists from files (ROS-free: numpy, PyYAML; Pillow for images).
 
 Map files
 ---------
@@ -68,14 +69,14 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from ..errors import InvalidGoalsError, InvalidMapError
-from ..geometry.limits import MAX_ABS_COORDINATE
-from ..geometry.rings import open_ring
 from .map_server import grid_from_yaml_data, is_map_server_yaml, OccupancyGridMap
 from .occupancy_grid import (DEFAULT_FREE_THRESHOLD, DEFAULT_SIMPLIFY_TOLERANCE, grid_to_polygons,
                              GridPolygons)
 from .text_files import (ErrorType, fail, first_content_line, load_yaml, MAX_INT_CHARS,
                          MAX_TEXT_BYTES, read_text, short)
+from ..errors import InvalidGoalsError, InvalidMapError
+from ..geometry.limits import MAX_ABS_COORDINATE
+from ..geometry.rings import open_ring
 
 __all__ = [
     'INDEXED_FORMAT_SCALE',
@@ -114,7 +115,8 @@ _SECTION_RE = re.compile(r'\[([A-Za-z0-9_]+)\]')
 
 @dataclass(frozen=True, eq=False)  # eq=False: comparing ndarray fields would raise
 class MapFile:
-    """The content of a map file, structurally checked but not yet validated geometrically.
+    """
+    The content of a map file, structurally checked but not yet validated geometrically.
 
     Attributes
     ----------
@@ -133,6 +135,7 @@ class MapFile:
         For a map_server map, the occupancy grid read from its image (else None).
     conversion:
         For a map_server map, the grid-to-polygons result with its statistics (else None).
+
     """
 
     boundary: np.ndarray
@@ -205,7 +208,8 @@ def _parse_goal_list(value: Any, source: str, error: ErrorType) -> np.ndarray | 
 
 
 def parse_map_dict(data: Any, source: str = '<map>') -> MapFile:
-    """Build a :class:`MapFile` from parsed map YAML (see the module docstring for the keys).
+    """
+    Build a :class:`MapFile` from parsed map YAML (see the module docstring for the keys).
 
     Raises :class:`InvalidMapError` naming ``source`` and the offending key or point.
     """
@@ -275,7 +279,7 @@ def _number(token: str, where: str, source: str, what: str,
 
 
 def _is_id(token: str) -> bool:
-    """A CTU point id: an integer literal of reasonable length."""
+    """Return True if ``token`` is a CTU point id: an integer literal of reasonable length."""
     return len(token) <= MAX_INT_CHARS and _INT_RE.fullmatch(token) is not None
 
 
@@ -401,7 +405,8 @@ def _parse_indexed(sections: list[_Section], source: str) -> MapFile:
 
 
 def parse_map_text(text: str, source: str = '<map>') -> MapFile:
-    """Parse the text of a map file: CTU text format if it starts with ``[``, YAML otherwise.
+    """
+    Parse the text of a map file: CTU text format if it starts with ``[``, YAML otherwise.
 
     Raises :class:`InvalidMapError` naming ``source`` and the offending line, key or point.
     """
@@ -419,7 +424,8 @@ def load_map(path: str | os.PathLike, *, free_threshold: int = DEFAULT_FREE_THRE
              simplify_tolerance: float = DEFAULT_SIMPLIFY_TOLERANCE,
              max_map_vertices: int | None = None,
              cancelled: Callable[[], bool] | None = None) -> MapFile:
-    """Load a map file (map YAML, map_server YAML or a CTU text format, detected by content).
+    """
+    Load a map file (map YAML, map_server YAML or a CTU text format, detected by content).
 
     CTU indexed-format coordinates are multiplied by :data:`INDEXED_FORMAT_SCALE` (0.01, the
     published maps are in centimetres); the simple format uses its ``[SCALE]`` (default 1.0).
@@ -452,7 +458,8 @@ def load_map(path: str | os.PathLike, *, free_threshold: int = DEFAULT_FREE_THRE
 
 
 def parse_goals_text(text: str, source: str = '<goals>') -> np.ndarray:
-    """Parse a goals file's text: YAML with a ``goals:`` list, a CTU map, or ``x y`` lines.
+    """
+    Parse a goals file's text: YAML with a ``goals:`` list, a CTU map, or ``x y`` lines.
 
     Text lines hold ``x y``, ``x,y`` or ``x, y``; ``#`` comments and blank lines are ignored.
     Returns an (n, 2) float64 array with n >= 1; raises :class:`InvalidGoalsError`.
@@ -511,7 +518,8 @@ def _parse_goal_lines(text: str, source: str) -> np.ndarray:
 
 
 def load_goals(path: str | os.PathLike) -> np.ndarray:
-    """Load a goals file (see :func:`parse_goals_text`) and return its (n, 2) goals, n >= 1.
+    """
+    Load a goals file (see :func:`parse_goals_text`) and return its (n, 2) goals, n >= 1.
 
     Raises :class:`InvalidGoalsError` whose message starts with the path.
     """
@@ -533,15 +541,19 @@ class RobotsFile(NamedTuple):
 
 
 def parse_robots_dict(data: Any, source: str = '<robots>') -> RobotsFile:
-    """The robots of a parsed robots YAML; raises :class:`InvalidGoalsError` naming the entry."""
+    """
+    Return the robots of a parsed robots YAML.
+
+    Raises :class:`InvalidGoalsError` naming the entry.
+    """
     error = InvalidGoalsError
     if not isinstance(data, dict) or set(data) != {'robots'}:
         fail(error, source, None, f"expected a mapping with one key 'robots', got "
-                                   f'{short(data)}')
+                                  f'{short(data)}')
     entries = data['robots']
     if not isinstance(entries, list) or not entries:
         fail(error, source, 'robots', f'expected a non-empty list of robots, got '
-                                       f'{short(entries)}')
+                                      f'{short(entries)}')
     starts, modes, ends = [], [], []
     for i, entry in enumerate(entries):
         where = f'robots[{i}]'
@@ -550,17 +562,17 @@ def parse_robots_dict(data: Any, source: str = '<robots>') -> RobotsFile:
         unknown = [key for key in entry if key not in _ROBOT_KEYS]
         if unknown:
             fail(error, source, where, f'unknown key {short(unknown[0])} (allowed keys: '
-                                        f'{", ".join(_ROBOT_KEYS)})')
+                                       f'{", ".join(_ROBOT_KEYS)})')
         if 'start' not in entry:
             fail(error, source, where, 'no start')
         starts.append(_as_points([entry['start']], f'{where}.start', source, error)[0])
         mode = entry.get('end_mode')
         if mode is not None and mode not in ROBOT_END_MODES:
             fail(error, source, f'{where}.end_mode',
-                  f'expected one of {", ".join(ROBOT_END_MODES)}, got {short(mode)}')
+                 f'expected one of {", ".join(ROBOT_END_MODES)}, got {short(mode)}')
         if (mode == 'fixed') != ('end' in entry):
             fail(error, source, where, 'end_mode fixed needs an end' if mode == 'fixed'
-                  else f'an end needs end_mode fixed, not {mode or "the default"}')
+                 else f'an end needs end_mode fixed, not {mode or "the default"}')
         modes.append(mode)
         ends.append(_as_points([entry['end']], f'{where}.end', source, error)[0]
                     if mode == 'fixed' else None)
@@ -568,7 +580,10 @@ def parse_robots_dict(data: Any, source: str = '<robots>') -> RobotsFile:
 
 
 def load_robots(path: str | os.PathLike) -> RobotsFile:
-    """Load a robots file (see the module docstring); raises :class:`InvalidGoalsError` whose
-    message starts with the path."""
+    """
+    Load a robots file (see the module docstring).
+
+    Raises :class:`InvalidGoalsError` whose message starts with the path.
+    """
     source, text = read_text(path, InvalidGoalsError)
     return parse_robots_dict(load_yaml(text, source, InvalidGoalsError), source)

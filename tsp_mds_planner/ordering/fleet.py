@@ -1,4 +1,5 @@
-"""Several robots' tours in one part of the free space: the initial split, the search, the lengths.
+"""
+Several robots' tours in one part of the free space: the initial split, the search, the lengths.
 
 :meth:`~tsp_mds_planner.planner.TourPlanner.plan_fleet` validates a request, cuts it into the
 free-space components its robots stand in, and for each component with two or more robots and
@@ -20,17 +21,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 import time
-import warnings
 from typing import Callable, NamedTuple, Sequence
+import warnings
 
 import numpy as np
 from scipy.cluster.vq import kmeans2
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
-from ..errors import PlanCancelled, PrecomputeCancelled
-from ..metric.geodesic import GeodesicMetric, PointSet
-from ..params import SolverParams
 from .fleet_search import improve_fleet
 from .local_search import nearest_neighbours
 from .refinement import (evaluate_tour, point_set, Refined, SearchBudget, som_tour,
@@ -38,6 +36,9 @@ from .refinement import (evaluate_tour, point_set, Refined, SearchBudget, som_to
 from .som import som_rings
 from .sparse_metric import sparse_metric, sparse_neighbours
 from .tour_ends import cut_ring
+from ..errors import PlanCancelled, PrecomputeCancelled
+from ..metric.geodesic import GeodesicMetric, PointSet
+from ..params import SolverParams
 
 __all__ = ['FLEET_KICKS_PER_GOAL', 'FleetCities', 'FleetRefined', 'SPLITS', 'evaluate_fleet',
            'fleet_kicks', 'initial_routes', 'refine_fleet']
@@ -52,7 +53,7 @@ FLEET_MIN_KICKS, FLEET_MAX_KICKS = 1000, 50000
 
 
 def fleet_kicks(n: int) -> int:
-    """The automatic kick budget of a fleet with ``n`` goals."""
+    """Return the automatic kick budget of a fleet with ``n`` goals."""
     return int(min(FLEET_MAX_KICKS, max(FLEET_MIN_KICKS, FLEET_KICKS_PER_GOAL * n)))
 
 
@@ -68,7 +69,7 @@ class FleetCities(NamedTuple):
 
     @property
     def robots(self) -> int:
-        """Number of robots."""
+        """Return the number of robots."""
         return len(self.starts)
 
     def robot_cities(self, r: int) -> TourCities:
@@ -85,8 +86,12 @@ def _leg(lifted: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
 
 
 def _route(cyclic: np.ndarray, cities: FleetCities, r: int) -> np.ndarray:
-    """Robot r's route (its start, then its goals) read off a cyclic order of its start, its
-    goals (and its fixed end): rotated to the start if closed, else the best cut."""
+    """
+    Robot r's route (its start, then its goals) read off a cyclic order of its cities.
+
+    The cyclic order holds its start, its goals (and its fixed end); it is rotated to the start if
+    closed, else cut where best.
+    """
     start = int(cities.starts[r])
     if cities.end_modes[r] == 'closed':
         return np.roll(cyclic, -int(np.flatnonzero(cyclic == start)[0]))
@@ -99,8 +104,11 @@ def initial_routes(split: str, cities: FleetCities, params: SolverParams, object
                    cancelled: Callable[[], bool] | None = None,
                    progress: Callable[[float], None] | None = None
                    ) -> tuple[list[np.ndarray], int]:
-    """Every robot's first route (its start city, then its goals) by ``split`` (see the module
-    docstring); returns ``(routes, som_epochs)``."""
+    """
+    Every robot's first route (its start city, then its goals) by ``split``.
+
+    See the module docstring; returns ``(routes, som_epochs)``.
+    """
     n, k = cities.goals, cities.robots
     rng = np.random.default_rng(params.seed)
     if split == 'random':
@@ -133,8 +141,11 @@ def initial_routes(split: str, cities: FleetCities, params: SolverParams, object
 
 def _cluster_first(cities: FleetCities, params: SolverParams, rng: np.random.Generator, *,
                    cancelled: Callable[[], bool] | None) -> list[np.ndarray]:
-    """k-means of the goals in the plane, each cluster to the robot whose start is nearest its
-    centre (a matching), then each robot's one-robot SOM tour of its cluster."""
+    """
+    k-means of the goals in the plane, then each robot's one-robot SOM tour of its cluster.
+
+    Each cluster goes to the robot whose start is nearest its centre (a matching).
+    """
     n, k = cities.goals, cities.robots
     xy = cities.points[:n]
     if n <= k:
@@ -176,10 +187,13 @@ class FleetRefined:
 
 def refine_fleet(refine: str, metric: GeodesicMetric, cities: FleetCities,
                  routes: list[np.ndarray], budget: SearchBudget, objective: str) -> FleetRefined:
-    """Refine the routes with the fleet search (resolved ``refine``): ``none`` keeps them,
-    ``embedding`` runs the local search on the distances in R^m, ``geodesic`` the iterated
-    local search on the exact matrix of the cities, ``sparse`` the same on memoized exact
-    geodesics without a matrix."""
+    """
+    Refine the routes with the fleet search (resolved ``refine``).
+
+    ``none`` keeps them, ``embedding`` runs the local search on the distances in R^m, ``geodesic``
+    the iterated local search on the exact matrix of the cities, ``sparse`` the same on memoized
+    exact geodesics without a matrix.
+    """
     if refine == 'none':
         return FleetRefined(routes)
     search = {'objective': objective, 'cancelled': budget.cancelled}
@@ -214,7 +228,11 @@ def refine_fleet(refine: str, metric: GeodesicMetric, cities: FleetCities,
 
 
 def fleet_budget(params: SolverParams, goals: int, **kwargs) -> SearchBudget:
-    """The search budget of a fleet of ``goals`` goals (:func:`fleet_kicks` when automatic)."""
+    """
+    Return the search budget of a fleet of ``goals`` goals.
+
+    :func:`fleet_kicks` when automatic.
+    """
     budget = SearchBudget.start(params, goals, **kwargs)
     return budget if params.refine_kicks >= 0 else replace(budget, kicks=fleet_kicks(goals))
 

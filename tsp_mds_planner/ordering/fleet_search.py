@@ -1,4 +1,5 @@
-"""Local search over k robots' routes: inter-route moves, each route's own moves, and kicks.
+r"""
+Local search over k robots' routes: inter-route moves, each route's own moves, and kicks.
 
 A route ``r`` is its robot's start city ``routes[r, 0]`` followed by its goals
 ``routes[r, 1:size[r]]``; after the last goal it drives to ``tail[r]``: its start again (a
@@ -13,7 +14,7 @@ move makes ``a`` and ``c`` adjacent), first improvement:
 - **relocate** a run of 1-3 goals with ``a`` at one end next to ``c``, in ``c``'s route or its
   own (Or-opt), either orientation;
 - **2-opt** within a route (``a`` and ``c`` in the same route);
-- **2-opt\\*** between two routes: exchange their tails (``a`` then ``c``'s tail, or ``c`` then
+- **2-opt\*** between two routes: exchange their tails (``a`` then ``c``'s tail, or ``c`` then
   ``a``'s), or join the heads reversed;
 - **cross-exchange**: swap a run of 1-3 goals at ``a`` with a run of 1-3 goals next to ``c``
   (a 1-1 exchange is a swap).
@@ -40,10 +41,10 @@ from typing import Callable, NamedTuple
 import numba as nb
 import numpy as np
 
+from . import sparse_metric  # noqa: F401 - registers the sparse metric's city_distance
+from .local_search import city_distance
 from ..chunked import run_until_done
 from ..errors import PlanCancelled, PrecomputeCancelled
-from .local_search import city_distance
-from . import sparse_metric  # noqa: F401 - registers the sparse metric's city_distance
 
 __all__ = ['FleetRoutes', 'KICKS_PER_CALL', 'MAX_RUN', 'MINMAX', 'MINSUM', 'OBJECTIVES',
            'improve_fleet']
@@ -118,7 +119,7 @@ def _at(F, r, i):
 
 @nb.njit(cache=True, nogil=True)
 def _update_top(F):
-    """The three longest routes, longest first."""
+    """Return the three longest routes, longest first."""
     top = F.top
     top[:] = -1
     length = F.length
@@ -144,8 +145,11 @@ def _others_max(F, a, b):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _accepts(F, a, new_a, b, new_b):
-    """Whether routes a and b (b < 0 or b == a: only a) of these new lengths improve the
-    objective."""
+    """
+    Whether routes a and b of these new lengths improve the objective.
+
+    b < 0 or b == a: only a.
+    """
     length = F.length
     if b < 0 or b == a:
         dsum = new_a - length[a]
@@ -174,8 +178,11 @@ def _push(F, c):
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _piece(F, which, t, r, i, j, rev):
-    """Set run t of rebuilt route ``which``: positions i..j of route r, reversed if rev
-    (i > j: empty)."""
+    """
+    Set run t of rebuilt route ``which``: positions i..j of route r, reversed if rev.
+
+    i > j: empty.
+    """
     p = F.pieces[which, t]
     p[0] = r
     p[1] = i
@@ -277,8 +284,11 @@ def _apply(F, ra, count_a, rb, count_b, dist):
 # ------------------------------------------------------------------------------ moves
 @nb.njit(cache=True, nogil=True, inline='always')
 def _gaps(F, c):
-    """Route of candidate c and the gaps (insert after that position) that put a city next to
-    c: ``(route, after c, before c)``, -1 where there is none."""
+    """
+    Route of candidate c and the gaps (insert after that position) that put a city next to c.
+
+    ``(route, after c, before c)``, -1 where there is none.
+    """
     r = F.route_of[c]
     if r < 0:
         r = F.owner[c]
@@ -297,9 +307,12 @@ _RUNS = ((1, 0), (2, 0), (2, 1), (3, 0), (3, 1))
 
 @nb.njit(cache=True, nogil=True, inline='always')
 def _runs_at(F, ra, i, dist, r1, r2, gain, inner, other):
-    """The runs of goals of route ra with position i at one end (see _RUNS): their positions
-    r1..r2, what taking each out saves (``gain``: its two legs minus the leg that closes the
-    gap), its own length and its other end; return how many fit in the route."""
+    """
+    Return the runs of goals of route ra with position i at one end (see _RUNS).
+
+    Their positions r1..r2, what taking each out saves (``gain``: its two legs minus the leg that
+    closes the gap), its own length and its other end; return how many fit in the route.
+    """
     end = F.size[ra] - 1
     count = 0
     for t in range(len(_RUNS)):
@@ -504,8 +517,11 @@ def _try_two_opt(F, a, neigh, dist):
 
 @nb.njit(cache=True, nogil=True)
 def _try_cross(F, a, neigh, dist):
-    """Exchange a run of 1..MAX_RUN goals at a with a run next to a candidate in another
-    route, so that a and the candidate become adjacent (1 and 1: a swap)."""
+    """
+    Exchange a run of 1..MAX_RUN goals at a with a run next to a candidate in another route.
+
+    So that a and the candidate become adjacent (1 and 1: a swap).
+    """
     ra = F.route_of[a]
     i = F.pos[a]
     end_a = F.size[ra] - 1
@@ -580,8 +596,11 @@ def _try_cross(F, a, neigh, dist):
 
 @nb.njit(cache=True, nogil=True)
 def _local_search(F, neigh, dist, counts, max_steps):
-    """Try the moves of the queued goals until none improves (or after ``max_steps`` goals,
-    if >= 0); ``counts[0]`` counts the moves made."""
+    """
+    Try the moves of the queued goals until none improves (or after ``max_steps`` goals, if >= 0).
+
+    ``counts[0]`` counts the moves made.
+    """
     steps = 0
     q = F.queue.shape[0]
     while F.head_tail[0] < F.head_tail[1] and steps != max_steps:
@@ -617,7 +636,7 @@ def _objective(length):
 
 @nb.njit(cache=True, nogil=True)
 def _keep_best(F):
-    """The dirty routes become the best solution's."""
+    """Make the dirty routes the best solution's."""
     for r in range(F.size.shape[0]):
         if F.dirty[r]:
             n = F.size[r]
@@ -630,7 +649,7 @@ def _keep_best(F):
 
 @nb.njit(cache=True, nogil=True)
 def _restore_best(F):
-    """The dirty routes go back to the best solution's."""
+    """Put the dirty routes back to the best solution's."""
     for r in range(F.size.shape[0]):
         if F.dirty[r]:
             n = F.best_size[r]
@@ -675,8 +694,11 @@ def _remove_goals(F, removed, count, dist):
 
 @nb.njit(cache=True, nogil=True)
 def _insert_best(F, x, neigh, dist, by_sum):
-    """Put goal x where the objective grows least, next to one of its candidates (or, if none
-    of them is in a route, at either end of any route)."""
+    """
+    Put goal x where the objective grows least, next to one of its candidates.
+
+    Or, if none of them is in a route, at either end of any route.
+    """
     best_r = -1
     best_g = -1
     best_key = np.inf
@@ -722,9 +744,13 @@ def _insert_best(F, x, neigh, dist, by_sum):
 
 @nb.njit(cache=True, nogil=True)
 def _ruin_recreate(F, g, want, string, seed, removed, neigh, dist, by_sum):
-    """Take goal g and up to want - 1 more goals out: its nearest goals, or (``string``) its
-    route's goals around it, so a short route may go whole; put them back one by one (in a
-    random order) where the objective grows least, and queue them with their neighbours."""
+    """
+    Take goal g and up to want - 1 more goals out.
+
+    Its nearest goals, or (``string``) its route's goals around it, so a short route may go whole;
+    put them back one by one (in a random order) where the objective grows least, and queue them
+    with their neighbours.
+    """
     n = F.settings[1]
     count = 0
     if string:
@@ -764,8 +790,11 @@ def _ruin_recreate(F, g, want, string, seed, removed, neigh, dist, by_sum):
 
 @nb.njit(cache=True, nogil=True)
 def _double_bridge(F, g, a, b, dist):
-    """Swap two adjacent runs of goal g's route right after g's predecessor (a double bridge,
-    which 2-opt and Or-opt cannot undo in one step); queue their ends."""
+    """
+    Swap two adjacent runs of goal g's route right after g's predecessor; queue their ends.
+
+    This is a double bridge, which 2-opt and Or-opt cannot undo in one step.
+    """
     r = F.route_of[g]
     end = F.size[r] - 1
     if end < 4:
@@ -790,10 +819,13 @@ def _double_bridge(F, g, a, b, dist):
 
 @nb.njit(cache=True, nogil=True)
 def _kick_rounds(F, neigh, dist, rand, k0, k1, kicks, max_ruin, threshold, counts):
-    """Kicks k0..k1-1 of ``kicks`` of the iterated local search (``rand`` rows); ``counts[1]``
-    counts the kept ones. A kick is kept if the objective is at most ``threshold`` (relative,
-    shrinking linearly to 0 over the kicks) worse than the kept solution's; the best solution
-    found is the record."""
+    """
+    Kicks k0..k1-1 of ``kicks`` of the iterated local search (``rand`` rows).
+
+    ``counts[1]`` counts the kept ones. A kick is kept if the objective is at most ``threshold``
+    (relative, shrinking linearly to 0 over the kicks) worse than the kept solution's; the best
+    solution found is the record.
+    """
     n = F.settings[1]
     minmax = F.settings[0] == MINMAX
     removed = np.empty(2 * MAX_RUIN, dtype=np.int64)
@@ -846,7 +878,7 @@ def _record(F, worst, total, minmax):
 
 def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, cities: int, goals: int,
                  objective: int, dist) -> FleetRoutes:
-    """The kernels' state of the routes (each its start city, then its goals)."""
+    """Return the kernels' state of the routes (each its start city, then its goals)."""
     k = len(routes)
     cap = goals + 1
     grid = np.zeros((k, cap), dtype=np.int64)
@@ -882,13 +914,16 @@ def improve_fleet(routes: list[np.ndarray], tails: np.ndarray, neighbours: np.nd
                   deadline: float | None = None,
                   cancelled: Callable[[], bool] | None = None,
                   progress: Callable[[float, float], None] | None = None) -> list[np.ndarray]:
-    """Improve k routes by the local search, then ``kicks`` kicks of the iterated local search.
+    """
+    Improve k routes by the local search, then ``kicks`` kicks of the iterated local search.
 
     Parameters
     ----------
     routes:
         Per robot its start city, then its goals in visiting order. Cities ``0..goals-1`` are
         the goals (each in exactly one route); starts and fixed ends are further cities.
+    goals:
+        The number of goal cities (the first ``goals`` cities).
     tails:
         (k,) where each route ends after its goals: its start (closed), its fixed end, or -1
         (open: the last goal).
@@ -908,6 +943,7 @@ def improve_fleet(routes: list[np.ndarray], tails: np.ndarray, neighbours: np.nd
     -------
     list of ndarray
         The improved routes, in the same form.
+
     """
     code = OBJECTIVES[objective]
     if isinstance(dist, np.ndarray):
@@ -940,8 +976,11 @@ def improve_fleet(routes: list[np.ndarray], tails: np.ndarray, neighbours: np.nd
 
 def _descend(F: FleetRoutes, neigh: np.ndarray, dist, counts: np.ndarray,
              cancelled: Callable[[], bool] | None) -> None:
-    """The local search until a whole round over every goal makes no move (a move elsewhere
-    can change which moves the longest route allows); the result becomes the best."""
+    """
+    Run the local search until a whole round over every goal makes no move.
+
+    A move elsewhere can change which moves the longest route allows; the result becomes the best.
+    """
     def search(steps: int) -> bool:
         _local_search(F, neigh, dist, counts, steps)
         return F.head_tail[0] == F.head_tail[1]

@@ -1,4 +1,5 @@
-"""One robot's tour: the SOM order, one refinement per ``refine`` mode, the exact evaluation.
+"""
+One robot's tour: the SOM order, one refinement per ``refine`` mode, the exact evaluation.
 
 :meth:`~tsp_mds_planner.planner.TourPlanner.plan` validates a request into
 :class:`TourCities`, orders them with :func:`som_tour`, refines the order with
@@ -16,13 +17,13 @@ from typing import Callable, NamedTuple
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from ..errors import PlanCancelled, PrecomputeCancelled
-from ..metric.geodesic import GeodesicMetric, PointSet
-from ..params import SolverParams
 from .som import som_order
 from .sparse_metric import sparse_metric, sparse_neighbours
 from .tour_ends import cut_ring, improve_path, search_path
 from .tours import tour_length
+from ..errors import PlanCancelled, PrecomputeCancelled
+from ..metric.geodesic import GeodesicMetric, PointSet
+from ..params import SolverParams
 
 __all__ = ['AUTO_MAX_KICKS', 'AUTO_MIN_KICKS', 'DISTANCES_PROGRESS_SHARE', 'KICKS_PER_GOAL',
            'REFINEMENTS', 'Refined', 'SearchBudget', 'TourCities', 'auto_kicks',
@@ -47,7 +48,7 @@ Report = Callable[[str, float, float], None]
 
 
 def auto_kicks(n: int) -> int:
-    """The automatic kick budget (``refine_kicks: -1``) of ``n`` goals."""
+    """Return the automatic kick budget (``refine_kicks: -1``) of ``n`` goals."""
     return int(min(AUTO_MAX_KICKS, max(AUTO_MIN_KICKS, KICKS_PER_GOAL * n)))
 
 
@@ -65,8 +66,12 @@ class TourCities(NamedTuple):
 def som_tour(cities: TourCities, params: SolverParams, *,
              cancelled: Callable[[], bool] | None = None,
              progress: Callable[[float], None] | None = None) -> tuple[np.ndarray, int]:
-    """The ring SOM's order of the cities from ``first``, cut for the end mode where not
-    closed (:func:`~.tour_ends.cut_ring` in R^m); returns ``(order, epochs)``."""
+    """
+    Return the ring SOM's order of the cities from ``first`` and its epochs.
+
+    Cut for the end mode where not closed (:func:`~.tour_ends.cut_ring` in R^m); returns ``(order,
+    epochs)``.
+    """
     lifted = cities.lifted
     order, epochs = som_order(lifted, seed=params.seed,
                               neurons_per_goal=params.som_neurons_per_goal,
@@ -95,8 +100,11 @@ class SearchBudget:
     def start(cls, params: SolverParams, goals: int, *,
               cancelled: Callable[[], bool] | None = None,
               report: Report | None = None) -> SearchBudget:
-        """The budget of ``params`` for ``goals`` goals; ``refine_time_limit`` counts from now
-        (the goal distances included)."""
+        """
+        Return the budget of ``params`` for ``goals`` goals; ``refine_time_limit`` counts from now.
+
+        The goal distances included.
+        """
         deadline = (time.perf_counter() + params.refine_time_limit
                     if params.refine_time_limit > 0 else None)
         kicks = params.refine_kicks if params.refine_kicks >= 0 else auto_kicks(goals)
@@ -115,7 +123,7 @@ class SearchBudget:
                         + (1 - DISTANCES_PROGRESS_SHARE) * fraction, best)
 
     def search(self) -> dict:
-        """The keyword arguments of the iterated local search under this budget."""
+        """Return the keyword arguments of the iterated local search under this budget."""
         return {'kicks': self.kicks, 'seed': self.seed, 'deadline': self.deadline,
                 'cancelled': self.cancelled, 'progress': self.search_progress}
 
@@ -156,9 +164,12 @@ def refine_embedding(metric: GeodesicMetric, cities: TourCities, order: np.ndarr
 
 def refine_geodesic(metric: GeodesicMetric, cities: TourCities, order: np.ndarray,
                     budget: SearchBudget) -> Refined:
-    """``geodesic``: the embedding refinement, then the iterated local search on the exact
-    goal matrix (cheaper than evaluating pairs lazily in the search, see ``local_search``;
-    it also gives exact candidate neighbours)."""
+    """
+    ``geodesic``: the embedding refinement, then the iterated local search on the goal matrix.
+
+    The exact goal matrix is cheaper than evaluating pairs lazily in the search (see
+    ``local_search``), and it also gives exact candidate neighbours.
+    """
     # At most two n x n matrices alive (see MATRIX_MAX_GOALS): the embedding one is gone.
     order = refine_embedding(metric, cities, order, budget).order
     t0 = time.perf_counter()
@@ -178,8 +189,11 @@ def refine_geodesic(metric: GeodesicMetric, cities: TourCities, order: np.ndarra
 
 def refine_sparse(metric: GeodesicMetric, cities: TourCities, order: np.ndarray,
                   budget: SearchBudget) -> Refined:
-    """``sparse``: the iterated local search without an n x n matrix, on exact geodesics of
-    the pairs the search asks for, memoized."""
+    """
+    ``sparse``: the iterated local search without an n x n matrix.
+
+    On exact geodesics of the pairs the search asks for, memoized.
+    """
     t0 = time.perf_counter()
     ps = point_set(metric, cities.points, budget.cancelled, budget.distances_progress)
     sm = sparse_metric(metric, ps, first=cities.first, last=cities.last,
@@ -201,8 +215,11 @@ REFINEMENTS: dict[str, Callable[[GeodesicMetric, TourCities, np.ndarray, SearchB
 def refine_tour(refine: str, metric: GeodesicMetric, cities: TourCities, order: np.ndarray,
                 params: SolverParams, *, cancelled: Callable[[], bool] | None = None,
                 report: Report | None = None) -> Refined:
-    """Run the refinement ``refine`` (resolved) on the SOM's ``order``; its ``timings`` hold
-    ``goal_distances`` (where computed) and ``refinement`` (the rest)."""
+    """
+    Run the refinement ``refine`` (resolved) on the SOM's ``order``.
+
+    Its ``timings`` hold ``goal_distances`` (where computed) and ``refinement`` (the rest).
+    """
     t0 = time.perf_counter()
     budget = SearchBudget.start(params, cities.goals, cancelled=cancelled, report=report)
     if len(cities.points) <= TRIVIAL_CITIES:
@@ -215,8 +232,11 @@ def refine_tour(refine: str, metric: GeodesicMetric, cities: TourCities, order: 
 
 def evaluate_tour(metric: GeodesicMetric, cities: TourCities,
                   refined: Refined) -> tuple[float, np.ndarray]:
-    """Exact geodesic length and collision-free path of the refined order (reusing its goal
-    matrix or point set where it has one)."""
+    """
+    Exact geodesic length and collision-free path of the refined order.
+
+    Reusing its goal matrix or point set where it has one.
+    """
     order = refined.order
     closed = cities.end_mode == 'closed'
     if refined.goal_dist is not None:

@@ -1,4 +1,5 @@
-"""Ring self-organizing map for the TSP in R^m.
+"""
+Ring self-organizing map for the TSP in R^m.
 
 This is Faigl's adaptation of the elastic-ring SOM (J. Faigl, M. Kulich, V. Vonasek, L. Preucil,
 *An application of the self-organizing map in the non-Euclidean Traveling Salesman Problem*,
@@ -62,8 +63,11 @@ _NIL = -1
 
 @nb.njit(cache=True, nogil=True)
 def _bucket_of(p, lo, h, dims, mask):
-    """Hash bucket of the grid cell of projected point ``p`` (clamped to the grid); the
-    table has ``mask + 1`` buckets (a power of two)."""
+    """
+    Hash bucket of the grid cell of projected point ``p`` (clamped to the grid).
+
+    The table has ``mask + 1`` buckets (a power of two).
+    """
     x = min(max(int(math.floor((p[0] - lo[0]) / h)), 0), dims[0] - 1)
     y = min(max(int(math.floor((p[1] - lo[1]) / h)), 0), dims[1] - 1)
     z = min(max(int(math.floor((p[2] - lo[2]) / h)), 0), dims[2] - 1)
@@ -106,8 +110,10 @@ def _dist2(goals, g, neurons, j, m):
 @nb.njit(cache=True, fastmath=True, nogil=True)
 def _train_epoch(goals, m, neurons, presentation, count, mu, gain, use_grid, lo, h, dims,
                  winner, work, rings):
-    """One epoch: present goals ``presentation[:count]``; return the largest squared
-    goal-to-winner distance.
+    """
+    One epoch: present goals ``presentation[:count]``.
+
+    Return the largest squared goal-to-winner distance.
 
     ``goals`` (n, m + 3) and ``neurons`` (M, m + 3) carry their coordinates in R^m and, in the
     last three columns, their projections on the grid axes; the update is linear, so it keeps the
@@ -256,8 +262,12 @@ def _strengths(mu, gain, reach):
 
 @nb.njit(cache=True, fastmath=True, nogil=True)
 def _anchor_epoch(anchors, anchor_ring, m, neurons, mu, gain, rings, anchor_winner):
-    """Present each anchor (its robot's start or end) to its own ring only: its nearest free
-    neuron there wins, is reserved for it in this epoch and pulls its neighbourhood."""
+    """
+    Present each anchor (its robot's start or end) to its own ring only.
+
+    Its nearest free neuron there wins, is reserved for it in this epoch and pulls its
+    neighbourhood.
+    """
     rings.reserved[:] = False
     for a in range(anchors.shape[0]):
         ring = anchor_ring[a]
@@ -288,7 +298,8 @@ def _anchor_epoch(anchors, anchor_ring, m, neurons, mu, gain, rings, anchor_winn
 
 def _grid(proj: np.ndarray, sample: np.ndarray,
           goals_per_cell: float) -> tuple[np.ndarray, float, np.ndarray]:
-    """Origin, cell size and cells per axis of the winner-search grid over projected goals.
+    """
+    Origin, cell size and cells per axis of the winner-search grid over projected goals.
 
     The grid covers all goals ``proj``; the cell size is searched (by bisection on its
     logarithm) so that the goals presented per epoch, ``sample``, occupy about
@@ -312,13 +323,16 @@ def _grid(proj: np.ndarray, sample: np.ndarray,
 
 
 def _grid_cost(work: np.ndarray) -> float:
-    """Cost of a grid epoch from its counts (distance evaluations, cells visited) in units of
-    a brute-force distance evaluation."""
+    """
+    Cost of a grid epoch from its counts, in brute-force distance evaluations.
+
+    The counts are distance evaluations and cells visited.
+    """
     return float(2.5 * work[0] + 1.5 * work[1])
 
 
 def _resample_ring(neurons: np.ndarray, size: int) -> np.ndarray:
-    """The closed ring ``neurons`` linearly resampled to ``size`` evenly spaced neurons."""
+    """Return the closed ring ``neurons`` linearly resampled to ``size`` evenly spaced neurons."""
     old = len(neurons)
     t = np.arange(size) * (old / size)
     i0 = np.floor(t).astype(np.int64)
@@ -339,7 +353,8 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
               delta: float = 1e-3,
               cancelled: Callable[[], bool] | None = None,
               progress: Callable[[float], None] | None = None) -> tuple[np.ndarray, int]:
-    """Order points (n, m) by a ring SOM; returns ``(order, epochs)``, order starting at 0.
+    """
+    Order points (n, m) by a ring SOM; returns ``(order, epochs)``, order starting at 0.
 
     Parameters
     ----------
@@ -355,6 +370,7 @@ def som_order(points: np.ndarray, *, seed: int = 0, neurons_per_goal: float = 2.
     progress:
         Called after each epoch with the share of ``max_epochs`` done (training usually
         converges, and stops, well before the last).
+
     """
     pts = np.asarray(points, dtype=float)
     n = len(pts)
@@ -425,9 +441,12 @@ def _train(goals: np.ndarray, vt: np.ndarray, ring_sizes: Sequence[int],
            max_epochs: int, delta: float, gain: float, balanced: bool = False,
            cancelled: Callable[[], bool] | None,
            progress: Callable[[float], None] | None) -> Trained:
-    """Train rings of ``ring_sizes`` neurons (each first a small circle in ``plane`` around its
-    ``centers`` entry) on the normalized ``goals`` (n, m) and ``anchors`` (each presented to
-    its ring ``anchor_ring`` only, every epoch, before the goals)."""
+    """
+    Train rings of ``ring_sizes`` neurons on the normalized ``goals`` (n, m) and ``anchors``.
+
+    Each ring first is a small circle in ``plane`` around its ``centers`` entry; each anchor is
+    presented to its ring ``anchor_ring`` only, every epoch, before the goals.
+    """
     n, m = goals.shape
     axes = np.zeros((_GRID_AXES, m))
     axes[:min(_GRID_AXES, len(vt))] = vt[:_GRID_AXES]
@@ -532,7 +551,8 @@ def som_rings(goals: np.ndarray, anchors: np.ndarray, anchor_ring: np.ndarray, r
               delta: float = 1e-3, cancelled: Callable[[], bool] | None = None,
               progress: Callable[[float], None] | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Split goals (n, m) among ``rings`` rings, one per robot, each anchored at its robot.
+    """
+    Split goals (n, m) among ``rings`` rings, one per robot, each anchored at its robot.
 
     Every ring starts as a small circle at its first anchor (its robot's lifted start) and is
     trained as the one-ring SOM, except that a goal's winner may be in any ring while each
@@ -549,6 +569,7 @@ def som_rings(goals: np.ndarray, anchors: np.ndarray, anchor_ring: np.ndarray, r
         (A,) each anchor's neuron index.
     epochs:
         Epochs trained.
+
     """
     pts = np.asarray(goals, dtype=float)
     anchors = np.asarray(anchors, dtype=float).reshape(-1, pts.shape[1])

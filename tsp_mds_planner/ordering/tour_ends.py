@@ -1,4 +1,5 @@
-"""How a tour ends: closed (back to its start), open (at any goal) or fixed (at a given point).
+"""
+How a tour ends: closed (back to its start), open (at any goal) or fixed (at a given point).
 
 The SOM gives a ring; :func:`cut_ring` turns it into the best path from the start (to the end).
 The local search works on closed tours only; :func:`end_matrix` adds a dummy city whose ring
@@ -19,7 +20,8 @@ __all__ = ['cut_ring', 'end_matrix', 'improve_path', 'search_path']
 
 def cut_ring(ring: np.ndarray, first: int, last: int,
              leg: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
-    """The shortest path from ``first`` (to ``last`` if >= 0) made from a ring of cities.
+    """
+    Return the shortest path from ``first`` (to ``last`` if >= 0) made from a ring of cities.
 
     ``first`` and ``last`` are taken out of the ring, the rest is cut open between two ring
     neighbours and run in either direction; the cut and direction with the shortest path under
@@ -46,7 +48,8 @@ def cut_ring(ring: np.ndarray, first: int, last: int,
 
 
 def end_matrix(dist: np.ndarray, first: int, last: int) -> np.ndarray:
-    """``dist`` with a dummy city appended whose ring neighbours must be the path's ends.
+    """
+    ``dist`` with a dummy city appended whose ring neighbours must be the path's ends.
 
     A closed tour through the cities and the dummy (index ``len(dist)``) under this matrix is
     a path from ``first`` through every city, to ``last`` if ``last >= 0`` (a fixed end), else
@@ -74,9 +77,12 @@ def end_matrix(dist: np.ndarray, first: int, last: int) -> np.ndarray:
 
 def improve_path(order: np.ndarray, dist: np.ndarray, first: int, last: int, end_mode: str,
                  k: int, **search) -> np.ndarray:
-    """Local search on the tour or path ``order`` (starting at ``first``) for its objective,
-    under the matrix ``dist`` (``k`` candidate neighbours per city; ``search`` as in
-    :func:`~.local_search.improve_tour`)."""
+    """
+    Local search on the tour or path ``order`` (starting at ``first``) for its objective.
+
+    Under the matrix ``dist`` (``k`` candidate neighbours per city; ``search`` as in
+    :func:`~.local_search.improve_tour`).
+    """
     if end_mode != 'closed':
         dist = end_matrix(dist, first, last)
     return search_path(order, nearest_neighbours(dist, k), dist, last, end_mode, **search)
@@ -84,9 +90,12 @@ def improve_path(order: np.ndarray, dist: np.ndarray, first: int, last: int, end
 
 def search_path(order: np.ndarray, neighbours: np.ndarray, dist, last: int, end_mode: str,
                 **search) -> np.ndarray:
-    """:func:`~.local_search.improve_tour` of the tour or path ``order`` under ``dist`` (a
-    matrix or a sparse metric); unless closed, the last city of ``neighbours`` is the dummy of
-    :func:`end_matrix`, added to the tour and taken out of the result."""
+    """
+    :func:`~.local_search.improve_tour` of the tour or path ``order`` under ``dist``.
+
+    ``dist`` is a matrix or a sparse metric; unless closed, the last city of ``neighbours`` is the
+    dummy of :func:`end_matrix`, added to the tour and taken out of the result.
+    """
     if end_mode == 'closed':
         return improve_tour(order, neighbours, dist, **search)
     dummy = len(neighbours) - 1

@@ -1,4 +1,5 @@
-"""The node's ``goals`` topic: one ``PoseArray`` per request, answers on four topics.
+"""
+The node's ``goals`` topic: one ``PoseArray`` per request, answers on four topics.
 
 A request server of the node (:mod:`.request_servers`). While the node is active it
 subscribes to ``goals`` (``geometry_msgs/msg/PoseArray``) and publishes each answer, stamped
@@ -29,7 +30,7 @@ from nav_msgs.msg import Path
 from std_msgs.msg import Int32MultiArray
 
 from .messages import (GOALS_QOS, make_header, order_to_msg, polyline_to_path, poses_to_path,
-                       stamp_nanoseconds, TOUR_QOS, tour_poses, waypoint_poses)
+                       stamp_nanoseconds, tour_poses, TOUR_QOS, waypoint_poses)
 from .request_servers import RequestContext, RequestRefused
 from .robot_pose import MapPoses
 from ..service import Overflow, PlanRequest, PlanResult, RequestHandle, stamp_text
@@ -64,8 +65,11 @@ class GoalsTopicServer:
                                                           GOALS_QOS)
 
     def deactivate(self) -> None:
-        """Unsubscribe from ``goals``, destroy the answer topics and cancel the requests in
-        flight (answers still coming, such as a re-plan's, are dropped)."""
+        """
+        Unsubscribe from ``goals``, destroy the answer topics and cancel the requests in flight.
+
+        Answers still coming, such as a re-plan's, are dropped.
+        """
         node = self._context.node
         with self._lock:
             if self._subscription is not None:

@@ -1,4 +1,5 @@
-"""Executables that feed the planner from files: ``polygon_map_publisher`` and ``goals_publisher``.
+"""
+Executables that feed the planner from files: ``polygon_map_publisher`` and ``goals_publisher``.
 
 ``polygon_map_publisher`` (node ``polygon_map_publisher``) loads a map file (our YAML, a
 map_server YAML or a CTU text format, see :func:`~tsp_mds_planner.io.map_files.load_map`) named
@@ -17,23 +18,23 @@ last good map stays latched); a file that loads but is not a valid map (the rule
 :class:`~tsp_mds_planner.geometry.polygon_map.PolygonMap`) is not published either.
 
 ``goals_publisher`` (node ``goals_publisher``) loads a goals file (``goals_file``: YAML with
-``goals:``, a map file with goals, or ``x y`` lines; see :func:`~tsp_mds_planner.io.map_files.load_goals`), waits
-until a subscriber to ``goals`` appears (at most ``wait_timeout`` seconds, 0 = forever),
-publishes it once as a ``geometry_msgs/msg/PoseArray`` and exits (exit code 0; 2 for a bad file
-or parameter; 1 if nobody subscribed in time). With ``period`` > 0 it keeps republishing.
+``goals:``, a map file with goals, or ``x y`` lines; see
+:func:`~tsp_mds_planner.io.map_files.load_goals`), waits until a subscriber to ``goals``
+appears (at most ``wait_timeout`` seconds, 0 = forever), publishes it once as a
+``geometry_msgs/msg/PoseArray`` and exits (exit code 0; 2 for a bad file or parameter; 1 if
+nobody subscribed in time). With ``period`` > 0 it keeps republishing.
 """
 
 from __future__ import annotations
 
+from array import array
+from dataclasses import dataclass
 import hashlib
+import os
 from pathlib import Path
 import sys
 import time
 from typing import Any, Sequence
-
-from array import array
-from dataclasses import dataclass
-import os
 
 from geometry_msgs.msg import PolygonStamped, PoseArray
 from nav_msgs.msg import OccupancyGrid
@@ -42,13 +43,13 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from . import parameters
+from .messages import (encode_polygon_map, GOALS_QOS, make_header, MAP_QOS, xy_to_pose_array,
+                       yaw_to_quaternion)
 from ..errors import PlannerInputError
 from ..geometry.polygon_map import PolygonMap
 from ..io.map_files import load_goals, load_map
 from ..io.map_server import is_map_server_yaml, load_occupancy_grid, OccupancyGridMap
 from ..params import GridParams, param, ParamSet
-from .messages import (encode_polygon_map, GOALS_QOS, make_header, MAP_QOS, xy_to_pose_array,
-                       yaw_to_quaternion)
 
 #: Values of polygon_map_publisher's ``publish_as`` parameter.
 PUBLISH_AS = ('polygon', 'occupancy_grid')
@@ -56,8 +57,11 @@ PUBLISH_AS = ('polygon', 'occupancy_grid')
 
 @dataclass(frozen=True)
 class MapPublisherParams(ParamSet):
-    """Parameters of ``polygon_map_publisher`` (plus :class:`GridParams` for map_server maps
-    published as polygons)."""
+    """
+    Parameters of ``polygon_map_publisher``.
+
+    Plus :class:`GridParams` for map_server maps published as polygons.
+    """
 
     map_file: str = param('', 'Map file to publish: map YAML, map_server YAML or a CTU text '
                               'format.')
@@ -122,7 +126,8 @@ class PolygonMapPublisher(Node):
     """Publishes a map file latched (as polygons or a grid) and republishes it when it changes."""
 
     def __init__(self, **kwargs: Any) -> None:
-        """Create the node; ``kwargs`` go to :class:`rclpy.node.Node`.
+        """
+        Create the node; ``kwargs`` go to :class:`rclpy.node.Node`.
 
         Raises :class:`~tsp_mds_planner.errors.InvalidParameterError` for invalid parameters.
         """
@@ -234,8 +239,11 @@ class GoalsPublisher(Node):
 
 
 def map_publisher_main(args: Sequence[str] | None = None) -> int:
-    """Run ``polygon_map_publisher`` until Ctrl-C or an external shutdown (exit code 0; 2 for
-    a bad parameter)."""
+    """
+    Run ``polygon_map_publisher`` until Ctrl-C or an external shutdown.
+
+    Exit code 0; 2 for a bad parameter.
+    """
     return parameters.run('polygon_map_publisher', PolygonMapPublisher, args)
 
 

@@ -1,7 +1,9 @@
-"""Requests of the scheduler: what comes in, what goes out, and the handle in between.
+"""
+Requests of the scheduler: what comes in, what goes out, and the handle in between.
 
 ROS-free value types shared by :class:`~.scheduler.PlannerService` and its front ends (the
-node's topics, service and action): :class:`PlanRequest` in, :class:`PlanResult` (with an
+node's topics, services and actions): :class:`PlanRequest` in (one robot's tour, or with a
+:class:`FleetPlan` the tours of several robots), :class:`PlanResult` (with an
 :class:`ErrorCode`) out, :class:`RequestHandle` to cancel or wait, and :class:`StepThrottle`
 for progress reports.
 """
@@ -16,7 +18,7 @@ import time
 from typing import Any, Callable, Mapping
 
 from ..params import SolverParams
-from ..planner import PlanProgress, Tour, TourPlanner
+from ..planner import FleetTour, PlanProgress, Tour, TourPlanner
 
 
 class ErrorCode(enum.IntEnum):
@@ -44,8 +46,35 @@ class Overflow(enum.Enum):
 
 
 @dataclass(frozen=True, eq=False)
+class FleetPlan:
+    """
+    What makes a :class:`PlanRequest` a fleet's: the robots, planned by ``TourPlanner.plan_fleet``.
+
+    The request's ``start``, ``end_mode`` and ``end`` are unused.
+
+    Attributes
+    ----------
+    starts:
+        (k, 2) the robots' start positions.
+    end_modes:
+        Per robot ``'closed'``, ``'open'`` or ``'fixed'``; None: every tour closed.
+    ends:
+        k end positions (None where the end mode is not fixed), or None when none is.
+    objective:
+        ``'minmax'`` (the makespan) or ``'minsum'`` (the sum of the tours).
+
+    """
+
+    starts: Any
+    end_modes: tuple[str, ...] | None = None
+    ends: Any = None
+    objective: str = 'minmax'
+
+
+@dataclass(frozen=True, eq=False)
 class PlanRequest:
-    """One goal-ordering request.
+    """
+    One goal-ordering request.
 
     Attributes
     ----------
@@ -89,6 +118,10 @@ class PlanRequest:
     progress:
         ``progress(state, fraction, best_length)``: ``waiting for map``, a precompute stage's
         name, then ``ordering``, ``refining`` and ``evaluating`` (see ``TourPlanner.plan``).
+    fleet:
+        The robots of a fleet's request (:class:`FleetPlan`), or None for one robot's tour.
+        ``goals`` are counted alike for the ``small`` lane either way.
+
     """
 
     goals: Any
@@ -106,13 +139,16 @@ class PlanRequest:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     ordered: bool = False
     start_source: str = ''
+    fleet: FleetPlan | None = None
 
 
 @dataclass(frozen=True, eq=False)
 class PlanResult:
-    """The answer to a :class:`PlanRequest`.
+    """
+    The answer to a :class:`PlanRequest`.
 
-    ``tour`` is set when ``error_code`` is NONE; ``planner`` is the map it was planned on and
+    ``tour`` (one robot's request) or ``fleet`` (a :class:`FleetPlan` request) is set when
+    ``error_code`` is NONE; ``planner`` is the map it was planned on and
     ``map_stamp`` (integer nanoseconds) the stamp of the newest map message whose content
     equals that map (0 on an error); ``replanned`` marks the answer of a re-plan on a new map.
     """
@@ -126,10 +162,11 @@ class PlanResult:
     planning_time: float = 0.0
     replanned: bool = False
     map_stamp: int = 0
+    fleet: FleetTour | None = None
 
     @property
     def ok(self) -> bool:
-        """True when the request was planned."""
+        """Return True when the request was planned."""
         return self.error_code == ErrorCode.NONE
 
 
@@ -143,7 +180,7 @@ class StepThrottle:
         self._time = -math.inf
 
     def due(self, step: str) -> bool:
-        """True if a report of ``step`` should go out now (and count it as sent)."""
+        """Return True if a report of ``step`` should go out now (and count it as sent)."""
         now = time.monotonic()
         if step == self._step and now - self._time < self.period:
             return False
@@ -156,7 +193,8 @@ class RequestHandle:
 
     def __init__(self, request: PlanRequest, deadline: float | None, *, needs_map: int = 0,
                  replanned: bool = False) -> None:
-        """Create the handle of ``request``.
+        """
+        Create the handle of ``request``.
 
         ``deadline`` (monotonic seconds) bounds its wait for a map to plan on; ``needs_map`` is
         the sequence number of the oldest map message it may be planned on (0: any map in
@@ -172,24 +210,31 @@ class RequestHandle:
         self._cancel: Callable[['RequestHandle'], None] | None = None
 
     def cancel(self) -> None:
-        """Cancel the request: a queued one is answered CANCELED at once, a running one as
-        soon as its planning notices (within a fraction of a second)."""
+        """
+        Cancel the request.
+
+        A queued one is answered CANCELED at once, a running one as soon as its planning notices
+        (within a fraction of a second).
+        """
         self._cancel_requested = True
         if self._cancel is not None:
             self._cancel(self)
 
     @property
     def cancel_requested(self) -> bool:
-        """True once :meth:`cancel` was called."""
+        """Return True once :meth:`cancel` was called."""
         return self._cancel_requested
 
     def done(self) -> bool:
-        """True when the result is there."""
+        """Return True when the result is there."""
         return self._done.is_set()
 
     def result(self, timeout: float | None = None) -> PlanResult | None:
-        """Wait up to ``timeout`` seconds (None: forever) and return the result (None if not
-        done yet)."""
+        """
+        Wait up to ``timeout`` seconds (None: forever) and return the result.
+
+        None if not done yet.
+        """
         self._done.wait(timeout)
         return self._result
 

@@ -1,4 +1,5 @@
-"""PlannerService: maps in, requests in, results out; a preparation thread, two request lanes.
+"""
+PlannerService: maps in, requests in, results out; a preparation thread, two request lanes.
 
 :class:`PlannerService` owns everything between a map message and a published tour that is
 not message conversion (the node) or map preparation (:mod:`.maps`):
@@ -44,16 +45,16 @@ import time
 import traceback
 from typing import Any, Callable
 
-from ..errors import (Cancelled, InvalidGoalsError, PlannerInputError,
-                      PrecomputeCancelled, UnreachableGoalError)
-from ..params import (GridParams, MAP_UPDATE_POLICIES, MapParams, MAX_QUEUED_REQUESTS,
-                      ServiceParams, SolverParams)
-from ..planner import PlanProgress, STAGES, TourPlanner
 from .map_lifecycle import (content_digest, MapEntry, MapLifecycle, MapState, oversized_grid,
                             stamp_text)
 from .maps import EventSink, MapSource, Precompute, prepare_map
 from .requests import (ErrorCode, Overflow, PlanRequest, PlanResult, RequestHandle,
                        StepThrottle)
+from ..errors import (Cancelled, InvalidGoalsError, PlannerInputError,
+                      PrecomputeCancelled, UnreachableGoalError)
+from ..params import (GridParams, MAP_UPDATE_POLICIES, MapParams, MAX_QUEUED_REQUESTS,
+                      ServiceParams, SolverParams)
+from ..planner import PlanProgress, STAGES, TourPlanner
 
 _LOG = logging.getLogger(__name__)
 
@@ -106,7 +107,7 @@ class PlannerStatus:
 
     @property
     def healthy(self) -> bool:
-        """False when the newest map or the last request was rejected."""
+        """Return False when the newest map or the last request was rejected."""
         return self.map_state != MapState.INVALID and self.last_request in ('none', 'ok')
 
 
@@ -130,7 +131,8 @@ class _Lane:
 
 
 class PlannerService:
-    """Schedules map preparations and requests (see the module docstring).
+    """
+    Schedules map preparations and requests (see the module docstring).
 
     Parameters
     ----------
@@ -149,6 +151,7 @@ class PlannerService:
     precompute:
         The precompute function (``TourPlanner.precompute``'s signature); tests inject a
         controllable one.
+
     """
 
     def __init__(self, map_params: MapParams = MapParams(),
@@ -192,14 +195,14 @@ class PlannerService:
     # ------------------------------------------------------------------ public API
     @property
     def planner(self) -> TourPlanner | None:
-        """The map in service (None before the first map is ready)."""
+        """Return the map in service (None before the first map is ready)."""
         with self._lock:
             entry = self._maps.in_service
             return entry.planner if entry is not None else None
 
     @property
     def solver_params(self) -> SolverParams:
-        """The current solver parameters."""
+        """Return the current solver parameters."""
         with self._lock:
             return self._solver_params
 
@@ -222,7 +225,8 @@ class PlannerService:
                 planning_best_length=best)
 
     def submit_map(self, source: MapSource, *, stamp: int = 0) -> None:
-        """Hand a map message to the service (``stamp``: its header stamp in nanoseconds).
+        """
+        Hand a map message to the service (``stamp``: its header stamp in nanoseconds).
 
         An unchanged copy of an accepted or rejected map only refreshes its stamp; a new
         content waits for the preparation thread (replacing an older map still waiting).
@@ -253,8 +257,12 @@ class PlannerService:
                   solver_params: SolverParams | None = None,
                   service_params: ServiceParams | None = None,
                   default_frame: str | None = None) -> None:
-        """Change parameters; a change of how the newest map is prepared (map or grid
-        parameters, default frame) prepares it again at once, superseding a preparation."""
+        """
+        Change parameters.
+
+        A change of how the newest map is prepared (map or grid parameters, default frame) prepares
+        it again at once, superseding a preparation.
+        """
         with self._lock:
             maps = self._maps
             self._solver_params = solver_params or self._solver_params
@@ -266,8 +274,11 @@ class PlannerService:
         self._changed()
 
     def report_invalid_map(self, reason: str) -> None:
-        """Record a map message that could not be read or is refused unread (the map in
-        service stays)."""
+        """
+        Record a map message that could not be read or is refused unread.
+
+        The map in service stays.
+        """
         with self._lock:
             self._maps.note_undecodable(reason)
             serving = self._maps.in_service is not None
@@ -334,13 +345,13 @@ class PlannerService:
 
     # ------------------------------------------------------------------ maps
     def _waiting_state(self, handle: RequestHandle) -> str:
-        """What a request waits for ('' if it can be planned now)."""
+        """Return what a request waits for ('' if it can be planned now)."""
         if self._maps.serving(handle.needs_map) is not None:
             return ''
         return (self._status.stage if self._maps.busy else '') or 'waiting for map'
 
     def _prepare_maps(self) -> None:
-        """Preparation thread: prepare the pending map, one at a time."""
+        """Run the preparation thread: prepare the pending map, one at a time."""
         while True:
             with self._lock:
                 while not self._stop and self._maps.pending is None:
@@ -428,8 +439,11 @@ class PlannerService:
             grid_summary=entry.grid_summary)
 
     def _queue_replan(self) -> None:
-        """Queue the re-plan of the last answered request on the new map (once: a re-plan
-        that has not started yet will run on the newest map anyway)."""
+        """
+        Queue the re-plan of the last answered request on the new map.
+
+        once: a re-plan that has not started yet will run on the newest map anyway.
+        """
         if (self._replan is None or self._replan_queued
                 or not self._service_params.replan_on_map_change):
             return
@@ -440,8 +454,11 @@ class PlannerService:
 
     def _fail_waiting(self, failure: str,
                       internal: bool) -> list[tuple[RequestHandle, PlanResult]]:
-        """Answer every queued request: the map they waited for was rejected and no other
-        map is in service or coming."""
+        """
+        Answer every queued request: the map they waited for was rejected.
+
+        No other map is in service or coming.
+        """
         code = ErrorCode.INTERNAL if internal else ErrorCode.NO_MAP
         finished = [(h, self._result(h, code, f'no map to plan on: the map was rejected: '
                                               f'{failure}')) for h in self._queue]
@@ -487,7 +504,8 @@ class PlannerService:
                     self._wake.notify_all()
 
     def _next_request(self, lane: _Lane) -> tuple[RequestHandle, MapEntry] | None:
-        """The first queued request ``lane`` may start, and the map to plan it on.
+        """
+        Return the first queued request ``lane`` may start, and the map to plan it on.
 
         An ordered request starts only when no other ordered request runs and none is queued
         before it, so ordered requests are answered in arrival order whatever their lane.
@@ -522,10 +540,21 @@ class PlannerService:
                     f'"{frame}"')
             if request.overrides:
                 solver = replace(solver, **request.overrides)
-            tour = planner.plan(request.goals, solver, start=request.start,
-                                end_mode=request.end_mode, end=request.end,
-                                progress=self._plan_progress(handle, lane),
-                                cancelled=lambda: handle.cancel_requested or self._stop)
+            progress = self._plan_progress(handle, lane)
+
+            def cancelled() -> bool:
+                return handle.cancel_requested or self._stop
+            fleet = request.fleet
+            if fleet is None:
+                tour = planner.plan(request.goals, solver, start=request.start,
+                                    end_mode=request.end_mode, end=request.end,
+                                    progress=progress, cancelled=cancelled)
+            else:
+                tour = planner.plan_fleet(request.goals, fleet.starts, solver,
+                                          end_modes=fleet.end_modes, ends=fleet.ends,
+                                          objective=fleet.objective,
+                                          max_robots=solver.max_robots, progress=progress,
+                                          cancelled=cancelled)
             code, message = ErrorCode.NONE, ''
         except Cancelled as err:
             code, message = ErrorCode.CANCELED, str(err)
@@ -537,11 +566,14 @@ class PlannerService:
             code, message = ErrorCode.INTERNAL, f'internal error: {err!r}'
             self._event('error', f'planning failed:\n{traceback.format_exc()}')
         with self._lock:
-            result = PlanResult(request=request, error_code=code, message=message, tour=tour,
+            planned = {} if tour is None else (
+                {'tour': tour} if request.fleet is None else {'fleet': tour})
+            result = PlanResult(request=request, error_code=code, message=message,
                                 planner=planner, skipped=tour.skipped if tour is not None else (),
                                 planning_time=time.perf_counter() - t0,
                                 replanned=handle.replanned,
-                                map_stamp=entry.stamp if code == ErrorCode.NONE else 0)
+                                map_stamp=entry.stamp if code == ErrorCode.NONE else 0,
+                                **planned)
             lane.planning, lane.best_length = '', math.nan
             if result.ok and request.replan:
                 self._replan = request
@@ -550,9 +582,13 @@ class PlannerService:
         self._changed()
 
     def refuse(self, request: PlanRequest, code: ErrorCode, message: str) -> RequestHandle:
-        """Answer a request that its front end could not submit (a field out of range, no
-        robot pose, not serving...) with ``code``: logged, counted and shown in the status like
-        a rejection by the service, and passed to ``request.on_done``; return its handle."""
+        """
+        Answer a request that its front end could not submit with ``code``; return its handle.
+
+        It could not submit it for a field out of range, no robot pose, not serving...; the answer
+        is logged, counted and shown in the status like a rejection by the service, and passed to
+        ``request.on_done``.
+        """
         handle = RequestHandle(request, None)
         result = self._result(handle, code, message)
         with self._lock:
@@ -563,23 +599,27 @@ class PlannerService:
 
     def _record(self, result: PlanResult) -> None:
         """Count an answered request and show it as the last one (under the lock)."""
-        code, tour = result.error_code, result.tour
+        code = result.error_code
         counts = {'answered_requests': 1} if result.ok else (
             {'cancelled_requests': 1} if code == ErrorCode.CANCELED
             else {'rejected_requests': 1})
         self._bump(**counts)
+        planned = result.tour or result.fleet
         self._status = replace(
             self._status, last_request='ok' if result.ok else f'rejected: {result.message}',
             last_error=code,
-            last_goals=len(tour.order) if tour is not None else _count(result.request.goals),
-            last_skipped=len(tour.skipped) if tour is not None else 0,
-            last_length=tour.length if tour is not None else math.nan,
-            last_plan_seconds=tour.plan_seconds if tour is not None else math.nan,
-            last_plan_timings=dict(tour.timings) if tour is not None else {})
+            last_goals=_planned_goals(result) if planned else _count(result.request.goals),
+            last_skipped=len(planned.skipped) if planned else 0,
+            last_length=_planned_length(result) if planned else math.nan,
+            last_plan_seconds=planned.plan_seconds if planned else math.nan,
+            last_plan_timings=dict(planned.timings) if planned else {})
 
     def _plan_progress(self, handle: RequestHandle, lane: _Lane) -> PlanProgress:
-        """The request's progress callback, also shown in the status (at most every
-        :data:`STATUS_PROGRESS_PERIOD` s, or on a new step)."""
+        """
+        Return the request's progress callback, also shown in the status.
+
+        At most every :data:`STATUS_PROGRESS_PERIOD` s, or on a new step.
+        """
         throttle = StepThrottle(STATUS_PROGRESS_PERIOD)
         label = _tag_text(handle) or 'request'
 
@@ -620,13 +660,7 @@ class PlannerService:
             if result.replanned:
                 label = f're-plan of {label} on the new map'
             if result.ok:
-                tour = result.tour
-                skipped = (f' (goals {list(tour.skipped)} skipped: not reachable from goal 0)'
-                           if tour.skipped else '')
-                self._event('info', f'{label}: {len(tour.order)} goals, tour length '
-                                    f'{tour.length:.3f}, planned in {tour.plan_seconds:.3f} s '
-                                    f'on the map stamped {stamp_text(result.map_stamp)}'
-                                    f'{skipped}')
+                self._event('info', f'{label}: {_planned_text(result)}')
             elif result.error_code == ErrorCode.BUSY:
                 self._event('warning', f'{label} {result.message}')
             elif result.error_code == ErrorCode.CANCELED:
@@ -671,7 +705,7 @@ class PlannerService:
                 self._changed()
 
     def _expired(self, handle: RequestHandle) -> PlanResult:
-        """The answer of a request whose wait for a map timed out."""
+        """Return the answer of a request whose wait for a map timed out."""
         timeout = handle.request.map_timeout
         maps = self._maps
         if maps.received == 0:
@@ -694,8 +728,37 @@ def _count(goals: Any) -> int:
         return 0
 
 
+def _planned_goals(result: PlanResult) -> int:
+    """Return the goals a planned result visits (over all robots of a fleet)."""
+    if result.fleet is not None:
+        return sum(len(t.order) for t in result.fleet.tours)
+    return len(result.tour.order)
+
+
+def _planned_text(result: PlanResult) -> str:
+    """Return what the log line of a planned request says after its label."""
+    planned = result.tour or result.fleet
+    if result.fleet is not None:
+        fleet = result.fleet
+        what = (f'{len(fleet.tours)} robots, {_planned_goals(result)} goals, makespan '
+                f'{fleet.makespan:.3f}, total length {fleet.total_length:.3f}')
+        why = 'reachable by no robot'
+    else:
+        what = f'{len(result.tour.order)} goals, tour length {result.tour.length:.3f}'
+        why = 'not reachable from goal 0'
+    skipped = f' (goals {list(planned.skipped)} skipped: {why})' if planned.skipped else ''
+    return (f'{what}, planned in {planned.plan_seconds:.3f} s on the map stamped '
+            f'{stamp_text(result.map_stamp)}{skipped}')
+
+
+def _planned_length(result: PlanResult) -> float:
+    """Return a planned result's length: the tour's, or a fleet's makespan."""
+    return result.fleet.makespan if result.fleet is not None else result.tour.length
+
+
 def _start_named(request: PlanRequest, message: str) -> str:
-    """``message`` of a refused request, naming its start as the robot's pose where it is.
+    """
+    ``message`` of a refused request, naming its start as the robot's pose where it is.
 
     ``TourPlanner.plan`` checks the start before anything else and words its refusal
     ``start (x, y) is ...``; this becomes ``the robot's pose (x, y) from <source> is ...``.

@@ -1,4 +1,5 @@
-"""Command line planner ``tsp_mds_plan``: plan a tour on a map file, print it or its JSON.
+"""
+Command line planner ``tsp_mds_plan``: plan a tour on a map file, print it or its JSON.
 
 The map is our map YAML, a CTU text format or a map_server YAML (image + resolution + origin,
 converted to polygons as the node converts an ``OccupancyGrid``; ``--free-threshold``,
@@ -45,13 +46,13 @@ def _point(text: str) -> tuple[float, float]:
     return x, y
 
 
-def _robots(text: str) -> list[tuple[float, float]]:
+def parse_robots(text: str) -> list[tuple[float, float]]:
     """``X,Y[;X,Y...]`` as a list of finite points (argparse type)."""
     return [_point(part.strip()) for part in text.split(';')]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``tsp_mds_plan`` argument parser."""
+    """Return the ``tsp_mds_plan`` argument parser."""
     p = CliArgumentParser(
         prog='tsp_mds_plan',
         description='Plan a short collision-free tour through goals in a polygonal map, closed, '
@@ -99,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     fleet = p.add_argument_group('several robots (each robot starts at its own pose; excludes '
                                  '--start and --end)')
     robots = fleet.add_mutually_exclusive_group()
-    robots.add_argument('--robots', type=_robots, metavar='X,Y[;X,Y...]',
+    robots.add_argument('--robots', type=parse_robots, metavar='X,Y[;X,Y...]',
                         help="the robots' starts; every tour is closed, or open with --open")
     robots.add_argument('--robots-file', metavar='F',
                         help='YAML robots: [{start: [x, y], end_mode: closed|open|fixed, '
@@ -174,7 +175,7 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def _fleet(args: argparse.Namespace) -> tuple[list, list[str], list] | None:
-    """The robots of ``--robots`` / ``--robots-file`` as (starts, end modes, ends), or None."""
+    """Return ``--robots`` / ``--robots-file`` as (starts, end modes, ends), or None."""
     option = '--robots' if args.robots is not None else '--robots-file'
     if args.robots is None and not args.robots_file:
         if args.objective is not None:
@@ -190,7 +191,7 @@ def _fleet(args: argparse.Namespace) -> tuple[list, list[str], list] | None:
     robots = load_robots(args.robots_file)
     for i, mode in enumerate(robots.end_modes):
         if args.open and mode not in (None, 'open'):
-            raise PlannerInputError(f'--open makes every robot\'s tour open, but robot {i} in '
+            raise PlannerInputError(f"--open makes every robot's tour open, but robot {i} in "
                                     f'{args.robots_file} has end_mode {mode}')
     return (robots.starts.tolist(), [mode or default for mode in robots.end_modes],
             robots.ends)
@@ -262,13 +263,13 @@ def _summary(result: dict, args: argparse.Namespace) -> str:
 
 
 def _refine_text(result: dict, args: argparse.Namespace) -> str:
-    """The refinement that ran, e.g. ``geodesic`` or ``auto: sparse``."""
+    """Return the refinement that ran, e.g. ``geodesic`` or ``auto: sparse``."""
     ran = result['refine']
     return ran if args.refine == ran else f'{args.refine}: {ran}'
 
 
 def _driven(result: dict) -> str:
-    """What the length covers, e.g. ``closed`` or ``open from (1, 2)``."""
+    """Return what the length covers, e.g. ``closed`` or ``open from (1, 2)``."""
     def at(point):
         return f'({point[0]:g}, {point[1]:g})'
 
