@@ -1,5 +1,9 @@
-"""tsp_mds_benchmark --fleet: the quick run's files and fields, the peers' models on small
-cases against brute force, and the options' errors."""
+"""
+Tests of tsp_mds_benchmark --fleet.
+
+The quick run's files and fields, the peers' models on small cases against brute force, and the
+options' errors.
+"""
 
 import itertools
 import json
@@ -41,9 +45,12 @@ def _best(dist: np.ndarray, n: int, k: int, modes: list[str], objective: str) ->
 
 @pytest.mark.parametrize('mode', ['closed', 'open'])
 def test_ortools_fleet_model_finds_the_span_optimum_of_small_cases(mode):
-    """OR-Tools visits every goal once and reaches the brute-force optimum of its objective
-    (arcs + 100 x the longest route) on 6 goals and 2 robots (closed: back to the start; open:
-    a free dummy end)."""
+    """
+    OR-Tools visits every goal once and reaches the brute-force optimum of its objective.
+
+    The objective is arcs + 100 x the longest route, on 6 goals and 2 robots (closed: back to
+    the start; open: a free dummy end).
+    """
     n, k = 6, 2
     for seed in range(3):
         pts, dist = _points(n, k, seed)
@@ -56,8 +63,7 @@ def test_ortools_fleet_model_finds_the_span_optimum_of_small_cases(mode):
 
 @pytest.mark.parametrize('mode', ['closed', 'open'])
 def test_pyvrp_fleet_model_finds_the_minsum_optimum_of_small_cases(mode):
-    """PyVRP (multi-depot, each robot its own start depot) reaches the brute-force min-sum
-    total on 6 goals and 2 robots."""
+    """Multi-depot PyVRP reaches the brute-force min-sum of 6 goals and 2 robots."""
     n, k = 6, 2
     for seed in range(3):
         pts, dist = _points(n, k, seed)
@@ -98,9 +104,12 @@ def test_bad_fleet_options_get_one_error_line(argv, message, capsys, tmp_path):
                     or not (SHARED / 'real').is_dir(),
                     reason='../shared/maps (CTU and real maps beside the repository) is absent')
 def test_quick_fleet_run_writes_its_files_and_fields(tmp_path):
-    """--fleet --quick writes fleet_quick.json / .md with every solver per instance, valid
-    tours (every goal once, lengths that match the exact matrix), the targets, the load and
-    the command, and the scale case from a fresh process."""
+    """
+    A quick --fleet run writes fleet_quick.json / .md with every field.
+
+    Every solver per instance, valid tours (every goal once, lengths that match the exact
+    matrix), the targets, the load and the command, and the scale case from a fresh process.
+    """
     assert cli.main(['--fleet', '--quick', '--out', str(tmp_path)]) == 0
     data = json.loads((tmp_path / 'fleet_quick.json').read_text())
     text = (tmp_path / 'fleet_quick.md').read_text()
@@ -135,7 +144,7 @@ def test_quick_fleet_run_writes_its_files_and_fields(tmp_path):
 
 def _instance(name: str, n: int, ours: float, ours_s: float, ortools: dict[float, float],
               minsum: float, pyvrp: float | None) -> dict:
-    """A fleet.json instance with the given makespans (OR-Tools per time limit) and totals."""
+    """Return a fleet.json instance with the given makespans and totals."""
     peers = {f'ortools_{t:g}s': {'makespan': v, 'total_length': 2 * v, 'seconds': t,
                                  'time_limit': t} for t, v in ortools.items()}
     peers['cluster_first'] = {'makespan': 1.1 * ours, 'total_length': 0.0, 'seconds': 0.1}
@@ -152,9 +161,12 @@ def _instance(name: str, n: int, ours: float, ours_s: float, ortools: dict[float
 
 
 def test_fleet_summary_scores_the_issues_targets():
-    """The targets: gaps against the longest OR-Tools limit, the share within 3 %, the time
-    ratio for n <= 500, n = 2000 against the shortest limit, min-sum against PyVRP, and the
-    ablation's gaps per split."""
+    """
+    The summary scores every target of the issue from known figures.
+
+    Gaps against the longest OR-Tools limit, the share within 3 %, the time ratio for n <= 500,
+    n = 2000 against the shortest limit, min-sum against PyVRP, the ablation's gaps per split.
+    """
     from tsp_mds_planner.bench.fleet import fleet_summary
 
     rows = [_instance('a', 100, 101.0, 1.0, {10: 110.0, 60: 100.0}, 100.5, 100.0),

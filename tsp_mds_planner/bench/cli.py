@@ -391,7 +391,8 @@ def large_n(args: argparse.Namespace, opts: Options, locations: MapLocations, ou
 
 def fleet(args: argparse.Namespace, opts: Options, locations: MapLocations, out: Path,
           command: str = '') -> dict[str, Any]:
-    """Run ``--fleet``; write ``fleet.json`` and ``fleet.md`` (``fleet_quick.*``).
+    """
+    Run ``--fleet``; write ``fleet.json`` and ``fleet.md`` (``fleet_quick.*``).
 
     Raises
     ------
@@ -399,6 +400,7 @@ def fleet(args: argparse.Namespace, opts: Options, locations: MapLocations, out:
         For unusable ``--fleet-*`` options or a selection that matches no instance.
     SuiteError
         For a missing map.
+
     """
     from . import fleet as study
     from .readiness import default_real_dir

@@ -1,4 +1,5 @@
-"""``tsp_mds_benchmark --fleet``: k robots' tours against OR-Tools, PyVRP and cluster-first.
+"""
+``tsp_mds_benchmark --fleet``: k robots' tours against OR-Tools, PyVRP and cluster-first.
 
 Every instance is a map, n goals (``sample_goals`` in the largest free-space component,
 clearance 0.05 m, seed ``1000 + n`` as in the suite) and k starts drawn the same way with the
@@ -45,15 +46,15 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .machine import machine_info
+from .report import fmt, write_json
+from .results import percent_above
+from .suite import GOAL_CLEARANCE, GOAL_SEED_BASE, load_suite_map, MapLocations, SuiteError
 from ..geometry.polygon_map import PolygonMap
 from ..ordering.fleet import FleetCities, initial_routes
 from ..params import MapParams, SolverParams
 from ..planner import FleetTour, TourPlanner
 from ..tools.synthetic_maps import sample_goals
-from .machine import machine_info
-from .report import fmt, write_json
-from .results import percent_above
-from .suite import GOAL_CLEARANCE, GOAL_SEED_BASE, load_suite_map, MapLocations, SuiteError
 
 __all__ = ['FLEET_MAPS', 'FleetCase', 'FleetSettings', 'fleet_grid', 'fleet_markdown',
            'fleet_summary', 'render_fleet', 'run_fleet', 'scale_probe', 'solve_ortools_fleet',
@@ -106,7 +107,7 @@ def _quiet(_: str) -> None:
 class FleetCase:
     """One instance: a map label, n goals, k robots, how every tour ends."""
 
-    map: str
+    map: str  # noqa: A003 (the map label, as in the JSON)
     n: int
     k: int
     end_mode: str = 'closed'
@@ -130,7 +131,7 @@ class FleetCase:
 
 def fleet_grid(maps: Sequence[str] = GRID_MAPS, robots: Sequence[int] = GRID_ROBOTS,
                goals: Sequence[int] = GRID_GOALS, large: bool = True) -> list[FleetCase]:
-    """The issue's instances (closed for every k, open for k = 3, the n = 2000 rows)."""
+    """Return the issue's instances (closed for every k, open for k = 3, the n = 2000 rows)."""
     cases = []
     for m in maps:
         for n in goals:
@@ -155,7 +156,7 @@ class FleetSettings:
     quick: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        """The options recorded in ``fleet.json``."""
+        """Return the options recorded in ``fleet.json``."""
         return {'time_limits': list(self.time_limits), 'pyvrp_seconds': self.pyvrp_seconds,
                 'scale': list(self.scale) if self.scale else None, 'peers': self.peers,
                 'seed': self.seed, 'quick': self.quick,
@@ -165,12 +166,14 @@ class FleetSettings:
 
 
 def load_fleet_map(label: str, locations: MapLocations, real_dir: Path) -> PolygonMap:
-    """The polygon map of a :data:`FLEET_MAPS` label (map_server maps: robot_radius 0).
+    """
+    Return the polygon map of a :data:`FLEET_MAPS` label (map_server maps: radius 0).
 
     Raises
     ------
     SuiteError
         For an unknown label or a missing file.
+
     """
     if label not in FLEET_MAPS:
         raise SuiteError(f'unknown fleet map {label!r} (known: {", ".join(FLEET_MAPS)})')
@@ -201,8 +204,12 @@ def _millimetres(dist: np.ndarray) -> np.ndarray:
 
 def route_lengths(dist: np.ndarray, n: int, routes: Sequence[Sequence[int]],
                   end_modes: Sequence[str], ends: Sequence[int | None]) -> list[float]:
-    """Each robot's length on ``dist`` (goals ``0..n-1``, robot r's start ``n + r``): through
-    its goals, then back to its start (closed), nowhere (open) or to ``ends[r]`` (fixed)."""
+    """
+    Return each robot's length on ``dist``.
+
+    Goals are ``0..n-1``, robot r's start ``n + r``; a route runs through its goals, then back
+    to its start (closed), nowhere (open) or to ``ends[r]`` (fixed).
+    """
     out = []
     for r, (route, mode) in enumerate(zip(routes, end_modes)):
         cities = [n + r, *[int(g) for g in route]]
@@ -217,7 +224,8 @@ def route_lengths(dist: np.ndarray, n: int, routes: Sequence[Sequence[int]],
 def solve_ortools_fleet(dist: np.ndarray, n: int, k: int, end_modes: Sequence[str],
                         ends: Sequence[int | None], seconds: float,
                         span: bool = True) -> list[list[int]]:
-    """Each robot's goals (in order) by OR-Tools routing; see the module docstring.
+    """
+    Each robot's goals (in order) by OR-Tools routing; see the module docstring.
 
     ``dist`` is the geodesic matrix of the goals (``0..n-1``), the starts (``n..n+k-1``) and
     any fixed ends (``ends[r]``, a row of ``dist``); open routes end at a dummy node.
@@ -264,7 +272,8 @@ def solve_ortools_fleet(dist: np.ndarray, n: int, k: int, end_modes: Sequence[st
 def solve_pyvrp_fleet(dist: np.ndarray, points: np.ndarray, n: int, k: int,
                       end_modes: Sequence[str], ends: Sequence[int | None], seconds: float,
                       seed: int = 0) -> list[list[int]]:
-    """Each robot's goals (in order) by PyVRP (min-sum, multi-depot); see the module docstring.
+    """
+    Each robot's goals (in order) by PyVRP (min-sum, multi-depot); see the module docstring.
 
     Depots: the k starts, then one end depot per robot that does not return to its start (a
     dummy reached at no cost for open routes, the end's row of ``dist`` for fixed ones); the
@@ -426,8 +435,12 @@ def run_case(case: FleetCase, planner: TourPlanner, settings: FleetSettings) -> 
 # ------------------------------------------------------------------------------------ scale case
 
 def scale_probe(job: dict[str, Any]) -> dict[str, Any]:
-    """The scale case in this (fresh) process: ``job`` has ``path``, ``n``, ``k``, ``seed``;
-    plan time, the RSS after the precompute and after the plan, the checks."""
+    """
+    Run the scale case in this (fresh) process.
+
+    ``job`` has ``path``, ``n``, ``k``, ``seed``; returns the plan time, the RSS after the
+    precompute and after the plan, and the checks.
+    """
     import resource
 
     import shapely
@@ -463,7 +476,7 @@ def scale_probe(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_scale(locations: MapLocations, scale: tuple[int, int], seed: int) -> dict[str, Any]:
-    """The scale case in a fresh process; a failure or a timeout is recorded, not raised."""
+    """Run the scale case in a fresh process; a failure or a timeout is recorded, not raised."""
     from .probe import ProbeError, run_probe
 
     load = [_load()]
@@ -489,7 +502,7 @@ def _gap(a: dict[str, Any] | None, b: dict[str, Any] | None, key: str) -> float 
 
 
 def _reference_peer(inst: dict[str, Any]) -> str | None:
-    """The OR-Tools run with the longest time limit of an instance (the min-max reference)."""
+    """Return the OR-Tools run with the longest time limit (the min-max reference)."""
     runs = [(p['time_limit'], name) for name, p in inst['peers'].items()
             if name.startswith('ortools_') and 'makespan' in p]
     return max(runs)[1] if runs else None
@@ -522,7 +535,7 @@ def fleet_summary(instances: Sequence[dict[str, Any]],
         small = [r for r in rows if r['n'] <= TARGET_TIME_MAX_GOALS]
         if small:
             ratio = max(r['seconds'] / r['limit'] for r in small)
-            targets[f'min-max: time <= {TARGET_TIME_FRACTION:g} x OR-Tools\' limit '
+            targets[f"min-max: time <= {TARGET_TIME_FRACTION:g} x OR-Tools' limit "
                     f'(n <= {TARGET_TIME_MAX_GOALS})'] = {
                 'max_ratio': ratio, 'max_seconds': max(r['seconds'] for r in small),
                 'met': ratio <= TARGET_TIME_FRACTION}
@@ -627,7 +640,7 @@ def fleet_markdown(data: dict[str, Any]) -> str:
         lines.append(f'- `{run["command"]}` at {run["started"]}, code `{run["git"]}`, '
                      f'{run["instances"]} instance(s), {run["seconds"]:.0f} s; `uptime` before: '
                      f'`{run["uptime_before"]}`, after: `{run["uptime_after"]}`')
-    lines += ['', f'Full run: `flock /tmp/tsp_bench.lock tsp_mds_benchmark --fleet --fleet-fresh`'
+    lines += ['', 'Full run: `flock /tmp/tsp_bench.lock tsp_mds_benchmark --fleet --fleet-fresh`'
               ' on an idle machine.', '',
               'Every solver on the exact geodesic matrix of goals and starts; starts drawn in '
               'the free space (seeded); makespan = longest robot tour, total = sum of the '
@@ -700,8 +713,11 @@ def fleet_markdown(data: dict[str, Any]) -> str:
 
 
 def render_fleet(path: Path, out: Path) -> dict[str, Any]:
-    """Re-score a ``fleet.json`` (summary and targets re-computed) and re-write it and its
-    Markdown into ``out``."""
+    """
+    Re-score a ``fleet.json`` and re-write it and its Markdown into ``out``.
+
+    The summary and the targets are re-computed from the instances.
+    """
     data = json.loads(Path(path).read_text(encoding='utf-8'))
     data['summary'] = fleet_summary(data['instances'], data.get('scale'))
     out.mkdir(parents=True, exist_ok=True)

@@ -330,7 +330,7 @@ def _plan(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _fleet(job: dict[str, Any]) -> dict[str, Any]:
-    """The fleet benchmark's scale case (:func:`~tsp_mds_planner.bench.fleet.scale_probe`)."""
+    """Run the fleet benchmark's scale case (:func:`.fleet.scale_probe`)."""
     from .fleet import scale_probe
 
     return scale_probe(job)
