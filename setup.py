@@ -49,7 +49,7 @@ setup(
                  'flake8==7.5.0', 'flake8-builtins==3.2.0', 'flake8-comprehensions==3.17.0',
                  'flake8-docstrings==1.7.0', 'flake8-import-order==0.19.2',
                  'flake8-quotes==3.4.0', 'pydocstyle==6.3.0'],
-        'bench': ['elkai', 'ortools', 'matplotlib'],
+        'bench': ['elkai', 'ortools', 'matplotlib', 'pyvrp'],
     },
     python_requires='>=3.11',
     zip_safe=True,
