@@ -47,6 +47,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .machine import machine_info
+from .peers import guided_local_search
 from .report import fmt, write_json
 from .results import percent_above
 from .suite import GOAL_CLEARANCE, GOAL_SEED_BASE, load_suite_map, MapLocations, SuiteError
@@ -230,7 +231,7 @@ def solve_ortools_fleet(dist: np.ndarray, n: int, k: int, end_modes: Sequence[st
     ``dist`` is the geodesic matrix of the goals (``0..n-1``), the starts (``n..n+k-1``) and
     any fixed ends (``ends[r]``, a row of ``dist``); open routes end at a dummy node.
     """
-    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+    from ortools.constraint_solver import pywrapcp
 
     mm = _millimetres(dist)
     size = len(mm)
@@ -251,12 +252,7 @@ def solve_ortools_fleet(dist: np.ndarray, n: int, k: int, end_modes: Sequence[st
         routing.AddDimension(transit, 0, horizon, True, 'distance')
         routing.GetDimensionOrDie('distance').SetGlobalSpanCostCoefficient(
             SPAN_COST_COEFFICIENT)
-    search = pywrapcp.DefaultRoutingSearchParameters()
-    search.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    search.local_search_metaheuristic = (
-        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
-    search.time_limit.FromMilliseconds(max(1, int(round(seconds * 1000))))
-    solution = routing.SolveWithParameters(search)
+    solution = routing.SolveWithParameters(guided_local_search(seconds))
     if solution is None:
         raise RuntimeError('OR-Tools found no solution')
     routes = []

@@ -11,7 +11,8 @@ from .results import PeerResult
 from ..ordering.tours import tour_length
 from ..planner import TourPlanner
 
-__all__ = ['COORDINATE_SCALE', 'INTEGER_SCALE', 'LKH_POINT_PARAMETERS', 'ortools_limit',
+__all__ = ['COORDINATE_SCALE', 'INTEGER_SCALE', 'LKH_POINT_PARAMETERS', 'guided_local_search',
+           'ortools_limit',
            'run_peer', 'solve_lkh', 'solve_lkh_points', 'solve_ortools']
 
 #: Both solvers take integer costs: the largest finite goal distance becomes this integer, which
@@ -94,9 +95,25 @@ def solve_lkh_points(points: np.ndarray, runs: int, max_trials: int, seed: int =
     return _rotate([i - 1 for i in _elkai.solve_problem(params, problem)])
 
 
+def guided_local_search(seconds: float):
+    """
+    Return OR-Tools routing search parameters: cheapest arc, then guided local search.
+
+    The same set-up for the single-robot and the fleet peer, stopped after ``seconds``.
+    """
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    search = pywrapcp.DefaultRoutingSearchParameters()
+    search.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    search.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
+    search.time_limit.FromMilliseconds(max(1, int(round(seconds * 1000))))
+    return search
+
+
 def solve_ortools(dist: np.ndarray, seconds: float) -> list[int]:
     """Tour by OR-Tools routing: path-cheapest-arc start, guided local search for ``seconds``."""
-    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+    from ortools.constraint_solver import pywrapcp
 
     ints = _integer_matrix(dist)
     n = len(ints)
@@ -110,12 +127,7 @@ def solve_ortools(dist: np.ndarray, seconds: float) -> list[int]:
         return rows[manager.IndexToNode(i)][manager.IndexToNode(j)]
 
     routing.SetArcCostEvaluatorOfAllVehicles(routing.RegisterTransitCallback(cost))
-    search = pywrapcp.DefaultRoutingSearchParameters()
-    search.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    search.local_search_metaheuristic = (
-        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
-    search.time_limit.FromMilliseconds(max(1, int(round(seconds * 1000))))
-    solution = routing.SolveWithParameters(search)
+    solution = routing.SolveWithParameters(guided_local_search(seconds))
     if solution is None:
         raise RuntimeError('OR-Tools found no tour')
     order, index = [], routing.Start(0)
