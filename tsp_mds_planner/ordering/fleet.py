@@ -31,12 +31,11 @@ from scipy.spatial.distance import cdist
 
 from .fleet_search import improve_fleet
 from .local_search import nearest_neighbours
-from .refinement import (evaluate_tour, point_set, Refined, SearchBudget, som_tour,
-                         TourCities)
+from .refinement import (evaluate_tour, goal_matrix, point_set, Refined, SearchBudget,
+                         som_tour, TourCities)
 from .som import som_rings
 from .sparse_metric import sparse_metric, sparse_neighbours
 from .tour_ends import cut_ring
-from ..errors import PlanCancelled, PrecomputeCancelled
 from ..metric.geodesic import GeodesicMetric, PointSet
 from ..params import SolverParams
 
@@ -206,14 +205,7 @@ def refine_fleet(refine: str, metric: GeodesicMetric, cities: FleetCities,
     search.update(kicks=budget.kicks, seed=budget.seed, deadline=budget.deadline,
                   progress=budget.search_progress)
     if refine == 'geodesic':
-        ps = point_set(metric, cities.points, budget.cancelled,
-                       lambda f: budget.distances_progress(0.5 * f))
-        try:
-            dist = metric.distance_matrix(
-                ps, cancelled=budget.cancelled,
-                progress=lambda f: budget.distances_progress(0.5 + 0.5 * f))
-        except PrecomputeCancelled:
-            raise PlanCancelled('refinement cancelled') from None
+        ps, dist = goal_matrix(metric, cities.points, budget)
         timings = {'goal_distances': time.perf_counter() - t0}
         out = improve_fleet(routes, cities.tails, nearest_neighbours(dist, budget.neighbours),
                             dist, cities.goals, **search)

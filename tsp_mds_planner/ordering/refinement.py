@@ -27,7 +27,7 @@ from ..params import SolverParams
 
 __all__ = ['AUTO_MAX_KICKS', 'AUTO_MIN_KICKS', 'DISTANCES_PROGRESS_SHARE', 'KICKS_PER_GOAL',
            'REFINEMENTS', 'Refined', 'SearchBudget', 'TourCities', 'auto_kicks',
-           'evaluate_tour', 'point_set', 'refine_tour', 'som_tour']
+           'evaluate_tour', 'goal_matrix', 'point_set', 'refine_tour', 'som_tour']
 
 #: Share of the ``refining`` step's progress given to the goal distances (the point set and,
 #: in the geodesic mode, the goal matrix); the kicks get the rest.
@@ -147,6 +147,24 @@ def point_set(metric: GeodesicMetric, points: np.ndarray, cancelled: Callable[[]
         raise PlanCancelled('refinement cancelled') from None
 
 
+def goal_matrix(metric: GeodesicMetric, points: np.ndarray,
+                budget: SearchBudget) -> tuple[PointSet, np.ndarray]:
+    """
+    Return the point set and the exact geodesic matrix of ``points``.
+
+    Both report to ``budget``'s distance progress (half each) and raise PlanCancelled when
+    cancelled; the geodesic refinement of a tour and of a fleet share it.
+    """
+    ps = point_set(metric, points, budget.cancelled, lambda f: budget.distances_progress(0.5 * f))
+    try:
+        dist = metric.distance_matrix(
+            ps, cancelled=budget.cancelled,
+            progress=lambda f: budget.distances_progress(0.5 + 0.5 * f))
+    except PrecomputeCancelled:
+        raise PlanCancelled('refinement cancelled') from None
+    return ps, dist
+
+
 def refine_none(metric: GeodesicMetric, cities: TourCities, order: np.ndarray,
                 budget: SearchBudget) -> Refined:
     """``none``: the SOM's order as it is (the paper's method)."""
@@ -173,14 +191,7 @@ def refine_geodesic(metric: GeodesicMetric, cities: TourCities, order: np.ndarra
     # At most two n x n matrices alive (see MATRIX_MAX_GOALS): the embedding one is gone.
     order = refine_embedding(metric, cities, order, budget).order
     t0 = time.perf_counter()
-    ps = point_set(metric, cities.points, budget.cancelled,
-                   lambda f: budget.distances_progress(0.5 * f))
-    try:
-        goal_dist = metric.distance_matrix(
-            ps, cancelled=budget.cancelled,
-            progress=lambda f: budget.distances_progress(0.5 + 0.5 * f))
-    except PrecomputeCancelled:
-        raise PlanCancelled('refinement cancelled') from None
+    ps, goal_dist = goal_matrix(metric, cities.points, budget)
     timings = {'goal_distances': time.perf_counter() - t0}
     order = improve_path(order, goal_dist, cities.first, cities.last, cities.end_mode,
                          budget.neighbours, **budget.search())
