@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from tsp_mds_planner.bench import cli
-from tsp_mds_planner.bench.fleet import (fleet_grid, route_lengths, solve_ortools_fleet,
-                                         solve_pyvrp_fleet, SPAN_COST_COEFFICIENT)
+from tsp_mds_planner.bench.fleet import (_stored_peers, fleet_grid, FleetCase, route_lengths,
+                                         solve_ortools_fleet, solve_pyvrp_fleet,
+                                         SPAN_COST_COEFFICIENT)
 
 SHARED = Path(__file__).resolve().parents[1] / '..' / 'shared' / 'maps'
 
@@ -119,11 +120,14 @@ def test_quick_fleet_run_writes_its_files_and_fields(tmp_path):
     assert data['grid']['missing'] == [] and len(data['instances']) == 6
     for inst in data['instances']:
         assert len(inst['load_average']) == 2
-        for sol in [*inst['ours'].values(), *inst['ablation'].values()]:
+        for sol in [*inst['ours'].values(), *inst['ablation'].values(),
+                    *inst['ablation_minsum'].values()]:
             assert sol['every_goal_once']
             assert sol['matrix_difference'] < 1e-6 * max(1.0, sol['makespan'])
             assert sol['makespan'] == pytest.approx(max(sol['lengths']))
         assert set(inst['ablation']) == {'som', 'kmeans', 'random'}
+        assert set(inst['ablation_minsum']) == {'som', 'random'}  # random: min-sum's default
+        assert inst['ablation_minsum']['random'] == inst['ours']['minsum']
         assert set(inst['peers']) == {'cluster_first', 'ortools_0.5s', 'ortools_1s', 'pyvrp'}
         for name in ('ortools_0.5s', 'ortools_1s', 'pyvrp'):
             assert inst['peers'][name]['every_goal_once']
@@ -198,3 +202,25 @@ def test_a_scale_case_without_result_fails_its_target():
     (name, target), = targets.items()
     assert name.startswith('scale: 20000 goals, k = 10 on h2')
     assert target['error'] == 'timed out' and not target['met']
+
+
+def test_stored_peers_are_reused_only_for_the_same_instance():
+    """--fleet-reuse-peers keeps OR-Tools / PyVRP of the very same goals and starts, marked."""
+    case = FleetCase('h2', 100, 3)
+    starts = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
+    stored = {'goal_seed': case.goal_seed, 'start_seed': case.start_seed,
+              'starts': starts.tolist(), 'load_average': [[1.0, 1.0, 1.0], None],
+              'git': 'abc1234', 'started': '2026-12-18 18:00:00 UTC',
+              'peers': {'cluster_first': {'makespan': 9.0},
+                        'ortools_60s': {'makespan': 5.0, 'time_limit': 60.0},
+                        'pyvrp': {'total_length': 12.0, 'time_limit': 30.0}}}
+    reused = _stored_peers(stored, case, starts)
+    assert set(reused) == {'ortools_60s', 'pyvrp'}  # cluster-first is ours: it runs again
+    assert reused['ortools_60s']['makespan'] == 5.0
+    assert reused['pyvrp']['reused_from'] == {'load_average': [[1.0, 1.0, 1.0], None],
+                                              'git': 'abc1234',
+                                              'started': '2026-12-18 18:00:00 UTC'}
+    assert _stored_peers(stored, FleetCase('h2', 100, 5), starts) is None   # other seeds
+    assert _stored_peers(stored, case, starts + 0.5) is None                # other starts
+    assert _stored_peers(None, case, starts) is None
+    assert _stored_peers({**stored, 'peers': {'cluster_first': {}}}, case, starts) is None

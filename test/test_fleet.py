@@ -356,7 +356,7 @@ def _euclidean_state(seed, k, modes, objective):
     owner = rng.integers(0, k, n)
     routes = [np.concatenate([[n + r], np.flatnonzero(owner == r)]) for r in range(k)]
     neigh = nearest_neighbours(d, 8)
-    state = fleet_search._fleet_state(routes, tails, len(d), n,
+    state = fleet_search._fleet_state(routes, tails, neigh, n,
                                       fleet_search.OBJECTIVES[objective], d)
     return state, neigh, d
 

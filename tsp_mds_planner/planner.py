@@ -23,8 +23,9 @@ from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
 from .geometry.polygon_map import CheckedGoals, PolygonMap
 from .map_embedding import embed_components, vertex_distances
 from .metric.geodesic import GeodesicMetric
-from .ordering.fleet import (evaluate_fleet, fleet_budget, FleetCities, FleetRefined,
-                             initial_routes, refine_fleet, SPLITS as FLEET_SPLITS)
+from .ordering.fleet import (DEFAULT_SPLIT as FLEET_DEFAULT_SPLIT, evaluate_fleet,
+                             fleet_budget, FleetCities, FleetRefined, initial_routes,
+                             refine_fleet, SPLITS as FLEET_SPLITS)
 from .ordering.refinement import (evaluate_tour, refine_tour, som_tour, TourCities,
                                   TRIVIAL_CITIES)
 from .params import MapParams, MATRIX_MAX_GOALS, refine_method, SolverParams
@@ -439,7 +440,7 @@ class TourPlanner:
     def plan_fleet(self, goals, starts, params: SolverParams = SolverParams(), *,
                    end_modes: Sequence[str] | None = None, ends=None,
                    objective: str = 'minmax', max_robots: int = MAX_ROBOTS,
-                   split: str = 'som', progress: PlanProgress | None = None,
+                   split: str | None = None, progress: PlanProgress | None = None,
                    cancelled: Callable[[], bool] | None = None) -> FleetTour:
         """
         Split the goals among k robots, each starting at its own pose.
@@ -469,7 +470,9 @@ class TourPlanner:
             the sum of the tours.
         split:
             The initial split: ``'som'`` (the k-ring SOM), ``'kmeans'`` or ``'random'``
-            (:mod:`~.ordering.fleet`; the benchmark's ablation compares them).
+            (:mod:`~.ordering.fleet`; the benchmark's ablation compares them); None: the
+            objective's default (:data:`~.ordering.fleet.DEFAULT_SPLIT`: the k-ring SOM for
+            min-max, the seeded random split for min-sum).
         max_robots:
             The most robots a request may have (default :data:`MAX_ROBOTS`).
         progress, cancelled:
@@ -493,6 +496,8 @@ class TourPlanner:
         t0 = time.perf_counter()
         request = self._fleet_request(goals, starts, params, end_modes, ends, objective,
                                       max_robots)
+        if split is None:
+            split = FLEET_DEFAULT_SPLIT[objective]
         if split not in FLEET_SPLITS:
             raise InvalidParameterError(
                 f'split must be one of {", ".join(map(repr, FLEET_SPLITS))}, got {split!r}')

@@ -198,6 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--fleet-scale-goals', type=int, default=None,
                    help='--fleet: goals of the scale case on h2 with 10 robots (default '
                         '20000; 0 skips it)')
+    p.add_argument('--fleet-reuse-peers', action='store_true',
+                   help='--fleet: keep the OR-Tools and PyVRP results stored in fleet.json for '
+                        'the same instance (marked reused_from, with their load and code) and '
+                        're-run only ours and cluster-first')
     p.add_argument('--fleet-fresh', action='store_true',
                    help='--fleet: start a new fleet.json instead of merging into it')
     p.add_argument('--render', metavar='JSON', default=None,
@@ -459,7 +463,8 @@ def fleet(args: argparse.Namespace, opts: Options, locations: MapLocations, out:
     if scale:
         locations.path(study.FLEET_MAPS[study.SCALE_MAP])
     settings = study.FleetSettings(cases=cases, time_limits=limits, pyvrp_seconds=pyvrp,
-                                   scale=scale, peers=not args.no_peers, quick=quick)
+                                   scale=scale, peers=not args.no_peers, quick=quick,
+                                   reuse_peers=args.fleet_reuse_peers)
     return study.run_fleet(settings, locations, real_dir, out, command,
                            fresh=args.fleet_fresh, progress=progress)
 

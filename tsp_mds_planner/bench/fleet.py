@@ -52,7 +52,7 @@ from .report import fmt, write_json
 from .results import percent_above
 from .suite import GOAL_CLEARANCE, GOAL_SEED_BASE, load_suite_map, MapLocations, SuiteError
 from ..geometry.polygon_map import PolygonMap
-from ..ordering.fleet import FleetCities, initial_routes
+from ..ordering.fleet import DEFAULT_SPLIT, FleetCities, initial_routes
 from ..params import MapParams, SolverParams
 from ..planner import FleetTour, TourPlanner
 from ..tools.synthetic_maps import sample_goals
@@ -155,11 +155,14 @@ class FleetSettings:
     peers: bool = True
     seed: int = 0
     quick: bool = False
+    reuse_peers: bool = False
+    git: str | None = None   # the code's commit, recorded with each instance
 
     def to_dict(self) -> dict[str, Any]:
         """Return the options recorded in ``fleet.json``."""
         return {'time_limits': list(self.time_limits), 'pyvrp_seconds': self.pyvrp_seconds,
                 'scale': list(self.scale) if self.scale else None, 'peers': self.peers,
+                'reuse_peers': self.reuse_peers,
                 'seed': self.seed, 'quick': self.quick,
                 'span_cost_coefficient': SPAN_COST_COEFFICIENT,
                 'cost_unit': 'integer millimetres', 'start_seed_base': START_SEED_BASE,
@@ -334,7 +337,7 @@ def _solution(makespan: float, total: float, seconds: float, **extra: Any) -> di
 
 
 def _ours(planner: TourPlanner, goals: np.ndarray, starts: np.ndarray, modes: list[str],
-          objective: str, split: str, seed: int, dist: np.ndarray) -> dict[str, Any]:
+          objective: str, split: str | None, seed: int, dist: np.ndarray) -> dict[str, Any]:
     t0 = time.perf_counter()
     fleet: FleetTour = planner.plan_fleet(goals, starts, SolverParams(seed=seed),
                                           end_modes=modes, objective=objective, split=split)
@@ -390,8 +393,31 @@ def _peer(solve: Callable[[], list[list[int]]], dist: np.ndarray, n: int,
                      every_goal_once=visited == list(range(n)))
 
 
-def run_case(case: FleetCase, planner: TourPlanner, settings: FleetSettings) -> dict[str, Any]:
-    """Every solver on one instance (the module docstring's order); plain JSON data."""
+def _stored_peers(stored: dict[str, Any] | None, case: FleetCase,
+                  starts: np.ndarray) -> dict[str, Any] | None:
+    """Return the OR-Tools and PyVRP results of a stored run of this very instance, if any."""
+    if not stored or stored.get('goal_seed') != case.goal_seed \
+            or stored.get('start_seed') != case.start_seed \
+            or not np.allclose(np.asarray(stored.get('starts', []), dtype=float).reshape(-1, 2)
+                               if stored.get('starts') else np.zeros((0, 2)), starts) \
+            or not any(name.startswith('ortools_') for name in stored.get('peers', {})):
+        return None
+    kept = {name: p for name, p in stored['peers'].items() if name != 'cluster_first'}
+    origin = {'load_average': stored.get('load_average'), 'git': stored.get('git'),
+              'started': stored.get('started')}
+    return {name: {**p, 'reused_from': p.get('reused_from', origin)}
+            for name, p in kept.items()}
+
+
+def run_case(case: FleetCase, planner: TourPlanner, settings: FleetSettings,
+             stored: dict[str, Any] | None = None) -> dict[str, Any]:
+    """
+    Every solver on one instance (the module docstring's order); plain JSON data.
+
+    With ``settings.reuse_peers``, the OR-Tools and PyVRP results of ``stored`` (an earlier
+    run of the same instance: same goals and starts) are kept instead of re-run, marked with
+    ``reused_from`` (that run's load, code and time); everything else runs again.
+    """
     load_before = _load()
     comp = planner.map.components[0]
     goals = sample_goals(comp, case.n, case.goal_seed, clearance=GOAL_CLEARANCE)
@@ -403,14 +429,20 @@ def run_case(case: FleetCase, planner: TourPlanner, settings: FleetSettings) -> 
     dist = planner.metric.distance_matrix(planner.metric.point_set(points))
     matrix_seconds = time.perf_counter() - t0
     n, k = case.n, case.k
-    ours = {'minmax': _ours(planner, goals, starts, modes, 'minmax', 'som', seed, dist),
-            'minsum': _ours(planner, goals, starts, modes, 'minsum', 'som', seed, dist)}
+    ours = {'minmax': _ours(planner, goals, starts, modes, 'minmax', None, seed, dist),
+            'minsum': _ours(planner, goals, starts, modes, 'minsum', None, seed, dist)}
     ablation = {'som': ours['minmax']}
     for split in SPLITS[1:]:
         ablation[split] = _ours(planner, goals, starts, modes, 'minmax', split, seed, dist)
+    # Min-sum starts from the random split (DEFAULT_SPLIT); the k-ring SOM start beside it.
+    ablation_minsum = {DEFAULT_SPLIT['minsum']: ours['minsum'],
+                       'som': _ours(planner, goals, starts, modes, 'minsum', 'som', seed, dist)}
     peers: dict[str, Any] = {'cluster_first': _cluster_first(planner, goals, starts, modes,
                                                              seed)}
-    if settings.peers:
+    reused = _stored_peers(stored, case, starts) if settings.reuse_peers else None
+    if reused is not None:
+        peers.update(reused)
+    elif settings.peers:
         for limit in settings.time_limits:
             peers[f'ortools_{limit:g}s'] = _peer(
                 lambda limit=limit: solve_ortools_fleet(dist, n, k, modes, [None] * k, limit),
@@ -424,8 +456,10 @@ def run_case(case: FleetCase, planner: TourPlanner, settings: FleetSettings) -> 
             'k': k, 'end_mode': case.end_mode, 'goal_seed': case.goal_seed,
             'start_seed': case.start_seed, 'starts': starts.tolist(),
             'map_vertices': planner.map.num_vertices, 'matrix_seconds': matrix_seconds,
-            'ours': ours, 'ablation': ablation, 'peers': peers,
-            'load_average': [load_before, _load()]}
+            'ours': ours, 'ablation': ablation, 'ablation_minsum': ablation_minsum,
+            'peers': peers,
+            'load_average': [load_before, _load()], 'git': settings.git,
+            'started': time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}
 
 
 # ------------------------------------------------------------------------------------ scale case
@@ -588,7 +622,23 @@ def fleet_summary(instances: Sequence[dict[str, Any]],
     cf = [_gap(i['peers']['cluster_first'], i['peers'][_reference_peer(i)], 'makespan')
           for i in instances if _reference_peer(i)]
     out.update({'targets': targets, 'ablation': ablation,
+                'ablation_minsum': _minsum_splits(instances),
                 'cluster_first_mean_gap': float(np.mean(cf)) if cf else None})
+    return out
+
+
+def _minsum_splits(instances: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Min-sum from each start split: mean total against PyVRP and mean time."""
+    out = {}
+    for split in (DEFAULT_SPLIT['minsum'], 'som'):
+        runs = [(i['ablation_minsum'][split], i['peers'].get('pyvrp')) for i in instances
+                if split in i.get('ablation_minsum', {})]
+        gaps = [g for g in (_gap(a, p, 'total_length') for a, p in runs) if g is not None]
+        if runs:
+            out[split] = {'mean_gap_vs_pyvrp': float(np.mean(gaps)) if gaps else None,
+                          'worst_gap_vs_pyvrp': max(gaps) if gaps else None,
+                          'instances': len(runs),
+                          'mean_seconds': float(np.mean([a['seconds'] for a, _ in runs]))}
     return out
 
 
@@ -683,6 +733,16 @@ def fleet_markdown(data: dict[str, Any]) -> str:
                  'random': 'random'}[split]
         lines.append(f'| {label} | {fmt(a["mean_gap_vs_ortools"])} % | '
                      f'{fmt(a["mean_gap_vs_best_split"])} % | {fmt(a["mean_seconds"])} |')
+    if summary.get('ablation_minsum'):
+        lines += ['', '## The initial split of min-sum (same budget)', '',
+                  '| split | mean total vs PyVRP | worst | instances | mean t |',
+                  '|---|---:|---:|---:|---:|']
+        for split, a in summary['ablation_minsum'].items():
+            label = {'som': 'k-ring SOM',
+                     'random': 'random (the min-sum default)'}.get(split, split)
+            lines.append(f'| {label} | {fmt(a["mean_gap_vs_pyvrp"])} % | '
+                         f'{fmt(a["worst_gap_vs_pyvrp"])} % | {a["instances"]} | '
+                         f'{fmt(a["mean_seconds"])} |')
     lines += ['', f'Cluster-first baseline (k-means, then one tour per cluster, no move between '
               f'the routes): mean makespan {fmt(summary["cluster_first_mean_gap"])} % against '
               'OR-Tools.']
@@ -738,6 +798,7 @@ def run_fleet(settings: FleetSettings, locations: MapLocations, real_dir: Path, 
            'uptime_after': None}
     machine = machine_info()
     run['git'] = machine.get('git')
+    settings.git = run['git']
     by_name = {i['name']: i for i in data.get('instances', [])}
     full = fleet_grid(QUICK_MAPS, QUICK_ROBOTS, QUICK_GOALS, large=False) if settings.quick \
         else fleet_grid()
@@ -764,7 +825,7 @@ def run_fleet(settings: FleetSettings, locations: MapLocations, real_dir: Path, 
         if case.map not in planners:
             planners[case.map] = TourPlanner.precompute(
                 load_fleet_map(case.map, locations, real_dir))
-        result = run_case(case, planners[case.map], settings)
+        result = run_case(case, planners[case.map], settings, by_name.get(case.name))
         by_name[case.name] = result
         run['instances'] += 1
         write()

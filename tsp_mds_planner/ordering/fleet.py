@@ -39,16 +39,25 @@ from .tour_ends import cut_ring
 from ..metric.geodesic import GeodesicMetric, PointSet
 from ..params import SolverParams
 
-__all__ = ['FLEET_KICKS_PER_GOAL', 'FleetCities', 'FleetRefined', 'SPLITS', 'evaluate_fleet',
-           'fleet_kicks', 'initial_routes', 'refine_fleet']
+__all__ = ['DEFAULT_SPLIT', 'FLEET_KICKS_PER_GOAL', 'FleetCities', 'FleetRefined', 'SPLITS',
+           'evaluate_fleet', 'fleet_kicks', 'initial_routes', 'refine_fleet']
 
 #: The initial splits of :func:`initial_routes`.
 SPLITS = ('som', 'kmeans', 'random')
+#: The default split of each objective. Min-sum starts from the random split: from the k-ring
+#: SOM's clustered routes its search stays in clustered optima (h2, ta, potholes, warehouse,
+#: 100-500 goals, 2-8 robots, against PyVRP 30 s: k-ring SOM +2.84 / +1.65 / +1.06 / +1.27 /
+#: -0.64 / -0.17 %, random +0.00 / -1.21 / -0.24 / -0.87 / -2.64 / -0.17 %), where PyVRP often
+#: lets one robot take most goals.
+DEFAULT_SPLIT = {'minmax': 'som', 'minsum': 'random'}
 #: Kicks per goal of the automatic budget (``refine_kicks: -1``) of a fleet. A fleet's kick
 #: moves goals between routes as well as within one, and costs several times a one-robot kick.
 FLEET_KICKS_PER_GOAL = 4
-#: Bounds of the automatic budget.
-FLEET_MIN_KICKS, FLEET_MAX_KICKS = 1000, 50000
+#: Bounds of the automatic budget. A kick's cost grows with the routes' length while its gain
+#: shrinks with the number of goals (h2, 2000 goals, min-max: 1000 / 2000 / 3000 / 6000 kicks gave
+#: makespans 685 / 696 / 691 / 692 with 3 robots and 302 / 290 / 288 / 289 with 8), so the
+#: budget stops growing at 500 goals.
+FLEET_MIN_KICKS, FLEET_MAX_KICKS = 1000, 2000
 
 
 def fleet_kicks(n: int) -> int:

@@ -42,7 +42,7 @@ import numba as nb
 import numpy as np
 
 from . import sparse_metric  # noqa: F401 - registers the sparse metric's city_distance
-from .local_search import city_distance
+from .local_search import city_distance, neighbour_distances
 from ..chunked import run_until_done
 from ..errors import PlanCancelled, PrecomputeCancelled
 
@@ -96,8 +96,10 @@ class FleetRoutes(NamedTuple):
     mark: np.ndarray      # (cities,) bool: goals a kick takes out
     head_tail: np.ndarray  # (2,) read and write counters of the queue
     scratch: np.ndarray   # (2, cap) int64: routes being rebuilt
+    scratch_cum: np.ndarray  # (2, cap) float64: their cum, from the runs' (no lookup inside a run)
     pieces: np.ndarray    # (2, 4, 4) int64: the runs each rebuilt route is made of
     settings: np.ndarray  # (2,) int64: objective, number of goals
+    ndist: np.ndarray     # (cities, K) float64: distance from each city to its candidates
 
 
 # ------------------------------------------------------------------------- small helpers
@@ -110,11 +112,19 @@ def _leg(a, b, dist):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _at(F, r, i):
+def _edge(cum, size, length, r, i):
+    """Length of route r's leg from position i on (to its tail after the last goal): no lookup."""
+    if i + 1 < size[r]:
+        return cum[r, i + 1] - cum[r, i]
+    return length[r] - cum[r, i]
+
+
+@nb.njit(cache=True, nogil=True, inline='always')
+def _at(routes, size, tail, r, i):
     """City at position i of route r; past the last goal its tail (-1 for an open route)."""
-    if i < F.size[r]:
-        return F.routes[r, i]
-    return F.tail[r]
+    if i < size[r]:
+        return routes[r, i]
+    return tail[r]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -134,23 +144,22 @@ def _update_top(F):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _others_max(F, a, b):
+def _others_max(length, top, a, b):
     """Longest route other than a and b (0 if there is none)."""
     for t in range(3):
-        r = F.top[t]
+        r = top[t]
         if r >= 0 and r != a and r != b:
-            return F.length[r]
+            return length[r]
     return 0.0
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _accepts(F, a, new_a, b, new_b):
+def _accepts(length, top, minmax, a, new_a, b, new_b):
     """
-    Whether routes a and b of these new lengths improve the objective.
+    Whether routes a and b of these new lengths improve the objective (min-max or min-sum).
 
     b < 0 or b == a: only a.
     """
-    length = F.length
     if b < 0 or b == a:
         dsum = new_a - length[a]
         old_b = 0.0
@@ -159,9 +168,9 @@ def _accepts(F, a, new_a, b, new_b):
     else:
         dsum = new_a + new_b - length[a] - length[b]
         old_b = length[b]
-    if F.settings[0] == MINSUM:
+    if not minmax:
         return dsum < -_EPS
-    other = _others_max(F, a, b)
+    other = _others_max(length, top, a, b)
     old = max(other, length[a], old_b)
     new = max(other, new_a, new_b)
     return new < old - _EPS or (new <= old and dsum < -_EPS)
@@ -191,23 +200,23 @@ def _piece(F, which, t, r, i, j, rev):
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _piece_fields(F, which, t):
-    p = F.pieces[which, t]
+def _piece_fields(pieces, which, t):
+    p = pieces[which, t]
     return p[0], p[1], p[2], p[3]
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _pieces_length(F, which, count, tail, dist):
+def _pieces_length(pieces, routes, cum, which, count, tail, dist):
     """Length of the route made of runs 0..count-1 of ``which``, then its tail."""
     total = 0.0
     prev = -1
     for t in range(count):
-        r, i, j, rev = _piece_fields(F, which, t)
+        r, i, j, rev = _piece_fields(pieces, which, t)
         if i > j:
             continue
-        first = F.routes[r, j] if rev else F.routes[r, i]
-        last = F.routes[r, i] if rev else F.routes[r, j]
-        total += F.cum[r, j] - F.cum[r, i]
+        first = routes[r, j] if rev else routes[r, i]
+        last = routes[r, i] if rev else routes[r, j]
+        total += cum[r, j] - cum[r, i]
         if prev >= 0:
             total += _dist(prev, first, dist)
         prev = last
@@ -215,22 +224,38 @@ def _pieces_length(F, which, count, tail, dist):
 
 
 @nb.njit(cache=True, nogil=True)
-def _build(F, which, count):
-    """Write the cities of rebuilt route ``which`` into its scratch row; return how many."""
+def _build(F, which, count, dist):
+    """
+    Write the cities of rebuilt route ``which`` and their cum into its scratch rows.
+
+    Return how many. Inside a run the legs are the old route's (a difference of its cum, either
+    way round: the distances are symmetric), so only the joints between runs are looked up.
+    """
+    # Arrays are taken out of F once: every F.x costs two atomic reference-count updates.
     out = F.scratch[which]
+    out_cum = F.scratch_cum[which]
     w = 0
+    prev = -1
     for t in range(count):
-        r, i, j, rev = _piece_fields(F, which, t)
+        r, i, j, rev = _piece_fields(F.pieces, which, t)
         if i > j:
             continue
+        cum = F.cum[r]
+        row = F.routes[r]
+        base = 0.0 if prev < 0 else out_cum[w - 1] + _dist(prev, row[j if rev else i], dist)
         if rev:
+            top = cum[j]
             for x in range(j, i - 1, -1):
-                out[w] = F.routes[r, x]
+                out[w] = row[x]
+                out_cum[w] = base + (top - cum[x])
                 w += 1
         else:
+            low = cum[i]
             for x in range(i, j + 1):
-                out[w] = F.routes[r, x]
+                out[w] = row[x]
+                out_cum[w] = base + (cum[x] - low)
                 w += 1
+        prev = out[w - 1]
     return w
 
 
@@ -256,25 +281,35 @@ def _recompute(F, r, lo, dist):
 
 @nb.njit(cache=True, nogil=True)
 def _commit(F, which, r, count, dist):
-    """Make rebuilt route ``which`` (``count`` cities) route r's."""
+    """Make rebuilt route ``which`` (``count`` cities, with its cum) route r's."""
     row = F.routes[r]
+    cum = F.cum[r]
     src = F.scratch[which]
+    src_cum = F.scratch_cum[which]
+    pos = F.pos
+    route_of = F.route_of
+    old_size = F.size[r]
     lo = count
     for i in range(count):
-        if row[i] != src[i] or i >= F.size[r]:
+        if i >= old_size or row[i] != src[i]:
             lo = i
             break
     for i in range(lo, count):
-        row[i] = src[i]
+        c = src[i]
+        row[i] = c
+        cum[i] = src_cum[i]
+        pos[c] = i
+        route_of[c] = r
     F.size[r] = count
-    _recompute(F, r, lo, dist)
+    F.length[r] = cum[count - 1] + _leg(row[count - 1], F.tail[r], dist)
+    F.dirty[r] = True
 
 
 @nb.njit(cache=True, nogil=True)
 def _apply(F, ra, count_a, rb, count_b, dist):
     """Rebuild route ra from its pieces (and rb from its own, if rb >= 0), then commit."""
-    na = _build(F, 0, count_a)
-    nb_ = _build(F, 1, count_b) if rb >= 0 else 0
+    na = _build(F, 0, count_a, dist)
+    nb_ = _build(F, 1, count_b, dist) if rb >= 0 else 0
     _commit(F, 0, ra, na, dist)
     if rb >= 0:
         _commit(F, 1, rb, nb_, dist)
@@ -283,21 +318,21 @@ def _apply(F, ra, count_a, rb, count_b, dist):
 
 # ------------------------------------------------------------------------------ moves
 @nb.njit(cache=True, nogil=True, inline='always')
-def _gaps(F, c):
+def _gaps(route_of, owner, pos, size, tail, c):
     """
     Route of candidate c and the gaps (insert after that position) that put a city next to c.
 
     ``(route, after c, before c)``, -1 where there is none.
     """
-    r = F.route_of[c]
+    r = route_of[c]
     if r < 0:
-        r = F.owner[c]
+        r = owner[c]
         if r < 0:
             return -1, -1, -1
-        return r, -1, F.size[r] - 1      # a fixed end: only just before it
-    j = F.pos[c]
+        return r, -1, size[r] - 1      # a fixed end: only just before it
+    j = pos[c]
     if j == 0:  # a start: after it, and before its return for a closed route
-        return r, 0, F.size[r] - 1 if F.tail[r] == c else -1
+        return r, 0, size[r] - 1 if tail[r] == c else -1
     return r, j, j - 1
 
 
@@ -306,14 +341,15 @@ _RUNS = ((1, 0), (2, 0), (2, 1), (3, 0), (3, 1))
 
 
 @nb.njit(cache=True, nogil=True, inline='always')
-def _runs_at(F, ra, i, dist, r1, r2, gain, inner, other):
+def _runs_at(routes, size, tail, cum, length, ra, i, dist, r1, r2, cut, gain, inner, other):
     """
     Return the runs of goals of route ra with position i at one end (see _RUNS).
 
-    Their positions r1..r2, what taking each out saves (``gain``: its two legs minus the leg that
-    closes the gap), its own length and its other end; return how many fit in the route.
+    Their positions r1..r2, their two legs (``cut``), what taking each out saves (``gain``: the
+    cut minus the leg that closes the gap), its own length and its other end; return how many
+    fit in the route.
     """
-    end = F.size[ra] - 1
+    end = size[ra] - 1
     count = 0
     for t in range(len(_RUNS)):
         run, back = _RUNS[t]
@@ -321,14 +357,14 @@ def _runs_at(F, ra, i, dist, r1, r2, gain, inner, other):
         i2 = i if back else i + run - 1
         if i1 < 1 or i2 > end:
             continue
-        p = F.routes[ra, i1 - 1]
-        nx = _at(F, ra, i2 + 1)
+        p = routes[ra, i1 - 1]
+        nx = _at(routes, size, tail, ra, i2 + 1)
         r1[count] = i1
         r2[count] = i2
-        gain[count] = (_dist(p, F.routes[ra, i1], dist) + _leg(F.routes[ra, i2], nx, dist)
-                       - _leg(p, nx, dist))
-        inner[count] = F.cum[ra, i2] - F.cum[ra, i1]
-        other[count] = F.routes[ra, i1] if back else F.routes[ra, i2]
+        cut[count] = _edge(cum, size, length, ra, i1 - 1) + _edge(cum, size, length, ra, i2)
+        gain[count] = cut[count] - _leg(p, nx, dist)
+        inner[count] = cum[ra, i2] - cum[ra, i1]
+        other[count] = routes[ra, i1] if back else routes[ra, i2]
         count += 1
     return count
 
@@ -336,26 +372,32 @@ def _runs_at(F, ra, i, dist, r1, r2, gain, inner, other):
 @nb.njit(cache=True, nogil=True)
 def _try_relocate(F, a, neigh, dist):
     """Move a run of 1..MAX_RUN goals with a at one end next to one of a's candidates."""
-    ra = F.route_of[a]
-    i = F.pos[a]
-    end_a = F.size[ra] - 1
+    # F.x costs two atomic reference-count updates each time: take the arrays once.
+    routes, size, tail, route_of, pos = F.routes, F.size, F.tail, F.route_of, F.pos
+    owner, cum, length, top, ndist = F.owner, F.cum, F.length, F.top, F.ndist
+    minmax = F.settings[0] == MINMAX
+    ra = route_of[a]
+    i = pos[a]
+    end_a = size[ra] - 1
     r1 = np.empty(len(_RUNS), dtype=np.int64)
     r2 = np.empty(len(_RUNS), dtype=np.int64)
+    cut = np.empty(len(_RUNS))
     gain = np.empty(len(_RUNS))
     inner = np.empty(len(_RUNS))
     other = np.empty(len(_RUNS), dtype=np.int64)
-    runs = _runs_at(F, ra, i, dist, r1, r2, gain, inner, other)
+    runs = _runs_at(routes, size, tail, cum, length, ra, i, dist, r1, r2, cut, gain, inner,
+                    other)
     for k in range(neigh.shape[1]):
         c = neigh[a, k]
         if c < 0:
             break
-        rb, after, before = _gaps(F, c)
+        rb, after, before = _gaps(route_of, owner, pos, size, tail, c)
         if rb < 0:
             continue
         for t in range(runs):
             i1 = r1[t]
             i2 = r2[t]
-            if rb == ra and F.route_of[c] == ra and i1 <= F.pos[c] <= i2:
+            if rb == ra and route_of[c] == ra and i1 <= pos[c] <= i2:
                 continue
             for side in range(2):
                 g = after if side == 0 else before
@@ -364,24 +406,27 @@ def _try_relocate(F, a, neigh, dist):
                 # a next to c: after c the run begins with a, before c it ends with a.
                 x = a if side == 0 else other[t]
                 y = other[t] if side == 0 else a
-                left = F.routes[rb, g]
-                right = _at(F, rb, g + 1)
-                insert = _dist(left, x, dist) + _leg(y, right, dist) - _leg(left, right, dist)
+                left = routes[rb, g]
+                right = _at(routes, size, tail, rb, g + 1)
+                # One new leg is a-c (c is left after it, right before it): a candidate's.
+                far = _leg(y, right, dist) if side == 0 else _dist(left, x, dist)
+                insert = ndist[a, k] + far - _edge(cum, size, length, rb, g)
                 if rb == ra:
-                    if not _accepts(F, ra, F.length[ra] - gain[t] + insert, -1, 0.0):
+                    if not _accepts(length, top, minmax, ra, length[ra] - gain[t] + insert, -1,
+                                    0.0):
                         continue
-                elif not _accepts(F, ra, F.length[ra] - gain[t] - inner[t], rb,
-                                  F.length[rb] + insert + inner[t]):
+                elif not _accepts(length, top, minmax, ra, length[ra] - gain[t] - inner[t], rb,
+                                  length[rb] + insert + inner[t]):
                     continue
-                rev = 1 if x != F.routes[ra, i1] else 0
-                p = F.routes[ra, i1 - 1]
-                nx = _at(F, ra, i2 + 1)
+                rev = 1 if x != routes[ra, i1] else 0
+                p = routes[ra, i1 - 1]
+                nx = _at(routes, size, tail, ra, i2 + 1)
                 if rb != ra:
                     _piece(F, 0, 0, ra, 0, i1 - 1, 0)
                     _piece(F, 0, 1, ra, i2 + 1, end_a, 0)
                     _piece(F, 1, 0, rb, 0, g, 0)
                     _piece(F, 1, 1, ra, i1, i2, rev)
-                    _piece(F, 1, 2, rb, g + 1, F.size[rb] - 1, 0)
+                    _piece(F, 1, 2, rb, g + 1, size[rb] - 1, 0)
                     _apply(F, ra, 2, rb, 3, dist)
                 elif g < i1:
                     _piece(F, 0, 0, ra, 0, g, 0)
@@ -404,30 +449,34 @@ def _try_relocate(F, a, neigh, dist):
 @nb.njit(cache=True, nogil=True)
 def _try_two_opt(F, a, neigh, dist):
     """2-opt within a's route, 2-opt* with another route: make a and a candidate adjacent."""
-    ra = F.route_of[a]
-    i = F.pos[a]
-    end_a = F.size[ra] - 1
+    # F.x costs two atomic reference-count updates each time: take the arrays once.
+    routes, size, tail, route_of, pos, owner = F.routes, F.size, F.tail, F.route_of, F.pos, F.owner
+    cum, length, top, ndist, pieces = F.cum, F.length, F.top, F.ndist, F.pieces
+    minmax = F.settings[0] == MINMAX
+    ra = route_of[a]
+    i = pos[a]
+    end_a = size[ra] - 1
     # The legs at a a move takes out: a new leg to c must be shorter than the one it replaces
     # (the gain criterion of 2-opt with neighbour lists).
-    to_pred = _dist(F.routes[ra, i - 1], a, dist)
-    to_succ = _leg(a, _at(F, ra, i + 1), dist)
+    to_pred = _edge(cum, size, length, ra, i - 1)
+    to_succ = _edge(cum, size, length, ra, i)
     for k in range(neigh.shape[1]):
         c = neigh[a, k]
         if c < 0:
             break
-        dac = _dist(a, c, dist)
+        dac = ndist[a, k]
         if dac >= max(to_pred, to_succ):
             break
-        rb = F.route_of[c]
-        if rb == ra or (rb < 0 and F.owner[c] == ra):
+        rb = route_of[c]
+        if rb == ra or (rb < 0 and owner[c] == ra):
             # Positions of c in a's route: its own, and past the last goal if it is the tail.
             for h in range(2):
                 if h == 0:
                     if rb < 0:
                         continue
-                    j = F.pos[c]
+                    j = pos[c]
                 else:
-                    if F.tail[ra] != c:
+                    if tail[ra] != c:
                         continue
                     j = end_a + 1
                 lo = min(i, j)
@@ -441,19 +490,22 @@ def _try_two_opt(F, a, neigh, dist):
                         # (x_lo, x_lo+1), (x_hi, x_hi+1) -> (x_lo, x_hi), (x_lo+1, x_hi+1)
                         if hi > end_a:
                             continue
-                        u, v = F.routes[ra, lo], F.routes[ra, lo + 1]
-                        w, z = F.routes[ra, hi], _at(F, ra, hi + 1)
+                        u, v = routes[ra, lo], routes[ra, lo + 1]
+                        w, z = routes[ra, hi], _at(routes, size, tail, ra, hi + 1)
                         r1, r2 = lo + 1, hi
+                        old = _edge(cum, size, length, ra, lo) + _edge(cum, size, length, ra, hi)
                     else:
                         # (x_lo-1, x_lo), (x_hi-1, x_hi) -> (x_lo-1, x_hi-1), (x_lo, x_hi)
                         if lo < 1:
                             continue
-                        u, v = F.routes[ra, lo - 1], F.routes[ra, lo]
-                        w, z = F.routes[ra, hi - 1], _at(F, ra, hi)
+                        u, v = routes[ra, lo - 1], routes[ra, lo]
+                        w, z = routes[ra, hi - 1], _at(routes, size, tail, ra, hi)
                         r1, r2 = lo, hi - 1
-                    delta = (_dist(u, w, dist) + _leg(v, z, dist) - _dist(u, v, dist)
-                             - _leg(w, z, dist))
-                    if delta > -_EPS or not _accepts(F, ra, F.length[ra] + delta, -1, 0.0):
+                        old = (_edge(cum, size, length, ra, lo - 1)
+                               + _edge(cum, size, length, ra, hi - 1))
+                    delta = _dist(u, w, dist) + _leg(v, z, dist) - old
+                    if delta > -_EPS or not _accepts(length, top, minmax, ra, length[ra] + delta,
+                                                     -1, 0.0):
                         continue
                     _piece(F, 0, 0, ra, 0, r1 - 1, 0)
                     _piece(F, 0, 1, ra, r1, r2, 1)
@@ -465,8 +517,8 @@ def _try_two_opt(F, a, neigh, dist):
             continue
         if rb < 0:
             continue
-        j = F.pos[c]
-        end_b = F.size[rb] - 1
+        j = pos[c]
+        end_b = size[rb] - 1
         for variant in range(4):
             if dac >= (to_pred if variant == 1 else to_succ):
                 continue
@@ -500,15 +552,15 @@ def _try_two_opt(F, a, neigh, dist):
                 _piece(F, 1, 0, rb, 0, j, 0)
                 _piece(F, 1, 1, ra, 1, i, 1)
                 na, nb_ = 3, 2
-            new_a = _pieces_length(F, 0, na, F.tail[ra], dist)
-            new_b = _pieces_length(F, 1, nb_, F.tail[rb], dist)
-            if not _accepts(F, ra, new_a, rb, new_b):
+            new_a = _pieces_length(pieces, routes, cum, 0, na, tail[ra], dist)
+            new_b = _pieces_length(pieces, routes, cum, 1, nb_, tail[rb], dist)
+            if not _accepts(length, top, minmax, ra, new_a, rb, new_b):
                 continue
-            for y in (F.routes[ra, i - 1], _at(F, ra, i + 1), F.routes[rb, j],
-                      _at(F, rb, j + 1)):
+            for y in (routes[ra, i - 1], _at(routes, size, tail, ra, i + 1), routes[rb, j],
+                      _at(routes, size, tail, rb, j + 1)):
                 _push(F, y)
             if j >= 1:
-                _push(F, F.routes[rb, j - 1])
+                _push(F, routes[rb, j - 1])
             _apply(F, ra, na, rb, nb_, dist)
             _push(F, a)
             return True
@@ -522,35 +574,42 @@ def _try_cross(F, a, neigh, dist):
 
     So that a and the candidate become adjacent (1 and 1: a swap).
     """
-    ra = F.route_of[a]
-    i = F.pos[a]
-    end_a = F.size[ra] - 1
+    # F.x costs two atomic reference-count updates each time: take the arrays once.
+    routes, size, tail, route_of, pos = F.routes, F.size, F.tail, F.route_of, F.pos
+    cum, length, top, ndist = F.cum, F.length, F.top, F.ndist
+    minmax = F.settings[0] == MINMAX
+    ra = route_of[a]
+    i = pos[a]
+    end_a = size[ra] - 1
     r1 = np.empty(len(_RUNS), dtype=np.int64)
     r2 = np.empty(len(_RUNS), dtype=np.int64)
+    cut = np.empty(len(_RUNS))
     gain = np.empty(len(_RUNS))
     inner = np.empty(len(_RUNS))
     other = np.empty(len(_RUNS), dtype=np.int64)
-    runs = _runs_at(F, ra, i, dist, r1, r2, gain, inner, other)
+    runs = _runs_at(routes, size, tail, cum, length, ra, i, dist, r1, r2, cut, gain, inner,
+                    other)
     # Only candidates nearer than a's farther route neighbour (they come nearest first).
     # Under min-max an exchange with the longest route may need the longer leg (it balances).
-    reach = max(_dist(F.routes[ra, i - 1], a, dist), _leg(a, _at(F, ra, i + 1), dist))
-    longest = F.top[0] if F.settings[0] == MINMAX else -1
+    reach = max(_edge(cum, size, length, ra, i - 1), _edge(cum, size, length, ra, i))
+    longest = top[0] if minmax else -1
     for k in range(neigh.shape[1]):
         c = neigh[a, k]
         if c < 0:
             break
-        rb = F.route_of[c]
-        if _dist(a, c, dist) >= reach and ra != longest:
+        rb = route_of[c]
+        dac = ndist[a, k]
+        if dac >= reach and ra != longest:
             if longest < 0:
                 break
             if rb != longest:
                 continue
         if rb < 0 or rb == ra:
             continue
-        j = F.pos[c]
+        j = pos[c]
         if j < 1:
             continue
-        end_b = F.size[rb] - 1
+        end_b = size[rb] - 1
         for side in range(2):
             for run_b in range(1, MAX_RUN + 1):
                 # The run of b next to c: after it (side 0) or before it (side 1).
@@ -558,34 +617,36 @@ def _try_cross(F, a, neigh, dist):
                 jb2 = j + run_b if side == 0 else j - 1
                 if jb1 < 1 or jb2 > end_b:
                     continue
-                pb = F.routes[rb, jb1 - 1]
-                nb_ = _at(F, rb, jb2 + 1)
-                b1 = F.routes[rb, jb1]
-                b2 = F.routes[rb, jb2]
-                inner_b = F.cum[rb, jb2] - F.cum[rb, jb1]
+                pb = routes[rb, jb1 - 1]
+                nb_ = _at(routes, size, tail, rb, jb2 + 1)
+                b1 = routes[rb, jb1]
+                b2 = routes[rb, jb2]
+                inner_b = cum[rb, jb2] - cum[rb, jb1]
                 # Route b without its run (the gap left open).
-                out_b = F.length[rb] - inner_b - _dist(pb, b1, dist) - _leg(b2, nb_, dist)
+                out_b = (length[rb] - inner_b - _edge(cum, size, length, rb, jb1 - 1)
+                         - _edge(cum, size, length, rb, jb2))
                 for t in range(runs):
                     ia1 = r1[t]
                     ia2 = r2[t]
-                    pa = F.routes[ra, ia1 - 1]
-                    na_ = _at(F, ra, ia2 + 1)
+                    pa = routes[ra, ia1 - 1]
+                    na_ = _at(routes, size, tail, ra, ia2 + 1)
                     # a's run in b's place, a next to c.
                     u = a if side == 0 else other[t]
                     v = other[t] if side == 0 else a
-                    new_b = out_b + inner[t] + _dist(pb, u, dist) + _leg(v, nb_, dist)
+                    # One new leg is a-c (c is pb after it, nb_ before it): a candidate's.
+                    far = _leg(v, nb_, dist) if side == 0 else _dist(pb, u, dist)
+                    new_b = out_b + inner[t] + dac + far
                     # b's run in a's place, the better way round.
                     fwd = _dist(pa, b1, dist) + _leg(b2, na_, dist)
                     rev = _dist(pa, b2, dist) + _leg(b1, na_, dist)
-                    new_a = (F.length[ra] - gain[t] - _leg(pa, na_, dist) - inner[t] + inner_b
-                             + min(fwd, rev))
-                    if not _accepts(F, ra, new_a, rb, new_b):
+                    new_a = length[ra] - cut[t] - inner[t] + inner_b + min(fwd, rev)
+                    if not _accepts(length, top, minmax, ra, new_a, rb, new_b):
                         continue
                     _piece(F, 0, 0, ra, 0, ia1 - 1, 0)
                     _piece(F, 0, 1, rb, jb1, jb2, 1 if rev < fwd else 0)
                     _piece(F, 0, 2, ra, ia2 + 1, end_a, 0)
                     _piece(F, 1, 0, rb, 0, jb1 - 1, 0)
-                    _piece(F, 1, 1, ra, ia1, ia2, 1 if u != F.routes[ra, ia1] else 0)
+                    _piece(F, 1, 1, ra, ia1, ia2, 1 if u != routes[ra, ia1] else 0)
                     _piece(F, 1, 2, rb, jb2 + 1, end_b, 0)
                     for y in (pa, na_, pb, nb_, u, v, b1, b2):
                         _push(F, y)
@@ -602,13 +663,14 @@ def _local_search(F, neigh, dist, counts, max_steps):
     ``counts[0]`` counts the moves made.
     """
     steps = 0
-    q = F.queue.shape[0]
-    while F.head_tail[0] < F.head_tail[1] and steps != max_steps:
+    queue, head_tail, inq, route_of = F.queue, F.head_tail, F.inq, F.route_of
+    q = queue.shape[0]
+    while head_tail[0] < head_tail[1] and steps != max_steps:
         steps += 1
-        a = F.queue[F.head_tail[0] % q]
-        F.head_tail[0] += 1
-        F.inq[a] = False
-        if F.route_of[a] < 0:
+        a = queue[head_tail[0] % q]
+        head_tail[0] += 1
+        inq[a] = False
+        if route_of[a] < 0:
             continue
         if not (_try_relocate(F, a, neigh, dist) or _try_two_opt(F, a, neigh, dist)
                 or _try_cross(F, a, neigh, dist)):
@@ -666,27 +728,38 @@ def _restore_best(F):
 
 @nb.njit(cache=True, nogil=True)
 def _remove_goals(F, removed, count, dist):
-    """Take the goals removed[:count] out of their routes."""
+    """Take the goals removed[:count] out of their routes (the legs that stay: no lookup)."""
     for t in range(count):
         F.mark[removed[t]] = True
     for t in range(count):
         r = F.route_of[removed[t]]
         if r < 0:
-            continue
+            continue  # already out with an earlier goal of its route
         row = F.routes[r]
-        w = 0
-        lo = -1
-        for i in range(F.size[r]):
+        cum = F.cum[r]
+        w = 1
+        kept_prev = True   # whether the city before position i stayed
+        old_prev = cum[0]  # cum of position i - 1 before the removal
+        for i in range(1, F.size[r]):
             c = row[i]
-            if i > 0 and F.mark[c]:
+            old = cum[i]
+            if F.mark[c]:
                 F.route_of[c] = -1
-                if lo < 0:
-                    lo = w
-                continue
-            row[w] = c
-            w += 1
+                kept_prev = False
+            else:
+                if kept_prev:
+                    cum[w] = cum[w - 1] + (old - old_prev)
+                else:
+                    cum[w] = cum[w - 1] + _dist(row[w - 1], c, dist)
+                if w != i:
+                    row[w] = c
+                    F.pos[c] = w
+                w += 1
+                kept_prev = True
+            old_prev = old
         F.size[r] = w
-        _recompute(F, r, lo, dist)
+        F.length[r] = cum[w - 1] + _leg(row[w - 1], F.tail[r], dist)
+        F.dirty[r] = True
     for t in range(count):
         F.mark[removed[t]] = False
     _update_top(F)
@@ -699,18 +772,21 @@ def _insert_best(F, x, neigh, dist, by_sum):
 
     Or, if none of them is in a route, at either end of any route.
     """
+    # F.x costs two atomic reference-count updates each time: take the arrays once.
+    routes, size, tail, route_of, pos = F.routes, F.size, F.tail, F.route_of, F.pos
+    owner, length, top = F.owner, F.length, F.top
     best_r = -1
     best_g = -1
     best_key = np.inf
     best_delta = np.inf
     minmax = F.settings[0] == MINMAX and not by_sum
-    k = F.size.shape[0]
+    k = size.shape[0]
     for t in range(neigh.shape[1] + k):
         if t < neigh.shape[1]:
             c = neigh[x, t]
             if c < 0:
                 continue
-            rb, g1, g2 = _gaps(F, c)
+            rb, g1, g2 = _gaps(route_of, owner, pos, size, tail, c)
             if rb < 0:
                 continue
         else:
@@ -718,27 +794,37 @@ def _insert_best(F, x, neigh, dist, by_sum):
                 break
             rb = t - neigh.shape[1]
             g1 = 0
-            g2 = F.size[rb] - 1
+            g2 = size[rb] - 1
         for side in range(2):
             g = g1 if side == 0 else g2
             if g < 0:
                 continue
-            left = F.routes[rb, g]
-            right = _at(F, rb, g + 1)
+            left = routes[rb, g]
+            right = _at(routes, size, tail, rb, g + 1)
             delta = _dist(left, x, dist) + _leg(x, right, dist) - _leg(left, right, dist)
-            key = max(_others_max(F, rb, -1), F.length[rb] + delta) if minmax else delta
+            key = max(_others_max(length, top, rb, -1), length[rb] + delta) if minmax else delta
             if key < best_key - _EPS or (key <= best_key + _EPS and delta < best_delta):
                 best_key = key
                 best_delta = delta
                 best_r = rb
                 best_g = g
+    # Shift the route's tail by one and its cum by the insertion's delta (no lookup).
     row = F.routes[best_r]
+    row_cum = F.cum[best_r]
+    where = F.pos
     n = F.size[best_r]
     for i in range(n, best_g + 1, -1):
-        row[i] = row[i - 1]
+        moved = row[i - 1]
+        row[i] = moved
+        row_cum[i] = row_cum[i - 1] + best_delta
+        where[moved] = i
     row[best_g + 1] = x
+    row_cum[best_g + 1] = row_cum[best_g] + _dist(row[best_g], x, dist)
+    where[x] = best_g + 1
+    F.route_of[x] = best_r
     F.size[best_r] = n + 1
-    _recompute(F, best_r, best_g + 1, dist)
+    F.length[best_r] += best_delta
+    F.dirty[best_r] = True
     _update_top(F)
 
 
@@ -785,7 +871,7 @@ def _ruin_recreate(F, g, want, string, seed, removed, neigh, dist, by_sum):
         _push(F, x)
         r = F.route_of[x]
         _push(F, F.routes[r, F.pos[x] - 1])
-        _push(F, _at(F, r, F.pos[x] + 1))
+        _push(F, _at(F.routes, F.size, F.tail, r, F.pos[x] + 1))
 
 
 @nb.njit(cache=True, nogil=True)
@@ -809,7 +895,7 @@ def _double_bridge(F, g, a, b, dist):
             return
     for y in (i, i + 1, i + lb, i + lb + 1, i + lb + lc):
         _push(F, F.routes[r, y])
-    _push(F, _at(F, r, i + lb + lc + 1))
+    _push(F, _at(F.routes, F.size, F.tail, r, i + lb + lc + 1))
     _piece(F, 0, 0, r, 0, i, 0)
     _piece(F, 0, 1, r, i + lb + 1, i + lb + lc, 0)
     _piece(F, 0, 2, r, i + 1, i + lb, 0)
@@ -876,10 +962,11 @@ def _record(F, worst, total, minmax):
             F.record_size[r] = F.size[r]
 
 
-def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, cities: int, goals: int,
+def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, neigh: np.ndarray, goals: int,
                  objective: int, dist) -> FleetRoutes:
     """Return the kernels' state of the routes (each its start city, then its goals)."""
     k = len(routes)
+    cities = len(neigh)
     cap = goals + 1
     grid = np.zeros((k, cap), dtype=np.int64)
     size = np.zeros(k, dtype=np.int64)
@@ -900,8 +987,10 @@ def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, cities: int, goals
         record=np.full(2, np.inf), queue=np.zeros(max(goals, 1), dtype=np.int64),
         inq=np.zeros(cities, dtype=np.bool_), mark=np.zeros(cities, dtype=np.bool_),
         head_tail=np.zeros(2, dtype=np.int64),
-        scratch=np.zeros((2, cap), dtype=np.int64), pieces=np.zeros((2, 4, 4), dtype=np.int64),
-        settings=np.array([objective, goals], dtype=np.int64))
+        scratch=np.zeros((2, cap), dtype=np.int64), scratch_cum=np.zeros((2, cap)),
+        pieces=np.zeros((2, 4, 4), dtype=np.int64),
+        settings=np.array([objective, goals], dtype=np.int64),
+        ndist=neighbour_distances(neigh, dist))
     for r in range(k):
         _recompute(F, r, 0, dist)
     _update_top(F)
@@ -950,7 +1039,7 @@ def improve_fleet(routes: list[np.ndarray], tails: np.ndarray, neighbours: np.nd
         dist = np.ascontiguousarray(dist, dtype=float)
     neigh = np.ascontiguousarray(neighbours, dtype=np.int64)
     F = _fleet_state([np.asarray(r, dtype=np.int64) for r in routes],
-                     np.asarray(tails, dtype=np.int64), len(neigh), goals, code, dist)
+                     np.asarray(tails, dtype=np.int64), neigh, goals, code, dist)
     if goals >= 1:
         counts = np.zeros(2, dtype=np.int64)
         _descend(F, neigh, dist, counts, cancelled)

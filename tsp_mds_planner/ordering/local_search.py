@@ -263,7 +263,7 @@ class SearchState(NamedTuple):
 
 
 @nb.njit(cache=True, nogil=True)
-def _neighbour_distances(neigh, dist):
+def neighbour_distances(neigh, dist):
     """``out[a, k]`` = distance from city a to its candidate ``neigh[a, k]`` (inf for -1)."""
     out = np.empty(neigh.shape)
     for a in range(neigh.shape[0]):
@@ -365,7 +365,7 @@ def improve_tour(order: np.ndarray, neighbours: np.ndarray, dist: np.ndarray, *,
         dist = np.ascontiguousarray(dist, dtype=float)
     # The candidates' distances, read by every move tried: one contiguous row per city
     # instead of a matrix entry (or a memo lookup) per candidate.
-    ndist = _neighbour_distances(neigh, dist)
+    ndist = neighbour_distances(neigh, dist)
     pos, queue, inq, ht = _start(tour)
 
     def search(steps: int) -> bool:
