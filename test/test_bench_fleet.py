@@ -126,8 +126,9 @@ def test_quick_fleet_run_writes_its_files_and_fields(tmp_path):
             assert sol['matrix_difference'] < 1e-6 * max(1.0, sol['makespan'])
             assert sol['makespan'] == pytest.approx(max(sol['lengths']))
         assert set(inst['ablation']) == {'som', 'kmeans', 'random'}
-        assert set(inst['ablation_minsum']) == {'som', 'random'}  # random: min-sum's default
-        assert inst['ablation_minsum']['random'] == inst['ours']['minsum']
+        assert set(inst['ablation_minsum']) == {'som', 'random'}  # min-sum's default: both
+        assert inst['ours']['minsum']['total_length'] <= min(
+            a['total_length'] for a in inst['ablation_minsum'].values()) + 1e-9
         assert set(inst['peers']) == {'cluster_first', 'ortools_0.5s', 'ortools_1s', 'pyvrp'}
         for name in ('ortools_0.5s', 'ortools_1s', 'pyvrp'):
             assert inst['peers'][name]['every_goal_once']

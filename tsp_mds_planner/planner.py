@@ -23,7 +23,7 @@ from .errors import (InvalidArraysError, InvalidGoalsError, InvalidMapError,
 from .geometry.polygon_map import CheckedGoals, PolygonMap
 from .map_embedding import embed_components, vertex_distances
 from .metric.geodesic import GeodesicMetric
-from .ordering.fleet import (DEFAULT_SPLIT as FLEET_DEFAULT_SPLIT, evaluate_fleet,
+from .ordering.fleet import (DEFAULT_SPLITS as FLEET_DEFAULT_SPLITS, evaluate_fleet,
                              fleet_budget, FleetCities, FleetRefined, initial_routes,
                              refine_fleet, SPLITS as FLEET_SPLITS)
 from .ordering.refinement import (evaluate_tour, refine_tour, som_tour, TourCities,
@@ -471,8 +471,9 @@ class TourPlanner:
         split:
             The initial split: ``'som'`` (the k-ring SOM), ``'kmeans'`` or ``'random'``
             (:mod:`~.ordering.fleet`; the benchmark's ablation compares them); None: the
-            objective's default (:data:`~.ordering.fleet.DEFAULT_SPLIT`: the k-ring SOM for
-            min-max, the seeded random split for min-sum).
+            objective's default (:data:`~.ordering.fleet.DEFAULT_SPLITS`: the k-ring SOM for
+            min-max; for min-sum the search from the seeded random split and from the k-ring
+            SOM, the better kept).
         max_robots:
             The most robots a request may have (default :data:`MAX_ROBOTS`).
         progress, cancelled:
@@ -496,9 +497,8 @@ class TourPlanner:
         t0 = time.perf_counter()
         request = self._fleet_request(goals, starts, params, end_modes, ends, objective,
                                       max_robots)
-        if split is None:
-            split = FLEET_DEFAULT_SPLIT[objective]
-        if split not in FLEET_SPLITS:
+        splits = FLEET_DEFAULT_SPLITS[objective] if split is None else (split,)
+        if split is not None and split not in FLEET_SPLITS:
             raise InvalidParameterError(
                 f'split must be one of {", ".join(map(repr, FLEET_SPLITS))}, got {split!r}')
         if len(request.starts) == 1:
@@ -553,9 +553,14 @@ class TourPlanner:
                 order, ep = som_tour(one, params, cancelled=cancelled,
                                      progress=lambda f: part('ordering', f))
             elif m:
-                routes, ep = initial_routes(split, cities, params, objective,
-                                            cancelled=cancelled,
-                                            progress=lambda f: part('ordering', f))
+                starts_routes = []
+                for s in splits:
+                    routes, ep = initial_routes(s, cities, params, objective,
+                                                cancelled=cancelled,
+                                                progress=lambda f: part('ordering', f))
+                    starts_routes.append(routes)
+                    epochs = max(epochs, ep)
+                routes = starts_routes[0]
             else:
                 routes, ep = [np.array([s]) for s in cities.starts], 0
             epochs = max(epochs, ep)
@@ -574,7 +579,8 @@ class TourPlanner:
                                      point_set=refined.point_set, timings=refined.timings)
             else:
                 fleet = refine_fleet(refine if m else 'none', self.metric, cities, routes,
-                                     budget, objective)
+                                     budget, objective,
+                                     alternatives=starts_routes[1:] if m else ())
                 fleet.timings['refinement'] = (time.perf_counter() - t0
                                                - fleet.timings.get('goal_distances', 0.0))
             for key, value in fleet.timings.items():

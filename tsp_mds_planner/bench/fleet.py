@@ -52,7 +52,7 @@ from .report import fmt, write_json
 from .results import percent_above
 from .suite import GOAL_CLEARANCE, GOAL_SEED_BASE, load_suite_map, MapLocations, SuiteError
 from ..geometry.polygon_map import PolygonMap
-from ..ordering.fleet import DEFAULT_SPLIT, FleetCities, initial_routes
+from ..ordering.fleet import DEFAULT_SPLITS, FleetCities, initial_routes
 from ..params import MapParams, SolverParams
 from ..planner import FleetTour, TourPlanner
 from ..tools.synthetic_maps import sample_goals
@@ -434,9 +434,9 @@ def run_case(case: FleetCase, planner: TourPlanner, settings: FleetSettings,
     ablation = {'som': ours['minmax']}
     for split in SPLITS[1:]:
         ablation[split] = _ours(planner, goals, starts, modes, 'minmax', split, seed, dist)
-    # Min-sum starts from the random split (DEFAULT_SPLIT); the k-ring SOM start beside it.
-    ablation_minsum = {DEFAULT_SPLIT['minsum']: ours['minsum'],
-                       'som': _ours(planner, goals, starts, modes, 'minsum', 'som', seed, dist)}
+    # Min-sum runs the search from every start of DEFAULT_SPLITS (ours); each alone beside it.
+    ablation_minsum = {split: _ours(planner, goals, starts, modes, 'minsum', split, seed, dist)
+                       for split in DEFAULT_SPLITS['minsum']}
     peers: dict[str, Any] = {'cluster_first': _cluster_first(planner, goals, starts, modes,
                                                              seed)}
     reused = _stored_peers(stored, case, starts) if settings.reuse_peers else None
@@ -628,11 +628,13 @@ def fleet_summary(instances: Sequence[dict[str, Any]],
 
 
 def _minsum_splits(instances: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Min-sum from each start split: mean total against PyVRP and mean time."""
+    """Min-sum from its default starts and from each alone: total against PyVRP, time."""
     out = {}
-    for split in (DEFAULT_SPLIT['minsum'], 'som'):
-        runs = [(i['ablation_minsum'][split], i['peers'].get('pyvrp')) for i in instances
-                if split in i.get('ablation_minsum', {})]
+    have = [i for i in instances if 'ablation_minsum' in i]
+    for split in ('default', *DEFAULT_SPLITS['minsum']):
+        runs = [(i['ours']['minsum'] if split == 'default' else i['ablation_minsum'][split],
+                 i['peers'].get('pyvrp')) for i in have
+                if split == 'default' or split in i['ablation_minsum']]
         gaps = [g for g in (_gap(a, p, 'total_length') for a, p in runs) if g is not None]
         if runs:
             out[split] = {'mean_gap_vs_pyvrp': float(np.mean(gaps)) if gaps else None,
@@ -734,12 +736,12 @@ def fleet_markdown(data: dict[str, Any]) -> str:
         lines.append(f'| {label} | {fmt(a["mean_gap_vs_ortools"])} % | '
                      f'{fmt(a["mean_gap_vs_best_split"])} % | {fmt(a["mean_seconds"])} |')
     if summary.get('ablation_minsum'):
-        lines += ['', '## The initial split of min-sum (same budget)', '',
+        lines += ['', '## The initial split of min-sum (same budget per start)', '',
                   '| split | mean total vs PyVRP | worst | instances | mean t |',
                   '|---|---:|---:|---:|---:|']
         for split, a in summary['ablation_minsum'].items():
-            label = {'som': 'k-ring SOM',
-                     'random': 'random (the min-sum default)'}.get(split, split)
+            label = {'default': 'both, the better kept (the min-sum default)',
+                     'som': 'k-ring SOM alone', 'random': 'random alone'}.get(split, split)
             lines.append(f'| {label} | {fmt(a["mean_gap_vs_pyvrp"])} % | '
                          f'{fmt(a["worst_gap_vs_pyvrp"])} % | {a["instances"]} | '
                          f'{fmt(a["mean_seconds"])} |')

@@ -29,7 +29,7 @@ from scipy.cluster.vq import kmeans2
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
-from .fleet_search import improve_fleet
+from .fleet_search import improve_fleet, route_objective
 from .local_search import nearest_neighbours
 from .refinement import (evaluate_tour, goal_matrix, point_set, Refined, SearchBudget,
                          som_tour, TourCities)
@@ -39,17 +39,17 @@ from .tour_ends import cut_ring
 from ..metric.geodesic import GeodesicMetric, PointSet
 from ..params import SolverParams
 
-__all__ = ['DEFAULT_SPLIT', 'FLEET_KICKS_PER_GOAL', 'FleetCities', 'FleetRefined', 'SPLITS',
+__all__ = ['DEFAULT_SPLITS', 'FLEET_KICKS_PER_GOAL', 'FleetCities', 'FleetRefined', 'SPLITS',
            'evaluate_fleet', 'fleet_kicks', 'initial_routes', 'refine_fleet']
 
 #: The initial splits of :func:`initial_routes`.
 SPLITS = ('som', 'kmeans', 'random')
-#: The default split of each objective. Min-sum starts from the random split: from the k-ring
-#: SOM's clustered routes its search stays in clustered optima (h2, ta, potholes, warehouse,
-#: 100-500 goals, 2-8 robots, against PyVRP 30 s: k-ring SOM +2.84 / +1.65 / +1.06 / +1.27 /
-#: -0.64 / -0.17 %, random +0.00 / -1.21 / -0.24 / -0.87 / -2.64 / -0.17 %), where PyVRP often
-#: lets one robot take most goals.
-DEFAULT_SPLIT = {'minmax': 'som', 'minsum': 'random'}
+#: The default splits of each objective: the search runs from each (same budget, same
+#: distances) and keeps the best. Min-sum's optima are far apart (PyVRP often lets one robot
+#: take most goals where the k-ring SOM's routes stay clustered), and neither start is better on
+#: every instance: on the 64 benchmark instances against PyVRP 30 s, random alone is worst
+#: +1.82 %, the k-ring SOM alone +2.83 %, the better of the two +0.95 % (mean -3.0 %).
+DEFAULT_SPLITS = {'minmax': ('som',), 'minsum': ('random', 'som')}
 #: Kicks per goal of the automatic budget (``refine_kicks: -1``) of a fleet. A fleet's kick
 #: moves goals between routes as well as within one, and costs several times a one-robot kick.
 FLEET_KICKS_PER_GOAL = 4
@@ -194,13 +194,16 @@ class FleetRefined:
 
 
 def refine_fleet(refine: str, metric: GeodesicMetric, cities: FleetCities,
-                 routes: list[np.ndarray], budget: SearchBudget, objective: str) -> FleetRefined:
+                 routes: list[np.ndarray], budget: SearchBudget, objective: str, *,
+                 alternatives: Sequence[list[np.ndarray]] = ()) -> FleetRefined:
     """
     Refine the routes with the fleet search (resolved ``refine``).
 
     ``none`` keeps them, ``embedding`` runs the local search on the distances in R^m, ``geodesic``
     the iterated local search on the exact matrix of the cities, ``sparse`` the same on memoized
-    exact geodesics without a matrix.
+    exact geodesics without a matrix. ``alternatives``: further starting routes, each searched
+    with the same budget on the same distances (``geodesic`` and ``sparse``); the best result
+    under the objective is kept (the first on a tie).
     """
     if refine == 'none':
         return FleetRefined(routes)
@@ -216,16 +219,30 @@ def refine_fleet(refine: str, metric: GeodesicMetric, cities: FleetCities,
     if refine == 'geodesic':
         ps, dist = goal_matrix(metric, cities.points, budget)
         timings = {'goal_distances': time.perf_counter() - t0}
-        out = improve_fleet(routes, cities.tails, nearest_neighbours(dist, budget.neighbours),
-                            dist, cities.goals, **search)
+        neighbours = nearest_neighbours(dist, budget.neighbours)
+        out = _best_search([routes, *alternatives], cities, neighbours, dist, objective, search)
         return FleetRefined(out, goal_dist=dist, point_set=ps, timings=timings)
     ps = point_set(metric, cities.points, budget.cancelled, budget.distances_progress)
     sm = sparse_metric(metric, ps, neighbours=budget.neighbours)
     neighbours = sparse_neighbours(sm, cities.lifted, budget.neighbours,
                                    cancelled=budget.cancelled)
     timings = {'goal_distances': time.perf_counter() - t0}
-    out = improve_fleet(routes, cities.tails, neighbours, sm, cities.goals, **search)
+    out = _best_search([routes, *alternatives], cities, neighbours, sm, objective, search)
     return FleetRefined(out, point_set=ps, timings=timings)
+
+
+def _best_search(starts: Sequence[list[np.ndarray]], cities: FleetCities,
+                 neighbours: np.ndarray, dist, objective: str,
+                 search: dict) -> list[np.ndarray]:
+    """Run the fleet search from each start; return the best routes under the objective."""
+    best, best_key = None, None
+    for routes in starts:
+        out = improve_fleet(routes, cities.tails, neighbours, dist, cities.goals, **search)
+        worst, total = route_objective(out, cities.tails, dist)
+        key = (total,) if objective == 'minsum' else (worst, total)
+        if best_key is None or key < best_key:
+            best, best_key = out, key
+    return best
 
 
 def fleet_budget(params: SolverParams, goals: int, **kwargs) -> SearchBudget:

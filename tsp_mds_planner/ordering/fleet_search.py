@@ -47,7 +47,7 @@ from ..chunked import run_until_done
 from ..errors import PlanCancelled, PrecomputeCancelled
 
 __all__ = ['FleetRoutes', 'KICKS_PER_CALL', 'MAX_RUN', 'MINMAX', 'MINSUM', 'OBJECTIVES',
-           'improve_fleet']
+           'improve_fleet', 'route_objective']
 
 #: Objective codes of the kernels.
 MINSUM, MINMAX = 0, 1
@@ -960,6 +960,21 @@ def _record(F, worst, total, minmax):
         for r in range(F.size.shape[0]):
             F.record_routes[r, :F.size[r]] = F.routes[r, :F.size[r]]
             F.record_size[r] = F.size[r]
+
+
+@nb.njit(cache=True, nogil=True)
+def _route_length(route, tail, dist):
+    total = 0.0
+    for i in range(1, route.shape[0]):
+        total += _dist(route[i - 1], route[i], dist)
+    return total + _leg(route[route.shape[0] - 1], tail, dist)
+
+
+def route_objective(routes: list[np.ndarray], tails: np.ndarray, dist) -> tuple[float, float]:
+    """Return (longest route, sum of the routes) of routes as :func:`improve_fleet` takes them."""
+    lengths = [_route_length(np.asarray(r, dtype=np.int64), int(t), dist)
+               for r, t in zip(routes, tails)]
+    return (max(lengths), float(sum(lengths))) if lengths else (0.0, 0.0)
 
 
 def _fleet_state(routes: list[np.ndarray], tails: np.ndarray, neigh: np.ndarray, goals: int,
