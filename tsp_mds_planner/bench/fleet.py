@@ -667,6 +667,20 @@ def _load_text(loads: Sequence[Any]) -> str:
     return f'{min(one):.1f}–{max(one):.1f}' if one else 'not recorded'
 
 
+def _reused_text(instances: Sequence[dict[str, Any]]) -> list[str]:
+    """Return a paragraph on peer results kept from earlier runs (``--fleet-reuse-peers``)."""
+    origins = [p['reused_from'] for i in instances for p in i['peers'].values()
+               if 'reused_from' in p]
+    if not origins:
+        return []
+    count = sum(any('reused_from' in p for p in i['peers'].values()) for i in instances)
+    return [f'**Peers kept from earlier runs** (`--fleet-reuse-peers`) on {count} instance(s): '
+            'OR-Tools and PyVRP ran in the runs listed below before ours, not in the same '
+            'process order; 1-minute load average during those runs: '
+            f'{_load_text([x for o in origins for x in (o.get("load_average") or [])])}. '
+            'The load above is that of the run of ours.', '']
+
+
 def fleet_markdown(data: dict[str, Any]) -> str:
     """``fleet.md``: what ran, the table, the targets, the ablation, the scale case."""
     inst = data['instances']
@@ -681,6 +695,7 @@ def fleet_markdown(data: dict[str, Any]) -> str:
              f'{_load_text([x for i in inst for x in i["load_average"]])} (OR-Tools and '
              'PyVRP run to a time limit, so a loaded machine costs them iterations; ours runs '
              'to its kick budget and costs time).', '',
+             *_reused_text(inst),
              f'**Instances run: {len(grid["run"])} of the {len(grid["full"])} of the full grid'
              f'**' + (f'; not run: {", ".join(grid["missing"])}.' if grid['missing'] else '.'),
              '', 'Runs (each merged into this file by instance name):', '']
