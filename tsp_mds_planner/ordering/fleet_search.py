@@ -808,7 +808,10 @@ def _insert_best(F, x, neigh, dist, by_sum):
                 best_delta = delta
                 best_r = rb
                 best_g = g
-    # Shift the route's tail by one and its cum by the insertion's delta (no lookup).
+    # Shift the route's tail by one and its cum by the insertion's delta (no lookup). Written
+    # with its own names and F's fields: with the hoisted arrays and the candidate loop's c,
+    # numba 0.68 compiled this tail to wrong writes (pure Python was right; the state-consistency
+    # test catches it).
     row = F.routes[best_r]
     row_cum = F.cum[best_r]
     where = F.pos
