@@ -396,11 +396,11 @@ def _peer(solve: Callable[[], list[list[int]]], dist: np.ndarray, n: int,
 def _stored_peers(stored: dict[str, Any] | None, case: FleetCase,
                   starts: np.ndarray) -> dict[str, Any] | None:
     """Return the OR-Tools and PyVRP results of a stored run of this very instance, if any."""
-    if not stored or stored.get('goal_seed') != case.goal_seed \
-            or stored.get('start_seed') != case.start_seed \
-            or not np.allclose(np.asarray(stored.get('starts', []), dtype=float).reshape(-1, 2)
-                               if stored.get('starts') else np.zeros((0, 2)), starts) \
-            or not any(name.startswith('ortools_') for name in stored.get('peers', {})):
+    same = (bool(stored) and stored.get('goal_seed') == case.goal_seed
+            and stored.get('start_seed') == case.start_seed
+            and np.shape(stored.get('starts')) == starts.shape
+            and np.allclose(stored['starts'], starts))
+    if not same or not any(name.startswith('ortools_') for name in stored.get('peers', {})):
         return None
     kept = {name: p for name, p in stored['peers'].items() if name != 'cluster_first'}
     origin = {'load_average': stored.get('load_average'), 'git': stored.get('git'),

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Pose, PoseArray, PoseStamped, Quaternion
@@ -48,6 +48,7 @@ __all__ = [
     'robot_tours',
     'stamp_nanoseconds',
     'stamp_time',
+    'tour_fields',
     'tour_poses',
     'waypoint_poses',
     'xy_to_pose_array',
@@ -314,6 +315,22 @@ def waypoint_poses(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None = 
         return [_moved(template, xy) for xy, template in stops]
     yaws = _headings_at(tour.path, [xy for xy, _ in stops])
     return [_moved(template, xy, yaw) for (xy, template), yaw in zip(stops, yaws)]
+
+
+def tour_fields(tour: Tour, goal_poses: Sequence[Pose], start: Pose | None, end: Pose | None,
+                header: Header, *, keep_orientations: bool = False) -> dict[str, Any]:
+    """
+    Return one tour's ``order``, ``tour``, ``tour_path``, ``waypoints`` and ``length`` fields.
+
+    As PlanTour's result and a fleet's ``RobotTour`` carry them (paths stamped with ``header``).
+    """
+    return {'order': [int(i) for i in tour.order],
+            'tour': poses_to_path(tour_poses(tour, goal_poses, start, end), header),
+            'tour_path': polyline_to_path(tour.path, header),
+            'waypoints': poses_to_path(waypoint_poses(tour, goal_poses, start, end,
+                                                      keep_orientations=keep_orientations),
+                                       header),
+            'length': float(tour.length)}
 
 
 def robot_tours(fleet: FleetTour) -> list[Tour]:

@@ -19,8 +19,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .messages import (make_header, polyline_to_path, pose_to_xy, poses_to_path, robot_tours,
-                       stamp_time, tour_poses, waypoint_poses)
+from .messages import make_header, pose_to_xy, robot_tours, stamp_time, tour_fields
 from .plan_tour import check_options, END_MODES, invalid, option_fields
 from .request_servers import PlanServer, RequestContext
 from .robot_pose import MapPoses
@@ -90,12 +89,7 @@ def fill_fleet_reply(reply: Any, msg: Any, result: PlanResult, poses: MapPoses |
     tours = []
     for r, tour in enumerate(robot_tours(fleet)):
         start, end = starts[r], ends[r] if tour.end_mode == 'fixed' else None
-        tours.append(RobotTourMsg(
-            order=[int(i) for i in tour.order],
-            tour=poses_to_path(tour_poses(tour, poses.goals, start, end), header),
-            tour_path=polyline_to_path(tour.path, header),
-            waypoints=poses_to_path(waypoint_poses(tour, poses.goals, start, end), header),
-            length=float(tour.length)))
+        tours.append(RobotTourMsg(**tour_fields(tour, poses.goals, start, end, header)))
     reply.tours = tours
     reply.makespan = float(fleet.makespan)
     reply.total_length = float(fleet.total_length)

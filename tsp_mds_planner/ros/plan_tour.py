@@ -24,8 +24,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from .messages import (make_header, polyline_to_path, poses_to_path, stamp_time, tour_poses,
-                       waypoint_poses)
+from .messages import make_header, stamp_time, tour_fields
 from .request_servers import action_qos, PlanServer, RequestContext, RequestRefused
 from .robot_pose import MapPoses
 from ..params import REFINE_MODES
@@ -122,13 +121,9 @@ def fill_reply(reply: Any, msg: Any, result: PlanResult, poses: MapPoses | None)
     if result.ok:
         tour = result.tour
         header = make_header(result.planner.map.frame_id, msg.goals.header.stamp)
-        reply.order = [int(i) for i in tour.order]
-        reply.tour = poses_to_path(tour_poses(tour, poses.goals, poses.start, poses.end), header)
-        reply.waypoints = poses_to_path(waypoint_poses(
-            tour, poses.goals, poses.start, poses.end,
-            keep_orientations=msg.keep_goal_orientations), header)
-        reply.tour_path = polyline_to_path(tour.path, header)
-        reply.length = float(tour.length)
+        for name, value in tour_fields(tour, poses.goals, poses.start, poses.end, header,
+                                       keep_orientations=msg.keep_goal_orientations).items():
+            setattr(reply, name, value)
         reply.map_stamp = stamp_time(result.map_stamp)
 
 
